@@ -1,0 +1,1 @@
+"""Batch: many tosses in parallel, per-toss p(psi) tables, resumable."""

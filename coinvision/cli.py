@@ -1,0 +1,108 @@
+"""The command line: ``coinvision TOSS``, ``report``, ``batch``, ``render``, ``ptable``.
+
+A thin layer: each subcommand lives in ``coinvision.commands.<name>`` with
+``add_arguments(parser)`` and ``run(args) -> int``; heavy imports happen inside ``run``.
+``coinvision TOSS`` is short for ``coinvision report TOSS``. Errors are one line on stderr;
+exit statuses: 0 success, 1 could not be analysed, 2 usage or input error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from collections.abc import Sequence
+from typing import NoReturn
+
+from coinvision import __version__
+from coinvision.errors import CoinvisionError
+
+COMMANDS: dict[str, str] = {
+    "report": "analyse one toss (frames directory or video): psi, p, summary and plots",
+    "batch": "analyse every toss under a directory into a per-toss p(psi) table",
+    "render": "render synthetic footage of a tossed coin with known truth",
+    "ptable": "p(psi) table, summary and stem-and-leaf plot from a list of psi values",
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are a single line on stderr, exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def _available() -> dict[str, object]:
+    modules = {}
+    for name in COMMANDS:
+        try:
+            modules[name] = importlib.import_module(f"coinvision.commands.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"coinvision.commands.{name}":
+                raise
+    return modules
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full argument parser, one subparser per available command."""
+    parser = _Parser(
+        prog="coinvision",
+        description="Measure the precession angle psi of tossed coins from high-speed footage "
+        "and the chance p(psi) that they land as they started. "
+        "'coinvision TOSS' is short for 'coinvision report TOSS'.",
+    )
+    parser.add_argument("--version", action="version", version=f"coinvision {__version__}")
+    common = _Parser(add_help=False)
+    verbosity = common.add_mutually_exclusive_group()
+    verbosity.add_argument("-q", "--quiet", action="store_true", help="only errors")
+    verbosity.add_argument("-v", "--verbose", action="store_true", help="debug messages")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name, module in _available().items():
+        p = sub.add_parser(name, help=COMMANDS[name], description=COMMANDS[name],
+                           parents=[common])
+        module.add_arguments(p)  # type: ignore[attr-defined]
+        p.set_defaults(_run=module.run)  # type: ignore[attr-defined]
+    return parser
+
+
+def _configure_logging(args: argparse.Namespace) -> None:
+    level = logging.WARNING
+    if getattr(args, "quiet", False):
+        level = logging.ERROR
+    elif getattr(args, "verbose", False):
+        level = logging.DEBUG
+    logging.basicConfig(level=level, format="coinvision: %(levelname)s: %(message)s",
+                        stream=sys.stderr, force=True)
+    logging.captureWarnings(True)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line and return its exit status (never raises for user errors)."""
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    if args_list and args_list[0] not in COMMANDS and not args_list[0].startswith("-"):
+        args_list.insert(0, "report")
+    parser = build_parser()
+    try:
+        args = parser.parse_args(args_list)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    if args.command is None:
+        parser.print_help(sys.stderr)
+        return 2
+    _configure_logging(args)
+    try:
+        return int(args._run(args))
+    except CoinvisionError as exc:
+        print(f"coinvision: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("coinvision: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+def main_entry() -> NoReturn:
+    """Console-script entry point: ``sys.exit(main())``."""
+    sys.exit(main())

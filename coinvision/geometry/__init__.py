@@ -1,0 +1,1 @@
+"""Pure geometry on arrays: ellipse fitting, disk normals from ellipses, plane fits."""

@@ -1,0 +1,1 @@
+"""Measure: per-frame threshold, sub-pixel edges, the rim and inner-disk ellipses, calibration."""

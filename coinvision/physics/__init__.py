@@ -1,0 +1,1 @@
+"""Physics of the tossed coin: inertia, the precession model, the probability p(psi)."""

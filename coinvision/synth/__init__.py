@@ -1,0 +1,1 @@
+"""Synthetic footage: an exact rigid-body simulator and a renderer with known truth."""
