@@ -1,0 +1,56 @@
+"""The result of measuring one frame (the measure stage's output, the normals stage's input)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from coinvision.geometry.ellipse import EllipseFit
+
+# Flags a frame can carry (GUIDE §2, issue 4). A frame with any of REJECTING_FLAGS has no rim fit.
+FLAGS = (
+    "no_coin",             # no plausible coin component in the frame
+    "touches_border",      # the coin's component is cut by the image border
+    "occluded_or_poor_fit",  # the outline is not an ellipse (residual test): occluder, blur
+    "edge_on",             # b/a below the edge-on threshold: face unknown, thickness matters
+    "face_on",             # b/a above the face-on threshold: tilt direction undefined
+    "inner_missing",       # the painted inner disk was not found (tails, edge-on, or lost)
+    "unreadable",          # the frame could not be decoded
+)
+REJECTING_FLAGS = frozenset({"no_coin", "touches_border", "occluded_or_poor_fit", "unreadable"})
+
+
+@dataclass(frozen=True)
+class FrameMeasurement:
+    """What one frame shows of the coin.
+
+    Parameters
+    ----------
+    frame : int
+        Index of the frame in the clip.
+    t : float
+        Time of the frame, s (t = frame / fps).
+    rim, inner : EllipseFit or None
+        Fits of the coin's silhouette (black rim) and of the painted white inner disk, in
+        GUIDE §1's convention; None where not measured.
+    marker_uv : tuple of float or None
+        Image position (u, v), px, of the orientation marker (mid-grey dot), if seen.
+    heads_visible : bool or None
+        True if the painted (heads) face is seen (inner disk or marker found), False if the
+        coin is seen face-on enough that a painted face would show but none does, None if
+        undecidable (e.g. edge-on).
+    flags : frozenset of str
+        Subset of ``FLAGS``.
+    """
+
+    frame: int
+    t: float
+    rim: EllipseFit | None = None
+    inner: EllipseFit | None = None
+    marker_uv: tuple[float, float] | None = None
+    heads_visible: bool | None = None
+    flags: frozenset[str] = field(default_factory=frozenset)
+
+    @property
+    def usable(self) -> bool:
+        """True if the rim was fitted and no rejecting flag is set."""
+        return self.rim is not None and not (self.flags & REJECTING_FLAGS)
