@@ -1,0 +1,1 @@
+"""Named pipeline configurations (TOML), installed as ``coinvision._pipelines``."""
