@@ -68,9 +68,10 @@ def load_pipeline(name_or_path: str | Path = "default") -> PipelineConfig:
             raise InputError(f"{path}: cannot read pipeline file: {exc}") from None
         source = str(path)
     else:
-        if text_path not in available_pipelines():
-            raise InputError(f"unknown pipeline {text_path!r} "
-                             f"(available: {', '.join(available_pipelines())}; or give a .toml file)")
+        names = available_pipelines()
+        if text_path not in names:
+            raise InputError(f"unknown pipeline {text_path!r} (available: {', '.join(names)}; "
+                             "or give a .toml file)")
         resource = resources.files("coinvision._pipelines").joinpath(f"{text_path}.toml")
         text = resource.read_text(encoding="utf-8")
         source = f"builtin:{text_path}"
