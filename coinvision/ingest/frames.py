@@ -1,0 +1,566 @@
+"""Lazy frame readers: a folder (or list) of image files, or a video file.
+
+The interface follows pims' ``FramesSequence``: a :class:`FrameSequence` knows its length,
+frame shape, dtype and frame rate, and decodes one frame at a time in :meth:`get_frame`
+(nothing is decoded by ``len()``; a long clip never sits in memory whole). Every frame comes
+as a :class:`Frame` carrying its index in the clip and its time t = index / fps (GUIDE §1).
+
+Images are grey, 2-D, ``uint8`` or ``uint16`` as stored: colour (BGR, BGRA) is converted to
+grey keeping the bit depth; a grey+alpha image keeps its grey channel.
+
+Bad frames
+----------
+An unreadable, truncated or zero-byte frame does not stop a sequence: :meth:`get_frame`
+returns a :class:`Frame` with ``image=None`` and ``error`` set, and logs one warning naming the
+file (once per frame, however often it is read). A frame whose size (or pixel type) differs
+from the first readable frame raises :class:`~coinvision.errors.InputError` naming the file and
+both sizes; this is detected when the frame is read (no up-front pass over the files), so a
+pipeline meets it at the offending frame.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import operator
+import os
+import re
+from abc import ABC, abstractmethod
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from coinvision.errors import InputError
+
+logger = logging.getLogger(__name__)
+
+#: Image file suffixes read by :class:`ImageFolder` (compared case-insensitively).
+IMAGE_SUFFIXES = frozenset({".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp"})
+#: Video file suffixes read by :class:`VideoFile` (compared case-insensitively).
+VIDEO_SUFFIXES = frozenset({".mp4", ".avi", ".mov"})
+#: Frame rate assumed when nothing gives one (the paper's camera ran at about 600 fps).
+DEFAULT_FPS = 600.0
+
+_JPEG_SUFFIXES = frozenset({".jpg", ".jpeg"})
+_JPEG_TAIL = 64  # bytes at the end of a JPEG searched for its end-of-image marker
+_GRAB_AHEAD = 32  # a video forward jump up to this many frames grabs instead of seeking
+_DIGITS = re.compile(r"(\d+)")
+
+
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """One frame of a clip.
+
+    Parameters
+    ----------
+    index : int
+        Index of the frame in the clip (0-based).
+    t : float
+        Time of the frame, s: ``index / fps``.
+    image : numpy.ndarray or None
+        The grey image, 2-D (rows = v, columns = u, GUIDE §1), ``uint8`` or ``uint16`` as
+        stored; None if the frame could not be read.
+    source : str
+        Where the frame came from: the image's file name, or ``"<video name>#<index>"``.
+    error : str or None
+        Why the frame could not be read; None for a readable frame.
+    """
+
+    index: int
+    t: float
+    image: np.ndarray | None = field(repr=False)
+    source: str
+    error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        """True if the frame was read (``image`` is not None)."""
+        return self.image is not None
+
+
+def natural_key(name: str) -> tuple[Any, ...]:
+    """Sort key ordering digit runs by value, so ``frame_2`` < ``frame_10``.
+
+    Letters compare case-insensitively; the name itself breaks ties, so the order is total and
+    deterministic.
+    """
+    parts = _DIGITS.split(name)
+    key: list[Any] = []
+    for i, part in enumerate(parts):
+        # split() alternates text (even positions) and digit runs (odd positions)
+        key.append((int(part), len(part)) if i % 2 else part.casefold())
+    return (tuple(key), name)
+
+
+def natural_sorted(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
+    """``paths`` as :class:`~pathlib.Path` objects in natural order of their file names."""
+    return sorted((Path(p) for p in paths), key=lambda p: natural_key(p.name))
+
+
+def is_image_file(path: str | os.PathLike[str]) -> bool:
+    """True for a non-hidden file name with an image suffix (does not touch the disk)."""
+    p = Path(path)
+    return p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith(".")
+
+
+def is_video_file(path: str | os.PathLike[str]) -> bool:
+    """True for a non-hidden file name with a video suffix (does not touch the disk)."""
+    p = Path(path)
+    return p.suffix.lower() in VIDEO_SUFFIXES and not p.name.startswith(".")
+
+
+def list_images(directory: str | os.PathLike[str]) -> list[Path]:
+    """The image files directly in ``directory`` (not in subfolders), in natural order.
+
+    Hidden files (names starting with ``.``, e.g. macOS ``._frame.png``) are skipped.
+    """
+    with os.scandir(directory) as it:
+        files = [e.path for e in it if is_image_file(e.name) and e.is_file()]
+    return natural_sorted(files)
+
+
+def to_grey(image: np.ndarray, *, source: str = "image") -> np.ndarray:
+    """Convert a decoded image (OpenCV channel order) to 2-D grey, keeping its dtype.
+
+    BGR and BGRA use OpenCV's luma weights (0.299 R + 0.587 G + 0.114 B); a two-channel
+    (grey + alpha) image keeps channel 0.
+
+    Raises
+    ------
+    InputError
+        The pixel type is not ``uint8`` or ``uint16``, or the channel count is not 1–4.
+    """
+    if image.dtype not in (np.uint8, np.uint16):
+        raise InputError(f"{source}: unsupported pixel type {image.dtype} "
+                         "(expected 8- or 16-bit integer images)")
+    if image.ndim == 2:
+        return image
+    channels = image.shape[2] if image.ndim == 3 else -1
+    if channels == 1:
+        return image[:, :, 0]
+    if channels == 2:
+        return np.ascontiguousarray(image[:, :, 0])
+    if channels == 3:
+        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    if channels == 4:
+        return cv2.cvtColor(image, cv2.COLOR_BGRA2GRAY)
+    raise InputError(f"{source}: unsupported image layout {image.shape}")
+
+
+def _check_fps(fps: float, *, source: str) -> float:
+    try:
+        value = float(fps)
+    except (TypeError, ValueError):
+        raise InputError(f"{source}: fps must be a positive number, got {fps!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise InputError(f"{source}: fps must be a positive number, got {fps!r}")
+    return value
+
+
+class FrameSequence(ABC):
+    """A lazy, indexable sequence of grey frames (pims ``FramesSequence`` style).
+
+    Subclasses implement ``__len__``, :meth:`_read` and :meth:`_describe`; this class adds the
+    size check, the warn-once logging of bad frames, iteration and the ``shape``/``dtype``
+    properties (taken from the first readable frame, which is decoded on first use).
+
+    Parameters
+    ----------
+    fps : float
+        Frames per second; frame k is at t = k / fps. Settable (``seq.fps = 500``).
+    """
+
+    def __init__(self, *, fps: float = DEFAULT_FPS) -> None:
+        self._fps = _check_fps(fps, source=self.name)
+        self._ref: tuple[tuple[int, int], np.dtype[Any], str] | None = None
+        self._warned: set[int] = set()
+
+    # -- to implement -------------------------------------------------------------------
+    @abstractmethod
+    def __len__(self) -> int:
+        """Number of frames in the clip."""
+
+    @abstractmethod
+    def _read(self, i: int) -> tuple[np.ndarray | None, str | None]:
+        """Decode frame ``i`` (0 ≤ i < len): (grey image, None) or (None, reason)."""
+
+    @abstractmethod
+    def _describe(self, i: int) -> tuple[str, str]:
+        """(``Frame.source`` for frame ``i``, the path to name in messages)."""
+
+    @property
+    @abstractmethod
+    def name(self) -> str:
+        """A short name for the whole sequence (used in messages)."""
+
+    # -- public -------------------------------------------------------------------------
+    @property
+    def fps(self) -> float:
+        """Frames per second (frame k is at t = k / fps)."""
+        return self._fps
+
+    @fps.setter
+    def fps(self, value: float) -> None:
+        self._fps = _check_fps(value, source=self.name)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(height, width) in px of the first readable frame (decodes it on first use).
+
+        Raises
+        ------
+        InputError
+            No frame of the sequence can be read.
+        """
+        return self._reference()[0]
+
+    @property
+    def dtype(self) -> np.dtype[Any]:
+        """Pixel type (``uint8`` or ``uint16``) of the first readable frame."""
+        return self._reference()[1]
+
+    def get_frame(self, i: int) -> Frame:
+        """Decode frame ``i`` (negative indices count from the end).
+
+        Returns
+        -------
+        Frame
+            With ``image=None`` and ``error`` set if the frame cannot be read (a warning
+            naming the file is logged the first time).
+
+        Raises
+        ------
+        IndexError
+            ``i`` is out of range.
+        InputError
+            The frame's size or pixel type differs from the first readable frame's.
+        """
+        i = self._index(i)
+        image, error = self._read(i)
+        return self._frame(i, image, error)
+
+    def __getitem__(self, i: int) -> Frame:
+        return self.get_frame(i)
+
+    def __iter__(self) -> Iterator[Frame]:
+        """The frames in order, decoded one at a time."""
+        for i in range(len(self)):
+            yield self.get_frame(i)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.name!r}, frames={len(self)}, fps={self._fps:g})"
+
+    # -- internals ----------------------------------------------------------------------
+    def _index(self, i: int) -> int:
+        i = operator.index(i)
+        n = len(self)
+        if i < 0:
+            i += n
+        if not 0 <= i < n:
+            raise IndexError(f"{self.name}: frame {i} out of range (0..{n - 1})")
+        return i
+
+    def _frame(self, i: int, image: np.ndarray | None, error: str | None) -> Frame:
+        source, path = self._describe(i)
+        if image is None:
+            if error is None:
+                error = "cannot be decoded"
+            if i not in self._warned:
+                self._warned.add(i)
+                logger.warning("%s: unreadable frame %d skipped: %s", path, i, error)
+        else:
+            error = None
+            self._check_like_reference(i, image, path)
+        return Frame(index=i, t=i / self._fps, image=image, source=source, error=error)
+
+    def _check_like_reference(self, i: int, image: np.ndarray, path: str) -> None:
+        if self._ref is None:
+            self._reference(upto=(i, image))
+        assert self._ref is not None
+        shape, dtype, ref_source = self._ref
+        if image.shape != shape:
+            raise InputError(
+                f"{path}: frame is {image.shape[1]}x{image.shape[0]} px but the first "
+                f"readable frame ({ref_source}) is {shape[1]}x{shape[0]} px")
+        if image.dtype != dtype:
+            raise InputError(f"{path}: frame is {image.dtype} but the first readable frame "
+                             f"({ref_source}) is {dtype}")
+
+    def _reference(
+        self, upto: tuple[int, np.ndarray] | None = None,
+    ) -> tuple[tuple[int, int], np.dtype[Any], str]:
+        """Find (and cache) the first readable frame's shape, dtype and source.
+
+        ``upto`` = (i, image) is an already decoded readable frame i: the scan stops there.
+        """
+        if self._ref is not None:
+            return self._ref
+        stop = upto[0] if upto is not None else len(self)
+        for j in range(stop):
+            image, error = self._read(j)
+            if image is not None:
+                self._ref = (image.shape[:2], image.dtype, self._describe(j)[0])
+                return self._ref
+            self._frame(j, None, error)  # logs the warning once
+        if upto is not None:
+            image = upto[1]
+            self._ref = (image.shape[:2], image.dtype, self._describe(upto[0])[0])
+            return self._ref
+        raise InputError(f"{self.name}: none of the {len(self)} frames can be read")
+
+
+class ImageFiles(FrameSequence):
+    """Frames from an explicit list of image files, in the order given.
+
+    Parameters
+    ----------
+    files : sequence of path
+        The frames' files (PNG, JPEG, TIFF incl. 16-bit, BMP). Frame i is ``files[i]``.
+    fps : float
+        Frames per second (keyword-only; default 600).
+    name : str, optional
+        Name of the sequence for messages (default: the first file's folder).
+    """
+
+    def __init__(self, files: Sequence[str | os.PathLike[str]], *, fps: float = DEFAULT_FPS,
+                 name: str | None = None) -> None:
+        self.files: tuple[Path, ...] = tuple(Path(f) for f in files)
+        self._name = name if name is not None else (
+            str(self.files[0].parent) if self.files else "<no files>")
+        super().__init__(fps=fps)
+
+    @property
+    def name(self) -> str:
+        return self._name
+
+    def __len__(self) -> int:
+        return len(self.files)
+
+    def _describe(self, i: int) -> tuple[str, str]:
+        path = self.files[i]
+        return path.name, str(path)
+
+    def _read(self, i: int) -> tuple[np.ndarray | None, str | None]:
+        path = self.files[i]
+        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if image is None:
+            return None, _why_unreadable(path)
+        if path.suffix.lower() in _JPEG_SUFFIXES and not _jpeg_complete(path):
+            # libjpeg pads a truncated JPEG with grey and returns it: reject it here.
+            return None, "truncated JPEG (no end-of-image marker)"
+        return to_grey(image, source=str(path)), None
+
+
+class ImageFolder(ImageFiles):
+    """Frames from the image files directly in a directory, in natural order.
+
+    Only files with an image suffix (``IMAGE_SUFFIXES``, any case) count; hidden files and
+    subfolders are ignored. The listing is taken once, at construction.
+
+    Raises
+    ------
+    InputError
+        ``directory`` is not a directory, or holds no image files.
+    """
+
+    def __init__(self, directory: str | os.PathLike[str], *, fps: float = DEFAULT_FPS) -> None:
+        self.directory = Path(directory)
+        if not self.directory.is_dir():
+            raise InputError(f"{self.directory}: not a directory")
+        try:
+            files = list_images(self.directory)
+        except OSError as exc:
+            raise InputError(f"{self.directory}: cannot list directory: "
+                             f"{exc.strerror or exc}") from None
+        if not files:
+            raise InputError(f"{self.directory}: no image files "
+                             f"({', '.join(sorted(IMAGE_SUFFIXES))}) in this directory")
+        super().__init__(files, fps=fps, name=str(self.directory))
+
+
+class PrefixGroup(ImageFiles):
+    """The frames of one toss in a flat directory, chosen by file-name prefix.
+
+    Parameters
+    ----------
+    files : sequence of path
+        The group's files; they are put in natural order.
+    prefix : str
+        The toss prefix shared by the files (``toss27`` for ``toss27_0001.png``).
+    fps : float
+        Frames per second (keyword-only; default 600).
+    """
+
+    def __init__(self, files: Sequence[str | os.PathLike[str]], prefix: str, *,
+                 fps: float = DEFAULT_FPS) -> None:
+        self.prefix = prefix
+        ordered = natural_sorted(files)
+        if not ordered:
+            raise InputError(f"{prefix}: no image files in the group")
+        super().__init__(ordered, fps=fps, name=str(ordered[0].parent / f"{prefix}*"))
+
+
+class VideoFile(FrameSequence):
+    """Frames decoded from a video file (mp4, avi, mov) through ``cv2.VideoCapture``.
+
+    Reading in order decodes each frame once, without seeking; a jump forward of up to 32
+    frames grabs through, any other jump seeks (and verifies the position, reopening the file
+    and grabbing forward if the container cannot seek exactly). The most recently decoded frame
+    is cached. The capture is closed by :meth:`close` (or ``with``), reopened when needed, and
+    dropped when the object is pickled.
+
+    Parameters
+    ----------
+    path : path
+        The video file.
+    fps : float, optional
+        Frames per second; None (default) uses the video's metadata (``metadata_fps``), or 600
+        if it has none.
+
+    Attributes
+    ----------
+    metadata_fps : float or None
+        The frame rate stored in the file, None if absent or not positive.
+
+    Raises
+    ------
+    InputError
+        The file cannot be opened as a video or holds no frames.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], *, fps: float | None = None) -> None:
+        self.path = Path(path)
+        self._cap: Any = None
+        self._next = 0  # index of the frame the capture will decode next
+        self._last: tuple[int, np.ndarray | None, str | None] | None = None
+        cap = self._open()
+        meta_fps = float(cap.get(cv2.CAP_PROP_FPS))
+        self.metadata_fps: float | None = (
+            meta_fps if math.isfinite(meta_fps) and meta_fps > 0 else None)
+        count = cap.get(cv2.CAP_PROP_FRAME_COUNT)
+        if math.isfinite(count) and 0 < count < 2**31:
+            self._n = round(count)
+        else:
+            self._n = self._count_frames()
+        if self._n <= 0:
+            self.close()
+            raise InputError(f"{self.path}: the video holds no frames")
+        super().__init__(fps=fps if fps is not None else (self.metadata_fps or DEFAULT_FPS))
+
+    @property
+    def name(self) -> str:
+        return str(self.path)
+
+    def __len__(self) -> int:
+        return self._n
+
+    def _describe(self, i: int) -> tuple[str, str]:
+        return f"{self.path.name}#{i}", f"{self.path} frame {i}"
+
+    def close(self) -> None:
+        """Release the capture (it is reopened if frames are read again)."""
+        if self._cap is not None:
+            self._cap.release()
+            self._cap = None
+        self._next = 0
+
+    def __enter__(self) -> VideoFile:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state.update(_cap=None, _next=0, _last=None)
+        return state
+
+    def _open(self) -> Any:
+        api = cv2.CAP_FFMPEG if cv2.videoio_registry.hasBackend(cv2.CAP_FFMPEG) else cv2.CAP_ANY
+        cap = cv2.VideoCapture(str(self.path), api)
+        if not cap.isOpened():
+            cap.release()
+            raise InputError(f"{self.path}: cannot open the video (not a video OpenCV can "
+                             "decode, or truncated)")
+        self._cap = cap
+        self._next = 0
+        return cap
+
+    def _capture(self) -> Any:
+        return self._cap if self._cap is not None else self._open()
+
+    def _count_frames(self) -> int:
+        """Count frames by grabbing through the file (when the container does not say)."""
+        logger.info("%s: frame count not in the metadata; counting frames", self.path)
+        cap = self._capture()
+        n = 0
+        while cap.grab():
+            n += 1
+        self.close()
+        return n
+
+    def _seek(self, i: int) -> None:
+        cap = self._capture()
+        if 0 <= self._next < i <= self._next + _GRAB_AHEAD:
+            while self._next < i and cap.grab():
+                self._next += 1
+            return
+        if cap.set(cv2.CAP_PROP_POS_FRAMES, i) and int(cap.get(cv2.CAP_PROP_POS_FRAMES)) == i:
+            self._next = i
+            return
+        logger.debug("%s: inexact seek to frame %d; reading forward from the start",
+                     self.path, i)
+        self.close()
+        cap = self._open()
+        while self._next < i and cap.grab():
+            self._next += 1
+
+    def _read(self, i: int) -> tuple[np.ndarray | None, str | None]:
+        if self._last is not None and self._last[0] == i:
+            return self._last[1], self._last[2]
+        if self._next != i or self._cap is None:
+            self._seek(i)
+        image: np.ndarray | None = None
+        error: str | None = None
+        if self._next != i:
+            error = "beyond the end of the stream"
+        else:
+            ok, raw = self._cap.read()
+            self._next = i + 1
+            if ok and raw is not None:
+                image = to_grey(raw, source=f"{self.path} frame {i}")
+            else:
+                error = "cannot be decoded (corrupt or beyond the end of the stream)"
+                self._next = -1  # position unknown: seek next time
+        self._last = (i, image, error)
+        return image, error
+
+
+def _why_unreadable(path: Path) -> str:
+    try:
+        size = path.stat().st_size
+    except FileNotFoundError:
+        return "file not found"
+    except OSError as exc:
+        return f"cannot access: {exc.strerror or exc}"
+    if size == 0:
+        return "empty file (0 bytes)"
+    if not os.access(path, os.R_OK):
+        return "permission denied"
+    return f"cannot be decoded (truncated or corrupt, {size} bytes)"
+
+
+def _jpeg_complete(path: Path) -> bool:
+    """True if a JPEG file ends with its end-of-image marker (FF D9) in its last bytes."""
+    try:
+        with open(path, "rb") as fh:
+            fh.seek(0, os.SEEK_END)
+            size = fh.tell()
+            fh.seek(max(0, size - _JPEG_TAIL))
+            return b"\xff\xd9" in fh.read()
+    except OSError:
+        return False
