@@ -85,15 +85,17 @@ class Frame:
 def natural_key(name: str) -> tuple[Any, ...]:
     """Sort key ordering digit runs by value, so ``frame_2`` < ``frame_10``.
 
-    Letters compare case-insensitively; the name itself breaks ties, so the order is total and
-    deterministic.
+    The stem is compared before the suffix (``a.png`` < ``a2.png``); letters compare
+    case-insensitively; the name itself breaks ties, so the order is total and deterministic.
     """
-    parts = _DIGITS.split(name)
+    stem, dot, suffix = name.rpartition(".")
+    if not dot or not stem:
+        stem, suffix = name, ""
     key: list[Any] = []
-    for i, part in enumerate(parts):
+    for i, part in enumerate(_DIGITS.split(stem)):
         # split() alternates text (even positions) and digit runs (odd positions)
         key.append((int(part), len(part)) if i % 2 else part.casefold())
-    return (tuple(key), name)
+    return (tuple(key), suffix.casefold(), name)
 
 
 def natural_sorted(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
