@@ -49,6 +49,7 @@ _JPEG_SUFFIXES = frozenset({".jpg", ".jpeg"})
 _JPEG_TAIL = 64  # bytes at the end of a JPEG searched for its end-of-image marker
 _GRAB_AHEAD = 32  # a video forward jump up to this many frames grabs instead of seeking
 _DIGITS = re.compile(r"(\d+)")
+_DTYPES = (np.dtype(np.uint8), np.dtype(np.uint16))
 
 
 @dataclass(frozen=True, eq=False)
@@ -331,6 +332,10 @@ class ImageFiles(FrameSequence):
     def __init__(self, files: Sequence[str | os.PathLike[str]], *, fps: float = DEFAULT_FPS,
                  name: str | None = None) -> None:
         self.files: tuple[Path, ...] = tuple(Path(f) for f in files)
+        # per-frame strings worked out once: the reader should add almost nothing to decode
+        self._paths = [str(p) for p in self.files]
+        self._names = [p.name for p in self.files]
+        self._jpeg = [p.suffix.lower() in _JPEG_SUFFIXES for p in self.files]
         self._name = name if name is not None else (
             str(self.files[0].parent) if self.files else "<no files>")
         super().__init__(fps=fps)
@@ -343,18 +348,18 @@ class ImageFiles(FrameSequence):
         return len(self.files)
 
     def _describe(self, i: int) -> tuple[str, str]:
-        path = self.files[i]
-        return path.name, str(path)
+        return self._names[i], self._paths[i]
 
     def _read(self, i: int) -> tuple[np.ndarray | None, str | None]:
-        path = self.files[i]
-        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        path = self._paths[i]
+        image = cv2.imread(path, cv2.IMREAD_UNCHANGED)
         if image is None:
-            return None, _why_unreadable(path)
-        if path.suffix.lower() in _JPEG_SUFFIXES and not _jpeg_complete(path):
+            return None, _why_unreadable(self.files[i])
+        if self._jpeg[i] and not _jpeg_complete(path):
             # libjpeg pads a truncated JPEG with grey and returns it: reject it here.
             return None, "truncated JPEG (no end-of-image marker)"
-        return to_grey(image, source=str(path)), None
+        return (image if image.ndim == 2 and image.dtype in _DTYPES
+                else to_grey(image, source=path)), None
 
 
 class ImageFolder(ImageFiles):
@@ -556,7 +561,7 @@ def _why_unreadable(path: Path) -> str:
     return f"cannot be decoded (truncated or corrupt, {size} bytes)"
 
 
-def _jpeg_complete(path: Path) -> bool:
+def _jpeg_complete(path: str) -> bool:
     """True if a JPEG file ends with its end-of-image marker (FF D9) in its last bytes."""
     try:
         with open(path, "rb") as fh:
