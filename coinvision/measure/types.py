@@ -40,6 +40,9 @@ class FrameMeasurement:
         undecidable (e.g. edge-on).
     flags : frozenset of str
         Subset of ``FLAGS``.
+    reason : str
+        Why a flag was set or a fit dropped, in words (e.g. ``"rim rms 0.9 px > 0.5"``);
+        empty when there is nothing to say.
     """
 
     frame: int
@@ -49,6 +52,7 @@ class FrameMeasurement:
     marker_uv: tuple[float, float] | None = None
     heads_visible: bool | None = None
     flags: frozenset[str] = field(default_factory=frozenset)
+    reason: str = ""
 
     @property
     def usable(self) -> bool:

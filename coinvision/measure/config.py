@@ -1,0 +1,103 @@
+"""The measure stage's tuning parameters (one frozen, keyword-only dataclass)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+
+@dataclass(frozen=True, kw_only=True)
+class MeasureConfig:
+    """How a frame is measured. Grey levels are on the 8-bit scale (0–255) whatever the input.
+
+    Parameters
+    ----------
+    threshold : {"otsu", "adaptive"}
+        Segmentation of the dark coin: one global Otsu threshold (default; the paper's), or a
+        local mean threshold for uneven light (``adaptive_block_px``, ``adaptive_offset``).
+    adaptive_block_px : int
+        Side of the adaptive threshold's averaging window, px (odd); 0: half the image's
+        smaller side. It must exceed the coin's diameter.
+    adaptive_offset : float
+        A pixel is dark if it is this many grey levels below its local mean.
+    subpixel : bool
+        Move edge points to the half-level crossing of the grey profile (default), instead of
+        fitting the pixel-level contour (the paper's; ≈ 0.47 px inside the edge, GUIDE §6).
+    fit_method : {"refined", "direct"}
+        Ellipse fit of the geometry core: the direct (Fitzgibbon) fit, or the direct fit
+        refined to the orthogonal-distance optimum (default).
+    edge_on_ratio, face_on_ratio : float
+        b/a of the rim below which a frame is flagged ``edge_on``, above which ``face_on``.
+    max_rms_px, max_residual_px : float
+        Residual test of an outline: its RMS and its largest orthogonal distance from the
+        fitted ellipse, px. Above either the outline is not an ellipse (occluder, blur): the
+        rim is flagged ``occluded_or_poor_fit`` and not fitted; an inner disk is dropped.
+    min_solidity : float
+        Area over convex-hull area of the coin's outline below which the coin is taken as
+        occluded (a bite out of an ellipse lowers it).
+    min_area_px : float
+        Smallest dark component (area inside its outline, px²) taken for a coin.
+    max_area_fraction : float
+        Largest dark component, as a fraction of the image, taken for a coin (not background).
+    min_contrast : float
+        Least difference between the coin's black and its surround (and between black and the
+        painted white) for an edge or a disk to count.
+    profile_half_width_px, profile_step_px : float
+        Sub-pixel edge profiles span ±half width along the normal, sampled every step.
+    inner_level : float
+        The inner disk is segmented at black + inner_level·(white − black) inside the coin.
+    min_inner_area_fraction : float
+        Smallest white component, as a fraction of the rim ellipse's area, taken for the
+        painted disk (0.25 for a ratio-0.5 disk; the marker dot is 0.01).
+    marker_level : float
+        The marker is segmented at black + marker_level·(white − black) in the black annulus.
+    min_marker_area_px : float
+        Smallest marker blob, px².
+    mask_erosion_px : int
+        Edge bands of this width are kept out of the inner-disk and marker searches.
+    """
+
+    threshold: Literal["otsu", "adaptive"] = "otsu"
+    adaptive_block_px: int = 0
+    adaptive_offset: float = 10.0
+    subpixel: bool = True
+    fit_method: Literal["refined", "direct"] = "refined"
+    edge_on_ratio: float = 0.15
+    face_on_ratio: float = 0.97
+    max_rms_px: float = 0.5
+    max_residual_px: float = 2.0
+    min_solidity: float = 0.8
+    min_area_px: float = 80.0
+    max_area_fraction: float = 0.5
+    min_contrast: float = 40.0
+    profile_half_width_px: float = 2.5
+    profile_step_px: float = 0.5
+    inner_level: float = 0.65
+    min_inner_area_fraction: float = 0.06
+    marker_level: float = 0.25
+    min_marker_area_px: float = 3.0
+    mask_erosion_px: int = 2
+
+    def __post_init__(self) -> None:
+        if self.threshold not in ("otsu", "adaptive"):
+            raise ValueError(f"threshold must be 'otsu' or 'adaptive', got {self.threshold!r}")
+        if self.fit_method not in ("refined", "direct"):
+            raise ValueError(f"fit_method must be 'refined' or 'direct', got {self.fit_method!r}")
+        if not 0 <= self.edge_on_ratio < self.face_on_ratio <= 1:
+            raise ValueError("need 0 <= edge_on_ratio < face_on_ratio <= 1")
+        if self.adaptive_block_px and (self.adaptive_block_px < 3
+                                       or self.adaptive_block_px % 2 == 0):
+            raise ValueError("adaptive_block_px must be 0 or an odd number >= 3")
+        for name in ("max_rms_px", "max_residual_px", "min_area_px", "min_contrast",
+                     "profile_half_width_px", "profile_step_px"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive")
+        for name in ("min_solidity", "max_area_fraction", "inner_level", "marker_level",
+                     "min_inner_area_fraction"):
+            if not 0 < getattr(self, name) <= 1:
+                raise ValueError(f"{name} must be in (0, 1]")
+        if self.mask_erosion_px < 0:
+            raise ValueError("mask_erosion_px must be >= 0")
+
+
+DEFAULT_CONFIG = MeasureConfig()

@@ -1,0 +1,391 @@
+"""Per-frame measurement: find the coin, its rim and painted inner disk as ellipses, the marker.
+
+The pipeline for one grey image (all pure; no I/O):
+
+1. **Threshold** the whole frame (global Otsu, or a local-mean adaptive threshold) into dark
+   and light; the coin is black on a lighter background.
+2. **Find the coin** among the dark components' outer outlines: not smaller than
+   ``min_area_px``, not larger than ``max_area_fraction`` of the frame (background), not cut by
+   the border (→ ``touches_border``), convex enough (solidity, → ``occluded_or_poor_fit``),
+   darker than its surround by ``min_contrast`` (else ``no_coin``).
+3. **Rim**: the outline's pixel points, moved along the normals of a first ellipse fit to the
+   half-level crossing between the coin's black (median of the dark pixels near it) and the
+   local background level (sub-pixel, :mod:`coinvision.measure.subpixel`); fitted with the
+   geometry core; residual test (RMS, largest distance).
+4. **Inner disk**: inside the coin's mask, white pixels above black + ``inner_level``·(white −
+   black); the largest component, if big enough; its edge refined between the global white
+   and black levels; fitted and tested likewise (a failure drops the disk: ``inner_missing``).
+5. **Marker**: the largest mid-grey blob in the black annulus (edge bands excluded); its
+   centroid weighted by grey level above black (sub-pixel).
+
+Everything after step 1 works on a small region of interest around the coin. Ellipses follow
+GUIDE §1: (u, v) px, origin at the top-left pixel's centre, a ≥ b, θ ∈ [0, π) from +u toward
++v.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Iterable
+from typing import Any
+
+import cv2
+import numpy as np
+
+from coinvision.geometry.ellipse import Ellipse, EllipseFit
+from coinvision.measure import _fit
+from coinvision.measure.config import DEFAULT_CONFIG, MeasureConfig
+from coinvision.measure.subpixel import ellipse_normals, ellipse_residuals, refine_edge_points
+from coinvision.measure.types import FrameMeasurement
+
+logger = logging.getLogger(__name__)
+
+_KERNELS: dict[int, np.ndarray] = {}
+
+
+def _kernel(r: int) -> np.ndarray:
+    k = _KERNELS.get(r)
+    if k is None:
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        _KERNELS[r] = k
+    return k
+
+
+def _grey(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(8-bit image for segmentation, image on the 8-bit scale for sampling)."""
+    img = np.asarray(image)
+    if img.ndim == 3:
+        if img.shape[2] == 1:
+            img = img[:, :, 0]
+        else:
+            code = cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY
+            if img.dtype not in (np.uint8, np.uint16):
+                img = img.astype(np.float32)
+            img = cv2.cvtColor(img, code)
+    if img.ndim != 2:
+        raise ValueError(f"expected a 2-D grey image, got shape {img.shape}")
+    if img.dtype == np.uint8:
+        return img, img
+    if img.dtype == np.uint16:
+        scaled = img.astype(np.float32) * np.float32(1.0 / 257.0)
+    else:
+        scaled = img.astype(np.float32)
+        if scaled.size and float(scaled.max()) <= 1.0:
+            scaled *= 255.0
+    g8 = np.clip(scaled + 0.5, 0, 255).astype(np.uint8)
+    return g8, scaled
+
+
+def _otsu(g8: np.ndarray) -> tuple[int, float, float]:
+    """Otsu's threshold of an 8-bit image and its two class means (dark ≤ t < light)."""
+    hist = cv2.calcHist([g8], [0], None, [256], [0, 256]).ravel().astype(np.float64)
+    p = hist / max(hist.sum(), 1.0)
+    w0 = np.cumsum(p)
+    mu = np.cumsum(p * np.arange(256))
+    mu_t = mu[-1]
+    w1 = 1.0 - w0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        between = (mu_t * w0 - mu) ** 2 / (w0 * w1)
+    between[~np.isfinite(between)] = -1.0
+    t = int(np.argmax(between))
+    if w0[t] <= 0 or w1[t] <= 0:
+        return t, float(mu_t), float(mu_t)
+    return t, float(mu[t] / w0[t]), float((mu_t - mu[t]) / w1[t])
+
+
+def _segment(g8: np.ndarray, cfg: MeasureConfig, thr: int) -> np.ndarray:
+    """Binary image, 255 where dark."""
+    if cfg.threshold == "otsu":
+        _, binary = cv2.threshold(g8, thr, 255, cv2.THRESH_BINARY_INV)
+        return binary
+    block = cfg.adaptive_block_px or (min(g8.shape) // 2) | 1
+    block = max(block, 3)
+    return cv2.adaptiveThreshold(g8, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV,
+                                 block, cfg.adaptive_offset)
+
+
+def _mode(hist: np.ndarray, lo: int, hi: int, half: int = 8) -> float:
+    """Grey level of the highest peak of ``hist`` in bins [lo, hi), refined by the mean of the
+    bins within ±half of it."""
+    lo, hi = max(lo, 0), min(hi, 256)
+    if hi <= lo:
+        return float("nan")
+    k = lo + int(np.argmax(hist[lo:hi]))
+    a, b = max(k - half, 0), min(k + half + 1, 256)
+    w = hist[a:b]
+    tot = float(w.sum())
+    return float((w * np.arange(a, b)).sum() / tot) if tot > 0 else float(k)
+
+
+def _pick_coin(contours: Any, shape: tuple[int, int], cfg: MeasureConfig
+               ) -> tuple[np.ndarray | None, str, str]:
+    """The coin's outline among dark components: (contour or None, flag, reason)."""
+    h_img, w_img = shape
+    max_area = cfg.max_area_fraction * h_img * w_img
+    solid: list[tuple[float, np.ndarray]] = []
+    poor: list[tuple[float, np.ndarray, float]] = []
+    border: list[float] = []
+    for c in contours:
+        if len(c) < 8:
+            continue
+        area = cv2.contourArea(c)
+        if area < cfg.min_area_px or area > max_area:
+            continue
+        x, y, w, h = cv2.boundingRect(c)
+        if x <= 0 or y <= 0 or x + w >= w_img or y + h >= h_img:
+            border.append(area)
+            continue
+        hull = cv2.contourArea(cv2.convexHull(c))
+        solidity = area / hull if hull > 0 else 0.0
+        if solidity >= cfg.min_solidity:
+            solid.append((area, c))
+        else:
+            poor.append((area, c, solidity))
+    if solid:
+        return max(solid, key=lambda s: s[0])[1], "", ""
+    if poor:
+        area, c, sol = max(poor, key=lambda s: s[0])
+        return c, "occluded_or_poor_fit", f"coin outline solidity {sol:.3f} < {cfg.min_solidity}"
+    if border:
+        return None, "touches_border", (f"dark component of {max(border):.0f} px² "
+                                        "cut by the image border")
+    return None, "no_coin", "no dark component of plausible size"
+
+
+def _fit_points(pts: np.ndarray, cfg: MeasureConfig, what: str
+                ) -> tuple[EllipseFit | None, str]:
+    f = _fit.fit(pts, cfg.fit_method)
+    if not f:
+        return None, f"{what} fit failed: {f.reason}"
+    r = ellipse_residuals(f.ellipse, pts)
+    worst = float(np.max(np.abs(r)))
+    if f.rms > cfg.max_rms_px:
+        return None, f"{what} rms {f.rms:.2f} px > {cfg.max_rms_px}"
+    if worst > cfg.max_residual_px:
+        return None, f"{what} largest residual {worst:.2f} px > {cfg.max_residual_px}"
+    return f, ""
+
+
+def _first_ellipse(pts: np.ndarray) -> Ellipse | None:
+    if len(pts) < 6:
+        return None
+    return _fit.cv2_box_to_ellipse(cv2.fitEllipseDirect(pts.astype(np.float32)))
+
+
+def _refine(roi: np.ndarray, pts: np.ndarray, inside: float, outside: float | None,
+            cfg: MeasureConfig) -> np.ndarray | None:
+    """Sub-pixel edge points (ROI coordinates) from pixel contour points, or None."""
+    e0 = _first_ellipse(pts)
+    if e0 is None:
+        return None
+    normals = ellipse_normals(e0, pts)
+    refined, keep = refine_edge_points(
+        roi, pts, normals, inside, outside, half_width=cfg.profile_half_width_px,
+        step=cfg.profile_step_px, min_contrast=cfg.min_contrast)
+    if keep.mean() < 0.5:
+        return None
+    return refined
+
+
+def _shift(f: EllipseFit, du: float, dv: float) -> EllipseFit:
+    e = f.ellipse
+    moved = Ellipse(e.cx + du, e.cy + dv, e.a, e.b, e.theta)
+    return EllipseFit(moved, f.rms, f.cov, f.n_points, f.method)
+
+
+def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONFIG, *,
+                  frame: int = 0, t: float = 0.0) -> FrameMeasurement:
+    """Measure the coin in one grey frame.
+
+    Parameters
+    ----------
+    image : numpy.ndarray or None
+        Grey (or BGR) image, rows = v, columns = u (GUIDE §1); ``uint8``, ``uint16`` (divided
+        by 257) or float (0–255; 0–1 if its maximum is ≤ 1). None: an unreadable frame.
+    config : MeasureConfig
+        Tuning parameters.
+    frame, t : int, float
+        Frame index and time (s), copied into the result.
+
+    Returns
+    -------
+    FrameMeasurement
+        ``rim`` and ``inner`` ellipse fits (GUIDE §1: px, a ≥ b, θ ∈ [0, π) from +u toward
+        +v) or None, ``marker_uv`` (px) or None, ``heads_visible``, ``flags`` and ``reason``.
+        A frame with a rejecting flag (no_coin, touches_border, occluded_or_poor_fit,
+        unreadable) has no rim and no inner fit.
+    """
+    if image is None:
+        return FrameMeasurement(frame, t, flags=frozenset({"unreadable"}),
+                                reason="no image (frame could not be read)")
+    cfg = config
+    g8, gs = _grey(image)
+    thr, dark_mean, light_mean = _otsu(g8)
+    if light_mean - dark_mean < cfg.min_contrast:
+        return FrameMeasurement(frame, t, flags=frozenset({"no_coin"}),
+                                reason=f"no dark object: grey classes {dark_mean:.0f} and "
+                                       f"{light_mean:.0f} differ by < {cfg.min_contrast}")
+    binary = _segment(g8, cfg, thr)
+    contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    cnt, flag, reason = _pick_coin(contours, g8.shape, cfg)
+    if cnt is None or flag:
+        return FrameMeasurement(frame, t, flags=frozenset({flag}), reason=reason)
+
+    # region of interest around the coin
+    h_img, w_img = g8.shape
+    x, y, w, h = cv2.boundingRect(cnt)
+    m = math.ceil(cfg.profile_half_width_px) + 2
+    x0, y0 = max(x - m, 0), max(y - m, 0)
+    x1, y1 = min(x + w + m, w_img), min(y + h + m, h_img)
+    roi = np.ascontiguousarray(gs[y0:y1, x0:x1], dtype=np.float32)
+    roi8 = g8[y0:y1, x0:x1]
+    pts = cnt[:, 0, :].astype(np.float64) - (x0, y0)
+    mask = np.zeros(roi8.shape, np.uint8)
+    cv2.drawContours(mask, [cnt - np.array([x0, y0], np.int32)], -1, 255, -1)
+    eroded = cv2.erode(mask, _kernel(cfg.mask_erosion_px)) if cfg.mask_erosion_px else mask
+    if cv2.countNonZero(eroded) < 20:
+        eroded = mask
+    hist = cv2.calcHist([roi8], [0], eroded, [256], [0, 256]).ravel()
+    dark_top = thr + 1 if cfg.threshold == "otsu" else int(0.5 * (dark_mean + light_mean))
+    dark = _mode(hist, 0, dark_top)
+
+    # rim
+    rim_pts = _refine(roi, pts, dark, None, cfg) if cfg.subpixel else pts
+    if rim_pts is None:
+        return FrameMeasurement(frame, t, flags=frozenset({"occluded_or_poor_fit"}),
+                                reason="rim edge not found along most of the outline")
+    rim, why = _fit_points(rim_pts, cfg, "rim")
+    if rim is None:
+        return FrameMeasurement(frame, t, flags=frozenset({"occluded_or_poor_fit"}), reason=why)
+    flags: set[str] = set()
+    reasons: list[str] = []
+    ratio = rim.ellipse.axis_ratio
+    if ratio < cfg.edge_on_ratio:
+        flags.add("edge_on")
+    elif ratio > cfg.face_on_ratio:
+        flags.add("face_on")
+
+    # inner disk: white inside the coin's (eroded) mask
+    inner: EllipseFit | None = None
+    white_mask: np.ndarray | None = None
+    white = float("nan")
+    lo_white = math.ceil(dark + cfg.min_contrast)
+    n_bright = float(hist[lo_white:].sum())
+    rim_area = math.pi * rim.ellipse.a * rim.ellipse.b
+    if n_bright >= cfg.min_inner_area_fraction * rim_area:
+        white_est = _mode(hist, lo_white, 256)
+        t_in = dark + cfg.inner_level * (white_est - dark)
+        white_mask = cv2.bitwise_and(
+            cv2.threshold(roi8, t_in, 255, cv2.THRESH_BINARY)[1], eroded)
+        inner, why, white = _measure_inner(roi, white_mask, dark, white_est, rim, cfg)
+        if why:
+            reasons.append(why)
+    else:
+        reasons.append("no white inside the coin")
+    if inner is None:
+        flags.add("inner_missing")
+        white_mask = None
+
+    # marker: a mid-grey blob in the black annulus
+    ref = white if inner is not None else light_mean
+    marker = _measure_marker(roi, eroded, white_mask, dark, ref, cfg)
+
+    heads: bool | None
+    if inner is not None or marker is not None:
+        heads = True
+    elif "edge_on" in flags:
+        heads = None
+    else:
+        heads = False
+    rim = _shift(rim, x0, y0)
+    if inner is not None:
+        inner = _shift(inner, x0, y0)
+    marker_uv = None if marker is None else (marker[0] + x0, marker[1] + y0)
+    return FrameMeasurement(frame, t, rim=rim, inner=inner, marker_uv=marker_uv,
+                            heads_visible=heads, flags=frozenset(flags),
+                            reason="; ".join(reasons))
+
+
+def _measure_inner(roi: np.ndarray, white_mask: np.ndarray, dark: float, white: float,
+                   rim: EllipseFit, cfg: MeasureConfig) -> tuple[EllipseFit | None, str, float]:
+    """The painted disk's fit (ROI coordinates), the reason if none, and the white level."""
+    contours, _ = cv2.findContours(white_mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return None, "no white component inside the coin", white
+    c = max(contours, key=cv2.contourArea)
+    area = cv2.contourArea(c)
+    rim_area = math.pi * rim.ellipse.a * rim.ellipse.b
+    if area < cfg.min_inner_area_fraction * rim_area or len(c) < 6:
+        return None, f"white component too small ({area:.0f} px²)", white
+    pts = c[:, 0, :].astype(np.float64)
+    if cfg.subpixel:
+        pts = _refine(roi, pts, white, dark, cfg)
+        if pts is None:
+            return None, "inner edge not found along most of the outline", white
+    f, why = _fit_points(pts, cfg, "inner")
+    if f is None:
+        return None, why, white
+    e, r = f.ellipse, rim.ellipse
+    if math.hypot(e.cx - r.cx, e.cy - r.cy) > r.b + 2.0 or e.a >= r.a:
+        return None, "inner ellipse not inside the rim", white
+    return f, "", white
+
+
+def _measure_marker(roi: np.ndarray, mask: np.ndarray, white_mask: np.ndarray | None,
+                    dark: float, ref: float, cfg: MeasureConfig
+                    ) -> tuple[float, float] | None:
+    """Grey-weighted centroid (u, v) of the marker blob (ROI coordinates), or None."""
+    annulus = mask
+    if white_mask is not None:
+        grown = cv2.dilate(white_mask, _kernel(max(cfg.mask_erosion_px, 1)))
+        annulus = cv2.bitwise_and(mask, cv2.bitwise_not(grown))
+    level = dark + cfg.marker_level * (ref - dark)
+    blob = cv2.bitwise_and((roi > level).view(np.uint8), annulus)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(blob, connectivity=8)
+    if n < 2:
+        return None
+    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    if stats[k, cv2.CC_STAT_AREA] < cfg.min_marker_area_px:
+        return None
+    x, y, w, h = stats[k, :4]
+    x0, y0 = max(x - 1, 0), max(y - 1, 0)
+    x1, y1 = min(x + w + 1, roi.shape[1]), min(y + h + 1, roi.shape[0])
+    sel = cv2.dilate((labels[y0:y1, x0:x1] == k).astype(np.uint8), _kernel(1)) > 0
+    sel &= annulus[y0:y1, x0:x1] > 0
+    wts = np.where(sel, np.clip(roi[y0:y1, x0:x1] - dark, 0, None), 0.0)
+    total = float(wts.sum())
+    if total <= 0:
+        return None
+    vv, uu = np.mgrid[y0:y1, x0:x1]
+    return float((wts * uu).sum() / total), float((wts * vv).sum() / total)
+
+
+def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
+                   ) -> list[FrameMeasurement]:
+    """Measure every frame of a sequence (the batch wrapper of :func:`measure_frame`).
+
+    Parameters
+    ----------
+    frames : iterable of Frame
+        Objects with ``index``, ``t``, ``image`` (None if unreadable) and optionally
+        ``source`` and ``error`` (``coinvision.ingest.frames.Frame``).
+    config : MeasureConfig
+
+    Returns
+    -------
+    list of FrameMeasurement
+        One per frame, in order; an unreadable frame is flagged ``unreadable`` (the reader has
+        already warned, naming it) and the batch goes on.
+    """
+    out: list[FrameMeasurement] = []
+    for fr in frames:
+        m = measure_frame(fr.image, config, frame=int(fr.index), t=float(fr.t))
+        if fr.image is None:
+            err = getattr(fr, "error", None)
+            src = getattr(fr, "source", f"frame {fr.index}")
+            m = FrameMeasurement(m.frame, m.t, flags=m.flags,
+                                 reason=f"{src}: {err}" if err else m.reason)
+        logger.debug("frame %d: flags %s %s", m.frame, sorted(m.flags), m.reason)
+        out.append(m)
+    return out

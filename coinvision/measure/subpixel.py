@@ -1,0 +1,140 @@
+"""Sub-pixel edge localisation along ellipse normals (pure numerics, vectorised).
+
+Pixel-level contours of a thresholded image are the centres of the boundary pixels: they sit
+about half a pixel inside the true edge (GUIDE §6), which shrinks both axes and biases b/a.
+Here every contour point is moved along the outward normal of a first ellipse fit to where
+the grey profile crosses the half level between the two sides' grey levels (linear
+interpolation between bilinear samples taken with ``cv2.remap``). For a symmetric blur the
+half-level crossing of a straight step edge is the edge itself; on a curved edge the bias is
+of order σ²/(2R) (σ the blur, R the radius of curvature), a few thousandths of a pixel here.
+
+Coordinates follow GUIDE §1: (u, v) px, origin at the top-left pixel's centre, so a sample
+at (u, v) is ``image[v, u]`` for integer u, v.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from coinvision.geometry.ellipse import Ellipse
+
+
+def ellipse_normals(ellipse: Ellipse, points: np.ndarray) -> np.ndarray:
+    """Outward unit normals of the ellipse's level sets at ``points``.
+
+    Parameters
+    ----------
+    ellipse : Ellipse
+        GUIDE §1 convention (θ from +u toward +v).
+    points : numpy.ndarray, shape (n, 2)
+        (u, v) px.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, 2)
+        Unit vectors (du, dv), the gradient direction of (x/a)² + (y/b)² in the ellipse's own
+        frame mapped back to the image: perpendicular to the ellipse through each point's
+        confocal-like level set, pointing away from the centre.
+    """
+    c, s = np.cos(ellipse.theta), np.sin(ellipse.theta)
+    du = points[:, 0] - ellipse.cx
+    dv = points[:, 1] - ellipse.cy
+    x = c * du + s * dv  # along the major axis
+    y = -s * du + c * dv  # along the minor axis
+    gx = x / (ellipse.a * ellipse.a)
+    gy = y / (ellipse.b * ellipse.b)
+    nu = c * gx - s * gy
+    nv = s * gx + c * gy
+    norm = np.hypot(nu, nv)
+    norm[norm == 0] = 1.0
+    return np.column_stack((nu / norm, nv / norm))
+
+
+def ellipse_residuals(ellipse: Ellipse, points: np.ndarray) -> np.ndarray:
+    """Approximate signed orthogonal distances (px) of ``points`` from ``ellipse``.
+
+    The first-order (Sampson) distance F/|∇F| with F = ((x/a)² + (y/b)² − 1)/2, positive
+    outside. Exact on the axes' ends to first order; good to a few percent for points within a
+    pixel of an ellipse with b ≥ a few px, which is what a residual test needs.
+    """
+    c, s = np.cos(ellipse.theta), np.sin(ellipse.theta)
+    du = points[:, 0] - ellipse.cx
+    dv = points[:, 1] - ellipse.cy
+    x = c * du + s * dv
+    y = -s * du + c * dv
+    a2, b2 = ellipse.a * ellipse.a, ellipse.b * ellipse.b
+    f = 0.5 * (x * x / a2 + y * y / b2 - 1.0)
+    g = np.hypot(x / a2, y / b2)
+    g[g == 0] = np.inf
+    return f / g
+
+
+def refine_edge_points(
+    image: np.ndarray,
+    points: np.ndarray,
+    normals: np.ndarray,
+    inside_level: float | np.ndarray,
+    outside_level: float | np.ndarray | None = None,
+    *,
+    half_width: float = 2.5,
+    step: float = 0.5,
+    min_contrast: float = 20.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Move edge points along their normals to the half-level crossing of the grey profile.
+
+    Parameters
+    ----------
+    image : numpy.ndarray, float32, 2-D
+        Grey image (any scale); rows are v, columns u (GUIDE §1).
+    points : numpy.ndarray, shape (n, 2)
+        Starting points (u, v), px, e.g. pixel-level contour points.
+    normals : numpy.ndarray, shape (n, 2)
+        Unit normals pointing from the ``inside`` region to the ``outside`` region.
+    inside_level : float or array (n,)
+        Grey level of the inside region.
+    outside_level : float or array (n,) or None
+        Grey level of the outside region; None: the mean of each profile's two outermost
+        samples (a local level, robust to uneven light outside).
+    half_width, step : float
+        Profiles are sampled at offsets −half_width … +half_width px in steps of ``step``.
+    min_contrast : float
+        Points whose |outside − inside| level difference is below this are dropped.
+
+    Returns
+    -------
+    refined : numpy.ndarray, shape (m, 2)
+        The crossings (u, v), px, for the m ≤ n points where one was found.
+    keep : numpy.ndarray of bool, shape (n,)
+        Which input points produced a crossing.
+    """
+    offsets = np.arange(-half_width, half_width + 0.5 * step, step, dtype=np.float32)
+    pts = points.astype(np.float32, copy=False)
+    nrm = normals.astype(np.float32, copy=False)
+    map_u = pts[:, 0:1] + nrm[:, 0:1] * offsets[None, :]
+    map_v = pts[:, 1:2] + nrm[:, 1:2] * offsets[None, :]
+    prof = cv2.remap(image, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    if outside_level is None:
+        outside = 0.5 * (prof[:, -1] + prof[:, -2])
+    else:
+        outside = np.broadcast_to(np.asarray(outside_level, np.float32), (len(pts),))
+    inside = np.broadcast_to(np.asarray(inside_level, np.float32), (len(pts),))
+    contrast = outside - inside
+    keep = np.abs(contrast) >= min_contrast
+    level = 0.5 * (inside + outside)
+    # d < 0 on the inside, > 0 outside, whatever the polarity
+    d = (prof - level[:, None]) * np.sign(contrast)[:, None]
+    up = (d[:, :-1] < 0) & (d[:, 1:] >= 0)
+    mid = np.abs(offsets[:-1] + 0.5 * step)
+    cost = np.where(up, mid[None, :], np.inf)
+    j = np.argmin(cost, axis=1)
+    rows = np.arange(len(pts))
+    keep &= np.isfinite(cost[rows, j])
+    d0 = d[rows, j]
+    d1 = d[rows, j + 1]
+    denom = d0 - d1
+    denom[denom == 0] = -1.0
+    frac = d0 / denom
+    pos = offsets[j] + frac * step
+    refined = pts + nrm * pos[:, None]
+    return refined[keep].astype(np.float64), keep
