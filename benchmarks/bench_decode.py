@@ -101,7 +101,7 @@ def main() -> None:
             ms = {k: 1e3 * statistics.median(v) / args.frames for k, v in runs.items()}
             print(f"{w:>4}x{h:<4} {ms['gray']:>10.3f} {ms['unch']:>10.3f} {ms['folder']:>12.3f} "
                   f"{ms['folder'] / ms['unch']:>11.3f} {ms['folder'] / ms['gray']:>11.3f}")
-            print(f"{'':>9} reader overhead without decode: "
+            print(f"{'':>9} reader overhead without decode (listing included): "
                   f"{reader_overhead_us(folder, args.repeats):.1f} µs per frame")
 
 

@@ -399,6 +399,41 @@ def test_read_failure_past_the_end_is_a_bad_frame(tmp_path, clip, caplog, monkey
     assert len(caplog.records) == 2
 
 
+def test_video_without_frame_count_is_counted(tmp_path, clip, monkeypatch):
+    path = write_video(tmp_path / "v.avi", clip[:9], 600.0, "MJPG")
+    # a container that does not report its length: the position (0 at open) stands in
+    monkeypatch.setattr(cv2, "CAP_PROP_FRAME_COUNT", cv2.CAP_PROP_POS_FRAMES)
+    video = VideoFile(path)
+    assert len(video) == 9
+    assert [f.ok for f in video] == [True] * 9
+
+
+class _SeeklessCapture:
+    """A VideoCapture whose seeks fail, like a container without an index."""
+
+    def __init__(self, *args):
+        self._cap = _REAL_CAPTURE(*args)
+
+    def set(self, prop, value):
+        return False
+
+    def __getattr__(self, name):
+        return getattr(self._cap, name)
+
+
+_REAL_CAPTURE = cv2.VideoCapture
+
+
+def test_video_random_access_without_seeking(tmp_path, clip, monkeypatch):
+    path = write_video(tmp_path / "v.mp4", clip[:30], 600.0, "mp4v")
+    with VideoFile(path) as video:
+        sequential = [f.image for f in video]
+    monkeypatch.setattr(cv2, "VideoCapture", _SeeklessCapture)
+    video = VideoFile(path)
+    for i in [25, 3, 29, 0, 28, 27]:
+        np.testing.assert_array_equal(video.get_frame(i).image, sequential[i])
+
+
 def test_module_constants():
     assert frames_mod.DEFAULT_FPS == 600.0
     assert {".mp4", ".avi", ".mov"} == set(frames_mod.VIDEO_SUFFIXES)
