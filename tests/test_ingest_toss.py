@@ -206,6 +206,9 @@ def test_directory_with_several_prefixes_is_refused(tmp_path):
     with pytest.raises(InputError) as exc:
         open_toss(folder)
     one_line_error(exc, folder, "toss27", "toss28", "coinvision batch")
+    with pytest.raises(InputError) as exc:  # a subfolder found by find_tosses likewise
+        open_toss(TossSource(name="flat", path=folder, kind="folder"))
+    one_line_error(exc, folder, "toss27", "toss28")
 
 
 # -- prefixes and find_tosses ------------------------------------------------------------------

@@ -194,7 +194,12 @@ def open_toss(path: str | os.PathLike[str] | TossSource, *, fps: float | None = 
         frames of several tosses by prefix); an unsupported file type; a video that cannot be
         opened; ``fps`` ≤ 0 or not finite; an invalid ``toss.json``.
     """
-    src = path if isinstance(path, TossSource) else source_for(path)
+    if isinstance(path, TossSource):
+        src = path
+        if src.kind == "folder" and src.path.is_dir():
+            _check_toss_dir(src.path)  # as source_for does for a path
+    else:
+        src = source_for(path)
     if fps is not None:
         fps = _option_fps(fps, src.path)
     meta = _read_meta(src.metadata_paths)
