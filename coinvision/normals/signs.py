@@ -1,0 +1,454 @@
+"""Sign resolution: one candidate normal per frame, chosen by continuity over time (GUIDE §2–3).
+
+Two methods:
+
+``paper2007``
+    The paper's greedy rule (§5.2): frame by frame, the allowed candidate whose inner product
+    with the previous chosen normal is closest to the running constant (the median of the
+    previous ones) and whose turning angle continues the previous one (continuous curvature).
+``global`` (default)
+    1. ω_N from the sign-free invariants N_X² − N_Y², 2N_XN_Y, N_Z² (and N_Z where the face
+       cue fixes it): a harmonic (ω, 2ω) regression periodogram; the lowest frequency that
+       fits as well as the best is taken (ψ = π/2 has no ω term).
+    2. Viterbi over the candidate sequence with pairwise cost ((N_k·N_{k+1} − E)/σ)², capped,
+       E(Δt) = cos²ψ + sin²ψ·cos(ω_N Δt) (the continuity invariant, exact for any gap), the
+       folded ψ chosen on a grid by the least total cost; disallowed candidates (face / tilt
+       cues) cost ``cue_penalty``.
+    3. Precession-model fit (robust, :mod:`coinvision.normals.model`) to that sequence, then
+       alternately Viterbi with the unary cost of each candidate's whitened distance from the
+       model (capped) plus the pairwise cost, and refit, until the choice is stable. A second
+       start from the frames fully fixed by the cues alone competes; the lower robust cost wins.
+    4. Frames whose chosen normal is farther than ``outlier_z`` σ (scaled by the fit's robust
+       χ²) from the model are not kept.
+
+Symmetries (what continuity cannot see). All inner products N_j·N_k, hence every continuity
+cost, are unchanged by four global maps of the whole sequence: the identity, N → −N,
+the mirror Z → −Z (R_z), and −R_z = the rotation by π about the line of sight.
+- N → −N: ψ → π − ψ, M̂ unchanged, p(ψ, φ) → 1 − p(ψ, φ); broken by the face cue only
+  (the tilt cue fixes σ₁σ₂, which this map keeps).
+- R_z (Necker reversal): ψ → π − ψ, φ → π − φ, p(ψ, φ) unchanged; broken by either cue.
+- −R_z (all σ₁ flipped): ψ, ω_N, the Berry phase slope unchanged; M̂ → (−M_X, −M_Y, M_Z),
+  φ → π − φ, p(ψ, φ) → 1 − p(ψ, φ). The face cue does *not* break it; only a tilt cue does
+  (the inner/rim centre offset of a thick coin, or perspective). Both cues together break all
+  three. ψ_folded and p(ψ) are
+  invariant under all four. Locally, segments between edge-on passages (where R_z costs
+  nothing) and between face-on passages (where −R_z costs nothing) can flip independently;
+  the face cue and the single precession model over the whole toss tie them together.
+``unresolved`` in the result names the symmetries that no cue broke.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from coinvision.normals.candidates import FrameNormals
+from coinvision.normals.model import (
+    PrecessionFit,
+    fit_precession,
+    initial_guess,
+    tangent_frames,
+)
+
+__all__ = ["METHODS", "SignResolution", "SignsConfig", "estimate_omega", "resolve_signs"]
+
+log = logging.getLogger(__name__)
+
+METHODS = ("global", "paper2007")
+
+
+@dataclass(frozen=True)
+class SignsConfig:
+    """Settings of the sign resolution (keyword-only).
+
+    Parameters
+    ----------
+    rev_s_range : (float, float)
+        Search range of ω_N / 2π, rev/s.
+    psi_grid : int
+        Number of folded-ψ values on (0, π/2] tried by the model-free Viterbi.
+    pair_cap, unary_cap : float
+        Caps on the pairwise and unary costs (σ² units): robustness to outliers.
+    pair_weight : float
+        Weight of the pairwise term once a model is available.
+    cue_penalty : float
+        Cost of choosing a candidate that the face/tilt cues exclude.
+    outlier_z : float
+        Frames with a whitened residual beyond this (×√scale²) are not kept.
+    max_iter : int
+        Assign/refit iterations.
+    n_piece_starts : int
+        The longest pieces of the model-free path (between capped pair costs) also start the
+        model fit on their own, at most this many.
+    loss, f_scale : str, float
+        Robust loss of the model fit (scipy least_squares) and its scale, σ units.
+    curvature_weight : float
+        paper2007: weight of the turning-angle change against the inner-product deviation.
+    """
+
+    rev_s_range: tuple[float, float] = (5.0, 120.0)
+    psi_grid: int = 60
+    pair_cap: float = 25.0
+    unary_cap: float = 25.0
+    pair_weight: float = 0.5
+    cue_penalty: float = 1.0e3
+    outlier_z: float = 5.0
+    max_iter: int = 8
+    n_piece_starts: int = 3
+    loss: str = "soft_l1"
+    f_scale: float = 3.0
+    curvature_weight: float = 0.5
+
+
+@dataclass(frozen=True)
+class SignResolution:
+    """The chosen candidate of every frame.
+
+    Parameters
+    ----------
+    method : str
+        ``"global"`` or ``"paper2007"``.
+    frames : numpy.ndarray
+        (n,) frame indices, time order (all frames given, with or without candidates).
+    t : numpy.ndarray
+        (n,) times, s.
+    chosen : numpy.ndarray
+        (n,) int: chosen row of each frame's candidates (SIGN_PATTERNS order), −1 if none.
+    normals : numpy.ndarray
+        (n, 3) the chosen heads normals, camera frame; NaN where none.
+    kept : numpy.ndarray
+        (n,) bool: chosen and not rejected as an outlier.
+    counts : dict
+        ``frames_in``, ``with_candidates``, ``kept`` (frames after each step).
+    unresolved : tuple of str
+        Symmetries no cue broke (see the module docstring), empty if none.
+    model : PrecessionFit or None
+        The global method's last model fit (None for paper2007).
+    residuals : numpy.ndarray
+        (n,) whitened distance of the chosen normal from the model, σ (NaN where none).
+    """
+
+    method: str
+    frames: np.ndarray
+    t: np.ndarray
+    chosen: np.ndarray
+    normals: np.ndarray
+    kept: np.ndarray
+    counts: dict[str, int]
+    unresolved: tuple[str, ...] = ()
+    model: PrecessionFit | None = field(default=None, repr=False)
+    residuals: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able summary: method, counts, unresolved, chosen index per frame."""
+        return {"method": self.method, "counts": dict(self.counts),
+                "unresolved": list(self.unresolved),
+                "frames": [int(f) for f in self.frames],
+                "chosen": [int(c) for c in self.chosen],
+                "kept": [bool(k) for k in self.kept]}
+
+
+# ----------------------------------------------------------------------------- helpers
+
+def _viterbi(unary: np.ndarray, pair: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Min-cost paths, batched over a leading axis.
+
+    unary (G, m, S), pair (G, m−1, S, S) → (paths (G, m), costs (G,)).
+    """
+    g, m, s = unary.shape
+    acc = unary[:, 0].copy()
+    back = np.zeros((g, m, s), dtype=np.int64)
+    for k in range(1, m):
+        tot = acc[:, :, None] + pair[:, k - 1]
+        back[:, k] = np.argmin(tot, axis=1)
+        acc = np.take_along_axis(tot, back[:, k][:, None, :], axis=1)[:, 0] + unary[:, k]
+    path = np.zeros((g, m), dtype=np.int64)
+    path[:, -1] = np.argmin(acc, axis=1)
+    for k in range(m - 1, 0, -1):
+        path[:, k - 1] = np.take_along_axis(back[:, k], path[:, k][:, None], axis=1)[:, 0]
+    return path, acc.min(axis=1)
+
+
+def _pair_costs(cands: np.ndarray, t: np.ndarray, se: np.ndarray, psi: np.ndarray,
+                omega: float, cap: float) -> np.ndarray:
+    """(G, m−1, 4, 4) capped ((N_k·N_{k+1} − E)/σ)² for each folded ψ in ``psi`` (G,)."""
+    dots = np.einsum("kia,kja->kij", cands[:-1], cands[1:])  # (m−1, 4, 4)
+    dt = np.diff(t)
+    c2 = np.cos(psi)[:, None] ** 2
+    expect = c2 + (1 - c2) * np.cos(omega * dt)[None, :]  # (G, m−1)
+    sig = np.hypot(se[:-1], se[1:])[None, :] * np.maximum(np.sqrt(1 - expect**2), 0.05) + 1e-3
+    z = (dots[None] - expect[:, :, None, None]) / sig[:, :, None, None]
+    return np.minimum(z * z, cap)
+
+
+def estimate_omega(cands: np.ndarray, t: np.ndarray, se: np.ndarray, allowed: np.ndarray, *,
+                   rev_s_range: tuple[float, float] = (5.0, 120.0)) -> float:
+    """ω_N (rad/s) from the sign-free invariants of the candidate normals.
+
+    Parameters
+    ----------
+    cands : (m, 4, 3) candidates; t : (m,) s; se : (m,) rad; allowed : (m, 4) bool.
+
+    Returns
+    -------
+    float
+        The lowest trial ω whose harmonic (ω, 2ω) regression of N_X² − N_Y², 2N_XN_Y, N_Z²
+        (and of the cue-fixed N_Z on ω alone) leaves a residual within 5% of the least one,
+        refined by a bounded 1-D minimisation.
+    """
+    n0 = cands[:, 0]
+    feats = np.column_stack([n0[:, 0]**2 - n0[:, 1]**2, 2 * n0[:, 0] * n0[:, 1], n0[:, 2]**2])
+    w = 1.0 / (se**2 + 0.01**2)
+    zs = np.where(allowed, cands[:, :, 2], np.nan)
+    zmin, zmax = np.nanmin(zs, axis=1), np.nanmax(zs, axis=1)
+    zknown = (np.sign(zmin) == np.sign(zmax)) & (np.abs(n0[:, 2]) > 0.05)
+    zval = np.where(zknown, zmin, 0.0)
+    tc = t - t.mean()
+    span = max(float(np.ptp(t)), 1e-6)
+    lo, hi = rev_s_range
+    dt_min = float(np.min(np.diff(np.sort(t)))) if len(t) > 1 else 1e-3
+    hi = min(hi, 0.45 / max(dt_min, 1e-9))
+
+    def rss(omegas: np.ndarray) -> np.ndarray:
+        om = np.atleast_1d(omegas)[:, None]
+        ph = om * tc[None, :]
+        x = np.stack([np.ones_like(ph), np.cos(ph), np.sin(ph), np.cos(2 * ph),
+                      np.sin(2 * ph)], axis=-1)  # (G, m, 5)
+        xw = x * w[None, :, None]
+        a = np.einsum("gmi,gmj->gij", xw, x) + 1e-9 * np.eye(5)
+        total = np.zeros(len(om))
+        for y in feats.T:
+            coef = np.linalg.solve(a, np.einsum("gmi,m->gi", xw, y)[..., None])[..., 0]
+            r = y[None, :] - np.einsum("gmi,gi->gm", x, coef)
+            total += np.sum(w[None, :] * r * r, axis=1)
+        if np.count_nonzero(zknown) >= 6:
+            x3 = x[:, zknown, :3]
+            wz = w[zknown]
+            a3 = np.einsum("gmi,gmj->gij", x3 * wz[None, :, None], x3) + 1e-9 * np.eye(3)
+            y = zval[zknown]
+            coef = np.linalg.solve(a3, np.einsum("gmi,m->gi", x3 * wz[None, :, None], y)
+                                   [..., None])[..., 0]
+            r = y[None, :] - np.einsum("gmi,gi->gm", x3, coef)
+            total += np.sum(wz[None, :] * r * r, axis=1)
+        return total
+
+    step = 2 * math.pi / (10 * span)
+    grid = np.arange(2 * math.pi * lo, 2 * math.pi * hi, step)
+    if len(grid) < 3:
+        grid = np.linspace(2 * math.pi * lo, 2 * math.pi * hi, 50)
+    r = rss(grid)
+    best = float(r.min())
+    # local minima within 5% of the best; take the lowest frequency among them
+    interior = np.r_[True, r[1:-1] <= np.minimum(r[:-2], r[2:]), True]
+    cand_idx = np.nonzero(interior & (r <= best * 1.05 + 1e-12))[0]
+    i = int(cand_idx[0]) if len(cand_idx) else int(np.argmin(r))
+    a, b = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+    if b > a:
+        res = minimize_scalar(lambda o: float(rss(np.array([o]))[0]), bounds=(a, b),
+                              method="bounded", options={"xatol": 1e-4 * grid[i]})
+        return float(res.x)
+    return float(grid[i])
+
+
+def _whitened_d2(cands: np.ndarray, pred: np.ndarray, se_t: np.ndarray,
+                 se_a: np.ndarray) -> np.ndarray:
+    """(m, 4) squared whitened distance of each candidate from the model prediction."""
+    m = len(cands)
+    flat = cands.reshape(-1, 3)
+    e_t, e_a = tangent_frames(flat)
+    r = np.repeat(pred, 4, axis=0) - flat
+    zt = np.einsum("ij,ij->i", r, e_t).reshape(m, 4) / se_t[:, None]
+    za = np.einsum("ij,ij->i", r, e_a).reshape(m, 4) / se_a[:, None]
+    return zt * zt + za * za
+
+
+def _fit_chosen(cands: np.ndarray, t: np.ndarray, idx: np.ndarray, se_t: np.ndarray,
+                se_a: np.ndarray, cfg: SignsConfig, omega: float | None,
+                weights: np.ndarray, sel: np.ndarray | None = None) -> PrecessionFit | None:
+    nv = cands[np.arange(len(idx)), idx]
+    if sel is None:
+        sel = np.ones(len(idx), bool)
+    if np.count_nonzero(sel) < 5:
+        return None
+    try:
+        init = initial_guess(nv[sel], t[sel], weights=weights[sel], omega=omega)
+        return fit_precession(nv[sel], t[sel], se_tilt=se_t[sel], se_azimuth=se_a[sel],
+                              init=init, loss=cfg.loss, f_scale=cfg.f_scale)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        log.debug("model fit failed: %s", exc)
+        return None
+
+
+def _robust_cost(d2: np.ndarray, cap: float) -> float:
+    return float(np.sum(np.minimum(d2, cap)))
+
+
+def _global(cands: np.ndarray, allowed: np.ndarray, t: np.ndarray, se: np.ndarray,
+            se_t: np.ndarray, se_a: np.ndarray, cfg: SignsConfig
+            ) -> tuple[np.ndarray, PrecessionFit | None]:
+    m = len(t)
+    penalty = np.where(allowed, 0.0, cfg.cue_penalty)
+    weights = 1.0 / np.maximum(se, 1e-6) ** 2
+    omega = estimate_omega(cands, t, se, allowed, rev_s_range=cfg.rev_s_range)
+    psi_grid = np.linspace(math.pi / 2 / cfg.psi_grid, math.pi / 2, cfg.psi_grid)
+    pair = _pair_costs(cands, t, se, psi_grid, omega, cfg.pair_cap)
+    paths, costs = _viterbi(np.broadcast_to(penalty, (len(psi_grid), m, 4)).copy(), pair)
+    g_best = int(np.argmin(costs))
+    path = paths[g_best]
+    starts: list[tuple[np.ndarray, np.ndarray | None]] = [(path, None)]
+    fixed = allowed.sum(axis=1) == 1
+    if np.count_nonzero(fixed) >= 8:
+        starts.append((np.where(fixed, np.argmax(allowed, axis=1), path), fixed))
+    # the path may break (capped pair costs) at outliers, face-on and edge-on passages, where
+    # a symmetric copy of the rest costs nothing: also start from its longest pieces alone
+    along = pair[g_best, np.arange(m - 1), path[:-1], path[1:]]
+    cut = np.nonzero(along >= 0.5 * cfg.pair_cap)[0]
+    bounds = np.r_[0, cut + 1, m]
+    pieces = sorted(((bounds[i], bounds[i + 1]) for i in range(len(bounds) - 1)),
+                    key=lambda ab: t[ab[1] - 1] - t[ab[0]], reverse=True)
+    if len(pieces) > 1:
+        for a, b in pieces[:cfg.n_piece_starts]:
+            if b - a >= 8:
+                sel = np.zeros(m, bool)
+                sel[a:b] = True
+                starts.append((path, sel))
+    best: tuple[float, np.ndarray, PrecessionFit | None] | None = None
+    for s_i, (start, sel) in enumerate(starts):
+        idx = start
+        fit = _fit_chosen(cands, t, idx, se_t, se_a, cfg, omega, weights, sel)
+        for _ in range(cfg.max_iter):
+            if fit is None:
+                break
+            d2 = _whitened_d2(cands, fit.predict(t), se_t, se_a)
+            unary = (np.minimum(d2 / fit.scale2, cfg.unary_cap) + penalty)[None]
+            pc = cfg.pair_weight * _pair_costs(cands, t, se, np.array([fit.psi]), fit.omega,
+                                               cfg.pair_cap)
+            new_idx = _viterbi(unary, pc)[0][0]
+            if np.array_equal(new_idx, idx) and sel is None:
+                break
+            idx, sel = new_idx, None
+            fit = _fit_chosen(cands, t, idx, se_t, se_a, cfg, fit.omega, weights)
+        if fit is None:
+            cost = math.inf
+        else:
+            d2 = _whitened_d2(cands, fit.predict(t), se_t, se_a)
+            cost = _robust_cost(d2[np.arange(m), idx] / fit.scale2, cfg.unary_cap) + float(
+                penalty[np.arange(m), idx].sum())
+        log.debug("global start %d: cost %.1f", s_i, cost)
+        if best is None or cost < best[0]:
+            best = (cost, idx, fit)
+    assert best is not None
+    return best[1], best[2]
+
+
+def _paper2007(cands: np.ndarray, allowed: np.ndarray, t: np.ndarray,
+               cfg: SignsConfig) -> np.ndarray:
+    m = len(t)
+    idx = np.zeros(m, dtype=np.int64)
+    idx[0] = int(np.argmax(allowed[0]))
+    dots: list[float] = []
+    prev_turn: float | None = None
+    for k in range(1, m):
+        prev = cands[k - 1, idx[k - 1]]
+        options = np.nonzero(allowed[k])[0]
+        d = cands[k, options] @ prev
+        if not dots:
+            j = options[int(np.argmax(d))]
+        else:
+            const = float(np.median(dots))
+            cost = np.abs(d - const)
+            turns = np.zeros(len(options))
+            if k >= 2:
+                pp = cands[k - 2, idx[k - 2]]
+                step0 = prev - pp
+                step0 -= (step0 @ prev) * prev
+                for q, o in enumerate(options):
+                    step1 = cands[k, o] - prev
+                    step1 -= (step1 @ prev) * prev
+                    turns[q] = math.atan2(float(np.cross(step0, step1) @ prev),
+                                          float(step0 @ step1))
+                if prev_turn is not None:
+                    cost = cost + cfg.curvature_weight * np.abs(turns - prev_turn) / math.pi
+            q = int(np.argmin(cost))
+            j = options[q]
+            if k >= 2:
+                prev_turn = float(turns[q])
+        dots.append(float(cands[k, j] @ prev))
+        idx[k] = j
+    return idx
+
+
+def resolve_signs(frame_normals: Sequence[FrameNormals], *, method: str = "global",
+                  config: SignsConfig | None = None) -> SignResolution:
+    """Choose one candidate normal per frame by continuity (module docstring).
+
+    Parameters
+    ----------
+    frame_normals : sequence of FrameNormals
+        From :func:`coinvision.normals.candidates.normals_for_toss` (any order).
+    method : {"global", "paper2007"}, keyword-only
+    config : SignsConfig, optional, keyword-only
+
+    Returns
+    -------
+    SignResolution
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    cfg = config or SignsConfig()
+    fns = sorted(frame_normals, key=lambda f: (f.t, f.frame))
+    n = len(fns)
+    frames = np.array([f.frame for f in fns], dtype=np.int64)
+    t_all = np.array([f.t for f in fns], dtype=float)
+    valid = np.array([f.has_candidates for f in fns], dtype=bool)
+    chosen = np.full(n, -1, dtype=np.int64)
+    normals = np.full((n, 3), np.nan)
+    kept = np.zeros(n, dtype=bool)
+    resid = np.full(n, np.nan)
+    vi = np.nonzero(valid)[0]
+    counts = {"frames_in": n, "with_candidates": len(vi), "kept": 0}
+    model = None
+    if len(vi) >= 3:
+        cands = np.stack([fns[i].candidates for i in vi])
+        allowed = np.stack([fns[i].allowed for i in vi])
+        t = t_all[vi]
+        se = np.array([fns[i].se for i in vi])
+        se_t = np.array([fns[i].se_tilt for i in vi])
+        se_a = np.array([fns[i].se_azimuth for i in vi])
+        if method == "paper2007":
+            idx = _paper2007(cands, allowed, t, cfg)
+            ok = np.ones(len(vi), bool)
+        else:
+            idx, model = _global(cands, allowed, t, se, se_t, se_a, cfg)
+            if model is not None:
+                d2 = _whitened_d2(cands, model.predict(t), se_t, se_a)[np.arange(len(vi)), idx]
+                r = np.sqrt(d2)
+                resid[vi] = r
+                ok = r <= cfg.outlier_z * math.sqrt(model.scale2)
+            else:
+                ok = np.ones(len(vi), bool)
+        chosen[vi] = idx
+        normals[vi] = cands[np.arange(len(vi)), idx]
+        kept[vi] = ok
+    counts["kept"] = int(kept.sum())
+    face = any("face_cue" in f.flags for f in fns if f.has_candidates)
+    tilt = any("tilt_cue" in f.flags for f in fns if f.has_candidates)
+    unresolved = []
+    if not face:  # the tilt cue fixes σ₁σ₂, which N → −N keeps
+        unresolved.append("face: no face cue: the heads/tails labelling may be swapped "
+                          "(N -> -N: psi -> pi - psi, p(psi, phi) -> 1 - p(psi, phi))")
+    if not face and not tilt:
+        unresolved.append("mirror: no cue breaks the mirror Z -> -Z (psi -> pi - psi, "
+                          "phi -> pi - phi, p(psi, phi) unchanged)")
+    if not tilt:
+        unresolved.append("tilt: no tilt cue: M may be rotated by pi about the line of sight "
+                          "(phi -> pi - phi, p(psi, phi) -> 1 - p(psi, phi))")
+    return SignResolution(method=method, frames=frames, t=t_all, chosen=chosen,
+                          normals=normals, kept=kept, counts=counts,
+                          unresolved=tuple(unresolved), model=model, residuals=resid)
