@@ -275,7 +275,12 @@ def run_batch(root: str | Path, *, out_dir: str | Path | None = None,
     tasks: list[TossTask] = []
     frames: dict[str, int | None] = {}
     rel: dict[str, str] = {}
+    reserved = {TOSSES_CSV, SUMMARY_JSON, TABLE1, TABLE2}
     for src in sources:
+        if src.name in reserved:
+            not_tosses[src.name] = (f"{src.path}: the toss's name clashes with the batch's "
+                                    f"{src.name}; rename it")
+            continue
         n = count_frames(src)
         frames[src.name] = n
         rel[src.name] = _relative_source(src, root)

@@ -1,0 +1,174 @@
+"""Throughput and memory of ``coinvision batch --no-plots`` against a bare decode-only loop.
+
+Renders ``--tosses`` tosses of ``--frames`` frames (default 20 × 100 = 2,000 frames, 320×240)
+with the project's renderer into a temporary folder, then, in one run and on the same files
+(read once beforehand so that both find them in the page cache):
+
+(a) a bare single-process loop ``cv2.imread(f, IMREAD_UNCHANGED)`` over every frame, in a fresh
+    ``python -c`` subprocess (interpreter start and the cv2 import included);
+(b) ``coinvision batch ROOT --no-plots --jobs J`` as a subprocess (interpreter start, imports,
+    worker start-up, analysis of every toss and the batch outputs included).
+
+(a) and (b) alternate ``--repeats`` times; the best wall of each is reported, with the ratio
+(b)/(a) (the acceptance target is ≤ 1.0 on a 2-core machine), frames/s of the batch, and the
+peak RSS of the batch's process tree (the sum over the main process, the forkserver and the
+workers, polled every 10 ms with psutil; RSS double-counts pages shared after fork, so it is
+an upper bound). Then the memory check: peak RSS of batches of 10 and of 40 tosses (the 40
+are the 10 copied four times under other names: the same work per toss), which should not
+grow with the number of tosses and stay under 500 MB with --jobs 2.
+
+Usage: ``python benchmarks/bench_batch.py [--tosses 20] [--frames 100] [--size 320x240]
+[--jobs 2] [--repeats 2] [--no-memory] [--keep DIR]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+DECODE = """
+import sys, cv2
+cv2.setNumThreads(1)
+files = open(sys.argv[1]).read().split("\\n")
+for f in files:
+    if cv2.imread(f, cv2.IMREAD_UNCHANGED) is None:
+        raise SystemExit("cannot read " + f)
+"""
+
+
+def render_footage(root: Path, n_tosses: int, n_frames: int, size: tuple[int, int],
+                   seed: int = 2007) -> list[Path]:
+    """Render ``n_tosses`` tosses (ψ from the paper's range) into ``root``; the frame files."""
+    import numpy as np
+
+    from coinvision.synth import write_toss
+
+    rng = np.random.default_rng(seed)
+    for i in range(n_tosses):
+        psi = float(rng.uniform(1.2, 1.55))
+        write_toss(root / f"toss{i + 1:02d}", psi=psi, n_frames=n_frames, size=size,
+                   seed=seed + i)
+    return sorted(p for p in root.rglob("*.png"))
+
+
+def _tree_rss(proc: object) -> int:
+    import psutil
+
+    total = 0
+    try:
+        procs = [proc, *proc.children(recursive=True)]  # type: ignore[attr-defined]
+    except psutil.Error:
+        return 0
+    for p in procs:
+        try:
+            total += p.memory_info().rss
+        except psutil.Error:
+            pass
+    return total
+
+
+def run_measured(cmd: list[str], *, env: dict[str, str] | None = None) -> tuple[float, int, int]:
+    """Run ``cmd``; (wall s, peak RSS of its process tree in bytes, return code)."""
+    t0 = time.perf_counter()
+    try:
+        import psutil
+    except ImportError:  # pragma: no cover - psutil comes with dask.distributed
+        psutil = None
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
+    peak = 0
+    if psutil is not None:
+        ps = psutil.Process(proc.pid)
+        while proc.poll() is None:
+            peak = max(peak, _tree_rss(ps))
+            time.sleep(0.01)
+    err = proc.communicate()[1]
+    wall = time.perf_counter() - t0
+    if psutil is None:
+        import resource
+
+        peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
+    if proc.returncode not in (0, 1):
+        sys.stderr.write(err.decode(errors="replace"))
+    return wall, peak, proc.returncode
+
+
+def batch_cmd(root: Path, out: Path, jobs: int) -> list[str]:
+    return [sys.executable, "-m", "coinvision", "batch", str(root), "--out", str(out),
+            "--no-plots", "--jobs", str(jobs), "-q"]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tosses", type=int, default=20)
+    parser.add_argument("--frames", type=int, default=100)
+    parser.add_argument("--size", default="320x240", help="WxH (default 320x240)")
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--no-memory", action="store_true", help="skip the 10 vs 40 check")
+    parser.add_argument("--keep", type=Path, default=None, help="render into DIR and keep it")
+    args = parser.parse_args()
+    w, h = (int(x) for x in args.size.lower().split("x"))
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench_batch_"))
+    base = args.keep or tmp
+    root = base / "footage"
+    try:
+        t0 = time.perf_counter()
+        if not root.exists():
+            render_footage(root, args.tosses, args.frames, (w, h))
+        files = sorted(str(p) for p in root.rglob("*.png"))
+        print(f"footage: {args.tosses} tosses, {len(files)} frames {w}x{h} "
+              f"(rendered in {time.perf_counter() - t0:.1f} s) in {root}")
+        listing = tmp / "files.txt"
+        listing.write_text("\n".join(files))
+        for f in files:  # page cache: both contestants read from memory
+            Path(f).read_bytes()
+
+        decode_walls, batch_walls, peaks = [], [], []
+        rc = None
+        for r in range(args.repeats):
+            wall, _, code = run_measured([sys.executable, "-c", DECODE, str(listing)])
+            assert code == 0, "decode loop failed"
+            decode_walls.append(wall)
+            out = tmp / f"out{r}"
+            wall, peak, rc = run_measured(batch_cmd(root, out, args.jobs))
+            batch_walls.append(wall)
+            peaks.append(peak)
+        n_ok = sum(1 for line in (out / "tosses.csv").read_text().splitlines()[1:]
+                   if line.split(",")[1] == "ok")
+        a, b = min(decode_walls), min(batch_walls)
+        print(f"(a) bare cv2.imread loop, 1 process:      {a:6.2f} s  "
+              f"({len(files) / a:6.0f} frames/s)  walls {[round(x, 2) for x in decode_walls]}")
+        print(f"(b) coinvision batch --no-plots --jobs {args.jobs}: {b:6.2f} s  "
+              f"({len(files) / b:6.0f} frames/s)  walls {[round(x, 2) for x in batch_walls]}")
+        print(f"ratio (b)/(a) = {b / a:.2f}   (target <= 1.0)")
+        print(f"batch: exit {rc}, {n_ok}/{args.tosses} tosses ok, peak RSS (process tree) "
+              f"{max(peaks) / 2**20:.0f} MB")
+
+        if not args.no_memory:
+            small, large = tmp / "ten", tmp / "forty"
+            tosses = sorted(p for p in root.iterdir() if p.is_dir())[:10]
+            for k in range(4):
+                for t in tosses:
+                    if k == 0:
+                        shutil.copytree(t, small / t.name)
+                    shutil.copytree(t, large / f"{t.name}_{k}")
+            res = {}
+            for label, folder in (("10", small), ("40", large)):
+                wall, peak, code = run_measured(batch_cmd(folder, tmp / f"m{label}", args.jobs))
+                res[label] = (wall, peak, code)
+            print("memory, --jobs {}: 10 tosses {:.0f} MB ({:.1f} s), 40 tosses {:.0f} MB "
+                  "({:.1f} s); ratio 40/10 = {:.2f}".format(
+                      args.jobs, res["10"][1] / 2**20, res["10"][0], res["40"][1] / 2**20,
+                      res["40"][0], res["40"][1] / max(res["10"][1], 1)))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
