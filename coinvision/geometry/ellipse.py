@@ -2,26 +2,80 @@
 
 Convention (GUIDE §1): pixel coordinates (u, v), u right, v down, origin at the top-left
 pixel's centre; centre (cx, cy) in px; semi-axes a ≥ b > 0 in px; angle θ ∈ [0, π) of the
-major axis, measured from +u toward +v (clockwise on screen).
+major axis, measured from +u toward +v (clockwise on screen). Every constructor path goes
+through :func:`_normalised`, which swaps the axes when b > a and wraps θ into [0, π).
+
+Fits
+----
+- :func:`fit_ellipse_direct`: Fitzgibbon, Pilu & Fisher's ellipse-specific direct least squares
+  in the numerically stable form of Halir & Flusser (1998), on centred and scaled coordinates.
+- :func:`fit_ellipse`: the direct fit refined by Levenberg–Marquardt on the exact orthogonal
+  (geometric) distances over (cx, cy, a, b, θ) — the maximum-likelihood estimate under isotropic
+  Gaussian noise, which removes the direct fit's bias on short arcs and thin ellipses.
+- :func:`fit_ellipse_ml`: a slow, independent reference for the same maximum-likelihood
+  estimate (scipy.optimize.least_squares), used by the tests and the benchmark as "the limit".
+
+Every fit returns an :class:`EllipseFit` or a falsy :class:`FitFailure` carrying its reason;
+no NaN ever leaves a fit.
 """
 
 from __future__ import annotations
 
+import logging
+import math
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
+
+log = logging.getLogger(__name__)
+
+_TWO_PI = 2.0 * math.pi
+
+
+def _normalised(cx: float, cy: float, a: float, b: float,
+                theta: float) -> tuple[float, float, float, float, float]:
+    """The one place where ellipse parameters are put into GUIDE §1's convention.
+
+    Swaps the axes (θ += π/2) when b > a and wraps θ into [0, π).
+
+    Raises
+    ------
+    ValueError
+        If a parameter is not finite, an axis is negative, or both axes are zero.
+    """
+    cx, cy, a, b, theta = float(cx), float(cy), float(a), float(b), float(theta)
+    if not all(math.isfinite(x) for x in (cx, cy, a, b, theta)):
+        raise ValueError(f"non-finite ellipse parameter: {(cx, cy, a, b, theta)!r}")
+    if a < 0.0 or b < 0.0:
+        raise ValueError(f"negative semi-axis: a={a!r}, b={b!r}")
+    if b > a:
+        a, b = b, a
+        theta += 0.5 * math.pi
+    if a == 0.0:
+        raise ValueError("both semi-axes are zero")
+    theta = math.fmod(theta, math.pi)
+    if theta < 0.0:
+        theta += math.pi
+    if theta >= math.pi:  # rounding of the wrap
+        theta = 0.0
+    return cx, cy, a, b, theta
 
 
 @dataclass(frozen=True)
 class Ellipse:
     """An ellipse in image coordinates (GUIDE §1).
 
+    Construction normalises: axes are swapped if b > a and θ is wrapped into [0, π), so
+    ``Ellipse(0, 0, 1, 2, 0)`` is the ellipse with a = 2, b = 1, θ = π/2.
+
     Parameters
     ----------
     cx, cy : float
         Centre, px.
     a, b : float
-        Semi-major and semi-minor axes, px, a ≥ b > 0.
+        Semi-major and semi-minor axes, px, a ≥ b > 0 (b = 0, a segment, is accepted for
+        truth values such as an exactly edge-on disk; fits never return it).
     theta : float
         Angle of the major axis in [0, π), rad, from +u toward +v.
     """
@@ -32,10 +86,132 @@ class Ellipse:
     b: float
     theta: float
 
+    def __post_init__(self) -> None:
+        values = _normalised(self.cx, self.cy, self.a, self.b, self.theta)
+        for name, value in zip(("cx", "cy", "a", "b", "theta"), values):
+            object.__setattr__(self, name, value)
+
+    # ----------------------------------------------------------------------------- properties
     @property
     def axis_ratio(self) -> float:
         """b/a (1 for a circle, → 0 edge-on)."""
         return self.b / self.a
+
+    @property
+    def area(self) -> float:
+        """Area π·a·b, px²."""
+        return math.pi * self.a * self.b
+
+    @property
+    def params(self) -> np.ndarray:
+        """(cx, cy, a, b, theta) as an array (px, px, px, px, rad)."""
+        return np.array([self.cx, self.cy, self.a, self.b, self.theta])
+
+    # ---------------------------------------------------------------------------------- conic
+    def to_conic(self) -> np.ndarray:
+        """Conic coefficients (A, B, C, D, E, F) of A u² + B uv + C v² + D u + E v + F = 0.
+
+        Normalised to unit Euclidean norm, with the sign chosen so that A + C > 0: the conic
+        is then negative inside the ellipse and positive outside.
+        """
+        c, s = math.cos(self.theta), math.sin(self.theta)
+        a2, b2 = self.a * self.a, self.b * self.b
+        A = a2 * s * s + b2 * c * c
+        B = 2.0 * (b2 - a2) * s * c
+        C = a2 * c * c + b2 * s * s
+        D = -2.0 * A * self.cx - B * self.cy
+        E = -B * self.cx - 2.0 * C * self.cy
+        F = A * self.cx ** 2 + B * self.cx * self.cy + C * self.cy ** 2 - a2 * b2
+        coeffs = np.array([A, B, C, D, E, F])
+        return coeffs / np.linalg.norm(coeffs)
+
+    @classmethod
+    def from_conic(cls, coeffs: np.ndarray, *, rtol: float = 1e-12) -> Ellipse:
+        """The ellipse A u² + B uv + C v² + D u + E v + F = 0 (any scale or sign).
+
+        Parameters
+        ----------
+        coeffs : array_like, shape (6,)
+            (A, B, C, D, E, F).
+        rtol : float
+            Relative tolerance below which the discriminant B² − 4AC, or the constant term at
+            the centre, counts as zero (parabola, degenerate).
+
+        Returns
+        -------
+        Ellipse
+            In GUIDE §1's convention.
+
+        Raises
+        ------
+        ValueError
+            Naming the reason: "not finite", "all zero", "hyperbola", "parabola",
+            "imaginary ellipse" or "degenerate (a single point)".
+        """
+        params = _conic_to_params(np.asarray(coeffs, dtype=float), rtol=rtol)
+        return cls(*params)
+
+    # ------------------------------------------------------------------------------ OpenCV
+    @classmethod
+    def from_cv2_box(cls, box: tuple) -> Ellipse:
+        """From OpenCV's RotatedRect ``((cx, cy), (width, height), angle_deg)``.
+
+        OpenCV's ``width`` is the full axis along ``angle`` (degrees, from +u toward +v) and
+        ``height`` the full axis perpendicular to it; either may be the larger.
+        """
+        (cx, cy), (w, h), angle = box
+        return cls(cx, cy, 0.5 * float(w), 0.5 * float(h), math.radians(float(angle)))
+
+    def to_cv2_box(self) -> tuple[tuple[float, float], tuple[float, float], float]:
+        """OpenCV's RotatedRect ``((cx, cy), (2a, 2b), θ in degrees)`` (for ``cv2.ellipse``)."""
+        return (self.cx, self.cy), (2.0 * self.a, 2.0 * self.b), math.degrees(self.theta)
+
+    # ------------------------------------------------------------------------------ geometry
+    def points(self, n: int = 100, *, t: np.ndarray | None = None) -> np.ndarray:
+        """Boundary points (u, v), px, shape (n, 2).
+
+        Parameters
+        ----------
+        n : int
+            Number of points, evenly spaced in the parametric angle over [0, 2π), when `t` is
+            not given.
+        t : array_like, optional
+            Parametric angles, rad: the point is centre + a·cos t·Â + b·sin t·B̂ with Â the
+            major-axis direction (cos θ, sin θ) and B̂ = (−sin θ, cos θ) in (u, v).
+        """
+        if t is None:
+            t = np.linspace(0.0, _TWO_PI, int(n), endpoint=False)
+        t = np.asarray(t, dtype=float).ravel()
+        c, s = math.cos(self.theta), math.sin(self.theta)
+        x, y = self.a * np.cos(t), self.b * np.sin(t)
+        return np.column_stack((self.cx + c * x - s * y, self.cy + s * x + c * y))
+
+    def foot_points(self, points: np.ndarray) -> np.ndarray:
+        """The nearest boundary point to each point (exact orthogonal projection), shape (n, 2)."""
+        pts = _as_points(points)
+        c, s = math.cos(self.theta), math.sin(self.theta)
+        du, dv = pts[:, 0] - self.cx, pts[:, 1] - self.cy
+        xl, yl = c * du + s * dv, -s * du + c * dv
+        fx, fy = _foot_local(xl, yl, self.a, self.b)
+        return np.column_stack((self.cx + c * fx - s * fy, self.cy + s * fx + c * fy))
+
+    def signed_distance(self, points: np.ndarray) -> np.ndarray:
+        """Orthogonal distance of each point from the ellipse, px: > 0 outside, < 0 inside.
+
+        Exact (nearest boundary point, found by a safeguarded Newton iteration), vectorised.
+        """
+        pts = _as_points(points)
+        c, s = math.cos(self.theta), math.sin(self.theta)
+        du, dv = pts[:, 0] - self.cx, pts[:, 1] - self.cy
+        xl, yl = c * du + s * dv, -s * du + c * dv
+        fx, fy = _foot_local(xl, yl, self.a, self.b)
+        dist = np.hypot(xl - fx, yl - fy)
+        inside = (xl / self.a) ** 2 + (yl / self.b) ** 2 < 1.0 if self.b > 0 else False
+        return np.where(inside, -dist, dist)
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Unsigned orthogonal distance of each point from the ellipse, px, shape (n,)."""
+        return np.abs(self.signed_distance(points))
 
 
 @dataclass(frozen=True)
@@ -49,11 +225,14 @@ class EllipseFit:
     rms : float
         RMS orthogonal distance of the points from the ellipse, px.
     cov : numpy.ndarray
-        5×5 covariance of (cx, cy, a, b, theta), px² / px·rad / rad².
+        5×5 covariance of (cx, cy, a, b, theta), px² / px·rad / rad²: σ̂²·(JᵀJ)⁻¹ with J the
+        Jacobian of the orthogonal residuals and σ̂² = SSR/(n − 5). Where θ is not determined
+        (an exact circle) its variance is ``inf`` and its covariances 0.
     n_points : int
         Number of points fitted.
     method : str
-        Which fit produced it (e.g. ``"direct"``, ``"refined"``).
+        Which fit produced it: ``"direct"``, ``"refined"``, ``"direct-fallback"`` (refinement
+        failed, the direct fit is returned) or ``"ml"``.
     """
 
     ellipse: Ellipse
@@ -65,6 +244,19 @@ class EllipseFit:
     def __bool__(self) -> bool:
         return True
 
+    @property
+    def se_axis_ratio(self) -> float:
+        """Standard error of b/a (delta method on the a, b block of `cov`)."""
+        a, b = self.ellipse.a, self.ellipse.b
+        grad = np.array([-b / (a * a), 1.0 / a])
+        var = float(grad @ self.cov[2:4, 2:4] @ grad)
+        return math.sqrt(max(var, 0.0))
+
+    @property
+    def se_theta(self) -> float:
+        """Standard error of θ, rad (``inf`` for an exact circle)."""
+        return math.sqrt(max(float(self.cov[4, 4]), 0.0))
+
 
 @dataclass(frozen=True)
 class FitFailure:
@@ -74,3 +266,578 @@ class FitFailure:
 
     def __bool__(self) -> bool:
         return False
+
+
+@dataclass(frozen=True, kw_only=True)
+class EllipseFitConfig:
+    """Tuning of the ellipse fits (all keyword-only).
+
+    Parameters
+    ----------
+    min_points : int
+        Fewest points accepted (6: five for the conic, one for the residual variance).
+    max_iter : int
+        Most Levenberg–Marquardt iterations of the refinement.
+    step_tol : float
+        The refinement stops when a step is smaller than this many standard errors.
+    rtol : float
+        ... or when the relative decrease of the sum of squared distances is below this.
+    lm_lambda : float
+        Initial Levenberg–Marquardt damping (relative to diag JᵀJ).
+    max_axis_span : float
+        Largest accepted semi-major axis, in units of the points' span (bounding-box diagonal).
+    degenerate_rtol : float
+        Relative eigenvalue below which the points are taken to be collinear or to have fewer
+        than five distinct points in general position.
+    """
+
+    min_points: int = 6
+    max_iter: int = 30
+    step_tol: float = 1e-3
+    rtol: float = 1e-14
+    lm_lambda: float = 1e-3
+    max_axis_span: float = 1e6
+    degenerate_rtol: float = 1e-12
+
+
+DEFAULT_CONFIG = EllipseFitConfig()
+
+
+# =========================================================================== numerics (private)
+def _as_points(points: np.ndarray) -> np.ndarray:
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        pts = pts.reshape(-1, 2)
+    return pts
+
+
+def _conic_to_params(coeffs: np.ndarray, *, rtol: float = 1e-12
+                     ) -> tuple[float, float, float, float, float]:
+    """(cx, cy, a, b, theta) of a conic; raises ValueError naming why it is not an ellipse."""
+    if coeffs.shape != (6,):
+        raise ValueError(f"need 6 conic coefficients, got shape {coeffs.shape}")
+    if not np.all(np.isfinite(coeffs)):
+        raise ValueError("conic coefficients not finite")
+    A, B, C, D, E, F = (float(x) for x in coeffs)
+    quad = math.sqrt(A * A + B * B + C * C)
+    if quad == 0.0:
+        if D == 0.0 and E == 0.0:
+            raise ValueError("conic coefficients all zero (degenerate)")
+        raise ValueError("degenerate conic (a line, not an ellipse)")
+    A, B, C, D, E, F = A / quad, B / quad, C / quad, D / quad, E / quad, F / quad
+    det = A * C - 0.25 * B * B          # = −(B² − 4AC)/4
+    if det < -rtol:
+        raise ValueError("conic is a hyperbola (B² − 4AC > 0), not an ellipse")
+    if det <= rtol:
+        raise ValueError("conic is a parabola (B² − 4AC = 0), not an ellipse")
+    if A + C < 0.0:
+        A, B, C, D, E, F = -A, -B, -C, -D, -E, -F
+    # centre: [[2A, B], [B, 2C]] (cx, cy) = (−D, −E)
+    cx = (B * E - 2.0 * C * D) / (4.0 * det)
+    cy = (B * D - 2.0 * A * E) / (4.0 * det)
+    f0 = F + 0.5 * (D * cx + E * cy)    # value at the centre
+    scale = max(abs(F), abs(0.5 * D * cx), abs(0.5 * E * cy), 1e-300)
+    if abs(f0) <= rtol * scale:
+        raise ValueError("degenerate conic (a single point), not an ellipse")
+    if f0 > 0.0:
+        raise ValueError("conic is an imaginary ellipse (no real points)")
+    # eigenvalues of [[A, B/2], [B/2, C]]: lam_big + lam_small = A + C, product det
+    half_diff = math.hypot(0.5 * (A - C), 0.5 * B)
+    lam_big = 0.5 * (A + C) + half_diff
+    lam_small = det / lam_big
+    a = math.sqrt(-f0 / lam_small)
+    b = math.sqrt(-f0 / lam_big)
+    theta = 0.5 * math.atan2(-B, C - A)
+    return _normalised(cx, cy, a, b, theta)
+
+
+def _foot_angles(xl: np.ndarray, yl: np.ndarray, a: float, b: float,
+                 *, max_iter: int = 60) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact nearest points (a cos φ, b sin φ) on x²/a² + y²/b² = 1 (a ≥ b > 0) to (xl, yl).
+
+    The foot point is (a² x/(t + a²), b² y/(t + b²)) with t the unique root t > −b² of
+    S(t) = (a x/(t + a²))² + (b y/(t + b²))² = 1 on the first-quadrant reflection (|x|, |y|)
+    (Eberly), which makes it the global nearest point. Two iterates bracket the root:
+    Newton's method on ψ(t) = 1 − S(t)^(−1/2) from the left, and the chord (secant) through
+    the two brackets from the right. ψ is decreasing and convex (1/√S is a power mean of
+    order −2 of affine functions of t, hence concave — the trust-region secular-equation trick
+    of Moré & Sorensen), so the Newton iterates stay left of the root and the chord roots
+    stay right of it, and both converge monotonically. The left start is the largest of
+    −b² + b·y, −a² + a·x (both left of the root) and, for inside points, a Newton step from
+    t = 0; the right start is √(a²x² + b²y²) − b² (S ≤ (a²x² + b²y²)/(t + b²)²). Points on
+    the major axis inside the evolute (y = 0, x < (a² − b²)/a) are solved in closed form.
+
+    Returns
+    -------
+    phi, cos_phi, sin_phi : numpy.ndarray
+        Parametric angles of the foot points and their cosines and sines.
+    """
+    x, y = np.abs(xl), np.abs(yl)
+    a2, b2 = a * a, b * b
+    ax, by = a * x, b * y
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        q1 = (x / a) ** 2 + (y / b) ** 2       # = S(0)
+        t_lo = np.maximum(by - b2, ax - a2)
+        g = (x / a2) ** 2 + (y / b2) ** 2      # = −S'(0)/2
+        t_in = q1 * (np.sqrt(q1) - 1.0) / g
+        tl = np.where(q1 >= 1.0, np.maximum(t_lo, 0.0),
+                      np.maximum(t_lo, np.nan_to_num(t_in, nan=-np.inf)))
+        tr = np.maximum(np.hypot(ax, by) - b2, tl)
+
+        def psi(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            u1 = t + a2
+            u2 = t + b2
+            r1s = (ax / u1) ** 2
+            r2s = (by / u2) ** 2
+            sq = r1s + r2s
+            return 1.0 - 1.0 / np.sqrt(sq), sq, r1s / u1 + r2s / u2
+
+        pr, _, _ = psi(tr)
+        pr = np.minimum(pr, 0.0)
+        for _ in range(max_iter):
+            pl, sq, df = psi(tl)
+            pl = np.maximum(pl, 0.0)
+            # Newton from the left: step = −ψ/ψ', ψ' = −S^(−3/2)·df
+            tn = tl + np.where(df > 0.0, pl * sq * np.sqrt(sq) / df, 0.0)
+            # chord through (tl, pl), (tr, pr) from the right
+            den = pl - pr
+            ts = np.where(den > 0.0, tl + pl * (tr - tl) / den, tr)
+            tl = np.minimum(np.maximum(tn, tl), tr)
+            ps, _, _ = psi(ts)
+            upd = (ps <= 0.0) & (ts < tr) & (ts >= tl)
+            tr = np.where(upd, ts, tr)
+            pr = np.where(upd, ps, pr)
+            if not np.any(tr - tl > 2e-16 * (np.abs(tl) + a2)):
+                break
+        t = np.where(np.abs(pr) < np.abs(pl), tr, tl)
+        cphi = ax / (t + a2)
+        sphi = by / (t + b2)
+    axis_in = (y == 0.0) & (ax < a2 - b2)
+    if np.any(axis_in):
+        ca = ax / (a2 - b2)
+        cphi = np.where(axis_in, ca, cphi)
+        sphi = np.where(axis_in, np.sqrt(np.maximum(1.0 - ca * ca, 0.0)), sphi)
+    nrm = np.hypot(cphi, sphi)
+    cphi = np.copysign(cphi / nrm, xl)
+    sphi = np.copysign(sphi / nrm, yl)
+    return np.arctan2(sphi, cphi), cphi, sphi
+
+
+def _foot_local(xl: np.ndarray, yl: np.ndarray, a: float,
+                b: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact nearest points (fx, fy) on x²/a² + y²/b² = 1 (a ≥ b ≥ 0), local frame."""
+    if b <= 0.0:
+        fx = np.clip(xl, -a, a)
+        return fx, np.zeros_like(fx)
+    _, c, s = _foot_angles(xl, yl, a, b)
+    return a * c, b * s
+
+
+def _residuals_jacobian(x: np.ndarray, y: np.ndarray,
+                        p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Signed orthogonal residuals of points (x, y) from ellipse p = (cx, cy, a, b, θ) (exact
+    foot points, :func:`_foot_angles`) and their Jacobian (n, 5):
+    ∂d/∂p = −n·∂X/∂p at the (fixed) foot point X, n its unit normal there.
+    """
+    cx, cy, a, b, th = p
+    c, s = math.cos(th), math.sin(th)
+    du, dv = x - cx, y - cy
+    xl = c * du + s * dv
+    yl = c * dv - s * du
+    _, cp, sp = _foot_angles(xl, yl, a, b)
+    fx = a * cp
+    fy = b * sp
+    nx = b * cp           # normal ∝ (x/a², y/b²) ∝ (b cos φ, a sin φ)
+    ny = a * sp
+    nn = np.hypot(nx, ny)
+    nx = nx / nn
+    ny = ny / nn
+    r = nx * (xl - fx) + ny * (yl - fy)
+    J = np.empty((x.size, 5))
+    J[:, 0] = s * ny - c * nx
+    J[:, 1] = -s * nx - c * ny
+    J[:, 2] = -nx * cp
+    J[:, 3] = -ny * sp
+    J[:, 4] = nx * fy - ny * fx
+    return r, J
+
+
+def _covariance(J: np.ndarray, ssr: float, n: int) -> np.ndarray | None:
+    """σ̂²·(JᵀJ)⁻¹ with σ̂² = SSR/(n − 5); θ's variance is inf where θ is not determined."""
+    H = J.T @ J
+    sigma2 = ssr / (n - 5)
+    diag = np.diag(H)
+    if not np.all(np.isfinite(H)):
+        return None
+    if diag[4] <= 1e-14 * max(float(np.max(diag[:4])), 1e-300):
+        cov = np.zeros((5, 5))
+        try:
+            cov[:4, :4] = sigma2 * np.linalg.inv(H[:4, :4])
+        except np.linalg.LinAlgError:
+            return None
+        cov[4, 4] = math.inf
+    else:
+        try:
+            cov = sigma2 * np.linalg.inv(H)
+        except np.linalg.LinAlgError:
+            return None
+    cov = 0.5 * (cov + cov.T) if math.isfinite(cov[4, 4]) else cov
+    finite = cov[:4, :4]
+    if not np.all(np.isfinite(finite)) or np.any(np.isnan(cov)):
+        return None
+    return cov
+
+
+@dataclass(frozen=True)
+class _Prepared:
+    x: np.ndarray           # centred, scaled coordinates
+    y: np.ndarray
+    mu: np.ndarray          # centre of the points, px
+    scale: float            # px per normalised unit
+    span: float             # bounding-box diagonal, px
+
+
+def _prepare(points: np.ndarray, cfg: EllipseFitConfig) -> _Prepared | FitFailure:
+    try:
+        pts = np.asarray(points, dtype=float)
+    except (TypeError, ValueError):
+        return FitFailure("points are not numeric")
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        return FitFailure(f"points must have shape (n, 2), got {pts.shape}")
+    n = pts.shape[0]
+    if n < cfg.min_points:
+        return FitFailure(f"too few points ({n} < {cfg.min_points})")
+    if not np.all(np.isfinite(pts)):
+        return FitFailure("non-finite point coordinates (NaN or inf)")
+    mu = pts.mean(axis=0)
+    d = pts - mu
+    scale = math.sqrt(float(np.mean(d[:, 0] ** 2 + d[:, 1] ** 2)))
+    span = float(np.hypot(*(pts.max(axis=0) - pts.min(axis=0))))
+    if not scale > 0.0 or not math.isfinite(scale):
+        return FitFailure("all points coincide")
+    d = d / scale
+    return _Prepared(x=np.ascontiguousarray(d[:, 0]), y=np.ascontiguousarray(d[:, 1]),
+                     mu=mu, scale=scale, span=span)
+
+
+def _direct_normalised(pr: _Prepared, cfg: EllipseFitConfig
+                       ) -> tuple[float, float, float, float, float] | FitFailure:
+    """Halir–Flusser direct fit on the prepared coordinates → normalised parameters."""
+    x, y = pr.x, pr.y
+    D = np.column_stack((x * x, x * y, y * y, x, y, np.ones_like(x)))
+    S = D.T @ D
+    S1, S2, S3 = S[:3, :3], S[:3, 3:], S[3:, 3:]
+    # collinear: the 2×2 scatter of the points is singular (S3 = [[Σx², Σxy, Σx], ...])
+    cov2 = S3[:2, :2] / x.size
+    tr = cov2[0, 0] + cov2[1, 1]
+    det2 = cov2[0, 0] * cov2[1, 1] - cov2[0, 1] ** 2
+    if det2 <= cfg.degenerate_rtol * tr * tr:
+        return FitFailure("points are collinear")
+    ev = np.linalg.eigvalsh(S)
+    if ev[1] <= cfg.degenerate_rtol * ev[-1]:
+        return FitFailure("degenerate points (fewer than 5 distinct points in general position)")
+    try:
+        T = -np.linalg.solve(S3, S2.T)
+    except np.linalg.LinAlgError:
+        return FitFailure("points are collinear")
+    M = S1 + S2 @ T
+    # premultiply by C1⁻¹ with C1 = [[0, 0, 2], [0, −1, 0], [2, 0, 0]]
+    M = np.array([0.5 * M[2], -M[1], 0.5 * M[0]])
+    w, V = np.linalg.eig(M)
+    V = np.real(V)
+    w = np.real(w)
+    cond = 4.0 * V[0] * V[2] - V[1] ** 2
+    ok = cond > 0.0
+    if not np.any(ok):
+        return FitFailure("direct fit found no ellipse (no eigenvector with 4AC − B² > 0)")
+    # with exact data several may qualify by rounding: take the smallest algebraic residual
+    idx = np.flatnonzero(ok)
+    if idx.size > 1:
+        idx = idx[np.argmin(np.abs(w[idx]))]
+    else:
+        idx = idx[0]
+    a1 = V[:, idx]
+    coeffs = np.concatenate((a1, T @ a1))
+    try:
+        params = _conic_to_params(coeffs)
+    except ValueError as exc:
+        return FitFailure(f"direct fit is not an ellipse: {exc}")
+    return params
+
+
+def _denormalise(pn: np.ndarray, pr: _Prepared) -> np.ndarray:
+    s = pr.scale
+    return np.array([pr.mu[0] + s * pn[0], pr.mu[1] + s * pn[1], s * pn[2], s * pn[3], pn[4]])
+
+
+def _finish(pn: np.ndarray, pr: _Prepared, cfg: EllipseFitConfig, method: str,
+            r: np.ndarray | None = None, J: np.ndarray | None = None) -> EllipseFit | FitFailure:
+    """Build the EllipseFit (rms, cov in px) from normalised parameters, guarding everything."""
+    if r is None or J is None:
+        r, J = _residuals_jacobian(pr.x, pr.y, pn)
+    n = pr.x.size
+    ssr = float(r @ r)
+    if not math.isfinite(ssr):
+        return FitFailure(f"{method} fit: non-finite residuals")
+    cov_n = _covariance(J, ssr, n)
+    if cov_n is None:
+        return FitFailure(f"{method} fit: singular Jacobian (covariance undefined)")
+    p = _denormalise(pn, pr)
+    if not np.all(np.isfinite(p)):
+        return FitFailure(f"{method} fit: non-finite parameters")
+    if p[2] > cfg.max_axis_span * max(pr.span, 1e-300):
+        return FitFailure(f"absurd axes: a = {p[2]:.3g} px for points spanning {pr.span:.3g} px")
+    if not p[3] > 0.0:
+        return FitFailure(f"{method} fit: degenerate minor axis (b = {p[3]!r})")
+    dsc = np.array([pr.scale] * 4 + [1.0])
+    cov = cov_n * np.outer(dsc, dsc) if math.isfinite(cov_n[4, 4]) else _scale_inf_cov(cov_n, dsc)
+    ell = Ellipse(*p)
+    return EllipseFit(ellipse=ell, rms=math.sqrt(ssr / n) * pr.scale, cov=cov, n_points=n,
+                      method=method)
+
+
+def _scale_inf_cov(cov_n: np.ndarray, dsc: np.ndarray) -> np.ndarray:
+    cov = np.zeros((5, 5))
+    cov[:4, :4] = cov_n[:4, :4] * np.outer(dsc[:4], dsc[:4])
+    cov[4, 4] = math.inf
+    return cov
+
+
+def _refine(pr: _Prepared, p0: np.ndarray, cfg: EllipseFitConfig
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | str:
+    """Levenberg–Marquardt on exact orthogonal distances over normalised (cx, cy, a, b, θ).
+
+    Stops when a step is below `cfg.step_tol` standard errors (δᵀ·JᵀJ·δ ≤ tol²·σ̂²), or the
+    sum of squares stops falling. Returns (p, r, J) at the optimum, or the reason it failed.
+    """
+    x, y = pr.x, pr.y
+    n = x.size
+    p = np.asarray(p0, dtype=float)
+    r, J = _residuals_jacobian(x, y, p)
+    ssr = float(r @ r)
+    if not math.isfinite(ssr):
+        return "non-finite residuals at the direct fit"
+    floor = (1e-13) ** 2 * n           # exact data: nothing left to gain
+    lam = cfg.lm_lambda
+    for _ in range(cfg.max_iter):
+        if ssr <= floor:
+            break
+        H = J.T @ J
+        g = J.T @ r
+        dH = np.maximum(np.diag(H), 1e-12 * np.trace(H))
+        while True:
+            Hd = H.copy()
+            Hd.flat[::6] += lam * dH
+            try:
+                delta = -np.linalg.solve(Hd, g)
+            except np.linalg.LinAlgError:
+                delta = None
+            if delta is not None and np.all(np.isfinite(delta)):
+                q = p + delta
+                if q[2] > 0.0 and q[3] > 0.0:
+                    r_new, J_new = _residuals_jacobian(x, y, q)
+                    ssr_new = float(r_new @ r_new)
+                    if math.isfinite(ssr_new) and ssr_new <= ssr:
+                        break
+            lam *= 10.0
+            if lam > 1e8:              # no descent left: at the minimum to working precision
+                delta = None
+                break
+        if delta is None:
+            break
+        step2 = float(delta @ H @ delta)
+        gain = ssr - ssr_new
+        p, r, J, ssr = q, r_new, J_new, ssr_new
+        lam = max(lam * 0.1, 1e-12)
+        if step2 <= cfg.step_tol ** 2 * ssr / (n - 5) or gain <= cfg.rtol * ssr:
+            break
+    else:
+        return f"refinement did not converge in {cfg.max_iter} iterations"
+    if p[3] > p[2]:                    # keep a ≥ b (the same ellipse)
+        p = np.array([p[0], p[1], p[3], p[2], p[4] + 0.5 * math.pi])
+        r, J = _residuals_jacobian(x, y, p)
+    return p, r, J
+
+
+# ================================================================================== public fits
+def fit_ellipse_direct(points: np.ndarray, *,
+                       config: EllipseFitConfig | None = None) -> EllipseFit | FitFailure:
+    """Fitzgibbon's ellipse-specific direct least-squares fit (Halir–Flusser form).
+
+    The points are centred on their mean and scaled to unit RMS radius before the fit, and
+    the parameters scaled back, so centres far from the origin lose no precision.
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 2)
+        Edge points (u, v), px (GUIDE §1).
+    config : EllipseFitConfig, optional
+        Guards' thresholds.
+
+    Returns
+    -------
+    EllipseFit or FitFailure
+        ``method="direct"``; `rms` and `cov` from the exact orthogonal residuals at the
+        direct solution (GUIDE §1 convention: a ≥ b, θ ∈ [0, π) from +u toward +v).
+    """
+    cfg = config or DEFAULT_CONFIG
+    pr = _prepare(points, cfg)
+    if isinstance(pr, FitFailure):
+        return pr
+    pn = _direct_normalised(pr, cfg)
+    if isinstance(pn, FitFailure):
+        return pn
+    return _finish(np.array(pn), pr, cfg, "direct")
+
+
+def fit_ellipse(points: np.ndarray, *, method: Literal["refined", "direct"] = "refined",
+                config: EllipseFitConfig | None = None) -> EllipseFit | FitFailure:
+    """Fit an ellipse to edge points: the direct fit, refined geometrically.
+
+    The refinement is Levenberg–Marquardt on the exact orthogonal distances over
+    (cx, cy, a, b, θ), started from the direct fit: the maximum-likelihood fit for isotropic
+    Gaussian edge noise, free of the direct fit's bias on short arcs and thin ellipses.
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 2)
+        Edge points (u, v), px (GUIDE §1).
+    method : {"refined", "direct"}
+        ``"direct"`` returns :func:`fit_ellipse_direct`.
+    config : EllipseFitConfig, optional
+        Iteration limits and guards.
+
+    Returns
+    -------
+    EllipseFit or FitFailure
+        Ellipse in GUIDE §1's convention (a ≥ b, θ ∈ [0, π) from +u toward +v). ``method`` is
+        ``"refined"``, or ``"direct-fallback"`` if the refinement failed (logged).
+    """
+    cfg = config or DEFAULT_CONFIG
+    if method == "direct":
+        return fit_ellipse_direct(points, config=cfg)
+    if method != "refined":
+        raise ValueError(f"unknown method {method!r} (expected 'refined' or 'direct')")
+    pr = _prepare(points, cfg)
+    if isinstance(pr, FitFailure):
+        return pr
+    pn = _direct_normalised(pr, cfg)
+    if isinstance(pn, FitFailure):
+        return pn
+    p0 = np.array(pn)
+    out = _refine(pr, p0, cfg)
+    if isinstance(out, str):
+        log.debug("ellipse refinement failed (%s); falling back to the direct fit", out)
+        return _finish(p0, pr, cfg, "direct-fallback")
+    p, r, J = out
+    fit = _finish(p, pr, cfg, "refined", r, J)
+    if not fit:
+        log.debug("refined ellipse rejected (%s); falling back to the direct fit", fit.reason)
+        return _finish(p0, pr, cfg, "direct-fallback")
+    return fit
+
+
+def fit_ellipse_ml(points: np.ndarray, *, formulation: Literal["nested", "full"] = "nested",
+                   start: Ellipse | None = None, n_samples: int = 256,
+                   config: EllipseFitConfig | None = None) -> EllipseFit | FitFailure:
+    """Reference maximum-likelihood (orthogonal-distance) fit; slow, for tests and benchmarks.
+
+    Independent of :func:`fit_ellipse`'s machinery: scipy.optimize.least_squares with
+    finite-difference Jacobians, and foot points found by dense sampling of the parametric
+    angle followed by Newton's method on the orthogonality condition.
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 2)
+        Edge points (u, v), px.
+    formulation : {"nested", "full"}
+        ``"nested"``: minimise Σ dᵢ² over (cx, cy, a, b, θ), each dᵢ from its own foot-point
+        solve. ``"full"``: Gander–Golub–Strebel, minimise Σ‖xᵢ − X(φᵢ)‖² jointly over the five
+        parameters and the n parametric angles φᵢ (sparse Jacobian).
+    start : Ellipse, optional
+        Starting ellipse (default: the direct fit).
+    n_samples : int
+        Parametric angles sampled to start each foot-point solve.
+
+    Returns
+    -------
+    EllipseFit or FitFailure
+        ``method="ml"``; `rms` and `cov` as for the other fits.
+    """
+    from scipy.optimize import least_squares
+
+    cfg = config or DEFAULT_CONFIG
+    pr = _prepare(points, cfg)
+    if isinstance(pr, FitFailure):
+        return pr
+    if start is None:
+        pn = _direct_normalised(pr, cfg)
+        if isinstance(pn, FitFailure):
+            return pn
+        p0 = np.array(pn)
+    else:
+        p0 = np.array([(start.cx - pr.mu[0]) / pr.scale, (start.cy - pr.mu[1]) / pr.scale,
+                       start.a / pr.scale, start.b / pr.scale, start.theta])
+    x, y = pr.x, pr.y
+    grid = np.linspace(0.0, _TWO_PI, n_samples, endpoint=False)
+
+    def feet_phi(p: np.ndarray) -> np.ndarray:
+        cx, cy, a, b, th = p
+        c, s = math.cos(th), math.sin(th)
+        xl = c * (x - cx) + s * (y - cy)
+        yl = -s * (x - cx) + c * (y - cy)
+        d2 = (xl[:, None] - a * np.cos(grid)) ** 2 + (yl[:, None] - b * np.sin(grid)) ** 2
+        phi = grid[np.argmin(d2, axis=1)]
+        for _ in range(30):  # Newton on g(φ) = (a² − b²) sin φ cos φ − a x sin φ + b y cos φ
+            sp, cp = np.sin(phi), np.cos(phi)
+            g = (a * a - b * b) * sp * cp - a * xl * sp + b * yl * cp
+            dg = (a * a - b * b) * (cp * cp - sp * sp) - a * xl * cp - b * yl * sp
+            step = np.where(np.abs(dg) > 0, g / np.where(dg == 0, 1.0, dg), 0.0)
+            step = np.clip(step, -0.5 * _TWO_PI / n_samples, 0.5 * _TWO_PI / n_samples)
+            phi = phi - step
+            if np.max(np.abs(step)) < 1e-15:
+                break
+        return phi
+
+    def nested(p: np.ndarray) -> np.ndarray:
+        cx, cy, a, b, th = p
+        phi = feet_phi(p)
+        c, s = math.cos(th), math.sin(th)
+        ex, ey = a * np.cos(phi), b * np.sin(phi)
+        return np.hypot(x - (cx + c * ex - s * ey), y - (cy + s * ex + c * ey))
+
+    n = x.size
+    try:
+        if formulation == "nested":
+            res = least_squares(nested, p0, method="lm", diff_step=1e-7, xtol=1e-14,
+                                ftol=1e-14, gtol=1e-14, max_nfev=2000)
+            p = res.x
+        elif formulation == "full":
+            from scipy.sparse import lil_matrix
+
+            def full(z: np.ndarray) -> np.ndarray:
+                cx, cy, a, b, th = z[:5]
+                phi = z[5:]
+                c, s = math.cos(th), math.sin(th)
+                ex, ey = a * np.cos(phi), b * np.sin(phi)
+                return np.concatenate((x - (cx + c * ex - s * ey), y - (cy + s * ex + c * ey)))
+
+            sparsity = lil_matrix((2 * n, 5 + n), dtype=int)
+            sparsity[:, :5] = 1
+            idx = np.arange(n)
+            sparsity[idx, 5 + idx] = 1
+            sparsity[n + idx, 5 + idx] = 1
+            z0 = np.concatenate((p0, feet_phi(p0)))
+            res = least_squares(full, z0, method="trf", jac_sparsity=sparsity, x_scale="jac",
+                                xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=500)
+            p = res.x[:5]
+        else:
+            raise ValueError(f"unknown formulation {formulation!r}")
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        if "formulation" in str(exc):
+            raise
+        return FitFailure(f"ML fit failed: {exc}")
+    if not res.success or not np.all(np.isfinite(p)) or not (p[2] > 0 and p[3] > 0):
+        return FitFailure(f"ML fit did not converge: {res.message}")
+    pn = np.array(_normalised(*p))
+    return _finish(pn, pr, cfg, "ml")
