@@ -19,6 +19,7 @@ W, H = 160, 128
 R_PX = 22.0
 INNER_RATIO = 0.5
 BACKGROUND, RIM_GREY, INNER_GREY = 150, 40, 235
+H_OVER_R = 2.15 / 15.3  # US half dollar thickness / radius
 
 
 def model_normals(t: np.ndarray, *, psi: float, omega: float, axis: np.ndarray,
@@ -71,8 +72,12 @@ def ellipse_of(normal: np.ndarray, radius: float) -> tuple[float, float, float]:
 
 def make_report_data(*, n_frames: int = 90, fps: float = 600.0, psi: float = 1.2,
                      rev_s: float = 38.0, axis: tuple[float, float, float] = (0.3, 0.8, 0.52),
-                     seed: int = 7, with_images: bool = True) -> ReportData:
-    """A complete synthetic ReportData of a precessing coin flying on a parabola."""
+                     seed: int = 7, with_images: bool = True,
+                     noise_px: float = 0.05) -> ReportData:
+    """A complete synthetic ReportData of a precessing coin flying on a parabola.
+
+    The frames table's ellipses carry Gaussian measurement noise of ``noise_px`` (seeded).
+    """
     rng = np.random.default_rng(seed)
     fr = np.arange(n_frames)
     t = fr / fps
@@ -98,7 +103,10 @@ def make_report_data(*, n_frames: int = 90, fps: float = 600.0, psi: float = 1.2
         rows.append({
             "frame": int(fr[k]), "t": float(t[k]), "used": used, "flags": ";".join(flags),
             "rim_cx": cx[k], "rim_cy": cy[k], "rim_a": a, "rim_b": b, "rim_theta": th,
-            "inner_cx": cx[k] if heads else np.nan, "inner_cy": cy[k] if heads else np.nan,
+            # the painted face sits h/2 above the mid-plane: its centre's image is offset
+            # by (h/2)·(n_X, −n_Y) (orthographic, GUIDE §1)
+            "inner_cx": cx[k] + 0.5 * H_OVER_R * a * n[k, 0] if heads else np.nan,
+            "inner_cy": cy[k] - 0.5 * H_OVER_R * a * n[k, 1] if heads else np.nan,
             "inner_a": INNER_RATIO * a if heads else np.nan,
             "inner_b": INNER_RATIO * b if heads else np.nan,
             "inner_theta": th if heads else np.nan,
@@ -106,6 +114,8 @@ def make_report_data(*, n_frames: int = 90, fps: float = 600.0, psi: float = 1.2
             "nz": n[k, 2] if used else np.nan,
         })
     frames = pd.DataFrame(rows)
+    for c in ("rim_cx", "rim_cy", "rim_a", "inner_cx", "inner_cy", "inner_a"):
+        frames[c] += rng.normal(0.0, noise_px, n_frames)
     used = frames["used"].to_numpy()
     normals = n[used]
     sig1 = rng.choice([-1.0, 1.0], size=len(normals))
@@ -124,8 +134,13 @@ def make_report_data(*, n_frames: int = 90, fps: float = 600.0, psi: float = 1.2
         "psi_method": "model", "psi_plane": psi + 0.001, "psi_model": psi,
         "psi_berry": None, "omega_n_rev_s": rev_s, "phi": phi, "p": 0.5321,
         "p_ci95": [0.5301, 0.5345], "p_psi_phi": 0.5123,
-        "calibration": {"verdict": "orthographic model consistent", "ok": True,
-                        "rim_a_spread": 0.004},
+        "calibration": {"ok": True, "model": "orthographic",
+                        "verdict": "orthographic OK: centre offset median 0.07 px, radius ratio "
+                                   "0.500 ± 0.002, rim major axis 22.0 ± 0.1 px",
+                        "figures": {"centre_offset_median_px": 0.07, "radius_ratio_mean": 0.5,
+                                    "radius_ratio_sd": 0.002, "inner_disk_ratio": INNER_RATIO,
+                                    "rim_major_mean_px": 22.0, "focal_length_px": math.inf},
+                        "warnings": []},
         "sign_resolution": {"method": "viterbi", "frames_kept": int(used.sum())},
         "warnings": ["3 edge-on frames <dropped>"], "pipeline": "default", "version": "0.1.0",
     }
@@ -138,7 +153,8 @@ def make_report_data(*, n_frames: int = 90, fps: float = 600.0, psi: float = 1.2
     return ReportData(summary=summary, frames=frames, t=t[used], raw_normals=raw,
                       normals=normals, axis=m, psi=psi, up=up,
                       tau_params={"A": A, "B": B, "omega": omega, "phase": phase},
-                      get_image=get_image if with_images else None)
+                      get_image=get_image if with_images else None,
+                      extra={"coin_thickness_ratio": H_OVER_R})
 
 
 # --- checks of the construction itself -----------------------------------------------------------

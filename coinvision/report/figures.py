@@ -710,33 +710,70 @@ def draw_p_psi(fig: MplFigure, data: ReportData) -> str:
 # ---------------------------------------------------------------------------------------------
 
 
-def _expected_ratio(data: ReportData) -> float | None:
+def _calibration_dicts(data: ReportData) -> list[dict[str, Any]]:
+    """Where calibration numbers may be: summary['calibration'], its 'figures', data.extra."""
     cal = data.summary.get("calibration") if data.summary else None
-    for src in (cal if isinstance(cal, dict) else {}, data.extra or {}, data.summary or {}):
-        for key in ("inner_disk_ratio", "expected_ratio", "radius_ratio_expected"):
+    out: list[dict[str, Any]] = []
+    if isinstance(cal, dict):
+        out.append(cal)
+        if isinstance(cal.get("figures"), dict):
+            out.append(cal["figures"])
+    out.append(data.extra or {})
+    return out
+
+
+def _calib_value(data: ReportData, *keys: str) -> float | None:
+    for src in _calibration_dicts(data):
+        for key in keys:
             v = _finite(src.get(key))
             if v is not None:
                 return v
     return None
 
 
-def _verdict_lines(cal: Any) -> tuple[str, bool | None]:
-    """Text and ok-flag of summary['calibration'] (any shape)."""
+_CAL_FIGURES = (  # (key, label, format) shown in the verdict panel when present
+    ("centre_offset_median_px", "centre offset, median", "{:.2f} px"),
+    ("centre_offset_excess_median_px", "offset beyond thickness, median", "{:.2f} px"),
+    ("radius_ratio_mean", "radius ratio, mean", "{:.4f}"),
+    ("radius_ratio_sd", "radius ratio, sd", "{:.4f}"),
+    ("inner_disk_ratio", "painted ratio (toss.json)", "{:.4f}"),
+    ("rim_major_mean_px", "rim major axis, mean", "{:.2f} px"),
+    ("rim_major_sd_px", "rim major axis, sd", "{:.2f} px"),
+    ("focal_length_px", "focal length (from offsets)", "{:.0f} px"),
+    ("pixel_aspect", "pixel aspect", "{:.4f}"),
+    ("depth_drift", "depth drift over the toss", "{:+.2%}"),
+    ("n_frames", "frames with both ellipses", "{:.0f}"),
+)
+
+
+def _verdict_lines(data: ReportData) -> tuple[str, bool | None]:
+    """Text and ok-flag of summary['calibration'] (any shape: dict, string, None)."""
+    cal = data.summary.get("calibration") if data.summary else None
     if cal is None:
         return f"Calibration verdict {NOT_AVAILABLE}.", None
     if not isinstance(cal, dict):
-        return str(cal), None
+        return textwrap.fill(str(cal), 52), None
     ok = cal.get("ok")
-    ok = bool(ok) if isinstance(ok, bool | np.bool_ | int) else None
-    lines = [str(cal.get("verdict", f"verdict {NOT_AVAILABLE}"))]
-    for k, v in cal.items():
-        if k in ("verdict", "ok"):
-            continue
-        if isinstance(v, float):
-            lines.append(f"{k}: {v:.4g}")
-        elif isinstance(v, int | str | bool):
-            lines.append(f"{k}: {v}")
-    return "\n".join(textwrap.fill(x, 44) for x in lines[:12]), ok
+    ok = bool(ok) if isinstance(ok, bool | np.bool_) else None
+    lines = []
+    if cal.get("model") is not None:
+        lines.append(f"model: {cal['model']}")
+    lines += textwrap.wrap(str(cal.get("verdict", f"verdict {NOT_AVAILABLE}")), 52)[:6]
+    lines.append("")
+    figs = cal.get("figures") if isinstance(cal.get("figures"), dict) else cal
+    shown = 0
+    for key, label, fmt in _CAL_FIGURES:
+        v = _finite(figs.get(key))
+        if v is not None and shown < 8:
+            lines.append(f"{label}: {fmt.format(v)}")
+            shown += 1
+    if not shown:  # unknown layout: show whatever scalars there are
+        for k, v in cal.items():
+            if k not in ("verdict", "ok", "model", "warnings") and isinstance(
+                    v, int | float | str) and shown < 8:
+                lines.append(f"{k}: {v:.4g}" if isinstance(v, float) else f"{k}: {v}")
+                shown += 1
+    return "\n".join(lines), ok
 
 
 def draw_calibration(fig: MplFigure, data: ReportData) -> str:
@@ -745,8 +782,10 @@ def draw_calibration(fig: MplFigure, data: ReportData) -> str:
     Panels: (a) rim semi-major axis a (px) per frame with its median — constant under
     orthographic projection at a constant distance; (b) inner/rim radius ratio
     inner_a / rim_a per frame with its median (and the painted ratio if known); (c) offset
-    between the inner-disk and rim centres (px) against the tilt β = arccos(b/a) — zero under
-    orthographic projection, growing with tilt under perspective; (d) the verdict.
+    between the inner-disk and rim centres (px) against the tilt β = arccos(b/a) of the inner
+    disk — orthographically only the coin's thickness term (h/2ρ)·a·sin β (drawn if h/ρ is
+    known: ``coin_thickness_ratio`` in ``summary['calibration']`` or ``data.extra``), more and
+    growing with tilt under perspective; (d) the verdict and the check's figures.
     Filled markers: frames used; open grey markers: the others.
 
     Returns
@@ -792,7 +831,7 @@ def draw_calibration(fig: MplFigure, data: ReportData) -> str:
     if scatter(ax, x, ratio):
         med = float(np.nanmedian(ratio))
         ax.axhline(med, color=RIM_COLOR, lw=1.0, label=f"median {med:.4f}")
-        exp = _expected_ratio(data)
+        exp = _calib_value(data, "inner_disk_ratio", "expected_ratio")
         if exp is not None:
             ax.axhline(exp, color="k", lw=0.8, ls="--", label=f"painted {exp:.4f}")
         ax.legend(fontsize=6.5, loc="best")
@@ -807,22 +846,29 @@ def draw_calibration(fig: MplFigure, data: ReportData) -> str:
     off = np.hypot(_col(df, "inner_cx") - _col(df, "rim_cx"),
                    _col(df, "inner_cy") - _col(df, "rim_cy"))
     with np.errstate(divide="ignore", invalid="ignore"):
-        tilt = np.degrees(np.arccos(np.clip(rim_b / rim_a, 0.0, 1.0)))
+        ratio_in = _col(df, "inner_b") / inner_a  # the painted disk has no thickness bias
+        ratio_ba = np.where(np.isfinite(ratio_in), ratio_in, rim_b / rim_a)
+        tilt = np.degrees(np.arccos(np.clip(ratio_ba, 0.0, 1.0)))
     if scatter(ax, tilt, off):
         ax.set_xlim(0, 90)
+        hr = _calib_value(data, "coin_thickness_ratio", "thickness_ratio")
+        if hr is not None and np.isfinite(rim_a).any():
+            bb = np.linspace(0.0, 90.0, 91)
+            ax.plot(bb, 0.5 * hr * float(np.nanmedian(rim_a)) * np.sin(np.radians(bb)), "k--",
+                    lw=0.8, label="thickness term (h/2ρ)·a·sin β")
         ax.legend(fontsize=6.5, loc="best")
     else:
         _note(ax, f"centre offsets {NOT_AVAILABLE}")
         notes.append(f"centre offsets {NOT_AVAILABLE}")
     ax.set_title("(c) inner-disk centre − rim centre", fontsize=9)
-    ax.set_xlabel("tilt β = arccos(b/a) (°)", fontsize=8)
+    ax.set_xlabel("tilt β = arccos(b/a of the inner disk) (°)", fontsize=8)
     ax.set_ylabel("offset (px)", fontsize=8)
     for a_ in axs.flat[:3]:
         a_.tick_params(labelsize=7)
 
     ax = axs[1, 1]
     ax.set_axis_off()
-    text, ok = _verdict_lines(data.summary.get("calibration") if data.summary else None)
+    text, ok = _verdict_lines(data)
     color = {True: "#1a7f37", False: "#b42318", None: "0.25"}[ok]
     head = {True: "Calibration OK", False: "Calibration NOT OK", None: "Calibration"}[ok]
     ax.text(0.02, 0.98, head, transform=ax.transAxes, ha="left", va="top", fontsize=10,
@@ -832,9 +878,9 @@ def draw_calibration(fig: MplFigure, data: ReportData) -> str:
     cap = ("Calibration checks per frame: (a) the rim's semi-major axis (constant for a coin at a "
            "constant distance under orthographic projection) with its median; (b) the ratio of "
            "the inner disk's to the rim's semi-major axis with its median; (c) the offset between "
-           "the two ellipses' centres against the tilt (zero under orthographic projection, "
-           "growing with tilt under perspective); (d) the verdict. Filled: frames used; open: "
-           "the others.")
+           "the two ellipses' centres against the tilt (orthographically only the coin's "
+           "thickness term; more, growing with tilt, under perspective); (d) the verdict. "
+           "Filled: frames used; open: the others.")
     if notes:
         cap += " " + "; ".join(notes).capitalize() + "."
     return cap
