@@ -55,6 +55,12 @@ class MeasureConfig:
         Smallest marker blob, px².
     mask_erosion_px : int
         Edge bands of this width are kept out of the inner-disk and marker searches.
+    coin_thickness_ratio : float
+        h/ρ of the coin (``Coin.thickness_ratio``; default the US half dollar's 2.15/15.3),
+        used to fit the mid-plane ellipse ``rim_mid`` under the thick silhouette; 0: none.
+        Set it from toss.json.
+    midplane_iterations : int
+        Refits of the mid-plane ellipse (each un-thickens the outline with the last one).
     """
 
     threshold: Literal["otsu", "adaptive"] = "otsu"
@@ -77,6 +83,8 @@ class MeasureConfig:
     marker_level: float = 0.25
     min_marker_area_px: float = 3.0
     mask_erosion_px: int = 2
+    coin_thickness_ratio: float = 2.15 / 15.3
+    midplane_iterations: int = 4
 
     def __post_init__(self) -> None:
         if self.threshold not in ("otsu", "adaptive"):
@@ -96,6 +104,8 @@ class MeasureConfig:
                      "min_inner_area_fraction"):
             if not 0 < getattr(self, name) <= 1:
                 raise ValueError(f"{name} must be in (0, 1]")
+        if not 0 <= self.coin_thickness_ratio < 2:
+            raise ValueError("coin_thickness_ratio must be in [0, 2)")
         if self.mask_erosion_px < 0:
             raise ValueError("mask_erosion_px must be >= 0")
 

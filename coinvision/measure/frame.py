@@ -188,6 +188,45 @@ def _refine(roi: np.ndarray, pts: np.ndarray, inside: float, outside: float | No
     return refined
 
 
+def midplane_points(points: np.ndarray, ellipse: Ellipse, half_thickness_ratio: float
+                    ) -> np.ndarray:
+    """Un-thicken a coin's silhouette outline: map its points onto the mid-plane ellipse.
+
+    The silhouette of a cylinder (radius ρ, thickness h) seen orthographically is the
+    mid-plane ellipse ⊕ a segment of half-length L/2 = (h/2ρ)·a·sin β along the minor axis
+    m̂ (cos β = b/a). A point p of that outline maps to p − clip((p − c)·m̂, −L/2, L/2)·m̂:
+    points on the two elliptical arcs move back by L/2, points on the flat sides onto the
+    ends of the major axis.
+
+    Parameters
+    ----------
+    points : numpy.ndarray, (n, 2)
+        Outline points (u, v), px.
+    ellipse : Ellipse
+        Current estimate of the mid-plane ellipse (GUIDE §1).
+    half_thickness_ratio : float
+        h/(2ρ).
+    """
+    c = ellipse.axis_ratio
+    half = half_thickness_ratio * ellipse.a * math.sqrt(max(1.0 - c * c, 0.0))
+    mu, mv = -math.sin(ellipse.theta), math.cos(ellipse.theta)
+    t = (points[:, 0] - ellipse.cx) * mu + (points[:, 1] - ellipse.cy) * mv
+    t = np.clip(t, -half, half)
+    return points - t[:, None] * np.array([mu, mv])
+
+
+def _fit_midplane(pts: np.ndarray, rim: EllipseFit, cfg: MeasureConfig) -> EllipseFit | None:
+    k2 = 0.5 * cfg.coin_thickness_ratio
+    e = rim.ellipse
+    for _ in range(cfg.midplane_iterations):
+        e1 = _first_ellipse(midplane_points(pts, e, k2))
+        if e1 is None or not e1.b > 0:
+            return None
+        e = e1
+    f = _fit.fit(midplane_points(pts, e, k2), cfg.fit_method)
+    return f if f else None
+
+
 def _shift(f: EllipseFit, du: float, dv: float) -> EllipseFit:
     e = f.ellipse
     moved = Ellipse(e.cx + du, e.cy + dv, e.a, e.b, e.theta)
@@ -265,6 +304,9 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
         flags.add("edge_on")
     elif ratio > cfg.face_on_ratio:
         flags.add("face_on")
+    mid = None
+    if cfg.coin_thickness_ratio > 0 and "edge_on" not in flags:
+        mid = _fit_midplane(rim_pts, rim, cfg)
 
     # inner disk: white inside the coin's (eroded) mask
     inner: EllipseFit | None = None
@@ -299,12 +341,14 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
     else:
         heads = False
     rim = _shift(rim, x0, y0)
+    if mid is not None:
+        mid = _shift(mid, x0, y0)
     if inner is not None:
         inner = _shift(inner, x0, y0)
     marker_uv = None if marker is None else (marker[0] + x0, marker[1] + y0)
     return FrameMeasurement(frame, t, rim=rim, inner=inner, marker_uv=marker_uv,
                             heads_visible=heads, flags=frozenset(flags),
-                            reason="; ".join(reasons))
+                            reason="; ".join(reasons), rim_mid=mid)
 
 
 def _measure_inner(roi: np.ndarray, white_mask: np.ndarray, dark: float, white: float,

@@ -40,6 +40,12 @@ class FrameMeasurement:
         undecidable (e.g. edge-on).
     flags : frozenset of str
         Subset of ``FLAGS``.
+    rim_mid : EllipseFit or None
+        The coin's mid-plane circle's ellipse: the silhouette refitted with the coin's
+        thickness modelled (its outline is that ellipse ⊕ a segment of half-length
+        (h/2ρ)·a·sin β along the minor axis). The silhouette fit ``rim`` overstates b by
+        ≈ (h/2)·s·sin β and a by 1–8 % as the tilt grows; ``rim_mid`` does not. None if the
+        thickness is taken as 0, or the frame is edge-on or unusable.
     reason : str
         Why a flag was set or a fit dropped, in words (e.g. ``"rim rms 0.9 px > 0.5"``);
         empty when there is nothing to say.
@@ -53,6 +59,7 @@ class FrameMeasurement:
     heads_visible: bool | None = None
     flags: frozenset[str] = field(default_factory=frozenset)
     reason: str = ""
+    rim_mid: EllipseFit | None = None
 
     @property
     def usable(self) -> bool:

@@ -1,0 +1,123 @@
+"""The measure stage's per-frame table (the measurement columns of frames.csv).
+
+One row per frame, in frame order; ``frame`` is the frame's index in the clip. Lengths in px,
+angles in rad, ellipses in GUIDE §1's convention (u right, v down, origin at the top-left
+pixel's centre; a ≥ b; θ ∈ [0, π) from +u toward +v). NaN (written empty) where not measured.
+
+======================  =====================================================================
+column                  meaning
+======================  =====================================================================
+frame                   index of the frame in the clip
+t                       time, s (frame / fps)
+used                    True if the rim was fitted and no rejecting flag is set
+flags                   the frame's flags, ``;``-joined, sorted (empty: none)
+reason                  why a flag was set or a fit dropped, in words
+heads_visible           True / False / empty (undecidable, e.g. edge-on)
+rim_cx, rim_cy          centre of the rim (silhouette) ellipse, px
+rim_a, rim_b            its semi-major and semi-minor axes, px
+rim_theta               its major axis's angle, rad, [0, π)
+rim_rms                 RMS orthogonal distance of its edge points from it, px
+rim_se_ratio            standard error of its b/a
+rim_se_theta            standard error of its θ, rad
+rim_n                   number of edge points fitted
+inner_cx … inner_n      the same for the painted inner disk
+mid_cx … mid_theta      the coin's mid-plane ellipse (thickness modelled, ``rim_mid``), px/rad
+marker_u, marker_v      the orientation marker's centroid, px
+(the cal_ columns compare the inner disk with mid_ where measured, else with rim_)
+cal_offset_px           distance between the inner and rim centres, px
+cal_offset_major_px     that offset along the rim's major axis (cos θ, sin θ), px
+cal_offset_minor_px     along the rim's minor axis (−sin θ, cos θ), px, signed
+cal_offset_expected_px  |minor offset| expected orthographically from the thickness, px
+cal_offset_excess_px    |cal_offset_minor_px| − cal_offset_expected_px (perspective), px
+cal_ratio_diff          rim b/a − inner b/a
+cal_ratio_diff_expected its orthographic value from the thickness, (h/2ρ)·sin β
+cal_theta_diff          inner θ − rim θ, wrapped to [−π/2, π/2), rad
+cal_major_ratio         inner a / rim a (the painted radius ratio, orthographically)
+======================  =====================================================================
+
+The normals stage adds ``nx``, ``ny``, ``nz`` (frames.csv, GUIDE §8). See docs/frames-csv.md.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+
+from coinvision.geometry.ellipse import EllipseFit
+from coinvision.measure import _fit
+from coinvision.measure.calibration import frame_calibration
+from coinvision.measure.types import FrameMeasurement
+from coinvision.physics.coin import US_HALF_DOLLAR
+
+_ELLIPSE_FIELDS = ("cx", "cy", "a", "b", "theta", "rms", "se_ratio", "se_theta", "n")
+_CAL_FIELDS = ("offset_px", "offset_major_px", "offset_minor_px", "offset_expected_px",
+               "offset_excess_px", "ratio_diff", "ratio_diff_expected", "theta_diff",
+               "major_ratio")
+
+#: The columns of :func:`measurements_table`, in order.
+COLUMNS: tuple[str, ...] = (
+    "frame", "t", "used", "flags", "reason", "heads_visible",
+    *(f"rim_{k}" for k in _ELLIPSE_FIELDS),
+    *(f"inner_{k}" for k in _ELLIPSE_FIELDS),
+    "mid_cx", "mid_cy", "mid_a", "mid_b", "mid_theta",
+    "marker_u", "marker_v",
+    *(f"cal_{k}" for k in _CAL_FIELDS),
+)
+
+
+def _ellipse_cols(prefix: str, f: EllipseFit | None) -> dict[str, float]:
+    if f is None:
+        return {f"{prefix}_{k}": np.nan for k in _ELLIPSE_FIELDS}
+    e = f.ellipse
+    return {f"{prefix}_cx": e.cx, f"{prefix}_cy": e.cy, f"{prefix}_a": e.a,
+            f"{prefix}_b": e.b, f"{prefix}_theta": e.theta, f"{prefix}_rms": f.rms,
+            f"{prefix}_se_ratio": _fit.se_axis_ratio(f), f"{prefix}_se_theta": _fit.se_theta(f),
+            f"{prefix}_n": float(f.n_points)}
+
+
+def measurements_table(measurements: Sequence[FrameMeasurement], *,
+                       coin_thickness_ratio: float = US_HALF_DOLLAR.thickness_ratio
+                       ) -> pd.DataFrame:
+    """The per-frame table of a toss's measurements (columns in :data:`COLUMNS`).
+
+    Parameters
+    ----------
+    measurements : sequence of FrameMeasurement
+    coin_thickness_ratio : float
+        h/ρ of the coin, for the calibration columns' thickness terms.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per measurement, in the given order; NaN where not measured. ``used`` is
+        bool, ``heads_visible`` an object column of True / False / None.
+    """
+    rows = []
+    for m in measurements:
+        row: dict[str, object] = {
+            "frame": int(m.frame), "t": float(m.t), "used": bool(m.usable),
+            "flags": ";".join(sorted(m.flags)), "reason": m.reason,
+            "heads_visible": m.heads_visible,
+        }
+        row.update(_ellipse_cols("rim", m.rim))
+        row.update(_ellipse_cols("inner", m.inner))
+        mid = m.rim_mid
+        for k in ("cx", "cy", "a", "b", "theta"):
+            row[f"mid_{k}"] = np.nan if mid is None else getattr(mid.ellipse, k)
+        u, v = m.marker_uv if m.marker_uv is not None else (np.nan, np.nan)
+        row["marker_u"], row["marker_v"] = u, v
+        if m.rim is not None and m.inner is not None:
+            rim = m.rim_mid if m.rim_mid is not None else m.rim
+            cal = frame_calibration(rim.ellipse, m.inner.ellipse,
+                                    coin_thickness_ratio=coin_thickness_ratio,
+                                    midplane=m.rim_mid is not None)
+            row.update({f"cal_{k}": getattr(cal, k) for k in _CAL_FIELDS})
+        else:
+            row.update({f"cal_{k}": np.nan for k in _CAL_FIELDS})
+        rows.append(row)
+    df = pd.DataFrame(rows, columns=list(COLUMNS))
+    if not rows:
+        df = df.astype({"frame": "int64", "t": "float64", "used": "bool"})
+    return df
