@@ -24,6 +24,7 @@ from coinvision.geometry.plane import fit_plane
 
 __all__ = [
     "PrecessionFit",
+    "axis_basis",
     "fit_precession",
     "initial_guess",
     "model_normals",
@@ -34,7 +35,8 @@ _MEDIAN_CHI2_2 = 2.0 * math.log(2.0)
 """Median of a χ² variable with 2 degrees of freedom."""
 
 
-def _basis(m0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def axis_basis(m0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit (ê₁, ê₂) with (ê₁, ê₂, m̂₀) right-handed; ê₁ from ẑ (x̂ if |m̂₀_Z| ≥ 0.9)."""
     helper = np.array([0.0, 0.0, 1.0]) if abs(m0[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
     e1 = helper - (helper @ m0) * m0
     e1 /= np.linalg.norm(e1)
@@ -96,10 +98,10 @@ class PrecessionFit:
 
 def model_normals(t: np.ndarray, axis: np.ndarray, psi: float, omega: float, phase: float, *,
                   t_ref: float = 0.0, g1: np.ndarray | None = None) -> np.ndarray:
-    """N(t) of Theorem 1* with phase origin Ĝ₁ (default: from :func:`_basis`), (n, 3)."""
+    """N(t) of Theorem 1* with phase origin Ĝ₁ (default: from :func:`axis_basis`), (n, 3)."""
     m = np.asarray(axis, float) / np.linalg.norm(axis)
     if g1 is None:
-        g1 = _basis(m)[0]
+        g1 = axis_basis(m)[0]
     g1 = g1 - (g1 @ m) * m
     g1 = g1 / np.linalg.norm(g1)
     g2 = np.cross(m, g1)
@@ -133,7 +135,7 @@ def initial_guess(normals: np.ndarray, t: np.ndarray, *, weights: np.ndarray | N
     nv, t = np.asarray(normals, float), np.asarray(t, float)
     plane = fit_plane(nv, times=t, weights=weights)
     m = plane.axis
-    g1, g2 = _basis(m)
+    g1, g2 = axis_basis(m)
     ph = np.arctan2(nv @ g2, nv @ g1)
     t_ref = float(np.mean(t))
     if omega is None:
@@ -182,7 +184,7 @@ def fit_precession(normals: np.ndarray, t: np.ndarray, *, se_tilt: np.ndarray,
     e_t, e_a = tangent_frames(nv)
     m0, psi0, om0, ph0, t_ref = init
     m0 = np.asarray(m0, float) / np.linalg.norm(m0)
-    e1, e2 = _basis(m0)
+    e1, e2 = axis_basis(m0)
     dt = t - t_ref
 
     def unpack(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -1,0 +1,260 @@
+"""The ψ estimates and their 95% intervals, the up direction K, τ(t) and p's interval.
+
+Conventions: camera frame (GUIDE §1), angles rad, ω rad/s, times s. ψ ∈ [0, π] is the angle
+between the heads normal and M̂, M̂ oriented so the normal turns counter-clockwise about it
+(GUIDE §3).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from coinvision.geometry.plane import fit_plane
+from coinvision.normals.model import PrecessionFit, axis_basis, fit_precession, initial_guess
+from coinvision.physics.probability import p_same_side
+
+__all__ = [
+    "BerryEstimate",
+    "PlaneEstimate",
+    "UpDirection",
+    "berry_estimate",
+    "fit_tau",
+    "marker_angles",
+    "model_estimate",
+    "p_interval",
+    "plane_estimate",
+    "up_from_track",
+]
+
+Z95 = 1.959963984540054
+
+
+@dataclass(frozen=True)
+class PlaneEstimate:
+    """ψ from the plane fit (the paper's §5.2) with a bootstrap-over-frames 95% interval.
+
+    ``psi`` rad; ``ci95`` (lo, hi) rad; ``axis`` (3,) M̂; ``d`` = cos ψ; ``rms`` residual;
+    ``boot`` the bootstrap ψ values.
+    """
+
+    psi: float
+    ci95: tuple[float, float]
+    axis: np.ndarray
+    d: float
+    rms: float
+    n: int
+    boot: np.ndarray = field(repr=False)
+
+
+def plane_estimate(normals: np.ndarray, t: np.ndarray, *, weights: np.ndarray | None = None,
+                   n_boot: int = 1000, seed: int = 0) -> PlaneEstimate:
+    """Plane fit ψ = arccos d (GUIDE §3) and its percentile bootstrap interval.
+
+    Frames are resampled with replacement (seeded); each resample's M̂ is signed to agree with
+    the full fit's (so ψ and π − ψ are not mixed).
+    """
+    nv, t = np.asarray(normals, float), np.asarray(t, float)
+    pf = fit_plane(nv, times=t, weights=weights)
+    rng = np.random.default_rng(seed)
+    n = len(t)
+    w = np.ones(n) if weights is None else np.asarray(weights, float)
+    boot = []
+    for _ in range(n_boot):
+        idx = np.sort(rng.integers(0, n, n))
+        try:
+            b = fit_plane(nv[idx], weights=w[idx])
+        except ValueError:
+            continue
+        d = b.d if b.axis @ pf.axis >= 0 else -b.d
+        boot.append(math.acos(min(max(d, -1.0), 1.0)))
+    boot_a = np.array(boot)
+    if len(boot_a) >= 10:
+        lo, hi = np.percentile(boot_a, [2.5, 97.5])
+    else:
+        lo = hi = float("nan")
+    return PlaneEstimate(psi=float(pf.psi), ci95=(float(lo), float(hi)), axis=pf.axis,
+                         d=float(pf.d), rms=float(pf.rms), n=pf.n, boot=boot_a)
+
+
+def model_estimate(normals: np.ndarray, t: np.ndarray, *, se_tilt: np.ndarray,
+                   se_azimuth: np.ndarray, init: PrecessionFit | None = None,
+                   weights: np.ndarray | None = None, loss: str = "soft_l1",
+                   f_scale: float = 3.0) -> PrecessionFit:
+    """Robust precession-model fit (:func:`coinvision.normals.model.fit_precession`).
+
+    Initialised from ``init`` (e.g. the sign resolution's model) or from the plane fit and
+    the mean angular step. Intervals: ψ ± 1.96·se_psi, ω ± 1.96·se_omega (Gauss–Newton, scaled
+    by the robust reduced χ²).
+    """
+    nv, t = np.asarray(normals, float), np.asarray(t, float)
+    if init is not None:
+        start = (init.axis, init.psi, init.omega,
+                 init.phase + init.omega * (float(np.mean(t)) - init.t_ref), float(np.mean(t)))
+        # re-express the phase about the Ĝ₁ that fit_precession derives from the axis
+        g1, g2 = axis_basis(np.asarray(init.axis, float))
+        pred = init.predict(np.array([start[4]]))[0]
+        start = (start[0], start[1], start[2], math.atan2(pred @ g2, pred @ g1), start[4])
+    else:
+        start = initial_guess(nv, t, weights=weights)
+    return fit_precession(nv, t, se_tilt=se_tilt, se_azimuth=se_azimuth, init=start,
+                          loss=loss, f_scale=f_scale)
+
+
+def marker_angles(normals: np.ndarray, marker_uv: np.ndarray, face_uv: np.ndarray,
+                  axis: np.ndarray) -> np.ndarray:
+    """α: angle in the coin's plane from the projection of M̂ to the marker, rad, (n,).
+
+    The marker's offset from the face centre in the image, (Δu, Δv), is (D_X, −D_Y)·s for its
+    3-D offset D; D lies in the face's plane (D·N = 0), so D_Z = −(N_X D_X + N_Y D_Y)/N_Z. α is
+    measured counter-clockwise about N from ê₁ = unit(M̂ − (M̂·N)N). The scale s cancels.
+    """
+    nv = np.asarray(normals, float)
+    du = np.asarray(marker_uv, float) - np.asarray(face_uv, float)
+    dx, dy = du[:, 0], -du[:, 1]
+    dz = -(nv[:, 0] * dx + nv[:, 1] * dy) / nv[:, 2]
+    d = np.column_stack([dx, dy, dz])
+    m = np.asarray(axis, float)
+    e1 = m[None, :] - (nv @ m)[:, None] * nv
+    e1 /= np.linalg.norm(e1, axis=1)[:, None]
+    e2 = np.cross(nv, e1)
+    return np.arctan2(np.einsum("ij,ij->i", d, e2), np.einsum("ij,ij->i", d, e1))
+
+
+@dataclass(frozen=True)
+class BerryEstimate:
+    """ψ from the Berry phase (Theorem 4, GUIDE §3): the slope of α(t) is −ω_pr.
+
+    ``psi``, ``ci95`` rad; ``omega_pr`` rad/s and ``se_omega_pr``; ``n`` frames; ``t``, ``alpha``
+    the unwrapped α(t) used.
+    """
+
+    psi: float
+    ci95: tuple[float, float]
+    omega_pr: float
+    se_omega_pr: float
+    n: int
+    t: np.ndarray = field(repr=False)
+    alpha: np.ndarray = field(repr=False)
+
+
+def berry_estimate(t: np.ndarray, alpha: np.ndarray, *, omega_n: float, se_omega_n: float,
+                   inertia_factor: float, psi_hint: float | None = None) -> BerryEstimate:
+    """Straight-line fit of the unwrapped α(t); cos ψ = (ω_pr/ω_N)/(1 − I₁/I₃).
+
+    α is unwrapped step by step about the rate predicted by ``psi_hint`` (only to choose the
+    multiples of 2π; without a hint, about zero). The slope is fitted robustly (soft-L1 after
+    an ordinary fit sets the residual scale); its standard error from the residual scatter.
+    The interval of cos ψ (slope and ω_N errors in quadrature) maps to ψ through arccos.
+    """
+    from scipy.optimize import least_squares
+
+    t = np.asarray(t, float)
+    a = np.asarray(alpha, float)
+    order = np.argsort(t)
+    t, a = t[order], a[order]
+    rate = 0.0 if psi_hint is None else -inertia_factor * math.cos(psi_hint) * omega_n
+    un = np.empty_like(a)
+    un[0] = a[0]
+    for k in range(1, len(a)):
+        pred = un[k - 1] + rate * (t[k] - t[k - 1])
+        un[k] = pred + math.remainder(a[k] - pred, 2 * math.pi)
+    tc = t - t.mean()
+    slope, icpt = np.polyfit(tc, un, 1)
+    r = un - (icpt + slope * tc)
+    scale = max(1.4826 * float(np.median(np.abs(r - np.median(r)))), 1e-6)
+    res = least_squares(lambda x: (un - x[0] - x[1] * tc) / scale, [icpt, slope],
+                        loss="soft_l1", f_scale=3.0)
+    icpt, slope = res.x
+    r = un - (icpt + slope * tc)
+    inl = np.abs(r) <= 5 * scale
+    n_in = int(inl.sum())
+    s_r = float(np.sqrt(np.sum(r[inl] ** 2) / max(n_in - 2, 1)))
+    se_slope = s_r / math.sqrt(max(float(np.sum((tc[inl] - tc[inl].mean()) ** 2)), 1e-30))
+    omega_pr = -float(slope)
+    cos_psi = omega_pr / omega_n / inertia_factor
+    se_cos = math.hypot(se_slope / omega_n, omega_pr * se_omega_n / omega_n**2) / inertia_factor
+    psi = math.acos(min(max(cos_psi, -1.0), 1.0))
+    lo_c, hi_c = cos_psi - Z95 * se_cos, cos_psi + Z95 * se_cos
+    ci = (math.acos(min(max(hi_c, -1.0), 1.0)), math.acos(min(max(lo_c, -1.0), 1.0)))
+    return BerryEstimate(psi=psi, ci95=ci, omega_pr=omega_pr, se_omega_pr=float(se_slope),
+                         n=len(t), t=t, alpha=un)
+
+
+@dataclass(frozen=True)
+class UpDirection:
+    """The up direction K (camera frame) from the centre's parabolic image track.
+
+    ``up`` (3,) unit, Z = 0 (camera axis assumed horizontal); ``source`` "track" or
+    "default" (image-up (0, 1, 0)); ``accel_px_s2`` the image acceleration (a_u, a_v) px/s²
+    and its ``z`` significance; ``reason`` why the default was used.
+    """
+
+    up: np.ndarray
+    source: str
+    accel_px_s2: tuple[float, float] | None = None
+    z: float = float("nan")
+    reason: str = ""
+
+
+def up_from_track(t: np.ndarray, centres_uv: np.ndarray, *, min_frames: int = 8,
+                  min_z: float = 4.0) -> UpDirection:
+    """Fit u(t), v(t) quadratics; K = −(a_u, −a_v, 0)/‖a‖ (gravity points down the track).
+
+    Falls back to image-up (0, 1, 0) when there are fewer than ``min_frames`` centres or the
+    acceleration is not significant (‖a‖ < ``min_z`` standard errors).
+    """
+    default = np.array([0.0, 1.0, 0.0])
+    t = np.asarray(t, float)
+    c = np.asarray(centres_uv, float)
+    if len(t) < min_frames or np.ptp(t) <= 0:
+        return UpDirection(default, "default", reason=f"only {len(t)} centres on the track")
+    tc = (t - t.mean()) / np.ptp(t)
+    x = np.column_stack([np.ones_like(tc), tc, tc * tc])
+    coef, *_ = np.linalg.lstsq(x, c, rcond=None)
+    r = c - x @ coef
+    dof = max(len(t) - 3, 1)
+    var = np.sum(r * r, axis=0) / dof
+    xtx_inv = np.linalg.inv(x.T @ x)
+    se2 = np.sqrt(np.maximum(var * xtx_inv[2, 2], 1e-30))
+    acc = 2.0 * coef[2] / np.ptp(t) ** 2
+    se_acc = 2.0 * se2 / np.ptp(t) ** 2
+    norm = float(np.hypot(*acc))
+    z = norm / float(np.hypot(*se_acc)) * math.sqrt(2.0)
+    if not (norm > 0 and z >= min_z):
+        return UpDirection(default, "default", (float(acc[0]), float(acc[1])), z,
+                           reason=f"track acceleration not significant (z = {z:.1f})")
+    up = np.array([-acc[0], acc[1], 0.0]) / norm
+    return UpDirection(up, "track", (float(acc[0]), float(acc[1])), z)
+
+
+def fit_tau(t: np.ndarray, normals: np.ndarray, up: np.ndarray, omega: float) -> dict[str, Any]:
+    """Theorem-1* fit of τ(t) = N·K = A + B cos(ω t + θ₀') by linear least squares (ω fixed).
+
+    Returns ``A``, ``B`` (≥ 0), ``omega`` (rad/s), ``phase`` (rad), ``rms``.
+    """
+    t = np.asarray(t, float)
+    tau = np.asarray(normals, float) @ np.asarray(up, float)
+    x = np.column_stack([np.ones_like(t), np.cos(omega * t), np.sin(omega * t)])
+    coef, *_ = np.linalg.lstsq(x, tau, rcond=None)
+    a, cc, ss = (float(v) for v in coef)
+    rms = float(np.sqrt(np.mean((tau - x @ coef) ** 2)))
+    return {"A": a, "B": math.hypot(cc, ss), "omega": float(omega),
+            "phase": math.atan2(-ss, cc), "rms": rms}
+
+
+def p_interval(psi_ci95: tuple[float, float]) -> tuple[float, float]:
+    """The image of a ψ interval under p(ψ) (Theorem 2): [min p, max p] over the interval.
+
+    p is 1 outside (π/4, 3π/4), decreasing on [π/4, π/2] to its minimum ½ at π/2 and
+    symmetric about π/2, so the minimum is at the point of the interval nearest π/2 and the
+    maximum at an end (a conservative ≥ 95% interval for p).
+    """
+    lo, hi = (min(max(float(v), 0.0), math.pi) for v in psi_ci95)
+    lo, hi = min(lo, hi), max(lo, hi)
+    p_lo = float(p_same_side(min(max(math.pi / 2, lo), hi)))
+    p_hi = max(float(p_same_side(lo)), float(p_same_side(hi)))
+    return p_lo, p_hi

@@ -1,0 +1,107 @@
+"""Sign resolution: global (Viterbi + precession model) vs the paper's greedy rule."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from test_normals_synth import make_toss
+
+from coinvision.normals.candidates import NormalsConfig, normals_for_toss
+from coinvision.normals.signs import _viterbi, estimate_omega, resolve_signs
+
+ROT_PI_Z = np.diag([-1.0, -1.0, 1.0])  # −R_z: rotation by π about the line of sight
+
+
+def _errors_deg(sr, truth, transform=None):
+    out = []
+    for f, n, k in zip(sr.frames, sr.normals, sr.kept):
+        if k:
+            ref = truth.normals[int(f)] if transform is None else transform @ truth.normals[int(f)]
+            out.append(math.degrees(math.acos(min(1.0, float(n @ ref)))))
+    return np.array(out)
+
+
+def test_viterbi_matches_brute_force(rng):
+    for _ in range(20):
+        m = int(rng.integers(2, 6))
+        unary = rng.random((1, m, 4))
+        pair = rng.random((1, m - 1, 4, 4))
+        best = min(itertools.product(range(4), repeat=m),
+                   key=lambda p: sum(unary[0, k, p[k]] for k in range(m))
+                   + sum(pair[0, k, p[k], p[k + 1]] for k in range(m - 1)))
+        path, cost = _viterbi(unary, pair)
+        assert tuple(path[0]) == best
+        ref = (sum(unary[0, k, best[k]] for k in range(m))
+               + sum(pair[0, k, best[k], best[k + 1]] for k in range(m - 1)))
+        assert cost[0] == pytest.approx(ref)
+
+
+def test_omega_from_sign_free_invariants(rng):
+    for _ in range(5):
+        meas, truth = make_toss(rng)
+        fns = [f for f in normals_for_toss(meas, truth.meta) if f.has_candidates]
+        om = estimate_omega(np.stack([f.candidates for f in fns]), np.array([f.t for f in fns]),
+                            np.array([f.se for f in fns]), np.stack([f.allowed for f in fns]))
+        assert om == pytest.approx(truth.omega_n, rel=2e-3)
+
+
+def test_global_resolves_every_kept_frame(rng):
+    """Default cues: kept normals match the truth (median ≤ 0.5°, none off by > 5°)."""
+    for _ in range(8):
+        meas, truth = make_toss(rng)
+        sr = resolve_signs(normals_for_toss(meas, truth.meta))
+        err = _errors_deg(sr, truth)
+        assert np.median(err) <= 0.5
+        assert np.max(err) < 5.0
+        assert sr.counts["frames_in"] == len(meas)
+        assert sr.counts["kept"] >= 0.9 * sr.counts["with_candidates"]
+        assert not any(int(f) in truth.outliers for f, k in zip(sr.frames, sr.kept) if k)
+        assert sr.unresolved == ()
+
+
+def test_without_tilt_cue_only_the_rotation_about_z_is_ambiguous(rng):
+    """Face cue only: the result is the truth or its rotation by π about Z (−R_z), and the
+    resolution says the tilt is unresolved."""
+    n_ok = 0
+    for _ in range(6):
+        meas, truth = make_toss(rng)
+        sr = resolve_signs(normals_for_toss(meas, truth.meta,
+                                            config=NormalsConfig(tilt_cue=False)))
+        e0 = np.median(_errors_deg(sr, truth))
+        e1 = np.median(_errors_deg(sr, truth, ROT_PI_Z))
+        n_ok += min(e0, e1) <= 0.5
+        assert any(u.startswith("tilt") for u in sr.unresolved)
+    assert n_ok >= 5
+
+
+def test_paper2007_rule_is_measurably_worse(rng):
+    """On the paper's inputs (rim only, thickness ignored) the greedy rule scrambles frames
+    that the global method gets right up to the −R_z symmetry."""
+    cfg = NormalsConfig(source="rim", model_thickness=False)
+    frac_bad = {"global": [], "paper2007": []}
+    for _ in range(8):
+        meas, truth = make_toss(rng)
+        fns = normals_for_toss(meas, truth.meta, config=cfg)
+        for method in frac_bad:
+            sr = resolve_signs(fns, method=method)
+            e = np.minimum(_errors_deg(sr, truth), _errors_deg(sr, truth, ROT_PI_Z))
+            bad = min(np.mean(_errors_deg(sr, truth) > 15),
+                      np.mean(_errors_deg(sr, truth, ROT_PI_Z) > 15))
+            frac_bad[method].append(bad)
+            assert len(e)
+    assert np.mean(frac_bad["paper2007"]) > 2 * np.mean(frac_bad["global"]) + 0.05
+
+
+def test_face_cue_breaks_the_global_sign_flip(rng):
+    meas, truth = make_toss(rng)
+    sr = resolve_signs(normals_for_toss(meas, truth.meta))
+    assert np.median(_errors_deg(sr, truth)) < 1.0
+    assert np.median(_errors_deg(sr, truth, -np.eye(3))) > 90.0
+
+
+def test_bad_method_raises():
+    with pytest.raises(ValueError, match="method"):
+        resolve_signs([], method="nope")
