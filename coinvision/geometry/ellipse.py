@@ -134,8 +134,9 @@ class Ellipse:
         coeffs : array_like, shape (6,)
             (A, B, C, D, E, F).
         rtol : float
-            Relative tolerance below which the discriminant B² − 4AC, or the constant term at
-            the centre, counts as zero (parabola, degenerate).
+            Relative tolerance below which the discriminant B² − 4AC counts as zero (a
+            parabola). The constant term at the centre counts as zero (a single point) below
+            32 ε of its rounding scale.
 
         Returns
         -------
@@ -337,7 +338,7 @@ def _conic_to_params(coeffs: np.ndarray, *, rtol: float = 1e-12
     cy = (B * D - 2.0 * A * E) / (4.0 * det)
     f0 = F + 0.5 * (D * cx + E * cy)    # value at the centre
     scale = max(abs(F), abs(0.5 * D * cx), abs(0.5 * E * cy), 1e-300)
-    if abs(f0) <= rtol * scale:
+    if abs(f0) <= 32.0 * np.finfo(float).eps * scale:
         raise ValueError("degenerate conic (a single point), not an ellipse")
     if f0 > 0.0:
         raise ValueError("conic is an imaginary ellipse (no real points)")
@@ -373,48 +374,62 @@ def _foot_angles(xl: np.ndarray, yl: np.ndarray, a: float, b: float,
         Parametric angles of the foot points and their cosines and sines.
     """
     x, y = np.abs(xl), np.abs(yl)
-    a2, b2 = a * a, b * b
+    e2 = (a - b) * (a + b)
     ax, by = a * x, b * y
+    # unknown w = t + b² > 0 (no cancellation near the pole t = −b²): u1 = w + e2, u2 = w
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        q1 = (x / a) ** 2 + (y / b) ** 2       # = S(0)
-        t_lo = np.maximum(by - b2, ax - a2)
-        g = (x / a2) ** 2 + (y / b2) ** 2      # = −S'(0)/2
-        t_in = q1 * (np.sqrt(q1) - 1.0) / g
-        tl = np.where(q1 >= 1.0, np.maximum(t_lo, 0.0),
-                      np.maximum(t_lo, np.nan_to_num(t_in, nan=-np.inf)))
-        tr = np.maximum(np.hypot(ax, by) - b2, tl)
+        q1 = (x / a) ** 2 + (y / b) ** 2       # = S(w = b²)
+        w_lo = np.maximum(by, ax - e2)
+        g = (x / (a * a)) ** 2 + (y / (b * b)) ** 2   # = −S'/2 at w = b²
+        w_in = b * b + q1 * (np.sqrt(q1) - 1.0) / g
+        wl = np.where(q1 >= 1.0, np.maximum(w_lo, b * b),
+                      np.maximum(w_lo, np.nan_to_num(w_in, nan=-np.inf)))
+        wr = np.maximum(np.hypot(ax, by), wl)
 
-        def psi(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            u1 = t + a2
-            u2 = t + b2
+        def psi(w: np.ndarray) -> tuple[np.ndarray, ...]:
+            u1 = w + e2
             r1s = (ax / u1) ** 2
-            r2s = (by / u2) ** 2
+            r2s = (by / w) ** 2
             sq = r1s + r2s
-            return 1.0 - 1.0 / np.sqrt(sq), sq, r1s / u1 + r2s / u2
+            return 1.0 - 1.0 / np.sqrt(sq), sq, r1s / u1 + r2s / w, r1s, r2s
 
-        pr, _, _ = psi(tr)
-        pr = np.minimum(pr, 0.0)
+        def bounds(r1s: np.ndarray, r2s: np.ndarray, upper: bool) -> np.ndarray:
+            # from 1/h1² + 1/h2² = 1 with h1 = (w + e2)/(a x), h2 = w/(b y) both increasing:
+            # evaluated left of the root these give upper bounds, right of it lower bounds
+            inf = np.inf if upper else -np.inf
+            wa = np.where(r2s < 1.0, ax / np.sqrt(1.0 - r2s) - e2, inf)
+            wb = np.where(r1s < 1.0, by / np.sqrt(1.0 - r1s), inf)
+            return np.minimum(wa, wb) if upper else np.maximum(wa, wb)
+
+        pl, sq, df, r1s, r2s = psi(wl)
+        wr = np.maximum(np.minimum(wr, bounds(r1s, r2s, True)), wl)
         for _ in range(max_iter):
-            pl, sq, df = psi(tl)
+            pr, _, _, q1s, q2s = psi(wr)
             pl = np.maximum(pl, 0.0)
+            pr = np.minimum(pr, 0.0)
             # Newton from the left: step = −ψ/ψ', ψ' = −S^(−3/2)·df
-            tn = tl + np.where(df > 0.0, pl * sq * np.sqrt(sq) / df, 0.0)
-            # chord through (tl, pl), (tr, pr) from the right
+            wn = wl + np.where(df > 0.0, pl * sq * np.sqrt(sq) / df, 0.0)
+            # chord through (wl, pl), (wr, pr): right of the root
             den = pl - pr
-            ts = np.where(den > 0.0, tl + pl * (tr - tl) / den, tr)
-            tl = np.minimum(np.maximum(tn, tl), tr)
-            ps, _, _ = psi(ts)
-            upd = (ps <= 0.0) & (ts < tr) & (ts >= tl)
-            tr = np.where(upd, ts, tr)
-            pr = np.where(upd, ps, pr)
-            if not np.any(tr - tl > 2e-16 * (np.abs(tl) + a2)):
+            ws = np.where(den > 0.0, wl + pl * (wr - wl) / den, wr)
+            wl_new = np.maximum(np.maximum(wn, bounds(q1s, q2s, False)), wl)
+            wr = np.maximum(np.minimum(ws, wr), wl_new)
+            wl = np.minimum(wl_new, wr)
+            if not np.any(wr - wl > 4e-16 * wr):
                 break
-        t = np.where(np.abs(pr) < np.abs(pl), tr, tl)
-        cphi = ax / (t + a2)
-        sphi = by / (t + b2)
-    axis_in = (y == 0.0) & (ax < a2 - b2)
+            pl, sq, df, r1s, r2s = psi(wl)
+            wr = np.maximum(np.minimum(wr, bounds(r1s, r2s, True)), wl)
+        pr, _, _, _, _ = psi(wr)
+        pl, _, _, _, _ = psi(wl)
+        w = np.where(np.abs(pr) < np.abs(pl), wr, wl)
+        cphi = ax / (w + e2)
+        sphi = by / w
+    on_minor = x == 0.0                  # nearest is the minor vertex (a ≥ b)
+    cphi = np.where(on_minor, 0.0, cphi)
+    sphi = np.where(on_minor, 1.0, sphi)
+    axis_in = (y == 0.0) & (ax < e2)
     if np.any(axis_in):
-        ca = ax / (a2 - b2)
+        ca = ax / e2
         cphi = np.where(axis_in, ca, cphi)
         sphi = np.where(axis_in, np.sqrt(np.maximum(1.0 - ca * ca, 0.0)), sphi)
     nrm = np.hypot(cphi, sphi)
