@@ -154,6 +154,8 @@ def berry_estimate(t: np.ndarray, alpha: np.ndarray, *, omega_n: float, se_omega
 
     t = np.asarray(t, float)
     a = np.asarray(alpha, float)
+    if len(t) < 3 or len(a) != len(t):
+        raise ValueError(f"need at least 3 marker angles with times, got {len(a)}")
     order = np.argsort(t)
     t, a = t[order], a[order]
     rate = 0.0 if psi_hint is None else -inertia_factor * math.cos(psi_hint) * omega_n

@@ -159,6 +159,7 @@ def initial_guess(normals: np.ndarray, t: np.ndarray, *, weights: np.ndarray | N
 def fit_precession(normals: np.ndarray, t: np.ndarray, *, se_tilt: np.ndarray,
                    se_azimuth: np.ndarray, init: tuple[np.ndarray, float, float, float, float],
                    loss: str = "soft_l1", f_scale: float = 3.0,
+                   omega_bounds: tuple[float, float] | None = None,
                    max_nfev: int = 200) -> PrecessionFit:
     """Fit (M̂, ψ, ω_N, θ₀) to time-stamped unit normals with a robust loss.
 
@@ -174,6 +175,8 @@ def fit_precession(normals: np.ndarray, t: np.ndarray, *, se_tilt: np.ndarray,
         Start values, e.g. from :func:`initial_guess`.
     loss, f_scale : str, float
         scipy ``least_squares`` robust loss and its scale (in σ units).
+    omega_bounds : (float, float), optional
+        Keep ω_N within these bounds, rad/s (e.g. around a model-free estimate).
 
     Returns
     -------
@@ -205,8 +208,13 @@ def fit_precession(normals: np.ndarray, t: np.ndarray, *, se_tilt: np.ndarray,
 
     x0 = np.array([0.0, 0.0, psi0, om0, ph0])
     scale = np.array([0.01, 0.01, 0.01, 0.01 * max(om0, 1.0), 0.01])
+    lower = np.full(5, -np.inf)
+    upper = np.full(5, np.inf)
+    if omega_bounds is not None:
+        lower[3], upper[3] = omega_bounds
+        x0[3] = min(max(x0[3], lower[3] * (1 + 1e-9)), upper[3] * (1 - 1e-9))
     res = least_squares(resid, x0, loss=loss, f_scale=f_scale, x_scale=scale,
-                        max_nfev=max_nfev, method="trf")
+                        bounds=(lower, upper), max_nfev=max_nfev, method="trf")
     x = res.x
     if x[2] < 0:  # ψ → −ψ is the same circle with the phase shifted by π
         x[2], x[4] = -x[2], x[4] + math.pi

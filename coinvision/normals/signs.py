@@ -86,6 +86,9 @@ class SignsConfig:
     n_piece_starts : int
         The longest pieces of the model-free path (between capped pair costs) also start the
         model fit on their own, at most this many.
+    omega_tolerance : float
+        The model fits inside sign resolution keep ω_N within this relative tolerance of the
+        model-free estimate (step 1).
     loss, f_scale : str, float
         Robust loss of the model fit (scipy least_squares) and its scale, σ units.
     curvature_weight : float
@@ -101,6 +104,7 @@ class SignsConfig:
     outlier_z: float = 5.0
     max_iter: int = 8
     n_piece_starts: int = 3
+    omega_tolerance: float = 0.05
     loss: str = "soft_l1"
     f_scale: float = 3.0
     curvature_weight: float = 0.5
@@ -269,7 +273,7 @@ def _whitened_d2(cands: np.ndarray, pred: np.ndarray, se_t: np.ndarray,
 
 
 def _fit_chosen(cands: np.ndarray, t: np.ndarray, idx: np.ndarray, se_t: np.ndarray,
-                se_a: np.ndarray, cfg: SignsConfig, omega: float | None,
+                se_a: np.ndarray, cfg: SignsConfig, omega: float,
                 weights: np.ndarray, sel: np.ndarray | None = None) -> PrecessionFit | None:
     nv = cands[np.arange(len(idx)), idx]
     if sel is None:
@@ -278,8 +282,10 @@ def _fit_chosen(cands: np.ndarray, t: np.ndarray, idx: np.ndarray, se_t: np.ndar
         return None
     try:
         init = initial_guess(nv[sel], t[sel], weights=weights[sel], omega=omega)
+        bounds = (omega * (1 - cfg.omega_tolerance), omega * (1 + cfg.omega_tolerance))
         return fit_precession(nv[sel], t[sel], se_tilt=se_t[sel], se_azimuth=se_a[sel],
-                              init=init, loss=cfg.loss, f_scale=cfg.f_scale)
+                              init=init, loss=cfg.loss, f_scale=cfg.f_scale,
+                              omega_bounds=bounds)
     except (ValueError, np.linalg.LinAlgError) as exc:
         log.debug("model fit failed: %s", exc)
         return None
@@ -333,7 +339,7 @@ def _global(cands: np.ndarray, allowed: np.ndarray, t: np.ndarray, se: np.ndarra
             if np.array_equal(new_idx, idx) and sel is None:
                 break
             idx, sel = new_idx, None
-            fit = _fit_chosen(cands, t, idx, se_t, se_a, cfg, fit.omega, weights)
+            fit = _fit_chosen(cands, t, idx, se_t, se_a, cfg, omega, weights)
         if fit is None:
             cost = math.inf
         else:
