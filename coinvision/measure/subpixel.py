@@ -94,8 +94,9 @@ def refine_edge_points(
     inside_level : float or array (n,)
         Grey level of the inside region.
     outside_level : float or array (n,) or None
-        Grey level of the outside region; None: the mean of each profile's two outermost
-        samples (a local level, robust to uneven light outside).
+        Grey level of the outside region; None: a local level per point, the mean of two
+        extra samples at half_width + 1 and + 1.5 px outside (clear of a blur of σ ≲ 1.3 px;
+        robust to uneven light outside).
     half_width, step : float
         Profiles are sampled at offsets −half_width … +half_width px in steps of ``step``.
     min_contrast : float
@@ -109,13 +110,19 @@ def refine_edge_points(
         Which input points produced a crossing.
     """
     offsets = np.arange(-half_width, half_width + 0.5 * step, step, dtype=np.float32)
+    n_off = len(offsets)
+    if outside_level is None:
+        samples = np.concatenate((offsets, np.float32([half_width + 1.0, half_width + 1.5])))
+    else:
+        samples = offsets
     pts = points.astype(np.float32, copy=False)
     nrm = normals.astype(np.float32, copy=False)
-    map_u = pts[:, 0:1] + nrm[:, 0:1] * offsets[None, :]
-    map_v = pts[:, 1:2] + nrm[:, 1:2] * offsets[None, :]
+    map_u = pts[:, 0:1] + nrm[:, 0:1] * samples[None, :]
+    map_v = pts[:, 1:2] + nrm[:, 1:2] * samples[None, :]
     prof = cv2.remap(image, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     if outside_level is None:
         outside = 0.5 * (prof[:, -1] + prof[:, -2])
+        prof = prof[:, :n_off]
     else:
         outside = np.broadcast_to(np.asarray(outside_level, np.float32), (len(pts),))
     inside = np.broadcast_to(np.asarray(inside_level, np.float32), (len(pts),))
