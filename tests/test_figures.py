@@ -311,3 +311,40 @@ def test_importing_report_modules_does_not_import_matplotlib() -> None:
     code = ("import sys, coinvision.report.data, coinvision.report.figures, "
             "coinvision.report.html; sys.exit('matplotlib' in sys.modules)")
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
+
+
+# --- calibration figure ---------------------------------------------------------------------
+
+
+def test_robust_limits(rng: np.random.Generator) -> None:
+    y = np.r_[40.0 + rng.normal(0.0, 0.3, 60), 195.0, 114.0, np.nan]
+    lo, hi = F.robust_limits(y)
+    bulk = y[np.isfinite(y) & (y < 100)]
+    assert lo < bulk.min() and hi > bulk.max() and hi < 100
+    lo, hi = F.robust_limits(np.array([-0.3, -0.1, -0.2]), include=0.0)
+    assert lo < -0.3 and hi > 0.0
+    lo, hi = F.robust_limits(np.full(5, 22.0))
+    assert lo < 22.0 < hi
+    assert F.robust_limits(np.array([np.nan])) == (0.0, 1.0)
+
+
+def test_calibration_prefers_the_measure_stage_columns() -> None:
+    """With mid_a / cal_* columns (measure stage) those are plotted; outliers go off scale."""
+    data = make_report_data(n_frames=40)
+    fr = data.frames.copy()
+    fr["mid_a"] = fr["rim_a"] - 0.6  # the silhouette of a thick coin is wider than its mid-plane
+    fr.loc[5, "rim_a"] = 150.0       # an edge-on silhouette fit
+    fr.loc[6, "mid_a"] = 150.0
+    fr["cal_major_ratio"] = 0.5
+    fr["cal_offset_excess_px"] = np.where(fr["inner_a"].notna(), -0.2, np.nan)
+    fig, _ = _render(F.draw_calibration, replace(data, frames=fr))
+    ax_a, ax_b, ax_c = fig.axes[:3]
+    lo, hi = ax_a.get_ylim()
+    assert lo < float(fr["mid_a"].median()) < hi and hi < 100
+    assert "mid-plane" in ax_a.get_title()
+    assert any("off scale" in t.get_text() for t in ax_a.get_legend().get_texts())
+    lo, hi = ax_c.get_ylim()
+    assert lo < -0.2 and hi > 0.0  # the orthographic expectation 0 is in view
+    assert "beyond the thickness" in ax_c.get_title()
+    lo, hi = ax_b.get_ylim()
+    assert lo < 0.5 < hi and "mid-plane" in ax_b.get_title()

@@ -57,6 +57,7 @@ __all__ = [
     "montage_rows",
     "normal_tip",
     "precession_circle",
+    "robust_limits",
     "write_figures",
 ]
 
@@ -196,6 +197,28 @@ def montage_rows(frames: pd.DataFrame, n_tiles: int = 12) -> np.ndarray:
                 chosen.append(int(r))
                 break
     return np.array(sorted(chosen), dtype=int)
+
+
+def robust_limits(y: np.ndarray, *, include: float | None = None,
+                  k: float = 8.0) -> tuple[float, float]:
+    """Axis limits that show the bulk of ``y`` and leave gross outliers off scale.
+
+    The limits span the data within median ± k·1.4826·MAD (at least ±1 % of |median|) and the
+    value ``include`` if given (e.g. 0, the orthographic expectation), with a 10 % margin.
+    """
+    y = np.asarray(y, dtype=float)
+    y = y[np.isfinite(y)]
+    if y.size == 0:
+        return (0.0, 1.0)
+    med = float(np.median(y))
+    mad = 1.4826 * float(np.median(np.abs(y - med)))
+    half = max(k * mad, 0.01 * abs(med), 1e-9)
+    keep = y[np.abs(y - med) <= half]
+    lo, hi = float(keep.min()), float(keep.max())
+    if include is not None:
+        lo, hi = min(lo, include), max(hi, include)
+    span = max(hi - lo, 0.02 * max(abs(med), 1e-9), 1e-9)
+    return lo - 0.1 * span, hi + 0.1 * span
 
 
 # ---------------------------------------------------------------------------------------------
@@ -779,13 +802,16 @@ def _verdict_lines(data: ReportData) -> tuple[str, bool | None]:
 def draw_calibration(fig: MplFigure, data: ReportData) -> str:
     """Draw the per-frame calibration checks and the verdict.
 
-    Panels: (a) rim semi-major axis a (px) per frame with its median — constant under
-    orthographic projection at a constant distance; (b) inner/rim radius ratio
-    inner_a / rim_a per frame with its median (and the painted ratio if known); (c) offset
-    between the inner-disk and rim centres (px) against the tilt β = arccos(b/a) of the inner
-    disk — orthographically only the coin's thickness term (h/2ρ)·a·sin β (drawn if h/ρ is
-    known: ``coin_thickness_ratio`` in ``summary['calibration']`` or ``data.extra``), more and
-    growing with tilt under perspective; (d) the verdict and the check's figures.
+    Panels: (a) the coin's semi-major axis a (px) per frame with its median — the mid-plane
+    ellipse's (``mid_a``, thickness modelled) if the frames table has it, else the rim's —
+    constant under orthographic projection at a constant distance; (b) the radius ratio
+    inner a / that a (``cal_major_ratio`` if present) with its median and the painted ratio if
+    known; (c) against the tilt β = arccos(b/a) of the inner disk: the centre offset beyond
+    the coin's thickness term (``cal_offset_excess_px``; 0 orthographically, growing with tilt
+    under perspective) if present, else the raw offset between the two centres with the
+    thickness term (h/2ρ)·a·sin β (drawn if h/ρ is known: ``coin_thickness_ratio`` in
+    ``summary['calibration']`` or ``data.extra``); (d) the verdict and the check's figures.
+    Points off scale (gross outliers, e.g. edge-on fits) are drawn as red triangles on the edge.
     Filled markers: frames used; open grey markers: the others.
 
     Returns
@@ -806,28 +832,52 @@ def draw_calibration(fig: MplFigure, data: ReportData) -> str:
     inner_a = _col(df, "inner_a")
     notes: list[str] = []
 
-    def scatter(ax: Axes, xx: np.ndarray, yy: np.ndarray) -> int:
+    def scatter(ax: Axes, xx: np.ndarray, yy: np.ndarray, *,
+                include: float | None = None) -> int:
         ok = np.isfinite(xx) & np.isfinite(yy)
-        ax.plot(xx[ok & used], yy[ok & used], "o", ms=3, color="#1f5fa8", label="used")
-        ax.plot(xx[ok & ~used], yy[ok & ~used], "o", ms=3, mfc="none", mec="0.55",
+        if not ok.any():
+            return 0
+        lim = robust_limits(yy[ok], include=include)
+        lo, hi = lim
+        inside = ok & (yy >= lo) & (yy <= hi)
+        ax.plot(xx[inside & used], yy[inside & used], "o", ms=3, color="#1f5fa8", label="used")
+        ax.plot(xx[inside & ~used], yy[inside & ~used], "o", ms=3, mfc="none", mec="0.55",
                 label="not used")
+        off = ok & ~inside
+        if off.any():  # outliers drawn as triangles on the frame's edge
+            above = off & (yy > hi)
+            below = off & (yy < lo)
+            pad = 0.02 * (hi - lo)
+            ax.plot(xx[above], np.full(above.sum(), hi - pad), "^", ms=4, color="#b42318",
+                    label=f"{int(off.sum())} off scale")
+            ax.plot(xx[below], np.full(below.sum(), lo + pad), "v", ms=4, color="#b42318")
+        ax.set_ylim(lo, hi)
         return int(ok.sum())
 
+    # (a) the coin's radius in px: the mid-plane ellipse (thickness modelled) where the
+    # measure stage gives it, else the silhouette's (which a thick coin widens).
+    mid_a = _col(df, "mid_a")
+    use_mid = bool(np.isfinite(mid_a).any())
+    major = mid_a if use_mid else rim_a
     ax = axs[0, 0]
-    if scatter(ax, x, rim_a):
-        med = float(np.nanmedian(rim_a))
+    if scatter(ax, x, major):
+        med = float(np.nanmedian(major))
         ax.axhline(med, color=RIM_COLOR, lw=1.0, label=f"median {med:.2f} px")
         ax.legend(fontsize=6.5, loc="best")
     else:
         _note(ax, f"rim fits {NOT_AVAILABLE}")
         notes.append(f"rim axes {NOT_AVAILABLE}")
-    ax.set_title("(a) rim semi-major axis", fontsize=9)
+    ax.set_title("(a) coin's semi-major axis" + (" (mid-plane)" if use_mid else " (rim)"),
+                 fontsize=9)
     ax.set_xlabel("frame", fontsize=8)
-    ax.set_ylabel("rim a (px)", fontsize=8)
+    ax.set_ylabel("a (px)", fontsize=8)
 
+    # (b) the painted radius ratio
     ax = axs[0, 1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = inner_a / rim_a
+    ratio = _col(df, "cal_major_ratio")
+    if not np.isfinite(ratio).any():
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = inner_a / major
     if scatter(ax, x, ratio):
         med = float(np.nanmedian(ratio))
         ax.axhline(med, color=RIM_COLOR, lw=1.0, label=f"median {med:.4f}")
@@ -838,29 +888,41 @@ def draw_calibration(fig: MplFigure, data: ReportData) -> str:
     else:
         _note(ax, f"inner-disk fits {NOT_AVAILABLE}")
         notes.append(f"radius ratio {NOT_AVAILABLE}")
-    ax.set_title("(b) radius ratio inner a / rim a", fontsize=9)
+    ax.set_title("(b) radius ratio inner a / " + ("mid-plane a" if use_mid else "rim a"),
+                 fontsize=9)
     ax.set_xlabel("frame", fontsize=8)
     ax.set_ylabel("ratio", fontsize=8)
 
+    # (c) centre offsets against tilt: beyond the thickness term where the measure stage
+    # computed it (0 orthographically), else the raw offset with the thickness term drawn.
     ax = axs[1, 0]
-    off = np.hypot(_col(df, "inner_cx") - _col(df, "rim_cx"),
-                   _col(df, "inner_cy") - _col(df, "rim_cy"))
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio_in = _col(df, "inner_b") / inner_a  # the painted disk has no thickness bias
         ratio_ba = np.where(np.isfinite(ratio_in), ratio_in, rim_b / rim_a)
         tilt = np.degrees(np.arccos(np.clip(ratio_ba, 0.0, 1.0)))
-    if scatter(ax, tilt, off):
+    excess = _col(df, "cal_offset_excess_px")
+    use_excess = bool(np.isfinite(excess).any())
+    if use_excess:
+        off = excess
+    else:
+        off = np.hypot(_col(df, "inner_cx") - _col(df, "rim_cx"),
+                       _col(df, "inner_cy") - _col(df, "rim_cy"))
+    if scatter(ax, tilt, off, include=0.0):
         ax.set_xlim(0, 90)
-        hr = _calib_value(data, "coin_thickness_ratio", "thickness_ratio")
-        if hr is not None and np.isfinite(rim_a).any():
-            bb = np.linspace(0.0, 90.0, 91)
-            ax.plot(bb, 0.5 * hr * float(np.nanmedian(rim_a)) * np.sin(np.radians(bb)), "k--",
-                    lw=0.8, label="thickness term (h/2ρ)·a·sin β")
+        if use_excess:
+            ax.axhline(0.0, color="k", lw=0.8, ls="--", label="orthographic (0)")
+        else:
+            hr = _calib_value(data, "coin_thickness_ratio", "thickness_ratio")
+            if hr is not None and np.isfinite(rim_a).any():
+                bb = np.linspace(0.0, 90.0, 91)
+                ax.plot(bb, 0.5 * hr * float(np.nanmedian(rim_a)) * np.sin(np.radians(bb)),
+                        "k--", lw=0.8, label="thickness term (h/2ρ)·a·sin β")
         ax.legend(fontsize=6.5, loc="best")
     else:
         _note(ax, f"centre offsets {NOT_AVAILABLE}")
         notes.append(f"centre offsets {NOT_AVAILABLE}")
-    ax.set_title("(c) inner-disk centre − rim centre", fontsize=9)
+    ax.set_title("(c) centre offset beyond the thickness term" if use_excess
+                 else "(c) inner-disk centre − rim centre", fontsize=9)
     ax.set_xlabel("tilt β = arccos(b/a of the inner disk) (°)", fontsize=8)
     ax.set_ylabel("offset (px)", fontsize=8)
     for a_ in axs.flat[:3]:
@@ -875,12 +937,16 @@ def draw_calibration(fig: MplFigure, data: ReportData) -> str:
             fontweight="bold", color=color)
     ax.text(0.02, 0.86, text, transform=ax.transAxes, ha="left", va="top", fontsize=7.5,
             color="0.15")
-    cap = ("Calibration checks per frame: (a) the rim's semi-major axis (constant for a coin at a "
-           "constant distance under orthographic projection) with its median; (b) the ratio of "
-           "the inner disk's to the rim's semi-major axis with its median; (c) the offset between "
-           "the two ellipses' centres against the tilt (orthographically only the coin's "
-           "thickness term; more, growing with tilt, under perspective); (d) the verdict. "
-           "Filled: frames used; open: the others.")
+    cap = ("Calibration checks per frame: (a) the coin's semi-major axis "
+           + ("(mid-plane ellipse, thickness modelled) " if use_mid else "(rim) ")
+           + "with its median, constant for a coin at a constant distance under orthographic "
+           "projection; (b) the ratio of the inner disk's semi-major axis to it, with its median "
+           "and the painted ratio; (c) "
+           + ("the two centres' offset beyond the coin's thickness term (0 orthographically, "
+              if use_excess else "the offset between the two ellipses' centres (orthographically "
+              "only the coin's thickness term, ")
+           + "growing with tilt under perspective) against the tilt; (d) the verdict. Filled: "
+           "frames used; open: the others; red triangles: off scale.")
     if notes:
         cap += " " + "; ".join(notes).capitalize() + "."
     return cap
