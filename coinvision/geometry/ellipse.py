@@ -353,8 +353,50 @@ def _conic_to_params(coeffs: np.ndarray, *, rtol: float = 1e-12
 
 
 def _foot_angles(xl: np.ndarray, yl: np.ndarray, a: float, b: float,
-                 *, max_iter: int = 60) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 *, n_newton: int = 5, phi0: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Exact nearest points (a cos φ, b sin φ) on x²/a² + y²/b² = 1 (a ≥ b > 0) to (xl, yl).
+
+    Fast path: Newton's method on D'(φ), D = ½‖p − X(φ)‖², from φ₀ = atan2(a y, b x). The
+    nearest point lies in the point's quadrant and is the only normal foot there (the
+    root t > −b² of Eberly's equation below is unique), so a Newton iterate that has stopped
+    moving with its foot in the point's quadrant is the nearest point. A warm start `phi0`
+    (the foot angles for nearby parameters) replaces φ₀. The rest (points that
+    did not converge, or converged to another normal foot) go to the bracketing solver
+    :func:`_foot_angles_bracket`.
+
+    Returns
+    -------
+    phi, cos_phi, sin_phi : numpy.ndarray
+        Parametric angles of the foot points and their cosines and sines.
+    """
+    e2 = (a - b) * (a + b)
+    ax, by = a * xl, b * yl
+    phi = np.arctan2(a * yl, b * xl) if phi0 is None else phi0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for _ in range(n_newton):
+            c = np.cos(phi)
+            s = np.sin(phi)
+            g = (e2 * c - ax) * s + by * c                     # = −D'(φ)
+            dg = e2 * (c * c - s * s) - ax * c - by * s        # = −D''(φ)
+            step = g / dg
+            phi = phi - step
+    c = np.cos(phi)
+    s = np.sin(phi)
+    dg = e2 * (c * c - s * s) - ax * c - by * s
+    # converged (not NaN), a minimum (D'' > 0), foot in the point's quadrant
+    hard = ~((np.abs(step) <= 1e-11) & (dg < 0.0) & (c * xl >= 0.0) & (s * yl >= 0.0))
+    if np.any(hard):
+        idx = np.flatnonzero(hard)
+        ph, ch, sh = _foot_angles_bracket(xl[idx], yl[idx], a, b)
+        phi[idx], c[idx], s[idx] = ph, ch, sh
+    return phi, c, s
+
+
+def _foot_angles_bracket(xl: np.ndarray, yl: np.ndarray, a: float, b: float,
+                         *, max_iter: int = 60) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact nearest points (a cos φ, b sin φ) on x²/a² + y²/b² = 1 (a ≥ b > 0) to (xl, yl),
+    for any point (the robust, slower path of :func:`_foot_angles`).
 
     The foot point is (a² x/(t + a²), b² y/(t + b²)) with t the unique root t > −b² of
     S(t) = (a x/(t + a²))² + (b y/(t + b²))² = 1 on the first-quadrant reflection (|x|, |y|)
@@ -448,18 +490,20 @@ def _foot_local(xl: np.ndarray, yl: np.ndarray, a: float,
     return a * c, b * s
 
 
-def _residuals_jacobian(x: np.ndarray, y: np.ndarray,
-                        p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _residuals_jacobian(x: np.ndarray, y: np.ndarray, p: np.ndarray,
+                        phi0: np.ndarray | None = None
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Signed orthogonal residuals of points (x, y) from ellipse p = (cx, cy, a, b, θ) (exact
     foot points, :func:`_foot_angles`) and their Jacobian (n, 5):
-    ∂d/∂p = −n·∂X/∂p at the (fixed) foot point X, n its unit normal there.
+    ∂d/∂p = −n·∂X/∂p at the (fixed) foot point X, n its unit normal there. Also returns the
+    foot angles φ (to warm-start the next call through `phi0`).
     """
     cx, cy, a, b, th = p
     c, s = math.cos(th), math.sin(th)
     du, dv = x - cx, y - cy
     xl = c * du + s * dv
     yl = c * dv - s * du
-    _, cp, sp = _foot_angles(xl, yl, a, b)
+    phi, cp, sp = _foot_angles(xl, yl, a, b, phi0=phi0)
     fx = a * cp
     fy = b * sp
     nx = b * cp           # normal ∝ (x/a², y/b²) ∝ (b cos φ, a sin φ)
@@ -474,7 +518,7 @@ def _residuals_jacobian(x: np.ndarray, y: np.ndarray,
     J[:, 2] = -nx * cp
     J[:, 3] = -ny * sp
     J[:, 4] = nx * fy - ny * fx
-    return r, J
+    return r, J, phi
 
 
 def _covariance(J: np.ndarray, ssr: float, n: int) -> np.ndarray | None:
@@ -589,7 +633,7 @@ def _finish(pn: np.ndarray, pr: _Prepared, cfg: EllipseFitConfig, method: str,
             r: np.ndarray | None = None, J: np.ndarray | None = None) -> EllipseFit | FitFailure:
     """Build the EllipseFit (rms, cov in px) from normalised parameters, guarding everything."""
     if r is None or J is None:
-        r, J = _residuals_jacobian(pr.x, pr.y, pn)
+        r, J, _ = _residuals_jacobian(pr.x, pr.y, pn)
     n = pr.x.size
     ssr = float(r @ r)
     if not math.isfinite(ssr):
@@ -628,7 +672,7 @@ def _refine(pr: _Prepared, p0: np.ndarray, cfg: EllipseFitConfig
     x, y = pr.x, pr.y
     n = x.size
     p = np.asarray(p0, dtype=float)
-    r, J = _residuals_jacobian(x, y, p)
+    r, J, phi = _residuals_jacobian(x, y, p)
     ssr = float(r @ r)
     if not math.isfinite(ssr):
         return "non-finite residuals at the direct fit"
@@ -650,7 +694,7 @@ def _refine(pr: _Prepared, p0: np.ndarray, cfg: EllipseFitConfig
             if delta is not None and np.all(np.isfinite(delta)):
                 q = p + delta
                 if q[2] > 0.0 and q[3] > 0.0:
-                    r_new, J_new = _residuals_jacobian(x, y, q)
+                    r_new, J_new, phi_new = _residuals_jacobian(x, y, q, phi)
                     ssr_new = float(r_new @ r_new)
                     if math.isfinite(ssr_new) and ssr_new <= ssr:
                         break
@@ -662,7 +706,7 @@ def _refine(pr: _Prepared, p0: np.ndarray, cfg: EllipseFitConfig
             break
         step2 = float(delta @ H @ delta)
         gain = ssr - ssr_new
-        p, r, J, ssr = q, r_new, J_new, ssr_new
+        p, r, J, ssr, phi = q, r_new, J_new, ssr_new, phi_new
         lam = max(lam * 0.1, 1e-12)
         if step2 <= cfg.step_tol ** 2 * ssr / (n - 5) or gain <= cfg.rtol * ssr:
             break
@@ -670,7 +714,7 @@ def _refine(pr: _Prepared, p0: np.ndarray, cfg: EllipseFitConfig
         return f"refinement did not converge in {cfg.max_iter} iterations"
     if p[3] > p[2]:                    # keep a ≥ b (the same ellipse)
         p = np.array([p[0], p[1], p[3], p[2], p[4] + 0.5 * math.pi])
-        r, J = _residuals_jacobian(x, y, p)
+        r, J, _ = _residuals_jacobian(x, y, p)
     return p, r, J
 
 
