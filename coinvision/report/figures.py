@@ -589,17 +589,17 @@ def draw_tau(fig: MplFigure, data: ReportData) -> str:
         The caption.
     """
     fig.set_size_inches(7.5, 3.4)
-    fig.subplots_adjust(left=0.09, right=0.985, bottom=0.14, top=0.97)
+    fig.subplots_adjust(left=0.105, right=0.965, bottom=0.14, top=0.91)
     ax = fig.add_subplot(1, 1, 1)
     ax.set_xlabel("t (ms)")
     ax.set_ylabel("τ = N·K")
     ax.set_ylim(-1.08, 1.08)
     ax.axhspan(-1.08, 0.0, color="0.92", lw=0, zorder=0)
     ax.axhline(0.0, color="0.3", lw=1.0, zorder=1)
-    ax.text(0.995, 0.02, "tails up (τ < 0)", transform=ax.transAxes, ha="right", va="bottom",
-            fontsize=7, color="0.4")
-    ax.text(0.995, 0.98, "heads up (τ > 0)", transform=ax.transAxes, ha="right", va="top",
-            fontsize=7, color="0.4")
+    ax.text(1.008, 0.25, "tails up (τ < 0)", transform=ax.transAxes, ha="left", va="center",
+            rotation=90, fontsize=7, color="0.4")
+    ax.text(1.008, 0.75, "heads up (τ > 0)", transform=ax.transAxes, ha="left", va="center",
+            rotation=90, fontsize=7, color="0.4")
     notes: list[str] = []
     t = np.asarray(data.t, dtype=float).reshape(-1) if data.t is not None else np.zeros(0)
     nrm = _array3(data.normals)
@@ -634,8 +634,7 @@ def draw_tau(fig: MplFigure, data: ReportData) -> str:
     if ax.get_legend_handles_labels()[0]:
         ax.legend(loc="lower left", fontsize=7, framealpha=0.9)
     if notes:
-        ax.text(0.5, 0.5, "; ".join(notes), transform=ax.transAxes, ha="center", va="center",
-                fontsize=9, color="0.35")
+        ax.set_title("; ".join(notes), fontsize=8.5, color="#b42318")
     cap = (f"τ(t) = N·K, the heads normal's component along the up direction K, for the {npts} "
            "resolved normals (points), and the Theorem-1* fit A + B cos(ω t + θ₀) with "
            "A = cos ψ cos φ, B = sin ψ sin φ (line; the paper's Fig. 5). The coin shows heads up "
@@ -669,7 +668,7 @@ def draw_p_psi(fig: MplFigure, data: ReportData) -> str:
         The caption.
     """
     fig.set_size_inches(6.4, 3.6)
-    fig.subplots_adjust(left=0.11, right=0.98, bottom=0.14, top=0.97)
+    fig.subplots_adjust(left=0.11, right=0.98, bottom=0.14, top=0.92)
     ax = fig.add_subplot(1, 1, 1)
     s = data.summary or {}
     grid = np.linspace(0.0, np.pi, 721)
@@ -716,8 +715,7 @@ def draw_p_psi(fig: MplFigure, data: ReportData) -> str:
                 label=f"p(ψ, φ) = {p_phi:.4f}")
     ax.legend(loc="best", fontsize=7, framealpha=0.9)
     if notes:
-        ax.text(0.5, 0.25, "; ".join(notes), transform=ax.transAxes, ha="center", fontsize=9,
-                color="0.35")
+        ax.set_title("; ".join(notes), fontsize=8.5, color="#b42318")
     cap = ("p(ψ), the chance that a coin with precession angle ψ lands on the side it started "
            "(Theorem 2; the paper's Fig. 3), with this toss's ψ (blue line) and its 95 % interval "
            "(blue band), and p (red dashed line) with its 95 % interval (red band)")
