@@ -1,0 +1,170 @@
+"""One toss through the whole pipeline: ingest → measure → normals → estimate.
+
+:func:`analyse_toss` runs the stages named by a pipeline configuration on an opened toss and
+returns a :class:`TossAnalysis`; it does no file output (that is ``coinvision.report.run``).
+A toss that cannot be analysed (too few usable frames, no coin) is not an exception here:
+the analysis carries ``error`` and whatever was measured.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from coinvision import __version__
+from coinvision.errors import AnalysisError
+from coinvision.estimate.toss import EstimateConfig, TossEstimate, estimate_toss
+from coinvision.ingest.toss import Toss
+from coinvision.measure.calibration import CalibrationReport, check_calibration
+from coinvision.measure.config import MeasureConfig
+from coinvision.measure.frame import measure_frames
+from coinvision.measure.table import measurements_table
+from coinvision.measure.types import FrameMeasurement
+from coinvision.normals.candidates import NormalsConfig
+from coinvision.normals.signs import SignsConfig
+from coinvision.pipeline_config import PipelineConfig, build_stage_config
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class TossAnalysis:
+    """The result of running a pipeline on one toss.
+
+    Parameters
+    ----------
+    toss : Toss
+        The opened toss (lazy frames, metadata, fps).
+    pipeline : PipelineConfig
+        The configuration that was run.
+    measurements : list of FrameMeasurement
+        One per frame of the clip, in order.
+    calibration : CalibrationReport
+        The two-circle calibration check.
+    estimate : TossEstimate or None
+        ψ, p and the rest; None if the toss could not be analysed.
+    error : str or None
+        Why the toss could not be analysed (one line), else None.
+    warnings : list of str
+        Every warning of every stage, in order.
+    """
+
+    toss: Toss
+    pipeline: PipelineConfig
+    measurements: list[FrameMeasurement]
+    calibration: CalibrationReport
+    estimate: TossEstimate | None
+    error: str | None = None
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        """True if ψ was estimated."""
+        return self.estimate is not None
+
+
+def stage_configs(pipeline: PipelineConfig, toss: Toss
+                  ) -> tuple[MeasureConfig, NormalsConfig, str, SignsConfig, EstimateConfig]:
+    """The stage configuration objects of ``pipeline``, with the toss's coin filled in."""
+    src = pipeline.source
+    measure_kw = {"coin_thickness_ratio": toss.meta.coin.thickness_ratio, **pipeline.measure}
+    measure = build_stage_config(MeasureConfig, measure_kw, stage="measure", source=src)
+    normals = build_stage_config(NormalsConfig, pipeline.normals, stage="normals", source=src)
+    signs_kw = dict(pipeline.signs)
+    method = str(signs_kw.pop("method", "global"))
+    signs = build_stage_config(SignsConfig, signs_kw, stage="signs", source=src)
+    estimate = build_stage_config(EstimateConfig, pipeline.estimate, stage="estimate",
+                                  source=src)
+    return measure, normals, method, signs, estimate
+
+
+def analyse_toss(toss: Toss, pipeline: PipelineConfig) -> TossAnalysis:
+    """Run ``pipeline`` on ``toss``: measure every frame, check calibration, estimate ψ.
+
+    Raises
+    ------
+    InputError
+        The pipeline's settings are invalid, or a frame has a different size (from ingest).
+    """
+    measure_cfg, normals_cfg, signs_method, signs_cfg, estimate_cfg = stage_configs(
+        pipeline, toss)
+    warnings = list(toss.warnings)
+    measurements = measure_frames(toss.frames, measure_cfg)
+    unreadable = [m for m in measurements if "unreadable" in m.flags]
+    if unreadable:
+        warnings.append(f"{len(unreadable)} unreadable frame(s) skipped: "
+                        + "; ".join(m.reason for m in unreadable[:3])
+                        + (" …" if len(unreadable) > 3 else ""))
+    calibration = check_calibration(measurements, inner_disk_ratio=toss.meta.inner_disk_ratio,
+                                    coin_thickness_ratio=toss.meta.coin.thickness_ratio)
+    warnings.extend(w for w in calibration.warnings if w not in warnings)
+    estimate: TossEstimate | None = None
+    error: str | None = None
+    try:
+        estimate = estimate_toss(measurements, toss.meta, config=estimate_cfg,
+                                 signs=signs_method, normals_config=normals_cfg,
+                                 signs_config=signs_cfg)
+        warnings.extend(estimate.warnings)
+    except AnalysisError as exc:
+        error = str(exc)
+        warnings.append(error)
+    return TossAnalysis(toss, pipeline, measurements, calibration, estimate, error, warnings)
+
+
+def frames_table(analysis: TossAnalysis) -> pd.DataFrame:
+    """frames.csv: the measurement columns plus the chosen normal.
+
+    Adds to :func:`coinvision.measure.table.measurements_table`'s columns: ``nx``, ``ny``,
+    ``nz`` (the resolved heads normal, camera frame, GUIDE §1; empty where not resolved),
+    ``candidate`` (its Lemma-1 candidate index 0–3, rows (σ₁, σ₂) = (+,+), (−,+), (+,−),
+    (−,−); −1 where none) and ``normal_used`` (True if it entered the ψ estimates). ``used``
+    is then True only for frames whose normal was used.
+    """
+    df = measurements_table(analysis.measurements,
+                            coin_thickness_ratio=analysis.toss.meta.coin.thickness_ratio)
+    n = len(df)
+    nxyz = np.full((n, 3), np.nan)
+    cand = np.full(n, -1, dtype=int)
+    used = np.zeros(n, dtype=bool)
+    est = analysis.estimate
+    if est is not None:
+        row_of = {int(f): i for i, f in enumerate(df["frame"].to_numpy())}
+        for k, f in enumerate(est.frames):
+            i = row_of.get(int(f))
+            if i is None:
+                continue
+            nxyz[i] = est.normals[k]
+            cand[i] = int(est.chosen_index[k])
+            used[i] = bool(est.used[k])
+    df["measured"] = df["used"]
+    df["used"] = used
+    df["nx"], df["ny"], df["nz"] = nxyz[:, 0], nxyz[:, 1], nxyz[:, 2]
+    df["candidate"] = cand
+    return df
+
+
+def summary_dict(analysis: TossAnalysis) -> dict[str, Any]:
+    """summary.json for one toss (fields documented in ``coinvision.report.summary``)."""
+    toss = analysis.toss
+    s: dict[str, Any] = {
+        "toss": toss.name, "source": str(toss.source),
+        "status": "ok" if analysis.ok else "error", "error": analysis.error,
+        "frames_total": len(analysis.measurements), "frames_used": 0,
+        "fps": toss.fps, "fps_source": toss.fps_source,
+        "psi": None, "psi_folded": None, "psi_ci95": None, "psi_method": None,
+        "psi_plane": None, "psi_model": None, "psi_berry": None, "omega_n_rev_s": None,
+        "phi": None, "p": None, "p_ci95": None, "p_psi_phi": None,
+    }
+    if analysis.estimate is not None:
+        s.update(analysis.estimate.summary_fields())
+    s["calibration"] = analysis.calibration.to_dict()
+    s.setdefault("sign_resolution", None)
+    s["warnings"] = list(dict.fromkeys(analysis.warnings))
+    s["pipeline"] = analysis.pipeline.to_dict()
+    s["version"] = __version__
+    s["meta"] = toss.meta.to_dict()
+    return s
