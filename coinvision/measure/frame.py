@@ -153,18 +153,23 @@ def _pick_coin(contours: Any, shape: tuple[int, int], cfg: MeasureConfig
     return None, "no_coin", "no dark component of plausible size"
 
 
-def _fit_points(pts: np.ndarray, cfg: MeasureConfig, what: str
+def _residual_check(f: EllipseFit, pts: np.ndarray, cfg: MeasureConfig, what: str) -> str:
+    """The residual test: '' if the points are an ellipse's outline, else the reason."""
+    if f.rms > cfg.max_rms_px:
+        return f"{what} rms {f.rms:.2f} px > {cfg.max_rms_px}"
+    worst = float(np.max(np.abs(ellipse_residuals(f.ellipse, pts))))
+    if worst > cfg.max_residual_px:
+        return f"{what} largest residual {worst:.2f} px > {cfg.max_residual_px}"
+    return ""
+
+
+def _fit_points(pts: np.ndarray, cfg: MeasureConfig, what: str, *, check: bool = True
                 ) -> tuple[EllipseFit | None, str]:
     f = _fit.fit(pts, cfg.fit_method)
     if not f:
         return None, f"{what} fit failed: {f.reason}"
-    r = ellipse_residuals(f.ellipse, pts)
-    worst = float(np.max(np.abs(r)))
-    if f.rms > cfg.max_rms_px:
-        return None, f"{what} rms {f.rms:.2f} px > {cfg.max_rms_px}"
-    if worst > cfg.max_residual_px:
-        return None, f"{what} largest residual {worst:.2f} px > {cfg.max_residual_px}"
-    return f, ""
+    why = _residual_check(f, pts, cfg, what) if check else ""
+    return (None, why) if why else (f, "")
 
 
 def _first_ellipse(pts: np.ndarray) -> Ellipse | None:
@@ -215,16 +220,19 @@ def midplane_points(points: np.ndarray, ellipse: Ellipse, half_thickness_ratio: 
     return points - t[:, None] * np.array([mu, mv])
 
 
-def _fit_midplane(pts: np.ndarray, rim: EllipseFit, cfg: MeasureConfig) -> EllipseFit | None:
+def _fit_midplane(pts: np.ndarray, rim: EllipseFit, cfg: MeasureConfig
+                  ) -> tuple[EllipseFit | None, np.ndarray]:
+    """The mid-plane ellipse's fit and the un-thickened points it was fitted to."""
     k2 = 0.5 * cfg.coin_thickness_ratio
     e = rim.ellipse
     for _ in range(cfg.midplane_iterations):
         e1 = _first_ellipse(midplane_points(pts, e, k2))
         if e1 is None or not e1.b > 0:
-            return None
+            return None, pts
         e = e1
-    f = _fit.fit(midplane_points(pts, e, k2), cfg.fit_method)
-    return f if f else None
+    q = midplane_points(pts, e, k2)
+    f = _fit.fit(q, cfg.fit_method)
+    return (f if f else None), q
 
 
 def _shift(f: EllipseFit, du: float, dv: float) -> EllipseFit:
@@ -294,7 +302,7 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
     if rim_pts is None:
         return FrameMeasurement(frame, t, flags=frozenset({"occluded_or_poor_fit"}),
                                 reason="rim edge not found along most of the outline")
-    rim, why = _fit_points(rim_pts, cfg, "rim")
+    rim, why = _fit_points(rim_pts, cfg, "rim", check=False)
     if rim is None:
         return FrameMeasurement(frame, t, flags=frozenset({"occluded_or_poor_fit"}), reason=why)
     flags: set[str] = set()
@@ -304,9 +312,14 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
         flags.add("edge_on")
     elif ratio > cfg.face_on_ratio:
         flags.add("face_on")
+    # residual test: against the thick silhouette's model where the thickness is known
     mid = None
     if cfg.coin_thickness_ratio > 0 and "edge_on" not in flags:
-        mid = _fit_midplane(rim_pts, rim, cfg)
+        mid, mid_pts = _fit_midplane(rim_pts, rim, cfg)
+    why = (_residual_check(mid, mid_pts, cfg, "rim (mid-plane)") if mid is not None
+           else _residual_check(rim, rim_pts, cfg, "rim"))
+    if why:
+        return FrameMeasurement(frame, t, flags=frozenset({"occluded_or_poor_fit"}), reason=why)
 
     # inner disk: white inside the coin's (eroded) mask
     inner: EllipseFit | None = None
