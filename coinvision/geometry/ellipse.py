@@ -797,7 +797,7 @@ def fit_ellipse(points: np.ndarray, *, method: Literal["refined", "direct"] = "r
 
 
 def fit_ellipse_ml(points: np.ndarray, *, formulation: Literal["nested", "full"] = "nested",
-                   start: Ellipse | None = None, n_samples: int = 256,
+                   start: Ellipse | None = None, n_samples: int = 64,
                    config: EllipseFitConfig | None = None) -> EllipseFit | FitFailure:
     """Reference maximum-likelihood (orthogonal-distance) fit; slow, for tests and benchmarks.
 
@@ -854,7 +854,7 @@ def fit_ellipse_ml(points: np.ndarray, *, formulation: Literal["nested", "full"]
             step = np.where(np.abs(dg) > 0, g / np.where(dg == 0, 1.0, dg), 0.0)
             step = np.clip(step, -0.5 * _TWO_PI / n_samples, 0.5 * _TWO_PI / n_samples)
             phi = phi - step
-            if np.max(np.abs(step)) < 1e-15:
+            if np.max(np.abs(step)) < 1e-13:
                 break
         return phi
 
