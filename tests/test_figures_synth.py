@@ -13,6 +13,7 @@ import math
 import numpy as np
 import pandas as pd
 
+from coinvision.physics.probability import p_same_side, p_same_side_general
 from coinvision.report.data import ReportData
 
 W, H = 160, 128
@@ -132,8 +133,9 @@ def make_report_data(*, n_frames: int = 90, fps: float = 600.0, psi: float = 1.2
         "frames_used": int(used.sum()), "fps": fps, "psi": psi,
         "psi_folded": min(psi, math.pi - psi), "psi_ci95": [psi - 0.004, psi + 0.005],
         "psi_method": "model", "psi_plane": psi + 0.001, "psi_model": psi,
-        "psi_berry": None, "omega_n_rev_s": rev_s, "phi": phi, "p": 0.5321,
-        "p_ci95": [0.5301, 0.5345], "p_psi_phi": 0.5123,
+        "psi_berry": None, "omega_n_rev_s": rev_s, "phi": phi, "p": float(p_same_side(psi)),
+        "p_ci95": sorted(float(p_same_side(x)) for x in (psi - 0.004, psi + 0.005)),
+        "p_psi_phi": float(p_same_side_general(psi, phi)),
         "calibration": {"ok": True, "model": "orthographic",
                         "verdict": "orthographic OK: centre offset median 0.07 px, radius ratio "
                                    "0.500 ± 0.002, rim major axis 22.0 ± 0.1 px",

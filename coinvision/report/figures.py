@@ -667,8 +667,8 @@ def draw_p_psi(fig: MplFigure, data: ReportData) -> str:
     str
         The caption.
     """
-    fig.set_size_inches(6.4, 3.6)
-    fig.subplots_adjust(left=0.11, right=0.98, bottom=0.14, top=0.92)
+    fig.set_size_inches(7.8, 3.6)
+    fig.subplots_adjust(left=0.09, right=0.70, bottom=0.14, top=0.92)
     ax = fig.add_subplot(1, 1, 1)
     s = data.summary or {}
     grid = np.linspace(0.0, np.pi, 721)
@@ -713,7 +713,8 @@ def draw_p_psi(fig: MplFigure, data: ReportData) -> str:
     if p_phi is not None and psi is not None:
         ax.plot([psi], [p_phi], "s", mfc="none", mec="#6a3d9a", ms=6, zorder=4,
                 label=f"p(ψ, φ) = {p_phi:.4f}")
-    ax.legend(loc="best", fontsize=7, framealpha=0.9)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7.5, frameon=False,
+              borderaxespad=0.0)
     if notes:
         ax.set_title("; ".join(notes), fontsize=8.5, color="#b42318")
     cap = ("p(ψ), the chance that a coin with precession angle ψ lands on the side it started "
