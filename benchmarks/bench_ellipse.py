@@ -1,0 +1,142 @@
+"""Speed and accuracy of the ellipse fits (GUIDE §6 anchors; issue 2 acceptance).
+
+Speed: µs per fit of a 300-point contour (σ = 0.5 px noise, a = 50 px; b/a = 0.5 and 0.08),
+best of ``--repeats`` runs over the same contours, for our direct fit (Halir–Flusser; its
+time includes the exact orthogonal residuals and covariance), our refined fit (direct +
+Levenberg–Marquardt on exact orthogonal distances), cv2.fitEllipse, cv2.fitEllipseAMS,
+cv2.fitEllipseDirect (float32 input, no covariance) and the scipy maximum-likelihood reference
+(``fit_ellipse_ml``, nested); also the refined/cv2.fitEllipseDirect time ratio.
+
+Accuracy: RMS error in b/a over ``--trials`` seeded trials (ML on the first ``--ml-trials``;
+on those same trials the ratio refined/ML is printed), σ = 0.5 px, 300 points uniform in the
+parametric angle, random centre and angle, a = ``--a`` px, for: full ring b/a = 0.5, ring
+b/a = 0.08, and two half arcs of a b/a = 0.5 ellipse — parametric angles [0, π] (through a
+minor vertex) and [−π/2, π/2] (through a major vertex).
+
+Usage: ``python benchmarks/bench_ellipse.py [--trials 200] [--ml-trials 40] [--a 50]
+[--repeats 5]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import cv2
+import numpy as np
+
+from coinvision.geometry.ellipse import Ellipse, fit_ellipse, fit_ellipse_direct, fit_ellipse_ml
+
+SIGMA = 0.5
+N_POINTS = 300
+CASES = {
+    "full ring b/a=0.5": (0.5, 0.0, 2 * math.pi),
+    "ring b/a=0.08": (0.08, 0.0, 2 * math.pi),
+    "half arc [0,π] b/a=0.5": (0.5, 0.0, math.pi),
+    "half arc [-π/2,π/2] b/a=0.5": (0.5, -math.pi / 2, math.pi / 2),
+}
+
+
+def _cv2(fn):
+    def fit(pts: np.ndarray) -> Ellipse | None:
+        box = fn(pts.astype(np.float32))
+        try:
+            return Ellipse.from_cv2_box(box)
+        except ValueError:
+            return None
+    return fit
+
+
+def _ours(fn):
+    def fit(pts: np.ndarray) -> Ellipse | None:
+        r = fn(pts)
+        return r.ellipse if r else None
+    return fit
+
+
+FITTERS = {
+    "direct": _ours(fit_ellipse_direct),
+    "refined": _ours(fit_ellipse),
+    "cv2.fitEllipse": _cv2(cv2.fitEllipse),
+    "cv2.fitEllipseAMS": _cv2(cv2.fitEllipseAMS),
+    "cv2.fitEllipseDirect": _cv2(cv2.fitEllipseDirect),
+}
+
+
+def _contour(rng: np.random.Generator, a: float, ratio: float, t0: float, t1: float
+             ) -> tuple[Ellipse, np.ndarray]:
+    e = Ellipse(*rng.uniform(100.0, 400.0, 2), a, a * ratio, rng.uniform(0.0, math.pi))
+    return e, e.points(t=rng.uniform(t0, t1, N_POINTS)) + rng.normal(0, SIGMA, (N_POINTS, 2))
+
+
+def speed(a: float, repeats: int) -> None:
+    print(f"Speed: µs per fit, {N_POINTS} points, σ = {SIGMA} px, a = {a:g} px "
+          f"(best of {repeats} runs over 30 contours)")
+    for ratio in (0.5, 0.08):
+        rng = np.random.default_rng(7)
+        contours = [_contour(rng, a, ratio, 0.0, 2 * math.pi)[1] for _ in range(30)]
+        row = {}
+        for name, fit in FITTERS.items():
+            best = math.inf
+            for _ in range(repeats):
+                t = time.perf_counter()
+                for p in contours:
+                    fit(p)
+                best = min(best, (time.perf_counter() - t) / len(contours))
+            row[name] = best * 1e6
+        t = time.perf_counter()
+        for p in contours[:3]:
+            fit_ellipse_ml(p)
+        row["ml (scipy)"] = (time.perf_counter() - t) / 3 * 1e6
+        print(f"  b/a = {ratio}: " + ", ".join(f"{k} {v:,.0f}" for k, v in row.items())
+              + f"; refined / cv2.fitEllipseDirect = "
+                f"{row['refined'] / row['cv2.fitEllipseDirect']:.1f}×")
+
+
+def accuracy(a: float, trials: int, ml_trials: int) -> None:
+    names = [*FITTERS, "ml"]
+    print(f"\nAccuracy: RMS error in b/a, {trials} trials (ml: first {ml_trials}), σ = {SIGMA} px,"
+          f" {N_POINTS} points, a = {a:g} px")
+    print(f"  {'case':30s}" + "".join(f"{n:>22s}" for n in names)
+          + f"{'direct/refined':>16s}{'refined/ml':>12s}")
+    for case, (ratio, t0, t1) in CASES.items():
+        rng = np.random.default_rng(20070101)
+        err: dict[str, list[float]] = {n: [] for n in [*names, "refined_ml_trials"]}
+        fails = dict.fromkeys(names, 0)
+        for k in range(trials):
+            e, pts = _contour(rng, a, ratio, t0, t1)
+            for n, fit in FITTERS.items():
+                got = fit(pts)
+                if got is None:
+                    fails[n] += 1
+                else:
+                    err[n].append(got.axis_ratio - e.axis_ratio)
+            if k < ml_trials:
+                m = fit_ellipse_ml(pts)
+                if m:
+                    err["ml"].append(m.ellipse.axis_ratio - e.axis_ratio)
+                    err["refined_ml_trials"].append(err["refined"][-1])
+                else:
+                    fails["ml"] += 1
+        rms = {n: float(np.sqrt(np.mean(np.square(v)))) if v else math.nan
+               for n, v in err.items()}
+        cells = "".join(f"{rms[n]:>22.4f}" if not fails[n] else
+                        f"{f'{rms[n]:.4f} ({fails[n]} failed)':>22s}" for n in names)
+        print(f"  {case:30s}{cells}{rms['direct'] / rms['refined']:>16.2f}"
+              f"{rms['refined_ml_trials'] / rms['ml']:>12.3f}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--trials", type=int, default=200)
+    ap.add_argument("--ml-trials", type=int, default=40)
+    ap.add_argument("--a", type=float, default=50.0, help="semi-major axis, px")
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args()
+    speed(args.a, args.repeats)
+    accuracy(args.a, args.trials, args.ml_trials)
+
+
+if __name__ == "__main__":
+    main()
