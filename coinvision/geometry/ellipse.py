@@ -294,7 +294,7 @@ class EllipseFitConfig:
 
     min_points: int = 6
     max_iter: int = 30
-    step_tol: float = 1e-3
+    step_tol: float = 1e-2
     rtol: float = 1e-14
     lm_lambda: float = 1e-3
     max_axis_span: float = 1e6
