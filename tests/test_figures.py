@@ -200,14 +200,34 @@ def test_montage_inner_ellipse_inside_rim() -> None:
 # --- files ----------------------------------------------------------------------------------
 
 
+class _Records(logging.Handler):
+    def __init__(self) -> None:
+        super().__init__(level=logging.WARNING)
+        self.records: list[logging.LogRecord] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.records.append(record)
+
+
 @pytest.fixture(scope="module")
-def full_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[Figure], Path]:
+def full_run(tmp_path_factory: pytest.TempPathFactory
+             ) -> tuple[list[Figure], Path, list[logging.LogRecord]]:
     out = tmp_path_factory.mktemp("figs")
-    return write_figures(make_report_data(), out, dpi=80), out
+    handler = _Records()
+    log = logging.getLogger("coinvision")
+    log.addHandler(handler)
+    try:
+        figs = write_figures(make_report_data(), out, dpi=80)
+    finally:
+        log.removeHandler(handler)
+    return figs, out, handler.records
 
 
-def test_write_figures_files(full_run: tuple[list[Figure], Path]) -> None:
-    figs, out = full_run
+NOT_AVAILABLE_WORD = "not available"
+
+
+def test_write_figures_files(full_run: tuple[list[Figure], Path, list]) -> None:
+    figs, out, _ = full_run
     assert [f.key for f in figs] == KEYS
     assert len({f.filename for f in figs}) == len(figs)
     for f in figs:
@@ -218,14 +238,8 @@ def test_write_figures_files(full_run: tuple[list[Figure], Path]) -> None:
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp files left
 
 
-NOT_AVAILABLE_WORD = "not available"
-
-
-def test_full_data_logs_nothing(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
-    data = make_report_data(n_frames=30)
-    with caplog.at_level(logging.WARNING, logger="coinvision"):
-        write_figures(data, tmp_path, dpi=50)
-    assert not caplog.records
+def test_full_data_logs_nothing(full_run: tuple[list[Figure], Path, list]) -> None:
+    assert not [r.getMessage() for r in full_run[2]]
 
 
 def _strip(data: ReportData, case: str) -> ReportData:
