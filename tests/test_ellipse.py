@@ -272,6 +272,9 @@ def test_ml_formulations_agree(rng: np.random.Generator) -> None:
     nested, full, ref = (fit_ellipse_ml(pts), fit_ellipse_ml(pts, formulation="full"),
                          fit_ellipse(pts))
     assert nested and full and ref
-    for f in (full, ref):
-        np.testing.assert_allclose(f.ellipse.params, nested.ellipse.params, rtol=0, atol=1e-5)
-        assert f.rms == pytest.approx(nested.rms, rel=1e-9)
+    np.testing.assert_allclose(full.ellipse.params, nested.ellipse.params, rtol=0, atol=1e-6)
+    assert full.rms == pytest.approx(nested.rms, rel=1e-10)
+    # the refinement stops once a step is below step_tol = 0.01 standard errors
+    se = np.sqrt(np.diag(ref.cov))
+    assert np.all(np.abs(ref.ellipse.params - nested.ellipse.params) <= 0.02 * se)
+    assert ref.rms == pytest.approx(nested.rms, rel=1e-6)
