@@ -5,9 +5,10 @@ The coin is a cylinder (radius ρ, thickness h) ray-cast in its body frame: the 
 an optional mid-grey orientation marker (radius 0.1ρ, centred at 0.75ρ along the body's e₁);
 the tails face is black or painted like heads (white disk, no marker); the rim band is dark grey
 with Lambert shading under a fixed light, so that it shows near edge-on. Pixel centres are
-ray-cast once; pixels where the surface label changes within a 3×3 neighbourhood (dilated by
-one pixel), and features thinner than a pixel, are supersampled on an n×n rank-1 lattice
-(``supersample``, default 4: 16 samples a pixel). Only the coin's bounding box is worked on.
+ray-cast once; pixels where the surface label changes within a 3×3 neighbourhood (which
+finds every pixel a straight edge crosses), and features thinner than about a pixel, are
+supersampled on an n×n rank-1 lattice shifted per pixel by a hash of its position
+(``supersample``, default 6: 36 samples a pixel). Only the coin's bounding box is worked on.
 
 Then: a light background (flat, gradient or textured, ~170–230), motion blur (the average of
 sub-frame renders over the exposure, spaced ≤ ``blur_step_px`` of motion apart), an optional
@@ -102,7 +103,7 @@ class RenderParams:
     noise_sigma: float = 0.0
     blur: float = 0.0
     blur_step_px: float = 0.5
-    supersample: int = 4
+    supersample: int = 6
     occluder: bool = False
     occluder_start: float = 0.6
     occluder_duration: float = 0.25
@@ -319,22 +320,34 @@ def _render_layer(pose: _Pose, box: tuple[int, int, int, int], coin: Coin,
     layer_a = hit.astype(float)
     if nss > 1:
         edge = (cv2.dilate(label, _K3) != cv2.erode(label, _K3)).astype(np.uint8)
-        edge = cv2.dilate(edge, _K3).astype(bool)
+        edge = edge.astype(bool)
         _mark_thin_features(edge, pose, (sx0, sy0), coin, camera, rp)
         ys, xs = np.nonzero(edge)
         if ys.size:
-            off = _sample_offsets(nss)
-            if shift != (0.0, 0.0):
-                off = np.mod(off + 0.5 + np.asarray(shift), 1.0) - 0.5
-            su = (xs[:, None] + sx0 + off[None, :, 0]).ravel()
-            sv = (ys[:, None] + sy0 + off[None, :, 1]).ravel()
+            # The lattice is shifted per pixel (a hash of its position) so that the coverage
+            # errors of neighbouring edge pixels are independent and average out.
+            off = _sample_offsets(nss)[None, :, :] + 0.5 + _pixel_shifts(xs + sx0, ys + sy0,
+                                                                        shift)[:, None, :]
+            off = np.mod(off, 1.0) - 0.5
+            su = (xs[:, None] + sx0 + off[:, :, 0]).ravel()
+            sv = (ys[:, None] + sy0 + off[:, :, 1]).ravel()
             g2, h2, _ = cast(su, sv)
-            s = off.shape[0]
+            s = off.shape[1]
             layer_p[ys, xs] = (g2 * h2).reshape(-1, s).mean(1)
             layer_a[ys, xs] = h2.reshape(-1, s).mean(1)
     premult[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0] = layer_p
     alpha[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0] = layer_a
     return premult, alpha
+
+
+def _pixel_shifts(x: np.ndarray, y: np.ndarray, shift: tuple[float, float]) -> np.ndarray:
+    """Deterministic pseudo-random shifts in [0, 1)² of pixels (x, y): an integer hash."""
+    h = (x.astype(np.uint64) * np.uint64(73856093)) ^ (y.astype(np.uint64) * np.uint64(19349663))
+    h = (h ^ (h >> np.uint64(13))) * np.uint64(0x5BD1E995) & np.uint64(0xFFFFFFFF)
+    h ^= h >> np.uint64(15)
+    sx = (h & np.uint64(0xFFFF)).astype(float) / 65536.0
+    sy = ((h >> np.uint64(16)) & np.uint64(0xFFFF)).astype(float) / 65536.0
+    return np.stack([(sx + shift[0]) % 1.0, (sy + shift[1]) % 1.0], 1)
 
 
 def _mark_thin_features(edge: np.ndarray, pose: _Pose, origin: tuple[int, int], coin: Coin,
@@ -543,6 +556,19 @@ def leaving_toss(toss: TossParams, camera: CameraParams, *,
     return replace(toss, velocity_mm_s=(vx, 0.0, 0.0), apex_mm=tuple(apex.tolist()))
 
 
+def frames_in_view(toss: TossParams, camera: CameraParams) -> np.ndarray:
+    """Per frame, whether the whole coin is inside the image (cheap: no rendering)."""
+    motion = camera_motion(toss, camera)
+    t = motion.clip_flight_times(toss.clip_times)
+    rot, centres = motion.rotation(t), motion.centre(t) + camera.target
+    out = np.empty(len(t), bool)
+    w, h = camera.width, camera.height
+    for k in range(len(t)):
+        u0, v0, u1, v1 = _silhouette_bounds(_make_pose(rot[k], centres[k], toss.coin, camera))
+        out[k] = u0 >= -0.5 and v0 >= -0.5 and u1 <= w - 0.5 and v1 <= h - 0.5
+    return out
+
+
 def _n_subframes(motion: RigidMotion, t: float, camera: CameraParams, rp: RenderParams,
                  centre: np.ndarray, exposure: float) -> int:
     if exposure <= 0:
@@ -648,6 +674,8 @@ def render_toss(toss: TossParams | None = None, camera: CameraParams | None = No
             if progress > 0:
                 progress = min(progress, 1.0)
                 cu, cv = camera.project(centre)
+                cu = min(max(cu, 0.0), camera.width - 1.0)
+                cv = min(max(cv, 0.0), camera.height - 1.0)
                 start_x = camera.width + HAND_REACH * r_img + 2.0
                 end_x = cu + HAND_REACH * r_img
                 palm = (start_x + progress * (end_x - start_x), cv - 0.2 * r_img)

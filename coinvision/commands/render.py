@@ -1,0 +1,182 @@
+"""``coinvision render OUT_DIR``: synthetic footage of a tossed coin, with its truth.
+
+Writes OUT_DIR/frame_0000.png … (or one video), toss.json and truth.json
+(coinvision.synth.footage documents the files). Defaults: a natural toss (GUIDE §5): ψ = 1.48,
+38 rev/s, 600 fps, 100 frames, 320×240, orthographic, the coin ≈ 80 px across, noise σ = 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import re
+from typing import Any
+
+from coinvision.errors import InputError
+
+_SIZE = re.compile(r"^\s*(\d+)\s*[xX×]\s*(\d+)\s*$")
+
+
+def _size(text: str) -> tuple[int, int]:
+    m = _SIZE.match(text)
+    if not m:
+        raise argparse.ArgumentTypeError(f"size must be WIDTHxHEIGHT, got {text!r}")
+    return int(m.group(1)), int(m.group(2))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The render command's options."""
+    parser.add_argument("out_dir", metavar="OUT_DIR", help="toss folder to write")
+    g = parser.add_argument_group("the toss")
+    g.add_argument("--psi", type=float, default=1.48,
+                   help="precession angle psi, rad, in [0, pi] (default 1.48)")
+    g.add_argument("--rev-s", type=float, default=38.0,
+                   help="turn rate of the normal about M, rev/s (default 38)")
+    g.add_argument("--m-azimuth", type=float, default=math.degrees(0.5), metavar="DEG",
+                   help="azimuth of M about the start normal, degrees (default 28.6; 0 puts M "
+                   "in the image plane)")
+    g.add_argument("--tilt", type=float, default=0.0, metavar="DEG",
+                   help="tilt of the start normal from the vertical, degrees (default 0)")
+    g.add_argument("--fps", type=float, default=600.0, help="frames per second (default 600)")
+    g.add_argument("--frames", type=int, default=100, help="number of frames (default 100)")
+    g.add_argument("--thickness-mm", type=float, default=2.15,
+                   help="coin thickness, mm (default 2.15, the US half dollar; 0: a flat disk)")
+    g.add_argument("--drift", type=float, default=0.0, metavar="MM_S",
+                   help="horizontal speed of the coin across the frame, mm/s (default 0)")
+    g.add_argument("--leave-frame", action="store_true",
+                   help="the coin drifts sideways and leaves the frame before the clip ends")
+    c = parser.add_argument_group("the camera")
+    c.add_argument("--size", type=_size, default=(320, 240), metavar="WxH",
+                   help="image size (default 320x240)")
+    c.add_argument("--projection", choices=("orthographic", "perspective"),
+                   default="orthographic", help="camera model (default orthographic)")
+    c.add_argument("--scale", type=float, default=None, metavar="S",
+                   help="orthographic scale, px/mm (default: the coin is min(W, H)/3 across)")
+    c.add_argument("--focal-px", type=float, default=None, metavar="F",
+                   help="perspective focal length, px (default: scale x distance)")
+    c.add_argument("--distance-mm", type=float, default=500.0, metavar="D",
+                   help="camera distance, mm (perspective; default 500)")
+    c.add_argument("--pixel-aspect", type=float, default=1.0,
+                   help="v scale over u scale (default 1: square pixels)")
+    c.add_argument("--roll", type=float, default=0.0, metavar="DEG",
+                   help="camera roll, degrees (lab up turned counter-clockwise on screen)")
+    r = parser.add_argument_group("the picture")
+    r.add_argument("--noise", type=float, default=2.0,
+                   help="sensor noise sigma, grey levels (default 2)")
+    r.add_argument("--blur", type=float, default=0.0, metavar="FRACTION",
+                   help="exposure as a fraction of the frame interval, 0..1 (default 0)")
+    r.add_argument("--marker", action="store_true", help="paint the orientation marker")
+    r.add_argument("--tails", choices=("black", "painted"), default="black",
+                   help="tails face black or painted like heads (default black)")
+    r.add_argument("--inner-ratio", type=float, default=0.5,
+                   help="painted disk radius over coin radius (default 0.5)")
+    r.add_argument("--occluder", action="store_true", help="a hand enters the frame")
+    r.add_argument("--background", choices=("flat", "gradient", "textured"), default="flat",
+                   help="background (default flat)")
+    r.add_argument("--supersample", type=int, default=6, metavar="N",
+                   help="N x N anti-aliasing samples on edge pixels (default 6)")
+    r.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    o = parser.add_argument_group("output")
+    o.add_argument("--format", choices=("png", "tiff16", "mp4", "avi"), default="png",
+                   help="frames as PNG or 16-bit TIFF files, or one mp4/avi video (default png)")
+    o.add_argument("--force", action="store_true",
+                   help="write into an existing non-empty OUT_DIR (old frames are removed)")
+
+
+def _check(args: argparse.Namespace) -> None:
+    def positive(name: str, value: float | None) -> None:
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise InputError(f"render: {name} must be positive, got {value!r}")
+
+    if not (math.isfinite(args.psi) and 0.0 <= args.psi <= math.pi):
+        raise InputError(f"render: --psi must be in [0, pi], got {args.psi!r}")
+    positive("--fps", args.fps)
+    positive("--rev-s", args.rev_s)
+    positive("--distance-mm", args.distance_mm)
+    positive("--scale", args.scale)
+    positive("--focal-px", args.focal_px)
+    positive("--pixel-aspect", args.pixel_aspect)
+    if args.frames < 1:
+        raise InputError(f"render: --frames must be at least 1, got {args.frames}")
+    if not (math.isfinite(args.thickness_mm) and args.thickness_mm >= 0):
+        raise InputError(f"render: --thickness-mm must be >= 0, got {args.thickness_mm!r}")
+    if not (math.isfinite(args.noise) and args.noise >= 0):
+        raise InputError(f"render: --noise must be >= 0, got {args.noise!r}")
+    if not (math.isfinite(args.blur) and 0.0 <= args.blur <= 1.0):
+        raise InputError(f"render: --blur must be in [0, 1], got {args.blur!r}")
+    if not 0.0 < args.inner_ratio < 1.0:
+        raise InputError(f"render: --inner-ratio must be in (0, 1), got {args.inner_ratio!r}")
+    if not 1 <= args.supersample <= 16:
+        raise InputError(f"render: --supersample must be in 1..16, got {args.supersample}")
+    w, h = args.size
+    if w < 8 or h < 8:
+        raise InputError(f"render: --size {w}x{h} is too small")
+
+
+def build_params(args: argparse.Namespace) -> tuple[Any, Any, Any]:
+    """(TossParams, CameraParams, RenderParams) from parsed arguments (validated first).
+
+    Raises
+    ------
+    InputError
+        An argument is out of range, or the image cannot hold the coin's flight.
+    """
+    from coinvision.physics.coin import US_HALF_DOLLAR, Coin
+    from coinvision.synth.camera import CameraParams
+    from coinvision.synth.render import RenderParams, frames_in_view, leaving_toss
+    from coinvision.synth.simulate import TossParams
+
+    _check(args)
+    w, h = args.size
+    coin = Coin(US_HALF_DOLLAR.radius_mm, args.thickness_mm, US_HALF_DOLLAR.mass_g)
+    scale = args.scale if args.scale is not None else min(w, h) / 3.0 / (2 * coin.radius_mm)
+    try:
+        toss = TossParams(psi=args.psi, rev_s=args.rev_s, m_azimuth=math.radians(args.m_azimuth),
+                          start_tilt=math.radians(args.tilt), fps=args.fps,
+                          n_frames=args.frames, velocity_mm_s=(args.drift, 0.0, 0.0), coin=coin)
+        camera = CameraParams(width=w, height=h, projection=args.projection,
+                              scale_px_per_mm=scale, focal_px=args.focal_px,
+                              distance_mm=args.distance_mm, pixel_aspect=args.pixel_aspect,
+                              roll=math.radians(args.roll))
+        render = RenderParams(inner_disk_ratio=args.inner_ratio, marker=args.marker,
+                              tails=args.tails, background=args.background,
+                              noise_sigma=args.noise, blur=args.blur,
+                              supersample=args.supersample, occluder=args.occluder,
+                              bit_depth=16 if args.format == "tiff16" else 8)
+    except ValueError as exc:
+        raise InputError(f"render: {exc}") from None
+    if camera.perspective and args.distance_mm < 4 * coin.radius_mm:
+        raise InputError(f"render: --distance-mm {args.distance_mm:g} is too close for the coin "
+                         f"(at least {4 * coin.radius_mm:g} mm)")
+    px_across = 2 * coin.radius_mm * camera.px_per_mm_at(camera.target)
+    if px_across >= min(w, h):
+        raise InputError(f"render: --size {w}x{h} cannot hold the coin "
+                         f"({px_across:.0f} px across); use a larger size or a smaller --scale")
+    if args.leave_frame:
+        toss = leaving_toss(toss, camera)
+    elif not frames_in_view(toss, camera).all():
+        raise InputError(f"render: --size {w}x{h} cannot hold the coin's flight "
+                         f"({px_across:.0f} px across); use a larger size, a smaller --scale, "
+                         "fewer --frames, or --leave-frame")
+    return toss, camera, render
+
+
+def run(args: argparse.Namespace) -> int:
+    """Render and write the toss; print one line saying what was written."""
+    from coinvision.synth.footage import prepare_out_dir, write_toss
+    from coinvision.synth.render import render_toss
+
+    toss, camera, render = build_params(args)
+    out = prepare_out_dir(args.out_dir, force=args.force)
+    try:
+        frames, truth = render_toss(toss, camera, render, seed=args.seed)
+    except ValueError as exc:
+        raise InputError(f"render: {exc}") from None
+    files = write_toss(out, frames, truth, fmt=args.format)
+    if not getattr(args, "quiet", False):
+        m = truth["motion"]
+        print(f"wrote {len(frames)} frames ({args.format}) to {out}: psi={m['psi']:.4f} rad, "
+              f"{m['omega_n_rev_s']:.1f} rev/s, {truth['fps']:g} fps, "
+              f"{camera.width}x{camera.height} {camera.projection}; "
+              f"{files[-1].name} holds the truth")
+    return 0
