@@ -42,18 +42,24 @@ for f in files:
 
 
 def render_footage(root: Path, n_tosses: int, n_frames: int, size: tuple[int, int],
-                   seed: int = 2007) -> list[Path]:
-    """Render ``n_tosses`` tosses (ψ from the paper's range) into ``root``; the frame files."""
+                   seed: int = 2007) -> None:
+    """Render ``n_tosses`` natural tosses (ψ drawn from the paper's range 1.2–1.55 rad,
+    36–40 rev/s, 600 fps) with the project's renderer into ``root/tossNN/``."""
     import numpy as np
 
-    from coinvision.synth import write_toss
+    from coinvision.synth.camera import DEFAULT_SCALE_PX_PER_MM, CameraParams
+    from coinvision.synth.footage import write_toss
+    from coinvision.synth.render import render_toss
+    from coinvision.synth.simulate import TossParams
 
     rng = np.random.default_rng(seed)
+    w, h = size
+    camera = CameraParams(width=w, height=h, scale_px_per_mm=DEFAULT_SCALE_PX_PER_MM * h / 240)
     for i in range(n_tosses):
-        psi = float(rng.uniform(1.2, 1.55))
-        write_toss(root / f"toss{i + 1:02d}", psi=psi, n_frames=n_frames, size=size,
-                   seed=seed + i)
-    return sorted(p for p in root.rglob("*.png"))
+        toss = TossParams(psi=float(rng.uniform(1.2, 1.55)), rev_s=float(rng.uniform(36, 40)),
+                          n_frames=n_frames)
+        frames, truth = render_toss(toss, camera, seed=seed + i)
+        write_toss(root / f"toss{i + 1:02d}", frames, truth)
 
 
 def _tree_rss(proc: object) -> int:

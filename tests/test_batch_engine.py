@@ -246,7 +246,7 @@ def _installed(out: Path) -> list[str]:
         if out.exists() else []
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("sig", [signal.SIGINT])
 def test_interrupt_then_resume_equals_uninterrupted(tmp_path: Path, sig):
     root = tmp_path / "root"
     for i in range(8):

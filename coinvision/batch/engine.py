@@ -162,6 +162,11 @@ def _init_worker(log_level: int = logging.ERROR) -> None:
     # The parent handles SIGINT (Ctrl-C reaches the whole process group) and terminates us.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     limit_threads()
+    if log_level > logging.DEBUG and "cv2" in sys.modules:
+        # OpenCV's own messages about corrupt frames: the reader reports them per toss.
+        with contextlib.suppress(Exception):
+            cv2 = sys.modules["cv2"]
+            cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_FATAL)
     logging.basicConfig(level=log_level, stream=sys.stderr, force=True,
                         format="coinvision: %(levelname)s: %(message)s")
 
@@ -262,11 +267,15 @@ def _context(method: str | None, preload: Sequence[str]) -> multiprocessing.cont
 
 
 @contextlib.contextmanager
-def _worker_environment() -> Iterator[None]:
-    """Single-threaded BLAS/OpenMP in the children (env vars are inherited at start)."""
-    saved = {var: os.environ.get(var) for var in THREAD_ENV}
-    for var in THREAD_ENV:
-        os.environ.setdefault(var, "1")
+def _worker_environment(log_level: int = logging.ERROR) -> Iterator[None]:
+    """Single-threaded BLAS/OpenMP in the children (env vars are inherited at start), and
+    OpenCV's own log quiet unless debugging."""
+    values = dict.fromkeys(THREAD_ENV, "1")
+    if log_level > logging.DEBUG:
+        values["OPENCV_LOG_LEVEL"] = "FATAL"
+    saved = {var: os.environ.get(var) for var in values}
+    for var, value in values.items():
+        os.environ.setdefault(var, value)
     try:
         yield
     finally:
@@ -313,7 +322,7 @@ def run_local(tasks: Sequence[TossTask], settings: WorkerSettings, *, jobs: int,
                                    initargs=(log_level,), **kwargs)
 
     inflight: dict[Future[TossOutcome], TossTask] = {}
-    with _worker_environment():
+    with _worker_environment(log_level):
         executor = new_pool()
         try:
             while pending or solo or inflight:
