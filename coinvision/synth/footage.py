@@ -9,8 +9,9 @@ Layout
   are uint16);
 - ``tiff16``: ``frame_0000.tiff``, … 16-bit grey (8-bit frames are scaled ×257);
 - ``mp4`` / ``avi``: one video ``<name>.mp4`` / ``<name>.avi`` (``name`` defaults to the
-  folder's name). mp4 uses the ``mp4v`` codec (lossy); avi uses ``FFV1`` (lossless; ``MJPG``
-  if FFV1 is unavailable). Videos are 8-bit, stored as BGR with equal channels.
+  folder's name). mp4 uses the ``mp4v`` codec (lossy: it smooths the noise, and read back
+  through OpenCV the grey levels come out ~4 lower); avi uses ``FFV1`` (lossless; ``MJPG`` if
+  FFV1 is unavailable). Videos are 8-bit, stored as BGR with equal channels.
 
 Beside the frames: ``toss.json`` (what a person filming would record; GUIDE §8 and
 :mod:`coinvision.ingest.metadata`: ``fps``, ``coin_diameter_mm``, ``coin_thickness_mm``,
