@@ -79,6 +79,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     o = parser.add_argument_group("output")
     o.add_argument("--format", choices=("png", "tiff16", "mp4", "avi"), default="png",
                    help="frames as PNG or 16-bit TIFF files, or one mp4/avi video (default png)")
+    o.add_argument("--notes", default="", help="the notes field of toss.json")
     o.add_argument("--force", action="store_true",
                    help="write into an existing non-empty OUT_DIR (old frames are removed)")
 
@@ -163,7 +164,7 @@ def build_params(args: argparse.Namespace) -> tuple[Any, Any, Any]:
 
 def run(args: argparse.Namespace) -> int:
     """Render and write the toss; print one line saying what was written."""
-    from coinvision.synth.footage import prepare_out_dir, write_toss
+    from coinvision.synth.footage import prepare_out_dir, toss_meta, write_toss
     from coinvision.synth.render import render_toss
 
     toss, camera, render = build_params(args)
@@ -172,7 +173,7 @@ def run(args: argparse.Namespace) -> int:
         frames, truth = render_toss(toss, camera, render, seed=args.seed)
     except ValueError as exc:
         raise InputError(f"render: {exc}") from None
-    files = write_toss(out, frames, truth, fmt=args.format)
+    files = write_toss(out, frames, truth, toss_meta(truth, notes=args.notes), fmt=args.format)
     if not getattr(args, "quiet", False):
         m = truth["motion"]
         print(f"wrote {len(frames)} frames ({args.format}) to {out}: psi={m['psi']:.4f} rad, "
