@@ -362,3 +362,17 @@ def test_calibration_prefers_the_measure_stage_columns() -> None:
     assert "beyond the thickness" in ax_c.get_title()
     lo, hi = ax_b.get_ylim()
     assert lo < 0.5 < hi and "mid-plane" in ax_b.get_title()
+
+
+@pytest.mark.parametrize("axis", [(0.3, 0.8, 0.52), (1, 0, 0), (0, 0, 1), (0, 0, -1),
+                                  (0.2, -0.9, -0.4)])
+def test_sphere_view_sees_the_circle_open(axis: tuple[float, float, float]) -> None:
+    """The viewer sits 55° off M̂, on the camera's side, so the circle about M̂ shows open."""
+    m = np.asarray(axis, float) / np.linalg.norm(axis)
+    elev, azim = np.radians(F.sphere_view(m))
+    eye_mpl = np.array([np.cos(elev) * np.cos(azim), np.cos(elev) * np.sin(azim), np.sin(elev)])
+    eye = np.array([eye_mpl[0], eye_mpl[2], -eye_mpl[1]])  # inverse of (X, Y, Z) -> (X, -Z, Y)
+    assert math.degrees(math.acos(np.clip(eye @ m, -1, 1))) == pytest.approx(55.0, abs=1e-6)
+    assert eye[2] >= -1e-9 or abs(m[2]) > 0.999
+    np.testing.assert_allclose(F._to_mpl(np.eye(3)), [[1, 0, 0], [0, 0, 1], [0, -1, 0]])
+    assert F.sphere_view(None) == (18.0, -62.0)

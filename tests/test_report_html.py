@@ -148,6 +148,9 @@ def test_estimates_table_and_agreement(data: ReportData) -> None:
     agreed = _parse(render_html(replace(data, summary={**summary, "agreement": "within 0.001"}),
                                 []))
     assert "within 0.001" in agreed.plain
+    as_dict = {**summary, "agreement": {"text": "plane and model agree", "model_minus_plane": 1}}
+    text = _parse(render_html(replace(data, summary=as_dict), [])).plain
+    assert "plane and model agree" in text and "model_minus_plane" not in text
 
 
 def test_frames_table_collapsed(data: ReportData) -> None:

@@ -58,6 +58,7 @@ __all__ = [
     "normal_tip",
     "precession_circle",
     "robust_limits",
+    "sphere_view",
     "write_figures",
 ]
 
@@ -475,7 +476,30 @@ def _to_mpl(v: np.ndarray) -> np.ndarray:
     return np.stack([v[..., 0], -v[..., 2], v[..., 1]], axis=-1)
 
 
-def _sphere_axes(fig: MplFigure, pos: int, title: str) -> Any:
+def sphere_view(axis: np.ndarray | None, *, tilt_deg: float = 55.0) -> tuple[float, float]:
+    """Matplotlib (elev, azim), degrees, of the sphere figure's viewing direction.
+
+    Without an axis: near the camera's own view. With M̂: the direction at ``tilt_deg`` from M̂
+    toward the camera (+Z; +Y if M̂ is along Z), so that the circle of normals about M̂ is seen
+    open (an ellipse of axis ratio cos(tilt)), from the camera's side.
+    """
+    m = _unit3(axis)
+    if m is None:
+        return 18.0, -62.0
+    z = np.array([0.0, 0.0, 1.0])
+    w = z - (z @ m) * m
+    if np.linalg.norm(w) < 1e-6:
+        w = np.array([0.0, 1.0, 0.0]) - m[1] * m
+    w /= np.linalg.norm(w)
+    tilt = math.radians(tilt_deg)
+    d = _to_mpl(math.cos(tilt) * m + math.sin(tilt) * w)
+    # matplotlib's viewer sits at (cos e cos a, cos e sin a, sin e)
+    return (math.degrees(math.asin(float(np.clip(d[2], -1.0, 1.0)))),
+            math.degrees(math.atan2(float(d[1]), float(d[0]))))
+
+
+def _sphere_axes(fig: MplFigure, pos: int, title: str,
+                 view: tuple[float, float] = (18.0, -62.0)) -> Any:
     """An orthographic 3-D axes with a wire sphere and the camera-frame axes X, Y, Z."""
     ax = fig.add_subplot(1, 2, pos, projection="3d", proj_type="ortho")
     ax.set_axis_off()
@@ -495,7 +519,7 @@ def _sphere_axes(fig: MplFigure, pos: int, title: str) -> Any:
     ax.set_ylim(-1.05, 1.05)
     ax.set_zlim(-1.05, 1.05)
     ax.set_box_aspect((1, 1, 1), zoom=1.2)
-    ax.view_init(elev=18, azim=-62)  # near the camera's own view (elev=0, azim=-90)
+    ax.view_init(elev=view[0], azim=view[1])  # (0, -90) is the camera's own view
     fig.text(0.25 if pos == 1 else 0.75, 0.99, title, ha="center", va="top", fontsize=9)
     return ax
 
@@ -506,7 +530,7 @@ def draw_sphere(fig: MplFigure, data: ReportData) -> str:
     Left: the raw Lemma-1 candidates in time order, joined and numbered. Right: the resolved
     heads normals (coloured by time), the fitted circle at angle ψ about M̂, and M̂.
     Camera frame (X = +u, Y = up in the image, Z toward the viewer), seen orthographically from
-    near the camera's own viewpoint (Y up).
+    55° off M̂ toward the camera (:func:`sphere_view`), the same view in both panels.
 
     Returns
     -------
@@ -519,7 +543,8 @@ def draw_sphere(fig: MplFigure, data: ReportData) -> str:
     res = _array3(data.normals)
     notes: list[str] = []
 
-    ax = _sphere_axes(fig, 1, "(a) raw candidates, in sequence")
+    view = sphere_view(data.axis)
+    ax = _sphere_axes(fig, 1, "(a) raw candidates, in sequence", view)
     raw = raw[np.all(np.isfinite(raw), axis=1)]
     if len(raw):
         w = _to_mpl(raw)
@@ -534,7 +559,7 @@ def draw_sphere(fig: MplFigure, data: ReportData) -> str:
                   ha="center", fontsize=9, color="0.35")
         notes.append(f"raw candidates {NOT_AVAILABLE}")
 
-    ax = _sphere_axes(fig, 2, "(b) resolved normals, fitted circle")
+    ax = _sphere_axes(fig, 2, "(b) resolved normals, fitted circle", view)
     res = res[np.all(np.isfinite(res), axis=1)]
     if len(res):
         w = _to_mpl(res)
@@ -565,7 +590,9 @@ def draw_sphere(fig: MplFigure, data: ReportData) -> str:
                   fontsize=8, color="0.35")
     cap = (f"Normals on the unit sphere, camera frame (the paper's Fig. 13). (a) The {len(raw)} "
            "Lemma-1 candidates as computed frame by frame, before sign resolution, joined in "
-           f"time order and numbered. (b) The {len(res)} resolved heads normals (colour = time), "
+           f"time order and numbered. (b) The {len(res)} resolved heads normals (colour = time; "
+           "joined in time order: consecutive normals should be short chords of the circle, "
+           "long chords are jumps), "
            "the fitted circle at angle ψ about M̂ (red) and M̂ (black arrow).")
     if notes:
         cap += " " + "; ".join(notes).capitalize() + "."
@@ -740,7 +767,13 @@ def _calibration_dicts(data: ReportData) -> list[dict[str, Any]]:
         out.append(cal)
         if isinstance(cal.get("figures"), dict):
             out.append(cal["figures"])
-    out.append(data.extra or {})
+    extra = data.extra or {}
+    out.append(extra)
+    ecal = extra.get("calibration")
+    if isinstance(ecal, dict):
+        out.append(ecal)
+        if isinstance(ecal.get("figures"), dict):
+            out.append(ecal["figures"])
     return out
 
 

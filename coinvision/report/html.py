@@ -237,6 +237,8 @@ def _estimates(s: dict[str, Any]) -> str:
             "<th>95% interval</th><th class='l'>note</th></tr>")
     agreement = next((s[k] for k in ("agreement", "psi_agreement") if s.get(k) is not None),
                      None)
+    if isinstance(agreement, dict) and agreement.get("text"):
+        agreement = agreement["text"]
     if agreement is not None:
         agr = f"<p><b>Agreement:</b> {_e(_short(agreement, 400))}</p>"
     elif len(values) >= 2:
