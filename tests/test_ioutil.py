@@ -33,3 +33,9 @@ def test_json_is_strict(tmp_path):
     atomic_write_json(target, {"x": float("nan"), "y": np.float32(1.5), "z": np.arange(2)})
     assert json.loads(target.read_text()) == {"x": None, "y": 1.5, "z": [0, 1]}
     assert to_jsonable([np.inf, np.bool_(False)]) == [None, False]
+
+
+def test_files_are_readable_by_others(tmp_path):
+    target = tmp_path / "r.txt"
+    atomic_write_text(target, "x")
+    assert target.stat().st_mode & 0o044 == 0o044
