@@ -59,7 +59,8 @@ def report_data(analysis: TossAnalysis, frames: Any) -> ReportData:
         raw_normals=np.asarray(est.raw_normals)[used], normals=np.asarray(est.normals)[used],
         axis=np.asarray(est.axis), psi=est.psi, up=np.asarray(est.up),
         tau_params=dict(est.tau) if est.tau else None, get_image=_image_getter(analysis.toss),
-        extra={"calibration": analysis.calibration.to_dict()})
+        extra={"calibration": analysis.calibration.to_dict(),
+               "coin_thickness_ratio": analysis.toss.meta.coin.thickness_ratio})
 
 
 def _image_getter(toss: Toss) -> Any:
