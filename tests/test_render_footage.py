@@ -204,3 +204,28 @@ def test_cli_refuses_a_non_empty_out_dir_without_force(tmp_path, capsys):
     assert str(out) in line and "--force" in line
     assert main(["render", str(out), "--frames", "2", "-q", "--force"]) == 0
     assert sorted(p.name for p in out.glob("frame_*")) == ["frame_0000.png", "frame_0001.png"]
+
+
+def test_bundled_toss27_is_what_its_truth_says():
+    """data/toss27: ψ = 1.48, 100 frames at 600 fps, marker, and its frames redraw from truth."""
+    from pathlib import Path
+
+    from coinvision.synth.render import params_from_truth
+
+    folder = Path(__file__).resolve().parent.parent / "data" / "toss27"
+    truth = read_truth(folder)
+    assert truth["motion"]["psi"] == pytest.approx(1.48, abs=1e-12)
+    assert truth["fps"] == 600.0 and truth["n_frames"] == 100
+    assert truth["render"]["marker"] and truth["render"]["background"] == "gradient"
+    assert truth["render"]["noise_sigma"] == 2.0 and 0 < truth["render"]["blur"] <= 0.25
+    meta = TossMeta.read(folder / "toss.json")
+    assert meta.fps == 600.0 and meta.focal_length_px is None
+    toss, camera, render, seed = params_from_truth(truth)
+    frames, again = render_toss(toss, camera, render, seed=seed)
+    for a, b in zip(again["frames"], truth["frames"]):
+        assert np.allclose(a["normal"], b["normal"], atol=1e-12)
+        assert np.allclose(list(a["inner"].values()), list(b["inner"].values()), atol=1e-9)
+        assert a["visible_face"] == b["visible_face"]
+    for k in (0, 37, 99):
+        disk = cv2.imread(str(folder / f"frame_{k:04d}.png"), cv2.IMREAD_UNCHANGED)
+        assert np.max(np.abs(disk.astype(int) - frames[k])) <= 1

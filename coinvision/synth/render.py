@@ -597,6 +597,24 @@ def _plain(obj: Any) -> Any:
     return obj
 
 
+def params_from_truth(truth: dict[str, Any]) -> tuple[TossParams, CameraParams, RenderParams,
+                                                      int]:
+    """The (toss, camera, render, seed) that made ``truth``: ``render_toss`` of them redraws
+    the same frames."""
+    def tup(v: Any) -> Any:
+        return tuple(v) if isinstance(v, list) else v
+
+    c = truth["coin"]
+    toss = TossParams(**{k: tup(v) for k, v in truth["toss"].items()},
+                      coin=Coin(c["radius_mm"], c["thickness_mm"], c["mass_g"]))
+    cam = dict(truth["camera"])
+    if cam["projection"] != "perspective":
+        cam["focal_px"] = None
+    camera = CameraParams(**{k: tup(v) for k, v in cam.items()})
+    render = RenderParams(**{k: tup(v) for k, v in truth["render"].items()})
+    return toss, camera, render, int(truth["seed"])
+
+
 def render_toss(toss: TossParams | None = None, camera: CameraParams | None = None,
                 render: RenderParams | None = None, *,
                 seed: int = 0) -> tuple[list[np.ndarray], dict[str, Any]]:
