@@ -188,6 +188,8 @@ def _write_video(path: Path, frames: Sequence[np.ndarray], fps: float, fmt: str)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
     os.close(fd)
     tmp = Path(tmp_name)
+    mask = os.umask(0)
+    os.umask(mask)
     try:
         for codec in _VIDEO_CODECS[fmt]:
             writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*codec), float(fps),
@@ -202,6 +204,7 @@ def _write_video(path: Path, frames: Sequence[np.ndarray], fps: float, fmt: str)
                 writer.write(cv2.cvtColor(_to_uint8(f), cv2.COLOR_GRAY2BGR))
         finally:
             writer.release()
+        os.chmod(tmp, 0o666 & ~mask)  # as coinvision.ioutil: not mkstemp's 0600
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
