@@ -371,6 +371,48 @@ def _place(q: np.ndarray, n: np.ndarray, radius: float,
     return CirclePose(normal=n, centre=centre)
 
 
+def _cone_normals(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The two (unoriented) unit normals of the planes cutting the cone Xᵀ·q·X = 0 in circles.
+
+    With eigenvalues λ1 ≥ λ2 > 0 > λ3 (eigenvectors e1, e2, e3; q or −q):
+    n ∝ ±√(λ1 − λ2)·e1 + √(λ2 − λ3)·e3 (module docstring).
+    """
+    lam, vec = np.linalg.eigh(q)          # ascending
+    if lam[1] < 0:                        # signature (+, −, −): flip to (+, +, −)
+        lam, vec = -lam[::-1], vec[:, ::-1]
+    l3, l2, l1 = lam                      # l1 ≥ l2 > 0 > l3
+    if not (l2 > 0 > l3):
+        raise ValueError("the back-projected cone is degenerate (conic not an ellipse)")
+    e3, e1 = vec[:, 0], vec[:, 2]
+    s1, s3 = math.sqrt(max(l1 - l2, 0.0)), math.sqrt(l2 - l3)
+    n_plus, n_minus = s1 * e1 + s3 * e3, -s1 * e1 + s3 * e3
+    return n_plus / np.linalg.norm(n_plus), n_minus / np.linalg.norm(n_minus)
+
+
+def _predicted_poles(c_px: np.ndarray, g: float, u0: float, v0: float
+                     ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+    """For the camera f = 1/g: the images (2, 2) of the centres of the two circles whose
+    image is c_px (the poles of their vanishing lines), and the two normals (camera frame).
+
+    Computed in the coordinates x = (u − u0)·g, y = (v − v0)·g (the cone is then diag(1, −1,
+    −1)ᵀ·C'·diag(1, −1, −1) with C' the conic in those coordinates), which stay well
+    conditioned as f grows.
+    """
+    s = np.array([[1.0 / g, 0.0, u0], [0.0, 1.0 / g, v0], [0.0, 0.0, 1.0]])
+    c_n = s.T @ c_px @ s
+    c_n = c_n / np.linalg.norm(c_n)
+    q = _FLIP @ c_n @ _FLIP
+    normals = _cone_normals(q)
+    poles = np.empty((2, 2))
+    for i, n in enumerate(normals):
+        line = _FLIP @ n                  # l ∝ P⁻ᵀ·n in normalised coordinates
+        pole = np.linalg.solve(c_n, line)
+        if abs(pole[2]) < 1e-300:
+            raise ValueError("the centre's image is at infinity")
+        poles[i] = (s @ (pole / pole[2]))[:2]
+    return poles, normals
+
+
 def circle_poses(conic: ConicLike, camera: PinholeCamera, radius: float, *,
                  heads_visible: bool = True) -> list[CirclePose]:
     """The two poses of a circle of known radius seen as one conic by a known camera.
@@ -405,15 +447,7 @@ def circle_poses(conic: ConicLike, camera: PinholeCamera, radius: float, *,
     if not _is_ellipse(m):
         raise ValueError("the conic is not a real ellipse")
     q = camera.cone(m)
-    lam, vec = np.linalg.eigh(q)          # ascending
-    if lam[1] < 0:                        # signature (+, −, −): flip to (+, +, −)
-        lam, vec = -lam[::-1], vec[:, ::-1]
-    l3, l2, l1 = lam                      # l1 ≥ l2 > 0 > l3
-    e3, e1 = vec[:, 0], vec[:, 2]
-    if not (l2 > 0 > l3):
-        raise ValueError("the back-projected cone is degenerate (conic not an ellipse)")
-    s1, s3 = math.sqrt(max(l1 - l2, 0.0)), math.sqrt(l2 - l3)
-    poses = [_place(q, s * s1 * e1 + s3 * e3, radius, heads_visible) for s in (1.0, -1.0)]
+    poses = [_place(q, n, radius, heads_visible) for n in _cone_normals(q)]
     # order like the orthographic candidates (σ₁ = +1 first)
     ell = ellipse_from_conic(m)
     cands = normal_candidates_array(ell.b / ell.a, ell.theta)[0][:2]
@@ -472,8 +506,27 @@ def pencil_of_pair(conic_outer: ConicLike, conic_inner: ConicLike, *,
     # condition: coordinates centred on the outer ellipse, scaled by its major axis
     e = ellipse_from_conic(c_out)
     t = np.array([[e.a, 0.0, e.cx], [0.0, e.a, e.cy], [0.0, 0.0, 1.0]])
-    a_out = conic_matrix(t.T @ c_out @ t)
-    a_in = conic_matrix(t.T @ c_in @ t)
+    pc, line, measured_ratio = _pencil_core(t.T @ c_out @ t, t.T @ c_in @ t, ratio)
+    line_px = np.linalg.solve(t.T, line)      # l_px = T⁻ᵀ·l̃
+    line_px = line_px / np.linalg.norm(line_px)
+    pc_px = t @ pc
+    if line_px @ pc_px < 0:
+        line_px = -line_px
+    return PairPencil(centre_uv=pc_px[:2] / pc_px[2], vanishing_line=line_px,
+                      measured_ratio=measured_ratio)
+
+
+def _pencil_core(c_out: np.ndarray, c_in: np.ndarray, ratio: float | None, *,
+                 need_centre: bool = True) -> tuple[np.ndarray, np.ndarray, float]:
+    """(centre's image (3,), w = 1; vanishing line (3,), unit; measured ratio) of a pair of
+    conic matrices, in the (well-conditioned) coordinates they are given in (the centre is
+    (0, 0, 1) when not `need_centre`)."""
+    a_out = c_out / np.linalg.norm(c_out)
+    a_in = c_in / np.linalg.norm(c_in)
+    if a_out[0, 0] + a_out[1, 1] < 0:
+        a_out = -a_out
+    if a_in[0, 0] + a_in[1, 1] < 0:
+        a_in = -a_in
     mu = np.linalg.eigvals(np.linalg.solve(a_in, a_out))
     idx = _single_eigenvalue(mu, ratio)
     others = [j for j in range(3) if j != idx]
@@ -482,22 +535,17 @@ def pencil_of_pair(conic_outer: ConicLike, conic_inner: ConicLike, *,
     if not (abs(mu[idx].imag) <= 1e-9 * abs(mu[idx]) and mu_c != 0.0):
         raise ValueError("the pencil of the two conics has no real single eigenvalue")
     measured_ratio = math.sqrt(mu_d / mu_c) if mu_d / mu_c > 0 else 0.0
-    # the vertex of the degenerate conic at μ_c: the centre's image
-    _, _, vt = np.linalg.svd(a_out - mu_c * a_in)
-    pc = vt[-1]
-    if abs(pc[2]) < 1e-12 * np.linalg.norm(pc):
-        raise ValueError("the image of the common centre is at infinity")
-    pc = pc / pc[2]
+    pc = np.array([0.0, 0.0, 1.0])
+    if need_centre:  # the vertex of the degenerate conic at μ_c: the centre's image
+        _, _, vt = np.linalg.svd(a_out - mu_c * a_in)
+        pc = vt[-1]
+        if abs(pc[2]) < 1e-12 * np.linalg.norm(pc):
+            raise ValueError("the image of the common centre is at infinity")
+        pc = pc / pc[2]
     # the rank-1 part of the degenerate conic at μ_d: the vanishing line (doubled)
     w, v = np.linalg.eigh(a_out - mu_d * a_in)
     line = v[:, int(np.argmax(np.abs(w)))]
-    line_px = np.linalg.solve(t.T, line)      # l_px = T⁻ᵀ·l̃
-    line_px = line_px / np.linalg.norm(line_px)
-    pc_px = t @ pc
-    if line_px @ pc_px < 0:
-        line_px = -line_px
-    return PairPencil(centre_uv=pc_px[:2] / pc_px[2], vanishing_line=line_px,
-                      measured_ratio=measured_ratio)
+    return pc, line, measured_ratio
 
 
 def _single_eigenvalue(mu: np.ndarray, ratio: float | None) -> int:
@@ -523,27 +571,37 @@ class ConcentricPose:
     Parameters
     ----------
     normal : numpy.ndarray
-        (3,) unit normal, camera frame (toward the camera unless ``heads_visible=False``).
+        (3,) unit normal, camera frame (toward the camera unless ``heads_visible=False``):
+        the one of the two circle poses of the outer conic whose centre's image agrees with
+        the pair's.
     centre : numpy.ndarray
-        (3,) common centre, mm, camera frame (Z < 0); scaled by the outer radius.
+        (3,) common centre, mm, camera frame (Z < 0), from the outer conic and radius.
     projected_centre_uv : numpy.ndarray
-        (2,) image of the common centre, px (camera-free).
+        (2,) image of the common centre measured from the pair, px (camera-free).
     vanishing_line : numpy.ndarray
-        (3,) vanishing line of the coin's plane, px homogeneous (camera-free; see
-        :class:`PairPencil`).
+        (3,) vanishing line of the coin's plane measured from the pair, px homogeneous
+        (camera-free; see :class:`PairPencil`).
+    polar_normal : numpy.ndarray
+        (3,) the normal Pᵀ·l of the measured vanishing line, oriented like `normal`. Exact
+        for exact conics but far noisier than `normal` (the vanishing line lies far outside
+        the image): a check, not the estimate.
     measured_ratio : float
         Radius ratio implied by the conics (a consistency check).
-    circularity : float
-        Ratio of the semi-axes of the outer cone's section by the plane found (1 when the
-        camera, the conics and the plane agree; < 1 measures the disagreement).
+    centre_residual_px : float
+        Distance between `projected_centre_uv` and the image of the chosen pose's centre, px.
+    centre_separation_px : float
+        Distance between the images of the two poses' centres, px: how well the pair tells
+        them apart (compare with the centre's uncertainty; → 0 face-on and at large f).
     """
 
     normal: np.ndarray
     centre: np.ndarray
     projected_centre_uv: np.ndarray
     vanishing_line: np.ndarray
-    measured_ratio: float = field(default=math.nan)
-    circularity: float = field(default=math.nan)
+    polar_normal: np.ndarray = field(repr=False)
+    measured_ratio: float
+    centre_residual_px: float
+    centre_separation_px: float
 
     def __iter__(self) -> Iterator[np.ndarray]:
         return iter((self.normal, self.centre, self.projected_centre_uv, self.vanishing_line))
@@ -572,31 +630,42 @@ def concentric_pose(conic_outer: ConicLike, conic_inner: ConicLike, camera: Pinh
 
     Notes
     -----
-    The normal is Pᵀ·l normalised (module docstring); its error from a relative error δ of
-    the focal length is ½·sin 2γ·δ rad, γ its angle from the optical axis.
+    The pole–polar construction (:func:`pencil_of_pair`) gives the image of the common centre
+    and the vanishing line l. The plane's normal Pᵀ·l is exact for exact conics, but with
+    fitted ellipses (σ = 0.05 px) its error is degrees (benchmarks/bench_perspective.py): the
+    vanishing line is far outside the image and its distance poorly measured. So the normal
+    is taken from the two-fold solution of the outer conic (:func:`circle_poses`, as precise
+    as the conic), and the pair only chooses between the two: the pole of each solution's
+    vanishing line w.r.t. the outer conic is the image of its centre, and the one nearer the
+    measured centre image wins. Both agree exactly on exact data.
+
+    Sensitivity to f: a relative focal-length error δ = df/f moves the polar normal by
+    ½·sin 2γ·δ rad (γ its angle from the optical axis; module docstring); the two-fold
+    normal moves much less, since its tilt is set mostly by b/a (measured in the benchmark).
 
     Raises
     ------
     ValueError
-        If a conic is not an ellipse or the pair is inconsistent (no real single eigenvalue,
-        the plane found does not cut the outer cone in an ellipse).
+        If a conic is not an ellipse or the pair is inconsistent (no real single eigenvalue).
     """
     if not radius_outer > 0:
         raise ValueError(f"radius_outer must be > 0, got {radius_outer!r}")
     pencil = pencil_of_pair(conic_outer, conic_inner, ratio=ratio)
-    n = _unit(camera.P.T @ pencil.vanishing_line)
-    q = camera.cone(conic_outer)
-    c1, r1, circ = _section(q, n)
-    centre = (radius_outer / r1) * c1
-    if centre[2] > 0:
-        centre = -centre
-    if n @ centre > 0:
-        n = -n
-    if not heads_visible:
-        n = -n
-    return ConcentricPose(normal=n, centre=centre, projected_centre_uv=pencil.centre_uv,
-                          vanishing_line=pencil.vanishing_line,
-                          measured_ratio=pencil.measured_ratio, circularity=circ)
+    c_out = conic_matrix(conic_outer)
+    poles, normals = _predicted_poles(c_out, 1.0 / camera.f_px, camera.u0, camera.v0)
+    dist = np.linalg.norm(poles - pencil.centre_uv, axis=1)
+    best = int(np.argmin(dist))
+    q = camera.cone(c_out)
+    pose = _place(q, normals[best], radius_outer, heads_visible)
+    polar = _unit(camera.P.T @ pencil.vanishing_line)
+    if polar @ pose.normal < 0:
+        polar = -polar
+    return ConcentricPose(normal=pose.normal, centre=pose.centre,
+                          projected_centre_uv=pencil.centre_uv,
+                          vanishing_line=pencil.vanishing_line, polar_normal=polar,
+                          measured_ratio=pencil.measured_ratio,
+                          centre_residual_px=float(dist[best]),
+                          centre_separation_px=float(np.linalg.norm(poles[0] - poles[1])))
 
 
 # ============================================================================= focal length
@@ -614,18 +683,26 @@ class FocalLengthConfig:
         Nominal standard error of the semi-major axis a, px; θ gets axis_sigma_px / a rad.
     ratio_sigma : float
         Nominal standard error of b/a.
-    use_inner : bool
-        Also use the inner conic's circular points (two more equations per frame).
+    f_range : (float, float)
+        Search range of f in units of L (the largest distance of an ellipse centre from the
+        principal point); above its upper end the camera counts as orthographic.
+    grid_points : int
+        Log-spaced values of f tried before the bounded refinement.
     outlier_z : float
-        Frames whose standardised residual exceeds this (against a robust scale) are rejected.
+        Frames whose standardised residual √χ² exceeds this (times a robust scale, at least 1)
+        are rejected.
     max_iter : int
         Most rounds of outlier rejection.
     ratio_tolerance : float
         Frames whose measured radius ratio (:class:`PairPencil`) is off the known one by more
         than this are rejected as inconsistent pairs.
     orthographic_z : float
-        κ = (L/f)² not significantly above 0 (κ̂ < orthographic_z·se) ⇒ "orthographic":
-        f is reported as ``inf`` with the lower bound L/√(max(κ̂, 0) + orthographic_z·se).
+        1/f not significantly above 0 (ĝ < orthographic_z·se(ĝ), g = 1/f) ⇒ "orthographic":
+        f is reported as ``inf`` with the lower bound 1/(max(ĝ, 0) + orthographic_z·se).
+    tilt_z : float
+        Only frames whose tilt the pair resolves (|z| ≥ tilt_z, :func:`resolve_tilt`) enter
+        the estimate, the pose being chosen by that tilt; with fewer than ``min_frames`` such
+        frames the perspective is not detectable: "orthographic".
     min_frames : int
         Fewest usable frames for an estimate.
     """
@@ -633,11 +710,13 @@ class FocalLengthConfig:
     centre_sigma_px: float = 0.05
     axis_sigma_px: float = 0.05
     ratio_sigma: float = 0.001
-    use_inner: bool = True
+    f_range: tuple[float, float] = (0.2, 300.0)
+    grid_points: int = 24
     outlier_z: float = 3.5
-    max_iter: int = 10
+    max_iter: int = 5
     ratio_tolerance: float = 0.05
     orthographic_z: float = 2.0
+    tilt_z: float = 3.0
     min_frames: int = 3
 
 
@@ -648,27 +727,29 @@ DEFAULT_FOCAL_CONFIG = FocalLengthConfig()
 class FocalLengthEstimate:
     """Focal length from imaged concentric pairs (:func:`estimate_focal_length`).
 
+    Unpacks as ``f, se_f, residuals = estimate``.
+
     Parameters
     ----------
     f_px : float
         Estimated focal length, px; ``inf`` when ``orthographic``.
     se_f_px : float
-        Its standard error, px, from the frame-to-frame spread (``inf`` when orthographic).
+        Its standard error, px (``inf`` when orthographic).
     f_lower_bound_px : float
         f is above this at the ``orthographic_z`` level (one-sided).
     orthographic : bool
-        κ = (L/f)² is not significantly above 0: the data cannot tell the pinhole from the
-        orthographic model.
-    kappa, se_kappa : float
-        κ̂ = (L/f)² and its standard error (the quantity actually estimated).
-    scale_px : float
-        L, px: the normalising length of κ.
+        1/f is not significantly above 0: the data cannot tell the pinhole from the
+        orthographic model (the two agree within the measurement error).
+    inverse_f, se_inverse_f : float
+        ĝ = 1/f̂, 1/px, and its standard error (the quantity actually estimated; ĝ may be
+        ≤ 0 when orthographic).
     frame_f_px : numpy.ndarray
-        (n,) per-frame estimates L/√κ_k, px (``inf`` where κ_k ≤ 0 or the frame is unusable).
-    frame_se_kappa : numpy.ndarray
-        (n,) per-frame standard errors of κ_k (delta method; ``inf`` where unusable).
+        (n,) per-frame estimates 1/g_k, px, one Gauss–Newton step from ĝ on that frame alone
+        (``inf`` where g_k ≤ 0 or the frame is unusable).
     residuals : numpy.ndarray
-        (n,) standardised residuals (κ_k − κ̂)/se_k (``inf`` where unusable).
+        (n,) per-frame standardised residuals √χ²_k (2 d.o.f.) at f̂ (``inf`` where unusable).
+    residuals_px : numpy.ndarray
+        (n, 2) measured minus predicted image of the centre at f̂, px (0 where unusable).
     used : numpy.ndarray
         (n,) bool: the frame entered the final estimate.
     reasons : tuple of str
@@ -679,17 +760,15 @@ class FocalLengthEstimate:
     se_f_px: float
     f_lower_bound_px: float
     orthographic: bool
-    kappa: float
-    se_kappa: float
-    scale_px: float
+    inverse_f: float
+    se_inverse_f: float
     frame_f_px: np.ndarray = field(repr=False)
-    frame_se_kappa: np.ndarray = field(repr=False)
     residuals: np.ndarray = field(repr=False)
+    residuals_px: np.ndarray = field(repr=False)
     used: np.ndarray = field(repr=False)
     reasons: tuple[str, ...] = field(repr=False)
 
     def __iter__(self) -> Iterator[object]:
-        """Unpacks as ``f, se_f, residuals = estimate``."""
         return iter((self.f_px, self.se_f_px, self.residuals))
 
     @property
@@ -701,10 +780,12 @@ class FocalLengthEstimate:
 def _as_ellipse_and_cov(x: ConicLike, cfg: FocalLengthConfig) -> tuple[Ellipse, np.ndarray]:
     """An ellipse and a 5×5 covariance of (cx, cy, a, b, θ) (its own or the nominal one)."""
     cov = getattr(x, "cov", None)
-    ell = x.ellipse if hasattr(x, "ellipse") else (
-        x if isinstance(x, Ellipse) else ellipse_from_conic(np.asarray(x, dtype=float)
-                                                            if np.asarray(x).shape == (3, 3)
-                                                            else conic_matrix(x)))
+    if hasattr(x, "ellipse"):
+        ell = x.ellipse
+    elif isinstance(x, Ellipse):
+        ell = x
+    else:
+        ell = ellipse_from_conic(conic_matrix(x))
     if cov is not None:
         cov = np.array(cov, dtype=float)
         if cov.shape == (5, 5) and np.all(np.isfinite(cov[:4, :4])):
@@ -723,53 +804,112 @@ def _as_ellipse_and_cov(x: ConicLike, cfg: FocalLengthConfig) -> tuple[Ellipse, 
     return ell, cov
 
 
-def _delta_se(func, p: np.ndarray, cov: np.ndarray) -> float:
-    """Standard error of func(p) by the delta method (central differences)."""
-    sig = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    grad = np.zeros(p.size)
-    for i in range(p.size):
-        h = 1e-3 * sig[i] if sig[i] > 0 else 0.0
-        if h == 0.0:
-            continue
-        dp = np.zeros(p.size)
-        dp[i] = h
-        grad[i] = (func(p + dp) - func(p - dp)) / (2 * h)
-    return math.sqrt(max(float(grad @ cov @ grad), 0.0))
+def _batch_params_conic(p: np.ndarray) -> np.ndarray:
+    """Conic matrices (m, 3, 3), unnormalised, of ellipse parameter rows (m, 5)."""
+    cx, cy, a, b, th = p.T
+    c, s = np.cos(th), np.sin(th)
+    m = p.shape[0]
+    t = np.zeros((m, 3, 3))
+    t[:, 0, 0], t[:, 0, 1], t[:, 0, 2] = c, s, -(c * cx + s * cy)
+    t[:, 1, 0], t[:, 1, 1], t[:, 1, 2] = -s, c, s * cx - c * cy
+    t[:, 2, 2] = 1.0
+    d = np.zeros((m, 3, 3))
+    d[:, 0, 0], d[:, 1, 1], d[:, 2, 2] = 1.0 / (a * a), 1.0 / (b * b), -1.0
+    return np.einsum("mji,mjk,mkl->mil", t, d, t)
 
 
-def _circular_points(line: np.ndarray, conic: np.ndarray) -> np.ndarray:
-    """One of the two complex intersections of a line with a conic, unit norm.
+def _batch_normalise(c: np.ndarray) -> np.ndarray:
+    c = c / np.linalg.norm(c, axis=(1, 2), keepdims=True)
+    sign = np.where(c[:, 0, 0] + c[:, 1, 1] < 0, -1.0, 1.0)
+    return c * sign[:, None, None]
 
-    Raises ValueError if the line meets the conic in real points (it cannot be a vanishing
-    line of the circle's plane).
+
+def _batch_centres(c_out: np.ndarray, c_in: np.ndarray,
+                   ratio: float) -> tuple[np.ndarray, np.ndarray]:
+    """Images (m, 2) of the common centres of conic pairs (m, 3, 3) (as :func:`_pencil_core`,
+    in the coordinates given) and a validity mask (m,)."""
+    a_out, a_in = _batch_normalise(c_out), _batch_normalise(c_in)
+    mu = np.linalg.eigvals(np.linalg.solve(a_in, a_out))          # (m, 3) complex
+    rest = (mu.sum(axis=1, keepdims=True) - mu) / 2.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cost = np.abs(mu / rest - 1.0 / ratio ** 2)
+    cost = np.where(np.isfinite(cost), cost, np.inf)
+    idx = np.argmin(cost, axis=1)
+    mu_c = mu[np.arange(len(mu)), idx]
+    valid = (np.abs(mu_c.imag) <= 1e-9 * np.abs(mu_c)) & (mu_c.real != 0)
+    _, _, vt = np.linalg.svd(a_out - mu_c.real[:, None, None] * a_in)
+    pc = vt[:, -1, :]
+    valid &= np.abs(pc[:, 2]) > 1e-12 * np.linalg.norm(pc, axis=1)
+    w = np.where(valid, pc[:, 2], 1.0)
+    return pc[:, :2] / w[:, None], valid
+
+
+def _batch_predicted_poles(c_px: np.ndarray, g: float, u0: float,
+                           v0: float) -> tuple[np.ndarray, np.ndarray]:
+    """As :func:`_predicted_poles` for conics (m, 3, 3): poles (m, 2, 2) and a validity mask."""
+    s = np.array([[1.0 / g, 0.0, u0], [0.0, 1.0 / g, v0], [0.0, 0.0, 1.0]])
+    c_n = _batch_normalise(np.einsum("ji,mjk,kl->mil", s, c_px, s))
+    q = _FLIP @ c_n @ _FLIP
+    lam, vec = np.linalg.eigh(q)
+    flip = lam[:, 1] < 0
+    lam = np.where(flip[:, None], -lam[:, ::-1], lam)
+    vec = np.where(flip[:, None, None], vec[:, :, ::-1], vec)
+    l3, l2, l1 = lam[:, 0], lam[:, 1], lam[:, 2]
+    valid = (l2 > 0) & (l3 < 0)
+    s1 = np.sqrt(np.maximum(l1 - l2, 0.0))
+    s3 = np.sqrt(np.maximum(l2 - l3, 0.0))
+    e1, e3 = vec[:, :, 2], vec[:, :, 0]
+    normals = np.stack((s1[:, None] * e1 + s3[:, None] * e3,
+                        -s1[:, None] * e1 + s3[:, None] * e3), axis=1)     # (m, 2, 3)
+    lines = normals @ _FLIP                                                 # F·n (F symmetric)
+    poles = np.linalg.solve(c_n[:, None, :, :], lines[..., None])[..., 0]   # (m, 2, 3)
+    w = poles[..., 2]
+    valid &= np.all(np.abs(w) > 1e-300, axis=1)
+    poles = poles / np.where(np.abs(w) > 1e-300, w, 1.0)[..., None]
+    out = np.einsum("ij,mkj->mki", s, poles)[..., :2]
+    return out, valid
+
+
+def _batch_measure(q: np.ndarray, ref: np.ndarray, rep: int,
+                   ratio: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Measured centre images (k, 2), outer conics in px (k, 3, 3, normalised) and validity
+    (k,) of pair parameter rows q (k, 10) = (outer cx, cy, a, b, θ, inner cx, cy, a, b, θ).
+
+    Row j belongs to reference frame j // rep, whose (cx, cy, a) in `ref` (m, 3) fix the
+    well-conditioned local coordinates (centred on the outer ellipse, scaled by its a).
     """
-    _, _, vt = np.linalg.svd(line.reshape(1, 3))
-    p0, q = vt[1], vt[2]                 # orthonormal basis of the line's points
-    alpha, beta, gamma = q @ conic @ q, p0 @ conic @ q, p0 @ conic @ p0
-    disc = alpha * gamma - beta * beta
-    if not disc > 0:
-        raise ValueError("the vanishing line meets the conic in real points")
-    if abs(alpha) >= abs(gamma):
-        pt = p0 + ((-beta + 1j * math.sqrt(disc)) / alpha) * q
-    else:
-        pt = ((-beta + 1j * math.sqrt(disc)) / gamma) * p0 + q
-    return pt / np.linalg.norm(pt)
+    cu, cv, L = (np.repeat(ref[:, i], rep) for i in range(3))
+    loc_o = np.column_stack(((q[:, 0] - cu) / L, (q[:, 1] - cv) / L, q[:, 2] / L,
+                             q[:, 3] / L, q[:, 4]))
+    loc_i = np.column_stack(((q[:, 5] - cu) / L, (q[:, 6] - cv) / L, q[:, 7] / L,
+                             q[:, 8] / L, q[:, 9]))
+    c_out = _batch_params_conic(loc_o)
+    pc, valid = _batch_centres(c_out, _batch_params_conic(loc_i), ratio)
+    pole = np.column_stack((cu + L * pc[:, 0], cv + L * pc[:, 1]))
+    tinv = np.zeros((len(q), 3, 3))
+    tinv[:, 0, 0] = tinv[:, 1, 1] = 1.0 / L
+    tinv[:, 0, 2], tinv[:, 1, 2], tinv[:, 2, 2] = -cu / L, -cv / L, 1.0
+    c_px = np.einsum("mji,mjk,mkl->mil", tinv, c_out, tinv)
+    return pole, _batch_normalise(c_px), valid
 
 
-def _frame_kappa(c_out: np.ndarray, c_in: np.ndarray, ratio: float, use_inner: bool) -> float:
-    """Per-frame least-squares κ from the circular points (conics in normalised coordinates)."""
-    pencil = pencil_of_pair(c_out, c_in, ratio=ratio)
-    line = pencil.vanishing_line
-    num = den = 0.0
-    for conic in ((c_out, c_in) if use_inner else (c_out,)):
-        pt = _circular_points(line, conic)
-        z = pt[0] ** 2 + pt[1] ** 2
-        w2 = pt[2] ** 2
-        num += float((np.conj(z) * w2).real)
-        den += float(abs(z) ** 2)
-    if not den > 0:
-        raise ValueError("no information on f (the circular points are the ideal ones)")
-    return -num / den
+def _perturbations(p: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows p ± h_i·e_i (m·20, 10) for central differences, and the steps h (m, 10)."""
+    m = p.shape[0]
+    h = 1e-3 * np.sqrt(np.maximum(np.einsum("mii->mi", cov), 0.0))
+    steps = np.zeros((m, 20, 10))
+    for i in range(10):
+        steps[:, 2 * i, i], steps[:, 2 * i + 1, i] = h[:, i], -h[:, i]
+    return (p[:, None, :] + steps).reshape(-1, 10), h
+
+
+def _central_jacobian(values: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """Jacobian (m, 10, d) from values (m·20, d) at the rows of :func:`_perturbations`."""
+    m = h.shape[0]
+    v = values.reshape(m, 10, 2, -1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(h[:, :, None] > 0, (v[:, :, 0] - v[:, :, 1]) / (2 * h[:, :, None]),
+                        0.0)
 
 
 def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
@@ -795,103 +935,187 @@ def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
 
     Notes
     -----
-    Per frame: the vanishing line (:func:`pencil_of_pair`) meets the conics in the images of
-    the circular points I; with x, y = (u − u0)/L, (v − v0)/L and L the distance from the
-    principal point to the farthest ellipse centre (at least 1 px), I lies on x² + y² + w²/κ = 0,
-    κ = (L/f)², two real equations linear in κ (four with the inner conic). The per-frame
-    least-squares κ_k gets a delta-method standard error se_k from the ellipses' covariances;
-    κ̂ is their inverse-variance weighted mean, with frames rejected whose standardised
-    residual exceeds ``outlier_z`` times a robust (MAD) scale; se(κ̂) comes from the spread of
-    the retained frames (the weighted residual variance, floored at 1 — the delta-method
-    value). f = L/√κ̂, se_f = L·se_κ/(2κ̂^{3/2}). When κ̂ < orthographic_z·se_κ the result is
-    "orthographic": f = inf and only a lower bound is given.
+    Per frame the pair gives, camera-free, the image of the common centre (the pole of the
+    vanishing line, :func:`pencil_of_pair`). For a trial f, the outer conic alone has two
+    poses (:func:`circle_poses`), each predicting where the centre is imaged (the pole of its
+    vanishing line w.r.t. the conic); the perspective offset of that point from the ellipse
+    centre scales like 1/f. The residual r_k(g) — measured minus the nearer prediction, px,
+    g = 1/f — is whitened by its delta-method covariance (from the ellipses' covariances,
+    evaluated at a first estimate) and Σ‖r_k‖² minimised over g: a log-spaced grid over
+    ``f_range``, then a bounded scalar minimisation; frames whose √χ²_k exceeds
+    ``outlier_z`` times a robust scale are dropped and the fit repeated.
+    se(ĝ) = s/√(Σ‖∂r_k/∂g‖²) with s² the residual variance per degree of freedom (the
+    frame-to-frame spread; floored at 1, i.e. never below the delta-method value). The
+    vanishing line itself, and with it the classic circular-points equation for f (Kim, Kim
+    & Kweon 2005), is too poorly measured with fitted ellipses: in the benchmark it had 4 %
+    median and 20 % worst error, against about 1 % here.
 
     Raises
     ------
     ValueError
         If fewer than ``min_frames`` frames are usable, or `ratio` is outside (0, 1).
     """
+    from scipy.optimize import minimize_scalar
+
     cfg = config or DEFAULT_FOCAL_CONFIG
     if not 0 < ratio < 1:
         raise ValueError(f"ratio must lie in (0, 1), got {ratio!r}")
-    u0, v0 = (float(x) for x in principal_point)
+    u0, v0 = float(principal_point[0]), float(principal_point[1])
     n = len(pairs)
-    data = []
-    for outer, inner in pairs:
-        eo, co = _as_ellipse_and_cov(outer, cfg)
-        ei, ci = _as_ellipse_and_cov(inner, cfg)
-        data.append((eo, co, ei, ci))
-    dist = [math.hypot(eo.cx - u0, eo.cy - v0) for eo, _, _, _ in data]
-    scale = max(max(dist, default=1.0), 1.0)
-    s = np.array([[scale, 0.0, u0], [0.0, scale, v0], [0.0, 0.0, 1.0]])
-
-    def kappa_of(p: np.ndarray) -> float:
-        c_out = conic_matrix(s.T @ conic_matrix(Ellipse(*p[:5])) @ s)
-        c_in = conic_matrix(s.T @ conic_matrix(Ellipse(*p[5:])) @ s)
-        return _frame_kappa(c_out, c_in, ratio, cfg.use_inner)
-
-    kappa = np.full(n, np.inf)
-    se = np.full(n, np.inf)
     reasons = [""] * n
-    for k, (eo, co, ei, ci) in enumerate(data):
+    rows, covs, idx = [], [], []
+    for k, (outer, inner) in enumerate(pairs):
         try:
+            eo, co = _as_ellipse_and_cov(outer, cfg)
+            ei, ci = _as_ellipse_and_cov(inner, cfg)
             pencil = pencil_of_pair(eo, ei, ratio=ratio)
-            if abs(pencil.measured_ratio - ratio) > cfg.ratio_tolerance:
-                reasons[k] = f"ratio {pencil.measured_ratio:.3g} ≠ {ratio:.3g}"
-                continue
-            p = np.concatenate((eo.params, ei.params))
-            cov = np.zeros((10, 10))
-            cov[:5, :5], cov[5:, 5:] = co, ci
-            kappa[k] = kappa_of(p)
-            se[k] = _delta_se(kappa_of, p, cov)
         except (ValueError, np.linalg.LinAlgError) as exc:
             reasons[k] = str(exc)
-            kappa[k] = se[k] = np.inf
             continue
-        if not (math.isfinite(se[k]) and se[k] > 0):
-            reasons[k] = "no information on f"
-    ok = np.array([r == "" for r in reasons])
-    if np.count_nonzero(ok) < cfg.min_frames:
-        raise ValueError(f"only {np.count_nonzero(ok)} usable frames for the focal length "
+        if abs(pencil.measured_ratio - ratio) > cfg.ratio_tolerance:
+            reasons[k] = f"ratio {pencil.measured_ratio:.3g} ≠ {ratio:.3g}"
+            continue
+        rows.append(np.concatenate((eo.params, ei.params)))
+        cov = np.zeros((10, 10))
+        cov[:5, :5], cov[5:, 5:] = co, ci
+        covs.append(cov)
+        idx.append(k)
+    if len(idx) < cfg.min_frames:
+        raise ValueError(f"only {len(idx)} usable frames for the focal length "
                          f"(need {cfg.min_frames})")
-    used = ok.copy()
-    k_hat = se_hat = math.nan
+    p = np.array(rows)                       # (m, 10)
+    cov = np.array(covs)                     # (m, 10, 10)
+    m = len(idx)
+    minor = np.column_stack((np.sin(p[:, 4]), -np.cos(p[:, 4])))   # m̂ in (u, v)
+
+    def measure(q: np.ndarray, rep: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return _batch_measure(q, p[:, :3], rep, ratio)
+
+    def residual(g: float, pole: np.ndarray, c_px: np.ndarray, centre: np.ndarray,
+                 rep: int) -> tuple[np.ndarray, np.ndarray]:
+        """Measured minus predicted centre image (k, 2), the prediction being the pose whose
+        offset from the ellipse centre along m̂ has the measured offset's sign."""
+        pred, valid = _batch_predicted_poles(c_px, g, u0, v0)
+        d = pole[:, None, :] - pred
+        off = np.einsum("mki,mi->mk", pred - centre[:, None, :], np.repeat(minor, rep, axis=0))
+        pick = np.argmax(off * np.repeat(sign, rep)[:, None], axis=1)
+        return d[np.arange(len(d)), pick], valid
+
+    pole0, cpx0, valid0 = measure(p, 1)
+    centre0 = p[:, :2]
+    q, h = _perturbations(p, cov)
+    pole_q, cpx_q, valid_q = measure(q, 20)
+    ok = valid0 & np.all(valid_q.reshape(m, 20), axis=1)
+    # camera-free tilt: the offset of the centre's image along m̂ and its standard error
+    offset0 = np.einsum("mi,mi->m", pole0 - centre0, minor)
+    off_q = np.einsum("mi,mi->m", pole_q - q[:, :2], np.repeat(minor, 20, axis=0))
+    jac_off = _central_jacobian(off_q[:, None], h)[..., 0]                 # (m, 10)
+    se_off = np.sqrt(np.maximum(np.einsum("mp,mpq,mq->m", jac_off, cov, jac_off), 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z_tilt = np.where(se_off > 0, np.abs(offset0) / se_off, 0.0)
+    sign = np.where(offset0 >= 0, 1.0, -1.0)
+    confident = ok & (z_tilt >= cfg.tilt_z)
+
+    whiten = np.tile(np.eye(2) / max(cfg.centre_sigma_px, 1e-12), (m, 1, 1))
+
+    def chi2(g: float) -> np.ndarray:
+        r, valid = residual(g, pole0, cpx0, centre0, 1)
+        wr = np.einsum("mij,mj->mi", whiten, r)
+        return np.where(valid & ok, np.einsum("mi,mi->m", wr, wr), 1e12)
+
+    scale = max(float(np.max(np.hypot(centre0[:, 0] - u0, centre0[:, 1] - v0))), 1.0)
+    g_lo, g_hi = 1.0 / (cfg.f_range[1] * scale), 1.0 / (cfg.f_range[0] * scale)
+    grid = np.geomspace(g_lo, g_hi, cfg.grid_points)
+
+    def fit(sel: np.ndarray) -> float:
+        cost = np.array([np.sum(chi2(g)[sel]) for g in grid])
+        i = int(np.argmin(cost))
+        lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+        res = minimize_scalar(lambda g: float(np.sum(chi2(g)[sel])), bounds=(lo, hi),
+                              method="bounded", options={"xatol": 1e-9 * hi})
+        return float(res.x)
+
+    detectable = np.count_nonzero(confident) >= cfg.min_frames
+    used = confident.copy() if detectable else ok.copy()
+    if np.count_nonzero(used) < cfg.min_frames:
+        raise ValueError(f"only {np.count_nonzero(used)} usable frames for the focal length "
+                         f"(need {cfg.min_frames})")
+    g_hat = fit(used)
+    if detectable:
+        # select on the *predicted* tilt signal, which does not depend on the noise of the
+        # measured offset (selecting on the measured |z| would bias f low on weak frames)
+        for _ in range(2):
+            pred, _ = _batch_predicted_poles(cpx0, g_hat, u0, v0)
+            half = 0.5 * np.abs(np.einsum("mi,mi->m", pred[:, 0] - pred[:, 1], minor))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                z_pred = np.where(se_off > 0, half / se_off, 0.0)
+            used = ok & (z_pred >= cfg.tilt_z)
+            if np.count_nonzero(used) < cfg.min_frames:
+                used = confident.copy()
+                break
+            g_hat = fit(used)
+    else:
+        z_pred = z_tilt
+    # whitening from the delta method at the first estimate
+    r_q, valid_r = residual(g_hat, pole_q, cpx_q, q[:, :2], 20)
+    jac = _central_jacobian(r_q, h)                                        # (m, 10, 2)
+    sig_r = np.einsum("mpi,mpq,mqj->mij", jac, cov, jac) + 1e-12 * np.eye(2)
+    whiten = np.linalg.inv(np.linalg.cholesky(sig_r))
+    base = used & np.all(valid_r.reshape(m, 20), axis=1)
+    used = base.copy()
     for _ in range(cfg.max_iter):
-        w = 1.0 / se[used] ** 2
-        k_hat = float(np.sum(w * kappa[used]) / np.sum(w))
-        z = (kappa[ok] - k_hat) / se[ok]
-        robust = 1.4826 * float(np.median(np.abs((kappa[used] - k_hat) / se[used])))
-        thresh = cfg.outlier_z * max(robust, 1.0)
-        new_used = ok.copy()
-        new_used[ok] = np.abs(z) <= thresh
+        g_hat = fit(used)
+        c2 = chi2(g_hat)
+        robust = float(np.median(c2[used])) / (2.0 * math.log(2.0))
+        new_used = base & (c2 <= cfg.outlier_z ** 2 * max(robust, 1.0))
         if np.count_nonzero(new_used) < cfg.min_frames or np.array_equal(new_used, used):
             break
         used = new_used
-    w = 1.0 / se[used] ** 2
-    k_hat = float(np.sum(w * kappa[used]) / np.sum(w))
-    m = int(np.count_nonzero(used))
-    chi2 = float(np.sum(w * (kappa[used] - k_hat) ** 2)) / max(m - 1, 1)
-    se_hat = math.sqrt(max(chi2, 1.0) / float(np.sum(w)))
-    for k in np.flatnonzero(ok & ~used):
-        reasons[k] = "outlier"
-    residuals = np.where(ok, (kappa - k_hat) / np.where(ok, se, 1.0), np.inf)
-    frame_f = np.where(ok & (kappa > 0), scale / np.sqrt(np.where(kappa > 0, kappa, 1.0)),
-                       np.inf)
+    # linearisation at ĝ: standard error, the unconstrained step, per-frame estimates
+    dg = 1e-4 * g_hat
+    r0, _ = residual(g_hat, pole0, cpx0, centre0, 1)
+    rp, _ = residual(g_hat + dg, pole0, cpx0, centre0, 1)
+    rm, _ = residual(g_hat - dg, pole0, cpx0, centre0, 1)
+    wr = np.einsum("mij,mj->mi", whiten, r0)
+    wj = np.einsum("mij,mj->mi", whiten, (rp - rm) / (2 * dg))
+    jj_k, jr_k, c2 = (np.einsum("mi,mi->m", a, b) for a, b in ((wj, wj), (wj, wr), (wr, wr)))
+    jj, jr = float(np.sum(jj_k[used])), float(np.sum(jr_k[used]))
+    mu = int(np.count_nonzero(used))
+    s2 = max(float(np.sum(c2[used])) / max(2 * mu - 1, 1), 1.0)
+    se_g = math.sqrt(s2 / jj) if jj > 0 else math.inf
+    g_test = g_hat - jr / jj if (jj > 0 and g_hat <= g_lo * (1 + 1e-6)) else g_hat
     z_orth = cfg.orthographic_z
-    bound = scale / math.sqrt(max(k_hat, 0.0) + z_orth * se_hat)
-    orthographic = not k_hat > z_orth * se_hat
+    bound = 1.0 / (max(g_test, 0.0) + z_orth * se_g) if se_g > 0 else math.inf
+    orthographic = not (detectable and g_test > z_orth * se_g)
     if orthographic:
         f, se_f = math.inf, math.inf
-        log.info("focal length: orthographic-compatible (kappa %.3g ± %.3g, f > %.0f px)",
-                 k_hat, se_hat, bound)
+        log.info("focal length: orthographic-compatible (%d frames with a resolved tilt; "
+                 "1/f = %.3g ± %.3g, f > %.0f px)", int(np.count_nonzero(confident)),
+                 g_test, se_g, bound)
     else:
-        f = scale / math.sqrt(k_hat)
-        se_f = scale * se_hat / (2.0 * k_hat ** 1.5)
+        f, se_f = 1.0 / g_test, se_g / g_test ** 2
+    # per-frame outputs, in the caller's frame order
+    frame_f = np.full(n, np.inf)
+    chi = np.full(n, np.inf)
+    res_px = np.zeros((n, 2))
+    used_all = np.zeros(n, dtype=bool)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        g_k = np.where(jj_k > 0, g_hat - jr_k / jj_k, -1.0)
+    for j, k in enumerate(idx):
+        used_all[k] = bool(used[j])
+        if not ok[j]:
+            reasons[k] = "degenerate pencil under perturbation"
+            continue
+        chi[k], res_px[k] = math.sqrt(c2[j]), r0[j]
+        frame_f[k] = 1.0 / g_k[j] if g_k[j] > 0 else math.inf
+        if detectable and not base[j] and not used[j]:
+            reasons[k] = f"tilt not resolved in this frame (predicted |z| = {z_pred[j]:.2g})"
+        elif not used[j]:
+            reasons[k] = "outlier"
     return FocalLengthEstimate(
         f_px=f, se_f_px=se_f, f_lower_bound_px=bound, orthographic=orthographic,
-        kappa=k_hat, se_kappa=se_hat, scale_px=scale, frame_f_px=frame_f,
-        frame_se_kappa=np.where(ok, se, np.inf), residuals=residuals, used=used,
-        reasons=tuple(reasons))
+        inverse_f=g_test, se_inverse_f=se_g, frame_f_px=frame_f, residuals=chi,
+        residuals_px=res_px, used=used_all, reasons=tuple(reasons))
 
 
 # ===================================================================== orthographic bias
@@ -1030,17 +1254,17 @@ def resolve_tilt(conic_outer: ConicLike, conic_inner: ConicLike, *, ratio: float
     eo, co = _as_ellipse_and_cov(conic_outer, cfg)
     ei, ci = _as_ellipse_and_cov(conic_inner, cfg)
     m_uv = np.array([math.sin(eo.theta), -math.cos(eo.theta)])
-
-    def offset(p: np.ndarray) -> float:
-        e_out = Ellipse(*p[:5])
-        pencil = pencil_of_pair(e_out, Ellipse(*p[5:]), ratio=ratio)
-        return float((pencil.centre_uv - np.array([e_out.cx, e_out.cy])) @ m_uv)
-
-    p = np.concatenate((eo.params, ei.params))
-    cov = np.zeros((10, 10))
-    cov[:5, :5], cov[5:, 5:] = co, ci
-    d = offset(p)
-    se = _delta_se(offset, p, cov)
+    p = np.concatenate((eo.params, ei.params))[None, :]
+    cov = np.zeros((1, 10, 10))
+    cov[0, :5, :5], cov[0, 5:, 5:] = co, ci
+    pole, _, valid = _batch_measure(p, p[:, :3], 1, ratio)
+    q, h = _perturbations(p, cov)
+    pole_q, _, valid_q = _batch_measure(q, p[:, :3], 20, ratio)
+    if not (valid[0] and np.all(valid_q)):
+        raise ValueError("the pencil of the two conics has no real single eigenvalue")
+    d = float((pole[0] - p[0, :2]) @ m_uv)
+    jac = _central_jacobian(((pole_q - q[:, :2]) @ m_uv)[:, None], h)[0, :, 0]
+    se = math.sqrt(max(float(jac @ cov[0] @ jac), 0.0))
     z = d / se if se > 0 else (math.copysign(math.inf, d) if d != 0 else 0.0)
     sigma1 = int(np.sign(d))
     visible_row = 0 if sigma1 >= 0 else 1
