@@ -10,7 +10,9 @@ with the project's renderer into a temporary folder, then, in one run and on the
     worker start-up, analysis of every toss and the batch outputs included).
 
 (a) and (b) alternate ``--repeats`` times; the best wall of each is reported, with the ratio
-(b)/(a) (the acceptance target is ≤ 1.0 on a 2-core machine), frames/s of the batch, and the
+(b)/(a) (the acceptance target is ≤ 1.0 on a 2-core machine), frames/s of the batch, the
+split of (b) into the analysis (sum of the per-toss worker times from its progress lines) and
+the rest (engine, interpreter and worker start-up, outputs), and the
 peak RSS of the batch's process tree (the sum over the main process, the forkserver and the
 workers, polled every 10 ms with psutil; RSS double-counts pages shared after fork, so it is
 an upper bound). Then the memory check: peak RSS of batches of 10 and of 40 tosses (the 40
@@ -24,6 +26,7 @@ Usage: ``python benchmarks/bench_batch.py [--tosses 20] [--frames 100] [--size 3
 from __future__ import annotations
 
 import argparse
+import re
 import shutil
 import subprocess
 import sys
@@ -78,8 +81,9 @@ def _tree_rss(proc: object) -> int:
     return total
 
 
-def run_measured(cmd: list[str], *, env: dict[str, str] | None = None) -> tuple[float, int, int]:
-    """Run ``cmd``; (wall s, peak RSS of its process tree in bytes, return code)."""
+def run_measured(cmd: list[str], *,
+                 env: dict[str, str] | None = None) -> tuple[float, int, int, str]:
+    """Run ``cmd``; (wall s, peak RSS of its process tree in bytes, return code, stderr)."""
     t0 = time.perf_counter()
     try:
         import psutil
@@ -98,14 +102,20 @@ def run_measured(cmd: list[str], *, env: dict[str, str] | None = None) -> tuple[
         import resource
 
         peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
+    text = err.decode(errors="replace")
     if proc.returncode not in (0, 1):
-        sys.stderr.write(err.decode(errors="replace"))
-    return wall, peak, proc.returncode
+        sys.stderr.write(text)
+    return wall, peak, proc.returncode, text
+
+
+def worker_seconds(stderr: str) -> float:
+    """Sum of the per-toss worker times in the batch's progress lines ``... (1.2 s)``."""
+    return sum(float(m) for m in re.findall(r"\(([0-9.]+) s\)$", stderr, flags=re.M))
 
 
 def batch_cmd(root: Path, out: Path, jobs: int) -> list[str]:
     return [sys.executable, "-m", "coinvision", "batch", str(root), "--out", str(out),
-            "--no-plots", "--jobs", str(jobs), "-q"]
+            "--no-plots", "--jobs", str(jobs)]
 
 
 def main() -> None:
@@ -135,16 +145,17 @@ def main() -> None:
         for f in files:  # page cache: both contestants read from memory
             Path(f).read_bytes()
 
-        decode_walls, batch_walls, peaks = [], [], []
+        decode_walls, batch_walls, peaks, busy = [], [], [], []
         rc = None
         for r in range(args.repeats):
-            wall, _, code = run_measured([sys.executable, "-c", DECODE, str(listing)])
+            wall, _, code, _ = run_measured([sys.executable, "-c", DECODE, str(listing)])
             assert code == 0, "decode loop failed"
             decode_walls.append(wall)
             out = tmp / f"out{r}"
-            wall, peak, rc = run_measured(batch_cmd(root, out, args.jobs))
+            wall, peak, rc, err = run_measured(batch_cmd(root, out, args.jobs))
             batch_walls.append(wall)
             peaks.append(peak)
+            busy.append(worker_seconds(err))
         n_ok = sum(1 for line in (out / "tosses.csv").read_text().splitlines()[1:]
                    if line.split(",")[1] == "ok")
         a, b = min(decode_walls), min(batch_walls)
@@ -153,6 +164,11 @@ def main() -> None:
         print(f"(b) coinvision batch --no-plots --jobs {args.jobs}: {b:6.2f} s  "
               f"({len(files) / b:6.0f} frames/s)  walls {[round(x, 2) for x in batch_walls]}")
         print(f"ratio (b)/(a) = {b / a:.2f}   (target <= 1.0)")
+        k = batch_walls.index(b)
+        print(f"    of (b): the analysis itself {busy[k]:.2f} worker-s "
+              f"({1e3 * busy[k] / len(files):.1f} ms/frame on one core, vs "
+              f"{1e3 * a / len(files):.2f} ms/frame decode-only); engine, start-up and outputs "
+              f"{b - busy[k] / args.jobs:.2f} s = wall - worker-s / jobs")
         print(f"batch: exit {rc}, {n_ok}/{args.tosses} tosses ok, peak RSS (process tree) "
               f"{max(peaks) / 2**20:.0f} MB")
 
@@ -166,7 +182,8 @@ def main() -> None:
                     shutil.copytree(t, large / f"{t.name}_{k}")
             res = {}
             for label, folder in (("10", small), ("40", large)):
-                wall, peak, code = run_measured(batch_cmd(folder, tmp / f"m{label}", args.jobs))
+                wall, peak, code, _ = run_measured(batch_cmd(folder, tmp / f"m{label}",
+                                                             args.jobs))
                 res[label] = (wall, peak, code)
             print("memory, --jobs {}: 10 tosses {:.0f} MB ({:.1f} s), 40 tosses {:.0f} MB "
                   "({:.1f} s); ratio 40/10 = {:.2f}".format(

@@ -96,7 +96,8 @@ def test_mixed_batch_marks_bad_tosses_and_keeps_good_rows(roots, good_run: Path,
 def _installed(out: Path) -> list[str]:
     if not out.exists():
         return []
-    return sorted(p.name for p in out.iterdir() if (p / "summary.json").is_file())
+    return sorted(p.name for p in out.iterdir()
+                  if not p.name.startswith(".") and (p / "summary.json").is_file())
 
 
 def test_sigterm_part_way_then_resume_equals_uninterrupted(roots, good_run: Path):

@@ -266,6 +266,21 @@ def _context(method: str | None, preload: Sequence[str]) -> multiprocessing.cont
     return ctx
 
 
+def prestart(start_method: str | None = None, *, log_level: int = logging.ERROR) -> None:
+    """Start the forkserver now, preloading the pipeline's modules, so that this import
+    (the largest part of a batch's start-up) overlaps with the caller's own work.
+
+    Does nothing unless the start method is forkserver. Safe to call more than once.
+    """
+    if (start_method or default_start_method()) != "forkserver":
+        return
+    from multiprocessing import forkserver
+
+    _context("forkserver", PRELOAD)
+    with _worker_environment(log_level):
+        forkserver.ensure_running()
+
+
 @contextlib.contextmanager
 def _worker_environment(log_level: int = logging.ERROR) -> Iterator[None]:
     """Single-threaded BLAS/OpenMP in the children (env vars are inherited at start), and

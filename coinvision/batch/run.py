@@ -34,6 +34,7 @@ from coinvision.batch.engine import (
     Worker,
     WorkerSettings,
     clean_leftovers,
+    prestart,
     run_tasks,
 )
 from coinvision.batch.resume import Expected, read_summary, why_not_reusable
@@ -256,9 +257,16 @@ def run_batch(root: str | Path, *, out_dir: str | Path | None = None,
         dask missing. KeyboardInterrupt propagates after the workers are stopped; nothing
         but complete toss folders has been written then.
     """
-    from coinvision.pipeline_config import load_pipeline
-
     config = config or BatchConfig()
+    if config.executor == "local" and worker is None and Path(root).is_dir():
+        # The forkserver imports the pipeline (~0.7 s) while this process imports the
+        # tables' modules and finds the tosses: the two overlap on two cores.
+        prestart(config.start_method, log_level=config.worker_log_level)
+    import scipy.special  # noqa: F401  (the mean p's t quantile, at the end)
+
+    from coinvision.pipeline_config import load_pipeline
+    from coinvision.report import tables  # noqa: F401  (needed at the end; imported now)
+
     root = Path(root)
     if not root.is_dir():
         raise InputError(f"{root}: " + ("not a directory (batch takes a directory of tosses)"
