@@ -49,10 +49,33 @@ class MeasureConfig:
     min_inner_area_fraction : float
         Smallest white component, as a fraction of the rim ellipse's area, taken for the
         painted disk (0.25 for a ratio-0.5 disk; the marker dot is 0.01).
+    min_white_fraction : float
+        The painted white must be at least this fraction of the way from the coin's black to
+        the frame's light level (Otsu's light class); the shaded rim band is not.
+    inner_ratio_tolerance, inner_angle_tolerance : float
+        The inner disk's b/a and major-axis angle (rad; not near face-on) must agree with the
+        rim's within these: it lies in the same plane.
     marker_level : float
         The marker is segmented at black + marker_level·(white − black) in the black annulus.
     min_marker_area_px : float
         Smallest marker blob, px².
+    marker_radius_ratio, marker_offset_ratio : float
+        The painted marker's radius and its centre's distance from the face centre, over the
+        coin's radius (the renderer's and the paper's coin: 0.1 and 0.75).
+    marker_offset_tolerance : float
+        A blob's mean normalised radius must be within this of ``marker_offset_ratio``.
+    marker_area_range : (float, float)
+        A blob's area must be within these multiples of the marker's expected image area
+        π·marker_radius_ratio²·a·b.
+    marker_min_spread, marker_max_spread : float
+        Bounds on the standard deviation of a blob's pixels along and across its radius, in
+        the face's normalised coordinates, as multiples of ``marker_radius_ratio`` (a disk has
+        0.5 both ways).
+    marker_max_elongation : float
+        Largest ratio of those two spreads.
+    marker_min_minor_px : float
+        No marker is reported where its image's semi-minor axis (marker_radius_ratio·b) would
+        be below this, px (near edge-on).
     mask_erosion_px : int
         Edge bands of this width are kept out of the inner-disk and marker searches.
     coin_thickness_ratio : float
@@ -80,8 +103,19 @@ class MeasureConfig:
     profile_step_px: float = 0.5
     inner_level: float = 0.65
     min_inner_area_fraction: float = 0.06
+    min_white_fraction: float = 0.6
+    inner_ratio_tolerance: float = 0.1
+    inner_angle_tolerance: float = 0.15
     marker_level: float = 0.25
     min_marker_area_px: float = 3.0
+    marker_radius_ratio: float = 0.1
+    marker_offset_ratio: float = 0.75
+    marker_offset_tolerance: float = 0.2
+    marker_area_range: tuple[float, float] = (0.5, 2.5)
+    marker_min_spread: float = 0.25
+    marker_max_spread: float = 0.9
+    marker_max_elongation: float = 2.5
+    marker_min_minor_px: float = 0.8
     mask_erosion_px: int = 2
     coin_thickness_ratio: float = 2.15 / 15.3
     midplane_iterations: int = 4

@@ -15,7 +15,8 @@ The pipeline for one grey image (all pure; no I/O):
 4. **Inner disk**: inside the coin's mask, white pixels above black + ``inner_level``·(white −
    black); the largest component, if big enough; its edge refined between the global white
    and black levels; fitted and tested likewise (a failure drops the disk: ``inner_missing``).
-5. **Marker**: the largest mid-grey blob in the black annulus (edge bands excluded); its
+5. **Marker**: the mid-grey blob of the black annulus (edge bands excluded) that has the painted
+   marker's size and round shape at its place on the face (not the rim band's crescent); its
    centroid weighted by grey level above black (sub-pixel).
 
 Everything after step 1 works on a small region of interest around the coin. Ellipses follow
@@ -330,12 +331,18 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
     rim_area = math.pi * rim.ellipse.a * rim.ellipse.b
     if n_bright >= cfg.min_inner_area_fraction * rim_area:
         white_est = _mode(hist, lo_white, 256)
-        t_in = dark + cfg.inner_level * (white_est - dark)
-        white_mask = cv2.bitwise_and(
-            cv2.threshold(roi8, t_in, 255, cv2.THRESH_BINARY)[1], eroded)
-        inner, why, white = _measure_inner(roi, white_mask, dark, white_est, rim, cfg)
-        if why:
-            reasons.append(why)
+        least_white = dark + cfg.min_white_fraction * (light_mean - dark)
+        if white_est < least_white:  # e.g. the shaded rim band of a thick coin near edge-on
+            reasons.append(f"brightest level inside the coin ({white_est:.0f}) is not the "
+                           f"painted white (< {least_white:.0f})")
+        else:
+            t_in = dark + cfg.inner_level * (white_est - dark)
+            white_mask = cv2.bitwise_and(
+                cv2.threshold(roi8, t_in, 255, cv2.THRESH_BINARY)[1], eroded)
+            inner, why, white = _measure_inner(roi, white_mask, dark, white_est, rim, cfg,
+                                               plane=(mid or rim).ellipse)
+            if why:
+                reasons.append(why)
     else:
         reasons.append("no white inside the coin")
     if inner is None:
@@ -344,7 +351,9 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
 
     # marker: a mid-grey blob in the black annulus
     ref = white if inner is not None else light_mean
-    marker = _measure_marker(roi, eroded, white_mask, dark, ref, cfg)
+    face_ref = mid if mid is not None else rim
+    marker = _measure_marker(roi, eroded, white_mask, dark, ref, cfg, face=face_ref.ellipse,
+                             inner=None if inner is None else inner.ellipse)
 
     heads: bool | None
     if inner is not None or marker is not None:
@@ -365,8 +374,14 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
 
 
 def _measure_inner(roi: np.ndarray, white_mask: np.ndarray, dark: float, white: float,
-                   rim: EllipseFit, cfg: MeasureConfig) -> tuple[EllipseFit | None, str, float]:
-    """The painted disk's fit (ROI coordinates), the reason if none, and the white level."""
+                   rim: EllipseFit, cfg: MeasureConfig, *, plane: Ellipse | None = None
+                   ) -> tuple[EllipseFit | None, str, float]:
+    """The painted disk's fit (ROI coordinates), the reason if none, and the white level.
+
+    The disk lies in the face's plane: its b/a must agree with ``plane``'s (the mid-plane
+    ellipse, else the silhouette's) within ``inner_ratio_tolerance``, and so must its major
+    axis's angle within ``inner_angle_tolerance`` where the ellipses are not near face-on.
+    """
     contours, _ = cv2.findContours(white_mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not contours:
         return None, "no white component inside the coin", white
@@ -386,13 +401,71 @@ def _measure_inner(roi: np.ndarray, white_mask: np.ndarray, dark: float, white: 
     e, r = f.ellipse, rim.ellipse
     if math.hypot(e.cx - r.cx, e.cy - r.cy) > r.b + 2.0 or e.a >= r.a:
         return None, "inner ellipse not inside the rim", white
+    if plane is not None:
+        if abs(e.axis_ratio - plane.axis_ratio) > cfg.inner_ratio_tolerance:
+            return None, (f"inner b/a {e.axis_ratio:.3f} disagrees with the rim's "
+                          f"{plane.axis_ratio:.3f}"), white
+        d_th = abs(math.remainder(e.theta - plane.theta, math.pi))
+        if plane.axis_ratio < 0.9 and d_th > cfg.inner_angle_tolerance:
+            return None, (f"inner angle {e.theta:.3f} disagrees with the rim's "
+                          f"{plane.theta:.3f}"), white
     return f, "", white
 
 
+def _marker_like(uu: np.ndarray, vv: np.ndarray, face: Ellipse, centres: list[np.ndarray],
+                 cfg: MeasureConfig) -> float:
+    """How far a blob's pixels (u, v) are from the painted marker's shape, or inf if not one.
+
+    In the face's normalised coordinates (x/a along the major axis, y/b along the minor,
+    about a candidate face centre), the marker is a disk of radius ``marker_radius_ratio``
+    centred at ``marker_offset_ratio`` from the centre: its pixels have a mean radius near
+    the offset and a spread (standard deviation per axis) of about half the radius, the same
+    along and across the radius. A piece of the rim band of a thick coin (a thin crescent
+    along the silhouette) is too thin across and too elongated. Returns the
+    smallest |radius − offset| over the candidate centres among those that pass.
+    """
+    c, s = math.cos(face.theta), math.sin(face.theta)
+    r_m = cfg.marker_radius_ratio
+    best = math.inf
+    for cen in centres:
+        du, dv = uu - cen[0], vv - cen[1]
+        x = (c * du + s * dv) / face.a
+        y = (-s * du + c * dv) / face.b
+        mx, my = float(x.mean()), float(y.mean())
+        r = math.hypot(mx, my)
+        if abs(r - cfg.marker_offset_ratio) > cfg.marker_offset_tolerance:
+            continue
+        # spread along the radial and tangential directions
+        er = np.array([mx, my]) / max(r, 1e-9)
+        pr = (x - mx) * er[0] + (y - my) * er[1]
+        pt = -(x - mx) * er[1] + (y - my) * er[0]
+        sr, st = float(pr.std()), float(pt.std())
+        lo, hi = min(sr, st), max(sr, st)
+        if hi > cfg.marker_max_spread * r_m or lo < cfg.marker_min_spread * r_m or (
+                hi > cfg.marker_max_elongation * lo):
+            continue
+        best = min(best, abs(r - cfg.marker_offset_ratio))
+    return best
+
+
 def _measure_marker(roi: np.ndarray, mask: np.ndarray, white_mask: np.ndarray | None,
-                    dark: float, ref: float, cfg: MeasureConfig
-                    ) -> tuple[float, float] | None:
-    """Grey-weighted centroid (u, v) of the marker blob (ROI coordinates), or None."""
+                    dark: float, ref: float, cfg: MeasureConfig, *, face: Ellipse,
+                    inner: Ellipse | None = None) -> tuple[float, float] | None:
+    """Grey-weighted centroid (u, v) of the marker blob (ROI coordinates), or None.
+
+    Candidates are the mid-grey blobs of the black annulus (edge bands and the white disk
+    excluded). A blob is the marker only if it has the painted marker's size and shape where
+    the marker can be (:func:`_marker_like`): area within ``marker_area_range`` of
+    π·(marker_radius_ratio)²·a·b, a compact round spot at ``marker_offset_ratio`` of the face's
+    radius from the face's centre. The face's centre is the inner disk's where that was
+    fitted, else the mid-plane centre ± the thickness offset (h/2)·s·sin β along the minor
+    axis (the face seen is unknown), or the centre itself. ``face`` is the mid-plane ellipse
+    (or the silhouette's), ROI coordinates. Frames where the marker would be thinner than
+    ``marker_min_minor_px`` (near edge-on) report none.
+    """
+    r_m = cfg.marker_radius_ratio
+    if r_m * face.b < cfg.marker_min_minor_px:
+        return None
     annulus = mask
     if white_mask is not None:
         grown = cv2.dilate(white_mask, _kernel(max(cfg.mask_erosion_px, 1)))
@@ -402,9 +475,30 @@ def _measure_marker(roi: np.ndarray, mask: np.ndarray, white_mask: np.ndarray | 
     n, labels, stats, _ = cv2.connectedComponentsWithStats(blob, connectivity=8)
     if n < 2:
         return None
-    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    if stats[k, cv2.CC_STAT_AREA] < cfg.min_marker_area_px:
+    if inner is not None:
+        centres = [np.array([inner.cx, inner.cy])]
+    else:
+        ratio = face.axis_ratio
+        d = 0.5 * cfg.coin_thickness_ratio * face.a * math.sqrt(max(1.0 - ratio * ratio, 0.0))
+        mu, mv = -math.sin(face.theta), math.cos(face.theta)
+        centres = [np.array([face.cx + sgn * d * mu, face.cy + sgn * d * mv])
+                   for sgn in (0.0, 1.0, -1.0)]
+    expect = math.pi * r_m * r_m * face.a * face.b
+    lo_a = max(cfg.min_marker_area_px, cfg.marker_area_range[0] * expect)
+    hi_a = cfg.marker_area_range[1] * expect
+    best_k, best_score = -1, math.inf
+    for k in range(1, n):
+        area = stats[k, cv2.CC_STAT_AREA]
+        if not lo_a <= area <= hi_a:
+            continue
+        x, y, w, h = stats[k, :4]
+        vv, uu = np.nonzero(labels[y:y + h, x:x + w] == k)
+        score = _marker_like(uu.astype(float) + x, vv.astype(float) + y, face, centres, cfg)
+        if score < best_score:
+            best_k, best_score = k, score
+    if best_k < 0:
         return None
+    k = best_k
     x, y, w, h = stats[k, :4]
     x0, y0 = max(x - 1, 0), max(y - 1, 0)
     x1, y1 = min(x + w + 1, roi.shape[1]), min(y + h + 1, roi.shape[0])
