@@ -48,19 +48,24 @@ Constructions
   to both conics). The eigenvalues are those of C_in⁻¹·C_out; μ_d/μ_c = ρ² is a projective
   invariant, used to tell the two apart and to check the pair. Neither l nor the centre's
   image depends on the camera.
-- Plane normal from the vanishing line (:func:`concentric_pose`): the vanishing points P·d of
-  directions d in the plane lie on l, so lᵀ·P·d = 0 for all d ⊥ n: n ∝ Pᵀ·l.
-  **Sensitivity to f**: with l shifted to the principal point, n ∝ (f·l1, −f·l2, −l3'), so a
-  relative focal-length error δ = df/f moves the normal by dγ = ½·sin 2γ·δ rad (γ the angle
-  between the normal and the optical axis) and leaves its azimuth about the axis unchanged:
-  up to δ/2 rad at γ = 45° (a 10 % error in f costs up to 2.9°).
-- Focal length (:func:`estimate_focal_length`): the vanishing line meets the outer conic in
-  the images I, J = Ī of the circular points, which lie on the image of the absolute conic;
-  with square pixels and the principal point known, in coordinates x = (u − u0)/L,
-  y = (v − v0)/L that is x² + y² + (f/L)²·w² = 0: for I = (x, y, w), one complex, i.e. two
-  real, linear equations κ·z + w² = 0 in κ = (L/f)², z = x² + y² (Kim, Kim & Kweon 2005).
-  κ = 0 is the orthographic limit (the vanishing line at infinity), so κ is the natural
-  parameter for deciding between the models.
+- Pose of the pair (:func:`concentric_pose`): the vanishing points P·d of directions d in the
+  plane lie on l, so lᵀ·P·d = 0 for all d ⊥ n: n ∝ Pᵀ·l (the "polar normal"). Exact, but with
+  fitted ellipses its error is degrees (the vanishing line lies far outside the image), so
+  the normal returned is the two-fold solution of the outer conic whose centre's image (the
+  pole of its vanishing line w.r.t. the conic) is nearer the pair's measured one.
+  **Sensitivity to f**: with l shifted to the principal point, the polar normal is
+  ∝ (f·l1, −f·l2, −l3'), so a relative focal-length error δ = df/f moves it by
+  dγ = ½·sin 2γ·δ rad (γ its angle from the optical axis) and leaves its azimuth about the
+  axis unchanged: up to δ/2 rad. The two-fold normal moves less (median 0.07°, max 0.3° for
+  δ = 1 % in the benchmark).
+- Focal length (:func:`estimate_focal_length`): the perspective offset of the centre's image
+  from the ellipse centre scales like 1/f; f is fitted so that the offsets predicted by the
+  two-fold poses match the measured ones over all frames. 1/f = 0 is the orthographic
+  limit, so 1/f is the parameter tested for "orthographic". (The classic alternative, the
+  images of the circular points — the vanishing line ∩ the conic — on the image of the
+  absolute conic, is exact too but far noisier, for the same reason as the polar normal.)
+- Tilt (:func:`resolve_tilt`): the offset of the centre's image along the minor axis gives
+  σ₁ of GUIDE §2 in one frame, camera-free.
 """
 
 from __future__ import annotations
