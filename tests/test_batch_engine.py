@@ -295,6 +295,15 @@ def test_usage_errors_exit_2(tmp_path: Path, good_root: Path, capsys):
     assert not (good_root / "out").exists() and not (tmp_path / "o" / "tosses.csv").exists()
 
 
+def test_dask_missing_is_a_usage_error(tmp_path: Path, good_root: Path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)  # import fails
+    out = tmp_path / "o"
+    assert main(["batch", str(good_root), "--executor", "dask", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "coinvision[dask]" in err[0]
+    assert not out.exists()
+
+
 def test_default_out_dir_is_cwd_coinvision_out(tmp_path: Path, good_root: Path,
                                                monkeypatch):
     monkeypatch.chdir(tmp_path)

@@ -388,12 +388,19 @@ def run_local(tasks: Sequence[TossTask], settings: WorkerSettings, *, jobs: int,
         executor.shutdown(wait=True)
 
 
-def _dask_client(scheduler: str | None, jobs: int) -> Any:
+def require_dask() -> None:
+    """Raise InputError (exit status 2) if dask.distributed cannot be imported."""
     try:
-        from dask.distributed import Client, LocalCluster
+        import dask.distributed  # noqa: F401
     except ImportError:
-        raise InputError("--executor dask needs dask.distributed: "
+        raise InputError("--executor dask needs dask.distributed, which is not installed: "
                          "pip install 'coinvision[dask]'") from None
+
+
+def _dask_client(scheduler: str | None, jobs: int) -> Any:
+    require_dask()
+    from dask.distributed import Client, LocalCluster
+
     if scheduler:
         try:
             return Client(scheduler, timeout="20s"), None
@@ -405,8 +412,25 @@ def _dask_client(scheduler: str | None, jobs: int) -> Any:
     return Client(cluster), cluster
 
 
+@contextlib.contextmanager
+def _quiet_dask(log_level: int) -> Iterator[None]:
+    """dask.distributed logs at INFO by its own configuration; keep it to ``log_level``
+    (at least WARNING unless debugging) while the batch runs."""
+    with contextlib.suppress(ImportError):
+        import distributed  # noqa: F401  (configures its loggers on import: do that first)
+    logger = logging.getLogger("distributed")
+    previous = logger.level
+    if log_level > logging.DEBUG:
+        logger.setLevel(max(log_level, logging.WARNING))
+    try:
+        yield
+    finally:
+        logger.setLevel(previous)
+
+
 def run_dask(tasks: Sequence[TossTask], settings: WorkerSettings, *, jobs: int,
-             scheduler: str | None = None) -> Iterator[TossOutcome]:
+             scheduler: str | None = None,
+             log_level: int = logging.ERROR) -> Iterator[TossOutcome]:
     """Run ``tasks`` on a Dask distributed cluster (``scheduler`` address, or a LocalCluster).
 
     The same :func:`execute_task` runs on the workers; ``settings.out_dir`` must be a path the
@@ -416,6 +440,12 @@ def run_dask(tasks: Sequence[TossTask], settings: WorkerSettings, *, jobs: int,
     ordered = order_tasks(tasks)
     if not ordered:
         return
+    with _quiet_dask(log_level):
+        yield from _run_dask(ordered, settings, jobs=jobs, scheduler=scheduler)
+
+
+def _run_dask(ordered: list[TossTask], settings: WorkerSettings, *, jobs: int,
+              scheduler: str | None) -> Iterator[TossOutcome]:
     client, cluster = _dask_client(scheduler, max(1, min(int(jobs), len(ordered))))
     try:
         from dask.distributed import as_completed
@@ -467,5 +497,6 @@ def run_tasks(tasks: Sequence[TossTask], settings: WorkerSettings,
                          max_tasks_per_child=config.max_tasks_per_child,
                          log_level=config.log_level)
     if config.executor == "dask":
-        return run_dask(tasks, settings, jobs=jobs, scheduler=config.scheduler)
+        return run_dask(tasks, settings, jobs=jobs, scheduler=config.scheduler,
+                        log_level=config.log_level)
     raise InputError(f"unknown executor {config.executor!r} (local or dask)")

@@ -35,6 +35,7 @@ from coinvision.batch.engine import (
     WorkerSettings,
     clean_leftovers,
     prestart,
+    require_dask,
     run_tasks,
 )
 from coinvision.batch.resume import Expected, read_summary, why_not_reusable
@@ -228,7 +229,8 @@ def _tables(rows: Sequence[dict[str, Any]]) -> tuple[str, str, list[str]]:
 
 def run_batch(root: str | Path, *, out_dir: str | Path | None = None,
               config: BatchConfig | None = None, worker: Worker | None = None,
-              on_outcome: Progress | None = None) -> BatchResult:
+              on_outcome: Progress | None = None,
+              on_start: Callable[[int, int], None] | None = None) -> BatchResult:
     """Analyse every toss under ``root`` and write the batch outputs into ``out_dir``.
 
     Parameters
@@ -244,6 +246,8 @@ def run_batch(root: str | Path, *, out_dir: str | Path | None = None,
         function; default ``coinvision.report.run.report_toss``.
     on_outcome : callable, optional
         Progress callback ``(outcome, done, total)``, called as each toss finishes.
+    on_start : callable, optional
+        ``on_start(to_analyse, reused)``, called once the tosses are found, before any runs.
 
     Returns
     -------
@@ -274,6 +278,10 @@ def run_batch(root: str | Path, *, out_dir: str | Path | None = None,
     out = Path(out_dir) if out_dir is not None else default_out_dir(root)
     check_out_dir(root, out)
     _check_fps(config.fps)
+    if config.executor == "dask":
+        require_dask()
+    elif config.executor != "local":
+        raise InputError(f"unknown executor {config.executor!r} (local or dask)")
     pipeline = load_pipeline(config.pipeline)
     pipeline_arg = config.pipeline
     if pipeline.source and not pipeline.source.startswith("builtin:"):
@@ -322,6 +330,8 @@ def run_batch(root: str | Path, *, out_dir: str | Path | None = None,
                           log_level=config.worker_log_level)
     seconds: dict[str, float] = {}
     done = 0
+    if on_start is not None:
+        on_start(len(todo), len(reused))
     for outcome in run_tasks(todo, settings, engine):
         outcomes[outcome.name] = outcome
         seconds[outcome.name] = outcome.seconds

@@ -72,14 +72,21 @@ class _Progress:
         self.quiet = quiet
         self.bar: Any = None
 
+    def start(self, total: int, reused: int) -> None:
+        if self.quiet:
+            return
+        if reused:
+            print(f"coinvision: batch: {reused} toss(es) reused (--resume), {total} to analyse",
+                  file=sys.stderr, flush=True)
+        if sys.stderr.isatty() and total:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, unit="toss", file=sys.stderr, dynamic_ncols=True)
+
     def __call__(self, outcome: Any, done: int, total: int) -> None:
         if self.quiet:
             return
-        if sys.stderr.isatty():
-            if self.bar is None:
-                from tqdm import tqdm
-
-                self.bar = tqdm(total=total, unit="toss", file=sys.stderr, dynamic_ncols=True)
+        if self.bar is not None:
             self.bar.update(1)
             if not outcome.ok:
                 self.bar.write(f"coinvision: batch: {outcome.name}: error: {outcome.error}",
@@ -113,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         with _sigterm_as_interrupt():
             result = run_batch(args.root, out_dir=args.out, config=config,
-                               on_outcome=progress)
+                               on_outcome=progress, on_start=progress.start)
     finally:
         progress.close()
     s = result.summary
