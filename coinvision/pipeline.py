@@ -104,6 +104,11 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig) -> TossAnalysis:
     warnings.extend(w for w in calibration.warnings if w not in warnings)
     estimate: TossEstimate | None = None
     error: str | None = None
+    if measurements and len(unreadable) == len(measurements):
+        error = (f"none of the {len(measurements)} frames could be read "
+                 f"(first: {unreadable[0].reason})")
+        warnings.append(error)
+        return TossAnalysis(toss, pipeline, measurements, calibration, None, error, warnings)
     try:
         estimate = estimate_toss(measurements, toss.meta, config=estimate_cfg,
                                  signs=signs_method, normals_config=normals_cfg,

@@ -122,3 +122,15 @@ def test_video_and_frames_agree(tmp_path):
         assert main([str(src), "--out", str(out), "--no-plots", "-q"]) == 0
         psi.append(json.loads((out / "summary.json").read_text())["psi"])
     assert psi[0] == pytest.approx(psi[1], abs=0.01)
+
+
+def test_folder_of_corrupt_frames_exits_1_naming_the_problem(tmp_path, capsys):
+    bad = tmp_path / "corrupt"
+    bad.mkdir()
+    for i in range(3):
+        (bad / f"frame_{i:04d}.png").write_bytes(b"not a png")
+    out = tmp_path / "out"
+    assert main([str(bad), "--out", str(out), "--no-plots"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "none of the 3 frames could be read" in err[-1]
+    assert json.loads((out / "summary.json").read_text())["status"] == "error"
