@@ -12,12 +12,13 @@ with the project's renderer into a temporary folder, then, in one run and on the
 (a) and (b) alternate ``--repeats`` times; the best wall of each is reported, with the ratio
 (b)/(a) (the acceptance target is ≤ 1.0 on a 2-core machine), frames/s of the batch, the
 split of (b) into the analysis (sum of the per-toss worker times from its progress lines) and
-the rest (engine, interpreter and worker start-up, outputs), and the
-peak RSS of the batch's process tree (the sum over the main process, the forkserver and the
-workers, polled every 10 ms with psutil; RSS double-counts pages shared after fork, so it is
-an upper bound). Then the memory check: peak RSS of batches of 10 and of 40 tosses (the 40
-are the 10 copied four times under other names: the same work per toss), which should not
-grow with the number of tosses and stay under 500 MB with --jobs 2.
+the rest (engine, interpreter and worker start-up, outputs; on a loaded machine this also
+absorbs waiting for a core), and the peak memory of the batch's process tree (the sum over the
+main process, the forkserver and the workers, polled with psutil: RSS every 10 ms, which
+double-counts pages shared after fork and so is an upper bound, and PSS, which divides shared
+pages among their sharers, every 0.1 s). Then the memory check: peak RSS and PSS of batches of
+10 and of 40 tosses (the 40 are the 10 copied four times under other names: the same work per
+toss), which should not grow with the number of tosses and stay under 500 MB with --jobs 2.
 
 Usage: ``python benchmarks/bench_batch.py [--tosses 20] [--frames 100] [--size 320x240]
 [--jobs 2] [--repeats 2] [--no-memory] [--keep DIR]``.
@@ -65,37 +66,51 @@ def render_footage(root: Path, n_tosses: int, n_frames: int, size: tuple[int, in
         write_toss(root / f"toss{i + 1:02d}", frames, truth)
 
 
-def _tree_rss(proc: object) -> int:
+def _tree_memory(proc: object, *, pss: bool) -> tuple[int, int]:
+    """(RSS, PSS) summed over ``proc`` and its descendants, bytes (PSS 0 unless ``pss``)."""
     import psutil
 
-    total = 0
+    rss = pss_total = 0
     try:
         procs = [proc, *proc.children(recursive=True)]  # type: ignore[attr-defined]
     except psutil.Error:
-        return 0
+        return 0, 0
     for p in procs:
         try:
-            total += p.memory_info().rss
+            if pss:
+                info = p.memory_full_info()
+                pss_total += getattr(info, "pss", 0)
+            else:
+                info = p.memory_info()
+            rss += info.rss
         except psutil.Error:
             pass
-    return total
+    return rss, pss_total
 
 
 def run_measured(cmd: list[str], *,
                  env: dict[str, str] | None = None) -> tuple[float, int, int, str]:
-    """Run ``cmd``; (wall s, peak RSS of its process tree in bytes, return code, stderr)."""
+    """Run ``cmd``; (wall s, peak RSS of its process tree in bytes, return code, stderr).
+
+    The peak PSS of the tree (shared pages divided among the processes sharing them; polled
+    every 0.1 s, as it is slower to read) is kept in ``run_measured.last_pss``.
+    """
     t0 = time.perf_counter()
     try:
         import psutil
     except ImportError:  # pragma: no cover - psutil comes with dask.distributed
         psutil = None
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
-    peak = 0
+    peak = peak_pss = 0
     if psutil is not None:
         ps = psutil.Process(proc.pid)
+        k = 0
         while proc.poll() is None:
-            peak = max(peak, _tree_rss(ps))
+            rss, pss = _tree_memory(ps, pss=k % 10 == 0)
+            peak, peak_pss = max(peak, rss), max(peak_pss, pss)
+            k += 1
             time.sleep(0.01)
+    run_measured.last_pss = peak_pss  # type: ignore[attr-defined]
     err = proc.communicate()[1]
     wall = time.perf_counter() - t0
     if psutil is None:
@@ -154,7 +169,7 @@ def main() -> None:
             out = tmp / f"out{r}"
             wall, peak, rc, err = run_measured(batch_cmd(root, out, args.jobs))
             batch_walls.append(wall)
-            peaks.append(peak)
+            peaks.append((peak, run_measured.last_pss))  # type: ignore[attr-defined]
             busy.append(worker_seconds(err))
         n_ok = sum(1 for line in (out / "tosses.csv").read_text().splitlines()[1:]
                    if line.split(",")[1] == "ok")
@@ -169,8 +184,9 @@ def main() -> None:
               f"({1e3 * busy[k] / len(files):.1f} ms/frame on one core, vs "
               f"{1e3 * a / len(files):.2f} ms/frame decode-only); engine, start-up and outputs "
               f"{b - busy[k] / args.jobs:.2f} s = wall - worker-s / jobs")
-        print(f"batch: exit {rc}, {n_ok}/{args.tosses} tosses ok, peak RSS (process tree) "
-              f"{max(peaks) / 2**20:.0f} MB")
+        print(f"batch: exit {rc}, {n_ok}/{args.tosses} tosses ok, peak memory of the process "
+              f"tree: RSS {max(p[0] for p in peaks) / 2**20:.0f} MB, "
+              f"PSS {max(p[1] for p in peaks) / 2**20:.0f} MB")
 
         if not args.no_memory:
             small, large = tmp / "ten", tmp / "forty"
@@ -184,11 +200,13 @@ def main() -> None:
             for label, folder in (("10", small), ("40", large)):
                 wall, peak, code, _ = run_measured(batch_cmd(folder, tmp / f"m{label}",
                                                              args.jobs))
-                res[label] = (wall, peak, code)
-            print("memory, --jobs {}: 10 tosses {:.0f} MB ({:.1f} s), 40 tosses {:.0f} MB "
-                  "({:.1f} s); ratio 40/10 = {:.2f}".format(
-                      args.jobs, res["10"][1] / 2**20, res["10"][0], res["40"][1] / 2**20,
-                      res["40"][0], res["40"][1] / max(res["10"][1], 1)))
+                res[label] = (wall, peak, run_measured.last_pss)  # type: ignore[attr-defined]
+            mb = 2**20
+            print(f"memory, --jobs {args.jobs}, peak RSS (PSS) of the tree: "
+                  f"10 tosses {res['10'][1] / mb:.0f} MB ({res['10'][2] / mb:.0f} MB) "
+                  f"in {res['10'][0]:.1f} s; 40 tosses {res['40'][1] / mb:.0f} MB "
+                  f"({res['40'][2] / mb:.0f} MB) in {res['40'][0]:.1f} s; "
+                  f"RSS ratio 40/10 = {res['40'][1] / max(res['10'][1], 1):.2f}")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
