@@ -110,7 +110,8 @@ def test_tilt_cue_fixes_sigma1_in_one_frame(beta_deg):
         assert "tilt_cue" in fn.flags
         assert fn.allowed.sum() == 1
         assert _min_err(fn.candidates[fn.allowed], n) < 1e-7
-        fn = frame_normals(_meas(n, heads=None, rad=45.0), META)  # σ₂ unknown: ±N remain
+        fn = frame_normals(_meas(n, heads=None, rad=45.0), META,
+                           face_rule="none")  # σ₂ unknown: ±N remain
         assert fn.allowed.sum() == 2
         assert np.allclose(fn.candidates[fn.allowed][0], -fn.candidates[fn.allowed][1])
 

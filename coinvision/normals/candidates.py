@@ -11,9 +11,16 @@ Which ellipse
     fitted and trustworthy. Otherwise the rim (the silhouette of a cylinder of thickness h): its
     minor semi-axis is ≈ a·cos β + (h/2)·sin β·s with s = a/ρ px/mm, i.e.
     b/a = cos β + k·sin β, k = h/(2ρ); this is solved for β (``model_thickness``).
+    Where the measure stage fitted the mid-plane ellipse under the thick silhouette
+    (``FrameMeasurement.rim_mid``), that ellipse's b/a is cos β itself and is used instead
+    (``model_thickness``); its a is also the px/mm scale (the silhouette's a is inflated).
 Cues
-    Face (σ₂): heads seen (inner disk or marker) ⇒ N_Z > 0; heads not seen although the face
-    would show ⇒ N_Z < 0 (``heads_visible`` of the measurement).
+    Face (σ₂), by a *face rule* (:func:`decide_face_rule` chooses one per toss):
+    ``heads`` (one face painted): disk or marker seen ⇒ N_Z > 0; neither seen although the
+    view is open enough that the disk would be (b/a ≥ ``face_cue_min_ratio``) ⇒ N_Z < 0.
+    ``marker`` (both faces painted, or the disk not decisive): marker seen ⇒ N_Z > 0 only.
+    ``none``: no face cue. A painted tails face shows a white disk too, so the disk alone is
+    a face cue only when frames without it show that the other face is unpainted.
     Tilt (σ₁): the painted disk lies h/2 above the coin's mid-plane, whose image is the rim
     silhouette's centre; so the inner ellipse's centre is offset from the rim's by
     (h/2)·s·(V_X, −V_Y) px, V = the normal of the face seen (V_Z > 0). Its component along the
@@ -29,7 +36,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -44,8 +51,11 @@ from coinvision.ingest.metadata import TossMeta
 from coinvision.measure.types import FrameMeasurement
 
 __all__ = [
+    "FACE_RULES",
     "FrameNormals",
     "NormalsConfig",
+    "apply_face_rule",
+    "decide_face_rule",
     "frame_normals",
     "normals_for_toss",
     "ratio_se_from_fit",
@@ -55,6 +65,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 SOURCES = ("auto", "inner", "rim")
+FACE_RULES = ("auto", "heads", "marker", "none")
 
 
 @dataclass(frozen=True)
@@ -70,7 +81,17 @@ class NormalsConfig:
     model_thickness : bool
         Solve the rim's b/a = cos β + (h/2ρ)·sin β for β (else b/a = cos β, thickness ignored).
     face_cue, tilt_cue : bool
-        Use ``heads_visible`` to fix σ₂, and the inner/rim centre offset to fix σ₁σ₂.
+        Use the face evidence to fix σ₂, and the inner/rim centre offset to fix σ₁σ₂.
+    face_rule : {"auto", "heads", "marker", "none"}
+        How the face evidence fixes σ₂ (module docstring); ``auto``: chosen per toss by
+        :func:`decide_face_rule` in :func:`normals_for_toss` (a single frame uses ``heads``).
+    face_cue_min_ratio : float
+        Under the ``heads`` rule, a frame without disk or marker is taken as showing the
+        unpainted face only if its b/a is at least this (the disk is found reliably there).
+    face_rule_min_frames, face_rule_min_fraction : int, float
+        :func:`decide_face_rule`: the ``heads`` rule needs at least this many (and this
+        fraction of the open frames) without the disk; the ``marker`` rule needs this many
+        marker frames.
     tilt_cue_z : float
         The offset's component along m̂ must exceed this many standard errors ...
     tilt_cue_min_fraction : float
@@ -99,6 +120,10 @@ class NormalsConfig:
     model_thickness: bool = True
     face_cue: bool = True
     tilt_cue: bool = True
+    face_rule: str = "auto"
+    face_cue_min_ratio: float = 0.3
+    face_rule_min_frames: int = 3
+    face_rule_min_fraction: float = 0.1
     tilt_cue_z: float = 4.0
     tilt_cue_min_fraction: float = 0.3
     tilt_cue_tolerance: float = 0.6
@@ -115,6 +140,9 @@ class NormalsConfig:
     def __post_init__(self) -> None:
         if self.source not in SOURCES:
             raise ValueError(f"NormalsConfig.source must be one of {SOURCES}, got {self.source!r}")
+        if self.face_rule not in FACE_RULES:
+            raise ValueError(f"NormalsConfig.face_rule must be one of {FACE_RULES}, "
+                             f"got {self.face_rule!r}")
         if not (self.se_floor >= 0 and self.se_max > 0 and self.tilt_cue_z > 0):
             raise ValueError(f"invalid NormalsConfig: {self}")
 
@@ -153,6 +181,18 @@ class FrameNormals:
         s, px per mm (rim semi-major axis / coin radius), NaN if unknown.
     tilt_offset_z : float
         Signed significance of the inner/rim centre offset along m̂ (NaN if not measured).
+    disk_seen : bool or None
+        The painted disk was fitted and trusted (True); not found although the view is open
+        (b/a ≥ ``face_cue_min_ratio``, False); undecidable (None).
+    marker_seen : bool
+        The measure stage found the orientation marker.
+    face_sign : int
+        The face cue applied to ``allowed``: +1 (N_Z > 0), −1 (N_Z < 0), 0 (none).
+    face_rule : str
+        The face rule that set ``face_sign``.
+    allowed_no_face : numpy.ndarray or None
+        (4,) the candidates allowed by the tilt cue alone (for re-resolving without the face
+        cue).
     """
 
     frame: int
@@ -169,6 +209,11 @@ class FrameNormals:
     face_centre_uv: tuple[float, float] | None = None
     scale: float = float("nan")
     tilt_offset_z: float = float("nan")
+    disk_seen: bool | None = None
+    marker_seen: bool = False
+    face_sign: int = 0
+    face_rule: str = "heads"
+    allowed_no_face: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def has_candidates(self) -> bool:
@@ -273,7 +318,8 @@ def _none(m: FrameMeasurement, flags: set[str]) -> FrameNormals:
 
 
 def frame_normals(m: FrameMeasurement, meta: TossMeta | None = None, *,
-                  config: NormalsConfig | None = None) -> FrameNormals:
+                  config: NormalsConfig | None = None,
+                  face_rule: str | None = None) -> FrameNormals:
     """The four candidate normals of one frame, their cues and standard errors.
 
     Parameters
@@ -283,6 +329,9 @@ def frame_normals(m: FrameMeasurement, meta: TossMeta | None = None, *,
     meta : TossMeta, optional
         Coin dimensions (ρ, h) and inner_disk_ratio; default: US half dollar, ratio 0.5.
     config : NormalsConfig, optional, keyword-only
+    face_rule : {"heads", "marker", "none"}, optional, keyword-only
+        Face rule (module docstring); default ``config.face_rule``, ``heads`` if that is
+        ``auto`` (one frame cannot tell whether both faces are painted).
 
     Returns
     -------
@@ -307,6 +356,12 @@ def frame_normals(m: FrameMeasurement, meta: TossMeta | None = None, *,
         beta = math.acos(c)
         sin_b = math.sin(beta)
         dbeta_dc = -1.0 / sin_b if sin_b > 0 else -math.inf
+    elif cfg.model_thickness and m.rim_mid is not None and m.rim_mid and m.rim_mid.ellipse.a > 0:
+        fit, source = m.rim_mid, "rim"
+        c = min(max(fit.ellipse.b / fit.ellipse.a, 0.0), 1.0)
+        beta = math.acos(c)
+        sin_b = math.sin(beta)
+        dbeta_dc = -1.0 / sin_b if sin_b > 0 else -math.inf
     else:
         fit, source = m.rim, "rim"
         c_obs = min(max(fit.ellipse.b / fit.ellipse.a, 0.0), 1.0)
@@ -326,17 +381,21 @@ def frame_normals(m: FrameMeasurement, meta: TossMeta | None = None, *,
     if ratio < cfg.edge_on_ratio:
         flags.add("edge_on")
     allowed = np.ones(4, dtype=bool)
-    if cfg.face_cue and m.heads_visible is not None:
-        allowed &= cands[:, 2] >= 0 if m.heads_visible else cands[:, 2] <= 0
-        if ratio > 1e-9:  # exactly edge-on, both faces are the same candidates
-            flags.add("face_cue")
+    disk_seen: bool | None = None
+    if inner_ok:
+        disk_seen = True
+    elif (m.inner is None and (m.heads_visible is False or "inner_missing" in m.flags)
+          and ratio >= cfg.face_cue_min_ratio and "edge_on" not in flags):
+        disk_seen = False
+    marker_seen = m.marker_uv is not None
     centre = face_centre = None
     scale = float("nan")
     z_off = float("nan")
     if rim_ok:
         centre = (float(m.rim.ellipse.cx), float(m.rim.ellipse.cy))
         face_centre = centre
-        scale = m.rim.ellipse.a / radius_mm
+        mid_ok = m.rim_mid is not None and bool(m.rim_mid) and m.rim_mid.ellipse.a > 0
+        scale = (m.rim_mid if mid_ok else m.rim).ellipse.a / radius_mm
     if inner_ok:
         face_centre = (float(m.inner.ellipse.cx), float(m.inner.ellipse.cy))
         if not rim_ok:
@@ -356,23 +415,96 @@ def frame_normals(m: FrameMeasurement, meta: TossMeta | None = None, *,
                 and abs(abs(proj) - expect) <= cfg.tilt_cue_tolerance * expect + 3 * se_proj):
             s12 = 1.0 if proj > 0 else -1.0  # σ₁σ₂
             tilt_allowed = SIGN_PATTERNS[:, 0] * SIGN_PATTERNS[:, 1] == s12
-            if np.any(allowed & tilt_allowed):
-                allowed &= tilt_allowed
-                flags.add("tilt_cue")
+            allowed &= tilt_allowed
+            flags.add("tilt_cue")
+    fn = FrameNormals(frame=int(m.frame), t=float(m.t), candidates=cands, allowed=allowed,
+                      se=float(math.hypot(se_tilt, se_az)), se_tilt=float(se_tilt),
+                      se_azimuth=float(se_az), tilt=float(beta), source=source,
+                      flags=frozenset(flags), centre_uv=centre, face_centre_uv=face_centre,
+                      scale=float(scale), tilt_offset_z=float(z_off), disk_seen=disk_seen,
+                      marker_seen=marker_seen, allowed_no_face=allowed.copy())
+    rule = face_rule or (cfg.face_rule if cfg.face_rule != "auto" else "heads")
+    return apply_face_rule(fn, rule if cfg.face_cue else "none")
+
+
+def _face_sign(fn: FrameNormals, rule: str) -> int:
+    if rule == "heads":
+        if fn.marker_seen or fn.disk_seen:
+            return 1
+        return -1 if fn.disk_seen is False else 0
+    if rule == "marker":
+        return 1 if fn.marker_seen else 0
+    return 0
+
+
+def apply_face_rule(fn: FrameNormals, rule: str) -> FrameNormals:
+    """``fn`` with its face cue set by ``rule`` ("heads", "marker" or "none").
+
+    ``allowed`` becomes ``allowed_no_face`` restricted to the face's sign of N_Z (if that
+    leaves none, the face cue is dropped for the frame); the ``face_cue`` flag is set where
+    a cue applies.
+    """
+    if rule not in FACE_RULES[1:]:
+        raise ValueError(f"face rule must be one of {FACE_RULES[1:]}, got {rule!r}")
+    if not fn.has_candidates:
+        return replace(fn, face_rule=rule)
+    base = fn.allowed_no_face if fn.allowed_no_face is not None else np.ones(4, bool)
+    sign = _face_sign(fn, rule)
+    flags = set(fn.flags) - {"face_cue"}
+    allowed = base.copy()
+    if sign and abs(float(fn.candidates[0, 2])) > 1e-9:  # exactly edge-on: same candidates
+        face_ok = fn.candidates[:, 2] * sign >= 0
+        if np.any(allowed & face_ok):
+            allowed &= face_ok
+            flags.add("face_cue")
+        else:
+            sign = 0
+    else:
+        sign = 0
     if not np.any(allowed):  # contradictory cues: trust none
         allowed[:] = True
-    return FrameNormals(frame=int(m.frame), t=float(m.t), candidates=cands, allowed=allowed,
-                        se=float(math.hypot(se_tilt, se_az)), se_tilt=float(se_tilt),
-                        se_azimuth=float(se_az), tilt=float(beta), source=source,
-                        flags=frozenset(flags), centre_uv=centre, face_centre_uv=face_centre,
-                        scale=float(scale), tilt_offset_z=float(z_off))
+    return replace(fn, allowed=allowed, face_sign=int(sign), face_rule=rule,
+                   flags=frozenset(flags))
+
+
+def decide_face_rule(fns: Sequence[FrameNormals], config: NormalsConfig | None = None
+                     ) -> tuple[str, str]:
+    """The face rule for a toss, from its frames' evidence, and why (module docstring).
+
+    ``heads`` if enough open frames show no disk (so a face is unpainted and the disk, where
+    seen, marks heads); else ``marker`` if the marker was seen in enough frames (both faces
+    may be painted: only the marker marks heads); else ``none`` (the disk is seen on every
+    open frame: it cannot say which face is which).
+    """
+    cfg = config or NormalsConfig()
+    n_yes = sum(1 for f in fns if f.disk_seen is True)
+    n_no = sum(1 for f in fns if f.disk_seen is False)
+    n_marker = sum(1 for f in fns if f.marker_seen and f.has_candidates)
+    k = cfg.face_rule_min_frames
+    counts = f"{n_yes} open frames with the disk, {n_no} without, {n_marker} with the marker"
+    if n_no >= max(k, cfg.face_rule_min_fraction * (n_yes + n_no)):
+        return "heads", f"one face painted ({counts})"
+    if n_marker >= k:
+        return "marker", f"the disk does not tell the faces apart; marker only ({counts})"
+    return "none", f"no face cue ({counts})"
 
 
 def normals_for_toss(measurements: Sequence[FrameMeasurement], meta: TossMeta | None = None, *,
                      config: NormalsConfig | None = None) -> list[FrameNormals]:
-    """:func:`frame_normals` of every measurement, in time order."""
-    out = [frame_normals(m, meta, config=config) for m in measurements]
+    """:func:`frame_normals` of every measurement, in time order.
+
+    The face rule is ``config.face_rule``, or, if ``auto``, the one :func:`decide_face_rule`
+    finds for these frames (recorded in each frame's ``face_rule``).
+    """
+    cfg = config or NormalsConfig()
+    out = [frame_normals(m, meta, config=cfg, face_rule="none") for m in measurements]
     out.sort(key=lambda f: (f.t, f.frame))
+    if cfg.face_cue:
+        rule = cfg.face_rule
+        if rule == "auto":
+            rule, why = decide_face_rule(out, cfg)
+            log.debug("normals: face rule %s: %s", rule, why)
+        out = [apply_face_rule(f, rule) for f in out]
     n_c = sum(f.has_candidates for f in out)
     log.debug("normals: %d of %d frames have candidates", n_c, len(out))
     return out
