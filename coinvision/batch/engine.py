@@ -245,6 +245,14 @@ def execute_task(task: TossTask, settings: WorkerSettings) -> TossOutcome:
     return TossOutcome(task.name, "ok", summary=stored, seconds=time.perf_counter() - t0)
 
 
+def available_cores() -> int:
+    """Cores this process may run on (its CPU affinity where the OS has one)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
 def order_tasks(tasks: Iterable[TossTask]) -> list[TossTask]:
     """Largest first; ties in name order (a deterministic schedule)."""
     return sorted(tasks, key=lambda t: (-int(t.size), t.name))
@@ -488,7 +496,7 @@ def run_tasks(tasks: Sequence[TossTask], settings: WorkerSettings,
     if len(set(names)) != len(names):
         raise InputError("two tosses have the same name: "
                          + ", ".join(sorted({n for n in names if names.count(n) > 1})))
-    jobs = config.jobs if config.jobs is not None else (os.cpu_count() or 1)
+    jobs = config.jobs if config.jobs is not None else available_cores()
     if jobs < 1:
         raise InputError(f"--jobs must be at least 1, got {jobs}")
     settings = replace(settings, out_dir=Path(settings.out_dir).resolve())
