@@ -118,3 +118,14 @@ def test_sigterm_part_way_then_resume_equals_uninterrupted(roots, good_run: Path
     assert main(["batch", str(roots["good"]), "--out", str(out), "--no-plots", "--resume",
                  "-q"]) == 0
     assert (out / "tosses.csv").read_text() == (good_run / "tosses.csv").read_text()
+
+
+def test_resume_redoes_tosses_made_without_plots():
+    from coinvision.batch.resume import Expected, why_not_reusable
+
+    exp = Expected(name="t", version="1", pipeline_name="default", plots=True)
+    summary = {"toss": "t", "version": "1", "pipeline": "default", "plots": False}
+    assert why_not_reusable(summary, exp) == "made without plots"
+    assert why_not_reusable({**summary, "plots": True}, exp) is None
+    assert why_not_reusable(summary, Expected(name="t", version="1",
+                                              pipeline_name="default")) is None

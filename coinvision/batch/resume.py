@@ -48,6 +48,7 @@ class Expected:
     source: Path | None = None
     frames_total: int | None = None
     fps: float | None = None
+    plots: bool = False
 
 
 def _same_path(recorded: Any, expected: Path) -> bool:
@@ -87,6 +88,8 @@ def why_not_reusable(summary: Mapping[str, Any] | None, exp: Expected) -> str | 
         fps = summary.get("fps")
         if not isinstance(fps, int | float) or not math.isclose(fps, exp.fps, rel_tol=1e-12):
             return f"made at fps {fps!r}, not {exp.fps!r}"
+    if exp.plots and summary.get("plots") is not True:
+        return "made without plots"
     return None
 
 

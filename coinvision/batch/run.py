@@ -204,7 +204,8 @@ def _expected(task: TossTask, frames: int | None, config: BatchConfig,
     return Expected(name=task.name, version=__version__, pipeline_name=pipeline.name,
                     pipeline_tables={s: getattr(pipeline, s) for s in
                                      ("measure", "normals", "signs", "estimate")},
-                    source=Path(task.source.path), frames_total=frames, fps=config.fps)
+                    source=Path(task.source.path), frames_total=frames, fps=config.fps,
+                    plots=config.plots)
 
 
 def _tables(rows: Sequence[dict[str, Any]]) -> tuple[str, str, list[str]]:

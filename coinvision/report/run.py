@@ -110,7 +110,7 @@ def write_toss_report(source: str | os.PathLike[str] | TossSource, *,
     frames = frames_table(analysis)
     with atomic_path(out / "frames.csv") as tmp:
         frames.to_csv(tmp, index=False, float_format="%.6g")
-    summary = to_jsonable(summary_dict(analysis))
+    summary = to_jsonable({**summary_dict(analysis), "plots": plots})
     if plots:
         from coinvision.report.figures import write_figures
         from coinvision.report.html import write_html

@@ -28,6 +28,7 @@ summary.json fields (GUIDE §8; angles in radians, rates in rev/s; null where no
 ``warnings``        list of one-line warnings
 ``pipeline``        name, source, and every stage's settings
 ``version``         coinvision's version
+``plots``           whether the figures and report.html were written
 """
 
 from __future__ import annotations
