@@ -69,7 +69,7 @@ def fake_worker(source, *, out_dir, pipeline, fps, plots):
         os.kill(os.getpid(), signal.SIGKILL)
     if source.name.startswith("boom"):
         raise ZeroDivisionError("division by zero")
-    summary = _fake_summary(source, pipeline=pipeline, fps=fps)
+    summary = {**_fake_summary(source, pipeline=pipeline, fps=fps), "plots": plots}
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     (Path(out_dir) / "frames.csv").write_text("frame,t\n0,0.0\n")
     atomic_write_json(Path(out_dir) / "summary.json", summary)
