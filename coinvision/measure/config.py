@@ -44,6 +44,14 @@ class MeasureConfig:
         painted white) for an edge or a disk to count.
     profile_half_width_px, profile_step_px : float
         Sub-pixel edge profiles span ±half width along the normal, sampled every step.
+    rim_local_inside : bool
+        Refine the rim's edge a second time with the grey level just inside each point (the
+        shaded rim band's, where it forms the edge) instead of the face's black.
+    rim_inside_offset_px : float
+        How far inside the first-pass edge that level is sampled, px.
+    rim_band_min_step : float
+        The sampled level replaces black only where it exceeds black by this fraction of the
+        edge's contrast (the band), not where it is the blur's tail or noise.
     inner_level : float
         The inner disk is segmented at black + inner_level·(white − black) inside the coin.
     min_inner_area_fraction : float
@@ -101,6 +109,9 @@ class MeasureConfig:
     min_contrast: float = 40.0
     profile_half_width_px: float = 2.5
     profile_step_px: float = 0.5
+    rim_local_inside: bool = True
+    rim_inside_offset_px: float = 1.5
+    rim_band_min_step: float = 0.1
     inner_level: float = 0.65
     min_inner_area_fraction: float = 0.06
     min_white_fraction: float = 0.6

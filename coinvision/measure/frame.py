@@ -194,6 +194,43 @@ def _refine(roi: np.ndarray, pts: np.ndarray, inside: float, outside: float | No
     return refined
 
 
+def _refine_local_inside(roi: np.ndarray, pts: np.ndarray, dark: float, cfg: MeasureConfig
+                         ) -> np.ndarray | None:
+    """Second sub-pixel pass of the rim with the grey level just inside each edge point.
+
+    Where the shaded rim band of a thick coin forms the silhouette's edge, the inside of the
+    edge is the band's grey (up to ~110), not the face's black: the half level between black
+    and the background then lies inside the true edge and shrinks the ellipse on that side.
+    The inside level is sampled ``rim_inside_offset_px`` inside each first-pass point; where
+    it exceeds black by more than ``rim_band_min_step`` of the edge's contrast it replaces
+    black, and the crossing is found again.
+    """
+    e1 = _first_ellipse(pts)
+    if e1 is None:
+        return None
+    normals = ellipse_normals(e1, pts)
+    off = cfg.rim_inside_offset_px
+    map_u = (pts[:, 0:1] - normals[:, 0:1] * np.array([[off, off + 0.5]])).astype(np.float32)
+    map_v = (pts[:, 1:2] - normals[:, 1:2] * np.array([[off, off + 0.5]])).astype(np.float32)
+    inside = cv2.remap(roi, map_u, map_v, cv2.INTER_LINEAR,
+                       borderMode=cv2.BORDER_REPLICATE).mean(axis=1)
+    inside = inside.astype(np.float64)
+    # only where the inside is clearly brighter than black (the band), not the blur's tail
+    outside = cv2.remap(roi, (pts[:, 0] + normals[:, 0] * (cfg.profile_half_width_px + 1.25)
+                              ).astype(np.float32)[:, None],
+                        (pts[:, 1] + normals[:, 1] * (cfg.profile_half_width_px + 1.25)
+                         ).astype(np.float32)[:, None], cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_REPLICATE)[:, 0].astype(np.float64)
+    band = inside - dark > cfg.rim_band_min_step * np.abs(outside - dark)
+    inside = np.where(band, np.maximum(inside, dark), dark)
+    refined, keep = refine_edge_points(
+        roi, pts, normals, inside, None, half_width=cfg.profile_half_width_px,
+        step=cfg.profile_step_px, min_contrast=cfg.min_contrast)
+    if keep.mean() < 0.5:
+        return None
+    return refined
+
+
 def midplane_points(points: np.ndarray, ellipse: Ellipse, half_thickness_ratio: float
                     ) -> np.ndarray:
     """Un-thicken a coin's silhouette outline: map its points onto the mid-plane ellipse.
@@ -300,6 +337,8 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
 
     # rim
     rim_pts = _refine(roi, pts, dark, None, cfg) if cfg.subpixel else pts
+    if rim_pts is not None and cfg.subpixel and cfg.rim_local_inside:
+        rim_pts = _refine_local_inside(roi, rim_pts, dark, cfg)
     if rim_pts is None:
         return FrameMeasurement(frame, t, flags=frozenset({"occluded_or_poor_fit"}),
                                 reason="rim edge not found along most of the outline")

@@ -248,16 +248,25 @@ def estimate_omega(cands: np.ndarray, t: np.ndarray, se: np.ndarray, allowed: np
         grid = np.linspace(2 * math.pi * lo, 2 * math.pi * hi, 50)
     r = rss(grid)
     best = float(r.min())
-    # local minima within 5% of the best; take the lowest frequency among them
+    # local minima of the grid near the best, each refined (a grid step can miss a narrow
+    # minimum's depth: at ψ ≈ π/2 the true ω and 2ω fit equally well); then the lowest
+    # frequency whose refined residual is within 5% of the least one
     interior = np.r_[True, r[1:-1] <= np.minimum(r[:-2], r[2:]), True]
-    cand_idx = np.nonzero(interior & (r <= best * 1.05 + 1e-12))[0]
-    i = int(cand_idx[0]) if len(cand_idx) else int(np.argmin(r))
-    a, b = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
-    if b > a:
-        res = minimize_scalar(lambda o: float(rss(np.array([o]))[0]), bounds=(a, b),
-                              method="bounded", options={"xatol": 1e-4 * grid[i]})
-        return float(res.x)
-    return float(grid[i])
+    cand_idx = np.nonzero(interior & (r <= best * 3.0 + 1e-12))[0]
+    if not len(cand_idx):
+        cand_idx = np.array([int(np.argmin(r))])
+    cand_idx = cand_idx[np.argsort(r[cand_idx])][:6]
+    refined: list[tuple[float, float]] = []
+    for i in cand_idx:
+        a, b = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+        if b > a:
+            res = minimize_scalar(lambda o: float(rss(np.array([o]))[0]), bounds=(a, b),
+                                  method="bounded", options={"xatol": 1e-4 * grid[i]})
+            refined.append((float(res.x), float(res.fun)))
+        else:
+            refined.append((float(grid[i]), float(r[i])))
+    least = min(v for _, v in refined)
+    return min(o for o, v in refined if v <= least * 1.05 + 1e-12)
 
 
 def _whitened_d2(cands: np.ndarray, pred: np.ndarray, se_t: np.ndarray,
