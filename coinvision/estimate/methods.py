@@ -83,12 +83,14 @@ def plane_estimate(normals: np.ndarray, t: np.ndarray, *, weights: np.ndarray | 
 def model_estimate(normals: np.ndarray, t: np.ndarray, *, se_tilt: np.ndarray,
                    se_azimuth: np.ndarray, init: PrecessionFit | None = None,
                    weights: np.ndarray | None = None, loss: str = "soft_l1",
-                   f_scale: float = 3.0) -> PrecessionFit:
+                   f_scale: float = 3.0, hac: bool = True) -> PrecessionFit:
     """Robust precession-model fit (:func:`coinvision.normals.model.fit_precession`).
 
     Initialised from ``init`` (e.g. the sign resolution's model) or from the plane fit and
     the mean angular step. Intervals: ψ ± 1.96·se_psi, ω ± 1.96·se_omega (Gauss–Newton, scaled
-    by the robust reduced χ²).
+    by the robust reduced χ², raised to the time-correlated sandwich estimate where larger
+    if ``hac``). If the fit from ``init`` fits badly (robust χ² scale > 10), a start from the
+    plane fit competes and the better fit is kept.
     """
     nv, t = np.asarray(normals, float), np.asarray(t, float)
     if init is not None:
@@ -100,8 +102,15 @@ def model_estimate(normals: np.ndarray, t: np.ndarray, *, se_tilt: np.ndarray,
         start = (start[0], start[1], start[2], math.atan2(pred @ g2, pred @ g1), start[4])
     else:
         start = initial_guess(nv, t, weights=weights)
-    return fit_precession(nv, t, se_tilt=se_tilt, se_azimuth=se_azimuth, init=start,
-                          loss=loss, f_scale=f_scale)
+    fit = fit_precession(nv, t, se_tilt=se_tilt, se_azimuth=se_azimuth, init=start,
+                         loss=loss, f_scale=f_scale, hac=hac)
+    if init is not None and fit.scale2 > 10.0:
+        alt = fit_precession(nv, t, se_tilt=se_tilt, se_azimuth=se_azimuth,
+                             init=initial_guess(nv, t, weights=weights), loss=loss,
+                             f_scale=f_scale, hac=hac)
+        if alt.converged and alt.scale2 < fit.scale2:
+            fit = alt
+    return fit
 
 
 def marker_angles(normals: np.ndarray, marker_uv: np.ndarray, face_uv: np.ndarray,

@@ -17,7 +17,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -68,6 +68,12 @@ class EstimateConfig:
         Marker frames need N_Z above this (the face's plane is ill-conditioned edge-on).
     gravity_min_frames, gravity_z : int, float
         The centre track must have this many frames and a significant acceleration.
+    psi_systematic_se : float
+        Systematic standard error of ψ, rad, added in quadrature to the model and plane
+        fits' statistical ones: the per-frame normals share a pose-dependent bias of a few
+        hundredths of a degree (the blur's pull on curved edges; measured against the
+        renderer's truth, ``pipelines/studies/accuracy.py``) that no average over frames
+        removes; 0: statistical intervals only.
     loss, f_scale : str, float
         Robust loss of the model fit.
     """
@@ -84,8 +90,11 @@ class EstimateConfig:
     gravity_z: float = 4.0
     loss: str = "soft_l1"
     f_scale: float = 3.0
+    psi_systematic_se: float = 0.0005
 
     def __post_init__(self) -> None:
+        if not self.psi_systematic_se >= 0:
+            raise ValueError("EstimateConfig.psi_systematic_se must be >= 0")
         if self.psi_method not in PSI_METHODS:
             raise ValueError(f"EstimateConfig.psi_method must be one of {PSI_METHODS}, "
                              f"got {self.psi_method!r}")
@@ -221,6 +230,12 @@ def estimate_toss(measurements: Sequence[FrameMeasurement], meta: TossMeta | Non
         warnings.append(f"sign resolution: {u}")
     # plane fit
     plane = plane_estimate(nv, t, weights=w, n_boot=cfg.n_boot, seed=cfg.seed)
+    sys2 = cfg.psi_systematic_se ** 2
+    if sys2 > 0 and all(math.isfinite(v) for v in plane.ci95):
+        lo, hi = plane.ci95
+        widen = Z95 * cfg.psi_systematic_se
+        plane = replace(plane, ci95=(max(0.0, plane.psi - math.hypot(plane.psi - lo, widen)),
+                                     min(math.pi, plane.psi + math.hypot(hi - plane.psi, widen))))
     se_plane = (plane.ci95[1] - plane.ci95[0]) / (2 * Z95)
     # model fit
     model = None
@@ -233,7 +248,8 @@ def estimate_toss(measurements: Sequence[FrameMeasurement], meta: TossMeta | Non
         warnings.append(f"model fit failed: {exc}")
     model_ok = model is not None and model.converged and math.isfinite(model.se_psi)
     psi_model = model.psi if model is not None else None
-    psi_model_ci = _ci(model.psi, model.se_psi) if model_ok else None
+    se_model = math.sqrt(model.se_psi ** 2 + sys2) if model_ok else math.nan
+    psi_model_ci = _ci(model.psi, se_model) if model_ok else None
     omega = model.omega if model is not None else None
     omega_ci = ((model.omega - Z95 * model.se_omega, model.omega + Z95 * model.se_omega)
                 if model_ok else None)
@@ -266,7 +282,7 @@ def estimate_toss(measurements: Sequence[FrameMeasurement], meta: TossMeta | Non
     agree = True
     if model_ok:
         d = model.psi - plane.psi
-        tol = cfg.agree_z * math.hypot(model.se_psi, se_plane) + cfg.agree_tol
+        tol = cfg.agree_z * math.hypot(model.se_psi, se_plane) + cfg.agree_tol  # shared bias
         agree = abs(d) <= tol
         diffs["model_minus_plane"] = d
         text.append(f"model - plane = {d:+.4f} rad ({'within' if agree else 'outside'} "

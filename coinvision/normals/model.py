@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -156,11 +157,55 @@ def initial_guess(normals: np.ndarray, t: np.ndarray, *, weights: np.ndarray | N
     return m, float(plane.psi), float(omega), phase, t_ref
 
 
+def _hac_cov(resid: Any, x: np.ndarray, r: np.ndarray, n: int, f_scale: float, *,
+             lag: int) -> np.ndarray | None:
+    """Sandwich covariance of the fit with residuals correlated in time (Newey–West).
+
+    Bread (JᵀWJ)⁻¹, meat Σ_l w_l Σ_k (g_k g_{k+l}ᵀ + g_{k+l} g_kᵀ) with g_k = Σ J_kᵀ W_k r_k
+    over the frame's two residual components, Bartlett weights w_l = 1 − l/(lag + 1), W the
+    soft-L1 loss's weights 1/√(1 + (r/f)²). It uses the residuals' actual size and their
+    correlation over neighbouring frames (systematic measurement errors that vary smoothly
+    with the coin's pose), which the Gauss–Newton covariance assumes away.
+    """
+    jac = np.empty((2 * n, 5))
+    for j in range(5):
+        h = 1e-6 * max(1.0, abs(float(x[j])))
+        xp, xm = x.copy(), x.copy()
+        xp[j] += h
+        xm[j] -= h
+        jac[:, j] = (resid(xp) - resid(xm)) / (2 * h)
+    w = 1.0 / np.sqrt(1.0 + (r / f_scale) ** 2) if math.isfinite(f_scale) else np.ones_like(r)
+    jw = jac * w[:, None]
+    try:
+        bread = np.linalg.pinv(jac.T @ jw)
+    except np.linalg.LinAlgError:
+        return None
+    g = jw * r[:, None]
+    g = g[:n] + g[n:]  # (n, 5) per-frame scores
+    meat = g.T @ g
+    for ell in range(1, lag + 1):
+        wl = 1.0 - ell / (lag + 1.0)
+        c = g[:-ell].T @ g[ell:]
+        meat += wl * (c + c.T)
+    cov = bread @ meat @ bread
+    if not np.all(np.isfinite(cov)):
+        return None
+    return cov
+
+
+def _larger(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a`` with each parameter's standard error raised to ``b``'s where that is larger
+    (correlations of ``a`` kept)."""
+    da, db = np.sqrt(np.maximum(np.diag(a), 0)), np.sqrt(np.maximum(np.diag(b), 0))
+    f = np.maximum(da, db) / np.where(da > 0, da, 1.0)
+    return a * np.outer(f, f)
+
+
 def fit_precession(normals: np.ndarray, t: np.ndarray, *, se_tilt: np.ndarray,
                    se_azimuth: np.ndarray, init: tuple[np.ndarray, float, float, float, float],
                    loss: str = "soft_l1", f_scale: float = 3.0,
                    omega_bounds: tuple[float, float] | None = None,
-                   max_nfev: int = 200) -> PrecessionFit:
+                   max_nfev: int = 200, hac: bool = False) -> PrecessionFit:
     """Fit (M̂, ψ, ω_N, θ₀) to time-stamped unit normals with a robust loss.
 
     Parameters
@@ -177,6 +222,9 @@ def fit_precession(normals: np.ndarray, t: np.ndarray, *, se_tilt: np.ndarray,
         scipy ``least_squares`` robust loss and its scale (in σ units).
     omega_bounds : (float, float), optional
         Keep ω_N within these bounds, rad/s (e.g. around a model-free estimate).
+    hac : bool
+        Also compute the sandwich covariance with residuals correlated over half a revolution
+        of frames (:func:`_hac_cov`) and raise each standard error to it where larger.
 
     Returns
     -------
@@ -232,6 +280,13 @@ def fit_precession(normals: np.ndarray, t: np.ndarray, *, se_tilt: np.ndarray,
         cov = np.full((5, 5), np.inf)
     scale2 = max(1.0, float(np.median(per_frame**2)) / _MEDIAN_CHI2_2)
     cov = cov * scale2
+    if hac and n > 5:
+        # lag: the frames in half a revolution (errors that follow the pose correlate)
+        per_rev = n * 2 * math.pi / max(abs(float(x[3])) * max(float(np.ptp(t)), 1e-9), 1e-9)
+        lag = min(max(2, round(0.5 * per_rev)), n - 1)
+        cov_h = _hac_cov(resid, x, r, n, f_scale if loss != "linear" else math.inf, lag=lag)
+        if cov_h is not None:
+            cov = _larger(cov, cov_h)
     m, g1, _ = unpack(x)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     return PrecessionFit(axis=m, psi=float(x[2]), omega=float(x[3]), phase=float(x[4]),

@@ -448,6 +448,15 @@ def resolve_signs(frame_normals: Sequence[FrameNormals], *, method: str = "globa
                 ok = r <= cfg.outlier_z * math.sqrt(model.scale2)
             else:
                 ok = np.ones(len(vi), bool)
+        face_any = any("face_cue" in fns[i].flags for i in vi)
+        disk = np.array([fns[i].disk_seen is True for i in vi])
+        if not face_any and disk.any():
+            # no face cue: orient the whole sequence so that the painted face seen is heads
+            # (one face painted, always the same one in view); an assumption, still reported
+            nz = cands[np.arange(len(vi)), idx, 2][disk]
+            nz = nz[np.abs(nz) > 0.05]
+            if len(nz) and np.mean(nz < 0) > 0.9:
+                idx = 3 - idx  # (σ₁, σ₂) → (−σ₁, −σ₂): N → −N, the tilt cue's σ₁σ₂ kept
         chosen[vi] = idx
         normals[vi] = cands[np.arange(len(vi)), idx]
         kept[vi] = ok
@@ -456,7 +465,8 @@ def resolve_signs(frame_normals: Sequence[FrameNormals], *, method: str = "globa
     tilt = any("tilt_cue" in f.flags for f in fns if f.has_candidates)
     unresolved = []
     if not face:  # the tilt cue fixes σ₁σ₂, which N → −N keeps
-        unresolved.append("face: no face cue: the heads/tails labelling may be swapped "
+        unresolved.append("face: no face cue (the painted face seen was taken as heads): the "
+                          "heads/tails labelling may be swapped "
                           "(N -> -N: psi -> pi - psi, p(psi, phi) -> 1 - p(psi, phi))")
     if not face and not tilt:
         unresolved.append("mirror: no cue breaks the mirror Z -> -Z (psi -> pi - psi, "
