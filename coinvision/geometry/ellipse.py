@@ -31,6 +31,8 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 _TWO_PI = 2.0 * math.pi
+_HALF_PI = 0.5 * math.pi
+_FOOT_TOL = 1e-12      # rad: foot angles converged (to rounding) below this Newton step
 
 
 def _normalised(cx: float, cy: float, a: float, b: float,
@@ -284,7 +286,10 @@ class EllipseFitConfig:
     rtol : float
         ... or when the relative decrease of the sum of squared distances is below this.
     lm_lambda : float
-        Initial Levenberg–Marquardt damping (relative to diag JᵀJ).
+        Initial Levenberg–Marquardt damping (relative to diag JᵀJ); it falls tenfold with
+        every accepted step (to 0, Gauss–Newton, below 1e-5) and grows tenfold (from at least
+        1e-6) on a failed one. (0 — plain Gauss–Newton from the direct fit — can jump to
+        another local minimum on thin ellipses.)
     max_axis_span : float
         Largest accepted semi-major axis, in units of the points' span (bounding-box diagonal).
     degenerate_rtol : float
@@ -317,9 +322,17 @@ def _conic_to_params(coeffs: np.ndarray, *, rtol: float = 1e-12
     """(cx, cy, a, b, theta) of a conic; raises ValueError naming why it is not an ellipse."""
     if coeffs.shape != (6,):
         raise ValueError(f"need 6 conic coefficients, got shape {coeffs.shape}")
-    if not np.all(np.isfinite(coeffs)):
+    return _conic_to_params_floats(*coeffs.tolist(), rtol=rtol)
+
+
+_EPS = float(np.finfo(float).eps)
+
+
+def _conic_to_params_floats(A: float, B: float, C: float, D: float, E: float, F: float, *,
+                            rtol: float = 1e-12) -> tuple[float, float, float, float, float]:
+    """:func:`_conic_to_params` on six Python floats."""
+    if not all(map(math.isfinite, (A, B, C, D, E, F))):
         raise ValueError("conic coefficients not finite")
-    A, B, C, D, E, F = (float(x) for x in coeffs)
     quad = math.sqrt(A * A + B * B + C * C)
     if quad == 0.0:
         if D == 0.0 and E == 0.0:
@@ -338,7 +351,7 @@ def _conic_to_params(coeffs: np.ndarray, *, rtol: float = 1e-12
     cy = (B * D - 2.0 * A * E) / (4.0 * det)
     f0 = F + 0.5 * (D * cx + E * cy)    # value at the centre
     scale = max(abs(F), abs(0.5 * D * cx), abs(0.5 * E * cy), 1e-300)
-    if abs(f0) <= 32.0 * np.finfo(float).eps * scale:
+    if abs(f0) <= 32.0 * _EPS * scale:
         raise ValueError("degenerate conic (a single point), not an ellipse")
     if f0 > 0.0:
         raise ValueError("conic is an imaginary ellipse (no real points)")
@@ -352,44 +365,93 @@ def _conic_to_params(coeffs: np.ndarray, *, rtol: float = 1e-12
     return _normalised(cx, cy, a, b, theta)
 
 
-def _foot_angles(xl: np.ndarray, yl: np.ndarray, a: float, b: float,
-                 *, n_newton: int = 5, phi0: np.ndarray | None = None
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Exact nearest points (a cos φ, b sin φ) on x²/a² + y²/b² = 1 (a ≥ b > 0) to (xl, yl).
+def _foot_quadrant(X: np.ndarray, Y: np.ndarray, a: float, b: float, phi: np.ndarray | None,
+                   n_iter: int, tol: float = 1e-12
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Newton iterations for the foot angle of points (X, Y) ≥ 0 on x²/a² + y²/b² = 1.
 
-    Fast path: Newton's method on D'(φ), D = ½‖p − X(φ)‖², from φ₀ = atan2(a y, b x). The
-    nearest point lies in the point's quadrant and is the only normal foot there (the
-    root t > −b² of Eberly's equation below is unique), so a Newton iterate that has stopped
-    moving with its foot in the point's quadrant is the nearest point. A warm start `phi0`
-    (the foot angles for nearby parameters) replaces φ₀. The rest (points that
-    did not converge, or converged to another normal foot) go to the bracketing solver
-    :func:`_foot_angles_bracket`.
+    The nearest point (a cos φ, b sin φ) of a first-quadrant point lies in the first quadrant,
+    φ ∈ [0, π/2], where it is the only root of g(φ) = (e² cos φ − a X) sin φ + b Y cos φ
+    (e² = a² − b²; g = −D'(φ) with D = ½‖p − X(φ)‖²) for X, Y > 0 (Eberly). Newton's method
+    on g, safeguarded by bisection of a per-point bracket (from [0, π/2], narrowed by the sign
+    of g at every iterate) whenever a Newton step leaves it, at most `n_iter`
+    steps, stopping early once every step is below `tol` rad. The cold start (``phi=None``)
+    is the larger of the radial guess atan2(a Y, b X) (exact on the curve) and, for points
+    inside the evolute's cusp on the major axis (a X < e²), the on-axis solution
+    arccos(a X / e²) — from which Newton's method converges fast where the radial guess
+    leaves the basin (thin ellipses, points near a major vertex).
+
+    Returns
+    -------
+    phi, cos_phi, sin_phi, step : numpy.ndarray
+        Foot angles in [0, π/2], their cosine and sine (consistent with `phi`), and the last
+        Newton step of each point, rad (its convergence measure).
+    """
+    e2 = (a - b) * (a + b)
+    ax, by = a * X, b * Y
+    if phi is None:
+        phi = np.arctan2(a * Y, b * X)
+        if e2 > 0.0:
+            np.maximum(phi, np.arccos(np.minimum(ax / e2, 1.0)), out=phi)
+        elif e2 < 0.0:      # b > a (inside an iteration): the cusp is on the v axis
+            np.minimum(phi, np.arcsin(np.minimum(by / -e2, 1.0)), out=phi)
+    lo = np.zeros_like(phi)
+    hi = np.full_like(phi, _HALF_PI)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for k in range(n_iter):
+            c = np.cos(phi)
+            s = np.sin(phi)
+            m = ax - e2 * c
+            g = by * c - s * m                          # g > 0 left of the root
+            dg = -(c * m + s * (by + e2 * s))           # = −D''(φ), < 0 at a minimum
+            step = g / dg
+            if k == n_iter - 1 or not np.abs(step).max() > tol:  # (also stops on NaN)
+                break
+            right = g < 0.0
+            np.copyto(hi, phi, where=right)
+            np.copyto(lo, phi, where=~right)
+            new = phi - step
+            out = (new < lo) | (new > hi)                # Newton left the bracket: bisect
+            if out.any():
+                np.copyto(new, 0.5 * (lo + hi), where=out)
+            phi = new
+    bad = ~(dg < 0.0)       # a maximum of the distance, or 0/0: report as not converged
+    if bad.any():
+        step = np.where(bad, np.inf, step)
+    return phi, c, s, step
+
+
+def _foot_angles(xl: np.ndarray, yl: np.ndarray, a: float, b: float,
+                 *, n_newton: int = 40, phi0: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact nearest points (a cos φ, b sin φ) on x²/a² + y²/b² = 1 (a, b > 0) to (xl, yl).
+
+    Safeguarded Newton iterations on the first-quadrant reflection (:func:`_foot_quadrant`,
+    warm-started from `phi0`, first-quadrant foot angles of nearby parameters, if given)
+    until every step is below 1e-12 rad; points that have not converged in `n_newton` steps
+    (rare) go to the bracketing solver :func:`_foot_angles_bracket`.
 
     Returns
     -------
     phi, cos_phi, sin_phi : numpy.ndarray
-        Parametric angles of the foot points and their cosines and sines.
+        First-quadrant foot angles (of (|xl|, |yl|)), and the signed cosine and sine of the
+        foot's parametric angle (the foot is (a cos φ, b sin φ) with these).
     """
-    e2 = (a - b) * (a + b)
-    ax, by = a * xl, b * yl
-    phi = np.arctan2(a * yl, b * xl) if phi0 is None else phi0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for _ in range(n_newton):
-            c = np.cos(phi)
-            s = np.sin(phi)
-            g = (e2 * c - ax) * s + by * c                     # = −D'(φ)
-            dg = e2 * (c * c - s * s) - ax * c - by * s        # = −D''(φ)
-            step = g / dg
-            phi = phi - step
-    c = np.cos(phi)
-    s = np.sin(phi)
-    dg = e2 * (c * c - s * s) - ax * c - by * s
-    # converged (not NaN), a minimum (D'' > 0), foot in the point's quadrant
-    hard = ~((np.abs(step) <= 1e-11) & (dg < 0.0) & (c * xl >= 0.0) & (s * yl >= 0.0))
-    if np.any(hard):
+    phi, c, s = _feet_exact(np.abs(xl), np.abs(yl), a, b, phi0, n_newton)
+    return phi, np.copysign(c, xl), np.copysign(s, yl)
+
+
+def _feet_exact(X: np.ndarray, Y: np.ndarray, a: float, b: float, phi0: np.ndarray | None,
+                n_newton: int = 40) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """First-quadrant foot angles of (X, Y) ≥ 0, their cosines and sines, to rounding."""
+    phi, c, s, step = _foot_quadrant(X, Y, a, b, phi0, n_newton, _FOOT_TOL)
+    hard = ~(np.abs(step) <= _FOOT_TOL)
+    if hard.any():
         idx = np.flatnonzero(hard)
-        ph, ch, sh = _foot_angles_bracket(xl[idx], yl[idx], a, b)
-        phi[idx], c[idx], s[idx] = ph, ch, sh
+        _, ch, sh = _foot_angles_bracket(X[idx], Y[idx], a, b)
+        c, s, phi = c.copy(), s.copy(), phi.copy()
+        c[idx], s[idx] = ch, sh
+        phi[idx] = np.arctan2(sh, ch)
     return phi, c, s
 
 
@@ -490,40 +552,112 @@ def _foot_local(xl: np.ndarray, yl: np.ndarray, a: float,
     return a * c, b * s
 
 
+def _local(x: np.ndarray, y: np.ndarray, p: np.ndarray
+           ) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Points in the frame of ellipse p = (cx, cy, a, b, θ): (xl, yl, cos θ, sin θ)."""
+    c, s = math.cos(p[4]), math.sin(p[4])
+    du = x - p[0]
+    dv = y - p[1]
+    xl = c * du
+    xl += s * dv
+    dv *= c
+    du *= s
+    dv -= du
+    return xl, dv, c, s
+
+
+def _rj_from_feet(xl: np.ndarray, yl: np.ndarray, cq: np.ndarray, sq: np.ndarray, a: float,
+                  b: float, c: float, s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Signed residuals and Jacobian rows (5, n) from first-quadrant foot cosines/sines.
+
+    ∂d/∂p = −n·∂X/∂p at the (fixed) foot point X, n its unit outward normal there,
+    ∝ (b cos φ, a sin φ) in the ellipse's frame.
+    """
+    X = np.abs(xl)
+    Y = np.abs(yl)
+    nx = b * cq
+    ny = a * sq
+    nn = np.sqrt(nx * nx + ny * ny)
+    nx /= nn
+    ny /= nn
+    r = nx * (X - a * cq)
+    r += ny * (Y - b * sq)
+    Jt = np.empty((5, xl.size))
+    nxs = np.copysign(nx, xl)
+    nys = np.copysign(ny, yl)
+    np.multiply(s, nys, out=Jt[0])
+    Jt[0] -= c * nxs
+    np.multiply(-s, nxs, out=Jt[1])
+    Jt[1] -= c * nys
+    np.multiply(nx, cq, out=Jt[2])
+    np.negative(Jt[2], out=Jt[2])
+    np.multiply(ny, sq, out=Jt[3])
+    np.negative(Jt[3], out=Jt[3])
+    t4 = (b * nx) * sq
+    t4 -= (a * ny) * cq
+    np.multiply(t4, np.copysign(1.0, xl * yl), out=Jt[4])
+    return r, Jt
+
+
 def _residuals_jacobian(x: np.ndarray, y: np.ndarray, p: np.ndarray,
                         phi0: np.ndarray | None = None
                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Signed orthogonal residuals of points (x, y) from ellipse p = (cx, cy, a, b, θ) (exact
     foot points, :func:`_foot_angles`) and their Jacobian (n, 5):
     ∂d/∂p = −n·∂X/∂p at the (fixed) foot point X, n its unit normal there. Also returns the
-    foot angles φ (to warm-start the next call through `phi0`).
+    first-quadrant foot angles φ (to warm-start the next call through `phi0`).
     """
-    cx, cy, a, b, th = p
-    c, s = math.cos(th), math.sin(th)
-    du, dv = x - cx, y - cy
-    xl = c * du + s * dv
-    yl = c * dv - s * du
+    xl, yl, c, s = _local(x, y, p)
+    a, b = float(p[2]), float(p[3])
     phi, cp, sp = _foot_angles(xl, yl, a, b, phi0=phi0)
-    fx = a * cp
-    fy = b * sp
-    nx = b * cp           # normal ∝ (x/a², y/b²) ∝ (b cos φ, a sin φ)
-    ny = a * sp
-    nn = np.hypot(nx, ny)
-    nx = nx / nn
-    ny = ny / nn
-    r = nx * (xl - fx) + ny * (yl - fy)
-    J = np.empty((x.size, 5))
-    J[:, 0] = s * ny - c * nx
-    J[:, 1] = -s * nx - c * ny
-    J[:, 2] = -nx * cp
-    J[:, 3] = -ny * sp
-    J[:, 4] = nx * fy - ny * fx
-    return r, J, phi
+    r, Jt = _rj_from_feet(xl, yl, np.abs(cp), np.abs(sp), a, b, c, s)
+    return r, Jt.T, phi
 
 
-def _covariance(J: np.ndarray, ssr: float, n: int) -> np.ndarray | None:
-    """σ̂²·(JᵀJ)⁻¹ with σ̂² = SSR/(n − 5); θ's variance is inf where θ is not determined."""
-    H = J.T @ J
+def _sampson_residuals_jacobian(x: np.ndarray, y: np.ndarray, p: np.ndarray
+                                ) -> tuple[np.ndarray, np.ndarray]:
+    """First-order (Sampson) orthogonal distances F/‖∇F‖ of (x, y) from p = (cx, cy, a, b, θ),
+    F = (xl/a)² + (yl/b)² − 1, and their first-order Jacobian rows (5, n), (∂F/∂p)/‖∇F‖.
+
+    Exact to first order in distance / curvature radius: on the curve the residuals vanish and
+    the rows equal the exact orthogonal-distance Jacobian.
+    """
+    xl, yl, c, s = _local(x, y, p)
+    a, b = float(p[2]), float(p[3])
+    ia2, ib2 = 1.0 / (a * a), 1.0 / (b * b)
+    gx = xl * ia2          # ½ ∂F/∂xl
+    gy = yl * ib2          # ½ ∂F/∂yl
+    gn = np.sqrt(gx * gx + gy * gy)
+    F = xl * gx
+    F += yl * gy
+    F -= 1.0
+    inv = 0.5 / gn
+    r = F * inv
+    Jt = np.empty((5, x.size))
+    gx *= 2.0 * inv        # ∂F/∂xl / ‖∇F‖
+    gy *= 2.0 * inv
+    # xl = c du + s dv, yl = −s du + c dv, du = x − cx: ∂xl/∂cx = −c, ∂yl/∂cx = s, ...
+    np.multiply(s, gy, out=Jt[0])
+    Jt[0] -= c * gx
+    np.multiply(-s, gx, out=Jt[1])
+    Jt[1] -= c * gy
+    np.multiply(gx, xl, out=Jt[2])
+    Jt[2] *= -1.0 / a      # ∂F/∂a = −2 xl²/a³
+    np.multiply(gy, yl, out=Jt[3])
+    Jt[3] *= -1.0 / b
+    np.multiply(gx, yl, out=Jt[4])     # ∂xl/∂θ = yl, ∂yl/∂θ = −xl
+    Jt[4] -= gy * xl
+    return r, Jt
+
+
+def _covariance(J: np.ndarray, ssr: float, n: int, *, H: np.ndarray | None = None
+                ) -> np.ndarray | None:
+    """σ̂²·(JᵀJ)⁻¹ with σ̂² = SSR/(n − 5); θ's variance is inf where θ is not determined.
+
+    `J` is the (n, 5) Jacobian; or pass ``H = JᵀJ`` (then `J` is ignored).
+    """
+    if H is None:
+        H = J.T @ J
     sigma2 = ssr / (n - 5)
     diag = np.diag(H)
     if not np.all(np.isfinite(H)):
@@ -566,59 +700,165 @@ def _prepare(points: np.ndarray, cfg: EllipseFitConfig) -> _Prepared | FitFailur
     n = pts.shape[0]
     if n < cfg.min_points:
         return FitFailure(f"too few points ({n} < {cfg.min_points})")
-    if not np.all(np.isfinite(pts)):
+    q = np.ascontiguousarray(pts.T)          # (2, n): rows u and v
+    lo, hi = q.min(axis=1).tolist(), q.max(axis=1).tolist()
+    if not all(map(math.isfinite, lo + hi)):   # (NaN propagates through min and max)
         return FitFailure("non-finite point coordinates (NaN or inf)")
-    mu = pts.mean(axis=0)
-    d = pts - mu
-    scale = math.sqrt(float(np.mean(d[:, 0] ** 2 + d[:, 1] ** 2)))
-    span = float(np.hypot(*(pts.max(axis=0) - pts.min(axis=0))))
+    span = math.hypot(hi[0] - lo[0], hi[1] - lo[1])
+    if not math.isfinite(span):
+        return FitFailure("points span an overflowing range")
+    # centre on the mean (first on the box centre: the sums cannot overflow then)
+    q -= np.array([[0.5 * (lo[0] + hi[0])], [0.5 * (lo[1] + hi[1])]])
+    m = q.sum(axis=1) * (1.0 / n)
+    q -= m[:, None]
+    mu = np.array([0.5 * (lo[0] + hi[0]) + float(m[0]), 0.5 * (lo[1] + hi[1]) + float(m[1])])
+    x, y = q[0], q[1]
+    scale = math.sqrt(float(x @ x + y @ y) / n)
     if not scale > 0.0 or not math.isfinite(scale):
         return FitFailure("all points coincide")
-    d = d / scale
-    return _Prepared(x=np.ascontiguousarray(d[:, 0]), y=np.ascontiguousarray(d[:, 1]),
-                     mu=mu, scale=scale, span=span)
+    q *= 1.0 / scale
+    return _Prepared(x=x, y=y, mu=mu, scale=scale, span=span)
+
+
+# pairs (i, j) of (x, y, 1) whose products are the design matrix columns x², xy, y², x, y, 1
+_DESIGN_I = np.array([0, 0, 1, 0, 1, 2])
+_DESIGN_J = np.array([0, 1, 1, 2, 2, 2])
+
+
+def _largest_real_eigenpair(M: np.ndarray) -> tuple[float, np.ndarray] | None:
+    """The largest real eigenvalue of a real 3×3 matrix with real spectrum, and its eigenvector.
+
+    Closed form: the characteristic cubic solved by the trigonometric method (three real
+    roots), polished by Newton's method, the eigenvector as the largest cross product of two
+    rows of M − λI. None if the spectrum is not (numerically) real or the vector degenerates.
+    """
+    m = M.tolist()
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = m
+    tr = a00 + a11 + a22
+    c1 = (a00 * a11 - a01 * a10) + (a00 * a22 - a02 * a20) + (a11 * a22 - a12 * a21)
+    det = (a00 * (a11 * a22 - a12 * a21) - a01 * (a10 * a22 - a12 * a20)
+           + a02 * (a10 * a21 - a11 * a20))
+    # λ³ − tr λ² + c1 λ − det = 0; λ = μ + tr/3: μ³ + p μ + q = 0
+    sh = tr / 3.0
+    p = c1 - tr * sh
+    q = -det + sh * (c1 - 2.0 * sh * sh)
+    scale = max(abs(a) for row in m for a in row)
+    if not (p < 0.0 and math.isfinite(p) and math.isfinite(q)) or scale == 0.0:
+        return None
+    r = math.sqrt(-p / 3.0)
+    arg = max(-1.0, min(1.0, -q / (2.0 * r ** 3)))
+    lam = sh + 2.0 * r * math.cos(math.acos(arg) / 3.0)
+    for _ in range(3):     # Newton polish on the cubic
+        f = ((lam - tr) * lam + c1) * lam - det
+        df = (3.0 * lam - 2.0 * tr) * lam + c1
+        if df == 0.0:
+            break
+        dl = f / df
+        lam -= dl
+        if abs(dl) <= 1e-15 * scale:
+            break
+    r0 = (a00 - lam, a01, a02)
+    r1 = (a10, a11 - lam, a12)
+    r2 = (a20, a21, a22 - lam)
+
+    def cross(u: tuple, v: tuple) -> tuple[float, float, float]:
+        return (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
+
+    best, bn = None, 0.0
+    for u, v in ((r0, r1), (r0, r2), (r1, r2)):
+        w = cross(u, v)
+        wn = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
+        if wn > bn:
+            best, bn = w, wn
+    if best is None or not bn > 0.0 or not math.isfinite(bn):
+        return None
+    return lam, np.array(best) / math.sqrt(bn)
+
+
+def _sym3_eigvals(a00: float, a01: float, a02: float, a11: float, a12: float,
+                  a22: float) -> tuple[float, float, float]:
+    """Eigenvalues (ascending) of a real symmetric 3×3 matrix (trigonometric closed form)."""
+    p1 = a01 * a01 + a02 * a02 + a12 * a12
+    q = (a00 + a11 + a22) / 3.0
+    p2 = (a00 - q) ** 2 + (a11 - q) ** 2 + (a22 - q) ** 2 + 2.0 * p1
+    if p2 == 0.0:
+        return q, q, q
+    p = math.sqrt(p2 / 6.0)
+    b00, b11, b22 = (a00 - q) / p, (a11 - q) / p, (a22 - q) / p
+    b01, b02, b12 = a01 / p, a02 / p, a12 / p
+    detb = (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02)
+            + b02 * (b01 * b12 - b11 * b02))
+    phi = math.acos(max(-1.0, min(1.0, 0.5 * detb))) / 3.0
+    e_hi = q + 2.0 * p * math.cos(phi)
+    e_lo = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+    return e_lo, 3.0 * q - e_lo - e_hi, e_hi
 
 
 def _direct_normalised(pr: _Prepared, cfg: EllipseFitConfig
                        ) -> tuple[float, float, float, float, float] | FitFailure:
-    """Halir–Flusser direct fit on the prepared coordinates → normalised parameters."""
+    """Halir–Flusser direct fit on the prepared coordinates → normalised parameters.
+
+    The scatter matrix S = DᵀD of the design matrix D = (x², xy, y², x, y, 1) is one (n, 6)
+    product; the 3×3 algebra of the reduced problem is done on Python floats.
+    """
     x, y = pr.x, pr.y
-    D = np.column_stack((x * x, x * y, y * y, x, y, np.ones_like(x)))
-    S = D.T @ D
-    S1, S2, S3 = S[:3, :3], S[:3, 3:], S[3:, 3:]
+    n = x.size
+    P = np.empty((n, 3))
+    P[:, 0] = x
+    P[:, 1] = y
+    P[:, 2] = 1.0
+    D = P[:, _DESIGN_I] * P[:, _DESIGN_J]
+    S = (D.T @ D).tolist()
+    S1 = [row[:3] for row in S[:3]]
+    S2 = [row[3:] for row in S[:3]]
+    (s00, s01, s02), (_, s11, s12), (_, _, s22) = (row[3:] for row in S[3:])
     # collinear: the 2×2 scatter of the points is singular (S3 = [[Σx², Σxy, Σx], ...])
-    cov2 = S3[:2, :2] / x.size
-    tr = cov2[0, 0] + cov2[1, 1]
-    det2 = cov2[0, 0] * cov2[1, 1] - cov2[0, 1] ** 2
-    if det2 <= cfg.degenerate_rtol * tr * tr:
+    tr = s00 + s11
+    if s00 * s11 - s01 * s01 <= cfg.degenerate_rtol * tr * tr:
         return FitFailure("points are collinear")
-    ev = np.linalg.eigvalsh(S)
-    if ev[1] <= cfg.degenerate_rtol * ev[-1]:
+    # rank S = 3 + rank of the Schur complement M' = S1 − S2 S3⁻¹ S2ᵀ (PSD): five points in
+    # general position need rank 5, i.e. two non-negligible eigenvalues of M'
+    c00, c01, c02 = s11 * s22 - s12 * s12, s02 * s12 - s01 * s22, s01 * s12 - s02 * s11
+    c11, c12, c22 = s00 * s22 - s02 * s02, s01 * s02 - s00 * s12, s00 * s11 - s01 * s01
+    det3 = s00 * c00 + s01 * c01 + s02 * c02
+    if not det3 > 0.0:
+        return FitFailure("points are collinear")
+    inv = ((c00, c01, c02), (c01, c11, c12), (c02, c12, c22))
+    # T = −S3⁻¹ S2ᵀ (3×3), rows of T·a give the linear part (D, E, F) from (A, B, C)
+    T = [[-sum(inv[i][k] * S2[j][k] for k in range(3)) / det3 for j in range(3)]
+         for i in range(3)]
+    Mp = [[S1[i][j] + sum(S2[i][k] * T[k][j] for k in range(3)) for j in range(3)]
+          for i in range(3)]
+    ev = _sym3_eigvals(Mp[0][0], 0.5 * (Mp[0][1] + Mp[1][0]), 0.5 * (Mp[0][2] + Mp[2][0]),
+                       Mp[1][1], 0.5 * (Mp[1][2] + Mp[2][1]), Mp[2][2])
+    s_max = max(S[0][0], S[1][1], S[2][2], S[3][3], S[4][4], S[5][5])
+    if ev[1] <= cfg.degenerate_rtol * s_max:
         return FitFailure("degenerate points (fewer than 5 distinct points in general position)")
-    try:
-        T = -np.linalg.solve(S3, S2.T)
-    except np.linalg.LinAlgError:
-        return FitFailure("points are collinear")
-    M = S1 + S2 @ T
     # premultiply by C1⁻¹ with C1 = [[0, 0, 2], [0, −1, 0], [2, 0, 0]]
-    M = np.array([0.5 * M[2], -M[1], 0.5 * M[0]])
-    w, V = np.linalg.eig(M)
-    V = np.real(V)
-    w = np.real(w)
-    cond = 4.0 * V[0] * V[2] - V[1] ** 2
-    ok = cond > 0.0
-    if not np.any(ok):
-        return FitFailure("direct fit found no ellipse (no eigenvector with 4AC − B² > 0)")
-    # with exact data several may qualify by rounding: take the smallest algebraic residual
-    idx = np.flatnonzero(ok)
-    if idx.size > 1:
-        idx = idx[np.argmin(np.abs(w[idx]))]
-    else:
-        idx = idx[0]
-    a1 = V[:, idx]
-    coeffs = np.concatenate((a1, T @ a1))
+    M = np.array([[0.5 * v for v in Mp[2]], [-v for v in Mp[1]], [0.5 * v for v in Mp[0]]])
+    # the ellipse is the eigenvector with 4AC − B² > 0: the one of the largest eigenvalue
+    # (Fitzgibbon: exactly one eigenvalue ≥ 0); closed form, np.linalg.eig if that fails
+    pair = _largest_real_eigenpair(M)
+    a1 = None
+    if pair is not None:
+        v = pair[1].tolist()
+        if 4.0 * v[0] * v[2] - v[1] ** 2 > 0.0:
+            a1 = v
+    if a1 is None:
+        w, V = np.linalg.eig(M)
+        V = np.real(V)
+        w = np.real(w)
+        cond = 4.0 * V[0] * V[2] - V[1] ** 2
+        ok = cond > 0.0
+        if not np.any(ok):
+            return FitFailure("direct fit found no ellipse (no eigenvector with 4AC − B² > 0)")
+        # with exact data several may qualify by rounding: take the smallest algebraic residual
+        idx = np.flatnonzero(ok)
+        idx = idx[np.argmin(np.abs(w[idx]))] if idx.size > 1 else idx[0]
+        a1 = V[:, idx].tolist()
+    lin = [sum(T[i][k] * a1[k] for k in range(3)) for i in range(3)]
     try:
-        params = _conic_to_params(coeffs)
+        params = _conic_to_params_floats(*a1, *lin)
     except ValueError as exc:
         return FitFailure(f"direct fit is not an ellipse: {exc}")
     return params
@@ -630,15 +870,29 @@ def _denormalise(pn: np.ndarray, pr: _Prepared) -> np.ndarray:
 
 
 def _finish(pn: np.ndarray, pr: _Prepared, cfg: EllipseFitConfig, method: str,
-            r: np.ndarray | None = None, J: np.ndarray | None = None) -> EllipseFit | FitFailure:
-    """Build the EllipseFit (rms, cov in px) from normalised parameters, guarding everything."""
-    if r is None or J is None:
-        r, J, _ = _residuals_jacobian(pr.x, pr.y, pn)
+            r: np.ndarray | None = None, J: np.ndarray | None = None, *,
+            ssr: float | None = None, H: np.ndarray | None = None,
+            exact: bool = True) -> EllipseFit | FitFailure:
+    """Build the EllipseFit (rms, cov in px) from normalised parameters, guarding everything.
+
+    Residuals and Jacobian: given (`r`, `J`, or `ssr` and ``H = JᵀJ``), or computed at `pn`,
+    exactly (`exact`) or to first order (Sampson).
+    """
     n = pr.x.size
-    ssr = float(r @ r)
+    if ssr is None or H is None:
+        if r is None or J is None:
+            if exact:
+                r, J, _ = _residuals_jacobian(pr.x, pr.y, pn)
+                H = J.T @ J
+            else:
+                r, Jt = _sampson_residuals_jacobian(pr.x, pr.y, pn)
+                H = Jt @ Jt.T
+        else:
+            H = J.T @ J
+        ssr = float(r @ r)
     if not math.isfinite(ssr):
         return FitFailure(f"{method} fit: non-finite residuals")
-    cov_n = _covariance(J, ssr, n)
+    cov_n = _covariance(None, ssr, n, H=H)  # type: ignore[arg-type]
     if cov_n is None:
         return FitFailure(f"{method} fit: singular Jacobian (covariance undefined)")
     p = _denormalise(pn, pr)
@@ -648,11 +902,19 @@ def _finish(pn: np.ndarray, pr: _Prepared, cfg: EllipseFitConfig, method: str,
         return FitFailure(f"absurd axes: a = {p[2]:.3g} px for points spanning {pr.span:.3g} px")
     if not p[3] > 0.0:
         return FitFailure(f"{method} fit: degenerate minor axis (b = {p[3]!r})")
-    dsc = np.array([pr.scale] * 4 + [1.0])
-    cov = cov_n * np.outer(dsc, dsc) if math.isfinite(cov_n[4, 4]) else _scale_inf_cov(cov_n, dsc)
+    s = pr.scale
+    if math.isfinite(cov_n[4, 4]):
+        cov = cov_n * _cov_scale(s)
+    else:
+        cov = _scale_inf_cov(cov_n, np.array([s, s, s, s, 1.0]))
     ell = Ellipse(*p)
-    return EllipseFit(ellipse=ell, rms=math.sqrt(ssr / n) * pr.scale, cov=cov, n_points=n,
+    return EllipseFit(ellipse=ell, rms=math.sqrt(max(ssr, 0.0) / n) * s, cov=cov, n_points=n,
                       method=method)
+
+
+def _cov_scale(s: float) -> np.ndarray:
+    d = np.array([s, s, s, s, 1.0])
+    return np.outer(d, d)
 
 
 def _scale_inf_cov(cov_n: np.ndarray, dsc: np.ndarray) -> np.ndarray:
@@ -663,64 +925,80 @@ def _scale_inf_cov(cov_n: np.ndarray, dsc: np.ndarray) -> np.ndarray:
 
 
 def _refine(pr: _Prepared, p0: np.ndarray, cfg: EllipseFitConfig
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | str:
+            ) -> tuple[np.ndarray, float, np.ndarray] | str:
     """Levenberg–Marquardt on exact orthogonal distances over normalised (cx, cy, a, b, θ).
 
-    Stops when a step is below `cfg.step_tol` standard errors (δᵀ·JᵀJ·δ ≤ tol²·σ̂²), or the
-    sum of squares stops falling. Returns (p, r, J) at the optimum, or the reason it failed.
+    The damping falls tenfold per accepted step, to plain Gauss–Newton. Each evaluation
+    solves the foot points exactly, warm-started from the previous evaluation's
+    (:func:`_feet_exact`). Stops when the step δ is small, δᵀ·JᵀJ·δ ≤ tol²·σ̂², for δ itself
+    or for the next step predicted from the (linear) rate of the last two; that last step is
+    applied, with the sum of squares of the linear model, ‖r + Jδ‖² = SSR − δᵀ·JᵀJ·δ (exact
+    to second order in δ), and JᵀJ of the last evaluation. Returns (p, SSR, JᵀJ) or the
+    reason it failed.
     """
     x, y = pr.x, pr.y
     n = x.size
     p = np.asarray(p0, dtype=float)
-    r, J, phi = _residuals_jacobian(x, y, p)
+
+    def evaluate(q: np.ndarray, phi: np.ndarray | None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        xl, yl, c, s = _local(x, y, q)
+        a, b = float(q[2]), float(q[3])
+        phi, cq, sq = _feet_exact(np.abs(xl), np.abs(yl), a, b, phi)
+        r, Jt = _rj_from_feet(xl, yl, cq, sq, a, b, c, s)
+        return r, Jt, phi
+
+    r, Jt, phi = evaluate(p, None)
     ssr = float(r @ r)
     if not math.isfinite(ssr):
         return "non-finite residuals at the direct fit"
     floor = (1e-13) ** 2 * n           # exact data: nothing left to gain
     lam = cfg.lm_lambda
+    tol2 = cfg.step_tol ** 2
+    prev_step2 = math.inf
     for _ in range(cfg.max_iter):
+        H = Jt @ Jt.T
         if ssr <= floor:
-            break
-        H = J.T @ J
-        g = J.T @ r
+            return p, ssr, H
+        g = Jt @ r
+        sigma2 = ssr / (n - 5)
         dH = np.maximum(np.diag(H), 1e-12 * np.trace(H))
         while True:
-            Hd = H.copy()
-            Hd.flat[::6] += lam * dH
+            Hd = H
+            if lam > 0.0:
+                Hd = H.copy()
+                Hd.flat[::6] += lam * dH
             try:
                 delta = -np.linalg.solve(Hd, g)
             except np.linalg.LinAlgError:
                 delta = None
             if delta is not None and np.all(np.isfinite(delta)):
+                step2 = float(delta @ H @ delta)
                 q = p + delta
                 if q[2] > 0.0 and q[3] > 0.0:
-                    r_new, J_new, phi_new = _residuals_jacobian(x, y, q, phi)
+                    if lam <= 1e-4 and (step2 <= tol2 * sigma2 or (
+                            step2 <= prev_step2 < math.inf
+                            and step2 * step2 <= tol2 * sigma2 * prev_step2)):
+                        return q, max(ssr - step2, 0.0), H
+                    r_new, Jt_new, phi_new = evaluate(q, phi)
                     ssr_new = float(r_new @ r_new)
                     if math.isfinite(ssr_new) and ssr_new <= ssr:
                         break
-            lam *= 10.0
+            lam = max(10.0 * lam, 1e-6)
             if lam > 1e8:              # no descent left: at the minimum to working precision
-                delta = None
-                break
-        if delta is None:
-            break
-        step2 = float(delta @ H @ delta)
+                return p, ssr, H
         gain = ssr - ssr_new
-        p, r, J, ssr, phi = q, r_new, J_new, ssr_new, phi_new
-        lam = max(lam * 0.1, 1e-12)
-        if step2 <= cfg.step_tol ** 2 * ssr / (n - 5) or gain <= cfg.rtol * ssr:
-            break
-    else:
-        return f"refinement did not converge in {cfg.max_iter} iterations"
-    if p[3] > p[2]:                    # keep a ≥ b (the same ellipse)
-        p = np.array([p[0], p[1], p[3], p[2], p[4] + 0.5 * math.pi])
-        r, J, _ = _residuals_jacobian(x, y, p)
-    return p, r, J
+        p, r, Jt, ssr, phi = q, r_new, Jt_new, ssr_new, phi_new
+        prev_step2 = step2
+        lam = 0.0 if lam < 1e-5 else 0.1 * lam
+        if step2 <= tol2 * ssr / (n - 5) or gain <= cfg.rtol * ssr:
+            return p, ssr, Jt @ Jt.T
+    return f"refinement did not converge in {cfg.max_iter} iterations"
 
 
 # ================================================================================== public fits
-def fit_ellipse_direct(points: np.ndarray, *,
-                       config: EllipseFitConfig | None = None) -> EllipseFit | FitFailure:
+def fit_ellipse_direct(points: np.ndarray, *, config: EllipseFitConfig | None = None,
+                       exact: bool = False) -> EllipseFit | FitFailure:
     """Fitzgibbon's ellipse-specific direct least-squares fit (Halir–Flusser form).
 
     The points are centred on their mean and scaled to unit RMS radius before the fit, and
@@ -732,12 +1010,17 @@ def fit_ellipse_direct(points: np.ndarray, *,
         Edge points (u, v), px (GUIDE §1).
     config : EllipseFitConfig, optional
         Guards' thresholds.
+    exact : bool
+        Compute `rms` and `cov` from the exact orthogonal distances (foot points) at the
+        direct solution. Default: from their first-order (Sampson) approximation F/‖∇F‖,
+        about 10× cheaper, equal to first order in distance / curvature radius (it departs
+        from the exact value where the curvature radius b²/a is not large against the
+        residuals: thin, near edge-on ellipses).
 
     Returns
     -------
     EllipseFit or FitFailure
-        ``method="direct"``; `rms` and `cov` from the exact orthogonal residuals at the
-        direct solution (GUIDE §1 convention: a ≥ b, θ ∈ [0, π) from +u toward +v).
+        ``method="direct"`` (GUIDE §1 convention: a ≥ b, θ ∈ [0, π) from +u toward +v).
     """
     cfg = config or DEFAULT_CONFIG
     pr = _prepare(points, cfg)
@@ -746,23 +1029,25 @@ def fit_ellipse_direct(points: np.ndarray, *,
     pn = _direct_normalised(pr, cfg)
     if isinstance(pn, FitFailure):
         return pn
-    return _finish(np.array(pn), pr, cfg, "direct")
+    return _finish(np.array(pn), pr, cfg, "direct", exact=exact)
 
 
 def fit_ellipse(points: np.ndarray, *, method: Literal["refined", "direct"] = "refined",
                 config: EllipseFitConfig | None = None) -> EllipseFit | FitFailure:
     """Fit an ellipse to edge points: the direct fit, refined geometrically.
 
-    The refinement is Levenberg–Marquardt on the exact orthogonal distances over
-    (cx, cy, a, b, θ), started from the direct fit: the maximum-likelihood fit for isotropic
+    The refinement is Levenberg–Marquardt (Gauss–Newton while it descends) on the exact
+    orthogonal distances over (cx, cy, a, b, θ), started from the direct fit, with the foot
+    points iterated along with the parameters: the maximum-likelihood fit for isotropic
     Gaussian edge noise, free of the direct fit's bias on short arcs and thin ellipses.
+    `rms` and `cov` come from the exact distances at the optimum.
 
     Parameters
     ----------
     points : array_like, shape (n, 2)
         Edge points (u, v), px (GUIDE §1).
     method : {"refined", "direct"}
-        ``"direct"`` returns :func:`fit_ellipse_direct`.
+        ``"direct"`` returns :func:`fit_ellipse_direct` (first-order `rms` and `cov`).
     config : EllipseFitConfig, optional
         Iteration limits and guards.
 
@@ -787,12 +1072,16 @@ def fit_ellipse(points: np.ndarray, *, method: Literal["refined", "direct"] = "r
     out = _refine(pr, p0, cfg)
     if isinstance(out, str):
         log.debug("ellipse refinement failed (%s); falling back to the direct fit", out)
-        return _finish(p0, pr, cfg, "direct-fallback")
-    p, r, J = out
-    fit = _finish(p, pr, cfg, "refined", r, J)
+        return _finish(p0, pr, cfg, "direct-fallback", exact=False)
+    p, ssr, H = out
+    if p[3] > p[2]:                    # the same ellipse with a ≥ b: swap the a, b rows
+        perm = [0, 1, 3, 2, 4]
+        H = H[np.ix_(perm, perm)]
+        p = np.array([p[0], p[1], p[3], p[2], p[4] + 0.5 * math.pi])
+    fit = _finish(p, pr, cfg, "refined", ssr=ssr, H=H)
     if not fit:
         log.debug("refined ellipse rejected (%s); falling back to the direct fit", fit.reason)
-        return _finish(p0, pr, cfg, "direct-fallback")
+        return _finish(p0, pr, cfg, "direct-fallback", exact=False)
     return fit
 
 
