@@ -11,6 +11,7 @@ from __future__ import annotations
 import functools
 import math
 
+import numpy as np
 import pytest
 
 from coinvision.measure import MeasureConfig, measure_frame
@@ -67,3 +68,100 @@ def test_marker_not_found_on_rim_band(spec):
     assert n_tails >= 5
     if spec is TOSS_BOTH:
         assert n_heads >= 5
+
+
+def _analyse(frames, truth, tmp_path, pipeline="default"):
+    from coinvision.ingest.toss import open_toss
+    from coinvision.pipeline import analyse_toss
+    from coinvision.pipeline_config import load_pipeline
+    from coinvision.synth.footage import toss_meta, write_toss
+
+    d = tmp_path / "toss"
+    write_toss(d, frames, truth, toss_meta(truth))
+    return analyse_toss(open_toss(d), load_pipeline(pipeline))
+
+
+def _folded_err(est, truth):
+    psi = truth["motion"]["psi"]
+    return abs(est.psi_folded - min(psi, math.pi - psi))
+
+
+def _covers(est, truth):
+    psi = truth["motion"]["psi"]
+    lo, hi = est.psi_ci95
+    return lo <= psi <= hi or lo <= math.pi - psi <= hi
+
+
+# psi close to pi/2 with both faces painted: the sign-free invariants fit 2·omega_N as well
+# as omega_N (study toss004); and a painted tails face whose disk is no face cue
+TOSS_HALF_PI = dict(psi=1.5446, rev_s=33.0, m_azimuth=2.5, spin0=0.4, fps=966.0, n=90,
+                    scale=3.53, marker=False, tails="painted", noise=2.7, blur=0.16, seed=4)
+
+
+@pytest.mark.parametrize("spec", [TOSS001, TOSS_HALF_PI], ids=["tails-only", "half-pi-painted"])
+def test_psi_on_renders(spec, tmp_path):
+    """ψ (folded) within 0.005 rad of the truth, the 95% interval covering it; omega_N right;
+    per-frame normals (up to the symmetries reported unresolved) within 0.5° median."""
+    frames, truth = _render(**{**spec, "n": max(spec["n"], 60)})
+    an = _analyse(frames, truth, tmp_path)
+    est = an.estimate
+    assert est is not None, an.error
+    assert _folded_err(est, truth) <= 0.005
+    assert _covers(est, truth)
+    assert est.omega_n_rev_s == pytest.approx(truth["motion"]["omega_n_rev_s"], rel=0.01)
+    true_n = {f["frame"]: np.array(f["normal"]) for f in truth["frames"]}
+    n_est = est.normals[est.used]
+    ref = np.array([true_n[int(f)] for f in est.frames[est.used]])
+    maps = [np.eye(3)]
+    syms = {"face": -np.eye(3), "mirror": np.diag([1.0, 1.0, -1.0]),
+            "tilt": np.diag([-1.0, -1.0, 1.0])}
+    for u in est.sign_resolution["unresolved"]:
+        g = syms[u.split(":", 1)[0]]
+        maps = maps + [g @ m for m in maps]
+    err = min(np.median(np.degrees(np.arccos(np.clip(np.sum((n_est @ g.T) * ref, 1), -1, 1))))
+              for g in maps)
+    assert err <= 0.5
+
+
+def test_face_rule_from_the_footage(tmp_path):
+    """One face painted: the disk marks heads (rule 'heads'); both painted without a marker:
+    the disk is no face cue (rule 'none', the heads/tails labelling reported unresolved)."""
+    from coinvision.normals.candidates import decide_face_rule, normals_for_toss
+
+    for spec, rule in ((TOSS_BOTH, "heads"), (TOSS_HALF_PI, "none")):
+        frames, _ = _render(**spec)
+        cfg = MeasureConfig(coin_thickness_ratio=H_RHO)
+        ms = [measure_frame(img, cfg, frame=k, t=k / spec["fps"]) for k, img in enumerate(frames)]
+        assert decide_face_rule(normals_for_toss(ms))[0] == rule
+
+
+def _study_toss(seed: int) -> dict:
+    """A toss of issue 5's acceptance distribution (as pipelines/studies/accuracy.py)."""
+    r = np.random.default_rng(seed)
+    fps = float(r.uniform(400, 1000))
+    n = int(r.integers(60, min(150, int(0.2 * fps)) + 1))
+    return dict(psi=float(r.uniform(0.5, 1.57)), rev_s=float(r.uniform(32, 44)),
+                m_azimuth=float(r.uniform(0, 2 * math.pi)),
+                spin0=float(r.uniform(0, 2 * math.pi)), fps=fps, n=n,
+                scale=float(r.uniform(60, 120) / 30.6), marker=bool(r.integers(2)),
+                tails="painted" if r.integers(2) else "black", noise=float(r.uniform(0.5, 3.0)),
+                blur=float(r.uniform(0.0, 0.3)), seed=seed)
+
+
+@pytest.mark.slow
+def test_acceptance_sweep_on_renders(tmp_path):
+    """Eight rendered tosses of the acceptance distribution: default median ≤ 0.005 rad,
+    max ≤ 0.015, 95% intervals cover in ≥ 7 of 8; paper2007 measurably worse."""
+    errs, cover, errs_paper = [], [], []
+    for seed in range(200, 208):
+        spec = _study_toss(seed)
+        frames, truth = _render(**spec)
+        est = _analyse(frames, truth, tmp_path / f"d{seed}").estimate
+        errs.append(_folded_err(est, truth))
+        cover.append(_covers(est, truth))
+        paper = _analyse(frames, truth, tmp_path / f"p{seed}", "paper2007").estimate
+        errs_paper.append(_folded_err(paper, truth))
+    assert np.median(errs) <= 0.005
+    assert max(errs) <= 0.015
+    assert sum(cover) >= 7
+    assert np.median(errs_paper) > 5 * np.median(errs)
