@@ -1,0 +1,421 @@
+"""The camera model of a toss: orthographic, or pinhole with a focal length (issue 7).
+
+:func:`decide_camera` chooses, in this order:
+
+1. ``CameraConfig.mode = "orthographic"``: orthographic, whatever else is known;
+2. a focal length given as an option (``CameraConfig.focal_px``, source ``"option"``) or in
+   toss.json (``focal_length_px``, source ``"toss.json"``);
+3. otherwise (``mode = "auto"``) the focal length estimated from the concentric pairs, the rim
+   and the painted disk carried to the mid-plane (:func:`coinvision.normals.perspective.
+   concentric_pairs`, :func:`coinvision.geometry.perspective.estimate_focal_length`), source
+   ``"estimated"``; ``mode = "pinhole"`` requires an estimate (or a given f).
+
+The pinhole model is then kept only if it matters: where the orthographic Lemma-1 normals are
+within ``agree_deg`` of the perspective ones in every frame (95th percentile;
+:func:`coinvision.geometry.perspective.orthographic_bias_deg`), or 1/f is not significantly
+above 0, the model is ``"orthographic"`` and the pipeline's results are exactly the
+orthographic pipeline's. The principal point is the image centre ((W − 1)/2, (H − 1)/2) unless
+given. Units: px, degrees where named ``_deg``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from coinvision.geometry.perspective import (
+    FocalLengthConfig,
+    FocalLengthEstimate,
+    PinholeCamera,
+    estimate_focal_length,
+    orthographic_bias_deg,
+)
+from coinvision.ingest.metadata import TossMeta
+from coinvision.measure.calibration import CalibrationReport
+from coinvision.measure.types import FrameMeasurement
+from coinvision.normals.perspective import concentric_pairs
+
+__all__ = ["CAMERA_MODES", "CameraConfig", "CameraModel", "calibration_with_camera",
+           "decide_camera", "refine_focal_length"]
+
+log = logging.getLogger(__name__)
+
+CAMERA_MODES = ("auto", "orthographic", "pinhole")
+
+
+@dataclass(frozen=True, kw_only=True)
+class CameraConfig:
+    """Settings of the camera decision (keyword-only).
+
+    Parameters
+    ----------
+    mode : {"auto", "orthographic", "pinhole"}
+        See the module docstring.
+    focal_px : float or None
+        A focal length given by the user, px (overrides toss.json).
+    principal_point : (float, float) or None
+        (u₀, v₀), px; None: the image centre.
+    agree_deg : float
+        The orthographic model is kept where its normals are within this of the pinhole
+        ones (95th percentile over the frames), degrees.
+    passes : int
+        Rounds of (carry the disk to the mid-plane with the current camera, estimate f).
+    min_separation_px : float
+        Frames whose two tilts the thickness offset does not tell apart by this are left out
+        of the estimate (:func:`~coinvision.normals.perspective.concentric_pairs`).
+    focal : FocalLengthConfig
+        Settings of :func:`~coinvision.geometry.perspective.estimate_focal_length`.
+    refine : bool
+        Refine an estimated f by the precession model (:func:`refine_focal_length`).
+    refine_range : (float, float)
+        Search range of the refinement, as factors of the first estimate.
+    refine_grid : int
+        Log-spaced trial values of f in that range, before a bounded 1-D minimisation.
+    refine_min_frames : int
+        Fewest kept frames with a trusted disk for the refinement (else all kept frames).
+    refine_cap : float
+        Cap on each frame's whitened squared residual (σ² units): robustness.
+    refine_orthographic_dchi2 : float
+        In ``auto`` mode the refinement returns "orthographic" when the orthographic normals
+        (f → ∞) fit the precession model within this Δχ² (scaled) of the best f.
+    """
+
+    mode: str = "auto"
+    focal_px: float | None = None
+    principal_point: tuple[float, float] | None = None
+    agree_deg: float = 0.25
+    passes: int = 2
+    min_separation_px: float = 1.0
+    focal: FocalLengthConfig = field(default_factory=FocalLengthConfig)
+    refine: bool = True
+    refine_range: tuple[float, float] = (0.6, 1.7)
+    refine_grid: int = 25
+    refine_min_frames: int = 8
+    refine_cap: float = 25.0
+    refine_orthographic_dchi2: float = 9.0
+
+    def __post_init__(self) -> None:
+        if self.mode not in CAMERA_MODES:
+            raise ValueError(f"camera mode must be one of {CAMERA_MODES}, got {self.mode!r}")
+        if self.focal_px is not None and not (self.focal_px > 0 and math.isfinite(self.focal_px)):
+            raise ValueError(f"focal length must be a positive number of px, got "
+                             f"{self.focal_px!r}")
+        if not (self.agree_deg >= 0 and self.passes >= 1):
+            raise ValueError(f"invalid CameraConfig: {self}")
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """The camera model a toss is analysed with (summary.json's ``camera``).
+
+    Parameters
+    ----------
+    model : {"orthographic", "pinhole"}
+        The model used.
+    f_px, se_f_px : float
+        Focal length and its standard error, px (``inf`` when unknown or orthographic by
+        estimate; a given f has se 0).
+    u0, v0 : float
+        Principal point, px.
+    source : {"default", "option", "toss.json", "estimated"}
+        Where f came from ("default": nothing known and nothing estimable, orthographic).
+    f_lower_bound_px : float
+        When the estimate found no significant perspective: f is above this (else NaN).
+    bias_deg_median, bias_deg_max : float
+        How far the orthographic normals are from the pinhole ones over the toss's frames,
+        degrees (NaN when no finite f).
+    n_frames : int
+        Frames in the estimate (0 if f was given).
+    text : str
+        One line for the calibration report, e.g. ``"perspective: f = 1570 ± 30 px; the
+        orthographic model would bias normals by up to 6.0°"``.
+    estimate : FocalLengthEstimate or None
+        The estimate itself, if one was made.
+    """
+
+    model: str
+    f_px: float
+    se_f_px: float
+    u0: float
+    v0: float
+    source: str
+    f_lower_bound_px: float = float("nan")
+    bias_deg_median: float = float("nan")
+    bias_deg_max: float = float("nan")
+    n_frames: int = 0
+    text: str = ""
+    estimate: FocalLengthEstimate | None = field(default=None, repr=False)
+
+    @property
+    def pinhole(self) -> PinholeCamera | None:
+        """The pinhole camera if the model is ``"pinhole"``, else None."""
+        if self.model != "pinhole":
+            return None
+        return PinholeCamera(self.f_px, self.u0, self.v0)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready (non-finite numbers as None): model, f_px, se_f_px, source, principal
+        point, f_lower_bound_px, bias figures, n_frames, text."""
+        def num(x: float) -> float | None:
+            return float(x) if math.isfinite(x) else None
+        return {"model": self.model, "f_px": num(self.f_px), "se_f_px": num(self.se_f_px),
+                "source": self.source, "principal_point": [self.u0, self.v0],
+                "f_lower_bound_px": num(self.f_lower_bound_px),
+                "orthographic_bias_deg_median": num(self.bias_deg_median),
+                "orthographic_bias_deg_max": num(self.bias_deg_max),
+                "n_frames": int(self.n_frames), "text": self.text}
+
+
+def _bias(measurements: Sequence[FrameMeasurement], camera: PinholeCamera,
+          ratio: float) -> np.ndarray:
+    rims = []
+    for m in measurements:
+        if not m.usable or "edge_on" in m.flags:
+            continue
+        fit = m.rim_mid if m.rim_mid is not None and m.rim_mid else m.rim
+        if fit is not None and fit and fit.ellipse.b > 0:
+            rims.append(fit.ellipse)
+    if not rims:
+        return np.zeros(0)
+    try:
+        return orthographic_bias_deg(camera, rims, ratio=ratio)
+    except ValueError as exc:
+        log.debug("orthographic bias not computed: %s", exc)
+        return np.zeros(0)
+
+
+def _with_bias(cam: CameraModel, measurements: Sequence[FrameMeasurement], ratio: float,
+               agree_deg: float) -> CameraModel:
+    """Fill the bias figures; fall back to orthographic where the models agree."""
+    pin = PinholeCamera(cam.f_px, cam.u0, cam.v0)
+    bias = _bias(measurements, pin, ratio)
+    med = float(np.median(bias)) if len(bias) else float("nan")
+    top = float(np.max(bias)) if len(bias) else float("nan")
+    p95 = float(np.percentile(bias, 95)) if len(bias) else float("nan")
+    se_txt = f" ± {cam.se_f_px:.0f}" if cam.se_f_px > 0 and math.isfinite(cam.se_f_px) else ""
+    src = {"estimated": "estimated", "option": "given", "toss.json": "from toss.json"}.get(
+        cam.source, cam.source)
+    if math.isfinite(p95) and p95 <= agree_deg:
+        text = (f"orthographic: f = {cam.f_px:.0f}{se_txt} px ({src}), but the orthographic "
+                f"normals are within {top:.2f}° of the pinhole ones")
+        return replace(cam, model="orthographic", bias_deg_median=med, bias_deg_max=top,
+                       text=text)
+    text = (f"perspective: f = {cam.f_px:.0f}{se_txt} px ({src}); the orthographic model "
+            f"would bias normals by up to {top:.1f}° (median {med:.1f}°)")
+    return replace(cam, model="pinhole", bias_deg_median=med, bias_deg_max=top, text=text)
+
+
+def decide_camera(measurements: Sequence[FrameMeasurement], meta: TossMeta, *,
+                  image_size: tuple[int, int], config: CameraConfig | None = None
+                  ) -> CameraModel:
+    """The camera model of a toss (module docstring).
+
+    Parameters
+    ----------
+    measurements : sequence of FrameMeasurement
+        The measure stage's output.
+    meta : TossMeta
+        Coin dimensions, ``inner_disk_ratio``, ``focal_length_px``.
+    image_size : (int, int), keyword-only
+        (width, height) of the frames, px (for the default principal point).
+    config : CameraConfig, optional, keyword-only
+
+    Returns
+    -------
+    CameraModel
+    """
+    cfg = config or CameraConfig()
+    w, h = image_size
+    u0, v0 = cfg.principal_point or (0.5 * (w - 1), 0.5 * (h - 1))
+    ratio = meta.inner_disk_ratio
+    inf, nan = math.inf, math.nan
+    if cfg.mode == "orthographic":
+        return CameraModel("orthographic", inf, inf, u0, v0, "option",
+                           text="orthographic (chosen)")
+    given = cfg.focal_px if cfg.focal_px is not None else meta.focal_length_px
+    if given is not None:
+        source = "option" if cfg.focal_px is not None else "toss.json"
+        cam = CameraModel("pinhole", float(given), 0.0, u0, v0, source)
+        if cfg.mode == "pinhole":
+            return _with_bias(cam, measurements, ratio, -1.0)
+        return _with_bias(cam, measurements, ratio, cfg.agree_deg)
+    camera: PinholeCamera | None = None
+    est: FocalLengthEstimate | None = None
+    n_pairs = 0
+    for _ in range(cfg.passes):
+        _, pairs = concentric_pairs(measurements, meta, camera,
+                                    min_separation_px=cfg.min_separation_px)
+        n_pairs = len(pairs)
+        try:
+            est = estimate_focal_length(pairs, principal_point=(u0, v0), ratio=ratio,
+                                        config=cfg.focal)
+        except ValueError as exc:
+            log.info("focal length not estimated: %s", exc)
+            est = None
+            break
+        if est.orthographic:
+            break
+        camera = PinholeCamera(est.f_px, u0, v0)
+    if est is None:
+        text = (f"orthographic: the focal length cannot be estimated ({n_pairs} frames with "
+                "both circles)")
+        return CameraModel("orthographic", inf, inf, u0, v0, "default", nan, text=text)
+    if est.orthographic:
+        text = (f"orthographic: no significant perspective in {est.n_used} frames "
+                f"(f > {est.f_lower_bound_px:.0f} px)")
+        return CameraModel("orthographic", inf, inf, u0, v0, "estimated",
+                           est.f_lower_bound_px, n_frames=est.n_used, text=text, estimate=est)
+    cam = CameraModel("pinhole", est.f_px, est.se_f_px, u0, v0, "estimated", nan,
+                      n_frames=est.n_used, estimate=est)
+    return _with_bias(cam, measurements, ratio, -1.0 if cfg.mode == "pinhole" else cfg.agree_deg)
+
+
+def calibration_with_camera(report: CalibrationReport, camera: CameraModel) -> CalibrationReport:
+    """The calibration report with the camera decision added (additively).
+
+    ``model`` becomes ``"perspective"`` when the pinhole model is used (else unchanged, e.g.
+    ``"orthographic"``); the camera's line is appended to the verdict; ``figures`` gains
+    ``camera_model``, ``camera_f_px``, ``camera_f_se_px``, ``camera_f_source``,
+    ``camera_f_lower_bound_px``, ``orthographic_bias_deg_median``, ``orthographic_bias_deg_max``.
+    Under the pinhole model the check's own ``perspective?`` warning is answered, and dropped.
+    """
+    fig = dict(report.figures)
+    fig.update({"camera_model": camera.model, "camera_f_px": camera.f_px,
+                "camera_f_se_px": camera.se_f_px, "camera_f_source": camera.source,
+                "camera_f_lower_bound_px": camera.f_lower_bound_px,
+                "orthographic_bias_deg_median": camera.bias_deg_median,
+                "orthographic_bias_deg_max": camera.bias_deg_max})
+    warnings = list(report.warnings)
+    model = report.model
+    if camera.model == "pinhole":
+        warnings = [w for w in warnings if not w.startswith("perspective?")]
+        model = "perspective"
+    verdict = report.verdict
+    if len(warnings) != len(report.warnings):  # the perspective? warning was answered
+        verdict = (f"{model} check failed: " + "; ".join(warnings) if warnings
+                   else f"{model} OK")
+    if camera.text:
+        verdict = f"{verdict}; {camera.text}" if verdict else camera.text
+    return replace(report, ok=not warnings, model=model, verdict=verdict, figures=fig,
+                   warnings=warnings)
+
+
+def refine_focal_length(measurements: Sequence[FrameMeasurement], fns: Sequence[Any],
+                        frames: np.ndarray, chosen: np.ndarray, used: np.ndarray,
+                        normals: np.ndarray, camera: CameraModel, meta: TossMeta, *,
+                        config: CameraConfig | None = None) -> CameraModel:
+    """Refine f so that the frames' perspective normals follow one precession (GUIDE §3).
+
+    With the signs resolved at a first f, each kept frame's normal is recomputed for trial
+    focal lengths (the two-fold pose of the painted disk where it was trusted — its conic is
+    measured far better than the silhouette's —, else of the rim; the pose nearer the chosen
+    normal, with its face sign), the precession model (:func:`coinvision.normals.model.
+    fit_precession`) is fitted, and Σ min(r_k², cap) of its whitened residuals is minimised
+    over f. A wrong f bends the normals by an amount that changes as the coin crosses the
+    field and turns, which no single precession absorbs; this is independent of the
+    silhouette's centre, whose shading bias limits the concentric-pair estimate.
+
+    Parameters
+    ----------
+    measurements : sequence of FrameMeasurement
+    fns : sequence of FrameNormals
+        The toss's normals (their ``source``, ``se_tilt``, ``se_azimuth`` are used).
+    frames, chosen, used, normals : numpy.ndarray
+        The sign resolution at the first f: frame indices, chosen rows (0–1 heads seen, 2–3
+        tails seen), kept mask and chosen heads normals (n, 3) (``TossEstimate`` fields).
+    camera : CameraModel
+        The first estimate (pinhole).
+    meta : TossMeta
+    config : CameraConfig, optional, keyword-only
+
+    Returns
+    -------
+    CameraModel
+        ``camera`` with the refined f and its standard error (from the curvature of the cost,
+        scaled by the robust χ² per degree of freedom), or ``camera`` unchanged if there are
+        too few frames or the refinement fails.
+    """
+    from scipy.optimize import minimize_scalar
+
+    from coinvision.geometry.perspective import circle_poses
+    from coinvision.normals.model import fit_precession, initial_guess
+
+    cfg = config or CameraConfig()
+    if camera.model != "pinhole" or not math.isfinite(camera.f_px):
+        return camera
+    radius = 0.5 * meta.coin_diameter_mm
+    by_m = {int(m.frame): m for m in measurements}
+    by_f = {int(f.frame): f for f in fns}
+    rows = []
+    for k in np.nonzero(used)[0]:
+        fr = int(frames[k])
+        m, fn = by_m.get(fr), by_f.get(fr)
+        if m is None or fn is None or chosen[k] < 0:
+            continue
+        inner = fn.source == "inner" and m.inner is not None and bool(m.inner)
+        fit = m.inner if inner else (m.rim_mid if m.rim_mid is not None and m.rim_mid
+                                     else m.rim)
+        if fit is None or not fit:
+            continue
+        rad = meta.inner_disk_ratio * radius if inner else radius
+        rows.append((inner, fit.ellipse, rad, 1.0 if chosen[k] < 2 else -1.0, normals[k],
+                     float(m.t), fn.se_tilt, fn.se_azimuth))
+    n_inner = sum(r[0] for r in rows)
+    if n_inner >= cfg.refine_min_frames:
+        rows = [r for r in rows if r[0]]
+    if len(rows) < cfg.refine_min_frames:
+        return camera
+    t = np.array([r[5] for r in rows])
+    se_t = np.array([r[6] for r in rows])
+    se_a = np.array([r[7] for r in rows])
+
+    def cost(f: float) -> tuple[float, int]:
+        pin = PinholeCamera(f, camera.u0, camera.v0)
+        nv = np.empty((len(rows), 3))
+        for j, (_, ell, rad, sgn, n0, *_rest) in enumerate(rows):
+            poses = circle_poses(ell, pin, rad)
+            best = max(poses, key=lambda p: float(sgn * p.normal @ n0))
+            nv[j] = sgn * best.normal
+        fit = fit_precession(nv, t, se_tilt=se_t, se_azimuth=se_a, init=initial_guess(nv, t))
+        return float(np.sum(np.minimum(fit.residuals ** 2, cfg.refine_cap))), fit.n
+
+    try:
+        lo, hi = cfg.refine_range
+        grid = camera.f_px * np.geomspace(lo, hi, cfg.refine_grid)
+        costs = np.array([cost(float(f))[0] for f in grid])
+        i = int(np.argmin(costs))
+        a, b = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+        res = minimize_scalar(lambda f: cost(float(f))[0], bounds=(a, b), method="bounded",
+                              options={"xatol": 1e-4 * grid[i]})
+        f_hat = float(res.x)
+        c0, n_fit = cost(f_hat)
+        h = 0.01 * f_hat
+        cp, cm = cost(f_hat + h)[0], cost(f_hat - h)[0]
+        c_inf = cost(1e4 * camera.f_px)[0]
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        log.info("focal length refinement failed: %s", exc)
+        return camera
+    curv = (cp - 2 * c0 + cm) / (h * h)
+    s2 = max(c0 / max(2 * n_fit - 5, 1), 1.0)
+    se = math.sqrt(2.0 * s2 / curv) if curv > 0 else math.inf
+    if cfg.mode == "auto" and (c_inf - c0) / s2 < cfg.refine_orthographic_dchi2:
+        text = (f"orthographic: the precession model fits as well without perspective "
+                f"(Δχ² = {(c_inf - c0) / s2:.1f} over {len(rows)} frames)")
+        log.info("focal length refinement: %s", text)
+        return replace(camera, model="orthographic", f_px=math.inf, se_f_px=math.inf,
+                       f_lower_bound_px=f_hat, n_frames=len(rows), text=text)
+    at_edge = i in (0, len(grid) - 1)
+    if at_edge or not math.isfinite(se):
+        log.info("focal length refinement inconclusive (f = %.0f px at the edge of the "
+                 "range or flat cost); keeping %.0f px", f_hat, camera.f_px)
+        return camera
+    log.info("focal length refined by the precession model: %.0f -> %.0f ± %.0f px "
+             "(%d frames)", camera.f_px, f_hat, se, len(rows))
+    refined = replace(camera, f_px=f_hat, se_f_px=se, n_frames=len(rows))
+    agree = cfg.agree_deg if cfg.mode == "auto" else -1.0
+    return _with_bias(refined, measurements, meta.inner_disk_ratio, agree)

@@ -1,0 +1,441 @@
+"""Per-frame candidate normals under a pinhole camera (issue 7).
+
+The orthographic normals stage (:mod:`coinvision.normals.candidates`) gives each frame four
+Lemma-1 candidates. With a known pinhole camera (:class:`~coinvision.geometry.perspective.
+PinholeCamera`) this module replaces them, in the same 4-row layout, by the exact perspective
+poses, and fixes the tilt in one frame where both circles are seen.
+
+Conventions (GUIDE §1): image (u, v) px, u right, v down; camera frame X = +u, Y = −v, Z toward
+the viewer, the camera looking along −Z; N the *heads* normal. Candidate rows follow
+:data:`coinvision.geometry.disk_normals.SIGN_PATTERNS`, (σ₁, σ₂) = (+,+), (−,+), (+,−), (−,−):
+with p₊, p₋ the two poses of the face seen (the normal toward the camera, ordered like the
+orthographic σ₁ = +1, −1 candidates, :func:`~coinvision.geometry.perspective.circle_poses`),
+the rows are (p₊, p₋, −p₋, −p₊): rows 0–1 are "heads seen", rows 2–3 "tails seen".
+
+Geometry of the painted coin
+----------------------------
+The rim's mid-plane circle (radius ρ; ``FrameMeasurement.rim_mid``, else the silhouette
+``rim``) and the painted disk (radius k·ρ, k = ``inner_disk_ratio``) are concentric but **not
+coplanar**: the disk lies on the face seen, h/2 along the normal toward the camera. So:
+
+- **Tilt in one frame** (:func:`pair_tilt`): each of the rim's two poses (n_i, C_i) predicts
+  the disk's image exactly, the image of the circle (C_i + (h/2)·n_i, n_i, k·ρ). The two
+  predicted centres differ by ≈ 2·(h/2)·s·sin β (the thickness offset, s px/mm) plus the
+  perspective offset ≈ a²(1 − k²)·sin 2β/(2f); the measured disk centre picks one. The tilt
+  is fixed where the difference of the two distances exceeds ``tilt_z`` standard errors.
+- **Concentric pair for the focal length** (:func:`midplane_inner`): the disk is carried to
+  the mid-plane by the homography H = P·A_mid·A_face⁻¹·P⁻¹ (A = [e₁, e₂, centre] of the
+  plane, P the camera matrix), the image of the translation by −(h/2)·n, so that the rim and
+  the carried disk are a coplanar concentric pair for
+  :func:`~coinvision.geometry.perspective.estimate_focal_length`. Without a camera
+  (``camera=None``) the orthographic limit is used: a translation of the image by
+  −(h/2)·s·(n_X, −n_Y).
+- **Normal**: where the disk is trusted, from the disk's own two perspective poses (its conic
+  is measured far better than the silhouette's), the one nearer the chosen rim pose;
+  elsewhere from the rim's.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from coinvision.geometry.ellipse import Ellipse, EllipseFit
+from coinvision.geometry.perspective import (
+    CirclePose,
+    PinholeCamera,
+    circle_poses,
+    conic_matrix,
+    ellipse_from_conic,
+)
+from coinvision.ingest.metadata import TossMeta
+from coinvision.measure.types import FrameMeasurement
+from coinvision.normals.candidates import FrameNormals
+
+__all__ = [
+    "PairTilt",
+    "PerspectiveConfig",
+    "concentric_pairs",
+    "midplane_inner",
+    "pair_tilt",
+    "perspective_frame_normals",
+    "perspective_normals_for_toss",
+]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PerspectiveConfig:
+    """Settings of the perspective normals (keyword-only).
+
+    Parameters
+    ----------
+    tilt_fix : bool
+        Fix the tilt in frames where both circles are seen (:func:`pair_tilt`); False leaves
+        every tilt to continuity (for comparisons).
+    tilt_z : float
+        The wrong pose's predicted disk centre must be farther from the measured one than
+        the right pose's by this many standard errors.
+    centre_floor_px : float
+        Model error of the predicted disk centre, px, added in quadrature to the ellipses'
+        centre errors (the silhouette's centre is biased by a few tenths of a px by the
+        shading of the rim band).
+    max_residual_px : float
+        The chosen pose's predicted disk centre must lie within this (plus 4 standard errors)
+        of the measured one; otherwise the pair is inconsistent and the tilt is left open.
+    use_inner : bool
+        Take the normal from the disk's perspective poses where the disk is trusted.
+    """
+
+    tilt_fix: bool = True
+    tilt_z: float = 4.0
+    centre_floor_px: float = 0.25
+    max_residual_px: float = 1.5
+    use_inner: bool = True
+
+    def __post_init__(self) -> None:
+        if not (self.tilt_z > 0 and self.centre_floor_px >= 0 and self.max_residual_px > 0):
+            raise ValueError(f"invalid PerspectiveConfig: {self}")
+
+
+DEFAULT_PERSPECTIVE = PerspectiveConfig()
+
+
+def _rim_fit(m: FrameMeasurement) -> EllipseFit | None:
+    """The rim's mid-plane fit if measured, else the silhouette's (None if unusable)."""
+    if not m.usable:
+        return None
+    for fit in (m.rim_mid, m.rim):
+        if fit is not None and fit and fit.ellipse.a > 0 and fit.ellipse.b > 0:
+            return fit
+    return None
+
+
+def _centre_var(fit: EllipseFit | Ellipse, direction: np.ndarray) -> float:
+    cov = getattr(fit, "cov", None)
+    if cov is not None:
+        c = np.asarray(cov, dtype=float)[:2, :2]
+        if np.all(np.isfinite(c)):
+            return float(direction @ c @ direction)
+    return 0.05 ** 2
+
+
+def _ellipse(x: EllipseFit | Ellipse) -> Ellipse:
+    return x.ellipse if hasattr(x, "ellipse") else x
+
+
+# ============================================================================= tilt, one frame
+@dataclass(frozen=True)
+class PairTilt:
+    """Which of the rim's two perspective poses the painted disk selects, in one frame.
+
+    Parameters
+    ----------
+    poses : tuple of CirclePose
+        The rim's two poses (normal toward the camera, centre mm), σ₁ = +1-like first.
+    predicted_uv : numpy.ndarray
+        (2, 2) the disk centre's image predicted by each pose, px.
+    distances_px : numpy.ndarray
+        (2,) distance of the measured disk centre from each prediction, px.
+    index : int
+        The nearer pose (0 or 1).
+    z : float
+        (far − near distance) / its standard error: the confidence of the choice.
+    confident : bool
+        z ≥ ``tilt_z`` and the near distance is plausible (``max_residual_px``).
+    """
+
+    poses: tuple[CirclePose, CirclePose]
+    predicted_uv: np.ndarray
+    distances_px: np.ndarray
+    index: int
+    z: float
+    confident: bool
+
+
+def pair_tilt(rim: EllipseFit | Ellipse, inner: EllipseFit | Ellipse, camera: PinholeCamera,
+              *, radius_mm: float, thickness_mm: float, ratio: float,
+              config: PerspectiveConfig = DEFAULT_PERSPECTIVE) -> PairTilt:
+    """Fix the tilt of one frame from the rim's two poses and the painted disk's centre.
+
+    Parameters
+    ----------
+    rim : EllipseFit or Ellipse
+        The rim's mid-plane ellipse (GUIDE §1: px, a ≥ b, θ from +u toward +v).
+    inner : EllipseFit or Ellipse
+        The painted disk's ellipse (on the face seen).
+    camera : PinholeCamera
+    radius_mm, thickness_mm : float, keyword-only
+        Coin radius ρ and thickness h, mm.
+    ratio : float, keyword-only
+        Disk radius over ρ.
+    config : PerspectiveConfig, keyword-only
+
+    Returns
+    -------
+    PairTilt
+
+    Raises
+    ------
+    ValueError
+        If an ellipse is not a proper ellipse or a pose cannot be imaged.
+    """
+    poses = circle_poses(_ellipse(rim), camera, radius_mm)
+    half = 0.5 * thickness_mm
+    pred = np.empty((2, 2))
+    for i, p in enumerate(poses):
+        e = camera.ellipse_of_circle(p.centre + half * p.normal, p.normal, ratio * radius_mm)
+        pred[i] = (e.cx, e.cy)
+    ie = _ellipse(inner)
+    meas = np.array([ie.cx, ie.cy])
+    dist = np.linalg.norm(pred - meas, axis=1)
+    index = int(np.argmin(dist))
+    sep = pred[1 - index] - pred[index]
+    norm = float(np.linalg.norm(sep))
+    direction = sep / norm if norm > 0 else np.array([1.0, 0.0])
+    var = (_centre_var(rim, direction) + _centre_var(inner, direction)
+           + config.centre_floor_px ** 2)
+    se = math.sqrt(var)
+    z = float((dist[1 - index] - dist[index]) / se)
+    plausible = dist[index] <= config.max_residual_px + 4.0 * se
+    return PairTilt(poses=(poses[0], poses[1]), predicted_uv=pred, distances_px=dist,
+                    index=index, z=z, confident=bool(z >= config.tilt_z and plausible))
+
+
+# ================================================================ the pair for the focal length
+def midplane_inner(inner: EllipseFit | Ellipse, pose: CirclePose | tuple[np.ndarray, float],
+                   camera: PinholeCamera | None, *, thickness_mm: float) -> Ellipse:
+    """The disk's image carried from the face seen to the coin's mid-plane.
+
+    Parameters
+    ----------
+    inner : EllipseFit or Ellipse
+        The painted disk's image, px (GUIDE §1).
+    pose : CirclePose, or (normal, scale) for ``camera=None``
+        The rim's pose: normal toward the camera and centre (mm, camera frame); orthographic:
+        the normal and the scale s, px/mm.
+    camera : PinholeCamera or None
+        None: orthographic (the image is translated by −(h/2)·s·(n_X, −n_Y)).
+    thickness_mm : float, keyword-only
+        Coin thickness h, mm (the face lies h/2 from the mid-plane).
+
+    Returns
+    -------
+    Ellipse
+        The image of the disk's circle moved by −(h/2)·n (module docstring).
+    """
+    ie = _ellipse(inner)
+    half = 0.5 * thickness_mm
+    if camera is None:
+        n, scale = pose  # type: ignore[misc]
+        du, dv = -half * scale * float(n[0]), half * scale * float(n[1])
+        return Ellipse(ie.cx + du, ie.cy + dv, ie.a, ie.b, ie.theta)
+    assert isinstance(pose, CirclePose)
+    n, c = pose.normal, pose.centre
+    helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(helper, n)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    a_mid = np.column_stack((e1, e2, c))
+    a_face = np.column_stack((e1, e2, c + half * n))
+    p = camera.P
+    h = p @ a_mid @ np.linalg.inv(a_face) @ np.linalg.inv(p)
+    h_inv = np.linalg.inv(h)
+    return ellipse_from_conic(h_inv.T @ conic_matrix(ie) @ h_inv)
+
+
+def _orthographic_pick(rim: Ellipse, inner: Ellipse, scale: float, thickness_mm: float
+                       ) -> tuple[Ellipse, float]:
+    """The disk carried to the mid-plane orthographically with the tilt whose carried centre
+    is nearer the rim's, and the other tilt's distance minus this one's (px)."""
+    from coinvision.geometry.disk_normals import normal_candidates_array
+
+    cands = normal_candidates_array(min(rim.b / rim.a, 1.0), rim.theta)[0][:2]
+    out = [midplane_inner(inner, (n, scale), None, thickness_mm=thickness_mm) for n in cands]
+    d = [math.hypot(e.cx - rim.cx, e.cy - rim.cy) for e in out]
+    i = int(np.argmin(d))
+    return out[i], d[1 - i] - d[i]
+
+
+def concentric_pairs(measurements: Sequence[FrameMeasurement], meta: TossMeta,
+                     camera: PinholeCamera | None = None, *,
+                     min_separation_px: float = 1.0
+                     ) -> tuple[list[int], list[tuple[EllipseFit, EllipseFit]]]:
+    """The coplanar concentric pairs (rim, disk carried to the mid-plane) of a toss.
+
+    Parameters
+    ----------
+    measurements : sequence of FrameMeasurement
+    meta : TossMeta
+        Coin radius and thickness, ``inner_disk_ratio``.
+    camera : PinholeCamera or None
+        The camera used to carry the disk (None: orthographic; the carried disk depends on
+        the camera only weakly, so a first estimate is good enough).
+    min_separation_px : float, keyword-only
+        Frames whose two tilts are not told apart by this (px) are left out.
+
+    Returns
+    -------
+    frames : list of int
+        Frame indices of the pairs.
+    pairs : list of (EllipseFit, EllipseFit)
+        The rim's fit and the carried disk (with the disk fit's covariance), px.
+    """
+    radius = 0.5 * meta.coin_diameter_mm
+    h = meta.coin_thickness_mm
+    frames: list[int] = []
+    pairs: list[tuple[EllipseFit, EllipseFit]] = []
+    for m in measurements:
+        rim = _rim_fit(m)
+        if rim is None or m.inner is None or not m.inner or "edge_on" in m.flags:
+            continue
+        re, ie = rim.ellipse, m.inner.ellipse
+        if abs(ie.a - meta.inner_disk_ratio * re.a) > 0.2 * meta.inner_disk_ratio * re.a:
+            continue
+        try:
+            if camera is None:
+                carried, margin = _orthographic_pick(re, ie, re.a / radius, h)
+            else:
+                tilt = pair_tilt(rim, m.inner, camera, radius_mm=radius, thickness_mm=h,
+                                 ratio=meta.inner_disk_ratio)
+                carried = midplane_inner(ie, tilt.poses[tilt.index], camera, thickness_mm=h)
+                margin = float(tilt.distances_px[1 - tilt.index] - tilt.distances_px[tilt.index])
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            log.debug("frame %d: no concentric pair (%s)", m.frame, exc)
+            continue
+        if margin < min_separation_px:
+            continue
+        fit = EllipseFit(ellipse=carried, rms=m.inner.rms, cov=np.asarray(m.inner.cov),
+                         n_points=m.inner.n_points, method=m.inner.method)
+        frames.append(int(m.frame))
+        pairs.append((rim, fit))
+    return frames, pairs
+
+
+# ======================================================================== candidates per frame
+def _rows(p_plus: np.ndarray, p_minus: np.ndarray) -> np.ndarray:
+    return np.stack((p_plus, p_minus, -p_minus, -p_plus))
+
+
+def perspective_frame_normals(fn: FrameNormals, m: FrameMeasurement, camera: PinholeCamera,
+                              meta: TossMeta | None = None, *,
+                              config: PerspectiveConfig = DEFAULT_PERSPECTIVE,
+                              inner_trusted: bool | None = None) -> FrameNormals:
+    """One frame's candidates replaced by the perspective poses (module docstring).
+
+    Parameters
+    ----------
+    fn : FrameNormals
+        The orthographic normals of the frame (its face cue and standard errors are kept).
+    m : FrameMeasurement
+        The frame's measurement.
+    camera : PinholeCamera
+    meta : TossMeta, optional
+        Coin dimensions and ``inner_disk_ratio`` (default: US half dollar, 0.5).
+    config : PerspectiveConfig, keyword-only
+    inner_trusted : bool, optional, keyword-only
+        Whether the disk may be used; default: ``fn.source == "inner"`` (the normals stage
+        trusted it).
+
+    Returns
+    -------
+    FrameNormals
+        Candidates (4, 3) in the layout of the module docstring, ``allowed_no_face`` from the
+        tilt where fixed (flags ``perspective``, and ``tilt_cue`` + ``pair_tilt`` where the
+        pair fixed it), then the frame's face cue (``face_sign``) applied to the rows.
+        Unchanged if the frame has no candidates or no usable rim.
+    """
+    if not fn.has_candidates:
+        return fn
+    meta = meta or TossMeta()
+    radius = 0.5 * meta.coin_diameter_mm
+    h = meta.coin_thickness_mm
+    k = meta.inner_disk_ratio
+    use_inner = fn.source == "inner" if inner_trusted is None else inner_trusted
+    use_inner = use_inner and m.inner is not None and bool(m.inner)
+    rim = _rim_fit(m)
+    flags = set(fn.flags) - {"tilt_cue", "pair_tilt"}
+    tilt: PairTilt | None = None
+    try:
+        if rim is not None:
+            if use_inner:
+                tilt = pair_tilt(rim, m.inner, camera, radius_mm=radius, thickness_mm=h,
+                                 ratio=k, config=config)
+                rim_poses = tilt.poses
+            else:
+                rim_poses = tuple(circle_poses(rim.ellipse, camera, radius))
+        elif use_inner:
+            rim_poses = None
+        else:
+            return fn
+        if use_inner and config.use_inner:
+            inner_poses = circle_poses(m.inner.ellipse, camera, k * radius)
+            if rim_poses is not None:  # order like the rim's
+                if inner_poses[0].normal @ rim_poses[0].normal < \
+                        inner_poses[1].normal @ rim_poses[0].normal:
+                    inner_poses.reverse()
+            poses = inner_poses
+        else:
+            poses = list(rim_poses)  # type: ignore[arg-type]
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        log.debug("frame %d: perspective poses failed (%s); orthographic candidates kept",
+                  fn.frame, exc)
+        return fn
+    cands = _rows(poses[0].normal, poses[1].normal)
+    allowed = np.ones(4, dtype=bool)
+    z = float("nan")
+    if tilt is not None:
+        z = tilt.z
+        if config.tilt_fix and tilt.confident:
+            allowed = np.array([tilt.index == 0, tilt.index == 1, tilt.index == 1,
+                                tilt.index == 0])
+            flags |= {"tilt_cue", "pair_tilt"}
+    flags.add("perspective")
+    return _apply_face(replace(fn, candidates=cands, allowed=allowed.copy(),
+                               allowed_no_face=allowed, flags=frozenset(flags),
+                               tilt_offset_z=z))
+
+
+def _apply_face(fn: FrameNormals) -> FrameNormals:
+    """The frame's face cue (``fn.face_sign``, set by the normals stage's face rule) on the
+    perspective rows: +1 (heads seen) allows rows 0–1, −1 rows 2–3. Under perspective
+    "seen" means facing the camera centre, which is not N_Z > 0 for a coin off the axis and
+    nearly edge-on, so the orthographic rule's N_Z test is not used."""
+    base = fn.allowed_no_face if fn.allowed_no_face is not None else np.ones(4, bool)
+    flags = set(fn.flags) - {"face_cue"}
+    allowed = base.copy()
+    sign = int(fn.face_sign)
+    if sign:
+        face_ok = np.array([sign > 0, sign > 0, sign < 0, sign < 0])
+        if np.any(allowed & face_ok):
+            allowed &= face_ok
+            flags.add("face_cue")
+        else:
+            sign = 0
+    if not np.any(allowed):
+        allowed[:] = True
+    return replace(fn, allowed=allowed, face_sign=sign, flags=frozenset(flags))
+
+
+def perspective_normals_for_toss(fns: Sequence[FrameNormals],
+                                 measurements: Sequence[FrameMeasurement],
+                                 camera: PinholeCamera, meta: TossMeta | None = None, *,
+                                 config: PerspectiveConfig = DEFAULT_PERSPECTIVE
+                                 ) -> list[FrameNormals]:
+    """:func:`perspective_frame_normals` of every frame (``fns`` from
+    :func:`~coinvision.normals.candidates.normals_for_toss`, matched by frame index)."""
+    by_frame = {int(m.frame): m for m in measurements}
+    out = []
+    for fn in fns:
+        m = by_frame.get(int(fn.frame))
+        out.append(fn if m is None else
+                   perspective_frame_normals(fn, m, camera, meta, config=config))
+    n_fixed = sum("pair_tilt" in f.flags for f in out)
+    log.debug("perspective normals: tilt fixed by the pair in %d of %d frames", n_fixed,
+              sum(f.has_candidates for f in out))
+    return out
