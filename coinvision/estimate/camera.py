@@ -38,7 +38,7 @@ from coinvision.geometry.perspective import (
 from coinvision.ingest.metadata import TossMeta
 from coinvision.measure.calibration import CalibrationReport
 from coinvision.measure.types import FrameMeasurement
-from coinvision.normals.perspective import concentric_pairs
+from coinvision.normals.perspective import PerspectiveConfig, concentric_pairs
 
 __all__ = ["CAMERA_MODES", "CameraConfig", "CameraModel", "calibration_with_camera",
            "decide_camera", "refine_focal_length"]
@@ -83,6 +83,9 @@ class CameraConfig:
     refine_orthographic_dchi2 : float
         In ``auto`` mode the refinement returns "orthographic" when the orthographic normals
         (f → ∞) fit the precession model within this Δχ² (scaled) of the best f.
+    perspective : PerspectiveConfig
+        Settings of the perspective normals (:mod:`coinvision.normals.perspective`), passed
+        on to the estimate stage with the pinhole camera.
     """
 
     mode: str = "auto"
@@ -98,6 +101,7 @@ class CameraConfig:
     refine_min_frames: int = 8
     refine_cap: float = 25.0
     refine_orthographic_dchi2: float = 9.0
+    perspective: PerspectiveConfig = field(default_factory=PerspectiveConfig)
 
     def __post_init__(self) -> None:
         if self.mode not in CAMERA_MODES:
