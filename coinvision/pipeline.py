@@ -9,7 +9,7 @@ the analysis carries ``error`` and whatever was measured.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -17,6 +17,13 @@ import pandas as pd
 
 from coinvision import __version__
 from coinvision.errors import AnalysisError
+from coinvision.estimate.camera import (
+    CameraConfig,
+    CameraModel,
+    calibration_with_camera,
+    decide_camera,
+    refine_focal_length,
+)
 from coinvision.estimate.toss import EstimateConfig, TossEstimate, estimate_toss
 from coinvision.ingest.toss import Toss
 from coinvision.measure.calibration import CalibrationReport, check_calibration
@@ -24,7 +31,7 @@ from coinvision.measure.config import MeasureConfig
 from coinvision.measure.frame import measure_frames
 from coinvision.measure.table import measurements_table
 from coinvision.measure.types import FrameMeasurement
-from coinvision.normals.candidates import NormalsConfig
+from coinvision.normals.candidates import NormalsConfig, normals_for_toss
 from coinvision.normals.signs import SignsConfig
 from coinvision.pipeline_config import PipelineConfig, build_stage_config
 
@@ -51,6 +58,8 @@ class TossAnalysis:
         Why the toss could not be analysed (one line), else None.
     warnings : list of str
         Every warning of every stage, in order.
+    camera : CameraModel or None
+        The camera model the normals were computed with (issue 7; summary.json ``camera``).
     """
 
     toss: Toss
@@ -60,6 +69,7 @@ class TossAnalysis:
     estimate: TossEstimate | None
     error: str | None = None
     warnings: list[str] = field(default_factory=list)
+    camera: CameraModel | None = None
 
     @property
     def ok(self) -> bool:
@@ -82,8 +92,14 @@ def stage_configs(pipeline: PipelineConfig, toss: Toss
     return measure, normals, method, signs, estimate
 
 
-def analyse_toss(toss: Toss, pipeline: PipelineConfig) -> TossAnalysis:
+def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None = None,
+                 camera_config: CameraConfig | None = None) -> TossAnalysis:
     """Run ``pipeline`` on ``toss``: measure every frame, check calibration, estimate ψ.
+
+    The camera model (:func:`coinvision.estimate.camera.decide_camera`): orthographic, or
+    pinhole with f from ``focal_px`` (a CLI option), toss.json's ``focal_length_px`` or
+    estimated from the concentric pairs and refined by the precession model; the normals are
+    then the perspective ones (:mod:`coinvision.normals.perspective`).
 
     Raises
     ------
@@ -101,23 +117,45 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig) -> TossAnalysis:
                         + (" …" if len(unreadable) > 3 else ""))
     calibration = check_calibration(measurements, inner_disk_ratio=toss.meta.inner_disk_ratio,
                                     coin_thickness_ratio=toss.meta.coin.thickness_ratio)
-    warnings.extend(w for w in calibration.warnings if w not in warnings)
     estimate: TossEstimate | None = None
     error: str | None = None
     if measurements and len(unreadable) == len(measurements):
+        warnings.extend(w for w in calibration.warnings if w not in warnings)
         error = (f"none of the {len(measurements)} frames could be read "
                  f"(first: {unreadable[0].reason})")
         warnings.append(error)
         return TossAnalysis(toss, pipeline, measurements, calibration, None, error, warnings)
+    cam_cfg = camera_config or CameraConfig()
+    if focal_px is not None:
+        cam_cfg = replace(cam_cfg, focal_px=float(focal_px))
+    height, width = toss.frames.shape
+    camera = decide_camera(measurements, toss.meta, image_size=(int(width), int(height)),
+                           config=cam_cfg)
+
+    def run(cam: CameraModel) -> TossEstimate:
+        return estimate_toss(measurements, toss.meta, config=estimate_cfg, signs=signs_method,
+                             normals_config=normals_cfg, signs_config=signs_cfg,
+                             camera=cam.pinhole, perspective_config=cam_cfg.perspective)
+
     try:
-        estimate = estimate_toss(measurements, toss.meta, config=estimate_cfg,
-                                 signs=signs_method, normals_config=normals_cfg,
-                                 signs_config=signs_cfg)
-        warnings.extend(estimate.warnings)
+        estimate = run(camera)
+        if camera.model == "pinhole" and camera.source == "estimated" and cam_cfg.refine:
+            fns = normals_for_toss(measurements, toss.meta, config=normals_cfg)
+            refined = refine_focal_length(
+                measurements, fns, estimate.frames, estimate.chosen_index, estimate.used,
+                estimate.normals, camera, toss.meta, config=cam_cfg)
+            if refined is not camera:
+                camera = refined
+                estimate = run(camera)
+        warnings_est = list(estimate.warnings)
     except AnalysisError as exc:
         error = str(exc)
-        warnings.append(error)
-    return TossAnalysis(toss, pipeline, measurements, calibration, estimate, error, warnings)
+        warnings_est = [error]
+    calibration = calibration_with_camera(calibration, camera)
+    warnings.extend(w for w in calibration.warnings if w not in warnings)
+    warnings.extend(warnings_est)
+    return TossAnalysis(toss, pipeline, measurements, calibration, estimate, error, warnings,
+                        camera)
 
 
 def frames_table(analysis: TossAnalysis) -> pd.DataFrame:
@@ -167,6 +205,7 @@ def summary_dict(analysis: TossAnalysis) -> dict[str, Any]:
     if analysis.estimate is not None:
         s.update(analysis.estimate.summary_fields())
     s["calibration"] = analysis.calibration.to_dict()
+    s["camera"] = analysis.camera.to_dict() if analysis.camera is not None else None
     s.setdefault("sign_resolution", None)
     s["warnings"] = list(dict.fromkeys(analysis.warnings))
     s["pipeline"] = analysis.pipeline.to_dict()

@@ -33,9 +33,11 @@ from coinvision.estimate.methods import (
     plane_estimate,
     up_from_track,
 )
+from coinvision.geometry.perspective import PinholeCamera
 from coinvision.ingest.metadata import TossMeta
 from coinvision.measure.types import FrameMeasurement
 from coinvision.normals.candidates import NormalsConfig, normals_for_toss
+from coinvision.normals.perspective import PerspectiveConfig, perspective_normals_for_toss
 from coinvision.normals.signs import SignsConfig, resolve_signs
 from coinvision.physics.probability import p_same_side, p_same_side_general
 
@@ -175,7 +177,9 @@ def _ci(x: float, se: float, lo: float = 0.0, hi: float = math.pi) -> tuple[floa
 def estimate_toss(measurements: Sequence[FrameMeasurement], meta: TossMeta | None = None, *,
                   config: EstimateConfig | None = None, signs: str = "global",
                   normals_config: NormalsConfig | None = None,
-                  signs_config: SignsConfig | None = None) -> TossEstimate:
+                  signs_config: SignsConfig | None = None,
+                  camera: PinholeCamera | None = None,
+                  perspective_config: PerspectiveConfig | None = None) -> TossEstimate:
     """ψ (three ways, with 95% intervals), ω_N, φ and p for one toss.
 
     Parameters
@@ -189,6 +193,10 @@ def estimate_toss(measurements: Sequence[FrameMeasurement], meta: TossMeta | Non
         Sign resolution method.
     normals_config, signs_config : optional, keyword-only
         Settings of the normals stage and the sign resolution.
+    camera, perspective_config : optional, keyword-only
+        A pinhole camera (issue 7): the candidates are then the perspective poses
+        (:func:`coinvision.normals.perspective.perspective_normals_for_toss`, same 4-row
+        layout, tilt fixed by the concentric pair where seen); None: orthographic.
 
     Returns
     -------
@@ -205,6 +213,9 @@ def estimate_toss(measurements: Sequence[FrameMeasurement], meta: TossMeta | Non
     coin = meta.coin
     warnings: list[str] = []
     fns = normals_for_toss(measurements, meta, config=normals_config)
+    if camera is not None:
+        fns = perspective_normals_for_toss(fns, measurements, camera, meta,
+                                           config=perspective_config or PerspectiveConfig())
     with_c = [f for f in fns if f.has_candidates]
     not_edge = [f for f in with_c if "edge_on" not in f.flags]
     if len(not_edge) < cfg.min_frames:

@@ -90,6 +90,12 @@ class PerspectiveConfig:
         of the measured one; otherwise the pair is inconsistent and the tilt is left open.
     use_inner : bool
         Take the normal from the disk's perspective poses where the disk is trusted.
+    rim_se_floor, inner_se_floor : float
+        Angular standard-error floors, rad, added in quadrature to the frame's ``se_tilt`` and
+        ``se_azimuth`` for normals from the rim and from the disk: the model error of the
+        poses (the silhouette's fit is biased by a few tenths of a px, i.e. ≈ 0.3° for a coin
+        90 px across; the disk's by a few hundredths). Without them the sign resolution's
+        whitened costs saturate and cannot tell the candidates apart.
     """
 
     tilt_fix: bool = True
@@ -97,6 +103,8 @@ class PerspectiveConfig:
     centre_floor_px: float = 0.25
     max_residual_px: float = 1.5
     use_inner: bool = True
+    rim_se_floor: float = math.radians(0.3)
+    inner_se_floor: float = math.radians(0.05)
 
     def __post_init__(self) -> None:
         if not (self.tilt_z > 0 and self.centre_floor_px >= 0 and self.max_residual_px > 0):
@@ -396,9 +404,12 @@ def perspective_frame_normals(fn: FrameNormals, m: FrameMeasurement, camera: Pin
                                 tilt.index == 0])
             flags |= {"tilt_cue", "pair_tilt"}
     flags.add("perspective")
+    floor = config.inner_se_floor if (use_inner and config.use_inner) else config.rim_se_floor
+    se_t, se_a = math.hypot(fn.se_tilt, floor), math.hypot(fn.se_azimuth, floor)
     return _apply_face(replace(fn, candidates=cands, allowed=allowed.copy(),
                                allowed_no_face=allowed, flags=frozenset(flags),
-                               tilt_offset_z=z))
+                               tilt_offset_z=z, se_tilt=se_t, se_azimuth=se_a,
+                               se=math.hypot(se_t, se_a)))
 
 
 def _apply_face(fn: FrameNormals) -> FrameNormals:
