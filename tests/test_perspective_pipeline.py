@@ -224,3 +224,110 @@ def test_calibration_with_camera_answers_perspective_warning():
                                                      "default"))
     assert ortho.model == "perspective?" and len(ortho.warnings) == 2
     assert ortho.figures["camera_model"] == "orthographic"
+
+
+# ------------------------------------------------------------------ the pipeline on renders
+def _study():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "pipelines" / "studies" / "perspective.py"
+    spec = importlib.util.spec_from_file_location("perspective_study", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    """Render study tosses on demand (cached per module): name -> (dir, truth)."""
+    import json
+
+    study = _study()
+    root = tmp_path_factory.mktemp("perspective")
+    cache: dict[str, tuple] = {}
+
+    def get(kind: str, seed: int, n_frames: int | None = None):
+        key = f"{kind}{seed}-{n_frames}"
+        if key not in cache:
+            toss, cam, rp = (study.perspective_toss(seed) if kind == "persp"
+                             else study.orthographic_toss(seed))
+            if n_frames is not None:
+                from dataclasses import replace
+
+                vx = toss.velocity_mm_s[0] * toss.n_frames / n_frames
+                toss = replace(toss, n_frames=n_frames, velocity_mm_s=(vx, 0.0, 0.0))
+            d = root / key
+            study._render(d, (toss, cam, rp), seed)
+            cache[key] = (d, json.loads((d / "truth.json").read_text()))
+        return cache[key]
+
+    return get
+
+
+def _errors(analysis, truth):
+    psi = truth["motion"]["psi"]
+    tn = {int(f["frame"]): np.asarray(f["normal"]) for f in truth["frames"]}
+    est = analysis.estimate
+    ang = [_angle_deg(est.normals[i], tn[int(f)]) for i, f in enumerate(est.frames)
+           if est.used[i]]
+    return abs(est.psi_folded - min(psi, math.pi - psi)), float(np.median(ang))
+
+
+def test_pipeline_on_a_perspective_render(rendered):
+    """f estimated within 5 %, ψ and the normals within the acceptance bounds; the
+    orthographic pipeline's normals are degrees off on the same frames; summary fields."""
+    from coinvision.ingest.toss import open_toss
+    from coinvision.pipeline import analyse_toss, summary_dict
+    from coinvision.pipeline_config import load_pipeline
+
+    d, truth = rendered("persp", 1, 70)
+    a = analyse_toss(open_toss(d), load_pipeline("default"))
+    f_true = truth["camera"]["focal_px"]
+    assert a.camera.model == "pinhole" and a.camera.source == "estimated"
+    assert abs(a.camera.f_px / f_true - 1) < 0.05, (a.camera.f_px, f_true)
+    dpsi, med = _errors(a, truth)
+    assert dpsi < 0.02 and med < 0.7, (dpsi, med)
+    s = summary_dict(a)
+    assert s["calibration"]["model"] == "perspective"
+    assert s["camera"]["model"] == "pinhole" and s["camera"]["source"] == "estimated"
+    assert s["camera"]["f_px"] == pytest.approx(a.camera.f_px)
+    assert "perspective: f = " in s["calibration"]["verdict"]
+    o = analyse_toss(open_toss(d), load_pipeline("default"),
+                     camera_config=CameraConfig(mode="orthographic"))
+    assert o.camera.model == "orthographic" and summary_dict(o)["camera"]["f_px"] is None
+    _, med_o = _errors(o, truth)
+    assert med_o > 1.0 > med
+    # a focal length given as an option is used as is
+    g = analyse_toss(open_toss(d), load_pipeline("default"), focal_px=f_true)
+    assert (g.camera.source, g.camera.f_px) == ("option", f_true)
+    assert _errors(g, truth)[1] < 0.7
+
+
+def test_pipeline_on_an_orthographic_render_is_unchanged(rendered):
+    from coinvision.ingest.toss import open_toss
+    from coinvision.pipeline import analyse_toss
+    from coinvision.pipeline_config import load_pipeline
+
+    d, _ = rendered("ortho", 0, 60)
+    a = analyse_toss(open_toss(d), load_pipeline("default"))
+    o = analyse_toss(open_toss(d), load_pipeline("default"),
+                     camera_config=CameraConfig(mode="orthographic"))
+    assert a.camera.model == "orthographic", a.camera.text
+    assert a.calibration.model != "perspective"
+    assert a.estimate.psi == o.estimate.psi
+    assert np.array_equal(a.estimate.normals, o.estimate.normals, equal_nan=True)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 4, 8, 11])
+def test_pipeline_perspective_sweep(rendered, seed):
+    from coinvision.ingest.toss import open_toss
+    from coinvision.pipeline import analyse_toss
+    from coinvision.pipeline_config import load_pipeline
+
+    d, truth = rendered("persp", seed)
+    a = analyse_toss(open_toss(d), load_pipeline("default"))
+    assert abs(a.camera.f_px / truth["camera"]["focal_px"] - 1) < 0.05
+    dpsi, med = _errors(a, truth)
+    assert dpsi < 0.02 and med < 0.7, (dpsi, med)
