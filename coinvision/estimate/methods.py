@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from coinvision.geometry.plane import fit_plane
+from coinvision.geometry.plane import _DEGENERATE_EIG, fit_plane
 from coinvision.normals.model import PrecessionFit, axis_basis, fit_precession, initial_guess
 from coinvision.physics.probability import p_same_side
 
@@ -22,6 +22,7 @@ __all__ = [
     "PlaneEstimate",
     "UpDirection",
     "berry_estimate",
+    "bootstrap_plane_psi",
     "fit_tau",
     "marker_angles",
     "model_estimate",
@@ -55,29 +56,67 @@ def plane_estimate(normals: np.ndarray, t: np.ndarray, *, weights: np.ndarray | 
     """Plane fit ψ = arccos d (GUIDE §3) and its percentile bootstrap interval.
 
     Frames are resampled with replacement (seeded); each resample's M̂ is signed to agree with
-    the full fit's (so ψ and π − ψ are not mixed).
+    the full fit's (so ψ and π − ψ are not mixed). The resamples are fitted all at once
+    (:func:`bootstrap_plane_psi`); a resample that :func:`~coinvision.geometry.plane.fit_plane`
+    would reject (fewer than 3 weighted normals, no plane) is left out.
     """
     nv, t = np.asarray(normals, float), np.asarray(t, float)
     pf = fit_plane(nv, times=t, weights=weights)
     rng = np.random.default_rng(seed)
     n = len(t)
     w = np.ones(n) if weights is None else np.asarray(weights, float)
-    boot = []
-    for _ in range(n_boot):
-        idx = np.sort(rng.integers(0, n, n))
-        try:
-            b = fit_plane(nv[idx], weights=w[idx])
-        except ValueError:
-            continue
-        d = b.d if b.axis @ pf.axis >= 0 else -b.d
-        boot.append(math.acos(min(max(d, -1.0), 1.0)))
-    boot_a = np.array(boot)
+    boot_a = np.zeros(0)
+    if n_boot > 0:
+        boot_a = bootstrap_plane_psi(nv, w, pf.axis, rng.integers(0, n, (n_boot, n)))
     if len(boot_a) >= 10:
         lo, hi = np.percentile(boot_a, [2.5, 97.5])
     else:
         lo = hi = float("nan")
     return PlaneEstimate(psi=float(pf.psi), ci95=(float(lo), float(hi)), axis=pf.axis,
                          d=float(pf.d), rms=float(pf.rms), n=pf.n, boot=boot_a)
+
+
+def bootstrap_plane_psi(normals: np.ndarray, weights: np.ndarray, axis: np.ndarray,
+                        idx: np.ndarray) -> np.ndarray:
+    """ψ of the plane fit (GUIDE §3) of each resample ``normals[idx[b]]``, batched.
+
+    Parameters
+    ----------
+    normals : (n, 3) unit normals; weights : (n,) ≥ 0; axis : (3,) the full fit's M̂.
+    idx : (B, n) int, the resamples' frame indices.
+
+    Returns
+    -------
+    numpy.ndarray
+        ψ (rad) of the resamples that :func:`~coinvision.geometry.plane.fit_plane` accepts, in
+        resample order: m the smallest eigenvector of the weighted covariance, signed so that
+        m·``axis`` ≥ 0 after fit_plane's d ≥ 0 rule (as fitting each resample without times
+        and then agreeing with ``axis``), ψ = arccos(m·mean).
+    """
+    nv = np.asarray(normals, float)
+    w = np.asarray(weights, float)
+    b, n = idx.shape
+    # resample b takes frame k counts[b, k] times: weighted moments by matrix products
+    counts = np.bincount((idx + n * np.arange(b)[:, None]).ravel(),
+                         minlength=b * n).reshape(b, n)
+    wb = counts * w[None, :]
+    wsum = wb.sum(axis=1)
+    ok = (np.count_nonzero(wb > 0, axis=1) >= 3) & (wsum > 0)
+    wsum = np.where(ok, wsum, 1.0)
+    mu = (w @ nv) / max(float(w.sum()), 1e-300)  # centring for the moments' precision
+    nc = nv - mu
+    s1 = (wb @ nc) / wsum[:, None]
+    s2 = (wb @ (nc[:, :, None] * nc[:, None, :]).reshape(n, 9)).reshape(b, 3, 3)
+    cov = s2 / wsum[:, None, None] - s1[:, :, None] * s1[:, None, :]
+    mean = s1 + mu
+    evals, evecs = np.linalg.eigh(cov)
+    ok &= evals[:, 1] >= _DEGENERATE_EIG
+    m = evecs[:, :, 0]
+    d = np.einsum("bi,bi->b", m, mean)
+    m = np.where((d < 0)[:, None], -m, m)  # fit_plane without times: d ≥ 0
+    d = np.abs(d)
+    d = np.where(m @ np.asarray(axis, float) >= 0, d, -d)
+    return np.arccos(np.clip(d[ok], -1.0, 1.0))
 
 
 def model_estimate(normals: np.ndarray, t: np.ndarray, *, se_tilt: np.ndarray,

@@ -1,0 +1,85 @@
+"""The batched (fast) estimation paths against their one-at-a-time reference computations."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from coinvision.estimate.methods import bootstrap_plane_psi, plane_estimate
+from coinvision.geometry.plane import fit_plane
+
+
+def _loop_bootstrap(nv, w, axis, idx):
+    """The reference: fit_plane on each resample (no times), signed to agree with ``axis``."""
+    out = []
+    for row in idx:
+        try:
+            b = fit_plane(nv[row], weights=w[row])
+        except ValueError:
+            continue
+        d = b.d if b.axis @ axis >= 0 else -b.d
+        out.append(math.acos(min(max(d, -1.0), 1.0)))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("psi", [0.05, 0.6, math.pi / 2, 2.3, math.pi - 0.05])
+def test_bootstrap_plane_psi_equals_fit_plane_per_resample(rng, psi):
+    """Noisy circles from face-on-ish to ψ > π/2: each resample's ψ equals fit_plane's."""
+    n = 40
+    t = np.sort(rng.uniform(0, 0.1, n))
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    nv = _circle(axis, psi, 2 * math.pi * 38 * t) + rng.normal(scale=0.01, size=(n, 3))
+    nv /= np.linalg.norm(nv, axis=1)[:, None]
+    w = rng.uniform(0.2, 3.0, n)
+    full = fit_plane(nv, times=t, weights=w)
+    idx = rng.integers(0, n, (200, n))
+    got = bootstrap_plane_psi(nv, w, full.axis, idx)
+    ref = _loop_bootstrap(nv, w, full.axis, idx)
+    assert got.shape == ref.shape == (200,)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-11)
+
+
+def test_bootstrap_plane_psi_drops_what_fit_plane_rejects(rng):
+    """Zero weights and resamples of fewer than 3 distinct weighted normals are left out."""
+    n = 12
+    nv = _circle(np.array([0.0, 0.0, 1.0]), 1.0, np.linspace(0, 5, n))
+    w = np.ones(n)
+    w[:6] = 0.0
+    idx = rng.integers(0, n, (300, n))
+    idx[:20, :] = 7  # one frame only: degenerate
+    idx[20:40, ::2], idx[20:40, 1::2] = 8, 9  # two frames: no plane
+    idx[40:60, :9] = rng.integers(0, 6, (20, 9))  # mostly zero weights
+    full = fit_plane(nv, weights=w)
+    got = bootstrap_plane_psi(nv, w, full.axis, idx)
+    ref = _loop_bootstrap(nv, w, full.axis, idx)
+    assert len(ref) < 260
+    assert got.shape == ref.shape
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-11)
+
+
+def test_plane_estimate_interval_is_the_loop_percentile(rng):
+    """plane_estimate's interval = percentiles of the per-resample fits of the same draws."""
+    n = 60
+    t = np.sort(rng.uniform(0, 0.15, n))
+    nv = _circle(np.array([0.3, 0.5, 0.81]), 1.2, 240 * t) + rng.normal(scale=0.003,
+                                                                           size=(n, 3))
+    nv /= np.linalg.norm(nv, axis=1)[:, None]
+    w = rng.uniform(0.5, 2.0, n)
+    est = plane_estimate(nv, t, weights=w, n_boot=300, seed=5)
+    idx = np.random.default_rng(5).integers(0, n, (300, n))
+    ref = _loop_bootstrap(nv, w, fit_plane(nv, times=t, weights=w).axis, idx)
+    np.testing.assert_allclose(est.boot, ref, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(est.ci95, np.percentile(ref, [2.5, 97.5]), rtol=0, atol=1e-11)
+
+
+def _circle(axis, psi, phase):
+    """Unit normals at angle ψ from ``axis`` with the given phases (an independent build)."""
+    axis = axis / np.linalg.norm(axis)
+    e1 = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    return (math.cos(psi) * axis
+            + math.sin(psi) * (np.cos(phase)[:, None] * e1 + np.sin(phase)[:, None] * e2))
