@@ -331,3 +331,19 @@ def test_pipeline_perspective_sweep(rendered, seed):
     assert abs(a.camera.f_px / truth["camera"]["focal_px"] - 1) < 0.05
     dpsi, med = _errors(a, truth)
     assert dpsi < 0.02 and med < 0.7, (dpsi, med)
+
+
+def test_report_cli_focal_px(rendered, tmp_path, capsys):
+    import json
+
+    from coinvision.cli import main
+
+    d, _ = rendered("ortho", 0, 60)
+    rc = main(["report", str(d), "--focal-px", "1400", "--no-plots", "--json",
+               "--out", str(tmp_path / "out")])
+    assert rc == 0
+    s = json.loads(capsys.readouterr().out)
+    assert (s["camera"]["source"], s["camera"]["f_px"]) == ("option", 1400.0)
+    assert main(["report", str(d), "--focal-px", "-3", "--out", str(tmp_path / "o2")]) == 2
+    err = capsys.readouterr().err
+    assert "--focal-px" in err and len(err.strip().splitlines()) == 1

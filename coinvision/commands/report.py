@@ -17,6 +17,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="named pipeline (default, paper2007) or a pipeline .toml file")
     parser.add_argument("--fps", metavar="F", type=float,
                         help="frame rate, overriding toss.json and the video's metadata")
+    parser.add_argument("--focal-px", metavar="F", type=float,
+                        help="pinhole focal length in px, overriding toss.json (default: "
+                             "estimated from the coin's two circles, or orthographic)")
     parser.add_argument("--no-plots", action="store_true",
                         help="skip the figures and report.html (faster)")
     parser.add_argument("--json", action="store_true",
@@ -25,11 +28,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Analyse the toss, write the report, print the summary; 1 if it could not be analysed."""
+    from coinvision.errors import InputError
     from coinvision.report.run import write_toss_report
     from coinvision.report.summary import format_summary
 
+    focal = getattr(args, "focal_px", None)
+    if focal is not None and not (focal > 0 and focal < float("inf")):
+        raise InputError(f"--focal-px must be a positive number of px, got {focal!r}")
     summary, out_dir = write_toss_report(args.toss, out_dir=args.out, pipeline=args.pipeline,
-                                         fps=args.fps, plots=not args.no_plots)
+                                         fps=args.fps, plots=not args.no_plots,
+                                         focal_px=focal)
     if args.json:
         json.dump(summary, sys.stdout, indent=2)
         sys.stdout.write("\n")

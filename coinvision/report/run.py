@@ -75,7 +75,8 @@ def _image_getter(toss: Toss) -> Any:
 def write_toss_report(source: str | os.PathLike[str] | TossSource, *,
                       out_dir: str | os.PathLike[str] | None = None,
                       pipeline: str | PipelineConfig = "default", fps: float | None = None,
-                      plots: bool = True) -> tuple[dict[str, Any], Path]:
+                      plots: bool = True,
+                      focal_px: float | None = None) -> tuple[dict[str, Any], Path]:
     """Analyse one toss and write its report folder.
 
     Parameters
@@ -90,6 +91,8 @@ def write_toss_report(source: str | os.PathLike[str] | TossSource, *,
         Frame rate overriding toss.json and the video's metadata.
     plots : bool
         Write the figures and report.html (imports matplotlib).
+    focal_px : float, optional
+        Pinhole focal length, px, overriding toss.json's ``focal_length_px`` (issue 7).
 
     Returns
     -------
@@ -106,7 +109,7 @@ def write_toss_report(source: str | os.PathLike[str] | TossSource, *,
     toss = open_toss(source, fps=fps)
     out = Path(out_dir) if out_dir is not None else default_out_dir(toss.name)
     check_out_dir(out, toss.source)
-    analysis = analyse_toss(toss, cfg)
+    analysis = analyse_toss(toss, cfg, focal_px=focal_px)
     frames = frames_table(analysis)
     with atomic_path(out / "frames.csv") as tmp:
         frames.to_csv(tmp, index=False, float_format="%.6g")
