@@ -25,7 +25,16 @@ class MeasureConfig:
         fitting the pixel-level contour (the paper's; ≈ 0.47 px inside the edge, GUIDE §6).
     fit_method : {"refined", "direct"}
         Ellipse fit of the geometry core: the direct (Fitzgibbon) fit, or the direct fit
-        refined to the orthogonal-distance optimum (default).
+        refined to the orthogonal-distance optimum (default). With "refined", only the fit
+        that carries the frame's normal is refined (unless ``refine_all``): the inner disk's;
+        where no inner disk is found, the mid-plane ellipse (or, without a thickness model or
+        edge-on, the silhouette's); and the silhouette's when its direct b/a is below
+        ``refine_rim_below_ratio`` (near edge-on, where the direct fit is biased). The others
+        (full closed outlines, where the two fits agree to ~1e-4 in b/a) stay direct.
+    refine_all : bool
+        Refine every fit (rim, mid-plane and inner disk), at about twice the cost.
+    refine_rim_below_ratio : float
+        See ``fit_method``.
     edge_on_ratio, face_on_ratio : float
         b/a of the rim below which a frame is flagged ``edge_on``, above which ``face_on``.
     max_rms_px, max_residual_px : float
@@ -91,7 +100,11 @@ class MeasureConfig:
         used to fit the mid-plane ellipse ``rim_mid`` under the thick silhouette; 0: none.
         Set it from toss.json.
     midplane_iterations : int
-        Refits of the mid-plane ellipse (each un-thickens the outline with the last one).
+        Most refits of the mid-plane ellipse (each un-thickens the outline with the last one;
+        the iteration contracts by ≈ h/ρ a step).
+    midplane_tol_px : float
+        The mid-plane iteration stops when no parameter moves by more than this, px (θ as
+        a·Δθ).
     """
 
     threshold: Literal["otsu", "adaptive"] = "otsu"
@@ -99,6 +112,8 @@ class MeasureConfig:
     adaptive_offset: float = 10.0
     subpixel: bool = True
     fit_method: Literal["refined", "direct"] = "refined"
+    refine_all: bool = False
+    refine_rim_below_ratio: float = 0.25
     edge_on_ratio: float = 0.15
     face_on_ratio: float = 0.97
     max_rms_px: float = 0.5
@@ -129,7 +144,8 @@ class MeasureConfig:
     marker_min_minor_px: float = 0.8
     mask_erosion_px: int = 2
     coin_thickness_ratio: float = 2.15 / 15.3
-    midplane_iterations: int = 4
+    midplane_iterations: int = 10
+    midplane_tol_px: float = 1e-3
 
     def __post_init__(self) -> None:
         if self.threshold not in ("otsu", "adaptive"):

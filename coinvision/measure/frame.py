@@ -164,9 +164,9 @@ def _residual_check(f: EllipseFit, pts: np.ndarray, cfg: MeasureConfig, what: st
     return ""
 
 
-def _fit_points(pts: np.ndarray, cfg: MeasureConfig, what: str, *, check: bool = True
-                ) -> tuple[EllipseFit | None, str]:
-    f = _fit.fit(pts, cfg.fit_method)
+def _fit_points(pts: np.ndarray, cfg: MeasureConfig, what: str, *, check: bool = True,
+                method: str | None = None) -> tuple[EllipseFit | None, str]:
+    f = _fit.fit(pts, method or cfg.fit_method)
     if not f:
         return None, f"{what} fit failed: {f.reason}"
     why = _residual_check(f, pts, cfg, what) if check else ""
@@ -258,18 +258,36 @@ def midplane_points(points: np.ndarray, ellipse: Ellipse, half_thickness_ratio: 
     return points - t[:, None] * np.array([mu, mv])
 
 
-def _fit_midplane(pts: np.ndarray, rim: EllipseFit, cfg: MeasureConfig
-                  ) -> tuple[EllipseFit | None, np.ndarray]:
-    """The mid-plane ellipse's fit and the un-thickened points it was fitted to."""
+def _midplane_ellipse(pts: np.ndarray, start: Ellipse, cfg: MeasureConfig) -> Ellipse | None:
+    """The mid-plane ellipse by fixed-point iteration of direct fits (ROI coordinates).
+
+    Each step un-thickens the outline with the last estimate (:func:`midplane_points`) and
+    fits it directly (``cv2.fitEllipseDirect``); the map contracts by ≈ h/ρ per step. Stops
+    when no parameter moves by more than ``midplane_tol_px`` (θ counted as a·Δθ, px), or after
+    ``midplane_iterations`` steps.
+    """
     k2 = 0.5 * cfg.coin_thickness_ratio
-    e = rim.ellipse
+    e = start
     for _ in range(cfg.midplane_iterations):
         e1 = _first_ellipse(midplane_points(pts, e, k2))
         if e1 is None or not e1.b > 0:
-            return None, pts
+            return None
+        d_th = abs(math.remainder(e1.theta - e.theta, math.pi)) * e1.a
+        moved = max(abs(e1.cx - e.cx), abs(e1.cy - e.cy), abs(e1.a - e.a), abs(e1.b - e.b), d_th)
         e = e1
-    q = midplane_points(pts, e, k2)
-    f = _fit.fit(q, cfg.fit_method)
+        if moved < cfg.midplane_tol_px:
+            break
+    return e
+
+
+def _fit_midplane(pts: np.ndarray, start: Ellipse, cfg: MeasureConfig, method: str
+                  ) -> tuple[EllipseFit | None, np.ndarray]:
+    """The mid-plane ellipse's fit (``method``) and the un-thickened points it was fitted to."""
+    e = _midplane_ellipse(pts, start, cfg)
+    if e is None:
+        return None, pts
+    q = midplane_points(pts, e, 0.5 * cfg.coin_thickness_ratio)
+    f = _fit.fit(q, method)
     return (f if f else None), q
 
 
@@ -342,9 +360,19 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
     if rim_pts is None:
         return FrameMeasurement(frame, t, flags=frozenset({"occluded_or_poor_fit"}),
                                 reason="rim edge not found along most of the outline")
-    rim, why = _fit_points(rim_pts, cfg, "rim", check=False)
+    # Fits are direct (Fitzgibbon) until the end, where the one that carries the frame's
+    # normal (see _refine_carrier) is refined; near edge-on the silhouette's at once.
+    refine = cfg.fit_method == "refined"
+    rim, why = _fit_points(rim_pts, cfg, "rim", check=False, method="direct")
     if rim is None:
         return FrameMeasurement(frame, t, flags=frozenset({"occluded_or_poor_fit"}), reason=why)
+    rim_refined = False
+    if refine and (cfg.refine_all or rim.ellipse.axis_ratio < cfg.refine_rim_below_ratio):
+        rim, why = _fit_points(rim_pts, cfg, "rim", check=False)
+        if rim is None:
+            return FrameMeasurement(frame, t, flags=frozenset({"occluded_or_poor_fit"}),
+                                    reason=why)
+        rim_refined = True
     flags: set[str] = set()
     reasons: list[str] = []
     ratio = rim.ellipse.axis_ratio
@@ -355,7 +383,7 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
     # residual test: against the thick silhouette's model where the thickness is known
     mid = None
     if cfg.coin_thickness_ratio > 0 and "edge_on" not in flags:
-        mid, mid_pts = _fit_midplane(rim_pts, rim, cfg)
+        mid, mid_pts = _fit_midplane(rim_pts, rim.ellipse, cfg, "direct")
     why = (_residual_check(mid, mid_pts, cfg, "rim (mid-plane)") if mid is not None
            else _residual_check(rim, rim_pts, cfg, "rim"))
     if why:
@@ -393,6 +421,13 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
     face_ref = mid if mid is not None else rim
     marker = _measure_marker(roi, eroded, white_mask, dark, ref, cfg, face=face_ref.ellipse,
                              inner=None if inner is None else inner.ellipse)
+
+    # the refined fit of the ellipse that carries the normal where the inner disk does not
+    if refine and (inner is None or cfg.refine_all):
+        if mid is not None:
+            mid = _fit.fit(mid_pts, cfg.fit_method) or mid
+        if not rim_refined and (mid is None or cfg.refine_all):
+            rim = _fit.fit(rim_pts, cfg.fit_method) or rim
 
     heads: bool | None
     if inner is not None or marker is not None:
