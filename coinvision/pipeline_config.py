@@ -43,10 +43,18 @@ class PipelineConfig:
                 **{stage: dict(getattr(self, stage)) for stage in STAGES}}
 
 
+def _pipelines_root() -> Any:
+    """The folder of the named pipelines: installed as ``coinvision._pipelines``, or, when the
+    package is imported from a source checkout, the checkout's top-level ``pipelines/``."""
+    try:
+        return resources.files("coinvision._pipelines")
+    except ModuleNotFoundError:
+        return Path(__file__).resolve().parent.parent / "pipelines"
+
+
 def available_pipelines() -> list[str]:
     """Names of the installed pipelines."""
-    root = resources.files("coinvision._pipelines")
-    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+    return sorted(p.name[:-5] for p in _pipelines_root().iterdir() if p.name.endswith(".toml"))
 
 
 def load_pipeline(name_or_path: str | Path = "default") -> PipelineConfig:
@@ -72,7 +80,7 @@ def load_pipeline(name_or_path: str | Path = "default") -> PipelineConfig:
         if text_path not in names:
             raise InputError(f"unknown pipeline {text_path!r} (available: {', '.join(names)}; "
                              "or give a .toml file)")
-        resource = resources.files("coinvision._pipelines").joinpath(f"{text_path}.toml")
+        resource = _pipelines_root().joinpath(f"{text_path}.toml")
         text = resource.read_text(encoding="utf-8")
         source = f"builtin:{text_path}"
     try:
