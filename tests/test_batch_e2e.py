@@ -129,3 +129,23 @@ def test_resume_redoes_tosses_made_without_plots():
     assert why_not_reusable({**summary, "plots": True}, exp) is None
     assert why_not_reusable(summary, Expected(name="t", version="1",
                                               pipeline_name="default")) is None
+
+
+def test_resume_redoes_tosses_made_with_another_focal_length():
+    from coinvision.batch.resume import Expected, why_not_reusable
+
+    exp = Expected(name="t", version="1", pipeline_name="default", focal_px=1200.0)
+    summary = {"toss": "t", "version": "1", "pipeline": "default",
+               "camera": {"model": "pinhole", "f_px": 1500.0}}
+    assert "focal length" in why_not_reusable(summary, exp)
+    summary["camera"]["f_px"] = 1200.0
+    assert why_not_reusable(summary, exp) is None
+
+
+def test_batch_rejects_a_bad_focal_length(tmp_path, capsys):
+    from coinvision.cli import main
+
+    (tmp_path / "root").mkdir()
+    assert main(["batch", str(tmp_path / "root"), "--out", str(tmp_path / "o"),
+                 "--focal-px", "-5"]) == 2
+    assert "--focal-px" in capsys.readouterr().err

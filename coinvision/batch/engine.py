@@ -88,6 +88,7 @@ class WorkerSettings:
     fps: float | None = None
     plots: bool = True
     worker: Worker | None = None
+    focal_px: float | None = None
 
 
 @dataclass(frozen=True)
@@ -223,8 +224,9 @@ def execute_task(task: TossTask, settings: WorkerSettings) -> TossOutcome:
     shutil.rmtree(partial, ignore_errors=True)
     worker = settings.worker or _default_worker
     try:
+        extra = {} if settings.focal_px is None else {"focal_px": settings.focal_px}
         summary = worker(task.source, out_dir=partial, pipeline=settings.pipeline,
-                         fps=settings.fps, plots=settings.plots)
+                         fps=settings.fps, plots=settings.plots, **extra)
         if not isinstance(summary, Mapping):
             raise TypeError(f"worker returned {type(summary).__name__}, not a summary dict")
         path = partial / SUMMARY_JSON

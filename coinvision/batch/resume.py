@@ -49,6 +49,7 @@ class Expected:
     frames_total: int | None = None
     fps: float | None = None
     plots: bool = False
+    focal_px: float | None = None
 
 
 def _same_path(recorded: Any, expected: Path) -> bool:
@@ -88,6 +89,11 @@ def why_not_reusable(summary: Mapping[str, Any] | None, exp: Expected) -> str | 
         fps = summary.get("fps")
         if not isinstance(fps, int | float) or not math.isclose(fps, exp.fps, rel_tol=1e-12):
             return f"made at fps {fps!r}, not {exp.fps!r}"
+    if exp.focal_px is not None:
+        camera = summary.get("camera")
+        f = camera.get("f_px") if isinstance(camera, Mapping) else None
+        if not isinstance(f, int | float) or not math.isclose(f, exp.focal_px, rel_tol=1e-12):
+            return f"made with focal length {f!r} px, not {exp.focal_px!r}"
     if exp.plots and summary.get("plots") is not True:
         return "made without plots"
     return None

@@ -87,6 +87,7 @@ class BatchConfig:
     resume: bool = False
     plots: bool = True
     fps: float | None = None
+    focal_px: float | None = None
     executor: str = "local"
     scheduler: str | None = None
     start_method: str | None = None
@@ -205,7 +206,7 @@ def _expected(task: TossTask, frames: int | None, config: BatchConfig,
                     pipeline_tables={s: getattr(pipeline, s) for s in
                                      ("measure", "normals", "signs", "estimate")},
                     source=Path(task.source.path), frames_total=frames, fps=config.fps,
-                    plots=config.plots)
+                    plots=config.plots, focal_px=config.focal_px)
 
 
 def _tables(rows: Sequence[dict[str, Any]]) -> tuple[str, str, list[str]]:
@@ -279,6 +280,9 @@ def run_batch(root: str | Path, *, out_dir: str | Path | None = None,
     out = Path(out_dir) if out_dir is not None else default_out_dir(root)
     check_out_dir(root, out)
     _check_fps(config.fps)
+    if config.focal_px is not None and not (math.isfinite(config.focal_px)
+                                            and config.focal_px > 0):
+        raise InputError(f"--focal-px must be a positive number of px, got {config.focal_px!r}")
     if config.executor == "dask":
         require_dask()
     elif config.executor != "local":
@@ -325,7 +329,7 @@ def run_batch(root: str | Path, *, out_dir: str | Path | None = None,
         log.info("resume: %d toss(es) reused, %d to analyse", len(reused), len(todo))
 
     settings = WorkerSettings(out_dir=out, pipeline=pipeline_arg, fps=config.fps,
-                              plots=config.plots, worker=worker)
+                              plots=config.plots, worker=worker, focal_px=config.focal_px)
     engine = EngineConfig(executor=config.executor, jobs=config.jobs,
                           start_method=config.start_method, scheduler=config.scheduler,
                           log_level=config.worker_log_level)

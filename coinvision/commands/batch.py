@@ -36,6 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="no figures in the per-toss reports (faster)")
     parser.add_argument("--fps", metavar="F", type=float, default=None,
                         help="frames per second for every toss (overrides toss.json)")
+    parser.add_argument("--focal-px", metavar="F", type=float, default=None,
+                        help="pinhole focal length in px for every toss (overrides toss.json;"
+                             " default: decided per toss from the two-circle check)")
     parser.add_argument("--executor", choices=("local", "dask"), default="local",
                         help="local process pool (default) or a Dask cluster")
     parser.add_argument("--scheduler", metavar="ADDRESS", default=None,
@@ -113,7 +116,8 @@ def run(args: argparse.Namespace) -> int:
     verbose = getattr(args, "verbose", False)
     quiet = getattr(args, "quiet", False)
     config = BatchConfig(jobs=args.jobs, pipeline=args.pipeline, resume=args.resume,
-                         plots=args.plots, fps=args.fps, executor=args.executor,
+                         plots=args.plots, fps=args.fps, focal_px=args.focal_px,
+                         executor=args.executor,
                          scheduler=args.scheduler, start_method=args.start_method,
                          worker_log_level=logging.DEBUG if verbose else logging.ERROR)
     progress = _Progress(quiet=quiet)

@@ -127,13 +127,13 @@ def write_toss_report(source: str | os.PathLike[str] | TossSource, *,
 
 def report_toss(source: str | os.PathLike[str] | TossSource, *, out_dir: str | os.PathLike[str],
                 pipeline: str | PipelineConfig = "default", fps: float | None = None,
-                plots: bool = True) -> dict[str, Any]:
+                plots: bool = True, focal_px: float | None = None) -> dict[str, Any]:
     """:func:`write_toss_report`, raising AnalysisError if the toss could not be analysed.
 
     The batch stage's worker: the report folder is written either way.
     """
     summary, _ = write_toss_report(source, out_dir=out_dir, pipeline=pipeline, fps=fps,
-                                   plots=plots)
+                                   plots=plots, focal_px=focal_px)
     if summary.get("status") == "error":
         raise AnalysisError(str(summary.get("error")))
     return summary
