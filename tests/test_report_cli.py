@@ -134,3 +134,13 @@ def test_folder_of_corrupt_frames_exits_1_naming_the_problem(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert "none of the 3 frames could be read" in err[-1]
     assert json.loads((out / "summary.json").read_text())["status"] == "error"
+
+
+def test_a_toss_that_never_turns_over_has_p_1(tmp_path):
+    psi = 0.6  # < π/4: the coin wobbles but never turns over
+    toss = _render(tmp_path / "wobble", psi=psi, n_frames=80, seed=11)
+    out = tmp_path / "out"
+    assert main([str(toss), "--out", str(out), "--no-plots", "-q"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["psi_folded"] == pytest.approx(psi, abs=0.01)
+    assert summary["p"] == 1.0 and summary["p_ci95"] == [1.0, 1.0]
