@@ -8,18 +8,19 @@ The residual of a frame is the model's displacement from the observed normal in 
 normal's tangent plane, along ∂N/∂β (tilt, the meridian about the line of sight Z) and along
 ẑ × N (azimuth), each divided by its standard error: the ellipse's errors map to these two
 directions (see :mod:`coinvision.normals.candidates`). The fit minimises a robust loss of
-these whitened residuals (scipy ``least_squares``); the covariance of the parameters is the
-Gauss–Newton one, scaled up by the robust reduced χ² when that exceeds 1.
+these whitened residuals with scipy ``least_squares``' losses and robust scaling, by a
+Levenberg–Marquardt iteration with the analytic Jacobian (the model has five parameters and
+a few hundred residuals: scipy's per-call overhead and finite-difference Jacobians would
+dominate); the covariance of the parameters is the Gauss–Newton one, scaled up by the robust
+reduced χ² when that exceeds 1.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from coinvision.geometry.plane import fit_plane
 
@@ -27,6 +28,7 @@ __all__ = [
     "PrecessionFit",
     "axis_basis",
     "fit_precession",
+    "flip_model",
     "initial_guess",
     "model_normals",
     "tangent_frames",
@@ -97,6 +99,18 @@ class PrecessionFit:
                              self.omega, self.phase, t_ref=self.t_ref, g1=self.g1)
 
 
+def flip_model(fit: PrecessionFit) -> PrecessionFit:
+    """The model of the antipodal sequence −N(t): ψ → π − ψ, θ₀ → θ₀ + π (M̂, ω, Ĝ₁ kept).
+
+    The covariance's ψ row and column change sign; standard errors and residuals (which are
+    blind to N → −N) are unchanged.
+    """
+    sign = np.array([1.0, 1.0, -1.0, 1.0, 1.0])
+    return replace(fit, psi=math.pi - fit.psi,
+                   phase=float(np.angle(np.exp(1j * (fit.phase + math.pi)))),
+                   cov=fit.cov * np.outer(sign, sign))
+
+
 def model_normals(t: np.ndarray, axis: np.ndarray, psi: float, omega: float, phase: float, *,
                   t_ref: float = 0.0, g1: np.ndarray | None = None) -> np.ndarray:
     """N(t) of Theorem 1* with phase origin Ĝ₁ (default: from :func:`axis_basis`), (n, 3)."""
@@ -157,23 +171,18 @@ def initial_guess(normals: np.ndarray, t: np.ndarray, *, weights: np.ndarray | N
     return m, float(plane.psi), float(omega), phase, t_ref
 
 
-def _hac_cov(resid: Any, x: np.ndarray, r: np.ndarray, n: int, f_scale: float, *,
+def _hac_cov(jac: np.ndarray, r: np.ndarray, n: int, f_scale: float, *,
              lag: int) -> np.ndarray | None:
     """Sandwich covariance of the fit with residuals correlated in time (Newey–West).
 
-    Bread (JᵀWJ)⁻¹, meat Σ_l w_l Σ_k (g_k g_{k+l}ᵀ + g_{k+l} g_kᵀ) with g_k = Σ J_kᵀ W_k r_k
-    over the frame's two residual components, Bartlett weights w_l = 1 − l/(lag + 1), W the
-    soft-L1 loss's weights 1/√(1 + (r/f)²). It uses the residuals' actual size and their
-    correlation over neighbouring frames (systematic measurement errors that vary smoothly
-    with the coin's pose), which the Gauss–Newton covariance assumes away.
+    ``jac`` (2n, 5) the residuals' Jacobian at the solution (tilt rows, then azimuth rows),
+    ``r`` (2n,) the whitened residuals. Bread (JᵀWJ)⁻¹, meat Σ_l w_l Σ_k (g_k g_{k+l}ᵀ +
+    g_{k+l} g_kᵀ) with g_k = Σ J_kᵀ W_k r_k over the frame's two residual components,
+    Bartlett weights w_l = 1 − l/(lag + 1), W the soft-L1 loss's weights 1/√(1 + (r/f)²). It
+    uses the residuals' actual size and their correlation over neighbouring frames (systematic
+    measurement errors that vary smoothly with the coin's pose), which the Gauss–Newton
+    covariance assumes away.
     """
-    jac = np.empty((2 * n, 5))
-    for j in range(5):
-        h = 1e-6 * max(1.0, abs(float(x[j])))
-        xp, xm = x.copy(), x.copy()
-        xp[j] += h
-        xm[j] -= h
-        jac[:, j] = (resid(xp) - resid(xm)) / (2 * h)
     w = 1.0 / np.sqrt(1.0 + (r / f_scale) ** 2) if math.isfinite(f_scale) else np.ones_like(r)
     jw = jac * w[:, None]
     try:
@@ -201,6 +210,173 @@ def _larger(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a * np.outer(f, f)
 
 
+class _Residuals:
+    """Whitened residuals of the precession model and their analytic Jacobian (5 parameters).
+
+    Parameters x = (a₁, a₂, ψ, ω, θ₀): M̂ = unit(m̂₀ + a₁ê₁ + a₂ê₂), Ĝ₁ = unit(ê₁ − (ê₁·M̂)M̂),
+    Ĝ₂ = M̂ × Ĝ₁, N = cos ψ M̂ + sin ψ (cos φ Ĝ₁ + sin φ Ĝ₂), φ = ω (t − t_ref) + θ₀. Rows: the
+    displacement N − N_obs along the tilt directions / se_tilt, then along the azimuth
+    directions / se_azimuth.
+    """
+
+    def __init__(self, nv: np.ndarray, dt: np.ndarray, st: np.ndarray, sa: np.ndarray,
+                 m0: np.ndarray) -> None:
+        e_t, e_a = tangent_frames(nv)
+        self.dirs = np.concatenate([e_t, e_a])  # (2n, 3)
+        self.inv_se = 1.0 / np.concatenate([st, sa])
+        self.obs = np.einsum("ij,ij->i", np.concatenate([nv, nv]), self.dirs)
+        self.dt = np.concatenate([dt, dt])
+        self.m0 = m0
+        self.e1, self.e2 = axis_basis(m0)
+
+    def frame(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(M̂, Ĝ₁, Ĝ₂) at x."""
+        m = self.m0 + x[0] * self.e1 + x[1] * self.e2
+        m = m / np.linalg.norm(m)
+        g1 = self.e1 - (self.e1 @ m) * m
+        g1 = g1 / np.linalg.norm(g1)
+        return m, g1, np.cross(m, g1)
+
+    def normals(self, x: np.ndarray) -> np.ndarray:
+        """Model normals N(t_k) at x, (n, 3)."""
+        m, g1, g2 = self.frame(x)
+        ph = x[3] * self.dt[: len(self.dt) // 2] + x[4]
+        return (math.cos(x[2]) * m
+                + math.sin(x[2]) * (np.cos(ph)[:, None] * g1 + np.sin(ph)[:, None] * g2))
+
+    def __call__(self, x: np.ndarray, jac: bool = True
+                 ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Residuals (2n,) and, if ``jac``, the Jacobian (2n, 5) at x."""
+        u = self.m0 + x[0] * self.e1 + x[1] * self.e2
+        nu = float(np.linalg.norm(u))
+        m = u / nu
+        v = self.e1 - (self.e1 @ m) * m
+        nvv = float(np.linalg.norm(v))
+        g1 = v / nvv
+        g2 = np.cross(m, g1)
+        cols = [m, g1, g2]
+        if jac:
+            for e in (self.e1, self.e2):
+                dm = (e - (e @ m) * m) / nu
+                dv = -(self.e1 @ dm) * m - (self.e1 @ m) * dm
+                dg1 = (dv - (g1 @ dv) * g1) / nvv
+                cols += [dm, dg1, np.cross(dm, g1) + np.cross(m, dg1)]
+        p = self.dirs @ np.column_stack(cols)  # (2n, 3 or 9)
+        cpsi, spsi = math.cos(x[2]), math.sin(x[2])
+        ph = x[3] * self.dt + x[4]
+        cph, sph = np.cos(ph), np.sin(ph)
+        circ = cph * p[:, 1] + sph * p[:, 2]
+        r = (cpsi * p[:, 0] + spsi * circ - self.obs) * self.inv_se
+        if not jac:
+            return r, None
+        dphase = spsi * (cph * p[:, 2] - sph * p[:, 1])
+        j = np.empty((len(r), 5))
+        j[:, 0] = cpsi * p[:, 3] + spsi * (cph * p[:, 4] + sph * p[:, 5])
+        j[:, 1] = cpsi * p[:, 6] + spsi * (cph * p[:, 7] + sph * p[:, 8])
+        j[:, 2] = cpsi * circ - spsi * p[:, 0]
+        j[:, 3] = dphase * self.dt
+        j[:, 4] = dphase
+        j *= self.inv_se[:, None]
+        return r, j
+
+
+def _rho(loss: str, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ρ(z), ρ'(z), ρ''(z) of scipy ``least_squares``' robust losses (z = (r/f)²)."""
+    if loss == "linear":
+        return z, np.ones_like(z), np.zeros_like(z)
+    if loss == "soft_l1":
+        t = 1.0 + z
+        st = np.sqrt(t)
+        return 2.0 * (st - 1.0), 1.0 / st, -0.5 / (t * st)
+    if loss == "huber":
+        big = z > 1.0
+        sz = np.sqrt(np.where(big, z, 1.0))
+        return (np.where(big, 2.0 * sz - 1.0, z), np.where(big, 1.0 / sz, 1.0),
+                np.where(big, -0.5 / (sz * np.where(big, z, 1.0)), 0.0))
+    if loss == "cauchy":
+        t = 1.0 + z
+        return np.log1p(z), 1.0 / t, -1.0 / (t * t)
+    if loss == "arctan":
+        t = 1.0 + z * z
+        return np.arctan(z), 1.0 / t, -2.0 * z / (t * t)
+    raise ValueError(f"unknown loss {loss!r}: one of linear, soft_l1, huber, cauchy, arctan")
+
+
+def _robust(loss: str, f_scale: float, r: np.ndarray, j: np.ndarray | None
+            ) -> tuple[float, np.ndarray, np.ndarray | None]:
+    """Cost ½Σf²ρ((r/f)²) and the residuals and Jacobian scaled as scipy ``least_squares``
+    does (Triggs' correction: J·√(ρ' + 2ρ''r²), r·ρ'/√(…)), so that the Gauss–Newton step of
+    the scaled system is the robust one and Jᵀ J its Hessian approximation."""
+    if loss == "linear":
+        return 0.5 * float(r @ r), r, j
+    f2 = f_scale * f_scale
+    rho0, rho1, rho2 = _rho(loss, (r * r) / f2)
+    cost = 0.5 * f2 * float(np.sum(rho0))
+    scale = rho1 + 2.0 * (rho2 / f2) * r * r
+    scale = np.sqrt(np.maximum(scale, np.finfo(float).eps))
+    return cost, r * (rho1 / scale), None if j is None else j * scale[:, None]
+
+
+def _levenberg_marquardt(res: _Residuals, x0: np.ndarray, x_scale: np.ndarray,
+                         lower: np.ndarray, upper: np.ndarray, *, loss: str, f_scale: float,
+                         max_nfev: int) -> tuple[np.ndarray, bool]:
+    """Minimise the robust cost of ``res`` from x0 within the box (projected LM steps; a
+    parameter on a bound with the gradient pushing outward is held there for the step).
+
+    Returns (x, converged). Converged: the Gauss–Newton
+    decrement gᵀ(JᵀJ)⁻¹g (the cost reduction a full step would bring, ×2) is below 1e-13 of
+    the cost, or no step longer than 1e-10 of ``x_scale`` reduces the cost.
+    """
+    x = np.clip(x0, lower, upper)
+    r, j = res(x)
+    cost, rs, js = _robust(loss, f_scale, r, j)
+    nfev = 1
+    lam = 1e-3
+    converged = False
+    floor = 1.0 / (x_scale * x_scale)  # damping metric floor: steps in x_scale units
+    while nfev < max_nfev:
+        a = js.T @ js
+        g = js.T @ rs
+        # active set: a parameter on its bound with the descent direction outward stays put
+        free = ~(((x <= lower) & (g > 0)) | ((x >= upper) & (g < 0)))
+        a, g = a[np.ix_(free, free)], g[free]
+        dmp = np.diag(np.maximum(np.diag(a), floor[free]))
+        try:
+            dec = -float(g @ np.linalg.solve(a + 1e-12 * dmp, -g))
+        except np.linalg.LinAlgError:
+            dec = math.inf
+        if dec <= 1e-13 * cost:
+            converged = True
+            break
+        accepted = False
+        while nfev < max_nfev:
+            step = np.zeros_like(x)
+            try:
+                step[free] = np.linalg.solve(a + lam * dmp, -g)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            x_new = np.clip(x + step, lower, upper)
+            r_new, _ = res(x_new, jac=False)
+            nfev += 1
+            cost_new = (_robust(loss, f_scale, r_new, None)[0]
+                        if np.all(np.isfinite(r_new)) else math.inf)
+            if cost_new < cost:
+                x, cost = x_new, cost_new
+                lam = max(lam / 3.0, 1e-12)
+                accepted = True
+                break
+            if np.all(np.abs(x_new - x) <= 1e-10 * x_scale) or lam > 1e12:
+                converged = True  # no descent left at this resolution: a minimum
+                break
+            lam *= 4.0
+        if not accepted:
+            break
+        r, j = res(x)
+        _, rs, js = _robust(loss, f_scale, r, j)
+    return x, converged
+
+
 def fit_precession(normals: np.ndarray, t: np.ndarray, *, se_tilt: np.ndarray,
                    se_azimuth: np.ndarray, init: tuple[np.ndarray, float, float, float, float],
                    loss: str = "soft_l1", f_scale: float = 3.0,
@@ -219,7 +395,8 @@ def fit_precession(normals: np.ndarray, t: np.ndarray, *, se_tilt: np.ndarray,
     init : (axis, psi, omega, phase, t_ref)
         Start values, e.g. from :func:`initial_guess`.
     loss, f_scale : str, float
-        scipy ``least_squares`` robust loss and its scale (in σ units).
+        Robust loss, one of scipy ``least_squares``' ("linear", "soft_l1", "huber",
+        "cauchy", "arctan"), and its scale (in σ units).
     omega_bounds : (float, float), optional
         Keep ω_N within these bounds, rad/s (e.g. around a model-free estimate).
     hac : bool
@@ -232,28 +409,9 @@ def fit_precession(normals: np.ndarray, t: np.ndarray, *, se_tilt: np.ndarray,
     """
     nv, t = np.asarray(normals, float), np.asarray(t, float)
     st, sa = np.asarray(se_tilt, float), np.asarray(se_azimuth, float)
-    e_t, e_a = tangent_frames(nv)
     m0, psi0, om0, ph0, t_ref = init
     m0 = np.asarray(m0, float) / np.linalg.norm(m0)
-    e1, e2 = axis_basis(m0)
-    dt = t - t_ref
-
-    def unpack(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        m = m0 + x[0] * e1 + x[1] * e2
-        m = m / np.linalg.norm(m)
-        g1 = e1 - (e1 @ m) * m
-        g1 = g1 / np.linalg.norm(g1)
-        return m, g1, np.cross(m, g1)
-
-    def resid(x: np.ndarray) -> np.ndarray:
-        m, g1, g2 = unpack(x)
-        ph = x[3] * dt + x[4]
-        nm = (math.cos(x[2]) * m + math.sin(x[2]) * (np.cos(ph)[:, None] * g1
-                                                      + np.sin(ph)[:, None] * g2))
-        r = nm - nv
-        return np.concatenate([np.einsum("ij,ij->i", r, e_t) / st,
-                               np.einsum("ij,ij->i", r, e_a) / sa])
-
+    res = _Residuals(nv, t - t_ref, st, sa, m0)
     x0 = np.array([0.0, 0.0, psi0, om0, ph0])
     scale = np.array([0.01, 0.01, 0.01, 0.01 * max(om0, 1.0), 0.01])
     lower = np.full(5, -np.inf)
@@ -261,18 +419,22 @@ def fit_precession(normals: np.ndarray, t: np.ndarray, *, se_tilt: np.ndarray,
     if omega_bounds is not None:
         lower[3], upper[3] = omega_bounds
         x0[3] = min(max(x0[3], lower[3] * (1 + 1e-9)), upper[3] * (1 - 1e-9))
-    res = least_squares(resid, x0, loss=loss, f_scale=f_scale, x_scale=scale,
-                        bounds=(lower, upper), max_nfev=max_nfev, method="trf")
-    x = res.x
-    if x[2] < 0:  # ψ → −ψ is the same circle with the phase shifted by π
-        x[2], x[4] = -x[2], x[4] + math.pi
-    if x[2] > math.pi:
-        x[2] = 2 * math.pi - x[2]
+    x, success = _levenberg_marquardt(res, x0, scale, lower, upper, loss=loss,
+                                           f_scale=f_scale, max_nfev=max_nfev)
+    x = x.copy()
+    psi = math.remainder(float(x[2]), 2 * math.pi)  # in (−π, π]; unchanged if in [0, π]
+    if psi < 0:  # ψ → −ψ is the same circle with the phase shifted by π
+        psi, x[4] = -psi, x[4] + math.pi
+    x[2] = psi
+    # the tangent-plane residuals cannot tell N from −N: (ψ, θ₀) and (π − ψ, θ₀ + π) fit
+    # equally well; take the one that agrees with the data in sign
+    if float(np.sum(res.normals(x) * nv)) < 0:
+        x[2], x[4] = math.pi - x[2], x[4] + math.pi
     x[4] = float(np.angle(np.exp(1j * x[4])))
-    r = resid(x)
     n = len(t)
+    r, j_x = res(x)
     per_frame = np.hypot(r[:n], r[n:])
-    jac = res.jac
+    jac = _robust(loss, f_scale, r, j_x)[2]
     jtj = jac.T @ jac
     try:
         cov = np.linalg.pinv(jtj)
@@ -284,13 +446,13 @@ def fit_precession(normals: np.ndarray, t: np.ndarray, *, se_tilt: np.ndarray,
         # lag: the frames in half a revolution (errors that follow the pose correlate)
         per_rev = n * 2 * math.pi / max(abs(float(x[3])) * max(float(np.ptp(t)), 1e-9), 1e-9)
         lag = min(max(2, round(0.5 * per_rev)), n - 1)
-        cov_h = _hac_cov(resid, x, r, n, f_scale if loss != "linear" else math.inf, lag=lag)
+        cov_h = _hac_cov(j_x, r, n, f_scale if loss != "linear" else math.inf, lag=lag)
         if cov_h is not None:
             cov = _larger(cov, cov_h)
-    m, g1, _ = unpack(x)
+    m, g1, _ = res.frame(x)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     return PrecessionFit(axis=m, psi=float(x[2]), omega=float(x[3]), phase=float(x[4]),
                          t_ref=float(t_ref), g1=g1, cov=cov, se_psi=float(se[2]),
                          se_omega=float(se[3]), se_axis=float(np.hypot(se[0], se[1])),
                          scale2=scale2, residuals=per_frame, n=n,
-                         converged=bool(res.success) and x[3] > 0)
+                         converged=bool(success) and x[3] > 0)
