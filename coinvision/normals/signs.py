@@ -52,6 +52,7 @@ from coinvision.normals.candidates import FrameNormals
 from coinvision.normals.model import (
     PrecessionFit,
     fit_precession,
+    flip_model,
     initial_guess,
     tangent_frames,
 )
@@ -163,26 +164,73 @@ class SignResolution:
 def _viterbi(unary: np.ndarray, pair: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Min-cost paths, batched over a leading axis.
 
-    unary (G, m, S), pair (G, m−1, S, S) → (paths (G, m), costs (G,)).
+    unary (G, m, S), pair (G, m−1, S, S) → (paths (G, m), costs (G,)). Ties go to the lowest
+    state index. One path (G = 1) runs on Python floats (the same additions and comparisons,
+    without numpy's per-call overhead on 4×4 arrays); more run on numpy stacks.
     """
     g, m, s = unary.shape
-    acc = unary[:, 0].copy()
-    back = np.zeros((g, m, s), dtype=np.int64)
+    if g == 1 and np.all(np.isfinite(unary)) and np.all(np.isfinite(pair)):
+        path, cost = _viterbi_one(unary[0].tolist(), pair[0].tolist(), s)
+        return np.array([path], dtype=np.int64), np.array([cost])
+    un = np.ascontiguousarray(unary.transpose(1, 0, 2))  # (m, G, S)
+    pr = np.ascontiguousarray(pair.transpose(1, 0, 2, 3))  # (m−1, G, S, S)
+    acc = un[0].copy()
+    back = np.zeros((m, g, s), dtype=np.int64)
     for k in range(1, m):
-        tot = acc[:, :, None] + pair[:, k - 1]
-        back[:, k] = np.argmin(tot, axis=1)
-        acc = np.take_along_axis(tot, back[:, k][:, None, :], axis=1)[:, 0] + unary[:, k]
+        tot = acc[:, :, None] + pr[k - 1]
+        back[k] = np.argmin(tot, axis=1)
+        acc = np.min(tot, axis=1) + un[k]
     path = np.zeros((g, m), dtype=np.int64)
     path[:, -1] = np.argmin(acc, axis=1)
+    rows = np.arange(g)
     for k in range(m - 1, 0, -1):
-        path[:, k - 1] = np.take_along_axis(back[:, k], path[:, k][:, None], axis=1)[:, 0]
+        path[:, k - 1] = back[k, rows, path[:, k]]
     return path, acc.min(axis=1)
 
 
+def _viterbi_one(unary: list[list[float]], pair: list[list[list[float]]],
+                 s: int) -> tuple[list[int], float]:
+    """One min-cost path on Python lists (see :func:`_viterbi`)."""
+    acc = unary[0]
+    backs: list[list[int]] = []
+    states = range(s)
+    for p_k, u_k in zip(pair, unary[1:]):
+        new_acc = []
+        back = []
+        for j in states:
+            best = acc[0] + p_k[0][j]
+            arg = 0
+            for i in range(1, s):
+                c = acc[i] + p_k[i][j]
+                if c < best:
+                    best, arg = c, i
+            new_acc.append(best + u_k[j])
+            back.append(arg)
+        acc = new_acc
+        backs.append(back)
+    j = min(states, key=acc.__getitem__)
+    cost = acc[j]
+    path = [j]
+    for back in reversed(backs):
+        j = back[j]
+        path.append(j)
+    path.reverse()
+    return path, cost
+
+
+def _candidate_dots(cands: np.ndarray) -> np.ndarray:
+    """(m−1, 4, 4) inner products of each frame's candidates with the next frame's."""
+    return np.einsum("kia,kja->kij", cands[:-1], cands[1:])
+
+
 def _pair_costs(cands: np.ndarray, t: np.ndarray, se: np.ndarray, psi: np.ndarray,
-                omega: float, cap: float) -> np.ndarray:
-    """(G, m−1, 4, 4) capped ((N_k·N_{k+1} − E)/σ)² for each folded ψ in ``psi`` (G,)."""
-    dots = np.einsum("kia,kja->kij", cands[:-1], cands[1:])  # (m−1, 4, 4)
+                omega: float, cap: float, *, dots: np.ndarray | None = None) -> np.ndarray:
+    """(G, m−1, 4, 4) capped ((N_k·N_{k+1} − E)/σ)² for each folded ψ in ``psi`` (G,).
+
+    ``dots``: :func:`_candidate_dots` of ``cands`` if already computed.
+    """
+    if dots is None:
+        dots = _candidate_dots(cands)  # (m−1, 4, 4)
     dt = np.diff(t)
     c2 = np.cos(psi)[:, None] ** 2
     expect = c2 + (1 - c2) * np.cos(omega * dt)[None, :]  # (G, m−1)
@@ -271,7 +319,11 @@ def estimate_omega(cands: np.ndarray, t: np.ndarray, se: np.ndarray, allowed: np
 
 def _whitened_d2(cands: np.ndarray, pred: np.ndarray, se_t: np.ndarray,
                  se_a: np.ndarray) -> np.ndarray:
-    """(m, 4) squared whitened distance of each candidate from the model prediction."""
+    """(m, 4) squared whitened distance of each candidate from the model prediction.
+
+    Measured in the candidate's tangent plane, so blind to N → −N (a candidate and its
+    antipode are equally far): see :func:`_unmix`.
+    """
     m = len(cands)
     flat = cands.reshape(-1, 3)
     e_t, e_a = tangent_frames(flat)
@@ -279,6 +331,21 @@ def _whitened_d2(cands: np.ndarray, pred: np.ndarray, se_t: np.ndarray,
     zt = np.einsum("ij,ij->i", r, e_t).reshape(m, 4) / se_t[:, None]
     za = np.einsum("ij,ij->i", r, e_a).reshape(m, 4) / se_a[:, None]
     return zt * zt + za * za
+
+
+def _unmix(cands: np.ndarray, allowed: np.ndarray, idx: np.ndarray,
+           pred: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Chosen candidates on the far hemisphere from the model (N·N_model < 0) → antipodes.
+
+    Neither the model fit's residuals nor the assignment's costs can tell a candidate from its
+    antipode (row 3 − i), so without a face cue a sequence can mix N and −N segments (joined
+    at capped pair costs) while fitting the model as well as the unmixed one. Returns (idx,
+    ok): each such frame takes its antipode where the cues allow it, else it is not kept.
+    """
+    rows = np.arange(len(idx))
+    anti = np.einsum("ij,ij->i", cands[rows, idx], pred) < 0
+    can = anti & allowed[rows, 3 - idx]
+    return np.where(can, 3 - idx, idx), ~(anti & ~can)
 
 
 def _fit_chosen(cands: np.ndarray, t: np.ndarray, idx: np.ndarray, se_t: np.ndarray,
@@ -312,7 +379,8 @@ def _global(cands: np.ndarray, allowed: np.ndarray, t: np.ndarray, se: np.ndarra
     weights = 1.0 / np.maximum(se, 1e-6) ** 2
     omega = estimate_omega(cands, t, se, allowed, rev_s_range=cfg.rev_s_range)
     psi_grid = np.linspace(math.pi / 2 / cfg.psi_grid, math.pi / 2, cfg.psi_grid)
-    pair = _pair_costs(cands, t, se, psi_grid, omega, cfg.pair_cap)
+    pair = _pair_costs(cands, t, se, psi_grid, omega, cfg.pair_cap,
+                       dots=_candidate_dots(cands))
     paths, costs = _viterbi(np.broadcast_to(penalty, (len(psi_grid), m, 4)).copy(), pair)
     g_best = int(np.argmin(costs))
     path = paths[g_best]
@@ -333,26 +401,47 @@ def _global(cands: np.ndarray, allowed: np.ndarray, t: np.ndarray, se: np.ndarra
                 sel = np.zeros(m, bool)
                 sel[a:b] = True
                 starts.append((path, sel))
+    # Each step is a function of the assignment alone (fit → Viterbi → next assignment), so
+    # starts whose assignments meet share their fits and steps: memoised by assignment.
+    dots = _candidate_dots(cands)
+    memo: dict[bytes, tuple[PrecessionFit | None, np.ndarray | None]] = {}
+    nxt: dict[bytes, np.ndarray] = {}
+
+    def fit_d2(idx: np.ndarray, sel: np.ndarray | None
+               ) -> tuple[PrecessionFit | None, np.ndarray | None]:
+        key = idx.tobytes() if sel is None else None
+        if key is not None and key in memo:
+            return memo[key]
+        fit = _fit_chosen(cands, t, idx, se_t, se_a, cfg, omega, weights, sel)
+        d2 = None if fit is None else _whitened_d2(cands, fit.predict(t), se_t, se_a)
+        if key is not None:
+            memo[key] = (fit, d2)
+        return fit, d2
+
     best: tuple[float, np.ndarray, PrecessionFit | None] | None = None
     for s_i, (start, sel) in enumerate(starts):
         idx = start
-        fit = _fit_chosen(cands, t, idx, se_t, se_a, cfg, omega, weights, sel)
+        fit, d2 = fit_d2(idx, sel)
         for _ in range(cfg.max_iter):
             if fit is None:
                 break
-            d2 = _whitened_d2(cands, fit.predict(t), se_t, se_a)
-            unary = (np.minimum(d2 / fit.scale2, cfg.unary_cap) + penalty)[None]
-            pc = cfg.pair_weight * _pair_costs(cands, t, se, np.array([fit.psi]), fit.omega,
-                                               cfg.pair_cap)
-            new_idx = _viterbi(unary, pc)[0][0]
+            key = idx.tobytes() if sel is None else None
+            if key is not None and key in nxt:
+                new_idx = nxt[key]
+            else:
+                unary = (np.minimum(d2 / fit.scale2, cfg.unary_cap) + penalty)[None]
+                pc = cfg.pair_weight * _pair_costs(cands, t, se, np.array([fit.psi]),
+                                                   fit.omega, cfg.pair_cap, dots=dots)
+                new_idx = _viterbi(unary, pc)[0][0]
+                if key is not None:
+                    nxt[key] = new_idx
             if np.array_equal(new_idx, idx) and sel is None:
                 break
             idx, sel = new_idx, None
-            fit = _fit_chosen(cands, t, idx, se_t, se_a, cfg, omega, weights)
+            fit, d2 = fit_d2(idx, None)
         if fit is None:
             cost = math.inf
         else:
-            d2 = _whitened_d2(cands, fit.predict(t), se_t, se_a)
             cost = _robust_cost(d2[np.arange(m), idx] / fit.scale2, cfg.unary_cap) + float(
                 penalty[np.arange(m), idx].sum())
         log.debug("global start %d: cost %.1f", s_i, cost)
@@ -442,10 +531,12 @@ def resolve_signs(frame_normals: Sequence[FrameNormals], *, method: str = "globa
         else:
             idx, model = _global(cands, allowed, t, se, se_t, se_a, cfg)
             if model is not None:
-                d2 = _whitened_d2(cands, model.predict(t), se_t, se_a)[np.arange(len(vi)), idx]
+                pred = model.predict(t)
+                idx, same_side = _unmix(cands, allowed, idx, pred)
+                d2 = _whitened_d2(cands, pred, se_t, se_a)[np.arange(len(vi)), idx]
                 r = np.sqrt(d2)
                 resid[vi] = r
-                ok = r <= cfg.outlier_z * math.sqrt(model.scale2)
+                ok = (r <= cfg.outlier_z * math.sqrt(model.scale2)) & same_side
             else:
                 ok = np.ones(len(vi), bool)
         face_any = any("face_cue" in fns[i].flags for i in vi)
@@ -457,6 +548,8 @@ def resolve_signs(frame_normals: Sequence[FrameNormals], *, method: str = "globa
             nz = nz[np.abs(nz) > 0.05]
             if len(nz) and np.mean(nz < 0) > 0.9:
                 idx = 3 - idx  # (σ₁, σ₂) → (−σ₁, −σ₂): N → −N, the tilt cue's σ₁σ₂ kept
+                if model is not None:
+                    model = flip_model(model)
         chosen[vi] = idx
         normals[vi] = cands[np.arange(len(vi)), idx]
         kept[vi] = ok

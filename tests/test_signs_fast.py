@@ -1,0 +1,82 @@
+"""The fast paths of the sign resolution: Viterbi variants, memoised starts, consistency."""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from test_normals_synth import make_toss
+
+from coinvision.normals.candidates import NormalsConfig, normals_for_toss
+from coinvision.normals.signs import _viterbi, resolve_signs
+
+
+def _brute(unary, pair):
+    m, s = unary.shape
+    return min(itertools.product(range(s), repeat=m),
+               key=lambda p: (sum(unary[k, p[k]] for k in range(m))
+                              + sum(pair[k, p[k], p[k + 1]] for k in range(m - 1))))
+
+
+@pytest.mark.parametrize("ties", [False, True])
+def test_batched_viterbi_equals_one_path_runs_and_brute_force(rng, ties):
+    """G paths at once (numpy) = each path alone (Python floats) = brute force; with integer
+    costs (many exact ties) both break them the same way."""
+    for _ in range(10):
+        g, m = int(rng.integers(2, 5)), int(rng.integers(1, 6))
+        unary = rng.random((g, m, 4))
+        pair = rng.random((g, m - 1, 4, 4))
+        if ties:
+            unary, pair = np.floor(3 * unary), np.floor(3 * pair)
+        paths, costs = _viterbi(unary, pair)
+        for q in range(g):
+            p1, c1 = _viterbi(unary[q:q + 1], pair[q:q + 1])
+            assert np.array_equal(paths[q], p1[0])
+            assert costs[q] == c1[0]
+            best = _brute(unary[q], pair[q])
+            ref = (sum(unary[q, k, best[k]] for k in range(m))
+                   + sum(pair[q, k, best[k], best[k + 1]] for k in range(m - 1)))
+            assert costs[q] == pytest.approx(ref, abs=1e-12)
+            if not ties:
+                assert tuple(paths[q]) == best
+
+
+def test_viterbi_with_infinite_costs(rng):
+    """A forbidden state (inf) is avoided; the single-path call falls back to numpy."""
+    unary = rng.random((1, 6, 4))
+    unary[0, :, 0] = np.inf
+    pair = rng.random((1, 5, 4, 4))
+    path, cost = _viterbi(unary, pair)
+    assert np.all(path[0] != 0) and math.isfinite(cost[0])
+    many, costs = _viterbi(np.repeat(unary, 2, axis=0), np.repeat(pair, 2, axis=0))
+    assert np.array_equal(many[0], path[0]) and costs[0] == cost[0]
+
+
+def test_the_model_follows_the_chosen_normals_whichever_copy_wins(rng):
+    """Without a face cue the continuity costs and the model's tangent-plane residuals cannot
+    tell a candidate from its antipode, so which copy the search lands on is a tie (and
+    segments of both can mix). Reversing every frame's candidate order (i → 3 − i is N → −N)
+    changes how the ties fall. Either way every kept normal must lie on the model's side
+    (N·N_model > 0), and the model must be the fit of the kept normals."""
+    cfg = NormalsConfig(face_cue=False)
+    for _ in range(3):
+        meas, truth = make_toss(rng)
+        fns = normals_for_toss(meas, truth.meta, config=cfg)
+        rev = [replace(f, candidates=f.candidates[::-1].copy(), allowed=f.allowed[::-1].copy())
+               for f in fns]
+        for sr in (resolve_signs(fns), resolve_signs(rev)):
+            k = sr.kept
+            dots = np.sum(sr.model.predict(sr.t[k]) * sr.normals[k], axis=1)
+            assert np.all(dots > 0)
+            assert sr.counts["kept"] == int(k.sum()) >= 0.5 * sr.counts["with_candidates"]
+
+
+def test_resolution_is_deterministic(rng):
+    meas, truth = make_toss(rng)
+    fns = normals_for_toss(meas, truth.meta)
+    a, b = resolve_signs(fns), resolve_signs(fns)
+    assert np.array_equal(a.chosen, b.chosen) and np.array_equal(a.kept, b.kept)
+    assert a.model.psi == b.model.psi and a.model.omega == b.model.omega
