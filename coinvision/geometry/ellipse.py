@@ -32,7 +32,7 @@ log = logging.getLogger(__name__)
 
 _TWO_PI = 2.0 * math.pi
 _HALF_PI = 0.5 * math.pi
-_FOOT_TOL = 1e-12      # rad: foot angles converged (to rounding) below this Newton step
+_FOOT_TOL = 1e-8       # rad: a foot angle's last Newton step below this leaves it exact
 
 
 def _normalised(cx: float, cy: float, a: float, b: float,
@@ -290,6 +290,10 @@ class EllipseFitConfig:
         every accepted step (to 0, Gauss–Newton, below 1e-5) and grows tenfold (from at least
         1e-6) on a failed one. (0 — plain Gauss–Newton from the direct fit — can jump to
         another local minimum on thin ellipses.)
+    max_joint_evaluations : int
+        Evaluations of the refinement with the foot points iterated along (one Newton step
+        each) before it goes on with every evaluation's feet solved exactly (slower, for
+        points whose feet do not settle).
     max_axis_span : float
         Largest accepted semi-major axis, in units of the points' span (bounding-box diagonal).
     degenerate_rtol : float
@@ -302,6 +306,7 @@ class EllipseFitConfig:
     step_tol: float = 1e-2
     rtol: float = 1e-14
     lm_lambda: float = 1e-3
+    max_joint_evaluations: int = 16
     max_axis_span: float = 1e6
     degenerate_rtol: float = 1e-12
 
@@ -365,8 +370,45 @@ def _conic_to_params_floats(A: float, B: float, C: float, D: float, E: float, F:
     return _normalised(cx, cy, a, b, theta)
 
 
+def _foot_start(X: np.ndarray, Y: np.ndarray, a: float, b: float) -> np.ndarray:
+    """Starting foot angles in [0, π/2] for points (X, Y) ≥ 0 on x²/a² + y²/b² = 1.
+
+    The radial guess atan2(a Y, b X) (exact on the curve); near the major vertex (guess below
+    0.8 rad, a > b) the foot on the osculating parabola x = a − y²/(2R), R = b²/a, instead:
+    the largest root of y³ + p y − q = 0, p = 2R (X − a + R), q = 2R² Y (Cardano, or the
+    trigonometric form for three real roots inside the evolute's cusp), φ = arcsin(y/b) —
+    where the radial guess leaves Newton's basin on thin ellipses (curvature radius b²/a
+    below the distance; used for b < 0.4 a, where it saves iterations). For b > a (inside an
+    iteration) the on-axis solution near the cusp on the v axis, arcsin(b Y / (b² − a²)),
+    caps the guess.
+    """
+    phi = np.arctan2(a * Y, b * X)
+    e2 = (a - b) * (a + b)
+    if b < 0.4 * a:
+        idx = np.flatnonzero(phi < 0.8)
+        if idx.size:
+            R = b * b / a
+            p = (X[idx] - (a - R)) * (2.0 * R)
+            q = Y[idx] * (2.0 * R * R)
+            hq = 0.5 * q
+            p3 = p * (1.0 / 3.0)
+            disc = hq * hq + p3 * p3 * p3
+            with np.errstate(invalid="ignore", divide="ignore"):
+                sd = np.sqrt(disc)
+                yc = np.cbrt(hq + sd) + np.cbrt(hq - sd)
+                three = disc < 0.0                   # three real roots (then p < 0)
+                if three.any():
+                    rr = np.sqrt(-p3[three])
+                    arg = np.clip(hq[three] / (rr * rr * rr), -1.0, 1.0)
+                    yc[three] = 2.0 * rr * np.cos(np.arccos(arg) * (1.0 / 3.0))
+            phi[idx] = np.arcsin(np.clip(yc * (1.0 / b), 0.0, 1.0))
+    elif e2 < 0.0:
+        np.minimum(phi, np.arcsin(np.minimum(b * Y / -e2, 1.0)), out=phi)
+    return phi
+
+
 def _foot_quadrant(X: np.ndarray, Y: np.ndarray, a: float, b: float, phi: np.ndarray | None,
-                   n_iter: int, tol: float = 1e-12
+                   n_iter: int, tol: float = 1e-8
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Newton iterations for the foot angle of points (X, Y) ≥ 0 on x²/a² + y²/b² = 1.
 
@@ -374,48 +416,72 @@ def _foot_quadrant(X: np.ndarray, Y: np.ndarray, a: float, b: float, phi: np.nda
     φ ∈ [0, π/2], where it is the only root of g(φ) = (e² cos φ − a X) sin φ + b Y cos φ
     (e² = a² − b²; g = −D'(φ) with D = ½‖p − X(φ)‖²) for X, Y > 0 (Eberly). Newton's method
     on g, safeguarded by bisection of a per-point bracket (from [0, π/2], narrowed by the sign
-    of g at every iterate) whenever a Newton step leaves it, at most `n_iter`
-    steps, stopping early once every step is below `tol` rad. The cold start (``phi=None``)
-    is the larger of the radial guess atan2(a Y, b X) (exact on the curve) and, for points
-    inside the evolute's cusp on the major axis (a X < e²), the on-axis solution
-    arccos(a X / e²) — from which Newton's method converges fast where the radial guess
-    leaves the basin (thin ellipses, points near a major vertex).
+    of g at every iterate) whenever a Newton step leaves it; at most `n_iter` evaluations,
+    iterating only the points not yet converged once they are few. A point has converged
+    when its Newton step δ is below `tol` rad: that last step is applied to cos φ and sin φ
+    to first order (error δ²/2), and leaves φ within O(δ²) of the root (quadratic
+    convergence), i.e. to rounding for the default 1e-8. The cold start (``phi=None``) is
+    :func:`_foot_start`.
 
     Returns
     -------
     phi, cos_phi, sin_phi, step : numpy.ndarray
-        Foot angles in [0, π/2], their cosine and sine (consistent with `phi`), and the last
-        Newton step of each point, rad (its convergence measure).
+        Foot angles in [0, π/2], their cosine and sine, and the last Newton step of each
+        point, rad (its convergence measure; inf where the iterate is not a minimum of the
+        distance).
     """
     e2 = (a - b) * (a + b)
     ax, by = a * X, b * Y
     if phi is None:
-        phi = np.arctan2(a * Y, b * X)
-        if e2 > 0.0:
-            np.maximum(phi, np.arccos(np.minimum(ax / e2, 1.0)), out=phi)
-        elif e2 < 0.0:      # b > a (inside an iteration): the cusp is on the v axis
-            np.minimum(phi, np.arcsin(np.minimum(by / -e2, 1.0)), out=phi)
-    lo = np.zeros_like(phi)
-    hi = np.full_like(phi, _HALF_PI)
+        phi = _foot_start(X, Y, a, b)
+    else:
+        phi = phi.copy()
+    n = phi.size
+    lo = np.zeros(n)
+    hi = np.full(n, _HALF_PI)
+    c = np.empty(n)
+    s = np.empty(n)
+    step = np.empty(n)
+    dg = np.empty(n)
+    # the active set: all points, then (once most have converged) the rest by index
+    ia: np.ndarray | None = None
+    ph, axa, bya, loa, hia = phi, ax, by, lo, hi
     with np.errstate(divide="ignore", invalid="ignore"):
         for k in range(n_iter):
-            c = np.cos(phi)
-            s = np.sin(phi)
-            m = ax - e2 * c
-            g = by * c - s * m                          # g > 0 left of the root
-            dg = -(c * m + s * (by + e2 * s))           # = −D''(φ), < 0 at a minimum
-            step = g / dg
-            if k == n_iter - 1 or not np.abs(step).max() > tol:  # (also stops on NaN)
+            ca = np.cos(ph)
+            sa = np.sin(ph)
+            m = axa - e2 * ca
+            g = bya * ca - sa * m                       # g > 0 left of the root
+            dga = ca * m
+            dga += sa * (bya + e2 * sa)                 # = D''(φ), > 0 at a minimum
+            st = g / dga                                # φ ← φ + st
+            # the converged keep φ + st: cos, sin to first order in st
+            cf = ca - sa * st
+            sf = sa + ca * st
+            if ia is None:
+                c, s, step, dg = cf, sf, st, dga
+                phi = ph + st
+            else:
+                c[ia], s[ia], step[ia], dg[ia] = cf, sf, st, dga
+                phi[ia] = ph + st
+            act = ~(np.abs(st) <= tol)                  # not converged (or NaN)
+            n_act = int(np.count_nonzero(act))
+            if n_act == 0 or k == n_iter - 1:
                 break
             right = g < 0.0
-            np.copyto(hi, phi, where=right)
-            np.copyto(lo, phi, where=~right)
-            new = phi - step
-            out = (new < lo) | (new > hi)                # Newton left the bracket: bisect
+            np.copyto(hia, ph, where=right)
+            np.copyto(loa, ph, where=~right)
+            new = ph + st
+            out = ((new < loa) | (new > hia)) & act     # Newton left the bracket: bisect
             if out.any():
-                np.copyto(new, 0.5 * (lo + hi), where=out)
-            phi = new
-    bad = ~(dg < 0.0)       # a maximum of the distance, or 0/0: report as not converged
+                np.copyto(new, 0.5 * (loa + hia), where=out)
+            if 4 * n_act < new.size:                    # go on with the unconverged only
+                sub = np.flatnonzero(act)
+                ia = sub if ia is None else ia[sub]
+                ph, axa, bya, loa, hia = new[sub], axa[sub], bya[sub], loa[sub], hia[sub]
+            else:
+                ph = new
+    bad = ~(dg > 0.0)       # a maximum of the distance, or 0/0: report as not converged
     if bad.any():
         step = np.where(bad, np.inf, step)
     return phi, c, s, step
@@ -428,8 +494,8 @@ def _foot_angles(xl: np.ndarray, yl: np.ndarray, a: float, b: float,
 
     Safeguarded Newton iterations on the first-quadrant reflection (:func:`_foot_quadrant`,
     warm-started from `phi0`, first-quadrant foot angles of nearby parameters, if given)
-    until every step is below 1e-12 rad; points that have not converged in `n_newton` steps
-    (rare) go to the bracketing solver :func:`_foot_angles_bracket`.
+    until every step is below 1e-8 rad (applied: exact to rounding); points that have not
+    converged in `n_newton` steps (rare) go to the bracketing solver :func:`_foot_angles_bracket`.
 
     Returns
     -------
@@ -650,41 +716,45 @@ def _sampson_residuals_jacobian(x: np.ndarray, y: np.ndarray, p: np.ndarray
     return r, Jt
 
 
-def _covariance(J: np.ndarray, ssr: float, n: int, *, H: np.ndarray | None = None
+def _covariance(J: np.ndarray | None, ssr: float, n: int, *, H: np.ndarray | None = None
                 ) -> np.ndarray | None:
     """σ̂²·(JᵀJ)⁻¹ with σ̂² = SSR/(n − 5); θ's variance is inf where θ is not determined.
 
-    `J` is the (n, 5) Jacobian; or pass ``H = JᵀJ`` (then `J` is ignored).
+    `J` is the (n, 5) Jacobian; or pass ``H = JᵀJ`` (then `J` is ignored). None if the
+    covariance is undefined (non-finite or singular).
     """
     if H is None:
         H = J.T @ J
     sigma2 = ssr / (n - 5)
-    diag = np.diag(H)
-    if not np.all(np.isfinite(H)):
+    Hl = H.tolist()
+    if not math.isfinite(sum(map(sum, Hl))):
         return None
-    if diag[4] <= 1e-14 * max(float(np.max(diag[:4])), 1e-300):
+    if Hl[4][4] <= 1e-14 * max(Hl[0][0], Hl[1][1], Hl[2][2], Hl[3][3], 1e-300):
         cov = np.zeros((5, 5))
         try:
             cov[:4, :4] = sigma2 * np.linalg.inv(H[:4, :4])
         except np.linalg.LinAlgError:
             return None
         cov[4, 4] = math.inf
-    else:
-        try:
-            cov = sigma2 * np.linalg.inv(H)
-        except np.linalg.LinAlgError:
+        if not math.isfinite(float(cov[:4, :4].sum())):
             return None
-    cov = 0.5 * (cov + cov.T) if math.isfinite(cov[4, 4]) else cov
-    finite = cov[:4, :4]
-    if not np.all(np.isfinite(finite)) or np.any(np.isnan(cov)):
+        return cov
+    try:
+        cov = np.linalg.inv(H)
+    except np.linalg.LinAlgError:
+        return None
+    cov += cov.T
+    cov *= 0.5 * sigma2
+    if not math.isfinite(float(cov.sum())):
         return None
     return cov
 
 
 @dataclass(frozen=True)
 class _Prepared:
-    x: np.ndarray           # centred, scaled coordinates
+    x: np.ndarray           # centred, scaled coordinates (views of the rows of xy)
     y: np.ndarray
+    xy: np.ndarray          # (2, n)
     mu: np.ndarray          # centre of the points, px
     scale: float            # px per normalised unit
     span: float             # bounding-box diagonal, px
@@ -717,7 +787,7 @@ def _prepare(points: np.ndarray, cfg: EllipseFitConfig) -> _Prepared | FitFailur
     if not scale > 0.0 or not math.isfinite(scale):
         return FitFailure("all points coincide")
     q *= 1.0 / scale
-    return _Prepared(x=x, y=y, mu=mu, scale=scale, span=span)
+    return _Prepared(x=x, y=y, xy=q, mu=mu, scale=scale, span=span)
 
 
 # pairs (i, j) of (x, y, 1) whose products are the design matrix columns x², xy, y², x, y, 1
@@ -825,10 +895,10 @@ def _direct_normalised(pr: _Prepared, cfg: EllipseFitConfig
         return FitFailure("points are collinear")
     inv = ((c00, c01, c02), (c01, c11, c12), (c02, c12, c22))
     # T = −S3⁻¹ S2ᵀ (3×3), rows of T·a give the linear part (D, E, F) from (A, B, C)
-    T = [[-sum(inv[i][k] * S2[j][k] for k in range(3)) / det3 for j in range(3)]
-         for i in range(3)]
-    Mp = [[S1[i][j] + sum(S2[i][k] * T[k][j] for k in range(3)) for j in range(3)]
-          for i in range(3)]
+    T = [[-(iv[0] * s2[0] + iv[1] * s2[1] + iv[2] * s2[2]) / det3 for s2 in S2] for iv in inv]
+    t0, t1, t2 = T
+    Mp = [[s1[j] + s2[0] * t0[j] + s2[1] * t1[j] + s2[2] * t2[j] for j in range(3)]
+          for s1, s2 in zip(S1, S2)]
     ev = _sym3_eigvals(Mp[0][0], 0.5 * (Mp[0][1] + Mp[1][0]), 0.5 * (Mp[0][2] + Mp[2][0]),
                        Mp[1][1], 0.5 * (Mp[1][2] + Mp[2][1]), Mp[2][2])
     s_max = max(S[0][0], S[1][1], S[2][2], S[3][3], S[4][4], S[5][5])
@@ -856,7 +926,7 @@ def _direct_normalised(pr: _Prepared, cfg: EllipseFitConfig
         idx = np.flatnonzero(ok)
         idx = idx[np.argmin(np.abs(w[idx]))] if idx.size > 1 else idx[0]
         a1 = V[:, idx].tolist()
-    lin = [sum(T[i][k] * a1[k] for k in range(3)) for i in range(3)]
+    lin = [t[0] * a1[0] + t[1] * a1[1] + t[2] * a1[2] for t in T]
     try:
         params = _conic_to_params_floats(*a1, *lin)
     except ValueError as exc:
@@ -924,32 +994,203 @@ def _scale_inf_cov(cov_n: np.ndarray, dsc: np.ndarray) -> np.ndarray:
     return cov
 
 
+def _damped_step(H: list[list[float]], g: list[float], lam: float) -> list[float] | None:
+    """δ = −(H + λ·D)⁻¹·g for a symmetric 5×5 H (nested lists), D = diag(H) floored at
+    1e-12·trace(H), by a Cholesky factorisation on Python floats (cheaper than numpy's
+    LAPACK call at this size); None if H + λ·D is not (numerically) positive definite.
+    """
+    A = [row[:] for row in H]
+    if lam > 0.0:
+        fl = 1e-12 * (A[0][0] + A[1][1] + A[2][2] + A[3][3] + A[4][4])
+        for i in range(5):
+            A[i][i] += lam * max(A[i][i], fl)
+    L = [[0.0] * 5 for _ in range(5)]
+    for j in range(5):
+        Lj = L[j]
+        s = A[j][j]
+        for k in range(j):
+            s -= Lj[k] * Lj[k]
+        if not s > 0.0:
+            return None
+        d = math.sqrt(s)
+        Lj[j] = d
+        for i in range(j + 1, 5):
+            Li = L[i]
+            t = A[i][j]
+            for k in range(j):
+                t -= Li[k] * Lj[k]
+            Li[j] = t / d
+    z = [0.0] * 5
+    for i in range(5):
+        Li = L[i]
+        t = -g[i]
+        for k in range(i):
+            t -= Li[k] * z[k]
+        z[i] = t / Li[i]
+    out = [0.0] * 5
+    for i in range(4, -1, -1):
+        t = z[i]
+        for k in range(i + 1, 5):
+            t -= L[k][i] * out[k]
+        out[i] = t / L[i][i]
+    if not all(map(math.isfinite, out)):
+        return None
+    return out
+
+
+def _quad5(H: list[list[float]], d: list[float]) -> float:
+    """dᵀ·H·d for a 5×5 H and a 5-vector d (nested lists)."""
+    return sum(di * (h[0] * d[0] + h[1] * d[1] + h[2] * d[2] + h[3] * d[3] + h[4] * d[4])
+               for di, h in zip(d, H))
+
+
+class _Evaluator:
+    """Orthogonal residuals and their Jacobian for the refinement, with the feet iterated.
+
+    ``evaluate(q, phi)`` puts the foot points at the first-quadrant angles `phi` (the cold
+    start :func:`_foot_start` if None) and returns (G, phi_next, foot_step):
+
+    - G = A·Aᵀ (6×6) for A = [J; r], the Jacobian rows (5, n) and the signed orthogonal
+      residuals, so JᵀJ = G[:5, :5], Jᵀr = G[:5, 5] and SSR = G[5, 5]. A is a fixed linear
+      mix L·B of six per-point rows B, so G = L·(B·Bᵀ)·Lᵀ costs one (6, n) product.
+    - phi_next: `phi` after one Newton step on the foot equation at `q`
+      (:func:`_foot_quadrant`'s g), safeguarded: steps clipped to ±0.25 rad, a step of
+      0.1 rad toward the root (the sign of g) where the iterate is not a minimum of the
+      distance, angles clipped to [0, π/2].
+    - foot_step: the largest |Newton step|, rad, or inf if any iterate is not a minimum. At
+      most 1e-8 rad, `phi` is within O(1e-8) of the exact feet, so the distances are exact
+      to rounding and the Jacobian to ~1e-8 (relative).
+
+    ``exact=True`` solves the feet to rounding first (:func:`_feet_exact`, warm-started).
+    """
+
+    def __init__(self, xy: np.ndarray) -> None:
+        self.xy = xy
+        self.B = np.empty((6, xy.shape[1]))
+        self.W = np.empty((8, xy.shape[1]))
+        self.L = np.zeros((6, 6))
+        self.L[5, 5] = 1.0
+
+    def evaluate(self, q: np.ndarray | list[float], phi: np.ndarray | None, *,
+                 exact: bool = False
+                 ) -> tuple[np.ndarray, np.ndarray, float]:
+        """(G, phi_next, foot_step) at parameters `q` (call inside ``np.errstate``, see
+        :func:`_refine`: degenerate points divide by zero harmlessly)."""
+        B = self.B
+        cx, cy, a, b, th = q.tolist() if isinstance(q, np.ndarray) else q
+        c0, s0 = math.cos(th), math.sin(th)
+        e2 = (a - b) * (a + b)
+        loc = np.array([[c0, s0], [-s0, c0]]) @ self.xy      # rows xl, yl
+        loc -= np.array([[c0 * cx + s0 * cy], [c0 * cy - s0 * cx]])
+        XY = np.abs(loc)
+        X, Y = XY[0], XY[1]
+        if exact:
+            phi, c, s = _feet_exact(X, Y, a, b, phi)
+            phi_next, fstep = phi, 0.0
+        else:
+            if phi is None:
+                phi = _foot_start(X, Y, a, b)
+            W = self.W
+            c = np.cos(phi, out=W[0])
+            s = np.sin(phi, out=W[1])
+            m = np.multiply(X, a, out=W[2])
+            m -= np.multiply(c, e2, out=W[3])            # a X − e² cos
+            by = np.multiply(Y, b, out=W[3])
+            bc = np.multiply(by, c, out=W[4])            # b Y cos
+            sm = np.multiply(s, m, out=W[5])
+            g = np.subtract(bc, sm, out=W[6])            # −D'(φ): > 0 left of the root
+            h = np.multiply(s, e2, out=W[7])
+            h += by
+            h *= s
+            m *= c
+            h += m                                       # D''(φ), > 0 at a minimum
+            # Halley: the Newton step g/D'' over 1 + (g/D'')·D'''/(2 D''), with
+            # D''' = b Y c − s m + 3 e² s c (the Newton step where that factor is below ½)
+            d3 = np.subtract(bc, sm, out=W[4])
+            sc = np.multiply(s, c, out=W[5])
+            sc *= 3.0 * e2
+            d3 += sc
+            g /= h                                       # the Newton step
+            d3 *= g
+            d3 /= h
+            d3 *= 0.5
+            d3 += 1.0
+            np.maximum(d3, 0.5, out=d3)
+            g /= d3
+            fstep = max(float(g.max()), -float(g.min()))
+            if not (fstep <= _FOOT_TOL and float(h.min()) > 0.0):
+                fstep = math.inf
+                if not float(h.min()) > 0.0:   # not at a minimum: 0.1 rad toward the root
+                    bad = ~(h > 0.0)
+                    np.copyto(g, np.copysign(0.1, g * h), where=bad)
+                g = g + phi
+                # no step goes more than half way to a bound of [0, π/2]
+                lo = 0.5 * phi
+                phi_next = np.clip(g, lo, lo + 0.5 * _HALF_PI, out=g)
+            else:
+                phi_next = phi + g
+        # B = [cos·ν, sin·ν, cos²·ν, sin²·ν, cos·sin·ν, r] with signed (cos, sin) of the
+        # foot, ν = 1/‖(b cos, a sin)‖; outward unit normal n = (b cos, a sin)·ν in the
+        # ellipse's frame; r = n·(p − foot) = (b cos X + a sin Y − a b)·ν (cos² + sin² = 1)
+        c2 = c * c
+        s2 = s * s
+        w = c2 * (b * b)
+        w += s2 * (a * a)
+        nu = np.sqrt(w, out=w)
+        np.divide(1.0, nu, out=nu)
+        np.multiply(c2, nu, out=B[2])
+        np.multiply(s2, nu, out=B[3])
+        r = np.multiply(c, X, out=B[5])
+        r *= b
+        r += np.multiply(s, Y, out=c2) * a
+        r -= a * b
+        r *= nu
+        np.copysign(c, loc[0], out=c2)
+        np.multiply(c2, nu, out=B[0])
+        np.copysign(s, loc[1], out=s2)
+        np.multiply(s2, nu, out=B[1])
+        np.multiply(B[0], s2, out=B[4])
+        # A = L·B: ∂d/∂p = −n·∂X/∂p at the fixed foot: ∂d/∂cx = −c0 n_x + s0 n_y,
+        # ∂d/∂cy = −s0 n_x − c0 n_y, ∂d/∂a = −n_x cos, ∂d/∂b = −n_y sin,
+        # ∂d/∂θ = n_x f_y − n_y f_x = −(a² − b²) cos sin ν
+        L = self.L
+        L[0, 0], L[0, 1], L[1, 0], L[1, 1] = -c0 * b, s0 * a, -s0 * b, -c0 * a
+        L[2, 2], L[3, 3], L[4, 4] = -b, -a, -e2
+        G = L @ (B @ B.T) @ L.T
+        return G, phi_next, fstep
+
+
 def _refine(pr: _Prepared, p0: np.ndarray, cfg: EllipseFitConfig
             ) -> tuple[np.ndarray, float, np.ndarray] | str:
-    """Levenberg–Marquardt on exact orthogonal distances over normalised (cx, cy, a, b, θ).
+    """Levenberg–Marquardt on orthogonal distances over normalised (cx, cy, a, b, θ).
 
-    The damping falls tenfold per accepted step, to plain Gauss–Newton. Each evaluation
-    solves the foot points exactly, warm-started from the previous evaluation's
-    (:func:`_feet_exact`). Stops when the step δ is small, δᵀ·JᵀJ·δ ≤ tol²·σ̂², for δ itself
-    or for the next step predicted from the (linear) rate of the last two; that last step is
-    applied, with the sum of squares of the linear model, ‖r + Jδ‖² = SSR − δᵀ·JᵀJ·δ (exact
-    to second order in δ), and JᵀJ of the last evaluation. Returns (p, SSR, JᵀJ) or the
-    reason it failed.
+    The damping falls tenfold per accepted step, to plain Gauss–Newton. The foot points are
+    iterated along with the parameters (:class:`_Evaluator`): one safeguarded Newton step
+    on every foot per evaluation, so an evaluation costs about one foot iteration; while
+    some feet have not converged a step is accepted without the descent test (the sum of
+    squares is then an estimate). The iteration stops when the step δ is small,
+    δᵀ·JᵀJ·δ ≤ tol²·σ̂², for δ itself or for the next step predicted from the (linear) rate
+    of the last two, at an evaluation whose feet have all converged (so its distances, JᵀJ
+    and Jᵀr are exact); small steps before that re-evaluate at the same parameters. After
+    `cfg.max_joint_evaluations` evaluations without that, it goes on as a nested LM with
+    every evaluation's feet solved exactly (:func:`_feet_exact`). The last step is applied,
+    with the sum of squares of the linear model, ‖r + Jδ‖² = SSR − δᵀ·JᵀJ·δ (exact to second
+    order in δ), and JᵀJ of the last evaluation. Returns (p, SSR, JᵀJ) or the reason it
+    failed.
     """
-    x, y = pr.x, pr.y
-    n = x.size
-    p = np.asarray(p0, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return _refine_loop(pr, p0, cfg)
 
-    def evaluate(q: np.ndarray, phi: np.ndarray | None
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        xl, yl, c, s = _local(x, y, q)
-        a, b = float(q[2]), float(q[3])
-        phi, cq, sq = _feet_exact(np.abs(xl), np.abs(yl), a, b, phi)
-        r, Jt = _rj_from_feet(xl, yl, cq, sq, a, b, c, s)
-        return r, Jt, phi
 
-    r, Jt, phi = evaluate(p, None)
-    ssr = float(r @ r)
+def _refine_loop(pr: _Prepared, p0: np.ndarray, cfg: EllipseFitConfig
+                 ) -> tuple[np.ndarray, float, np.ndarray] | str:
+    n = pr.x.size
+    ev = _Evaluator(pr.xy)
+    p = [float(v) for v in p0]
+    G, phi, fstep = ev.evaluate(p, None)
+    n_eval = 1
+    exact = False
+    ssr = float(G[5, 5])
     if not math.isfinite(ssr):
         return "non-finite residuals at the direct fit"
     floor = (1e-13) ** 2 * n           # exact data: nothing left to gain
@@ -957,42 +1198,49 @@ def _refine(pr: _Prepared, p0: np.ndarray, cfg: EllipseFitConfig
     tol2 = cfg.step_tol ** 2
     prev_step2 = math.inf
     for _ in range(cfg.max_iter):
-        H = Jt @ Jt.T
-        if ssr <= floor:
-            return p, ssr, H
-        g = Jt @ r
+        if not exact and n_eval >= cfg.max_joint_evaluations:
+            exact = True
+            G, phi, fstep = ev.evaluate(p, phi, exact=True)
+            ssr = float(G[5, 5])
+            lam = max(lam, cfg.lm_lambda)
+            prev_step2 = math.inf
+        Gl = G.tolist()
+        H = [row[:5] for row in Gl[:5]]
+        g = [row[5] for row in Gl[:5]]
+        feet_ok = fstep <= _FOOT_TOL
+        if ssr <= floor and feet_ok:
+            return np.array(p), ssr, G[:5, :5]
         sigma2 = ssr / (n - 5)
-        dH = np.maximum(np.diag(H), 1e-12 * np.trace(H))
         while True:
-            Hd = H
-            if lam > 0.0:
-                Hd = H.copy()
-                Hd.flat[::6] += lam * dH
-            try:
-                delta = -np.linalg.solve(Hd, g)
-            except np.linalg.LinAlgError:
-                delta = None
-            if delta is not None and np.all(np.isfinite(delta)):
-                step2 = float(delta @ H @ delta)
-                q = p + delta
+            delta = _damped_step(H, g, lam)
+            if delta is not None:
+                step2 = _quad5(H, delta)
+                q = [pi + di for pi, di in zip(p, delta)]
                 if q[2] > 0.0 and q[3] > 0.0:
-                    if lam <= 1e-4 and (step2 <= tol2 * sigma2 or (
-                            step2 <= prev_step2 < math.inf
-                            and step2 * step2 <= tol2 * sigma2 * prev_step2)):
-                        return q, max(ssr - step2, 0.0), H
-                    r_new, Jt_new, phi_new = evaluate(q, phi)
-                    ssr_new = float(r_new @ r_new)
-                    if math.isfinite(ssr_new) and ssr_new <= ssr:
+                    small = lam <= 1e-4 and (step2 <= tol2 * sigma2 or (
+                        step2 <= prev_step2 < math.inf
+                        and step2 * step2 <= tol2 * sigma2 * prev_step2))
+                    if small and feet_ok:
+                        return np.array(q), max(ssr - step2, 0.0), G[:5, :5]
+                    if small or ssr <= floor:  # converged but for some feet: iterate them
+                        q = p
+                    G_new, phi_new, fstep_new = ev.evaluate(q, phi, exact=exact)
+                    n_eval += 1
+                    ssr_new = float(G_new[5, 5])
+                    if math.isfinite(ssr_new) and (ssr_new <= ssr or not feet_ok or q is p):
+                        if q is not p:
+                            prev_step2 = step2
+                            lam = 0.0 if lam < 1e-5 else 0.1 * lam
                         break
             lam = max(10.0 * lam, 1e-6)
             if lam > 1e8:              # no descent left: at the minimum to working precision
-                return p, ssr, H
-        gain = ssr - ssr_new
-        p, r, Jt, ssr, phi = q, r_new, Jt_new, ssr_new, phi_new
-        prev_step2 = step2
-        lam = 0.0 if lam < 1e-5 else 0.1 * lam
-        if step2 <= tol2 * ssr / (n - 5) or gain <= cfg.rtol * ssr:
-            return p, ssr, Jt @ Jt.T
+                if feet_ok:
+                    return np.array(p), ssr, G[:5, :5]
+                q, lam = p, 0.0
+                G_new, phi_new, fstep_new = ev.evaluate(p, phi, exact=True)
+                ssr_new = float(G_new[5, 5])
+                break
+        p, G, ssr, phi, fstep = q, G_new, ssr_new, phi_new, fstep_new
     return f"refinement did not converge in {cfg.max_iter} iterations"
 
 
