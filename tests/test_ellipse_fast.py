@@ -1,0 +1,168 @@
+"""Tests of the fast ellipse-fit machinery: foot points, Jacobians, the closed-form pieces.
+
+Each piece is checked against an independent computation: foot points against a
+derivative-free search of the boundary, Jacobians against finite differences of the
+distances, the closed-form eigen/Cholesky steps against LAPACK, the Sampson shortcut against
+the exact distances where first order holds.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from coinvision.geometry import ellipse as E
+from coinvision.geometry.ellipse import (
+    Ellipse,
+    EllipseFitConfig,
+    fit_ellipse,
+    fit_ellipse_direct,
+)
+
+
+def _golden_distance(X: np.ndarray, Y: np.ndarray, a: float, b: float) -> np.ndarray:
+    """Distance from first-quadrant points to x²/a² + y²/b² = 1 by dense sampling of the
+    quarter arc and golden-section search on the best bracket (no derivatives)."""
+    t = np.linspace(0.0, 0.5 * math.pi, 4001)
+    d2 = (X[:, None] - a * np.cos(t)) ** 2 + (Y[:, None] - b * np.sin(t)) ** 2
+    k = np.argmin(d2, axis=1)
+    h = t[1] - t[0]
+    lo, hi = np.maximum(t[k] - h, 0.0), np.minimum(t[k] + h, 0.5 * math.pi)
+
+    def f(s: np.ndarray) -> np.ndarray:
+        return (X - a * np.cos(s)) ** 2 + (Y - b * np.sin(s)) ** 2
+
+    gr = (math.sqrt(5.0) - 1.0) / 2.0
+    for _ in range(80):
+        m1, m2 = hi - gr * (hi - lo), lo + gr * (hi - lo)
+        left = f(m1) < f(m2)
+        hi = np.where(left, m2, hi)
+        lo = np.where(left, lo, m1)
+    return np.sqrt(np.minimum(f(0.5 * (lo + hi)), d2.min(axis=1)))
+
+
+@pytest.mark.parametrize("ratio", [0.5, 0.2, 0.08, 0.02])
+def test_feet_near_the_cusp_match_a_derivative_free_search(ratio: float,
+                                                            rng: np.random.Generator) -> None:
+    a = 50.0
+    b = a * ratio
+    e2 = (a - b) * (a + b)
+    # around the major vertex and the evolute's cusp (x = e²/a), inside and out, and random
+    X = np.concatenate([rng.uniform(e2 / a - 1.0, a + 1.0, 150), rng.uniform(0.0, 60.0, 50)])
+    Y = np.concatenate([np.abs(rng.normal(0.0, 0.5, 150)), rng.uniform(0.0, 2 * b, 50)])
+    phi, c, s = E._feet_exact(X, Y, a, b, None)
+    d = np.hypot(X - a * c, Y - b * s)
+    np.testing.assert_allclose(d, _golden_distance(X, Y, a, b), rtol=0, atol=1e-9)
+    assert np.all((phi >= 0.0) & (phi <= 0.5 * math.pi))
+    np.testing.assert_allclose(c * c + s * s, 1.0, atol=1e-14)
+    # warm-started from perturbed angles: the same feet
+    _, c2, s2 = E._feet_exact(X, Y, a, b, np.clip(phi + rng.normal(0, 0.05, phi.size),
+                                                   0.0, 0.5 * math.pi))
+    np.testing.assert_allclose(np.hypot(X - a * c2, Y - b * s2), d, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("ratio", [0.7, 0.08])
+def test_evaluator_gram_matches_finite_differences(ratio: float,
+                                                   rng: np.random.Generator) -> None:
+    e = Ellipse(0.3, -0.2, 1.4, 1.4 * ratio, 0.9)
+    pts = e.points(t=rng.uniform(0, 2 * math.pi, 80)) + rng.normal(0, 0.02, (80, 2))
+    xy = np.ascontiguousarray(pts.T)
+    p = e.params
+    G, _, _ = E._Evaluator(xy).evaluate(p, None, exact=True)
+
+    def sd(q: np.ndarray) -> np.ndarray:
+        return Ellipse(*q).signed_distance(pts)
+
+    r = sd(p)
+    J = np.empty((5, r.size))
+    for k in range(5):
+        h = 1e-6
+        dp = np.zeros(5)
+        dp[k] = h
+        J[k] = (sd(p + dp) - sd(p - dp)) / (2 * h)
+    A = np.vstack([J, r])
+    np.testing.assert_allclose(G, A @ A.T, rtol=1e-6, atol=1e-8 * np.abs(A @ A.T).max())
+
+
+def test_sampson_gram_is_first_order_exact(rng: np.random.Generator) -> None:
+    e = Ellipse(0.1, 0.2, 1.3, 0.6, 2.0)
+    xy = np.ascontiguousarray(e.points(t=rng.uniform(0, 2 * math.pi, 60)).T)
+    ex, _, _ = E._Evaluator(xy).evaluate(e.params, None, exact=True)
+    sa = E._sampson_gram(xy, e.params)
+    np.testing.assert_allclose(sa[:5, :5], ex[:5, :5], rtol=1e-10, atol=1e-12)
+    assert abs(sa[5, 5]) < 1e-25 and abs(ex[5, 5]) < 1e-25
+    # off the curve: the residual rows equal F/‖∇F‖ computed directly
+    pts = xy.T + rng.normal(0, 0.05, xy.T.shape)
+    xy2 = np.ascontiguousarray(pts.T)
+    r, Jt = E._sampson_residuals_jacobian(xy2[0], xy2[1], e.params)
+    c, s = math.cos(e.theta), math.sin(e.theta)
+    du, dv = pts[:, 0] - e.cx, pts[:, 1] - e.cy
+    xl, yl = c * du + s * dv, -s * du + c * dv
+    F = (xl / e.a) ** 2 + (yl / e.b) ** 2 - 1.0
+    # (F is a difference of O(1) terms: rounding ~1e-16 absolute)
+    np.testing.assert_allclose(r, F / np.hypot(2 * xl / e.a ** 2, 2 * yl / e.b ** 2),
+                               rtol=1e-12, atol=1e-14)
+    A = np.vstack([Jt, r])
+    np.testing.assert_allclose(E._sampson_gram(xy2, e.params), A @ A.T, rtol=1e-12,
+                               atol=1e-14)
+
+
+def test_direct_fit_exact_and_first_order_residuals(rng: np.random.Generator) -> None:
+    e = Ellipse(310.0, 220.0, 50.0, 25.0, 0.4)
+    pts = e.points(t=rng.uniform(0, 2 * math.pi, 300)) + rng.normal(0, 0.5, (300, 2))
+    fast, exact = fit_ellipse_direct(pts), fit_ellipse_direct(pts, exact=True)
+    assert fast.ellipse == exact.ellipse
+    d = exact.ellipse.distance(pts)
+    assert exact.rms == pytest.approx(math.sqrt(np.mean(d * d)), rel=1e-12)
+    # first order: curvature radius ≥ b²/a = 12.5 px ≫ 0.5 px
+    assert fast.rms == pytest.approx(exact.rms, rel=0.02)
+    se_f = np.sqrt(np.diag(fast.cov))
+    se_e = np.sqrt(np.diag(exact.cov))
+    np.testing.assert_allclose(se_f, se_e, rtol=0.05)
+    assert fast.se_axis_ratio == pytest.approx(exact.se_axis_ratio, rel=0.05)
+
+
+def test_largest_real_eigenpair_matches_lapack(rng: np.random.Generator) -> None:
+    C1inv = np.array([[0.0, 0.0, 0.5], [0.0, -1.0, 0.0], [0.5, 0.0, 0.0]])
+    for _ in range(200):
+        R = rng.normal(size=(3, 3))
+        M = C1inv @ (R @ R.T)           # the reduced Halir–Flusser matrix: real spectrum
+        lam, v = E._largest_real_eigenpair(M)
+        w, V = np.linalg.eig(M)
+        k = int(np.argmax(w.real))
+        assert lam == pytest.approx(w[k].real, rel=1e-9, abs=1e-12 * np.abs(M).max())
+        ref = V[:, k].real / np.linalg.norm(V[:, k].real)
+        assert min(np.linalg.norm(v - ref), np.linalg.norm(v + ref)) < 1e-8
+        # the ellipse condition singles it out (Fitzgibbon: exactly one eigenvalue ≥ 0)
+        assert 4 * v[0] * v[2] - v[1] ** 2 > 0
+
+
+def test_damped_step_matches_lapack(rng: np.random.Generator) -> None:
+    for _ in range(50):
+        R = rng.normal(size=(5, 8))
+        H = R @ R.T
+        g = rng.normal(size=5)
+        for lam in (0.0, 1e-3, 10.0):
+            Hd = H + lam * np.diag(np.diag(H))
+            got = E._damped_step(H.tolist(), g.tolist(), lam)
+            np.testing.assert_allclose(got, -np.linalg.solve(Hd, g), rtol=1e-9, atol=1e-12)
+            assert E._quad5(H.tolist(), got) == pytest.approx(float(np.dot(got, H @ got)))
+    indefinite = np.diag([1.0, 1.0, -1.0, 1.0, 1.0])
+    assert E._damped_step(indefinite.tolist(), [1.0] * 5, 0.0) is None
+
+
+@pytest.mark.parametrize(("ratio", "t1"), [(0.08, 2 * math.pi), (0.5, math.pi)])
+def test_nested_exact_fallback_agrees(ratio: float, t1: float,
+                                      rng: np.random.Generator) -> None:
+    e = Ellipse(150.0, 250.0, 50.0, 50.0 * ratio, 2.5)
+    pts = e.points(t=rng.uniform(0, t1, 300)) + rng.normal(0, 0.5, (300, 2))
+    joint = fit_ellipse(pts)
+    nested = fit_ellipse(pts, config=EllipseFitConfig(max_joint_evaluations=1))
+    assert joint.method == nested.method == "refined"
+    se = np.sqrt(np.diag(joint.cov))
+    assert np.all(np.abs(joint.ellipse.params - nested.ellipse.params) <= 0.02 * se)
+    assert joint.rms == pytest.approx(nested.rms, rel=1e-6)
+    d = joint.ellipse.distance(pts)           # rms is the exact orthogonal one
+    assert joint.rms == pytest.approx(math.sqrt(np.mean(d * d)), rel=1e-6)
