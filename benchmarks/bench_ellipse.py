@@ -1,11 +1,14 @@
 """Speed and accuracy of the ellipse fits (GUIDE §6 anchors; issue 2 acceptance).
 
 Speed: µs per fit of a 300-point contour (σ = 0.5 px noise, a = 50 px; b/a = 0.5 and 0.08),
-best of ``--repeats`` runs over the same contours, for our direct fit (Halir–Flusser; its
-time includes the exact orthogonal residuals and covariance), our refined fit (direct +
-Levenberg–Marquardt on exact orthogonal distances), cv2.fitEllipse, cv2.fitEllipseAMS,
-cv2.fitEllipseDirect (float32 input, no covariance) and the scipy maximum-likelihood reference
-(``fit_ellipse_ml``, nested); also the refined/cv2.fitEllipseDirect time ratio.
+for each of 30 contours the fastest of ``--repeats`` calls (robust to other processes on a
+shared machine; the load average is printed), averaged over the contours, for our direct fit
+(Halir–Flusser; its time includes the first-order rms and covariance), ``direct exact``
+(the same with exact orthogonal rms and covariance), our refined fit (direct +
+Levenberg–Marquardt on exact orthogonal distances, rms and covariance exact),
+cv2.fitEllipse, cv2.fitEllipseAMS, cv2.fitEllipseDirect (float32 input, no covariance) and
+the scipy maximum-likelihood reference (``fit_ellipse_ml``, nested, 3 contours once); also
+the refined/cv2.fitEllipseDirect time ratio.
 
 Accuracy: RMS error in b/a over ``--trials`` seeded trials (ML on the first ``--ml-trials``;
 on those same trials the ratio refined/ML is printed), σ = 0.5 px, 300 points uniform in the
@@ -14,13 +17,14 @@ b/a = 0.08, and two half arcs of a b/a = 0.5 ellipse — parametric angles [0, �
 minor vertex) and [−π/2, π/2] (through a major vertex).
 
 Usage: ``python benchmarks/bench_ellipse.py [--trials 200] [--ml-trials 40] [--a 50]
-[--repeats 5]``.
+[--repeats 15] [--speed-only]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
 
 import cv2
@@ -57,6 +61,7 @@ def _ours(fn):
 
 FITTERS = {
     "direct": _ours(fit_ellipse_direct),
+    "direct exact": _ours(lambda p: fit_ellipse_direct(p, exact=True)),
     "refined": _ours(fit_ellipse),
     "cv2.fitEllipse": _cv2(cv2.fitEllipse),
     "cv2.fitEllipseAMS": _cv2(cv2.fitEllipseAMS),
@@ -71,20 +76,22 @@ def _contour(rng: np.random.Generator, a: float, ratio: float, t0: float, t1: fl
 
 
 def speed(a: float, repeats: int) -> None:
-    print(f"Speed: µs per fit, {N_POINTS} points, σ = {SIGMA} px, a = {a:g} px "
-          f"(best of {repeats} runs over 30 contours)")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
+    print(f"Speed: µs per fit, {N_POINTS} points, σ = {SIGMA} px, a = {a:g} px (per contour the "
+          f"fastest of {repeats} calls, mean over 30 contours; load average {load:.2f} on "
+          f"{os.cpu_count()} CPUs)")
     for ratio in (0.5, 0.08):
         rng = np.random.default_rng(7)
         contours = [_contour(rng, a, ratio, 0.0, 2 * math.pi)[1] for _ in range(30)]
         row = {}
         for name, fit in FITTERS.items():
-            best = math.inf
+            best = np.full(len(contours), math.inf)
             for _ in range(repeats):
-                t = time.perf_counter()
-                for p in contours:
+                for i, p in enumerate(contours):
+                    t = time.perf_counter()
                     fit(p)
-                best = min(best, (time.perf_counter() - t) / len(contours))
-            row[name] = best * 1e6
+                    best[i] = min(best[i], time.perf_counter() - t)
+            row[name] = float(best.mean()) * 1e6
         t = time.perf_counter()
         for p in contours[:3]:
             fit_ellipse_ml(p)
@@ -95,7 +102,8 @@ def speed(a: float, repeats: int) -> None:
 
 
 def accuracy(a: float, trials: int, ml_trials: int) -> None:
-    names = [*FITTERS, "ml"]
+    fitters = {k: v for k, v in FITTERS.items() if k != "direct exact"}  # (same ellipse)
+    names = [*fitters, "ml"]
     print(f"\nAccuracy: RMS error in b/a, {trials} trials (ml: first {ml_trials}), σ = {SIGMA} px,"
           f" {N_POINTS} points, a = {a:g} px")
     print(f"  {'case':30s}" + "".join(f"{n:>22s}" for n in names)
@@ -106,7 +114,7 @@ def accuracy(a: float, trials: int, ml_trials: int) -> None:
         fails = dict.fromkeys(names, 0)
         for k in range(trials):
             e, pts = _contour(rng, a, ratio, t0, t1)
-            for n, fit in FITTERS.items():
+            for n, fit in fitters.items():
                 got = fit(pts)
                 if got is None:
                     fails[n] += 1
@@ -132,10 +140,12 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=200)
     ap.add_argument("--ml-trials", type=int, default=40)
     ap.add_argument("--a", type=float, default=50.0, help="semi-major axis, px")
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=15)
+    ap.add_argument("--speed-only", action="store_true")
     args = ap.parse_args()
     speed(args.a, args.repeats)
-    accuracy(args.a, args.trials, args.ml_trials)
+    if not args.speed_only:
+        accuracy(args.a, args.trials, args.ml_trials)
 
 
 if __name__ == "__main__":

@@ -8,7 +8,8 @@ through :func:`_normalised`, which swaps the axes when b > a and wraps θ into [
 Fits
 ----
 - :func:`fit_ellipse_direct`: Fitzgibbon, Pilu & Fisher's ellipse-specific direct least squares
-  in the numerically stable form of Halir & Flusser (1998), on centred and scaled coordinates.
+  in the numerically stable form of Halir & Flusser (1998), on centred and scaled coordinates;
+  its rms and covariance from first-order (Sampson) distances unless ``exact=True``.
 - :func:`fit_ellipse`: the direct fit refined by Levenberg–Marquardt on the exact orthogonal
   (geometric) distances over (cx, cy, a, b, θ) — the maximum-likelihood estimate under isotropic
   Gaussian noise, which removes the direct fit's bias on short arcs and thin ellipses.
@@ -226,11 +227,13 @@ class EllipseFit:
     ellipse : Ellipse
         The fitted ellipse (GUIDE §1 convention).
     rms : float
-        RMS orthogonal distance of the points from the ellipse, px.
+        RMS orthogonal distance of the points from the ellipse, px (exact for ``"refined"``
+        and ``"ml"``; for ``"direct"`` and ``"direct-fallback"`` its first-order (Sampson)
+        approximation, unless ``fit_ellipse_direct(..., exact=True)``).
     cov : numpy.ndarray
         5×5 covariance of (cx, cy, a, b, theta), px² / px·rad / rad²: σ̂²·(JᵀJ)⁻¹ with J the
-        Jacobian of the orthogonal residuals and σ̂² = SSR/(n − 5). Where θ is not determined
-        (an exact circle) its variance is ``inf`` and its covariances 0.
+        Jacobian of the same orthogonal residuals and σ̂² = SSR/(n − 5). Where θ is not
+        determined (an exact circle) its variance is ``inf`` and its covariances 0.
     n_points : int
         Number of points fitted.
     method : str
@@ -716,6 +719,36 @@ def _sampson_residuals_jacobian(x: np.ndarray, y: np.ndarray, p: np.ndarray
     return r, Jt
 
 
+def _sampson_gram(xy: np.ndarray, p: np.ndarray | list[float]) -> np.ndarray:
+    """G = A·Aᵀ (6×6) for A = [J; r] of the first-order distances of
+    :func:`_sampson_residuals_jacobian` (same quantities), from one (6, n) product.
+
+    With (u, v) = (xl/a², yl/b²) = ½∇F and ν = 1/‖(u, v)‖: r = ½F·ν and
+    J = ν·(−c u + s v, −s u − c v, −u xl/a, −v yl/b, u yl − v xl), a fixed mix of the rows
+    B = ν·(u, v, u xl, v yl, u yl − v xl) and r.
+    """
+    cx, cy, a, b, th = p.tolist() if isinstance(p, np.ndarray) else p
+    c0, s0 = math.cos(th), math.sin(th)
+    loc = np.array([[c0, s0], [-s0, c0]]) @ xy
+    loc -= np.array([[c0 * cx + s0 * cy], [c0 * cy - s0 * cx]])
+    uv = loc * np.array([[1.0 / (a * a)], [1.0 / (b * b)]])
+    B = np.empty((6, xy.shape[1]))
+    sq = uv * uv
+    nu = np.sqrt(sq[0] + sq[1])
+    np.divide(1.0, nu, out=nu)
+    np.multiply(uv, nu, out=B[0:2])
+    np.multiply(B[0:2], loc, out=B[2:4])
+    np.multiply(B[0], loc[1], out=B[4])
+    B[4] -= B[1] * loc[0]
+    F = np.add(B[2], B[3], out=B[5])           # ν (u xl + v yl) = ν (F + 1)
+    F -= nu
+    F *= 0.5                                     # r = ½ F ν
+    L = np.zeros((6, 6))
+    L[0, 0], L[0, 1], L[1, 0], L[1, 1] = -c0, s0, -s0, -c0
+    L[2, 2], L[3, 3], L[4, 4], L[5, 5] = -1.0 / a, -1.0 / b, 1.0, 1.0
+    return L @ (B @ B.T) @ L.T
+
+
 def _covariance(J: np.ndarray | None, ssr: float, n: int, *, H: np.ndarray | None = None
                 ) -> np.ndarray | None:
     """σ̂²·(JᵀJ)⁻¹ with σ̂² = SSR/(n − 5); θ's variance is inf where θ is not determined.
@@ -955,11 +988,13 @@ def _finish(pn: np.ndarray, pr: _Prepared, cfg: EllipseFitConfig, method: str,
                 r, J, _ = _residuals_jacobian(pr.x, pr.y, pn)
                 H = J.T @ J
             else:
-                r, Jt = _sampson_residuals_jacobian(pr.x, pr.y, pn)
-                H = Jt @ Jt.T
+                G = _sampson_gram(pr.xy, pn)
+                H, r = G[:5, :5], None
+                ssr = float(G[5, 5])
         else:
             H = J.T @ J
-        ssr = float(r @ r)
+        if r is not None:
+            ssr = float(r @ r)
     if not math.isfinite(ssr):
         return FitFailure(f"{method} fit: non-finite residuals")
     cov_n = _covariance(None, ssr, n, H=H)  # type: ignore[arg-type]
