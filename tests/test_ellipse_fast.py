@@ -154,12 +154,13 @@ def test_damped_step_matches_lapack(rng: np.random.Generator) -> None:
 
 
 @pytest.mark.parametrize(("ratio", "t1"), [(0.08, 2 * math.pi), (0.5, math.pi)])
-def test_nested_exact_fallback_agrees(ratio: float, t1: float,
-                                      rng: np.random.Generator) -> None:
+def test_joint_feet_iteration_agrees_with_nested(ratio: float, t1: float,
+                                                 rng: np.random.Generator) -> None:
     e = Ellipse(150.0, 250.0, 50.0, 50.0 * ratio, 2.5)
     pts = e.points(t=rng.uniform(0, t1, 300)) + rng.normal(0, 0.5, (300, 2))
-    joint = fit_ellipse(pts)
-    nested = fit_ellipse(pts, config=EllipseFitConfig(max_joint_evaluations=1))
+    nested = fit_ellipse(pts)
+    joint = fit_ellipse(pts, config=EllipseFitConfig(max_joint_evaluations=16,
+                                                     predict_stop=True))
     assert joint.method == nested.method == "refined"
     se = np.sqrt(np.diag(joint.cov))
     assert np.all(np.abs(joint.ellipse.params - nested.ellipse.params) <= 0.02 * se)

@@ -294,9 +294,14 @@ class EllipseFitConfig:
         1e-6) on a failed one. (0 — plain Gauss–Newton from the direct fit — can jump to
         another local minimum on thin ellipses.)
     max_joint_evaluations : int
-        Evaluations of the refinement with the foot points iterated along (one Newton step
-        each) before it goes on with every evaluation's feet solved exactly (slower, for
-        points whose feet do not settle).
+        Evaluations of the refinement with the foot points iterated along (one Halley step
+        each) before it goes on with every evaluation's feet solved exactly (warm-started).
+        0 (default): exact feet from the start — as fast on this kind of machine, and it
+        reaches the same local minimum as the reference more often on short, noisy arcs.
+    predict_stop : bool
+        Also stop when the steps still to come are predicted below `step_tol` from the
+        observed (fast, ρ ≤ 0.3) linear rate — saves an evaluation, but stops early more
+        often on short, noisy arcs; off by default.
     max_axis_span : float
         Largest accepted semi-major axis, in units of the points' span (bounding-box diagonal).
     degenerate_rtol : float
@@ -309,7 +314,8 @@ class EllipseFitConfig:
     step_tol: float = 1e-2
     rtol: float = 1e-14
     lm_lambda: float = 1e-3
-    max_joint_evaluations: int = 16
+    max_joint_evaluations: int = 0
+    predict_stop: bool = False
     max_axis_span: float = 1e6
     degenerate_rtol: float = 1e-12
 
@@ -1195,22 +1201,37 @@ class _Evaluator:
         return G, phi_next, fstep
 
 
+def _predicted_small(step2: float, prev_step2: float, tol2: float) -> bool:
+    """Whether the steps still to come are predicted below the tolerance: for linear
+    convergence at the observed rate ρ = √(step2 / prev_step2) ≤ 0.3 (fast), the distance
+    left after this step, ρ/(1 − ρ) times this step, in the same norm, is at most √tol2."""
+    if not prev_step2 < math.inf or not prev_step2 > 0.0:
+        return False
+    rho2 = step2 / prev_step2
+    if rho2 > 0.09:
+        return False
+    rho = math.sqrt(rho2)
+    return step2 * rho2 <= tol2 * (1.0 - rho) ** 2
+
+
 def _refine(pr: _Prepared, p0: np.ndarray, cfg: EllipseFitConfig
             ) -> tuple[np.ndarray, float, np.ndarray] | str:
     """Levenberg–Marquardt on orthogonal distances over normalised (cx, cy, a, b, θ).
 
-    The damping falls tenfold per accepted step, to plain Gauss–Newton. The foot points are
-    iterated along with the parameters (:class:`_Evaluator`): one safeguarded Newton step
-    on every foot per evaluation, so an evaluation costs about one foot iteration; while
-    some feet have not converged a step is accepted without the descent test (the sum of
-    squares is then an estimate). The iteration stops when the step δ is small,
-    δᵀ·JᵀJ·δ ≤ tol²·σ̂², for δ itself or for the next step predicted from the (linear) rate
-    of the last two, at an evaluation whose feet have all converged (so its distances, JᵀJ
-    and Jᵀr are exact); small steps before that re-evaluate at the same parameters. After
-    `cfg.max_joint_evaluations` evaluations without that, it goes on as a nested LM with
-    every evaluation's feet solved exactly (:func:`_feet_exact`). The last step is applied,
-    with the sum of squares of the linear model, ‖r + Jδ‖² = SSR − δᵀ·JᵀJ·δ (exact to second
-    order in δ), and JᵀJ of the last evaluation. Returns (p, SSR, JᵀJ) or the reason it
+    The damping falls tenfold per accepted step, to plain Gauss–Newton. By default
+    (``cfg.max_joint_evaluations = 0``) every evaluation solves the feet exactly,
+    warm-started from the previous evaluation's (:func:`_feet_exact`). Otherwise the feet
+    are first iterated along with the parameters (:class:`_Evaluator`): one safeguarded
+    Halley step on every foot per evaluation; a step is accepted when the sum of squares
+    falls, and when it does not while the feet have not converged they are iterated at the
+    current parameters first (then the step is damped); after `cfg.max_joint_evaluations`
+    evaluations it goes on with exact feet. The iteration stops when the step δ is small,
+    δᵀ·JᵀJ·δ ≤ tol²·σ̂² (or, with ``cfg.predict_stop``, the steps to come predicted from
+    the linear rate of the last two, :func:`_predicted_small`), at an evaluation whose feet
+    have all converged (so its distances, JᵀJ and Jᵀr are exact). The last step is
+    applied, with the sum of squares of the linear model, ‖r + Jδ‖² = SSR − δᵀ·JᵀJ·δ (exact
+    to second order in δ), and JᵀJ of the last evaluation. Returns (p, SSR, JᵀJ) or the
+    reason it
     failed.
     """
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -1222,9 +1243,9 @@ def _refine_loop(pr: _Prepared, p0: np.ndarray, cfg: EllipseFitConfig
     n = pr.x.size
     ev = _Evaluator(pr.xy)
     p = [float(v) for v in p0]
-    G, phi, fstep = ev.evaluate(p, None)
+    exact = cfg.max_joint_evaluations <= 0
+    G, phi, fstep = ev.evaluate(p, None, exact=exact)
     n_eval = 1
-    exact = False
     ssr = float(G[5, 5])
     if not math.isfinite(ssr):
         return "non-finite residuals at the direct fit"
@@ -1253,8 +1274,8 @@ def _refine_loop(pr: _Prepared, p0: np.ndarray, cfg: EllipseFitConfig
                 q = [pi + di for pi, di in zip(p, delta)]
                 if q[2] > 0.0 and q[3] > 0.0:
                     small = lam <= 1e-4 and (step2 <= tol2 * sigma2 or (
-                        step2 <= prev_step2 < math.inf
-                        and step2 * step2 <= tol2 * sigma2 * prev_step2))
+                        cfg.predict_stop and _predicted_small(step2, prev_step2,
+                                                              tol2 * sigma2)))
                     if small and feet_ok:
                         return np.array(q), max(ssr - step2, 0.0), G[:5, :5]
                     if small or ssr <= floor:  # converged but for some feet: iterate them
@@ -1262,10 +1283,16 @@ def _refine_loop(pr: _Prepared, p0: np.ndarray, cfg: EllipseFitConfig
                     G_new, phi_new, fstep_new = ev.evaluate(q, phi, exact=exact)
                     n_eval += 1
                     ssr_new = float(G_new[5, 5])
-                    if math.isfinite(ssr_new) and (ssr_new <= ssr or not feet_ok or q is p):
+                    if math.isfinite(ssr_new) and (ssr_new <= ssr or q is p):
                         if q is not p:
                             prev_step2 = step2
                             lam = 0.0 if lam < 1e-5 else 0.1 * lam
+                        break
+                    if not feet_ok:    # no descent, but the feet at p were not exact yet:
+                        q = p          # iterate them there before damping the step
+                        G_new, phi_new, fstep_new = ev.evaluate(p, phi)
+                        n_eval += 1
+                        ssr_new = float(G_new[5, 5])
                         break
             lam = max(10.0 * lam, 1e-6)
             if lam > 1e8:              # no descent left: at the minimum to working precision
