@@ -11,7 +11,13 @@ import pytest
 from test_normals_synth import make_toss
 
 from coinvision.normals.candidates import NormalsConfig, normals_for_toss
-from coinvision.normals.signs import _viterbi, resolve_signs
+from coinvision.normals.signs import (
+    _batch_costs,
+    _best_of_batch,
+    _uniform_grid_trig,
+    _viterbi,
+    resolve_signs,
+)
 
 
 def _brute(unary, pair):
@@ -80,3 +86,31 @@ def test_resolution_is_deterministic(rng):
     a, b = resolve_signs(fns), resolve_signs(fns)
     assert np.array_equal(a.chosen, b.chosen) and np.array_equal(a.kept, b.kept)
     assert a.model.psi == b.model.psi and a.model.omega == b.model.omega
+
+
+@pytest.mark.parametrize("m", [1, 2, 5, 40])
+def test_best_of_batch_is_the_batched_argmin_and_its_path(rng, m):
+    """The costs-only forward pass picks the same member (first minimum, ties included) and
+    the same path as the full batched Viterbi."""
+    for ties in (False, True):
+        g = 12
+        unary = rng.random((m, 4)) * (rng.random((m, 4)) < 0.5) * 1000
+        pair = np.minimum(rng.random((g, m - 1, 4, 4)) * 30, 25)
+        if ties:
+            unary, pair = np.floor(unary), np.floor(pair / 10)
+        paths, costs = _viterbi(np.repeat(unary[None], g, axis=0), pair)
+        assert np.array_equal(_batch_costs(unary, pair), costs)
+        q, path = _best_of_batch(unary, pair)
+        assert q == int(np.argmin(costs))
+        assert np.array_equal(path, paths[q])
+
+
+def test_uniform_grid_trig_matches_direct(rng):
+    tc = rng.uniform(-0.1, 0.1, 120)
+    grid = np.arange(2 * math.pi * 5, 2 * math.pi * 120, 2 * math.pi / 1.5)
+    c, s = _uniform_grid_trig(grid, tc)
+    np.testing.assert_allclose(c, np.cos(grid[:, None] * tc), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(s, np.sin(grid[:, None] * tc), rtol=0, atol=1e-12)
+    uneven = np.sort(rng.uniform(30, 700, 40))
+    c, s = _uniform_grid_trig(uneven, tc)
+    assert np.array_equal(c, np.cos(uneven[:, None] * tc))

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -128,13 +129,15 @@ def model_normals(t: np.ndarray, axis: np.ndarray, psi: float, omega: float, pha
 def tangent_frames(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit tilt (∂N/∂β) and azimuth (ẑ × N) directions at each normal, each (n, 3)."""
     nv = np.asarray(normals, float)
-    az = np.cross(np.array([0.0, 0.0, 1.0]), nv)
-    norm = np.linalg.norm(az, axis=1)
+    nx, ny, nz = nv[:, 0], nv[:, 1], nv[:, 2]
+    az = np.column_stack([-ny, nx, np.zeros_like(nx)])  # ẑ × N
+    norm = np.sqrt(nx * nx + ny * ny)
     bad = norm < 1e-9
     az[bad] = np.array([0.0, 1.0, 0.0])
     norm[bad] = 1.0
     az /= norm[:, None]
-    tilt = np.cross(az, nv)
+    ax, ay = az[:, 0], az[:, 1]
+    tilt = np.column_stack([ay * nz, -(ax * nz), ax * ny - ay * nx])  # az × N
     tilt /= np.linalg.norm(tilt, axis=1)[:, None]
     return tilt, az
 
@@ -210,6 +213,11 @@ def _larger(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a * np.outer(f, f)
 
 
+def _cross(a: Any, b: Any) -> tuple[float, float, float]:
+    """a × b of two 3-sequences of floats."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
 class _Residuals:
     """Whitened residuals of the precession model and their analytic Jacobian (5 parameters).
 
@@ -226,16 +234,13 @@ class _Residuals:
         self.inv_se = 1.0 / np.concatenate([st, sa])
         self.obs = np.einsum("ij,ij->i", np.concatenate([nv, nv]), self.dirs)
         self.dt = np.concatenate([dt, dt])
-        self.m0 = m0
-        self.e1, self.e2 = axis_basis(m0)
+        e1, e2 = axis_basis(m0)
+        self._m0, self._e1, self._e2 = (tuple(float(c) for c in v) for v in (m0, e1, e2))
 
     def frame(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(M̂, Ĝ₁, Ĝ₂) at x."""
-        m = self.m0 + x[0] * self.e1 + x[1] * self.e2
-        m = m / np.linalg.norm(m)
-        g1 = self.e1 - (self.e1 @ m) * m
-        g1 = g1 / np.linalg.norm(g1)
-        return m, g1, np.cross(m, g1)
+        cols = self._vectors(x, jac=False)
+        return np.array(cols[0]), np.array(cols[1]), np.array(cols[2])
 
     def normals(self, x: np.ndarray) -> np.ndarray:
         """Model normals N(t_k) at x, (n, 3)."""
@@ -244,24 +249,37 @@ class _Residuals:
         return (math.cos(x[2]) * m
                 + math.sin(x[2]) * (np.cos(ph)[:, None] * g1 + np.sin(ph)[:, None] * g2))
 
+    def _vectors(self, x: np.ndarray, jac: bool) -> list[tuple[float, float, float]]:
+        """M̂, Ĝ₁, Ĝ₂ and, if ``jac``, their derivatives along a₁ then a₂ (3-vectors on
+        Python floats: numpy's per-call cost would dominate at this size)."""
+        e1, e2, m0 = self._e1, self._e2, self._m0
+        a1, a2 = float(x[0]), float(x[1])
+        u = [m0[i] + a1 * e1[i] + a2 * e2[i] for i in range(3)]
+        nu = math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+        m = [c / nu for c in u]
+        e1m = e1[0] * m[0] + e1[1] * m[1] + e1[2] * m[2]
+        v = [e1[i] - e1m * m[i] for i in range(3)]
+        nv = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        g1 = [c / nv for c in v]
+        g2 = _cross(m, g1)
+        cols = [tuple(m), tuple(g1), g2]
+        if jac:
+            for e in (e1, e2):
+                em = e[0] * m[0] + e[1] * m[1] + e[2] * m[2]
+                dm = [(e[i] - em * m[i]) / nu for i in range(3)]
+                e1dm = e1[0] * dm[0] + e1[1] * dm[1] + e1[2] * dm[2]
+                dv = [-e1dm * m[i] - e1m * dm[i] for i in range(3)]
+                gdv = g1[0] * dv[0] + g1[1] * dv[1] + g1[2] * dv[2]
+                dg1 = [(dv[i] - gdv * g1[i]) / nv for i in range(3)]
+                c1, c2 = _cross(dm, g1), _cross(m, dg1)
+                cols += [tuple(dm), tuple(dg1), (c1[0] + c2[0], c1[1] + c2[1], c1[2] + c2[2])]
+        return cols
+
     def __call__(self, x: np.ndarray, jac: bool = True
                  ) -> tuple[np.ndarray, np.ndarray | None]:
         """Residuals (2n,) and, if ``jac``, the Jacobian (2n, 5) at x."""
-        u = self.m0 + x[0] * self.e1 + x[1] * self.e2
-        nu = float(np.linalg.norm(u))
-        m = u / nu
-        v = self.e1 - (self.e1 @ m) * m
-        nvv = float(np.linalg.norm(v))
-        g1 = v / nvv
-        g2 = np.cross(m, g1)
-        cols = [m, g1, g2]
-        if jac:
-            for e in (self.e1, self.e2):
-                dm = (e - (e @ m) * m) / nu
-                dv = -(self.e1 @ dm) * m - (self.e1 @ m) * dm
-                dg1 = (dv - (g1 @ dv) * g1) / nvv
-                cols += [dm, dg1, np.cross(dm, g1) + np.cross(m, dg1)]
-        p = self.dirs @ np.column_stack(cols)  # (2n, 3 or 9)
+        cols = self._vectors(x, jac)
+        p = self.dirs @ np.array(cols).T  # (2n, 3 or 9)
         cpsi, spsi = math.cos(x[2]), math.sin(x[2])
         ph = x[3] * self.dt + x[4]
         cph, sph = np.cos(ph), np.sin(ph)

@@ -173,13 +173,13 @@ def _viterbi(unary: np.ndarray, pair: np.ndarray) -> tuple[np.ndarray, np.ndarra
         path, cost = _viterbi_one(unary[0].tolist(), pair[0].tolist(), s)
         return np.array([path], dtype=np.int64), np.array([cost])
     un = np.ascontiguousarray(unary.transpose(1, 0, 2))  # (m, G, S)
-    pr = np.ascontiguousarray(pair.transpose(1, 0, 2, 3))  # (m−1, G, S, S)
+    pr = np.ascontiguousarray(pair.transpose(1, 0, 3, 2))  # (m−1, G, S_to, S_from)
     acc = un[0].copy()
     back = np.zeros((m, g, s), dtype=np.int64)
     for k in range(1, m):
-        tot = acc[:, :, None] + pr[k - 1]
-        back[k] = np.argmin(tot, axis=1)
-        acc = np.min(tot, axis=1) + un[k]
+        tot = acc[:, None, :] + pr[k - 1]  # [g, j, i] = acc[g, i] + pair[g, k−1, i, j]
+        back[k] = np.argmin(tot, axis=2)
+        acc = np.min(tot, axis=2) + un[k]
     path = np.zeros((g, m), dtype=np.int64)
     path[:, -1] = np.argmin(acc, axis=1)
     rows = np.arange(g)
@@ -218,6 +218,38 @@ def _viterbi_one(unary: list[list[float]], pair: list[list[list[float]]],
     return path, cost
 
 
+def _batch_costs(unary_one: np.ndarray, pair: np.ndarray) -> np.ndarray:
+    """(G,) min path costs of a batch sharing the unary costs (m, S): :func:`_viterbi`'s
+    forward pass with the same sums and minima (so the same floats), without back-pointers,
+    the minimum over the previous state unrolled as elementwise minima over G."""
+    g, s = pair.shape[0], unary_one.shape[1]
+    pr = np.ascontiguousarray(pair.transpose(1, 2, 0, 3))  # (m−1, S_from, G, S_to)
+    acc = np.repeat(unary_one[0][:, None], g, axis=1)  # (S_from, G)
+    buf = np.empty((g, s))
+    for k in range(1, len(unary_one)):
+        p_k = pr[k - 1]
+        np.add(acc[0][:, None], p_k[0], out=buf)
+        for i in range(1, s):
+            np.minimum(buf, acc[i][:, None] + p_k[i], out=buf)
+        acc = (buf + unary_one[k]).T.copy()
+    return acc.min(axis=0)
+
+
+def _best_of_batch(unary_one: np.ndarray, pair: np.ndarray) -> tuple[int, np.ndarray]:
+    """The lowest-cost member of a batch of Viterbi problems sharing the unary costs, and its
+    path: the same as the first argmin of :func:`_viterbi`'s batched costs and its path, with
+    the paths traced for that member alone.
+
+    unary_one (m, S), pair (G, m−1, S, S) → (g, path (m,)).
+    """
+    if not (np.all(np.isfinite(unary_one)) and np.all(np.isfinite(pair))):
+        paths, costs = _viterbi(np.repeat(unary_one[None], pair.shape[0], axis=0), pair)
+        g_best = int(np.argmin(costs))
+        return g_best, paths[g_best]
+    g_best = int(np.argmin(_batch_costs(unary_one, pair)))
+    return g_best, _viterbi(unary_one[None], pair[g_best:g_best + 1])[0][0]
+
+
 def _candidate_dots(cands: np.ndarray) -> np.ndarray:
     """(m−1, 4, 4) inner products of each frame's candidates with the next frame's."""
     return np.einsum("kia,kja->kij", cands[:-1], cands[1:])
@@ -237,6 +269,21 @@ def _pair_costs(cands: np.ndarray, t: np.ndarray, se: np.ndarray, psi: np.ndarra
     sig = np.hypot(se[:-1], se[1:])[None, :] * np.maximum(np.sqrt(1 - expect**2), 0.05) + 1e-3
     z = (dots[None] - expect[:, :, None, None]) / sig[:, :, None, None]
     return np.minimum(z * z, cap)
+
+
+def _uniform_grid_trig(grid: np.ndarray, tc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """cos and sin of grid[g]·tc[k], (G, m), for a uniform grid, by the recurrence
+    exp(i(ω₀ + gΔ)t) = exp(iω₀t)·exp(iΔt)^g (one complex product per entry instead of two
+    transcendentals; relative error ≲ G·ε)."""
+    g = len(grid)
+    if g < 3 or not np.allclose(np.diff(grid), grid[1] - grid[0], rtol=1e-9, atol=0):
+        ph = grid[:, None] * tc[None, :]
+        return np.cos(ph), np.sin(ph)
+    z = np.empty((g, len(tc)), dtype=complex)
+    z[0] = np.exp(1j * grid[0] * tc)
+    z[1:] = np.exp(1j * (grid[1] - grid[0]) * tc)
+    z = np.cumprod(z, axis=0)
+    return z.real, z.imag
 
 
 def estimate_omega(cands: np.ndarray, t: np.ndarray, se: np.ndarray, allowed: np.ndarray, *,
@@ -267,34 +314,36 @@ def estimate_omega(cands: np.ndarray, t: np.ndarray, se: np.ndarray, allowed: np
     dt_min = float(np.min(np.diff(np.sort(t)))) if len(t) > 1 else 1e-3
     hi = min(hi, 0.45 / max(dt_min, 1e-9))
 
-    def rss(omegas: np.ndarray) -> np.ndarray:
-        om = np.atleast_1d(omegas)[:, None]
-        ph = om * tc[None, :]
-        x = np.stack([np.ones_like(ph), np.cos(ph), np.sin(ph), np.cos(2 * ph),
-                      np.sin(2 * ph)], axis=-1)  # (G, m, 5)
-        xw = x * w[None, :, None]
-        a = np.einsum("gmi,gmj->gij", xw, x) + 1e-9 * np.eye(5)
-        total = np.zeros(len(om))
-        for y in feats.T:
-            coef = np.linalg.solve(a, np.einsum("gmi,m->gi", xw, y)[..., None])[..., 0]
-            r = y[None, :] - np.einsum("gmi,gi->gm", x, coef)
-            total += np.sum(w[None, :] * r * r, axis=1)
-        if np.count_nonzero(zknown) >= 6:
+    nz_known = int(np.count_nonzero(zknown))
+    eye5, eye3 = 1e-9 * np.eye(5), 1e-9 * np.eye(3)
+    wz, yz = w[zknown], zval[zknown]
+
+    def rss(omegas: np.ndarray, trig: tuple[np.ndarray, np.ndarray] | None = None
+            ) -> np.ndarray:
+        if trig is None:
+            ph = np.atleast_1d(np.asarray(omegas, float))[:, None] * tc[None, :]
+            c, s = np.cos(ph), np.sin(ph)
+        else:
+            c, s = trig
+        x = np.stack([np.ones_like(c), c, s, (c - s) * (c + s), 2 * c * s],
+                     axis=-1)  # (G, m, 5): 1, cos, sin of ω t and 2ω t
+        xtw = x.transpose(0, 2, 1) * w  # (G, 5, m)
+        coef = np.linalg.solve(xtw @ x + eye5, xtw @ feats)  # (G, 5, 3)
+        r = feats[None] - x @ coef
+        total = np.einsum("gmf,gmf,m->g", r, r, w)
+        if nz_known >= 6:
             x3 = x[:, zknown, :3]
-            wz = w[zknown]
-            a3 = np.einsum("gmi,gmj->gij", x3 * wz[None, :, None], x3) + 1e-9 * np.eye(3)
-            y = zval[zknown]
-            coef = np.linalg.solve(a3, np.einsum("gmi,m->gi", x3 * wz[None, :, None], y)
-                                   [..., None])[..., 0]
-            r = y[None, :] - np.einsum("gmi,gi->gm", x3, coef)
-            total += np.sum(wz[None, :] * r * r, axis=1)
+            x3tw = x3.transpose(0, 2, 1) * wz
+            coef3 = np.linalg.solve(x3tw @ x3 + eye3, (x3tw @ yz)[..., None])
+            r3 = yz[None] - (x3 @ coef3)[..., 0]
+            total += np.einsum("gm,gm,m->g", r3, r3, wz)
         return total
 
     step = 2 * math.pi / (10 * span)
     grid = np.arange(2 * math.pi * lo, 2 * math.pi * hi, step)
     if len(grid) < 3:
         grid = np.linspace(2 * math.pi * lo, 2 * math.pi * hi, 50)
-    r = rss(grid)
+    r = rss(grid, _uniform_grid_trig(grid, tc))
     best = float(r.min())
     # local minima of the grid near the best, each refined (a grid step can miss a narrow
     # minimum's depth: at ψ ≈ π/2 the true ω and 2ω fit equally well); then the lowest
@@ -381,9 +430,7 @@ def _global(cands: np.ndarray, allowed: np.ndarray, t: np.ndarray, se: np.ndarra
     psi_grid = np.linspace(math.pi / 2 / cfg.psi_grid, math.pi / 2, cfg.psi_grid)
     pair = _pair_costs(cands, t, se, psi_grid, omega, cfg.pair_cap,
                        dots=_candidate_dots(cands))
-    paths, costs = _viterbi(np.broadcast_to(penalty, (len(psi_grid), m, 4)).copy(), pair)
-    g_best = int(np.argmin(costs))
-    path = paths[g_best]
+    g_best, path = _best_of_batch(penalty, pair)
     starts: list[tuple[np.ndarray, np.ndarray | None]] = [(path, None)]
     fixed = allowed.sum(axis=1) == 1
     if np.count_nonzero(fixed) >= 8:
