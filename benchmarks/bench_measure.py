@@ -1,26 +1,48 @@
 """Per-frame measurement speed: decode + measure over decode alone, in one run.
 
 Frames are rendered (orthographic, noise σ = 2, coin ≈ 1/4 of the frame's height across),
-encoded as PNG in memory, then timed: ``cv2.imdecode`` alone, and ``cv2.imdecode`` followed
-by :func:`coinvision.measure.measure_frame` (default config, and the paper's pipeline:
-pixel edges + direct fit). Interleaved repetitions, best of several rounds. Prints the ratio
-per frame size (the target is ≤ 1.3) and where the measurement's time goes.
+encoded as PNG in memory, then timed on one thread (``cv2.setNumThreads(1)``, as in the batch
+workers): ``cv2.imdecode`` alone, and ``cv2.imdecode`` followed by the measurement —
+:func:`coinvision.measure.measure_frames` over the clip (the pipeline's path: each frame gets
+the coin's predicted place as a hint), :func:`coinvision.measure.measure_frame` on each frame
+alone (no hint), and the paper's pipeline (pixel edges + direct fit). Interleaved repetitions,
+best of several rounds. Prints the ratio per frame size (the target is ≤ 1.3) and, with
+``--breakdown``, where the measurement's time goes (ms per frame, inclusive; nested stages
+are also counted in their callers).
 
-    python benchmarks/bench_measure.py [--frames N] [--rounds R]
+    python benchmarks/bench_measure.py [--frames N] [--rounds R] [--breakdown]
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
 import time
+from collections.abc import Callable
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
 
-from coinvision.measure import MeasureConfig, measure_frame
+import coinvision.geometry.ellipse as geometry
+import coinvision.measure.frame as frame_mod
+from coinvision.measure import MeasureConfig, measure_frame, measure_frames
 from coinvision.synth.camera import CameraParams
 from coinvision.synth.render import RenderParams, render_toss
 from coinvision.synth.simulate import TossParams
+
+# stages timed by --breakdown: (module, function name, label)
+_STAGES = (
+    (frame_mod, "_levels", "frame histogram + Otsu"),
+    (frame_mod, "_find_coin", "threshold + contours + pick"),
+    (frame_mod, "_refine", "sub-pixel pass (rim 1st, inner)"),
+    (frame_mod, "_refine_local_inside", "rim 2nd sub-pixel pass"),
+    (frame_mod, "_midplane_ellipse", "mid-plane iteration"),
+    (frame_mod, "_measure_inner", "inner disk (incl. its fit)"),
+    (frame_mod, "_measure_marker", "marker"),
+    (geometry, "fit_ellipse_direct", "geometry direct fits"),
+    (geometry, "_refine", "geometry LM refinements"),
+)
 
 
 def _frames(width: int, height: int, n: int) -> list[bytes]:
@@ -30,38 +52,89 @@ def _frames(width: int, height: int, n: int) -> list[bytes]:
     return [cv2.imencode(".png", f)[1].tobytes() for f in frames]
 
 
-def _time(fn, bufs, rounds: int) -> float:
-    best = np.inf
+def _decode(b: np.ndarray) -> np.ndarray:
+    return cv2.imdecode(b, cv2.IMREAD_UNCHANGED)
+
+
+def _time_pair(run: Callable[[list], object], bufs: list, rounds: int) -> tuple[float, float]:
+    """Best-of-rounds seconds per frame of decoding alone and of ``run``, interleaved."""
+    best_d = best_r = np.inf
     for _ in range(rounds):
         t0 = time.perf_counter()
         for b in bufs:
-            fn(b)
-        best = min(best, (time.perf_counter() - t0) / len(bufs))
-    return best
+            _decode(b)
+        t1 = time.perf_counter()
+        run(bufs)
+        t2 = time.perf_counter()
+        best_d = min(best_d, (t1 - t0) / len(bufs))
+        best_r = min(best_r, (t2 - t1) / len(bufs))
+    return best_d, best_r
+
+
+def _runners(cfg: MeasureConfig) -> dict[str, Callable[[list], object]]:
+    def tracked(bufs: list) -> object:
+        clip = (SimpleNamespace(index=i, t=i / 600.0, image=_decode(b))
+                for i, b in enumerate(bufs))
+        return measure_frames(clip, cfg)
+
+    def alone(bufs: list) -> object:
+        return [measure_frame(_decode(b), cfg) for b in bufs]
+
+    return {"tracked": tracked, "per frame": alone}
+
+
+def _breakdown(bufs: list, cfg: MeasureConfig, rounds: int) -> None:
+    spent: dict[str, float] = collections.defaultdict(float)
+    saved = []
+    for mod, name, label in _STAGES:
+        fn = getattr(mod, name)
+        saved.append((mod, name, fn))
+
+        def timed(*a, _fn=fn, _label=label, **k):
+            t0 = time.perf_counter()
+            try:
+                return _fn(*a, **k)
+            finally:
+                spent[_label] += time.perf_counter() - t0
+        setattr(mod, name, timed)
+    try:
+        imgs = [_decode(b) for b in bufs]
+        clip = [SimpleNamespace(index=i, t=i / 600.0, image=im) for i, im in enumerate(imgs)]
+        t0 = time.perf_counter()
+        for _ in range(rounds):
+            measure_frames(clip, cfg)
+        total = (time.perf_counter() - t0) / (rounds * len(bufs))
+    finally:
+        for mod, name, fn in saved:
+            setattr(mod, name, fn)
+    n = rounds * len(bufs)
+    print(f"    measure_frames (tracked, timers on): {total * 1e3:.3f} ms/frame")
+    for _, _, label in _STAGES:
+        print(f"      {label:34s} {spent[label] / n * 1e3:7.3f} ms")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--breakdown", action="store_true", help="time the stages too")
     args = ap.parse_args()
+    cv2.setNumThreads(1)
     configs = {"default": MeasureConfig(),
-               "direct fit": MeasureConfig(fit_method="direct"),
                "paper2007": MeasureConfig(subpixel=False, fit_method="direct")}
-    print(f"{'frame':>9} {'config':>11} {'decode ms':>10} {'dec+meas ms':>12} {'ratio':>6}")
+    print(f"{'frame':>9} {'config':>10} {'mode':>10} {'decode ms':>10} {'dec+meas ms':>12} "
+          f"{'ratio':>6}")
     for w, h in ((320, 240), (640, 480)):
         bufs = [np.frombuffer(b, np.uint8) for b in _frames(w, h, args.frames)]
-
-        def decode(b):
-            return cv2.imdecode(b, cv2.IMREAD_UNCHANGED)
-
         for name, cfg in configs.items():
-            def both(b, cfg=cfg):
-                return measure_frame(cv2.imdecode(b, cv2.IMREAD_UNCHANGED), cfg)
-
-            td = _time(decode, bufs, args.rounds)
-            tb = _time(both, bufs, args.rounds)
-            print(f"{w}x{h:<5} {name:>11} {td * 1e3:10.3f} {tb * 1e3:12.3f} {tb / td:6.2f}")
+            for mode, run in _runners(cfg).items():
+                if name != "default" and mode != "tracked":
+                    continue
+                td, tb = _time_pair(run, bufs, args.rounds)
+                print(f"{w}x{h:<5} {name:>10} {mode:>10} {td * 1e3:10.3f} {tb * 1e3:12.3f} "
+                      f"{tb / td:6.2f}")
+        if args.breakdown:
+            _breakdown(bufs, configs["default"], args.rounds)
 
 
 if __name__ == "__main__":

@@ -48,6 +48,11 @@ class MeasureConfig:
         Smallest dark component (area inside its outline, px²) taken for a coin.
     max_area_fraction : float
         Largest dark component, as a fraction of the image, taken for a coin (not background).
+    hint_margin, hint_pad_px, hint_min_extent : float
+        With a hint of where the coin is (``measure_frame(..., hint=)``), the coin is looked
+        for first in a crop of half-size a·(1 + h/ρ + hint_margin) + hint_pad_px about the
+        hint's centre (a: its major axis), and taken from there if its outline is clear of
+        the crop's edges and spans at least hint_min_extent·2a.
     min_contrast : float
         Least difference between the coin's black and its surround (and between black and the
         painted white) for an edge or a disk to count.
@@ -121,6 +126,9 @@ class MeasureConfig:
     min_solidity: float = 0.8
     min_area_px: float = 80.0
     max_area_fraction: float = 0.5
+    hint_margin: float = 0.25
+    hint_pad_px: float = 6.0
+    hint_min_extent: float = 0.55
     min_contrast: float = 40.0
     profile_half_width_px: float = 2.5
     profile_step_px: float = 0.5

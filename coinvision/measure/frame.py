@@ -37,7 +37,14 @@ import numpy as np
 from coinvision.geometry.ellipse import Ellipse, EllipseFit
 from coinvision.measure import _fit
 from coinvision.measure.config import DEFAULT_CONFIG, MeasureConfig
-from coinvision.measure.subpixel import ellipse_normals, ellipse_residuals, refine_edge_points
+from coinvision.measure.subpixel import (
+    ellipse_normals,
+    ellipse_residuals,
+    half_level_crossings,
+    profile_offsets,
+    refine_edge_points,
+    sample_profiles,
+)
 from coinvision.measure.types import FrameMeasurement
 
 logger = logging.getLogger(__name__)
@@ -78,12 +85,20 @@ def _grey(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return g8, scaled
 
 
-def _otsu(g8: np.ndarray) -> tuple[int, float, float]:
-    """Otsu's threshold of an 8-bit image and its two class means (dark ≤ t < light)."""
+_GREYS = np.arange(256, dtype=np.float64)
+
+
+def _levels(g8: np.ndarray) -> tuple[int, float, float]:
+    """Otsu's threshold of an 8-bit frame and its two class means (dark ≤ t < light)."""
     hist = cv2.calcHist([g8], [0], None, [256], [0, 256]).ravel().astype(np.float64)
+    return _otsu_hist(hist)
+
+
+def _otsu_hist(hist: np.ndarray) -> tuple[int, float, float]:
+    """Otsu's threshold of a 256-bin grey histogram (counts) and its two class means."""
     p = hist / max(hist.sum(), 1.0)
     w0 = np.cumsum(p)
-    mu = np.cumsum(p * np.arange(256))
+    mu = np.cumsum(p * _GREYS)
     mu_t = mu[-1]
     w1 = 1.0 - w0
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -119,10 +134,16 @@ def _mode(hist: np.ndarray, lo: int, hi: int, half: int = 8) -> float:
     return float((w * np.arange(a, b)).sum() / tot) if tot > 0 else float(k)
 
 
-def _pick_coin(contours: Any, shape: tuple[int, int], cfg: MeasureConfig
+def _pick_coin(contours: Any, shape: tuple[int, int], cfg: MeasureConfig, *,
+               window: tuple[int, int, int, int] | None = None
                ) -> tuple[np.ndarray | None, str, str]:
-    """The coin's outline among dark components: (contour or None, flag, reason)."""
+    """The coin's outline among dark components: (contour or None, flag, reason).
+
+    ``window`` (u0, v0, u1, v1): the contours were found in that crop of the frame (image
+    coordinates); a component touching the crop's edge counts as cut by the border.
+    """
     h_img, w_img = shape
+    bu0, bv0, bu1, bv1 = window if window is not None else (0, 0, w_img, h_img)
     max_area = cfg.max_area_fraction * h_img * w_img
     solid: list[tuple[float, np.ndarray]] = []
     poor: list[tuple[float, np.ndarray, float]] = []
@@ -134,7 +155,7 @@ def _pick_coin(contours: Any, shape: tuple[int, int], cfg: MeasureConfig
         if area < cfg.min_area_px or area > max_area:
             continue
         x, y, w, h = cv2.boundingRect(c)
-        if x <= 0 or y <= 0 or x + w >= w_img or y + h >= h_img:
+        if x <= bu0 or y <= bv0 or x + w >= bu1 or y + h >= bv1:
             border.append(area)
             continue
         hull = cv2.contourArea(cv2.convexHull(c))
@@ -152,6 +173,37 @@ def _pick_coin(contours: Any, shape: tuple[int, int], cfg: MeasureConfig
         return None, "touches_border", (f"dark component of {max(border):.0f} px² "
                                         "cut by the image border")
     return None, "no_coin", "no dark component of plausible size"
+
+
+def _find_coin(g8: np.ndarray, cfg: MeasureConfig, thr: int, hint: Ellipse | None
+               ) -> tuple[np.ndarray | None, str, str]:
+    """The coin's outline (image coordinates), its flag and reason (see :func:`_pick_coin`).
+
+    With a ``hint`` (where the coin is expected) and the Otsu threshold, the search runs in a
+    crop around it first: a crop of half-size a·(1 + h/ρ) + hint_margin·a + hint_pad_px
+    about the hint's centre holds the whole silhouette of a coin of that major axis whatever
+    its tilt. It is kept if it yields a solid component clear of the crop's edges whose extent
+    fits the hint's major axis; otherwise (coin moved, lost, cut, occluded, or several
+    candidates) the whole frame is searched as without a hint.
+    """
+    h_img, w_img = g8.shape
+    if hint is not None and cfg.threshold == "otsu" and hint.a > 0:
+        r = hint.a * (1.0 + cfg.coin_thickness_ratio + cfg.hint_margin) + cfg.hint_pad_px
+        u0, v0 = max(int(hint.cx - r), 0), max(int(hint.cy - r), 0)
+        u1, v1 = min(int(hint.cx + r) + 2, w_img), min(int(hint.cy + r) + 2, h_img)
+        if u1 - u0 >= 8 and v1 - v0 >= 8 and (u1 - u0) * (v1 - v0) < 0.5 * h_img * w_img:
+            _, binary = cv2.threshold(g8[v0:v1, u0:u1], thr, 255, cv2.THRESH_BINARY_INV)
+            contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE,
+                                           offset=(u0, v0))
+            cnt, flag, _ = _pick_coin(contours, (h_img, w_img), cfg, window=(u0, v0, u1, v1))
+            if cnt is not None and not flag:
+                _, _, w, h = cv2.boundingRect(cnt)
+                if max(w, h) >= cfg.hint_min_extent * 2.0 * hint.a:
+                    return cnt, "", ""
+            logger.debug("coin not found whole near the hint; searching the whole frame")
+    binary = _segment(g8, cfg, thr)
+    contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    return _pick_coin(contours, g8.shape, cfg)
 
 
 def _residual_check(f: EllipseFit, pts: np.ndarray, cfg: MeasureConfig, what: str) -> str:
@@ -210,25 +262,25 @@ def _refine_local_inside(roi: np.ndarray, pts: np.ndarray, dark: float, cfg: Mea
         return None
     normals = ellipse_normals(e1, pts)
     off = cfg.rim_inside_offset_px
-    map_u = (pts[:, 0:1] - normals[:, 0:1] * np.array([[off, off + 0.5]])).astype(np.float32)
-    map_v = (pts[:, 1:2] - normals[:, 1:2] * np.array([[off, off + 0.5]])).astype(np.float32)
-    inside = cv2.remap(roi, map_u, map_v, cv2.INTER_LINEAR,
-                       borderMode=cv2.BORDER_REPLICATE).mean(axis=1)
-    inside = inside.astype(np.float64)
+    hw = cfg.profile_half_width_px
+    offsets = profile_offsets(hw, cfg.profile_step_px)
+    n_off = len(offsets)
+    # one remap: two inside samples, the profile, three outside samples
+    samples = np.concatenate((np.float32([-off, -off - 0.5]), offsets,
+                              np.float32([hw + 1.0, hw + 1.25, hw + 1.5])))
+    pts32 = pts.astype(np.float32)
+    nrm32 = normals.astype(np.float32)
+    prof = sample_profiles(roi, pts32, nrm32, samples)
+    inside = 0.5 * (prof[:, 0] + prof[:, 1])
+    outside = 0.5 * (prof[:, -3] + prof[:, -1])
     # only where the inside is clearly brighter than black (the band), not the blur's tail
-    outside = cv2.remap(roi, (pts[:, 0] + normals[:, 0] * (cfg.profile_half_width_px + 1.25)
-                              ).astype(np.float32)[:, None],
-                        (pts[:, 1] + normals[:, 1] * (cfg.profile_half_width_px + 1.25)
-                         ).astype(np.float32)[:, None], cv2.INTER_LINEAR,
-                        borderMode=cv2.BORDER_REPLICATE)[:, 0].astype(np.float64)
-    band = inside - dark > cfg.rim_band_min_step * np.abs(outside - dark)
+    band = inside - dark > cfg.rim_band_min_step * np.abs(prof[:, -2] - dark)
     inside = np.where(band, np.maximum(inside, dark), dark)
-    refined, keep = refine_edge_points(
-        roi, pts, normals, inside, None, half_width=cfg.profile_half_width_px,
-        step=cfg.profile_step_px, min_contrast=cfg.min_contrast)
+    pos, keep = half_level_crossings(prof[:, 2:2 + n_off], offsets, inside, outside,
+                                     min_contrast=cfg.min_contrast)
     if keep.mean() < 0.5:
         return None
-    return refined
+    return (pts32 + nrm32 * pos[:, None])[keep].astype(np.float64)
 
 
 def midplane_points(points: np.ndarray, ellipse: Ellipse, half_thickness_ratio: float
@@ -298,7 +350,8 @@ def _shift(f: EllipseFit, du: float, dv: float) -> EllipseFit:
 
 
 def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONFIG, *,
-                  frame: int = 0, t: float = 0.0) -> FrameMeasurement:
+                  frame: int = 0, t: float = 0.0, hint: Ellipse | None = None
+                  ) -> FrameMeasurement:
     """Measure the coin in one grey frame.
 
     Parameters
@@ -310,6 +363,12 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
         Tuning parameters.
     frame, t : int, float
         Frame index and time (s), copied into the result.
+    hint : Ellipse, optional
+        Where the coin is expected (e.g. its rim in the previous frame, moved on by its
+        velocity; image px, GUIDE §1). The coin is looked for in a crop around it first, and
+        in the whole frame if it is not found whole there. The result is the same as without
+        a hint, except that among several plausible dark objects the one at the hint is
+        taken rather than the largest.
 
     Returns
     -------
@@ -324,14 +383,12 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
                                 reason="no image (frame could not be read)")
     cfg = config
     g8, gs = _grey(image)
-    thr, dark_mean, light_mean = _otsu(g8)
+    thr, dark_mean, light_mean = _levels(g8)
     if light_mean - dark_mean < cfg.min_contrast:
         return FrameMeasurement(frame, t, flags=frozenset({"no_coin"}),
                                 reason=f"no dark object: grey classes {dark_mean:.0f} and "
                                        f"{light_mean:.0f} differ by < {cfg.min_contrast}")
-    binary = _segment(g8, cfg, thr)
-    contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    cnt, flag, reason = _pick_coin(contours, g8.shape, cfg)
+    cnt, flag, reason = _find_coin(g8, cfg, thr, hint)
     if cnt is None or flag:
         return FrameMeasurement(frame, t, flags=frozenset({flag}), reason=reason)
 
@@ -586,8 +643,23 @@ def _measure_marker(roi: np.ndarray, mask: np.ndarray, white_mask: np.ndarray | 
     return float((wts * uu).sum() / total), float((wts * vv).sum() / total)
 
 
-def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
-                   ) -> list[FrameMeasurement]:
+def _predict(track: list[tuple[int, Ellipse]], frame: int) -> Ellipse | None:
+    """Where the coin should be in ``frame``: the last rim, moved on by the last velocity."""
+    if not track:
+        return None
+    k1, e1 = track[-1]
+    if len(track) < 2:
+        return e1
+    k0, e0 = track[-2]
+    if k1 <= k0:
+        return e1
+    f = (frame - k1) / (k1 - k0)
+    return Ellipse(e1.cx + f * (e1.cx - e0.cx), e1.cy + f * (e1.cy - e0.cy), e1.a, e1.b,
+                   e1.theta)
+
+
+def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG, *,
+                   track: bool = True) -> list[FrameMeasurement]:
     """Measure every frame of a sequence (the batch wrapper of :func:`measure_frame`).
 
     Parameters
@@ -596,6 +668,9 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
         Objects with ``index``, ``t``, ``image`` (None if unreadable) and optionally
         ``source`` and ``error`` (``coinvision.ingest.frames.Frame``).
     config : MeasureConfig
+    track : bool
+        Pass each frame the coin's predicted place as ``hint`` (the last two usable frames'
+        rims, extrapolated), so that the coin is looked for in a small crop first.
 
     Returns
     -------
@@ -604,13 +679,18 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
         already warned, naming it) and the batch goes on.
     """
     out: list[FrameMeasurement] = []
+    seen: list[tuple[int, Ellipse]] = []
     for fr in frames:
-        m = measure_frame(fr.image, config, frame=int(fr.index), t=float(fr.t))
+        k = int(fr.index)
+        hint = _predict(seen, k) if track else None
+        m = measure_frame(fr.image, config, frame=k, t=float(fr.t), hint=hint)
         if fr.image is None:
             err = getattr(fr, "error", None)
             src = getattr(fr, "source", f"frame {fr.index}")
             m = FrameMeasurement(m.frame, m.t, flags=m.flags,
                                  reason=f"{src}: {err}" if err else m.reason)
+        elif m.usable and m.rim is not None:
+            seen = [*seen[-1:], (k, m.rim.ellipse)]
         logger.debug("frame %d: flags %s %s", m.frame, sorted(m.flags), m.reason)
         out.append(m)
     return out

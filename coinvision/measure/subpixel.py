@@ -109,7 +109,7 @@ def refine_edge_points(
     keep : numpy.ndarray of bool, shape (n,)
         Which input points produced a crossing.
     """
-    offsets = np.arange(-half_width, half_width + 0.5 * step, step, dtype=np.float32)
+    offsets = profile_offsets(half_width, step)
     n_off = len(offsets)
     if outside_level is None:
         samples = np.concatenate((offsets, np.float32([half_width + 1.0, half_width + 1.5])))
@@ -117,31 +117,77 @@ def refine_edge_points(
         samples = offsets
     pts = points.astype(np.float32, copy=False)
     nrm = normals.astype(np.float32, copy=False)
-    map_u = pts[:, 0:1] + nrm[:, 0:1] * samples[None, :]
-    map_v = pts[:, 1:2] + nrm[:, 1:2] * samples[None, :]
-    prof = cv2.remap(image, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    prof = sample_profiles(image, pts, nrm, samples)
     if outside_level is None:
         outside = 0.5 * (prof[:, -1] + prof[:, -2])
         prof = prof[:, :n_off]
     else:
         outside = np.broadcast_to(np.asarray(outside_level, np.float32), (len(pts),))
-    inside = np.broadcast_to(np.asarray(inside_level, np.float32), (len(pts),))
+    pos, keep = half_level_crossings(prof, offsets, inside_level, outside,
+                                     min_contrast=min_contrast)
+    refined = pts + nrm * pos[:, None]
+    return refined[keep].astype(np.float64), keep
+
+
+def profile_offsets(half_width: float, step: float) -> np.ndarray:
+    """Offsets −half_width … +half_width in steps of ``step`` (float32), px."""
+    return np.arange(-half_width, half_width + 0.5 * step, step, dtype=np.float32)
+
+
+def sample_profiles(image: np.ndarray, points: np.ndarray, normals: np.ndarray,
+                    samples: np.ndarray) -> np.ndarray:
+    """Bilinear grey samples at ``points + samples·normals``: an (n, k) float32 array.
+
+    One ``cv2.remap`` for all points and offsets; outside the image the border is replicated.
+    ``points`` (n, 2) and ``normals`` (n, 2) in (u, v) px (GUIDE §1), ``samples`` (k,) px.
+    """
+    pts = points.astype(np.float32, copy=False)
+    nrm = normals.astype(np.float32, copy=False)
+    smp = np.asarray(samples, np.float32)[None, :]
+    map_u = pts[:, 0:1] + nrm[:, 0:1] * smp
+    map_v = pts[:, 1:2] + nrm[:, 1:2] * smp
+    return cv2.remap(image, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
+def half_level_crossings(profiles: np.ndarray, offsets: np.ndarray,
+                         inside_level: float | np.ndarray, outside_level: float | np.ndarray,
+                         *, min_contrast: float) -> tuple[np.ndarray, np.ndarray]:
+    """Where each grey profile crosses the half level between its two sides.
+
+    Parameters
+    ----------
+    profiles : numpy.ndarray, (n, k)
+        Grey samples at ``offsets`` (k,) along each point's normal, inside → outside.
+    inside_level, outside_level : float or array (n,)
+        The two sides' grey levels.
+    min_contrast : float
+        Profiles whose |outside − inside| is below this get no crossing.
+
+    Returns
+    -------
+    pos : numpy.ndarray, (n,)
+        Offset of the crossing nearest 0 (linear interpolation between samples), px.
+    keep : numpy.ndarray of bool, (n,)
+        Which profiles have one (``pos`` is meaningless where not).
+    """
+    n = len(profiles)
+    step = float(offsets[1] - offsets[0]) if len(offsets) > 1 else 1.0
+    outside = np.broadcast_to(np.asarray(outside_level, np.float32), (n,))
+    inside = np.broadcast_to(np.asarray(inside_level, np.float32), (n,))
     contrast = outside - inside
     keep = np.abs(contrast) >= min_contrast
     level = 0.5 * (inside + outside)
     # d < 0 on the inside, > 0 outside, whatever the polarity
-    d = (prof - level[:, None]) * np.sign(contrast)[:, None]
+    d = (profiles - level[:, None]) * np.sign(contrast)[:, None]
     up = (d[:, :-1] < 0) & (d[:, 1:] >= 0)
     mid = np.abs(offsets[:-1] + 0.5 * step)
     cost = np.where(up, mid[None, :], np.inf)
     j = np.argmin(cost, axis=1)
-    rows = np.arange(len(pts))
+    rows = np.arange(n)
     keep &= np.isfinite(cost[rows, j])
     d0 = d[rows, j]
     d1 = d[rows, j + 1]
     denom = d0 - d1
     denom[denom == 0] = -1.0
     frac = d0 / denom
-    pos = offsets[j] + frac * step
-    refined = pts + nrm * pos[:, None]
-    return refined[keep].astype(np.float64), keep
+    return offsets[j] + frac * step, keep
