@@ -83,3 +83,21 @@ def _circle(axis, psi, phase):
     e2 = np.cross(axis, e1)
     return (math.cos(psi) * axis
             + math.sin(psi) * (np.cos(phase)[:, None] * e1 + np.sin(phase)[:, None] * e2))
+
+
+@pytest.mark.parametrize("n_out", [0, 3, 10])
+def test_soft_l1_line_equals_scipy_least_squares(rng, n_out):
+    """The Berry-phase slope fit (IRLS) reaches scipy's soft-L1 minimum."""
+    from scipy.optimize import least_squares
+
+    from coinvision.estimate.methods import _soft_l1_line
+
+    x = np.sort(rng.uniform(-0.08, 0.08, 60))
+    y = 0.3 - 110.0 * x + rng.normal(scale=0.01, size=60)
+    y[rng.choice(60, n_out, replace=False)] += rng.uniform(-1, 1, n_out)
+    scale = 0.012
+    start = tuple(np.polyfit(x, y, 1)[::-1])
+    got = _soft_l1_line(x, y, scale, start, f_scale=3.0)
+    ref = least_squares(lambda b: (y - b[0] - b[1] * x) / scale, start, loss="soft_l1",
+                        f_scale=3.0, xtol=1e-15, ftol=1e-15, gtol=1e-15).x
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-9)

@@ -198,8 +198,6 @@ def berry_estimate(t: np.ndarray, alpha: np.ndarray, *, omega_n: float, se_omega
     an ordinary fit sets the residual scale); its standard error from the residual scatter.
     The interval of cos ψ (slope and ω_N errors in quadrature) maps to ψ through arccos.
     """
-    from scipy.optimize import least_squares
-
     t = np.asarray(t, float)
     a = np.asarray(alpha, float)
     if len(t) < 3 or len(a) != len(t):
@@ -216,9 +214,7 @@ def berry_estimate(t: np.ndarray, alpha: np.ndarray, *, omega_n: float, se_omega
     slope, icpt = np.polyfit(tc, un, 1)
     r = un - (icpt + slope * tc)
     scale = max(1.4826 * float(np.median(np.abs(r - np.median(r)))), 1e-6)
-    res = least_squares(lambda x: (un - x[0] - x[1] * tc) / scale, [icpt, slope],
-                        loss="soft_l1", f_scale=3.0)
-    icpt, slope = res.x
+    icpt, slope = _soft_l1_line(tc, un, scale, (icpt, slope), f_scale=3.0)
     r = un - (icpt + slope * tc)
     inl = np.abs(r) <= 5 * scale
     n_in = int(inl.sum())
@@ -232,6 +228,25 @@ def berry_estimate(t: np.ndarray, alpha: np.ndarray, *, omega_n: float, se_omega
     ci = (math.acos(min(max(hi_c, -1.0), 1.0)), math.acos(min(max(lo_c, -1.0), 1.0)))
     return BerryEstimate(psi=psi, ci95=ci, omega_pr=omega_pr, se_omega_pr=float(se_slope),
                          n=len(t), t=t, alpha=un)
+
+
+def _soft_l1_line(x: np.ndarray, y: np.ndarray, scale: float, start: tuple[float, float], *,
+                  f_scale: float, max_iter: int = 100) -> tuple[float, float]:
+    """Intercept and slope minimising Σ ρ(((y − b₀ − b₁x)/scale/f)²), ρ the soft-L1 loss
+    2(√(1 + z) − 1) (scipy ``least_squares``' ``soft_l1``), by iteratively reweighted least
+    squares (weights ρ'(z) = 1/√(1 + z)); the cost is convex, so its minimum is unique."""
+    b = np.array(start, float)
+    xd = np.column_stack([np.ones_like(x), x])
+    for _ in range(max_iter):
+        z = ((y - xd @ b) / (scale * f_scale)) ** 2
+        w = 1.0 / np.sqrt(1.0 + z)
+        xw = xd * w[:, None]
+        new = np.linalg.solve(xw.T @ xd, xw.T @ y)
+        done = bool(np.all(np.abs(new - b) <= 1e-13 * (np.abs(b) + scale)))
+        b = new
+        if done:
+            break
+    return float(b[0]), float(b[1])
 
 
 @dataclass(frozen=True)
