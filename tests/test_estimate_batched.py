@@ -101,3 +101,23 @@ def test_soft_l1_line_equals_scipy_least_squares(rng, n_out):
     ref = least_squares(lambda b: (y - b[0] - b[1] * x) / scale, start, loss="soft_l1",
                         f_scale=3.0, xtol=1e-15, ftol=1e-15, gtol=1e-15).x
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("spectrum", [(1e-6, 0.19, 0.2), (1e-3, 0.1, 0.4), (0.1, 0.11, 0.3),
+                                      (0.0, 0.0, 0.5), (0.2, 0.2, 0.2)])
+def test_smallest_eigvecs_match_eigh(rng, spectrum):
+    """Well separated (a circle of normals), close (the fall-back), rank 1, isotropic."""
+    from coinvision.estimate.methods import _smallest_eigvecs
+
+    q = np.linalg.qr(rng.normal(size=(50, 3, 3)))[0]
+    cov = np.einsum("bij,j,bkj->bik", q, np.array(spectrum), q)
+    v, lam2 = _smallest_eigvecs(cov, q[0, :, 0] + 0.1)
+    evals, evecs = np.linalg.eigh(cov)
+    # λ₂ is a root of a quadratic: at a double root it carries √ε of the trace (it only
+    # meets the degeneracy threshold 1e-12); a separate root is exact to rounding
+    sep = min(spectrum[2] - spectrum[1], spectrum[1] - spectrum[0])
+    tol = 1e-14 if sep > 1e-3 else 3e-8 * sum(spectrum)
+    np.testing.assert_allclose(lam2, evals[:, 1], rtol=0, atol=tol)
+    if spectrum[1] - spectrum[0] > 1e-3:  # the vector is defined
+        np.testing.assert_allclose(np.abs(np.sum(v * evecs[:, :, 0], axis=1)), 1.0, atol=1e-10)
+    np.testing.assert_allclose(np.linalg.norm(v, axis=1), 1.0, atol=1e-12)

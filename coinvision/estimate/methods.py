@@ -109,14 +109,60 @@ def bootstrap_plane_psi(normals: np.ndarray, weights: np.ndarray, axis: np.ndarr
     s2 = (wb @ (nc[:, :, None] * nc[:, None, :]).reshape(n, 9)).reshape(b, 3, 3)
     cov = s2 / wsum[:, None, None] - s1[:, :, None] * s1[:, None, :]
     mean = s1 + mu
-    evals, evecs = np.linalg.eigh(cov)
-    ok &= evals[:, 1] >= _DEGENERATE_EIG
-    m = evecs[:, :, 0]
+    m, lam2 = _smallest_eigvecs(cov, np.asarray(axis, float))
+    ok &= lam2 >= _DEGENERATE_EIG
     d = np.einsum("bi,bi->b", m, mean)
     m = np.where((d < 0)[:, None], -m, m)  # fit_plane without times: d ≥ 0
     d = np.abs(d)
     d = np.where(m @ np.asarray(axis, float) >= 0, d, -d)
     return np.arccos(np.clip(d[ok], -1.0, 1.0))
+
+
+def _smallest_eigvecs(cov: np.ndarray, start: np.ndarray, *, max_iter: int = 8
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Unit eigenvectors of the smallest eigenvalue of symmetric 3×3 matrices (B, 3, 3), and
+    their middle eigenvalues (B,).
+
+    Inverse iteration from ``start`` with the adjugate (adj C = det C · C⁻¹, no division):
+    the error shrinks by λ₁/λ₂ per step, ~10⁻⁵ for normals on a circle. A matrix whose vector
+    has not converged (‖Cv − λv‖ > 10⁻¹² λ₂, e.g. nearly degenerate) is left to
+    numpy.linalg.eigh. λ₂ from the invariants: λ₂ + λ₃ = tr C − λ₁, λ₂λ₃ = tr adj C − λ₁(λ₂ +
+    λ₃).
+    """
+    c = cov
+    c00, c01, c02 = c[:, 0, 0], c[:, 0, 1], c[:, 0, 2]
+    c11, c12, c22 = c[:, 1, 1], c[:, 1, 2], c[:, 2, 2]
+    a00, a01, a02 = c11 * c22 - c12 * c12, c02 * c12 - c01 * c22, c01 * c12 - c02 * c11
+    a11, a12, a22 = c00 * c22 - c02 * c02, c01 * c02 - c00 * c12, c00 * c11 - c01 * c01
+    n = len(c)
+    x, y, z = (np.full(n, float(v)) for v in start)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for it in range(max_iter):
+            x, y, z = (a00 * x + a01 * y + a02 * z, a01 * x + a11 * y + a12 * z,
+                       a02 * x + a12 * y + a22 * z)
+            nrm = np.sqrt(x * x + y * y + z * z)
+            x, y, z = x / nrm, y / nrm, z / nrm
+            if it < 2:
+                continue
+            cx = c00 * x + c01 * y + c02 * z
+            cy = c01 * x + c11 * y + c12 * z
+            cz = c02 * x + c12 * y + c22 * z
+            lam1 = x * cx + y * cy + z * cz
+            s = (c00 + c11 + c22) - lam1
+            p = (a00 + a11 + a22) - lam1 * s
+            lam2 = 0.5 * (s - np.sqrt(np.maximum(s * s - 4 * p, 0.0)))
+            res = np.sqrt((cx - lam1 * x) ** 2 + (cy - lam1 * y) ** 2 + (cz - lam1 * z) ** 2)
+            good = np.isfinite(res) & (res <= 1e-12 * np.abs(lam2))
+            if good.all():
+                break
+    v = np.column_stack([x, y, z])
+    bad = ~good
+    if bad.any():
+        evals, evecs = np.linalg.eigh(c[bad])
+        v[bad] = evecs[:, :, 0]
+        lam2 = lam2.copy()
+        lam2[bad] = evals[:, 1]
+    return v, lam2
 
 
 def model_estimate(normals: np.ndarray, t: np.ndarray, *, se_tilt: np.ndarray,

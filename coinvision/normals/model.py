@@ -357,7 +357,8 @@ def _levenberg_marquardt(res: _Residuals, x0: np.ndarray, x_scale: np.ndarray,
         g = js.T @ rs
         # active set: a parameter on its bound with the descent direction outward stays put
         free = ~(((x <= lower) & (g > 0)) | ((x >= upper) & (g < 0)))
-        a, g = a[np.ix_(free, free)], g[free]
+        if not free.all():
+            a, g = a[np.ix_(free, free)], g[free]
         dmp = np.diag(np.maximum(np.diag(a), floor[free]))
         try:
             dec = -float(g @ np.linalg.solve(a + 1e-12 * dmp, -g))
