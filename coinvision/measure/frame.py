@@ -216,6 +216,18 @@ def _residual_check(f: EllipseFit, pts: np.ndarray, cfg: MeasureConfig, what: st
     return ""
 
 
+def _residual_check_ellipse(e: Ellipse, pts: np.ndarray, cfg: MeasureConfig, what: str) -> str:
+    """:func:`_residual_check` for a bare ellipse: the RMS from the same first-order distances."""
+    r = ellipse_residuals(e, pts)
+    rms = math.sqrt(float(r @ r) / max(len(r), 1))
+    if rms > cfg.max_rms_px:
+        return f"{what} rms {rms:.2f} px > {cfg.max_rms_px}"
+    worst = float(np.max(np.abs(r)))
+    if worst > cfg.max_residual_px:
+        return f"{what} largest residual {worst:.2f} px > {cfg.max_residual_px}"
+    return ""
+
+
 def _fit_points(pts: np.ndarray, cfg: MeasureConfig, what: str, *, check: bool = True,
                 method: str | None = None) -> tuple[EllipseFit | None, str]:
     f = _fit.fit(pts, method or cfg.fit_method)
@@ -332,17 +344,6 @@ def _midplane_ellipse(pts: np.ndarray, start: Ellipse, cfg: MeasureConfig) -> El
     return e
 
 
-def _fit_midplane(pts: np.ndarray, start: Ellipse, cfg: MeasureConfig, method: str
-                  ) -> tuple[EllipseFit | None, np.ndarray]:
-    """The mid-plane ellipse's fit (``method``) and the un-thickened points it was fitted to."""
-    e = _midplane_ellipse(pts, start, cfg)
-    if e is None:
-        return None, pts
-    q = midplane_points(pts, e, 0.5 * cfg.coin_thickness_ratio)
-    f = _fit.fit(q, method)
-    return (f if f else None), q
-
-
 def _shift(f: EllipseFit, du: float, dv: float) -> EllipseFit:
     e = f.ellipse
     moved = Ellipse(e.cx + du, e.cy + dv, e.a, e.b, e.theta)
@@ -438,11 +439,16 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
     elif ratio > cfg.face_on_ratio:
         flags.add("face_on")
     # residual test: against the thick silhouette's model where the thickness is known
-    mid = None
+    # the mid-plane ellipse (cv2's direct fits; its EllipseFit is made at the end)
+    plane: Ellipse = rim.ellipse
+    mid_pts: np.ndarray | None = None
     if cfg.coin_thickness_ratio > 0 and "edge_on" not in flags:
-        mid, mid_pts = _fit_midplane(rim_pts, rim.ellipse, cfg, "direct")
-    why = (_residual_check(mid, mid_pts, cfg, "rim (mid-plane)") if mid is not None
-           else _residual_check(rim, rim_pts, cfg, "rim"))
+        e_mid = _midplane_ellipse(rim_pts, rim.ellipse, cfg)
+        if e_mid is not None:
+            plane = e_mid
+            mid_pts = midplane_points(rim_pts, e_mid, 0.5 * cfg.coin_thickness_ratio)
+    why = (_residual_check_ellipse(plane, mid_pts, cfg, "rim (mid-plane)")
+           if mid_pts is not None else _residual_check(rim, rim_pts, cfg, "rim"))
     if why:
         return FrameMeasurement(frame, t, flags=frozenset({"occluded_or_poor_fit"}), reason=why)
 
@@ -464,7 +470,7 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
             white_mask = cv2.bitwise_and(
                 cv2.threshold(roi8, t_in, 255, cv2.THRESH_BINARY)[1], eroded)
             inner, why, white = _measure_inner(roi, white_mask, dark, white_est, rim, cfg,
-                                               plane=(mid or rim).ellipse)
+                                               plane=plane)
             if why:
                 reasons.append(why)
     else:
@@ -475,16 +481,17 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
 
     # marker: a mid-grey blob in the black annulus
     ref = white if inner is not None else light_mean
-    face_ref = mid if mid is not None else rim
-    marker = _measure_marker(roi, eroded, white_mask, dark, ref, cfg, face=face_ref.ellipse,
+    marker = _measure_marker(roi, eroded, white_mask, dark, ref, cfg, face=plane,
                              inner=None if inner is None else inner.ellipse)
 
-    # the refined fit of the ellipse that carries the normal where the inner disk does not
-    if refine and (inner is None or cfg.refine_all):
-        if mid is not None:
-            mid = _fit.fit(mid_pts, cfg.fit_method) or mid
-        if not rim_refined and (mid is None or cfg.refine_all):
-            rim = _fit.fit(rim_pts, cfg.fit_method) or rim
+    # the fits: refined for the ellipse that carries the normal where the inner disk does not
+    carrier = refine and (inner is None or cfg.refine_all)
+    mid: EllipseFit | None = None
+    if mid_pts is not None:
+        mid = (_fit.fit(mid_pts, cfg.fit_method) if carrier else None) or (
+            _fit.fit(mid_pts, "direct") or None)
+    if carrier and not rim_refined and (mid_pts is None or cfg.refine_all):
+        rim = _fit.fit(rim_pts, cfg.fit_method) or rim
 
     heads: bool | None
     if inner is not None or marker is not None:
@@ -554,23 +561,34 @@ def _marker_like(uu: np.ndarray, vv: np.ndarray, face: Ellipse, centres: list[np
     along and across the radius. A piece of the rim band of a thick coin (a thin crescent
     along the silhouette) is too thin across and too elongated. Returns the
     smallest |radius − offset| over the candidate centres among those that pass.
+
+    The pixels' mean and (population) covariance are taken once; each centre's normalised
+    mean and the spreads along any direction follow from them linearly.
     """
+    mu_u, mu_v = float(uu.mean()), float(vv.mean())
+    du, dv = uu - mu_u, vv - mu_v
+    cuu, cvv, cuv = float(du @ du) / len(du), float(dv @ dv) / len(dv), float(du @ dv) / len(du)
     c, s = math.cos(face.theta), math.sin(face.theta)
+    ia, ib = 1.0 / face.a, 1.0 / face.b
+    # covariance of the normalised coordinates x = (c·u + s·v)/a, y = (−s·u + c·v)/b
+    sxx = (c * c * cuu + 2 * c * s * cuv + s * s * cvv) * ia * ia
+    syy = (s * s * cuu - 2 * c * s * cuv + c * c * cvv) * ib * ib
+    sxy = (-c * s * cuu + (c * c - s * s) * cuv + c * s * cvv) * ia * ib
     r_m = cfg.marker_radius_ratio
     best = math.inf
     for cen in centres:
-        du, dv = uu - cen[0], vv - cen[1]
-        x = (c * du + s * dv) / face.a
-        y = (-s * du + c * dv) / face.b
-        mx, my = float(x.mean()), float(y.mean())
+        eu, ev = mu_u - float(cen[0]), mu_v - float(cen[1])
+        mx = (c * eu + s * ev) * ia
+        my = (-s * eu + c * ev) * ib
         r = math.hypot(mx, my)
         if abs(r - cfg.marker_offset_ratio) > cfg.marker_offset_tolerance:
             continue
         # spread along the radial and tangential directions
-        er = np.array([mx, my]) / max(r, 1e-9)
-        pr = (x - mx) * er[0] + (y - my) * er[1]
-        pt = -(x - mx) * er[1] + (y - my) * er[0]
-        sr, st = float(pr.std()), float(pt.std())
+        rr = max(r, 1e-9)
+        ex, ey = mx / rr, my / rr
+        var_r = ex * ex * sxx + 2 * ex * ey * sxy + ey * ey * syy
+        var_t = ey * ey * sxx - 2 * ex * ey * sxy + ex * ex * syy
+        sr, st = math.sqrt(max(var_r, 0.0)), math.sqrt(max(var_t, 0.0))
         lo, hi = min(sr, st), max(sr, st)
         if hi > cfg.marker_max_spread * r_m or lo < cfg.marker_min_spread * r_m or (
                 hi > cfg.marker_max_elongation * lo):
@@ -603,9 +621,17 @@ def _measure_marker(roi: np.ndarray, mask: np.ndarray, white_mask: np.ndarray | 
         annulus = cv2.bitwise_and(mask, cv2.bitwise_not(grown))
     level = dark + cfg.marker_level * (ref - dark)
     blob = cv2.bitwise_and((roi > level).view(np.uint8), annulus)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(blob, connectivity=8)
+    # labels only (the stats' pass costs 5x the labelling); areas by counting the labels
+    n, labels = cv2.connectedComponents(blob, connectivity=8, ltype=cv2.CV_16U)
     if n < 2:
         return None
+    nz = cv2.findNonZero(blob)
+    if nz is None:
+        return None
+    nz = nz.reshape(-1, 2)
+    us, vs = nz[:, 0], nz[:, 1]
+    lab = labels[vs, us]
+    areas = np.bincount(lab, minlength=n)
     if inner is not None:
         centres = [np.array([inner.cx, inner.cy])]
     else:
@@ -617,23 +643,24 @@ def _measure_marker(roi: np.ndarray, mask: np.ndarray, white_mask: np.ndarray | 
     expect = math.pi * r_m * r_m * face.a * face.b
     lo_a = max(cfg.min_marker_area_px, cfg.marker_area_range[0] * expect)
     hi_a = cfg.marker_area_range[1] * expect
-    best_k, best_score = -1, math.inf
-    for k in range(1, n):
-        area = stats[k, cv2.CC_STAT_AREA]
-        if not lo_a <= area <= hi_a:
-            continue
-        x, y, w, h = stats[k, :4]
-        vv, uu = np.nonzero(labels[y:y + h, x:x + w] == k)
-        score = _marker_like(uu.astype(float) + x, vv.astype(float) + y, face, centres, cfg)
-        if score < best_score:
-            best_k, best_score = k, score
-    if best_k < 0:
+    cand = np.flatnonzero((areas >= lo_a) & (areas <= hi_a))
+    cand = cand[cand > 0]
+    if not cand.size:
         return None
-    k = best_k
-    x, y, w, h = stats[k, :4]
-    x0, y0 = max(x - 1, 0), max(y - 1, 0)
-    x1, y1 = min(x + w + 1, roi.shape[1]), min(y + h + 1, roi.shape[0])
-    sel = cv2.dilate((labels[y0:y1, x0:x1] == k).astype(np.uint8), _kernel(1)) > 0
+    best_k, best_score = -1, math.inf
+    best_uv: tuple[np.ndarray, np.ndarray] | None = None
+    for k in cand:
+        sel = lab == k
+        uu, vv = us[sel], vs[sel]
+        score = _marker_like(uu.astype(float), vv.astype(float), face, centres, cfg)
+        if score < best_score:
+            best_k, best_score, best_uv = int(k), score, (uu, vv)
+    if best_uv is None:
+        return None
+    uu, vv = best_uv
+    x0, y0 = max(int(uu.min()) - 1, 0), max(int(vv.min()) - 1, 0)
+    x1, y1 = min(int(uu.max()) + 2, roi.shape[1]), min(int(vv.max()) + 2, roi.shape[0])
+    sel = cv2.dilate((labels[y0:y1, x0:x1] == best_k).astype(np.uint8), _kernel(1)) > 0
     sel &= annulus[y0:y1, x0:x1] > 0
     wts = np.where(sel, np.clip(roi[y0:y1, x0:x1] - dark, 0, None), 0.0)
     total = float(wts.sum())
