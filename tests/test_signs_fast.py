@@ -114,3 +114,29 @@ def test_uniform_grid_trig_matches_direct(rng):
     uneven = np.sort(rng.uniform(30, 700, 40))
     c, s = _uniform_grid_trig(uneven, tc)
     assert np.array_equal(c, np.cos(uneven[:, None] * tc))
+
+
+def test_unrolled_four_state_path_equals_the_generic_one(rng):
+    from coinvision.normals.signs import _viterbi_one
+
+    for ties in (False, True):
+        unary = rng.random((30, 5))
+        pair = rng.random((29, 5, 5))
+        if ties:
+            unary, pair = np.floor(2 * unary), np.floor(2 * pair)
+        generic = _viterbi_one(unary.tolist(), pair.tolist(), 5)  # s = 5: the generic loop
+        assert generic[1] == pytest.approx(_brute_cost(unary, pair, generic[0]))
+        four = _viterbi_one(unary[:, :4].tolist(), pair[:, :4, :4].tolist(), 4)  # unrolled
+        assert four[0] == list(_viterbi_np(unary[:, :4], pair[:, :4, :4]))
+        assert four[1] == pytest.approx(_brute_cost(unary[:, :4], pair[:, :4, :4], four[0]))
+
+
+def _brute_cost(unary, pair, path):
+    return (sum(unary[k, path[k]] for k in range(len(path)))
+            + sum(pair[k, path[k], path[k + 1]] for k in range(len(path) - 1)))
+
+
+def _viterbi_np(unary, pair):
+    """The batched numpy path for one problem (two identical copies force it)."""
+    paths, _ = _viterbi(np.stack([unary, unary]), np.stack([pair, pair]))
+    return paths[0]

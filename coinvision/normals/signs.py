@@ -191,6 +191,8 @@ def _viterbi(unary: np.ndarray, pair: np.ndarray) -> tuple[np.ndarray, np.ndarra
 def _viterbi_one(unary: list[list[float]], pair: list[list[list[float]]],
                  s: int) -> tuple[list[int], float]:
     """One min-cost path on Python lists (see :func:`_viterbi`)."""
+    if s == 4:
+        return _viterbi_one4(unary, pair)
     acc = unary[0]
     backs: list[list[int]] = []
     states = range(s)
@@ -213,6 +215,40 @@ def _viterbi_one(unary: list[list[float]], pair: list[list[list[float]]],
     path = [j]
     for back in reversed(backs):
         j = back[j]
+        path.append(j)
+    path.reverse()
+    return path, cost
+
+
+def _viterbi_one4(unary: list[list[float]], pair: list[list[list[float]]]
+                  ) -> tuple[list[int], float]:
+    """:func:`_viterbi_one` unrolled for four states (the same sums, the first minimum)."""
+    a0, a1, a2, a3 = unary[0]
+    backs: list[tuple[int, int, int, int]] = []
+    for (r0, r1, r2, r3), (u0, u1, u2, u3) in zip(pair, unary[1:]):
+        new = []
+        back = []
+        for j in range(4):
+            best, arg = a0 + r0[j], 0
+            c = a1 + r1[j]
+            if c < best:
+                best, arg = c, 1
+            c = a2 + r2[j]
+            if c < best:
+                best, arg = c, 2
+            c = a3 + r3[j]
+            if c < best:
+                best, arg = c, 3
+            new.append(best)
+            back.append(arg)
+        a0, a1, a2, a3 = new[0] + u0, new[1] + u1, new[2] + u2, new[3] + u3
+        backs.append((back[0], back[1], back[2], back[3]))
+    acc = [a0, a1, a2, a3]
+    j = min(range(4), key=acc.__getitem__)
+    cost = acc[j]
+    path = [j]
+    for bk in reversed(backs):
+        j = bk[j]
         path.append(j)
     path.reverse()
     return path, cost
