@@ -350,6 +350,7 @@ def _levenberg_marquardt(res: _Residuals, x0: np.ndarray, x_scale: np.ndarray,
     cost, rs, js = _robust(loss, f_scale, r, j)
     nfev = 1
     lam = 1e-3
+    nu = 2.0
     converged = False
     floor = 1.0 / (x_scale * x_scale)  # damping metric floor: steps in x_scale units
     while nfev < max_nfev:
@@ -376,23 +377,27 @@ def _levenberg_marquardt(res: _Residuals, x0: np.ndarray, x_scale: np.ndarray,
                 lam *= 10.0
                 continue
             x_new = np.clip(x + step, lower, upper)
-            r_new, _ = res(x_new, jac=False)
+            r_new, j_new = res(x_new)  # with the Jacobian: most trial steps are taken
             nfev += 1
-            cost_new = (_robust(loss, f_scale, r_new, None)[0]
-                        if np.all(np.isfinite(r_new)) else math.inf)
+            cost_new = math.inf
+            if np.all(np.isfinite(r_new)):
+                cost_new, rs_new, js_new = _robust(loss, f_scale, r_new, j_new)
             if cost_new < cost:
-                x, cost = x_new, cost_new
-                lam = max(lam / 3.0, 1e-12)
+                # gain ratio ρ of the actual to the predicted reduction: Nielsen's update
+                pred = float(step[free] @ (lam * (dmp @ step[free]) - g))
+                rho = (cost - cost_new) / (0.5 * pred) if pred > 0 else 1.0
+                lam = max(lam * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3), 1e-12)
+                nu = 2.0
+                x, cost, rs, js = x_new, cost_new, rs_new, js_new
                 accepted = True
                 break
             if np.all(np.abs(x_new - x) <= 1e-10 * x_scale) or lam > 1e12:
                 converged = True  # no descent left at this resolution: a minimum
                 break
-            lam *= 4.0
+            lam *= nu
+            nu *= 2.0
         if not accepted:
             break
-        r, j = res(x)
-        _, rs, js = _robust(loss, f_scale, r, j)
     return x, converged
 
 
