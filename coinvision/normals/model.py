@@ -423,6 +423,9 @@ def fit_precession(normals: np.ndarray, t: np.ndarray, *, se_tilt: np.ndarray,
         "cauchy", "arctan"), and its scale (in σ units).
     omega_bounds : (float, float), optional
         Keep ω_N within these bounds, rad/s (e.g. around a model-free estimate).
+    max_nfev : int
+        Cap on the residual evaluations of the Levenberg–Marquardt iteration (``converged``
+        is False if it is reached).
     hac : bool
         Also compute the sandwich covariance with residuals correlated over half a revolution
         of frames (:func:`_hac_cov`) and raise each standard error to it where larger.

@@ -18,8 +18,12 @@ Two methods:
        alternately Viterbi with the unary cost of each candidate's whitened distance from the
        model (capped) plus the pairwise cost, and refit, until the choice is stable. A second
        start from the frames fully fixed by the cues alone competes; the lower robust cost wins.
-    4. Frames whose chosen normal is farther than ``outlier_z`` σ (scaled by the fit's robust
-       χ²) from the model are not kept.
+       (Each assign/refit step depends on the assignment alone, so starts that meet share
+       their steps, memoised.)
+    4. A chosen normal on the far side of the model (N·N_model < 0: the tangent-plane
+       distance cannot tell a candidate from its antipode) takes its antipode where the cues
+       allow it, else it is not kept; nor are frames whose chosen normal is farther than
+       ``outlier_z`` σ (scaled by the fit's robust χ²) from the model.
 
 Symmetries (what continuity cannot see). All inner products N_j·N_k, hence every continuity
 cost, are unchanged by four global maps of the whole sequence: the identity, N → −N,
@@ -91,7 +95,8 @@ class SignsConfig:
         The model fits inside sign resolution keep ω_N within this relative tolerance of the
         model-free estimate (step 1).
     loss, f_scale : str, float
-        Robust loss of the model fit (scipy least_squares) and its scale, σ units.
+        Robust loss of the model fit (scipy ``least_squares``' names, see
+        :func:`coinvision.normals.model.fit_precession`) and its scale, σ units.
     curvature_weight : float
         paper2007: weight of the turning-angle change against the inner-product deviation.
     """
@@ -361,15 +366,17 @@ def estimate_omega(cands: np.ndarray, t: np.ndarray, se: np.ndarray, allowed: np
             c, s = np.cos(ph), np.sin(ph)
         else:
             c, s = trig
-        x = np.stack([np.ones_like(c), c, s, (c - s) * (c + s), 2 * c * s],
-                     axis=-1)  # (G, m, 5): 1, cos, sin of ω t and 2ω t
-        xtw = x.transpose(0, 2, 1) * w  # (G, 5, m)
+        xt = np.stack([np.ones_like(c), c, s, (c - s) * (c + s), 2 * c * s],
+                      axis=1)  # (G, 5, m): 1, cos, sin of ω t and 2ω t
+        xtw = xt * w  # (G, 5, m)
+        x = xt.transpose(0, 2, 1)
         coef = np.linalg.solve(xtw @ x + eye5, xtw @ feats)  # (G, 5, 3)
         r = feats[None] - x @ coef
         total = np.einsum("gmf,gmf,m->g", r, r, w)
         if nz_known >= 6:
-            x3 = x[:, zknown, :3]
-            x3tw = x3.transpose(0, 2, 1) * wz
+            x3t = xt[:, :3][:, :, zknown]
+            x3tw = x3t * wz
+            x3 = x3t.transpose(0, 2, 1)
             coef3 = np.linalg.solve(x3tw @ x3 + eye3, (x3tw @ yz)[..., None])
             r3 = yz[None] - (x3 @ coef3)[..., 0]
             total += np.einsum("gm,gm,m->g", r3, r3, wz)
