@@ -170,24 +170,29 @@ def half_level_crossings(profiles: np.ndarray, offsets: np.ndarray,
     keep : numpy.ndarray of bool, (n,)
         Which profiles have one (``pos`` is meaningless where not).
     """
-    n = len(profiles)
-    step = float(offsets[1] - offsets[0]) if len(offsets) > 1 else 1.0
-    outside = np.broadcast_to(np.asarray(outside_level, np.float32), (n,))
-    inside = np.broadcast_to(np.asarray(inside_level, np.float32), (n,))
+    n, k = profiles.shape
+    step = float(offsets[1] - offsets[0]) if k > 1 else 1.0
+    inside = np.asarray(inside_level, np.float32)
+    outside = np.asarray(outside_level, np.float32)
     contrast = outside - inside
-    keep = np.abs(contrast) >= min_contrast
     level = 0.5 * (inside + outside)
     # d < 0 on the inside, > 0 outside, whatever the polarity
-    d = (profiles - level[:, None]) * np.sign(contrast)[:, None]
-    up = (d[:, :-1] < 0) & (d[:, 1:] >= 0)
-    mid = np.abs(offsets[:-1] + 0.5 * step)
-    cost = np.where(up, mid[None, :], np.inf)
-    j = np.argmin(cost, axis=1)
+    d = profiles - (level[:, None] if level.ndim else level)
+    if contrast.ndim:
+        d *= np.sign(contrast)[:, None]
+    elif contrast < 0:
+        d = -d
+    pos = d >= 0
+    up = pos[:, 1:] > pos[:, :-1]                  # inside → outside between j and j + 1
+    # the up-crossing nearest the centre: the largest weight, positive where there is one
+    weight = (1.0 + float(offsets[-1] - offsets[0])) - np.abs(offsets[:-1] + 0.5 * step)
+    j = np.argmax(up * weight, axis=1)
     rows = np.arange(n)
-    keep &= np.isfinite(cost[rows, j])
-    d0 = d[rows, j]
-    d1 = d[rows, j + 1]
+    keep = up[rows, j] & (np.abs(contrast) >= min_contrast)
+    flat = rows * k + j
+    dr = d.ravel()
+    d0, d1 = dr[flat], dr[flat + 1]
     denom = d0 - d1
     denom[denom == 0] = -1.0
-    frac = d0 / denom
-    return offsets[j] + frac * step, keep
+    pos_ = offsets[j] + (d0 / denom) * step
+    return pos_, np.broadcast_to(keep, (n,)).copy()
