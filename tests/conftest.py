@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 import pytest
 
@@ -10,3 +12,20 @@ import pytest
 def rng() -> np.random.Generator:
     """A seeded random generator: every test that draws numbers is repeatable."""
     return np.random.default_rng(20070101)
+
+
+@pytest.fixture(autouse=True)
+def _restore_logging():
+    """The CLI configures the root logger (its level, e.g. ERROR for -q); undo that after
+    each test so that later tests see the default logging set-up."""
+    root = logging.getLogger()
+    level, handlers = root.level, list(root.handlers)
+    yield
+    root.setLevel(level)
+    for h in list(root.handlers):
+        if h not in handlers:
+            root.removeHandler(h)
+    for h in handlers:
+        if h not in root.handlers:
+            root.addHandler(h)
+    logging.captureWarnings(False)

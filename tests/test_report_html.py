@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import replace
 from html.parser import HTMLParser
@@ -182,6 +183,7 @@ def test_missing_data(summary: dict, tmp_path: Path) -> None:
 
 def test_missing_figure_file_is_logged(data: ReportData, tmp_path: Path,
                                        caplog: pytest.LogCaptureFixture) -> None:
+    caplog.set_level(logging.WARNING)
     write_html(data, [Figure("tau", "t", "c", "fig_absent.png")], tmp_path / "report.html")
     assert any("fig_absent.png" in r.getMessage() for r in caplog.records)
     assert (tmp_path / "report.html").is_file()
