@@ -7,8 +7,9 @@ marker (where seen), the up direction K from the centre's track, φ = ∠(K, M̂
 with its Theorem-1* fit, p(ψ) with its interval and p(ψ, φ).
 
 Choice of ``psi`` (``psi_method = "auto"``): the model fit when it converged and agrees with
-the plane fit (|Δψ| ≤ ``agree_z``·√(se_model² + se_plane²) + ``agree_tol``), else the plane fit
-(with a warning). Conventions: camera frame (GUIDE §1), rad, rad/s, s; ψ ∈ [0, π] about M̂
+the plane fit (|Δψ| ≤ ``agree_z``·√(se_model² + se_plane²) + ``agree_tol``) or, failing that,
+with the independent Berry-phase estimate (the same test); else the plane fit (with a
+warning). Conventions: camera frame (GUIDE §1), rad, rad/s, s; ψ ∈ [0, π] about M̂
 oriented by the rotation sense (GUIDE §3).
 """
 
@@ -298,6 +299,7 @@ def estimate_toss(measurements: Sequence[FrameMeasurement], meta: TossMeta | Non
         diffs["model_minus_plane"] = d
         text.append(f"model - plane = {d:+.4f} rad ({'within' if agree else 'outside'} "
                     f"{tol:.4f})")
+    berry_backs_model = False
     if berry is not None:
         ref_psi, ref_se = (model.psi, model.se_psi) if model_ok else (plane.psi, se_plane)
         se_b = (berry.ci95[1] - berry.ci95[0]) / (2 * Z95)
@@ -308,12 +310,14 @@ def estimate_toss(measurements: Sequence[FrameMeasurement], meta: TossMeta | Non
                     f"({'within' if abs(d) <= tol else 'outside'} {tol:.4f})")
         if abs(d) > tol:
             warnings.append(f"Berry-phase psi {berry.psi:.4f} disagrees with {ref_psi:.4f}")
+        berry_backs_model = model_ok and abs(d) <= tol
     method = cfg.psi_method
     if method == "auto":
-        method = "model" if model_ok and agree else "plane"
+        method = "model" if model_ok and (agree or berry_backs_model) else "plane"
         if model_ok and not agree:
             warnings.append(f"model psi {model.psi:.4f} and plane psi {plane.psi:.4f} disagree; "
-                            "reporting the plane fit")
+                            + ("the Berry phase agrees with the model: reporting the model fit"
+                               if berry_backs_model else "reporting the plane fit"))
     if method == "model" and not model_ok:
         warnings.append("model fit unavailable: reporting the plane fit")
         method = "plane"

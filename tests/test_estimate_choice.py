@@ -1,0 +1,36 @@
+"""Which ψ is reported when the three estimates do not all agree (estimate_toss, auto)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from coinvision.ingest.toss import open_toss
+from coinvision.pipeline import analyse_toss
+from coinvision.pipeline_config import load_pipeline
+from coinvision.synth.footage import toss_meta, write_toss
+from coinvision.synth.render import RenderParams, render_toss
+from coinvision.synth.simulate import TossParams
+
+
+def test_model_backed_by_berry_wins_over_an_outlying_plane_fit(tmp_path):
+    # The paper's Table 2 value no. 23 as rendered by pipelines/studies/paper_tables.py: near
+    # ψ = π/2 a few wrong-sign normals pull the (non-robust) plane fit 0.09 rad away, while
+    # the robust model fit and the independent Berry phase agree with the truth.
+    psi, seed = 1.5176, 2007 + 23
+    rng = np.random.default_rng(seed)
+    toss = TossParams(psi=psi, rev_s=float(rng.uniform(35, 41)),
+                      m_azimuth=float(rng.uniform(0, 2 * math.pi)),
+                      spin0=float(rng.uniform(0, 2 * math.pi)), n_frames=100)
+    render = RenderParams(marker=True, noise_sigma=2.0, blur=0.15, background="gradient")
+    frames, truth = render_toss(toss, render=render, seed=seed)
+    write_toss(tmp_path / "toss23", frames, truth, toss_meta(truth))
+    est = analyse_toss(open_toss(tmp_path / "toss23"), load_pipeline("default")).estimate
+    assert est is not None and est.psi_berry is not None
+    assert abs(est.psi_model - est.psi_berry) < 0.005
+    if abs(est.psi_plane - est.psi_model) > 0.02:  # the situation this test is about
+        assert any("Berry phase agrees with the model" in w for w in est.warnings)
+    assert est.psi_method == "model"
+    assert abs(est.psi_folded - min(psi, math.pi - psi)) < 0.002
+    assert est.psi_ci95[0] <= est.psi <= est.psi_ci95[1]
