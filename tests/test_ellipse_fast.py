@@ -167,3 +167,69 @@ def test_joint_feet_iteration_agrees_with_nested(ratio: float, t1: float,
     assert joint.rms == pytest.approx(nested.rms, rel=1e-6)
     d = joint.ellipse.distance(pts)           # rms is the exact orthogonal one
     assert joint.rms == pytest.approx(math.sqrt(np.mean(d * d)), rel=1e-6)
+
+
+@pytest.mark.parametrize("ratio", [1.0, 0.5, 0.2, 0.08])
+def test_fast_newton_feet_match_the_derivative_free_search(ratio: float,
+                                                           rng: np.random.Generator) -> None:
+    # points within a few px of the boundary (where the fits evaluate them), cold and warm
+    a, b = 50.0, 50.0 * ratio
+    t = rng.uniform(0.0, 0.5 * math.pi, 300)
+    n = np.column_stack((b * np.cos(t), a * np.sin(t)))
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    d0 = rng.normal(0.0, 1.0, 300)
+    X = np.abs(a * np.cos(t) + d0 * n[:, 0])
+    Y = np.abs(b * np.sin(t) + d0 * n[:, 1])
+    fast = E._feet_newton(X, Y, a, b, None)
+    assert fast is not None                     # the fast path is what the fits take
+    phi, c, s = fast
+    ref = _golden_distance(X, Y, a, b)
+    np.testing.assert_allclose(np.hypot(X - a * c, Y - b * s), ref, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(c * c + s * s, 1.0, atol=1e-14)
+    _, cr, sr = E._foot_quadrant(X, Y, a, b, None, 40, E._FOOT_TOL)[:3]
+    np.testing.assert_allclose(np.column_stack((c, s)), np.column_stack((cr, sr)),
+                               rtol=0, atol=1e-11)
+    warm = E._feet_newton(X, Y, a * 1.002, b * 0.998, phi)
+    ref_w = E._feet_exact(X, Y, a * 1.002, b * 0.998, None)
+    if ratio >= 0.2:                            # (thinner: a few may need the brackets)
+        assert warm is not None
+    if warm is not None:
+        np.testing.assert_allclose(warm[1], ref_w[1], rtol=0, atol=1e-11)
+        np.testing.assert_allclose(warm[2], ref_w[2], rtol=0, atol=1e-11)
+
+
+def test_fast_newton_feet_hand_hard_points_to_the_safeguarded_path() -> None:
+    # inside the evolute near the cusp, Newton from a poor start needs the brackets: the fast
+    # path must give up (None) rather than return an unconverged foot, and _feet_exact
+    # must still be exact
+    a, b = 50.0, 4.0
+    X = np.array([a - b * b / a - 0.3, 20.0, 49.0])
+    Y = np.array([1e-3, 0.1, 0.01])
+    phi0 = np.array([1.5, 1.5, 1.5])
+    fast = E._feet_newton(X, Y, a, b, phi0, n_iter=2)
+    assert fast is None
+    _, c, s = E._feet_exact(X, Y, a, b, phi0)
+    np.testing.assert_allclose(np.hypot(X - a * c, Y - b * s), _golden_distance(X, Y, a, b),
+                               rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize(("ratio", "t1"), [(0.08, 2 * math.pi), (0.5, math.pi),
+                                           (0.5, 2 * math.pi)])
+def test_ams_start_reaches_the_same_optimum(ratio: float, t1: float,
+                                            rng: np.random.Generator) -> None:
+    for th in (0.0, 0.7, 0.5 * math.pi, 2.5, math.pi - 1e-6):
+        e = Ellipse(150.0, 250.0, 50.0, 50.0 * ratio, th)
+        pts = e.points(t=rng.uniform(0, t1, 300)) + rng.normal(0, 0.5, (300, 2))
+        ams = fit_ellipse(pts)
+        direct = fit_ellipse(pts, config=EllipseFitConfig(ams_start=False))
+        assert ams.method == direct.method == "refined"
+        se = np.sqrt(np.diag(direct.cov))
+        d = ams.ellipse.params - direct.ellipse.params
+        d[4] = math.remainder(d[4], math.pi)
+        assert np.all(np.abs(d) <= 0.03 * se), (th, d / se)
+        assert ams.rms == pytest.approx(direct.rms, rel=1e-6)
+        # the start itself: a ≥ b, θ ∈ [0, π), near the truth (GUIDE §1 normalisation)
+        pr = E._prepare(pts, E.DEFAULT_CONFIG)
+        st = E._ams_normalised(pr)
+        assert st is not None and st[2] >= st[3] > 0 and 0.0 <= st[4] < math.pi
+        assert abs(math.remainder(st[4] - th, math.pi)) < 0.05

@@ -32,8 +32,11 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 _TWO_PI = 2.0 * math.pi
+_AMS_MAX_AXIS = 1e3     # normalised units (the points' RMS radius is 1): larger is no start
 _HALF_PI = 0.5 * math.pi
 _FOOT_TOL = 1e-8       # rad: a foot angle's last Newton step below this leaves it exact
+_FOOT_TOL_FAST = 1e-6  # rad: the same for the all-points Newton path (error ≈ K·step², see
+#                        _feet_newton)
 
 
 def _normalised(cx: float, cy: float, a: float, b: float,
@@ -302,6 +305,11 @@ class EllipseFitConfig:
         Also stop when the steps still to come are predicted below `step_tol` from the
         observed (fast, ρ ≤ 0.3) linear rate — saves an evaluation, but stops early more
         often on short, noisy arcs; off by default.
+    ams_start : bool
+        Start the refinement from the AMS fit (``cv2.fitEllipseAMS``, near maximum
+        likelihood; default) rather than the direct fit, which is biased near edge-on and on
+        arcs (more iterations). The direct fit is still made: it guards the input (collinear,
+        degenerate points) and is the fallback.
     max_axis_span : float
         Largest accepted semi-major axis, in units of the points' span (bounding-box diagonal).
     degenerate_rtol : float
@@ -318,6 +326,7 @@ class EllipseFitConfig:
     predict_stop: bool = False
     max_axis_span: float = 1e6
     degenerate_rtol: float = 1e-12
+    ams_start: bool = True
 
 
 DEFAULT_CONFIG = EllipseFitConfig()
@@ -516,9 +525,68 @@ def _foot_angles(xl: np.ndarray, yl: np.ndarray, a: float, b: float,
     return phi, np.copysign(c, xl), np.copysign(s, yl)
 
 
+def _feet_newton(X: np.ndarray, Y: np.ndarray, a: float, b: float, phi: np.ndarray | None,
+                 n_iter: int = 6
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The fast path of :func:`_feet_exact`: plain Newton on g(φ) (:func:`_foot_quadrant`)
+    for all points at once, iterates clipped to [0, π/2], no per-point bookkeeping.
+
+    Succeeds when, within `n_iter` steps, every step is at most ``_FOOT_TOL_FAST`` rad at a
+    minimum of the distance (D'' > 0); that last step is applied, to cos and sin to second
+    order. Newton converges quadratically there, so the angles are left within ≈ K·δ² of the
+    roots (δ ≤ 1e-6, K = |g''/2g'| of order 1 away from the evolute's cusp): ~1e-12 rad. The
+    distances are stationary in the foot angle, hence exact to rounding, and the Jacobian
+    rows (the foot's normal) good to ~1e-12. None if some point has not converged: the caller
+    takes the safeguarded path.
+    """
+    e2 = (a - b) * (a + b)
+    ax = a * X
+    by = b * Y
+    if phi is None:
+        phi = _foot_start(X, Y, a, b)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for _ in range(n_iter):
+            c = np.cos(phi)
+            s = np.sin(phi)
+            m = e2 * c
+            np.subtract(ax, m, out=m)                   # a X − e² cos φ
+            g = by * c
+            g -= s * m                                  # g > 0 left of the root
+            h = s * e2
+            h += by
+            h *= s
+            h += c * m                                  # D''(φ), > 0 at a minimum
+            g /= h                                      # the Newton step
+            step = max(float(g.max()), -float(g.min()))
+            if step <= _FOOT_TOL_FAST and float(h.min()) > 0.0:
+                # cos and sin of φ + δ to second order (error δ³/6 ≤ 2e-19)
+                h = g * g
+                h *= -0.5
+                h += 1.0
+                cf = c * h
+                cf -= s * g
+                s *= h
+                s += c * g
+                g += phi
+                return g, cf, s
+            if not step < math.inf:                     # NaN or inf: safeguarded path
+                return None
+            g += phi
+            phi = np.clip(g, 0.0, _HALF_PI, out=g)
+    return None
+
+
 def _feet_exact(X: np.ndarray, Y: np.ndarray, a: float, b: float, phi0: np.ndarray | None,
                 n_newton: int = 40) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """First-quadrant foot angles of (X, Y) ≥ 0, their cosines and sines, to rounding."""
+    """First-quadrant foot angles of (X, Y) ≥ 0, their cosines and sines, to rounding.
+
+    Plain Newton for all points first (:func:`_feet_newton`); if any has not converged, the
+    safeguarded, bracketed iteration (:func:`_foot_quadrant`, from the same start) and, for
+    what is left, the bracketing solver (:func:`_foot_angles_bracket`).
+    """
+    fast = _feet_newton(X, Y, a, b, phi0)
+    if fast is not None:
+        return fast
     phi, c, s, step = _foot_quadrant(X, Y, a, b, phi0, n_newton, _FOOT_TOL)
     hard = ~(np.abs(step) <= _FOOT_TOL)
     if hard.any():
@@ -973,6 +1041,29 @@ def _direct_normalised(pr: _Prepared, cfg: EllipseFitConfig
     return params
 
 
+def _ams_normalised(pr: _Prepared) -> np.ndarray | None:
+    """Taubin-like AMS fit (``cv2.fitEllipseAMS``, float32) of the prepared coordinates as
+    normalised parameters (GUIDE §1 through :meth:`Ellipse.from_cv2_box`), or None if it
+    gives no proper ellipse. Near maximum likelihood (GUIDE §6: b/a 0.08 ring 0.0013 vs 0.0012;
+    Fitzgibbon 0.0046), it starts the refinement a step or more closer than the direct fit;
+    its float32 rounding (~1e-7 relative) is removed by the refinement's first step.
+    """
+    import cv2
+
+    try:
+        (cx, cy), (w, h), ang = cv2.fitEllipseAMS(pr.xy.T.astype(np.float32))
+    except cv2.error:
+        return None
+    if not (w > 0.0 and h > 0.0 and math.isfinite(w + h + cx + cy + ang)):
+        return None
+    if max(w, h) > 2.0 * _AMS_MAX_AXIS or min(w, h) < 2e-6 * max(w, h):
+        return None
+    th = math.radians(ang)
+    if h > w:                                  # a ≥ b: the major axis along θ
+        w, h, th = h, w, th + _HALF_PI
+    return np.array([cx, cy, 0.5 * w, 0.5 * h, th % math.pi])
+
+
 def _denormalise(pn: np.ndarray, pr: _Prepared) -> np.ndarray:
     s = pr.scale
     return np.array([pr.mu[0] + s * pn[0], pr.mu[1] + s * pn[1], s * pn[2], s * pn[3], pn[4]])
@@ -1379,7 +1470,8 @@ def fit_ellipse(points: np.ndarray, *, method: Literal["refined", "direct"] = "r
     if isinstance(pn, FitFailure):
         return pn
     p0 = np.array(pn)
-    out = _refine(pr, p0, cfg)
+    start = _ams_normalised(pr) if cfg.ams_start else None
+    out = _refine(pr, p0 if start is None else start, cfg)
     if isinstance(out, str):
         log.debug("ellipse refinement failed (%s); falling back to the direct fit", out)
         return _finish(p0, pr, cfg, "direct-fallback", exact=False)
