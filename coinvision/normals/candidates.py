@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -57,6 +57,7 @@ __all__ = [
     "apply_face_rule",
     "decide_face_rule",
     "frame_normals",
+    "normals_for_frames",
     "normals_for_toss",
     "ratio_se_from_fit",
     "rim_tilt",
@@ -268,59 +269,344 @@ def rim_tilt(axis_ratio: float, thickness_ratio_half: float) -> tuple[float, flo
     dbeta_dratio : float
         dβ/d(b/a) (≤ 0; −inf where ill-conditioned).
     """
-    k = float(thickness_ratio_half)
+    beta, deriv = _rim_tilt_array(np.array([float(axis_ratio)]), float(thickness_ratio_half))
+    return float(beta[0]), float(deriv[0])
+
+
+def _elementwise(f: Callable[..., float], x: np.ndarray, y: np.ndarray | float | None = None
+                 ) -> np.ndarray:
+    """``f`` (a :mod:`math` function) of each element (and of ``y``'s, or the scalar ``y``).
+
+    The transcendental steps take the C library's scalar results, as a frame-by-frame
+    computation does (NumPy's vectorised sin/cos/arccos may differ in the last bit); on
+    ~100 frames this costs a few µs.
+    """
+    xs = x.tolist()
+    if y is None:
+        return np.array([f(a) for a in xs], dtype=float)
+    if np.ndim(y) == 0:
+        yy = float(y)  # type: ignore[arg-type]
+        return np.array([f(a, yy) for a in xs], dtype=float)
+    return np.array([f(a, b) for a, b in zip(xs, np.asarray(y).tolist())], dtype=float)
+
+
+def _rim_tilt_array(axis_ratio: np.ndarray, k: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`rim_tilt` of an array of ratios: (β, dβ/d(b/a)), rad."""
     r = math.hypot(1.0, k)
-    x = min(max(axis_ratio / r, -1.0), 1.0)
-    beta = math.atan(k) + math.acos(x)
-    sin_arg = math.sqrt(max(0.0, 1.0 - x * x))
-    deriv = -1.0 / (r * sin_arg) if sin_arg > 0 else -math.inf
-    if beta > math.pi / 2:
-        beta = math.pi / 2
+    x = np.clip(np.asarray(axis_ratio, dtype=float) / r, -1.0, 1.0)
+    beta = np.minimum(math.atan(k) + _elementwise(math.acos, x), math.pi / 2)
+    sin_arg = np.sqrt(np.maximum(0.0, 1.0 - x * x))
+    with np.errstate(divide="ignore"):
+        deriv = np.where(sin_arg > 0, -1.0 / (r * sin_arg), -math.inf)
     return beta, deriv
 
 
-def _centre(fit: EllipseFit) -> np.ndarray:
-    return np.array([fit.ellipse.cx, fit.ellipse.cy], dtype=float)
+_NAN55 = np.full((5, 5), np.nan)
+_NAN6 = (math.nan,) * 6
+_DEFAULT_CENTRE_VAR = 0.05 ** 2
+_S12 = SIGN_PATTERNS[:, 0] * SIGN_PATTERNS[:, 1]  # σ₁σ₂ of each candidate row
+# extra flags of a frame, as bits of one code per frame
+_BITS = (("inner_rejected", 1), ("face_on", 2), ("edge_on", 4), ("tilt_cue", 8),
+         ("face_cue", 16))
+_HAS_BIT = 32  # the frame has candidates: a measurement's own "face_cue" flag is dropped
 
 
-def _centre_cov(fit: EllipseFit, default_var: float) -> np.ndarray:
+def _cov55(fit: object) -> np.ndarray:
     cov = getattr(fit, "cov", None)
-    if cov is not None:
+    if cov is None:
+        return _NAN55
+    if type(cov) is not np.ndarray:
         cov = np.asarray(cov, dtype=float)
-        if cov.shape == (5, 5) and np.all(np.isfinite(cov[:2, :2])):
-            return cov[:2, :2]
-    return np.eye(2) * default_var
+    return cov if cov.shape == (5, 5) else _NAN55
 
 
-def _inner_trusted(m: FrameMeasurement, meta: TossMeta, cfg: NormalsConfig) -> bool:
-    fit = m.inner
-    if fit is None or not fit:
-        return False
-    e = fit.ellipse
-    if not (e.a >= cfg.inner_min_a_px and e.b > 0 and fit.rms <= cfg.inner_max_rms_px):
-        return False
-    if m.rim is not None and m.rim:
-        expect = meta.inner_disk_ratio * m.rim.ellipse.a
-        if abs(e.a - expect) > cfg.inner_size_tolerance * expect:
-            return False
-        scale = m.rim.ellipse.a / (meta.coin_diameter_mm / 2.0)
-        max_off = 0.5 * meta.coin_thickness_mm * scale + 3.0 + 0.1 * m.rim.ellipse.a
-        if float(np.hypot(e.cx - m.rim.ellipse.cx, e.cy - m.rim.ellipse.cy)) > max_off:
-            return False
-    return True
+def _ratio_se_array(fits: np.ndarray, cov: np.ndarray, default_c: float, default_t: float
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`ratio_se_from_fit` of k fits (``fits`` (k, 6): cx, cy, a, b, θ, rms; ``cov``
+    (k, 5, 5), NaN where missing), with the defaults where unavailable."""
+    a, b = fits[:, 2], fits[:, 3]
+    # EllipseFit.se_axis_ratio / se_theta: grad·cov[2:4, 2:4]·grad, grad = (−b/a², 1/a)
+    # (by stacked matmul, which rounds as the one-fit products do)
+    grad = np.stack((-b / (a * a), 1.0 / a), axis=1)
+    var_p = _quad(grad, cov[:, 2:4, 2:4])
+    se_c_p = np.sqrt(np.maximum(var_p, 0.0))
+    se_t_p = np.sqrt(np.maximum(cov[:, 4, 4], 0.0))
+    ok_p = np.isfinite(se_c_p) & np.isfinite(se_t_p) & (se_c_p >= 0) & (se_t_p >= 0)
+    # otherwise the delta method on the whole (finite) covariance
+    c = b / a
+    var_c = (cov[:, 3, 3] - 2 * c * cov[:, 2, 3] + c * c * cov[:, 2, 2]) / (a * a)
+    var_t = cov[:, 4, 4]
+    ok_c = np.isfinite(cov).all(axis=(1, 2)) & (var_c >= 0) & (var_t >= 0)
+    se_c = np.where(ok_p, se_c_p, np.where(ok_c, np.sqrt(np.abs(var_c)), default_c))
+    se_t = np.where(ok_p, se_t_p, np.where(ok_c, np.sqrt(np.abs(var_t)), default_t))
+    return se_c, se_t
 
 
-def _none(m: FrameMeasurement, flags: set[str]) -> FrameNormals:
-    nan = float("nan")
-    return FrameNormals(frame=int(m.frame), t=float(m.t), candidates=np.full((4, 3), nan),
-                        allowed=np.zeros(4, dtype=bool), se=nan, se_tilt=nan, se_azimuth=nan,
-                        tilt=nan, source="none", flags=frozenset(flags))
+def _quad(x: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """xₖᵀ·Mₖ·xₖ of (k, 2) vectors and (k, 2, 2) matrices."""
+    return np.matmul(np.matmul(x[:, None, :], m), x[:, :, None])[:, 0, 0]
+
+
+def _centre_cov_array(cov: np.ndarray) -> np.ndarray:
+    """(k, 2, 2) centre covariances, the default (0.05 px)² · I where not finite."""
+    c2 = cov[:, :2, :2]
+    ok = np.isfinite(c2).all(axis=(1, 2))
+    return np.where(ok[:, None, None], c2, np.eye(2) * _DEFAULT_CENTRE_VAR)
+
+
+def _face_signs(rule: str, marker_seen: np.ndarray, disk_seen: np.ndarray) -> np.ndarray:
+    """Raw face sign (+1, −1, 0) per frame under ``rule``; ``disk_seen`` coded 1 / 0 / −1
+    (True / False / None)."""
+    if rule == "heads":
+        return np.where(marker_seen | (disk_seen == 1), 1, np.where(disk_seen == 0, -1, 0))
+    if rule == "marker":
+        return np.where(marker_seen, 1, 0)
+    return np.zeros(len(marker_seen), dtype=int)
+
+
+def _apply_face_array(sign: np.ndarray, cand_z: np.ndarray, allowed_no_face: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """The face sign on k frames' candidates (``cand_z`` (k, 4): their N_Z): the allowed rows
+    (k, 4) and the sign applied (0 where it leaves no row, or the frame is exactly edge-on)."""
+    face_ok = cand_z * sign[:, None] >= 0
+    both = allowed_no_face & face_ok
+    use = (sign != 0) & (np.abs(cand_z[:, 0]) > 1e-9) & both.any(axis=1)
+    allowed = np.where(use[:, None], both, allowed_no_face)
+    allowed[~allowed.any(axis=1)] = True  # contradictory cues: trust none
+    return allowed, np.where(use, sign, 0)
+
+
+def _check_rule(rule: str) -> None:
+    if rule not in FACE_RULES[1:]:
+        raise ValueError(f"face rule must be one of {FACE_RULES[1:]}, got {rule!r}")
+
+
+def _rule_from_counts(n_yes: int, n_no: int, n_marker: int, cfg: NormalsConfig
+                      ) -> tuple[str, str]:
+    k = cfg.face_rule_min_frames
+    counts = f"{n_yes} open frames with the disk, {n_no} without, {n_marker} with the marker"
+    if n_no >= max(k, cfg.face_rule_min_fraction * (n_yes + n_no)):
+        return "heads", f"one face painted ({counts})"
+    if n_marker >= k:
+        return "marker", f"the disk does not tell the faces apart; marker only ({counts})"
+    return "none", f"no face cue ({counts})"
+
+
+def normals_for_frames(measurements: Sequence[FrameMeasurement], meta: TossMeta | None = None,
+                       *, config: NormalsConfig | None = None,
+                       face_rule: str | None = None) -> list[FrameNormals]:
+    """The candidate normals of many frames at once, in the order given (module docstring).
+
+    The one implementation behind :func:`frame_normals` (one frame) and
+    :func:`normals_for_toss` (sorted by time): the ellipses are gathered into arrays and the
+    Lemma-1 candidates, standard errors and cues of all frames are computed together.
+
+    Parameters
+    ----------
+    measurements : sequence of FrameMeasurement
+        The frames' ellipses (GUIDE §1 convention) and face evidence.
+    meta : TossMeta, optional
+        Coin dimensions (ρ, h) and inner_disk_ratio; default: US half dollar, ratio 0.5.
+    config : NormalsConfig, optional, keyword-only
+    face_rule : {"heads", "marker", "none"}, optional, keyword-only
+        Face rule for every frame; default: ``"none"`` if ``config.face_cue`` is off, else
+        ``config.face_rule``, and if that is ``auto``, the one :func:`decide_face_rule` finds
+        for these frames.
+
+    Returns
+    -------
+    list of FrameNormals
+        One per measurement, same order; ``source == "none"`` where a frame is unusable.
+    """
+    cfg = config or NormalsConfig()
+    meta = meta or TossMeta()
+    if face_rule is None and not cfg.face_cue:
+        face_rule = "none"
+    elif face_rule is None and cfg.face_rule != "auto":
+        face_rule = cfg.face_rule
+    if face_rule is not None:
+        _check_rule(face_rule)
+    ms = list(measurements)
+    n = len(ms)
+    if n == 0:
+        return []
+    # ------------------------------------------------------------------ gather the ellipses
+    vals: list[float] = []
+    covs: tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]] = ([], [], [])
+    bits: list[bool] = []  # per frame: 3 fits present, usable, inner None, no disk, marker
+    odd: list[tuple[int, int, object]] = []  # fits that are not EllipseFit (duck-typed)
+    for i, m in enumerate(ms):
+        for j, fit in enumerate((m.rim, m.inner, m.rim_mid)):
+            if fit is not None and fit:
+                e = fit.ellipse
+                vals.extend((e.cx, e.cy, e.a, e.b, e.theta, fit.rms))
+                covs[j].append(_cov55(fit))
+                bits.append(True)
+                if type(fit) is not EllipseFit:
+                    odd.append((i, j, fit))
+            else:
+                vals.extend(_NAN6)
+                covs[j].append(_NAN55)
+                bits.append(False)
+        bits.extend((m.usable, m.inner is None,
+                     m.heads_visible is False or "inner_missing" in m.flags,
+                     m.marker_uv is not None))
+    v = np.array(vals, dtype=float).reshape(n, 3, 6)
+    bit_arr = np.array(bits, dtype=bool).reshape(n, 7)
+    present = bit_arr[:, :3]
+    usable, inner_none, hv_false, marker = (bit_arr[:, 3], bit_arr[:, 4], bit_arr[:, 5],
+                                            bit_arr[:, 6])
+    rim, inner, mid = v[:, 0], v[:, 1], v[:, 2]
+    rim_p, inner_p, mid_p = present[:, 0], present[:, 1], present[:, 2]
+    radius_mm = meta.coin_diameter_mm / 2.0
+    half_h = 0.5 * meta.coin_thickness_mm
+    # ----------------------------------------------------------- which ellipse (per frame)
+    with np.errstate(invalid="ignore"):
+        rim_ok = usable & rim_p & (rim[:, 2] > 0)
+        mid_ok = mid_p & (mid[:, 2] > 0)
+        if cfg.source in ("auto", "inner"):
+            ia = inner[:, 2]
+            inner_ok = (inner_p & (ia >= cfg.inner_min_a_px) & (inner[:, 3] > 0)
+                        & (inner[:, 5] <= cfg.inner_max_rms_px))
+            expect_a = meta.inner_disk_ratio * rim[:, 2]
+            max_off = half_h * (rim[:, 2] / radius_mm) + 3.0 + 0.1 * rim[:, 2]
+            off_c = np.hypot(inner[:, 0] - rim[:, 0], inner[:, 1] - rim[:, 1])
+            inner_ok &= ~(rim_p & ((np.abs(ia - expect_a) > cfg.inner_size_tolerance * expect_a)
+                                   | (off_c > max_off)))
+        else:
+            inner_ok = np.zeros(n, dtype=bool)
+    rejected = inner_p & ~inner_ok if cfg.source != "rim" else np.zeros(n, dtype=bool)
+    has = inner_ok if cfg.source == "inner" else inner_ok | rim_ok
+    idx = np.flatnonzero(has)
+    k_n = len(idx)
+    # --------------------------------------------- candidates, errors, cues (frames with some)
+    i_ok, r_ok, m_ok = inner_ok[idx], rim_ok[idx], mid_ok[idx]
+    use_mid = ~i_ok & m_ok & cfg.model_thickness
+    use_rim = ~i_ok & ~use_mid
+    fits = np.where(i_ok[:, None], inner[idx], np.where(use_mid[:, None], mid[idx], rim[idx]))
+    cov_r = np.array(covs[0], dtype=float)[idx]
+    cov_i = np.array(covs[1], dtype=float)[idx]
+    cov_f = np.where(i_ok[:, None, None], cov_i,
+                     np.where(use_mid[:, None, None], np.array(covs[2], dtype=float)[idx],
+                              cov_r))
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        c = np.clip(fits[:, 3] / fits[:, 2], 0.0, 1.0)
+        beta = _elementwise(math.acos, c)
+        sin_b = _elementwise(math.sin, beta)
+        dbeta = np.where(sin_b > 0, -1.0 / sin_b, -math.inf)
+        if np.any(use_rim):
+            k_half = half_h / radius_mm if cfg.model_thickness else 0.0
+            beta_r, dbeta_r = _rim_tilt_array(c, k_half)
+            beta = np.where(use_rim, beta_r, beta)
+            dbeta = np.where(use_rim, dbeta_r, dbeta)
+        theta = fits[:, 4]
+        se_c, se_th = _ratio_se_array(fits, cov_f, cfg.default_se_ratio, cfg.default_se_theta)
+        for i, j, fit in odd:  # duck-typed fits: their own se_axis_ratio / se_theta or cov
+            pos = int(np.searchsorted(idx, i))
+            if pos < k_n and idx[pos] == i and (j == 1) == i_ok[pos] and \
+                    (j == 2) == use_mid[pos]:
+                ses = ratio_se_from_fit(fit)  # type: ignore[arg-type]
+                se_c[pos], se_th[pos] = (ses if ses is not None
+                                         else (cfg.default_se_ratio, cfg.default_se_theta))
+        sin_b, cos_b = _elementwise(math.sin, beta), _elementwise(math.cos, beta)
+        se_tilt = np.where(np.isfinite(dbeta), np.abs(dbeta) * se_c, math.inf)
+        se_tilt = np.minimum(_elementwise(math.hypot, se_tilt, cfg.se_floor), cfg.se_max)
+        se_az = np.minimum(_elementwise(math.hypot, sin_b * se_th, cfg.se_floor), cfg.se_max)
+        se = _elementwise(math.hypot, se_tilt, se_az)
+        cands = (normal_candidates_array(cos_b, theta) if k_n
+                 else np.empty((0, 4, 3)))
+        face_on = cos_b > cfg.face_on_ratio
+        edge_on = cos_b < cfg.edge_on_ratio
+        disk_seen = np.where(i_ok, 1, np.where(inner_none[idx] & hv_false[idx]
+                                               & (cos_b >= cfg.face_cue_min_ratio) & ~edge_on,
+                                               0, -1))
+        ra = np.where(mid_ok[idx], mid[idx, 2], rim[idx, 2])
+        scale = np.where(r_ok, ra / radius_mm,
+                         np.where(i_ok, inner[idx, 2] / (meta.inner_disk_ratio * radius_mm),
+                                  math.nan))
+        # tilt cue: the disk's centre offset from the rim's along the image of m̂
+        both = i_ok & r_ok
+        dx, dy = _elementwise(math.sin, theta), -_elementwise(math.cos, theta)
+        d_img = np.stack((dx, dy), axis=1)  # image of m̂
+        off = inner[idx, :2] - rim[idx, :2]
+        proj = np.matmul(off[:, None, :], d_img[:, :, None])[:, 0, 0]
+        var = _quad(d_img, _centre_cov_array(cov_i) + _centre_cov_array(cov_r))
+        se_proj = np.sqrt(np.maximum(var, 1e-12))
+        z_off = np.where(both, proj / se_proj, math.nan)
+        expect = half_h * scale * sin_b
+        tilt_cue = both & (np.abs(z_off) >= cfg.tilt_cue_z) if cfg.tilt_cue \
+            else np.zeros(k_n, dtype=bool)
+        tilt_cue &= ((np.abs(proj) >= cfg.tilt_cue_min_fraction * expect)
+                     & (np.abs(np.abs(proj) - expect)
+                        <= cfg.tilt_cue_tolerance * expect + 3 * se_proj))
+    allowed_no_face = np.ones((k_n, 4), dtype=bool)
+    s12 = np.where(proj > 0, 1.0, -1.0)
+    allowed_no_face[tilt_cue] = (_S12[None, :] == s12[:, None])[tilt_cue]
+    # ------------------------------------------------------------------------ the face rule
+    if face_rule is None:
+        n_yes, n_no = int(np.sum(disk_seen == 1)), int(np.sum(disk_seen == 0))
+        face_rule, why = _rule_from_counts(n_yes, n_no, int(np.sum(marker[idx])), cfg)
+        log.debug("normals: face rule %s: %s", face_rule, why)
+    allowed, face_sign = _apply_face_array(_face_signs(face_rule, marker[idx], disk_seen),
+                                           cands[:, :, 2], allowed_no_face)
+    # ---------------------------------------------------------------------- the results
+    code = np.zeros(n, dtype=np.int64)
+    code[rejected] |= 1
+    code[idx] |= (_HAS_BIT | 2 * face_on + 4 * edge_on + 8 * tilt_cue
+                  + 16 * (face_sign != 0))
+    cand_all = np.full((n, 4, 3), math.nan)
+    cand_all[idx] = cands
+    allowed_all = np.zeros((n, 4), dtype=bool)
+    allowed_all[idx] = allowed
+    pos_of = np.full(n, -1)
+    pos_of[idx] = np.arange(k_n)
+    codes, pos_l = code.tolist(), pos_of.tolist()
+    se_l, st_l, sa_l, b_l = se.tolist(), se_tilt.tolist(), se_az.tolist(), beta.tolist()
+    sc_l, z_l, fs_l, ds_l = scale.tolist(), z_off.tolist(), face_sign.tolist(), disk_seen.tolist()
+    mk_l, rok_l, iok_l = marker[idx].tolist(), r_ok.tolist(), i_ok.tolist()
+    rc_l = rim[idx, :2].tolist()
+    ic_l = inner[idx, :2].tolist()
+    src_l = ["inner" if x else "rim" for x in iok_l]
+    ds_vals = (None, False, True)  # disk_seen codes −1, 0, 1
+    flag_cache: dict[tuple[frozenset[str], int], frozenset[str]] = {}
+    out: list[FrameNormals] = []
+    nan = math.nan
+    for i, m in enumerate(ms):
+        key = (m.flags, codes[i])
+        flags = flag_cache.get(key)
+        if flags is None:
+            fl = set(m.flags) - {"face_on", "edge_on"}
+            if codes[i] & _HAS_BIT:
+                fl.discard("face_cue")
+            fl.update(name for name, bit in _BITS if codes[i] & bit)
+            flags = flag_cache[key] = frozenset(fl)
+        p = pos_l[i]
+        if p < 0:
+            out.append(FrameNormals(frame=int(m.frame), t=float(m.t), candidates=cand_all[i],
+                                    allowed=allowed_all[i], se=nan, se_tilt=nan,
+                                    se_azimuth=nan, tilt=nan, source="none", flags=flags,
+                                    face_rule=face_rule))
+            continue
+        centre = face_centre = None
+        if rok_l[p]:
+            centre = face_centre = (rc_l[p][0], rc_l[p][1])
+        if iok_l[p]:
+            face_centre = (ic_l[p][0], ic_l[p][1])
+        out.append(FrameNormals(
+            frame=int(m.frame), t=float(m.t), candidates=cand_all[i], allowed=allowed_all[i],
+            se=se_l[p], se_tilt=st_l[p], se_azimuth=sa_l[p], tilt=b_l[p], source=src_l[p],
+            flags=flags, centre_uv=centre, face_centre_uv=face_centre, scale=sc_l[p],
+            tilt_offset_z=z_l[p], disk_seen=ds_vals[ds_l[p] + 1], marker_seen=mk_l[p],
+            face_sign=fs_l[p], face_rule=face_rule, allowed_no_face=allowed_no_face[p]))
+    return out
 
 
 def frame_normals(m: FrameMeasurement, meta: TossMeta | None = None, *,
                   config: NormalsConfig | None = None,
                   face_rule: str | None = None) -> FrameNormals:
     """The four candidate normals of one frame, their cues and standard errors.
+
+    :func:`normals_for_frames` of the one frame.
 
     Parameters
     ----------
@@ -339,102 +625,10 @@ def frame_normals(m: FrameMeasurement, meta: TossMeta | None = None, *,
         ``source == "none"`` (no candidates) when the frame is unusable.
     """
     cfg = config or NormalsConfig()
-    meta = meta or TossMeta()
-    flags = set(m.flags) - {"face_on", "edge_on"}
-    rim_ok = m.usable and m.rim is not None and bool(m.rim) and m.rim.ellipse.a > 0
-    inner_ok = cfg.source in ("auto", "inner") and _inner_trusted(m, meta, cfg)
-    if m.inner is not None and m.inner and not inner_ok and cfg.source != "rim":
-        flags.add("inner_rejected")
-    if cfg.source == "inner" and not inner_ok:
-        return _none(m, flags)
-    if not inner_ok and not rim_ok:
-        return _none(m, flags)
-    radius_mm = meta.coin_diameter_mm / 2.0
-    if inner_ok:
-        fit, source = m.inner, "inner"
-        c = min(max(fit.ellipse.b / fit.ellipse.a, 0.0), 1.0)
-        beta = math.acos(c)
-        sin_b = math.sin(beta)
-        dbeta_dc = -1.0 / sin_b if sin_b > 0 else -math.inf
-    elif cfg.model_thickness and m.rim_mid is not None and m.rim_mid and m.rim_mid.ellipse.a > 0:
-        fit, source = m.rim_mid, "rim"
-        c = min(max(fit.ellipse.b / fit.ellipse.a, 0.0), 1.0)
-        beta = math.acos(c)
-        sin_b = math.sin(beta)
-        dbeta_dc = -1.0 / sin_b if sin_b > 0 else -math.inf
-    else:
-        fit, source = m.rim, "rim"
-        c_obs = min(max(fit.ellipse.b / fit.ellipse.a, 0.0), 1.0)
-        k = 0.5 * meta.coin_thickness_mm / radius_mm if cfg.model_thickness else 0.0
-        beta, dbeta_dc = rim_tilt(c_obs, k)
-    theta = fit.ellipse.theta
-    ses = ratio_se_from_fit(fit)
-    se_c, se_th = ses if ses is not None else (cfg.default_se_ratio, cfg.default_se_theta)
-    sin_b, cos_b = math.sin(beta), math.cos(beta)
-    se_tilt = abs(dbeta_dc) * se_c if math.isfinite(dbeta_dc) else math.inf
-    se_tilt = min(math.hypot(se_tilt, cfg.se_floor), cfg.se_max)
-    se_az = min(math.hypot(sin_b * se_th, cfg.se_floor), cfg.se_max)
-    cands = normal_candidates_array(cos_b, theta)[0]
-    ratio = cos_b
-    if ratio > cfg.face_on_ratio:
-        flags.add("face_on")
-    if ratio < cfg.edge_on_ratio:
-        flags.add("edge_on")
-    allowed = np.ones(4, dtype=bool)
-    disk_seen: bool | None = None
-    if inner_ok:
-        disk_seen = True
-    elif (m.inner is None and (m.heads_visible is False or "inner_missing" in m.flags)
-          and ratio >= cfg.face_cue_min_ratio and "edge_on" not in flags):
-        disk_seen = False
-    marker_seen = m.marker_uv is not None
-    centre = face_centre = None
-    scale = float("nan")
-    z_off = float("nan")
-    if rim_ok:
-        centre = (float(m.rim.ellipse.cx), float(m.rim.ellipse.cy))
-        face_centre = centre
-        mid_ok = m.rim_mid is not None and bool(m.rim_mid) and m.rim_mid.ellipse.a > 0
-        scale = (m.rim_mid if mid_ok else m.rim).ellipse.a / radius_mm
-    if inner_ok:
-        face_centre = (float(m.inner.ellipse.cx), float(m.inner.ellipse.cy))
-        if not rim_ok:
-            scale = m.inner.ellipse.a / (meta.inner_disk_ratio * radius_mm)
-    if inner_ok and rim_ok:
-        off = _centre(m.inner) - _centre(m.rim)
-        d_img = np.array([math.sin(theta), -math.cos(theta)])  # image of m̂
-        proj = float(off @ d_img)
-        default_var = 0.05 ** 2
-        var = float(d_img @ (_centre_cov(m.inner, default_var)
-                             + _centre_cov(m.rim, default_var)) @ d_img)
-        se_proj = math.sqrt(max(var, 1e-12))
-        z_off = proj / se_proj
-        expect = 0.5 * meta.coin_thickness_mm * scale * sin_b
-        if (cfg.tilt_cue and abs(z_off) >= cfg.tilt_cue_z
-                and abs(proj) >= cfg.tilt_cue_min_fraction * expect
-                and abs(abs(proj) - expect) <= cfg.tilt_cue_tolerance * expect + 3 * se_proj):
-            s12 = 1.0 if proj > 0 else -1.0  # σ₁σ₂
-            tilt_allowed = SIGN_PATTERNS[:, 0] * SIGN_PATTERNS[:, 1] == s12
-            allowed &= tilt_allowed
-            flags.add("tilt_cue")
-    fn = FrameNormals(frame=int(m.frame), t=float(m.t), candidates=cands, allowed=allowed,
-                      se=float(math.hypot(se_tilt, se_az)), se_tilt=float(se_tilt),
-                      se_azimuth=float(se_az), tilt=float(beta), source=source,
-                      flags=frozenset(flags), centre_uv=centre, face_centre_uv=face_centre,
-                      scale=float(scale), tilt_offset_z=float(z_off), disk_seen=disk_seen,
-                      marker_seen=marker_seen, allowed_no_face=allowed.copy())
     rule = face_rule or (cfg.face_rule if cfg.face_rule != "auto" else "heads")
-    return apply_face_rule(fn, rule if cfg.face_cue else "none")
-
-
-def _face_sign(fn: FrameNormals, rule: str) -> int:
-    if rule == "heads":
-        if fn.marker_seen or fn.disk_seen:
-            return 1
-        return -1 if fn.disk_seen is False else 0
-    if rule == "marker":
-        return 1 if fn.marker_seen else 0
-    return 0
+    rule = rule if cfg.face_cue else "none"
+    _check_rule(rule)
+    return normals_for_frames([m], meta, config=cfg, face_rule=rule)[0]
 
 
 def apply_face_rule(fn: FrameNormals, rule: str) -> FrameNormals:
@@ -444,26 +638,18 @@ def apply_face_rule(fn: FrameNormals, rule: str) -> FrameNormals:
     leaves none, the face cue is dropped for the frame); the ``face_cue`` flag is set where
     a cue applies.
     """
-    if rule not in FACE_RULES[1:]:
-        raise ValueError(f"face rule must be one of {FACE_RULES[1:]}, got {rule!r}")
+    _check_rule(rule)
     if not fn.has_candidates:
         return replace(fn, face_rule=rule)
     base = fn.allowed_no_face if fn.allowed_no_face is not None else np.ones(4, bool)
-    sign = _face_sign(fn, rule)
+    ds = np.array([{True: 1, False: 0, None: -1}[fn.disk_seen]])
+    sign = _face_signs(rule, np.array([bool(fn.marker_seen)]), ds)
+    allowed, sign = _apply_face_array(sign, np.asarray(fn.candidates)[None, :, 2],
+                                      np.asarray(base, dtype=bool)[None, :])
     flags = set(fn.flags) - {"face_cue"}
-    allowed = base.copy()
-    if sign and abs(float(fn.candidates[0, 2])) > 1e-9:  # exactly edge-on: same candidates
-        face_ok = fn.candidates[:, 2] * sign >= 0
-        if np.any(allowed & face_ok):
-            allowed &= face_ok
-            flags.add("face_cue")
-        else:
-            sign = 0
-    else:
-        sign = 0
-    if not np.any(allowed):  # contradictory cues: trust none
-        allowed[:] = True
-    return replace(fn, allowed=allowed, face_sign=int(sign), face_rule=rule,
+    if sign[0]:
+        flags.add("face_cue")
+    return replace(fn, allowed=allowed[0], face_sign=int(sign[0]), face_rule=rule,
                    flags=frozenset(flags))
 
 
@@ -480,31 +666,19 @@ def decide_face_rule(fns: Sequence[FrameNormals], config: NormalsConfig | None =
     n_yes = sum(1 for f in fns if f.disk_seen is True)
     n_no = sum(1 for f in fns if f.disk_seen is False)
     n_marker = sum(1 for f in fns if f.marker_seen and f.has_candidates)
-    k = cfg.face_rule_min_frames
-    counts = f"{n_yes} open frames with the disk, {n_no} without, {n_marker} with the marker"
-    if n_no >= max(k, cfg.face_rule_min_fraction * (n_yes + n_no)):
-        return "heads", f"one face painted ({counts})"
-    if n_marker >= k:
-        return "marker", f"the disk does not tell the faces apart; marker only ({counts})"
-    return "none", f"no face cue ({counts})"
+    return _rule_from_counts(n_yes, n_no, n_marker, cfg)
 
 
 def normals_for_toss(measurements: Sequence[FrameMeasurement], meta: TossMeta | None = None, *,
                      config: NormalsConfig | None = None) -> list[FrameNormals]:
-    """:func:`frame_normals` of every measurement, in time order.
+    """:func:`frame_normals` of every measurement, in time order (computed together by
+    :func:`normals_for_frames`).
 
     The face rule is ``config.face_rule``, or, if ``auto``, the one :func:`decide_face_rule`
     finds for these frames (recorded in each frame's ``face_rule``).
     """
-    cfg = config or NormalsConfig()
-    out = [frame_normals(m, meta, config=cfg, face_rule="none") for m in measurements]
+    out = normals_for_frames(measurements, meta, config=config)
     out.sort(key=lambda f: (f.t, f.frame))
-    if cfg.face_cue:
-        rule = cfg.face_rule
-        if rule == "auto":
-            rule, why = decide_face_rule(out, cfg)
-            log.debug("normals: face rule %s: %s", rule, why)
-        out = [apply_face_rule(f, rule) for f in out]
     n_c = sum(f.has_candidates for f in out)
     log.debug("normals: %d of %d frames have candidates", n_c, len(out))
     return out
