@@ -17,7 +17,9 @@ from coinvision.geometry import ellipse as E
 from coinvision.geometry.ellipse import (
     Ellipse,
     EllipseFitConfig,
+    FitFailure,
     fit_ellipse,
+    fit_ellipse_cv2,
     fit_ellipse_direct,
 )
 
@@ -233,3 +235,43 @@ def test_ams_start_reaches_the_same_optimum(ratio: float, t1: float,
         st = E._ams_normalised(pr)
         assert st is not None and st[2] >= st[3] > 0 and 0.0 <= st[4] < math.pi
         assert abs(math.remainder(st[4] - th, math.pi)) < 0.05
+
+
+@pytest.mark.parametrize("theta_deg", [0.0, 30.0, 89.99, 90.0, 135.0, 179.99])
+@pytest.mark.parametrize("ratio", [0.999, 0.5, 0.1])
+def test_cv2_direct_fit_equals_ours(theta_deg: float, ratio: float,
+                                    rng: np.random.Generator) -> None:
+    # OpenCV's Fitzgibbon fit, normalised at the boundary, is our direct fit up to float32
+    e = Ellipse(301.0, 222.0, 40.0, 40.0 * ratio, math.radians(theta_deg))
+    pts = e.points(t=rng.uniform(0, 2 * math.pi, 150)) + rng.normal(0, 0.3, (150, 2))
+    ours, cv = fit_ellipse_direct(pts), fit_ellipse_cv2(pts)
+    assert cv.method == "direct" and 0.0 <= cv.ellipse.theta < math.pi
+    d = cv.ellipse.params - ours.ellipse.params
+    d[4] = math.remainder(d[4], math.pi) * (ours.ellipse.a - ours.ellipse.b)  # px moved
+    assert np.all(np.abs(d) <= 2e-4), d
+    assert cv.rms == pytest.approx(ours.rms, rel=1e-4)
+    se_o, se_c = np.sqrt(np.diag(ours.cov)), np.sqrt(np.diag(cv.cov))
+    np.testing.assert_allclose(se_c[:4], se_o[:4], rtol=1e-3)
+    if ratio < 0.99:
+        assert se_c[4] == pytest.approx(se_o[4], rel=1e-3)
+
+
+def test_cv2_ams_fit_and_guards(rng: np.random.Generator) -> None:
+    e = Ellipse(150.0, 250.0, 50.0, 4.0, 2.5)
+    pts = e.points(t=rng.uniform(0, 2 * math.pi, 300)) + rng.normal(0, 0.5, (300, 2))
+    ams, ref = fit_ellipse_cv2(pts, method="ams"), fit_ellipse(pts)
+    assert ams.method == "ams"
+    # near edge-on the AMS fit stays unbiased (Fitzgibbon's is not: GUIDE §6)
+    se = ref.se_axis_ratio
+    assert abs(ams.ellipse.axis_ratio - e.axis_ratio) <= 4.0 * se
+    assert abs(ams.ellipse.axis_ratio - ref.ellipse.axis_ratio) <= 4.0 * se
+    # its first-order rms and covariance are those of the first-order distances there
+    r = np.asarray(ams.ellipse.distance(pts))
+    assert ams.rms >= 0.9 * math.sqrt(np.mean(r * r))
+    line = np.column_stack([np.arange(30.0), 2.0 * np.arange(30.0) + 1.0])
+    dup = np.repeat(pts[:4], 50, axis=0)
+    for bad, why in ((line, "collinear"), (pts[:5], "too few"), (dup, "distinct")):
+        f = fit_ellipse_cv2(bad)
+        assert isinstance(f, FitFailure) and why in f.reason
+    with pytest.raises(ValueError, match="method"):
+        fit_ellipse_cv2(pts, method="refined")  # type: ignore[arg-type]

@@ -13,6 +13,9 @@ Fits
 - :func:`fit_ellipse`: the direct fit refined by Levenberg–Marquardt on the exact orthogonal
   (geometric) distances over (cx, cy, a, b, θ) — the maximum-likelihood estimate under isotropic
   Gaussian noise, which removes the direct fit's bias on short arcs and thin ellipses.
+- :func:`fit_ellipse_cv2`: OpenCV's direct (the same Fitzgibbon estimator, in C) or AMS fit,
+  normalised at the boundary, with the same first-order rms and covariance — the fast path
+  for fits that need no refinement.
 - :func:`fit_ellipse_ml`: a slow, independent reference for the same maximum-likelihood
   estimate (scipy.optimize.least_squares), used by the tests and the benchmark as "the limit".
 
@@ -241,7 +244,7 @@ class EllipseFit:
         Number of points fitted.
     method : str
         Which fit produced it: ``"direct"``, ``"refined"``, ``"direct-fallback"`` (refinement
-        failed, the direct fit is returned) or ``"ml"``.
+        failed, the direct fit is returned), ``"ams"`` (:func:`fit_ellipse_cv2`) or ``"ml"``.
     """
 
     ellipse: Ellipse
@@ -1431,6 +1434,86 @@ def fit_ellipse_direct(points: np.ndarray, *, config: EllipseFitConfig | None = 
     if isinstance(pn, FitFailure):
         return pn
     return _finish(np.array(pn), pr, cfg, "direct", exact=exact)
+
+
+def fit_ellipse_cv2(points: np.ndarray, *, method: Literal["direct", "ams"] = "direct",
+                    config: EllipseFitConfig | None = None) -> EllipseFit | FitFailure:
+    """OpenCV's algebraic fit (C, ~10 µs) with this module's first-order rms and covariance.
+
+    ``"direct"``: ``cv2.fitEllipseDirect`` — the same estimator as :func:`fit_ellipse_direct`
+    (Fitzgibbon), equal to it up to OpenCV's float32 arithmetic (~1e-6 px on points centred
+    on their mean first); ``"ams"``: ``cv2.fitEllipseAMS`` (Taubin-like, nearer maximum
+    likelihood, GUIDE §6). OpenCV's box is normalised at the boundary
+    (:meth:`Ellipse.from_cv2_box`, GUIDE §1). `rms` and `cov` come from the first-order
+    (Sampson) distances at that ellipse, as for :func:`fit_ellipse_direct`. Where OpenCV
+    fails, returns no proper ellipse, or the covariance is undefined, the result is
+    :func:`fit_ellipse_direct`'s (its guards name the reason); so also for collinear points
+    (2×2 scatter). Fewer than five distinct points in general position (JᵀJ singular) are a
+    :class:`FitFailure`.
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 2)
+        Edge points (u, v), px (GUIDE §1).
+    method : {"direct", "ams"}
+    config : EllipseFitConfig, optional
+        Guards' thresholds.
+
+    Returns
+    -------
+    EllipseFit or FitFailure
+        ``method`` is ``"direct"`` or ``"ams"`` (GUIDE §1: a ≥ b, θ ∈ [0, π) from +u toward
+        +v).
+    """
+    import cv2
+
+    cfg = config or DEFAULT_CONFIG
+    if method not in ("direct", "ams"):
+        raise ValueError(f"unknown method {method!r} (expected 'direct' or 'ams')")
+    pts = np.asarray(points, dtype=float) if not isinstance(points, np.ndarray) else points
+    if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < cfg.min_points:
+        return fit_ellipse_direct(points, config=cfg)
+    n = pts.shape[0]
+    mu = pts.sum(axis=0) * (1.0 / n)
+    q = pts - mu
+    qt = np.ascontiguousarray(q.T)
+    sxx, syy, sxy = float(qt[0] @ qt[0]), float(qt[1] @ qt[1]), float(qt[0] @ qt[1])
+    if not (sxx * syy - sxy * sxy > cfg.degenerate_rtol * (sxx + syy) ** 2):
+        return fit_ellipse_direct(points, config=cfg)        # collinear, NaN: its reason
+    fitter = cv2.fitEllipseDirect if method == "direct" else cv2.fitEllipseAMS
+    try:
+        (cx, cy), (w, h), ang = fitter(q.astype(np.float32))
+    except cv2.error:
+        return fit_ellipse_direct(points, config=cfg)
+    lo, hi = q.min(axis=0).tolist(), q.max(axis=0).tolist()
+    span = math.hypot(hi[0] - lo[0], hi[1] - lo[1])
+    if not (w > 0.0 and h > 0.0 and math.isfinite(w + h + cx + cy + ang + span)
+            and 0.5 * max(w, h) <= cfg.max_axis_span * span):
+        return fit_ellipse_direct(points, config=cfg)
+    th = math.radians(ang)
+    if h > w:
+        w, h, th = h, w, th + _HALF_PI
+    pc = [float(cx), float(cy), 0.5 * float(w), 0.5 * float(h), th % math.pi]
+    G = _sampson_gram(qt, pc)
+    ssr = float(G[5, 5])
+    H = G[:5, :5]
+    if not (math.isfinite(ssr) and np.isfinite(H).all()):
+        return fit_ellipse_direct(points, config=cfg)
+    # fewer than five distinct points in general position: a family of conics fits them and
+    # JᵀJ is singular (over (cx, cy, a, b) where θ is undetermined, an exact circle)
+    d = np.sqrt(np.maximum(np.diag(H), 1e-300))
+    Hs = H / np.outer(d, d)
+    if H[4, 4] <= 1e-14 * max(H[0, 0], H[1, 1], H[2, 2], H[3, 3], 1e-300):
+        Hs = Hs[:4, :4]
+    if np.linalg.eigvalsh(Hs)[0] <= cfg.degenerate_rtol:
+        return FitFailure("degenerate points (fewer than 5 distinct points in general position:"
+                          " JᵀJ singular)")
+    cov = _covariance(None, ssr, n, H=H)
+    if cov is None:
+        return fit_ellipse_direct(points, config=cfg)
+    ell = Ellipse(pc[0] + float(mu[0]), pc[1] + float(mu[1]), pc[2], pc[3], pc[4])
+    return EllipseFit(ellipse=ell, rms=math.sqrt(max(ssr, 0.0) / n), cov=cov, n_points=n,
+                      method=method)
 
 
 def fit_ellipse(points: np.ndarray, *, method: Literal["refined", "direct"] = "refined",

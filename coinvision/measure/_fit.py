@@ -6,7 +6,13 @@ import math
 
 import numpy as np
 
-from coinvision.geometry.ellipse import Ellipse, EllipseFit, FitFailure, fit_ellipse
+from coinvision.geometry.ellipse import (
+    Ellipse,
+    EllipseFit,
+    FitFailure,
+    fit_ellipse,
+    fit_ellipse_cv2,
+)
 
 
 def cv2_box_to_ellipse(box: tuple) -> Ellipse | None:
@@ -23,7 +29,11 @@ def cv2_box_to_ellipse(box: tuple) -> Ellipse | None:
 
 
 def fit(points: np.ndarray, method: str) -> EllipseFit | FitFailure:
-    """Fit an ellipse to (n, 2) points (u, v), px, with the geometry core's ``fit_ellipse``."""
+    """Fit an ellipse to (n, 2) points (u, v), px, with the geometry core: ``"refined"``
+    by ``fit_ellipse``; ``"direct"`` by ``fit_ellipse_cv2`` (the same Fitzgibbon estimator as
+    ``fit_ellipse_direct``, in OpenCV's C, with the same first-order rms and covariance)."""
+    if method == "direct":
+        return fit_ellipse_cv2(points, method="direct")
     return fit_ellipse(points, method=method)  # type: ignore[arg-type]
 
 
