@@ -440,7 +440,9 @@ def normals_for_frames(measurements: Sequence[FrameMeasurement], meta: TossMeta 
             if fit is not None and fit:
                 e = fit.ellipse
                 vals.extend((e.cx, e.cy, e.a, e.b, e.theta, fit.rms))
-                covs[j].append(_cov55(fit))
+                cov = getattr(fit, "cov", None)
+                covs[j].append(cov if type(cov) is np.ndarray and cov.shape == (5, 5)
+                               else _cov55(fit))
                 bits.append(True)
                 if type(fit) is not EllipseFit:
                     odd.append((i, j, fit))
@@ -491,14 +493,12 @@ def normals_for_frames(measurements: Sequence[FrameMeasurement], meta: TossMeta 
                               cov_r))
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         c = np.clip(fits[:, 3] / fits[:, 2], 0.0, 1.0)
-        beta = _elementwise(math.acos, c)
-        sin_b = _elementwise(math.sin, beta)
-        dbeta = np.where(sin_b > 0, -1.0 / sin_b, -math.inf)
-        if np.any(use_rim):
+        beta = _elementwise(math.acos, c)  # the disk (or mid-plane): b/a = cos β
+        dbeta_r = np.zeros(k_n)
+        if np.any(use_rim):  # the silhouette: b/a = cos β + k·sin β
             k_half = half_h / radius_mm if cfg.model_thickness else 0.0
             beta_r, dbeta_r = _rim_tilt_array(c, k_half)
             beta = np.where(use_rim, beta_r, beta)
-            dbeta = np.where(use_rim, dbeta_r, dbeta)
         theta = fits[:, 4]
         se_c, se_th = _ratio_se_array(fits, cov_f, cfg.default_se_ratio, cfg.default_se_theta)
         for i, j, fit in odd:  # duck-typed fits: their own se_axis_ratio / se_theta or cov
@@ -509,6 +509,7 @@ def normals_for_frames(measurements: Sequence[FrameMeasurement], meta: TossMeta 
                 se_c[pos], se_th[pos] = (ses if ses is not None
                                          else (cfg.default_se_ratio, cfg.default_se_theta))
         sin_b, cos_b = _elementwise(math.sin, beta), _elementwise(math.cos, beta)
+        dbeta = np.where(use_rim, dbeta_r, np.where(sin_b > 0, -1.0 / sin_b, -math.inf))
         se_tilt = np.where(np.isfinite(dbeta), np.abs(dbeta) * se_c, math.inf)
         se_tilt = np.minimum(_elementwise(math.hypot, se_tilt, cfg.se_floor), cfg.se_max)
         se_az = np.minimum(_elementwise(math.hypot, sin_b * se_th, cfg.se_floor), cfg.se_max)
