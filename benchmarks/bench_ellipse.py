@@ -6,7 +6,9 @@ shared machine; the load average is printed), averaged over the contours, for ou
 (Halir–Flusser; its time includes the first-order rms and covariance), ``direct exact``
 (the same with exact orthogonal rms and covariance), our refined fit (direct +
 Levenberg–Marquardt on exact orthogonal distances, rms and covariance exact),
-cv2.fitEllipse, cv2.fitEllipseAMS, cv2.fitEllipseDirect (float32 input, no covariance) and
+``cv2 direct+cov`` / ``cv2 AMS+cov`` (``fit_ellipse_cv2``: OpenCV's fits with the first-order
+rms and covariance), cv2.fitEllipse, cv2.fitEllipseAMS, cv2.fitEllipseDirect (float32 input,
+no covariance) and
 the scipy maximum-likelihood reference (``fit_ellipse_ml``, nested, 3 contours once); also
 the refined/cv2.fitEllipseDirect time ratio.
 
@@ -30,7 +32,13 @@ import time
 import cv2
 import numpy as np
 
-from coinvision.geometry.ellipse import Ellipse, fit_ellipse, fit_ellipse_direct, fit_ellipse_ml
+from coinvision.geometry.ellipse import (
+    Ellipse,
+    fit_ellipse,
+    fit_ellipse_cv2,
+    fit_ellipse_direct,
+    fit_ellipse_ml,
+)
 
 SIGMA = 0.5
 N_POINTS = 300
@@ -63,6 +71,8 @@ FITTERS = {
     "direct": _ours(fit_ellipse_direct),
     "direct exact": _ours(lambda p: fit_ellipse_direct(p, exact=True)),
     "refined": _ours(fit_ellipse),
+    "cv2 direct+cov": _ours(fit_ellipse_cv2),
+    "cv2 AMS+cov": _ours(lambda p: fit_ellipse_cv2(p, method="ams")),
     "cv2.fitEllipse": _cv2(cv2.fitEllipse),
     "cv2.fitEllipseAMS": _cv2(cv2.fitEllipseAMS),
     "cv2.fitEllipseDirect": _cv2(cv2.fitEllipseDirect),
@@ -102,7 +112,8 @@ def speed(a: float, repeats: int) -> None:
 
 
 def accuracy(a: float, trials: int, ml_trials: int) -> None:
-    fitters = {k: v for k, v in FITTERS.items() if k != "direct exact"}  # (same ellipse)
+    fitters = {k: v for k, v in FITTERS.items()    # (the same ellipses as other columns)
+               if k not in ("direct exact", "cv2 direct+cov", "cv2 AMS+cov")}
     names = [*fitters, "ml"]
     print(f"\nAccuracy: RMS error in b/a, {trials} trials (ml: first {ml_trials}), σ = {SIGMA} px,"
           f" {N_POINTS} points, a = {a:g} px")

@@ -41,6 +41,7 @@ _STAGES = (
     (frame_mod, "_measure_inner", "inner disk (incl. its fit)"),
     (frame_mod, "_measure_marker", "marker"),
     (geometry, "fit_ellipse_direct", "geometry direct fits"),
+    (geometry, "fit_ellipse_cv2", "geometry cv2 fits + covariance"),
     (geometry, "_refine", "geometry LM refinements"),
 )
 
@@ -87,6 +88,8 @@ def _breakdown(bufs: list, cfg: MeasureConfig, rounds: int) -> None:
     spent: dict[str, float] = collections.defaultdict(float)
     saved = []
     for mod, name, label in _STAGES:
+        if not hasattr(mod, name):
+            continue
         fn = getattr(mod, name)
         saved.append((mod, name, fn))
 
