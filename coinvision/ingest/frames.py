@@ -154,13 +154,14 @@ def to_grey(image: np.ndarray, *, source: str = "image") -> np.ndarray:
     raise InputError(f"{source}: unsupported image layout {image.shape}")
 
 
-def _check_fps(fps: float, *, source: str) -> float:
+def check_fps(fps: float, *, source: str, what: str = "fps") -> float:
+    """``fps`` as a positive finite float; else an InputError naming ``source`` and ``what``."""
     try:
         value = float(fps)
     except (TypeError, ValueError):
-        raise InputError(f"{source}: fps must be a positive number, got {fps!r}") from None
+        raise InputError(f"{source}: {what} must be a positive number, got {fps!r}") from None
     if not math.isfinite(value) or value <= 0:
-        raise InputError(f"{source}: fps must be a positive number, got {fps!r}")
+        raise InputError(f"{source}: {what} must be a positive number, got {fps!r}")
     return value
 
 
@@ -178,7 +179,7 @@ class FrameSequence(ABC):
     """
 
     def __init__(self, *, fps: float = DEFAULT_FPS) -> None:
-        self._fps = _check_fps(fps, source=self.name)
+        self._fps = check_fps(fps, source=self.name)
         self._ref: tuple[tuple[int, int], np.dtype[Any], str] | None = None
         self._warned: set[int] = set()
 
@@ -208,7 +209,7 @@ class FrameSequence(ABC):
 
     @fps.setter
     def fps(self, value: float) -> None:
-        self._fps = _check_fps(value, source=self.name)
+        self._fps = check_fps(value, source=self.name)
 
     @property
     def shape(self) -> tuple[int, int]:

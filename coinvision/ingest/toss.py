@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import os
 import re
 from collections.abc import Iterable
@@ -37,6 +36,7 @@ from coinvision.ingest.frames import (
     ImageFolder,
     PrefixGroup,
     VideoFile,
+    check_fps,
     is_image_file,
     is_video_file,
     list_images,
@@ -201,7 +201,7 @@ def open_toss(path: str | os.PathLike[str] | TossSource, *, fps: float | None = 
     else:
         src = source_for(path)
     if fps is not None:
-        fps = _option_fps(fps, src.path)
+        fps = check_fps(fps, source=str(src.path), what="--fps")
     meta = _read_meta(src.metadata_paths)
     frames: FrameSequence
     if src.kind == "video":
@@ -313,16 +313,6 @@ def find_tosses(root: str | os.PathLike[str]) -> list[TossSource]:
 
 def _dir_name(p: Path) -> str:
     return p.resolve().name or str(p)
-
-
-def _option_fps(fps: float, path: Path) -> float:
-    try:
-        value = float(fps)
-    except (TypeError, ValueError):
-        raise InputError(f"{path}: --fps must be a positive number, got {fps!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise InputError(f"{path}: --fps must be a positive number, got {fps!r}")
-    return value
 
 
 def _check_toss_dir(p: Path) -> None:
