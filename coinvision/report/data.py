@@ -6,6 +6,7 @@ writers (``coinvision.report.figures``, ``coinvision.report.html``) only read it
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -57,3 +58,29 @@ class ReportData:
     tau_params: dict[str, float] | None = None
     get_image: Callable[[int], np.ndarray | None] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+
+
+def finite_or_none(x: Any) -> float | None:
+    """``x`` as a finite float, else None (booleans, strings, NaN, inf, None are not numbers)."""
+    if isinstance(x, bool):
+        return None
+    try:
+        f = float(x)
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) else None
+
+
+def interval_or_none(x: Any) -> tuple[float, float] | None:
+    """A ``[lo, hi]`` pair (or ``{"lo", "hi"}``) of finite floats, ordered, else None."""
+    if x is None or isinstance(x, str):
+        return None
+    if isinstance(x, dict):
+        x = (x.get("lo"), x.get("hi"))
+    try:
+        lo, hi = (finite_or_none(v) for v in x)
+    except (TypeError, ValueError):
+        return None
+    if lo is None or hi is None:
+        return None
+    return (min(lo, hi), max(lo, hi))

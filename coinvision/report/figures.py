@@ -39,7 +39,7 @@ import numpy as np
 import pandas as pd
 
 from coinvision.ioutil import atomic_path
-from coinvision.report.data import ReportData
+from coinvision.report.data import ReportData, finite_or_none, interval_or_none
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from matplotlib.axes import Axes
@@ -264,28 +264,6 @@ def _flags_text(v: Any) -> str:
     return ", ".join(sorted(parts))
 
 
-def _finite(x: Any) -> float | None:
-    """``x`` as a finite float, else None."""
-    try:
-        f = float(x)
-    except (TypeError, ValueError):
-        return None
-    return f if math.isfinite(f) else None
-
-
-def _interval(x: Any) -> tuple[float, float] | None:
-    """A [lo, hi] pair of finite floats, else None."""
-    if x is None or isinstance(x, str):
-        return None
-    if isinstance(x, dict):
-        x = (x.get("lo"), x.get("hi"))
-    try:
-        lo, hi = (_finite(v) for v in x)
-    except (TypeError, ValueError):
-        return None
-    if lo is None or hi is None:
-        return None
-    return (min(lo, hi), max(lo, hi))
 
 
 def _array3(x: Any) -> np.ndarray:
@@ -571,9 +549,9 @@ def draw_sphere(fig: MplFigure, data: ReportData) -> str:
                   ha="center", fontsize=9, color="0.35")
         notes.append(f"resolved normals {NOT_AVAILABLE}")
     m = _unit3(data.axis)
-    psi = _finite(data.psi)
+    psi = finite_or_none(data.psi)
     if psi is None:
-        psi = _finite(data.summary.get("psi")) if data.summary else None
+        psi = finite_or_none(data.summary.get("psi")) if data.summary else None
     if m is not None:
         wm = _to_mpl(m)
         ax.quiver(0, 0, 0, *wm, color="k", lw=1.2, arrow_length_ratio=0.12)
@@ -643,8 +621,8 @@ def draw_tau(fig: MplFigure, data: ReportData) -> str:
         ax.plot(1e3 * t[ok], tau[ok], "o", ms=3.5, color="#1f5fa8", label="τ of the normals",
                 zorder=3)
     tp = data.tau_params or {}
-    A, B = _finite(tp.get("A")), _finite(tp.get("B"))
-    om, ph = _finite(tp.get("omega")), _finite(tp.get("phase"))
+    A, B = finite_or_none(tp.get("A")), finite_or_none(tp.get("B"))
+    om, ph = finite_or_none(tp.get("omega")), finite_or_none(tp.get("phase"))
     if None not in (A, B, om, ph):
         tt = t[np.isfinite(t)]
         if tt.size >= 2 and tt.max() > tt.min():
@@ -714,12 +692,12 @@ def draw_p_psi(fig: MplFigure, data: ReportData) -> str:
                   ["0", "π/4", "π/2", "3π/4", "π"])
     ax.set_xlabel("ψ (rad)")
     ax.set_ylabel("p(ψ): same side as started")
-    psi = _finite(s.get("psi"))
+    psi = finite_or_none(s.get("psi"))
     if psi is None:
-        psi = _finite(data.psi)
-    psi_ci = _interval(s.get("psi_ci95"))
-    p = _finite(s.get("p"))
-    p_ci = _interval(s.get("p_ci95"))
+        psi = finite_or_none(data.psi)
+    psi_ci = interval_or_none(s.get("psi_ci95"))
+    p = finite_or_none(s.get("p"))
+    p_ci = interval_or_none(s.get("p_ci95"))
     if psi_ci is not None:
         ax.axvspan(*psi_ci, color="#1f5fa8", alpha=0.18, lw=0,
                    label=f"ψ 95%: [{psi_ci[0]:.3f}, {psi_ci[1]:.3f}]")
@@ -736,7 +714,7 @@ def draw_p_psi(fig: MplFigure, data: ReportData) -> str:
             ax.plot([psi], [p], "o", color=RIM_COLOR, ms=5, zorder=4)
     else:
         notes.append(f"p {NOT_AVAILABLE}")
-    p_phi = _finite(s.get("p_psi_phi"))
+    p_phi = finite_or_none(s.get("p_psi_phi"))
     if p_phi is not None and psi is not None:
         ax.plot([psi], [p_phi], "s", mfc="none", mec="#6a3d9a", ms=6, zorder=4,
                 label=f"p(ψ, φ) = {p_phi:.4f}")
@@ -780,7 +758,7 @@ def _calibration_dicts(data: ReportData) -> list[dict[str, Any]]:
 def _calib_value(data: ReportData, *keys: str) -> float | None:
     for src in _calibration_dicts(data):
         for key in keys:
-            v = _finite(src.get(key))
+            v = finite_or_none(src.get(key))
             if v is not None:
                 return v
     return None
@@ -818,7 +796,7 @@ def _verdict_lines(data: ReportData) -> tuple[str, bool | None]:
     figs = cal.get("figures") if isinstance(cal.get("figures"), dict) else cal
     shown = 0
     for key, label, fmt in _CAL_FIGURES:
-        v = _finite(figs.get(key))
+        v = finite_or_none(figs.get(key))
         if v is not None and shown < 8:
             lines.append(f"{label}: {fmt.format(v)}")
             shown += 1

@@ -28,7 +28,7 @@ import numpy as np
 import pandas as pd
 
 from coinvision.ioutil import atomic_write_text
-from coinvision.report.data import ReportData
+from coinvision.report.data import ReportData, finite_or_none, interval_or_none
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from coinvision.report.figures import Figure
@@ -83,51 +83,32 @@ def _e(x: Any) -> str:
     return html.escape(str(x), quote=True)
 
 
-def _num(x: Any) -> float | None:
-    if isinstance(x, bool):
-        return None
-    try:
-        f = float(x)
-    except (TypeError, ValueError):
-        return None
-    return f if math.isfinite(f) else None
-
-
-def _pair(x: Any) -> tuple[float, float] | None:
-    if x is None or isinstance(x, str):
-        return None
-    if isinstance(x, dict):
-        x = (x.get("lo"), x.get("hi"))
-    try:
-        lo, hi = (_num(v) for v in x)
-    except (TypeError, ValueError):
-        return None
-    return None if lo is None or hi is None else (lo, hi)
 
 
 def _fmt(x: Any, digits: int = 4) -> str:
-    f = _num(x)
+    f = finite_or_none(x)
     return NA if f is None else f"{f:.{digits}f}"
 
 
 def _fmt_angle(x: Any) -> str:
-    f = _num(x)
+    f = finite_or_none(x)
     return NA if f is None else f"{f:.4f} rad ({math.degrees(f):.2f}°)"
 
 
 def _fmt_ci(ci: Any, digits: int = 4) -> str:
-    p = _pair(ci)
+    p = interval_or_none(ci)
     return NA if p is None else f"[{p[0]:.{digits}f}, {p[1]:.{digits}f}]"
 
 
 def _estimate(v: Any) -> tuple[float | None, tuple[float, float] | None, str]:
     """(value, 95 % interval, note) of a ``psi_*`` summary entry: a number, None or a dict."""
     if isinstance(v, dict):
-        value = next((_num(v[k]) for k in ("psi", "value", "estimate") if k in v), None)
-        ci = next((_pair(v[k]) for k in ("ci95", "psi_ci95", "interval") if k in v), None)
+        value = next((finite_or_none(v[k]) for k in ("psi", "value", "estimate") if k in v), None)
+        ci = next((interval_or_none(v[k]) for k in ("ci95", "psi_ci95", "interval") if k in v),
+                  None)
         note = v.get("note") or v.get("reason") or v.get("why") or ""
         return value, ci, str(note)
-    return _num(v), None, ""
+    return finite_or_none(v), None, ""
 
 
 def _warnings(x: Any) -> list[str]:
@@ -180,11 +161,11 @@ def _calibration(cal: Any) -> tuple[str, bool | None]:
 
 def _headline(s: dict[str, Any]) -> str:
     psi, psi_ci = s.get("psi"), s.get("psi_ci95")
-    folded = _num(s.get("psi_folded"))
+    folded = finite_or_none(s.get("psi_folded"))
     verdict, ok = _calibration(s.get("calibration"))
     cls = {True: "ok", False: "bad", None: ""}[ok]
     badge = {True: "OK — ", False: "NOT OK — ", None: ""}[ok]
-    om = _num(s.get("omega_n_rev_s"))
+    om = finite_or_none(s.get("omega_n_rev_s"))
     rows = [
         ("ψ (precession angle)", f"<span class='big'>{_e(_fmt_angle(psi))}</span>"
          f" &nbsp;95% interval {_e(_fmt_ci(psi_ci))} rad"
@@ -192,12 +173,12 @@ def _headline(s: dict[str, Any]) -> str:
         ("p (lands as started)", f"<span class='big'>{_e(_fmt(s.get('p')))}</span>"
          f" &nbsp;95% interval {_e(_fmt_ci(s.get('p_ci95')))}"),
         ("p(ψ, φ) (this start)", _e(_fmt(s.get("p_psi_phi")))
-         + (f" &nbsp;with φ = {_e(_fmt_angle(s.get('phi')))}" if _num(s.get("phi")) is not None
-            else "")),
+         + (f" &nbsp;with φ = {_e(_fmt_angle(s.get('phi')))}"
+            if finite_or_none(s.get("phi")) is not None else "")),
         ("ω_N (spin)", _e(NA if om is None else f"{om:.2f} rev/s")),
         ("frames used / total", f"{_e(s.get('frames_used', NA))} / "
          f"{_e(s.get('frames_total', NA))}"
-         + (f" &nbsp;at {_e(_fmt(s.get('fps'), 1))} fps" if _num(s.get("fps")) else "")),
+         + (f" &nbsp;at {_e(_fmt(s.get('fps'), 1))} fps" if finite_or_none(s.get("fps")) else "")),
         ("ψ method", _e(s.get("psi_method", NA))),
         ("calibration", f"<span class='{cls}'>{_e(badge)}{_e(verdict)}</span>"),
     ]
