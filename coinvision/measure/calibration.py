@@ -332,7 +332,9 @@ def check_calibration(measurements: Sequence[FrameMeasurement], *,
             fig[key] = float("nan")
 
     model = models[0] if models else "orthographic"
-    summary = (f"centre offset median {fig['centre_offset_median_px']:.2f} px, radius ratio "
+    summary = (f"centre offset median {fig['centre_offset_median_px']:.2f} px "
+               f"({fig['centre_offset_excess_median_px']:+.2f} px beyond the coin's thickness "
+               f"parallax), radius ratio "
                f"{fig['radius_ratio_mean']:.3f} ± {fig['radius_ratio_sd']:.3f}, rim major axis "
                f"{fig['rim_major_mean_px']:.1f} ± {fig['rim_major_sd_px']:.1f} px")
     if warnings:
