@@ -72,7 +72,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -830,9 +830,10 @@ def _batch_normalise(c: np.ndarray) -> np.ndarray:
 
 
 def _batch_centres(c_out: np.ndarray, c_in: np.ndarray,
-                   ratio: float) -> tuple[np.ndarray, np.ndarray]:
+                   ratio: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Images (m, 2) of the common centres of conic pairs (m, 3, 3) (as :func:`_pencil_core`,
-    in the coordinates given) and a validity mask (m,)."""
+    in the coordinates given), a validity mask (m,) and the measured radius ratios (m,)
+    (:attr:`PairPencil.measured_ratio`)."""
     a_out, a_in = _batch_normalise(c_out), _batch_normalise(c_in)
     mu = np.linalg.eigvals(np.linalg.solve(a_in, a_out))          # (m, 3) complex
     rest = (mu.sum(axis=1, keepdims=True) - mu) / 2.0
@@ -842,19 +843,20 @@ def _batch_centres(c_out: np.ndarray, c_in: np.ndarray,
     idx = np.argmin(cost, axis=1)
     mu_c = mu[np.arange(len(mu)), idx]
     valid = (np.abs(mu_c.imag) <= 1e-9 * np.abs(mu_c)) & (mu_c.real != 0)
+    mu_d = (rest[np.arange(len(mu)), idx]).real
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = np.where(valid, mu_d / np.where(valid, mu_c.real, 1.0), 0.0)
+    measured = np.sqrt(np.where(q > 0, q, 0.0))
     _, _, vt = np.linalg.svd(a_out - mu_c.real[:, None, None] * a_in)
     pc = vt[:, -1, :]
     valid &= np.abs(pc[:, 2]) > 1e-12 * np.linalg.norm(pc, axis=1)
     w = np.where(valid, pc[:, 2], 1.0)
-    return pc[:, :2] / w[:, None], valid
+    return pc[:, :2] / w[:, None], valid, measured
 
 
-def _batch_predicted_poles(c_px: np.ndarray, g: float, u0: float,
-                           v0: float) -> tuple[np.ndarray, np.ndarray]:
-    """As :func:`_predicted_poles` for conics (m, 3, 3): poles (m, 2, 2) and a validity mask."""
-    s = np.array([[1.0 / g, 0.0, u0], [0.0, 1.0 / g, v0], [0.0, 0.0, 1.0]])
-    c_n = _batch_normalise(np.einsum("ji,mjk,kl->mil", s, c_px, s))
-    q = _FLIP @ c_n @ _FLIP
+def _batch_cone_normals(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """As :func:`_cone_normals` for cones (m, 3, 3): the two circle-plane normals (m, 2, 3),
+    unnormalised (∝ ±√(λ1 − λ2)·e1 + √(λ2 − λ3)·e3), and a validity mask (m,)."""
     lam, vec = np.linalg.eigh(q)
     flip = lam[:, 1] < 0
     lam = np.where(flip[:, None], -lam[:, ::-1], lam)
@@ -865,14 +867,48 @@ def _batch_predicted_poles(c_px: np.ndarray, g: float, u0: float,
     s3 = np.sqrt(np.maximum(l2 - l3, 0.0))
     e1, e3 = vec[:, :, 2], vec[:, :, 0]
     normals = np.stack((s1[:, None] * e1 + s3[:, None] * e3,
-                        -s1[:, None] * e1 + s3[:, None] * e3), axis=1)     # (m, 2, 3)
+                        -s1[:, None] * e1 + s3[:, None] * e3), axis=1)
+    return normals, valid
+
+
+def _batch_predicted_poles(c_px: np.ndarray, g: float | np.ndarray, u0: float,
+                           v0: float) -> tuple[np.ndarray, np.ndarray]:
+    """As :func:`_predicted_poles` for conics (m, 3, 3): poles (m, 2, 2) and a validity mask.
+
+    ``g`` = 1/f, 1/px: one value, or one per conic (m,)."""
+    m = c_px.shape[0]
+    s = np.zeros((m, 3, 3))
+    s[:, 0, 0] = s[:, 1, 1] = 1.0 / np.broadcast_to(np.asarray(g, dtype=float), (m,))
+    s[:, 0, 2], s[:, 1, 2], s[:, 2, 2] = u0, v0, 1.0
+    c_n = _batch_normalise(np.einsum("mji,mjk,mkl->mil", s, c_px, s))
+    normals, valid = _batch_cone_normals(_FLIP @ c_n @ _FLIP)               # (m, 2, 3)
     lines = normals @ _FLIP                                                 # F·n (F symmetric)
     poles = np.linalg.solve(c_n[:, None, :, :], lines[..., None])[..., 0]   # (m, 2, 3)
     w = poles[..., 2]
     valid &= np.all(np.abs(w) > 1e-300, axis=1)
     poles = poles / np.where(np.abs(w) > 1e-300, w, 1.0)[..., None]
-    out = np.einsum("ij,mkj->mki", s, poles)[..., :2]
+    out = np.einsum("mij,mkj->mki", s, poles)[..., :2]
     return out, valid
+
+
+def _batch_local_conics(q: np.ndarray, ref: np.ndarray,
+                        rep: int) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
+    """Outer and inner conics (k, 3, 3) of pair rows q (k, 10) in the local coordinates of
+    :func:`_batch_measure`, and those coordinates' (u_c, v_c, L) per row."""
+    cu, cv, L = (np.repeat(ref[:, i], rep) for i in range(3))
+    loc_o = np.column_stack(((q[:, 0] - cu) / L, (q[:, 1] - cv) / L, q[:, 2] / L,
+                             q[:, 3] / L, q[:, 4]))
+    loc_i = np.column_stack(((q[:, 5] - cu) / L, (q[:, 6] - cv) / L, q[:, 7] / L,
+                             q[:, 8] / L, q[:, 9]))
+    return _batch_params_conic(loc_o), _batch_params_conic(loc_i), (cu, cv, L)
+
+
+def _batch_pencil_ratio(p: np.ndarray, ratio: float) -> tuple[np.ndarray, np.ndarray]:
+    """Measured radius ratios (m,) and pencil validity (m,) of pair rows p (m, 10), as
+    :func:`pencil_of_pair` computes them one pair at a time (same local coordinates)."""
+    c_out, c_in, _ = _batch_local_conics(p, p[:, :3], 1)
+    _, valid, measured = _batch_centres(c_out, c_in, ratio)
+    return measured, valid
 
 
 def _batch_measure(q: np.ndarray, ref: np.ndarray, rep: int,
@@ -883,13 +919,8 @@ def _batch_measure(q: np.ndarray, ref: np.ndarray, rep: int,
     Row j belongs to reference frame j // rep, whose (cx, cy, a) in `ref` (m, 3) fix the
     well-conditioned local coordinates (centred on the outer ellipse, scaled by its a).
     """
-    cu, cv, L = (np.repeat(ref[:, i], rep) for i in range(3))
-    loc_o = np.column_stack(((q[:, 0] - cu) / L, (q[:, 1] - cv) / L, q[:, 2] / L,
-                             q[:, 3] / L, q[:, 4]))
-    loc_i = np.column_stack(((q[:, 5] - cu) / L, (q[:, 6] - cv) / L, q[:, 7] / L,
-                             q[:, 8] / L, q[:, 9]))
-    c_out = _batch_params_conic(loc_o)
-    pc, valid = _batch_centres(c_out, _batch_params_conic(loc_i), ratio)
+    c_out, c_in, (cu, cv, L) = _batch_local_conics(q, ref, rep)
+    pc, valid, _ = _batch_centres(c_out, c_in, ratio)
     pole = np.column_stack((cu + L * pc[:, 0], cv + L * pc[:, 1]))
     tinv = np.zeros((len(q), 3, 3))
     tinv[:, 0, 0] = tinv[:, 1, 1] = 1.0 / L
@@ -915,6 +946,53 @@ def _central_jacobian(values: np.ndarray, h: np.ndarray) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(h[:, :, None] > 0, (v[:, :, 0] - v[:, :, 1]) / (2 * h[:, :, None]),
                         0.0)
+
+
+def _gauss_newton_1d(residuals: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+                     whiten: np.ndarray, ok: np.ndarray, sel: np.ndarray, g0: float,
+                     lo: float, hi: float, *, xtol: float, max_iter: int = 30) -> float | None:
+    """The minimiser of Σ_sel ‖W_k·r_k(g)‖² over g ∈ [lo, hi] by Gauss–Newton from g0.
+
+    ``residuals(gs)`` returns r (G, m, 2) and validity (G, m) at the trial values gs (G,)
+    (one batched call per step: g and g ± δ, δ = 1e-4·g, for the central-difference
+    Jacobian); ``whiten`` (m, 2, 2). Each step is clipped to [lo, hi] and halved while the
+    cost does not decrease. Converged when the step is below ``xtol``: the stationary point
+    of the cost, as a bounded scalar minimiser finds it, with a few batched evaluations
+    instead of tens of single ones. None if a selected frame turns invalid or the iteration
+    does not converge (the caller then falls back to a bounded scalar minimisation).
+    """
+    def evaluate(g: float) -> tuple[float, float, float] | None:
+        dg = 1e-4 * g
+        r, valid = residuals(np.array([g, g + dg, g - dg]))
+        if not np.all((valid & ok[None, :])[:, sel]):
+            return None
+        wr = np.einsum("mij,gmj->gmi", whiten[sel], r[:, sel])
+        wj = (wr[1] - wr[2]) / (2.0 * dg)
+        return float(np.sum(wr[0] * wr[0])), float(np.sum(wj * wr[0])), float(np.sum(wj * wj))
+
+    g = min(max(g0, lo), hi)
+    cur = evaluate(g)
+    if cur is None:
+        return None
+    for _ in range(max_iter):
+        cost, jr, jj = cur
+        if not jj > 0:
+            return None
+        step = -jr / jj
+        for _half in range(30):
+            g_new = min(max(g + step, lo), hi)
+            if abs(g_new - g) <= xtol:
+                return g_new
+            new = evaluate(g_new)
+            if new is None:
+                return None
+            if new[0] <= cost:
+                break
+            step *= 0.5
+        else:
+            return None
+        g, cur = g_new, new
+    return None
 
 
 def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
@@ -969,20 +1047,33 @@ def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
     n = len(pairs)
     reasons = [""] * n
     rows, covs, idx = [], [], []
+    cand: list[tuple[int, Ellipse, Ellipse, np.ndarray]] = []
     for k, (outer, inner) in enumerate(pairs):
         try:
             eo, co = _as_ellipse_and_cov(outer, cfg)
             ei, ci = _as_ellipse_and_cov(inner, cfg)
-            pencil = pencil_of_pair(eo, ei, ratio=ratio)
         except (ValueError, np.linalg.LinAlgError) as exc:
             reasons[k] = str(exc)
             continue
-        if abs(pencil.measured_ratio - ratio) > cfg.ratio_tolerance:
-            reasons[k] = f"ratio {pencil.measured_ratio:.3g} ≠ {ratio:.3g}"
-            continue
-        rows.append(np.concatenate((eo.params, ei.params)))
         cov = np.zeros((10, 10))
         cov[:5, :5], cov[5:, 5:] = co, ci
+        cand.append((k, eo, ei, cov))
+    # the pencils' consistency, all pairs at once (pencil_of_pair only to name a failure)
+    p_all = np.array([np.concatenate((eo.params, ei.params)) for _, eo, ei, _ in cand])
+    measured, valid_p = (_batch_pencil_ratio(p_all, ratio) if cand
+                         else (np.zeros(0), np.zeros(0, bool)))
+    for j, (k, eo, ei, cov) in enumerate(cand):
+        rho = float(measured[j])
+        if not (valid_p[j] and eo.b > 0 and ei.b > 0):
+            try:
+                rho = pencil_of_pair(eo, ei, ratio=ratio).measured_ratio
+            except (ValueError, np.linalg.LinAlgError) as exc:
+                reasons[k] = str(exc)
+                continue
+        if abs(rho - ratio) > cfg.ratio_tolerance:
+            reasons[k] = f"ratio {rho:.3g} ≠ {ratio:.3g}"
+            continue
+        rows.append(p_all[j])
         covs.append(cov)
         idx.append(k)
     if len(idx) < cfg.min_frames:
@@ -996,15 +1087,26 @@ def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
     def measure(q: np.ndarray, rep: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return _batch_measure(q, p[:, :3], rep, ratio)
 
+    def residuals(gs: np.ndarray, pole: np.ndarray, c_px: np.ndarray, centre: np.ndarray,
+                  rep: int) -> tuple[np.ndarray, np.ndarray]:
+        """Measured minus predicted centre image (G, k, 2) for the trial values gs (G,), the
+        prediction being the pose whose offset from the ellipse centre along m̂ has the
+        measured offset's sign; validity (G, k). One batched evaluation for all of gs."""
+        gs = np.atleast_1d(np.asarray(gs, dtype=float))
+        n_g, k = len(gs), len(c_px)
+        pred, valid = _batch_predicted_poles(np.tile(c_px, (n_g, 1, 1)), np.repeat(gs, k),
+                                             u0, v0)
+        pred, valid = pred.reshape(n_g, k, 2, 2), valid.reshape(n_g, k)
+        d = pole[None, :, None, :] - pred
+        off = np.einsum("gmki,mi->gmk", pred - centre[None, :, None, :],
+                        np.repeat(minor, rep, axis=0))
+        pick = np.argmax(off * np.repeat(sign, rep)[None, :, None], axis=2)
+        return np.take_along_axis(d, pick[..., None, None], axis=2)[:, :, 0], valid
+
     def residual(g: float, pole: np.ndarray, c_px: np.ndarray, centre: np.ndarray,
                  rep: int) -> tuple[np.ndarray, np.ndarray]:
-        """Measured minus predicted centre image (k, 2), the prediction being the pose whose
-        offset from the ellipse centre along m̂ has the measured offset's sign."""
-        pred, valid = _batch_predicted_poles(c_px, g, u0, v0)
-        d = pole[:, None, :] - pred
-        off = np.einsum("mki,mi->mk", pred - centre[:, None, :], np.repeat(minor, rep, axis=0))
-        pick = np.argmax(off * np.repeat(sign, rep)[:, None], axis=1)
-        return d[np.arange(len(d)), pick], valid
+        r, valid = residuals(np.array([g]), pole, c_px, centre, rep)
+        return r[0], valid[0]
 
     pole0, cpx0, valid0 = measure(p, 1)
     centre0 = p[:, :2]
@@ -1023,19 +1125,31 @@ def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
 
     whiten = np.tile(np.eye(2) / max(cfg.centre_sigma_px, 1e-12), (m, 1, 1))
 
+    def chi2_of(r: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """Whitened χ² (G, m) of residuals (G, m, 2); 1e12 where not valid or not ok."""
+        wr = np.einsum("mij,gmj->gmi", whiten, r)
+        return np.where(valid & ok, np.einsum("gmi,gmi->gm", wr, wr), 1e12)
+
     def chi2(g: float) -> np.ndarray:
-        r, valid = residual(g, pole0, cpx0, centre0, 1)
-        wr = np.einsum("mij,mj->mi", whiten, r)
-        return np.where(valid & ok, np.einsum("mi,mi->m", wr, wr), 1e12)
+        return chi2_of(*residuals(np.array([g]), pole0, cpx0, centre0, 1))[0]
 
     scale = max(float(np.max(np.hypot(centre0[:, 0] - u0, centre0[:, 1] - v0))), 1.0)
     g_lo, g_hi = 1.0 / (cfg.f_range[1] * scale), 1.0 / (cfg.f_range[0] * scale)
     grid = np.geomspace(g_lo, g_hi, cfg.grid_points)
+    # the residuals on the grid do not depend on the whitening or the frames selected
+    r_grid, valid_grid = residuals(grid, pole0, cpx0, centre0, 1)
+    chi2_grid: list[np.ndarray] = []
 
     def fit(sel: np.ndarray) -> float:
-        cost = np.array([np.sum(chi2(g)[sel]) for g in grid])
+        if not chi2_grid:
+            chi2_grid.append(chi2_of(r_grid, valid_grid))
+        cost = np.sum(chi2_grid[0][:, sel], axis=1)
         i = int(np.argmin(cost))
         lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+        g = _gauss_newton_1d(lambda gs: residuals(gs, pole0, cpx0, centre0, 1), whiten, ok,
+                             sel, float(grid[i]), lo, hi, xtol=1e-9 * hi)
+        if g is not None:
+            return g
         res = minimize_scalar(lambda g: float(np.sum(chi2(g)[sel])), bounds=(lo, hi),
                               method="bounded", options={"xatol": 1e-9 * hi})
         return float(res.x)
@@ -1066,6 +1180,7 @@ def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
     jac = _central_jacobian(r_q, h)                                        # (m, 10, 2)
     sig_r = np.einsum("mpi,mpq,mqj->mij", jac, cov, jac) + 1e-12 * np.eye(2)
     whiten = np.linalg.inv(np.linalg.cholesky(sig_r))
+    chi2_grid.clear()
     base = used & np.all(valid_r.reshape(m, 20), axis=1)
     used = base.copy()
     for _ in range(cfg.max_iter):
@@ -1078,9 +1193,8 @@ def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
         used = new_used
     # linearisation at ĝ: standard error, the unconstrained step, per-frame estimates
     dg = 1e-4 * g_hat
-    r0, _ = residual(g_hat, pole0, cpx0, centre0, 1)
-    rp, _ = residual(g_hat + dg, pole0, cpx0, centre0, 1)
-    rm, _ = residual(g_hat - dg, pole0, cpx0, centre0, 1)
+    (r0, rp, rm), _ = residuals(np.array([g_hat, g_hat + dg, g_hat - dg]), pole0, cpx0,
+                                centre0, 1)
     wr = np.einsum("mij,mj->mi", whiten, r0)
     wj = np.einsum("mij,mj->mi", whiten, (rp - rm) / (2 * dg))
     jj_k, jr_k, c2 = (np.einsum("mi,mi->m", a, b) for a, b in ((wj, wj), (wj, wr), (wr, wr)))
@@ -1165,21 +1279,69 @@ def orthographic_bias_deg(camera: PinholeCamera, outers: Sequence[ConicLike],
         If a rim conic is not a real ellipse (the frame is named).
     """
     out = np.empty(len(outers))
+    rest: list[int] = []
     for k, outer in enumerate(outers):
         inner = inners[k] if inners is not None else None
+        if inner is None:
+            rest.append(k)
+            continue
         try:
             ell = ellipse_from_conic(conic_matrix(outer))
         except ValueError as exc:
             raise ValueError(f"frame {k}: rim conic: {exc}") from exc
-        if inner is not None:
+        try:
+            pose = concentric_pose(outer, inner, camera, radius_outer=1.0, ratio=ratio)
+            out[k] = _nearest_candidate_deg(ell, pose.normal)
+            continue
+        except ValueError as exc:
+            log.debug("frame %d: concentric pose failed (%s); using the rim alone", k, exc)
+        out[k] = max(_nearest_candidate_deg(ell, p.normal)
+                     for p in circle_poses(outer, camera, 1.0))
+    if rest:
+        out[rest] = _rim_bias_deg(camera, [outers[k] for k in rest], rest)
+    return out
+
+
+def _rim_bias_deg(camera: PinholeCamera, outers: Sequence[ConicLike],
+                  frames: Sequence[int]) -> np.ndarray:
+    """The rim-only bound of :func:`orthographic_bias_deg` for all `outers` at once: the
+    larger over the two poses (:func:`circle_poses`) of the angle to the nearest Lemma-1
+    candidate. The poses' orientation does not matter (the four candidates are closed under
+    N → −N), so only the cone's two circle normals are needed. Frames whose conic is not a
+    real ellipse are passed to the one-frame construction, which names the problem."""
+    ells = [o.ellipse if hasattr(o, "ellipse") else o for o in outers]
+    if all(isinstance(e, Ellipse) and e.b > 0 for e in ells):
+        params = np.array([e.params for e in ells], dtype=float)
+        conics = _batch_normalise(_batch_params_conic(params))
+        ratio_ba, theta = params[:, 3] / params[:, 2], params[:, 4]
+    else:
+        conics, ratio_ba, theta = np.empty((len(ells), 3, 3)), np.empty(len(ells)), \
+            np.empty(len(ells))
+        for j, outer in enumerate(outers):
             try:
-                pose = concentric_pose(outer, inner, camera, radius_outer=1.0, ratio=ratio)
-                out[k] = _nearest_candidate_deg(ell, pose.normal)
-                continue
+                conics[j] = conic_matrix(outer)
+                ell = ellipse_from_conic(conics[j])
             except ValueError as exc:
-                log.debug("frame %d: concentric pose failed (%s); using the rim alone", k, exc)
-        poses = circle_poses(outer, camera, 1.0)
-        out[k] = max(_nearest_candidate_deg(ell, p.normal) for p in poses)
+                raise ValueError(f"frame {frames[j]}: rim conic: {exc}") from exc
+            ratio_ba[j], theta[j] = ell.b / ell.a, ell.theta
+    p = camera.P
+    q = np.einsum("ji,mjk,kl->mil", p, conics, p)
+    q = q / np.linalg.norm(q, axis=(1, 2), keepdims=True)
+    normals, valid = _batch_cone_normals(q)
+    valid &= np.all(np.isfinite(normals), axis=(1, 2))
+    out = np.empty(len(ells))
+    for j in np.nonzero(~valid)[0]:          # the one-frame path raises with the reason
+        out[j] = max(_nearest_candidate_deg(ellipse_from_conic(conic_matrix(outers[j])),
+                                            pose.normal)
+                     for pose in circle_poses(outers[j], camera, 1.0))
+    if not np.any(valid):
+        return out
+    n = normals[valid] / np.linalg.norm(normals[valid], axis=2, keepdims=True)  # (v, 2, 3)
+    cands = normal_candidates_array(np.minimum(ratio_ba[valid], 1.0), theta[valid])  # (v, 4, 3)
+    d = n[:, :, None, :] - cands[:, None, :, :]
+    s_ = n[:, :, None, :] + cands[:, None, :, :]
+    ang = 2.0 * np.arctan2(np.linalg.norm(d, axis=3), np.linalg.norm(s_, axis=3))  # (v, 2, 4)
+    out[valid] = np.degrees(np.max(np.min(ang, axis=2), axis=1))
     return out
 
 
