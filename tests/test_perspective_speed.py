@@ -142,3 +142,64 @@ def test_rim_bias_names_a_bad_frame_among_good_ones(rng):
     good = cam.ellipse_of_circle(c, n, RADIUS)
     with pytest.raises(ValueError, match="frame 1"):
         orthographic_bias_deg(cam, [conic_matrix(good), np.diag([1.0, -1.0, 1.0])])
+
+
+# ------------------------------------------------------------- batched poses and pairs
+@pytest.mark.parametrize("f", [400.0, 1300.0, 2.0e4])
+def test_batch_place_equals_circle_poses(rng, f):
+    from coinvision.geometry.perspective import (
+        _batch_circle_image_centres,
+        _batch_cone_normals,
+        _batch_place,
+    )
+
+    cam = PinholeCamera.centred(f, W, H)
+    ells = []
+    for _ in range(20):
+        c, n = random_pose(rng, cam, dist=(0.2 * f, 0.5 * f))
+        ells.append(cam.ellipse_of_circle(c, n, RADIUS))
+    q = np.array([cam.cone(e) for e in ells])
+    normals, centres, valid = _batch_place(q, _batch_cone_normals(q)[0], RADIUS)
+    assert np.all(valid)
+    for j, e in enumerate(ells):
+        poses = circle_poses(e, cam, RADIUS)
+        # the same two poses, in some order
+        d = [[np.linalg.norm(normals[j, a] - p.normal)
+              + np.linalg.norm(centres[j, a] - p.centre) / np.linalg.norm(p.centre)
+              for p in poses] for a in range(2)]
+        assert min(d[0][0] + d[1][1], d[0][1] + d[1][0]) < 1e-9
+    # and their images: the centres of ellipse_of_circle
+    uv, ok = _batch_circle_image_centres(cam, centres[:, 0], normals[:, 0], 0.5 * RADIUS)
+    ref = [cam.ellipse_of_circle(c, n, 0.5 * RADIUS) for c, n in zip(centres[:, 0],
+                                                                    normals[:, 0])]
+    assert np.all(ok)
+    np.testing.assert_allclose(uv, [(e.cx, e.cy) for e in ref], rtol=0, atol=1e-8)
+    # a circle behind the camera is flagged, as ellipse_of_circle refuses it
+    _, ok = _batch_circle_image_centres(cam, np.array([[0.0, 0.0, 50.0]]),
+                                        np.array([[0.0, 0.0, 1.0]]), RADIUS)
+    assert not ok[0]
+
+
+@pytest.mark.parametrize("f", [None, 900.0, 1300.0, 3.0e4])
+def test_concentric_pairs_batched_equals_one_frame(f):
+    from coinvision.ingest.metadata import TossMeta
+    from coinvision.normals.perspective import _pick_one, _rim_fit, concentric_pairs
+    from tests.test_perspective_pipeline import CAM, _toss
+
+    ms = _toss(CAM, n_frames=30, seed=3)
+    meta = TossMeta()
+    cam = None if f is None else PinholeCamera(f, CAM.u0, CAM.v0)
+    radius = 0.5 * meta.coin_diameter_mm
+    frames, pairs = concentric_pairs(ms, meta, cam, min_separation_px=0.3)
+    ref_frames, ref = [], []
+    for m in ms:
+        ell, sep = _pick_one(_rim_fit(m), m.inner, cam, meta, radius, meta.coin_thickness_mm)
+        if sep >= 0.3:
+            ref_frames.append(m.frame)
+            ref.append(ell)
+    assert frames == ref_frames and len(frames) >= 10
+    for (rim, carried), e in zip(pairs, ref):
+        np.testing.assert_allclose(carried.ellipse.params[:4], e.params[:4], rtol=0, atol=1e-8)
+        dth = abs(carried.ellipse.theta - e.theta)
+        assert min(dth, math.pi - dth) < 1e-8
+        assert carried.cov is not None and rim.ellipse.a > 0

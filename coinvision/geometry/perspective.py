@@ -871,23 +871,128 @@ def _batch_cone_normals(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return normals, valid
 
 
+def _batch_plane_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """As :func:`_plane_basis` for unit normals (k, 3): e1, e2 (k, 3), e1 × e2 = n."""
+    helper = np.where((np.abs(n[:, 0]) < 0.9)[:, None], np.array([1.0, 0.0, 0.0]),
+                      np.array([0.0, 1.0, 0.0]))
+    e1 = np.cross(helper, n)
+    e1 = e1 / np.linalg.norm(e1, axis=1, keepdims=True)
+    return e1, np.cross(n, e1)
+
+
+def _batch_place(q: np.ndarray, normals: np.ndarray,
+                 radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """As :func:`_place` (``heads_visible=True``) for cones q (m, 3, 3) and their two circle
+    normals (m, 2, 3) (:func:`_batch_cone_normals`): unit normals toward the camera
+    (m, 2, 3), centres (m, 2, 3), mm, and a validity mask (m, 2) (False where the one-pose
+    construction would raise)."""
+    m = q.shape[0]
+    norm = np.linalg.norm(normals, axis=2, keepdims=True)
+    valid = (norm[..., 0] > 0) & np.all(np.isfinite(normals), axis=2)
+    n = (normals / np.where(norm > 0, norm, 1.0)).reshape(-1, 3)
+    n = np.where(valid.reshape(-1, 1), n, np.array([0.0, 0.0, 1.0]))
+    e1, e2 = _batch_plane_basis(n)
+    b = np.stack((e1, e2, n), axis=2)                                    # columns
+    g = np.einsum("kji,kjl,kln->kin", b, np.repeat(q, 2, axis=0), b)      # bᵀ·q·b
+    sign = np.where(g[:, 0, 0] + g[:, 1, 1] < 0, -1.0, 1.0)
+    a2, g1, g0 = (sign[:, None, None] * g[:, :2, :2], sign[:, None] * g[:, :2, 2],
+                  sign * g[:, 2, 2])
+    lam = np.linalg.eigvalsh(a2)
+    ok = lam[:, 0] > 1e-14 * lam[:, 1]
+    a2s = np.where(ok[:, None, None], a2, np.eye(2))
+    p0 = -np.linalg.solve(a2s, g1[..., None])[..., 0]
+    k = np.einsum("ki,kij,kj->k", p0, a2s, p0) - g0
+    ok &= k > 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r1 = np.sqrt(np.where(ok, k, 1.0) / np.sqrt(np.where(ok, lam[:, 0] * lam[:, 1], 1.0)))
+    c1 = p0[:, :1] * e1 + p0[:, 1:] * e2 + n
+    centre = (radius / r1)[:, None] * c1
+    centre = np.where(centre[:, 2:] > 0, -centre, centre)
+    n = np.where(np.einsum("ki,ki->k", n, centre)[:, None] > 0, -n, n)
+    valid &= ok.reshape(m, 2)
+    return n.reshape(m, 2, 3), centre.reshape(m, 2, 3), valid
+
+
+def _batch_conic_centres(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centres (k, 2), px, of conic matrices (k, 3, 3) and a mask (k,) of those that
+    :func:`ellipse_from_conic` accepts as real ellipses (the same tests, on the same
+    normalised coefficients)."""
+    c = c / np.linalg.norm(c, axis=(1, 2), keepdims=True)
+    A, B, C = c[:, 0, 0], 2.0 * c[:, 0, 1], c[:, 1, 1]
+    D, E, F = 2.0 * c[:, 0, 2], 2.0 * c[:, 1, 2], c[:, 2, 2]
+    quad = np.sqrt(A * A + B * B + C * C)
+    finite = np.all(np.isfinite(c), axis=(1, 2)) & (quad > 0)
+    quad = np.where(finite, quad, 1.0)
+    A, B, C, D, E, F = (x / quad for x in (A, B, C, D, E, F))
+    det = A * C - 0.25 * B * B
+    valid = finite & (det > 1e-12)
+    det = np.where(valid, det, 1.0)
+    flip = A + C < 0.0
+    A, B, C, D, E, F = (np.where(flip, -x, x) for x in (A, B, C, D, E, F))
+    cx = (B * E - 2.0 * C * D) / (4.0 * det)
+    cy = (B * D - 2.0 * A * E) / (4.0 * det)
+    f0 = F + 0.5 * (D * cx + E * cy)
+    scale = np.maximum.reduce([np.abs(F), np.abs(0.5 * D * cx), np.abs(0.5 * E * cy),
+                               np.full_like(F, 1e-300)])
+    valid &= (np.abs(f0) > 32.0 * np.finfo(float).eps * scale) & (f0 < 0.0)
+    return np.column_stack((cx, cy)), valid
+
+
+def _batch_circle_image_centres(camera: PinholeCamera, centres: np.ndarray,
+                                normals: np.ndarray,
+                                radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """As ``camera.ellipse_of_circle(c, n, radius)``'s centre for circles (k, 3), (k, 3)
+    (unit normals): image centres (k, 2), px, and a mask (k,) of the circles that method
+    images without raising."""
+    zmax = centres[:, 2] + radius * np.sqrt(np.maximum(0.0, 1.0 - normals[:, 2] ** 2))
+    valid = (zmax < 0.0) & (np.abs(np.einsum("ki,ki->k", normals, centres))
+                            > 1e-12 * np.linalg.norm(centres, axis=1))
+    e1, e2 = _batch_plane_basis(normals)
+    h = np.einsum("ij,kjl->kil", camera.P, np.stack((radius * e1, radius * e2, centres),
+                                                     axis=2))
+    det = np.linalg.det(h)
+    valid &= np.isfinite(det) & (det != 0)
+    hinv = np.linalg.inv(np.where(valid[:, None, None], h, np.eye(3)))
+    conic = np.einsum("kji,j,kjl->kil", hinv, np.array([1.0, 1.0, -1.0]), hinv)
+    uv, ok = _batch_conic_centres(conic)
+    return uv, valid & ok
+
+
 def _batch_predicted_poles(c_px: np.ndarray, g: float | np.ndarray, u0: float,
                            v0: float) -> tuple[np.ndarray, np.ndarray]:
     """As :func:`_predicted_poles` for conics (m, 3, 3): poles (m, 2, 2) and a validity mask.
 
     ``g`` = 1/f, 1/px: one value, or one per conic (m,)."""
-    m = c_px.shape[0]
-    s = np.zeros((m, 3, 3))
-    s[:, 0, 0] = s[:, 1, 1] = 1.0 / np.broadcast_to(np.asarray(g, dtype=float), (m,))
-    s[:, 0, 2], s[:, 1, 2], s[:, 2, 2] = u0, v0, 1.0
-    c_n = _batch_normalise(np.einsum("mji,mjk,mkl->mil", s, c_px, s))
-    normals, valid = _batch_cone_normals(_FLIP @ c_n @ _FLIP)               # (m, 2, 3)
-    lines = normals @ _FLIP                                                 # F·n (F symmetric)
+    return _batch_predicted_poles_centred(_batch_centre_on(c_px, u0, v0), g, u0, v0)
+
+
+def _batch_centre_on(c_px: np.ndarray, u0: float, v0: float) -> np.ndarray:
+    """Conics (m, 3, 3) in coordinates centred on the principal point: Tᵀ·C·T with
+    T = [[1, 0, u0], [0, 1, v0], [0, 0, 1]] (the part of the normalisation of
+    :func:`_predicted_poles` that does not depend on g)."""
+    t = np.array([[1.0, 0.0, u0], [0.0, 1.0, v0], [0.0, 0.0, 1.0]])
+    return np.einsum("ji,mjk,kl->mil", t, c_px, t)
+
+
+_FLIP_SIGNS = np.outer(np.diag(_FLIP), np.diag(_FLIP))   # F·X·F = X ∘ this (F diagonal)
+
+
+def _batch_predicted_poles_centred(c_t: np.ndarray, g: float | np.ndarray, u0: float,
+                                   v0: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_batch_predicted_poles` of conics already centred on the principal point
+    (:func:`_batch_centre_on`): the g-dependent scaling S = diag(1/g, 1/g, 1) is applied
+    elementwise (Sᵀ·C_t·S = C_t ∘ w·wᵀ), as are the flips F·X·F."""
+    m = c_t.shape[0]
+    k = 1.0 / np.broadcast_to(np.asarray(g, dtype=float), (m,))
+    w = np.stack((k, k, np.ones(m)), axis=1)
+    c_n = _batch_normalise(c_t * w[:, :, None] * w[:, None, :])
+    normals, valid = _batch_cone_normals(c_n * _FLIP_SIGNS)                # (m, 2, 3)
+    lines = normals * np.diag(_FLIP)                                        # F·n
     poles = np.linalg.solve(c_n[:, None, :, :], lines[..., None])[..., 0]   # (m, 2, 3)
-    w = poles[..., 2]
-    valid &= np.all(np.abs(w) > 1e-300, axis=1)
-    poles = poles / np.where(np.abs(w) > 1e-300, w, 1.0)[..., None]
-    out = np.einsum("mij,mkj->mki", s, poles)[..., :2]
+    z = poles[..., 2]
+    valid &= np.all(np.abs(z) > 1e-300, axis=1)
+    poles = poles / np.where(np.abs(z) > 1e-300, z, 1.0)[..., None]
+    out = poles[..., :2] * k[:, None, None] + np.array([u0, v0])
     return out, valid
 
 
@@ -1087,15 +1192,16 @@ def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
     def measure(q: np.ndarray, rep: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return _batch_measure(q, p[:, :3], rep, ratio)
 
-    def residuals(gs: np.ndarray, pole: np.ndarray, c_px: np.ndarray, centre: np.ndarray,
+    def residuals(gs: np.ndarray, pole: np.ndarray, c_t: np.ndarray, centre: np.ndarray,
                   rep: int) -> tuple[np.ndarray, np.ndarray]:
         """Measured minus predicted centre image (G, k, 2) for the trial values gs (G,), the
         prediction being the pose whose offset from the ellipse centre along m̂ has the
-        measured offset's sign; validity (G, k). One batched evaluation for all of gs."""
+        measured offset's sign; validity (G, k). One batched evaluation for all of gs.
+        ``c_t``: the outer conics centred on the principal point (:func:`_batch_centre_on`)."""
         gs = np.atleast_1d(np.asarray(gs, dtype=float))
-        n_g, k = len(gs), len(c_px)
-        pred, valid = _batch_predicted_poles(np.tile(c_px, (n_g, 1, 1)), np.repeat(gs, k),
-                                             u0, v0)
+        n_g, k = len(gs), len(c_t)
+        pred, valid = _batch_predicted_poles_centred(np.tile(c_t, (n_g, 1, 1)),
+                                                     np.repeat(gs, k), u0, v0)
         pred, valid = pred.reshape(n_g, k, 2, 2), valid.reshape(n_g, k)
         d = pole[None, :, None, :] - pred
         off = np.einsum("gmki,mi->gmk", pred - centre[None, :, None, :],
@@ -1103,15 +1209,16 @@ def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
         pick = np.argmax(off * np.repeat(sign, rep)[None, :, None], axis=2)
         return np.take_along_axis(d, pick[..., None, None], axis=2)[:, :, 0], valid
 
-    def residual(g: float, pole: np.ndarray, c_px: np.ndarray, centre: np.ndarray,
+    def residual(g: float, pole: np.ndarray, c_t: np.ndarray, centre: np.ndarray,
                  rep: int) -> tuple[np.ndarray, np.ndarray]:
-        r, valid = residuals(np.array([g]), pole, c_px, centre, rep)
+        r, valid = residuals(np.array([g]), pole, c_t, centre, rep)
         return r[0], valid[0]
 
     pole0, cpx0, valid0 = measure(p, 1)
     centre0 = p[:, :2]
     q, h = _perturbations(p, cov)
     pole_q, cpx_q, valid_q = measure(q, 20)
+    ct0, ct_q = _batch_centre_on(cpx0, u0, v0), _batch_centre_on(cpx_q, u0, v0)
     ok = valid0 & np.all(valid_q.reshape(m, 20), axis=1)
     # camera-free tilt: the offset of the centre's image along m̂ and its standard error
     offset0 = np.einsum("mi,mi->m", pole0 - centre0, minor)
@@ -1131,28 +1238,35 @@ def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
         return np.where(valid & ok, np.einsum("gmi,gmi->gm", wr, wr), 1e12)
 
     def chi2(g: float) -> np.ndarray:
-        return chi2_of(*residuals(np.array([g]), pole0, cpx0, centre0, 1))[0]
+        return chi2_of(*residuals(np.array([g]), pole0, ct0, centre0, 1))[0]
 
     scale = max(float(np.max(np.hypot(centre0[:, 0] - u0, centre0[:, 1] - v0))), 1.0)
     g_lo, g_hi = 1.0 / (cfg.f_range[1] * scale), 1.0 / (cfg.f_range[0] * scale)
     grid = np.geomspace(g_lo, g_hi, cfg.grid_points)
     # the residuals on the grid do not depend on the whitening or the frames selected
-    r_grid, valid_grid = residuals(grid, pole0, cpx0, centre0, 1)
+    r_grid, valid_grid = residuals(grid, pole0, ct0, centre0, 1)
     chi2_grid: list[np.ndarray] = []
+    fits: dict[bytes, float] = {}      # per whitening: the minimiser for each selection
 
-    def fit(sel: np.ndarray) -> float:
+    def fit(sel: np.ndarray, start: float | None = None) -> float:
+        key = sel.tobytes()
+        if key in fits:
+            return fits[key]
         if not chi2_grid:
             chi2_grid.append(chi2_of(r_grid, valid_grid))
         cost = np.sum(chi2_grid[0][:, sel], axis=1)
         i = int(np.argmin(cost))
         lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
-        g = _gauss_newton_1d(lambda gs: residuals(gs, pole0, cpx0, centre0, 1), whiten, ok,
-                             sel, float(grid[i]), lo, hi, xtol=1e-9 * hi)
-        if g is not None:
-            return g
-        res = minimize_scalar(lambda g: float(np.sum(chi2(g)[sel])), bounds=(lo, hi),
-                              method="bounded", options={"xatol": 1e-9 * hi})
-        return float(res.x)
+        # the grid's bracket as before; Gauss–Newton from the last minimiser if inside it
+        g0 = start if start is not None and lo <= start <= hi else float(grid[i])
+        g = _gauss_newton_1d(lambda gs: residuals(gs, pole0, ct0, centre0, 1), whiten, ok,
+                             sel, g0, lo, hi, xtol=1e-9 * hi)
+        if g is None:
+            res = minimize_scalar(lambda g: float(np.sum(chi2(g)[sel])), bounds=(lo, hi),
+                                  method="bounded", options={"xatol": 1e-9 * hi})
+            g = float(res.x)
+        fits[key] = g
+        return g
 
     detectable = np.count_nonzero(confident) >= cfg.min_frames
     used = confident.copy() if detectable else ok.copy()
@@ -1164,7 +1278,7 @@ def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
         # select on the *predicted* tilt signal, which does not depend on the noise of the
         # measured offset (selecting on the measured |z| would bias f low on weak frames)
         for _ in range(2):
-            pred, _ = _batch_predicted_poles(cpx0, g_hat, u0, v0)
+            pred, _ = _batch_predicted_poles_centred(ct0, g_hat, u0, v0)
             half = 0.5 * np.abs(np.einsum("mi,mi->m", pred[:, 0] - pred[:, 1], minor))
             with np.errstate(divide="ignore", invalid="ignore"):
                 z_pred = np.where(se_off > 0, half / se_off, 0.0)
@@ -1172,19 +1286,20 @@ def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
             if np.count_nonzero(used) < cfg.min_frames:
                 used = confident.copy()
                 break
-            g_hat = fit(used)
+            g_hat = fit(used, g_hat)
     else:
         z_pred = z_tilt
     # whitening from the delta method at the first estimate
-    r_q, valid_r = residual(g_hat, pole_q, cpx_q, q[:, :2], 20)
+    r_q, valid_r = residual(g_hat, pole_q, ct_q, q[:, :2], 20)
     jac = _central_jacobian(r_q, h)                                        # (m, 10, 2)
     sig_r = np.einsum("mpi,mpq,mqj->mij", jac, cov, jac) + 1e-12 * np.eye(2)
     whiten = np.linalg.inv(np.linalg.cholesky(sig_r))
     chi2_grid.clear()
+    fits.clear()
     base = used & np.all(valid_r.reshape(m, 20), axis=1)
     used = base.copy()
     for _ in range(cfg.max_iter):
-        g_hat = fit(used)
+        g_hat = fit(used, g_hat)
         c2 = chi2(g_hat)
         robust = float(np.median(c2[used])) / (2.0 * math.log(2.0))
         new_used = base & (c2 <= cfg.outlier_z ** 2 * max(robust, 1.0))
@@ -1193,7 +1308,7 @@ def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
         used = new_used
     # linearisation at ĝ: standard error, the unconstrained step, per-frame estimates
     dg = 1e-4 * g_hat
-    (r0, rp, rm), _ = residuals(np.array([g_hat, g_hat + dg, g_hat - dg]), pole0, cpx0,
+    (r0, rp, rm), _ = residuals(np.array([g_hat, g_hat + dg, g_hat - dg]), pole0, ct0,
                                 centre0, 1)
     wr = np.einsum("mij,mj->mi", whiten, r0)
     wj = np.einsum("mij,mj->mi", whiten, (rp - rm) / (2 * dg))

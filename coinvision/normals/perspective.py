@@ -296,8 +296,7 @@ def concentric_pairs(measurements: Sequence[FrameMeasurement], meta: TossMeta,
     """
     radius = 0.5 * meta.coin_diameter_mm
     h = meta.coin_thickness_mm
-    frames: list[int] = []
-    pairs: list[tuple[EllipseFit, EllipseFit]] = []
+    todo: list[tuple[FrameMeasurement, EllipseFit]] = []
     for m in measurements:
         rim = _rim_fit(m)
         if rim is None or m.inner is None or not m.inner or "edge_on" in m.flags:
@@ -305,24 +304,119 @@ def concentric_pairs(measurements: Sequence[FrameMeasurement], meta: TossMeta,
         re, ie = rim.ellipse, m.inner.ellipse
         if abs(ie.a - meta.inner_disk_ratio * re.a) > 0.2 * meta.inner_disk_ratio * re.a:
             continue
+        todo.append((m, rim))
+    if not todo:
+        return [], []
+    rims = np.array([rim.ellipse.params for _, rim in todo])
+    inners = np.array([m.inner.ellipse.params for m, _ in todo])
+    if camera is None:
+        carried, margin, valid = _orthographic_picks(rims, inners, radius, h)
+    else:
+        carried, margin, valid = _perspective_picks(rims, inners, camera, radius, h,
+                                                    meta.inner_disk_ratio)
+    frames: list[int] = []
+    pairs: list[tuple[EllipseFit, EllipseFit]] = []
+    for j, (m, rim) in enumerate(todo):
         try:
-            if camera is None:
-                carried, margin = _orthographic_pick(re, ie, re.a / radius, h)
+            if not valid[j]:     # the one-frame construction (it raises with the reason)
+                ell, sep = _pick_one(rim, m.inner, camera, meta, radius, h)
+            elif camera is None:
+                ell, sep = carried[j], float(margin[j])
             else:
-                tilt = pair_tilt(rim, m.inner, camera, radius_mm=radius, thickness_mm=h,
-                                 ratio=meta.inner_disk_ratio)
-                carried = midplane_inner(ie, tilt.poses[tilt.index], camera, thickness_mm=h)
-                margin = float(tilt.distances_px[1 - tilt.index] - tilt.distances_px[tilt.index])
+                ell, sep = ellipse_from_conic(carried[j]), float(margin[j])
         except (ValueError, np.linalg.LinAlgError) as exc:
             log.debug("frame %d: no concentric pair (%s)", m.frame, exc)
             continue
-        if margin < min_separation_px:
+        if sep < min_separation_px:
             continue
-        fit = EllipseFit(ellipse=carried, rms=m.inner.rms, cov=np.asarray(m.inner.cov),
+        fit = EllipseFit(ellipse=ell, rms=m.inner.rms, cov=np.asarray(m.inner.cov),
                          n_points=m.inner.n_points, method=m.inner.method)
         frames.append(int(m.frame))
         pairs.append((rim, fit))
     return frames, pairs
+
+
+def _pick_one(rim: EllipseFit, inner: EllipseFit, camera: PinholeCamera | None,
+              meta: TossMeta, radius: float, h: float) -> tuple[Ellipse, float]:
+    """One frame of :func:`concentric_pairs`: the carried disk and the margin, px."""
+    if camera is None:
+        return _orthographic_pick(rim.ellipse, inner.ellipse, rim.ellipse.a / radius, h)
+    tilt = pair_tilt(rim, inner, camera, radius_mm=radius, thickness_mm=h,
+                     ratio=meta.inner_disk_ratio)
+    carried = midplane_inner(inner.ellipse, tilt.poses[tilt.index], camera, thickness_mm=h)
+    return carried, float(tilt.distances_px[1 - tilt.index] - tilt.distances_px[tilt.index])
+
+
+def _orthographic_picks(rims: np.ndarray, inners: np.ndarray, radius: float, h: float
+                        ) -> tuple[list[Ellipse | None], np.ndarray, np.ndarray]:
+    """:func:`_orthographic_pick` of all frames at once (ellipse parameter rows (m, 5)):
+    the carried disks, the margins (px) and a validity mask."""
+    from coinvision.geometry.disk_normals import normal_candidates_array
+
+    cands = normal_candidates_array(np.minimum(rims[:, 3] / rims[:, 2], 1.0),
+                                    rims[:, 4])[:, :2]                  # (m, 2, 3)
+    scale = rims[:, 2] / radius
+    half = 0.5 * h
+    du = -half * scale[:, None] * cands[..., 0]                         # (m, 2)
+    dv = half * scale[:, None] * cands[..., 1]
+    d = np.hypot(inners[:, None, 0] + du - rims[:, None, 0],
+                 inners[:, None, 1] + dv - rims[:, None, 1])
+    i = np.argmin(d, axis=1)
+    rows = np.arange(len(rims))
+    margin = d[rows, 1 - i] - d[rows, i]
+    valid = np.all(np.isfinite(d), axis=1)
+    carried: list[Ellipse | None] = [
+        Ellipse(float(inners[j, 0] + du[j, i[j]]), float(inners[j, 1] + dv[j, i[j]]),
+                float(inners[j, 2]), float(inners[j, 3]), float(inners[j, 4]))
+        if valid[j] else None for j in rows]
+    return carried, margin, valid
+
+
+def _perspective_picks(rims: np.ndarray, inners: np.ndarray, camera: PinholeCamera,
+                       radius: float, h: float, ratio: float
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`pair_tilt` and :func:`midplane_inner` of all frames at once (ellipse parameter
+    rows (m, 5)): the carried disks' conics (m, 3, 3), the margins (px: the far pose's
+    predicted disk centre's distance minus the near one's) and a validity mask (False where
+    a one-frame step would raise; those frames are redone one at a time)."""
+    from coinvision.geometry.perspective import (
+        _batch_circle_image_centres,
+        _batch_cone_normals,
+        _batch_normalise,
+        _batch_params_conic,
+        _batch_place,
+    )
+
+    m = len(rims)
+    p_cam = camera.P
+    c_rim = _batch_normalise(_batch_params_conic(rims))
+    q = np.einsum("ji,mjk,kl->mil", p_cam, c_rim, p_cam)
+    q = q / np.linalg.norm(q, axis=(1, 2), keepdims=True)
+    cone_n, valid = _batch_cone_normals(q)
+    n, c, ok = _batch_place(q, cone_n, radius)                          # (m, 2, 3)
+    valid &= np.all(ok, axis=1)
+    half = 0.5 * h
+    uv, ok = _batch_circle_image_centres(camera, (c + half * n).reshape(-1, 3),
+                                         n.reshape(-1, 3), ratio * radius)
+    valid &= np.all(ok.reshape(m, 2), axis=1)
+    dist = np.linalg.norm(uv.reshape(m, 2, 2) - inners[:, None, :2], axis=2)
+    i = np.argmin(dist, axis=1)
+    rows = np.arange(m)
+    margin = dist[rows, 1 - i] - dist[rows, i]
+    # the homography carrying the face to the mid-plane, inverted in closed form:
+    # H⁻¹ = P·(I + (h/2)·n·nᵀ/(n·c))·P⁻¹ (module docstring; A_mid·A_face⁻¹ = I − (h/2)·n·wᵀ)
+    n_i, c_i = n[rows, i], c[rows, i]
+    nc = np.einsum("mi,mi->m", n_i, c_i)
+    valid &= np.isfinite(nc) & (nc != 0)
+    beta = half / np.where(valid, nc, 1.0)
+    pn = n_i @ p_cam.T                                                   # P·n
+    pin = n_i @ np.linalg.inv(p_cam)                                     # P⁻ᵀ·n
+    h_inv = np.eye(3)[None] + beta[:, None, None] * pn[:, :, None] * pin[:, None, :]
+    c_in = _batch_params_conic(inners)
+    carried = np.einsum("mji,mjk,mkl->mil", h_inv, c_in, h_inv)
+    valid &= np.all(np.isfinite(carried), axis=(1, 2)) & np.all(np.isfinite(margin)[:, None],
+                                                                 axis=1)
+    return carried, margin, valid
 
 
 # ======================================================================== candidates per frame
