@@ -76,8 +76,10 @@ def test_gauss_newton_finds_the_bounded_minimiser(seed):
     ref = minimize_scalar(cost, bounds=(lo, hi), method="bounded",
                           options={"xatol": 1e-12}).x
     assert g is not None
-    assert abs(g - exact) < 1e-9 * exact
-    # scipy's bounded minimiser stops at √ε relative: the two agree to that
+    # stopped where the predicted decrease is at rounding level: well inside √ε relative,
+    # where scipy's bounded minimiser (the former method) stops
+    assert abs(g - exact) < 1e-8 * exact
+    assert cost(g) - cost(exact) <= 1e-11 * cost(exact)
     assert abs(ref - exact) < 3e-8 * exact
 
 

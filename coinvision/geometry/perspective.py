@@ -818,15 +818,28 @@ def _batch_params_conic(p: np.ndarray) -> np.ndarray:
     t[:, 0, 0], t[:, 0, 1], t[:, 0, 2] = c, s, -(c * cx + s * cy)
     t[:, 1, 0], t[:, 1, 1], t[:, 1, 2] = -s, c, s * cx - c * cy
     t[:, 2, 2] = 1.0
-    d = np.zeros((m, 3, 3))
-    d[:, 0, 0], d[:, 1, 1], d[:, 2, 2] = 1.0 / (a * a), 1.0 / (b * b), -1.0
-    return np.einsum("mji,mjk,mkl->mil", t, d, t)
+    dd = np.stack((1.0 / (a * a), 1.0 / (b * b), -np.ones(m)), axis=1)
+    return np.swapaxes(t, 1, 2) @ (dd[:, :, None] * t)                 # tᵀ·d·t
 
 
 def _batch_normalise(c: np.ndarray) -> np.ndarray:
     c = c / np.linalg.norm(c, axis=(1, 2), keepdims=True)
     sign = np.where(c[:, 0, 0] + c[:, 1, 1] < 0, -1.0, 1.0)
     return c * sign[:, None, None]
+
+
+def _batch_null_vectors(mat: np.ndarray) -> np.ndarray:
+    """Unit null vectors (m, 3) of rank-2 3×3 matrices (m, 3, 3): the largest of the cross
+    products of two rows (each ⊥ both rows, so ∝ the null vector; the largest is the best
+    conditioned). As the last right singular vector of an SVD, up to sign, for a fraction
+    of its cost."""
+    r0, r1, r2 = mat[:, 0], mat[:, 1], mat[:, 2]
+    cand = np.stack((np.cross(r0, r1), np.cross(r0, r2), np.cross(r1, r2)), axis=1)
+    norms = np.linalg.norm(cand, axis=2)
+    best = np.argmax(norms, axis=1)
+    rows = np.arange(len(mat))
+    nv = cand[rows, best]
+    return nv / np.where(norms[rows, best] > 0, norms[rows, best], 1.0)[:, None]
 
 
 def _batch_centres(c_out: np.ndarray, c_in: np.ndarray,
@@ -847,8 +860,7 @@ def _batch_centres(c_out: np.ndarray, c_in: np.ndarray,
     with np.errstate(divide="ignore", invalid="ignore"):
         q = np.where(valid, mu_d / np.where(valid, mu_c.real, 1.0), 0.0)
     measured = np.sqrt(np.where(q > 0, q, 0.0))
-    _, _, vt = np.linalg.svd(a_out - mu_c.real[:, None, None] * a_in)
-    pc = vt[:, -1, :]
+    pc = _batch_null_vectors(a_out - mu_c.real[:, None, None] * a_in)
     valid &= np.abs(pc[:, 2]) > 1e-12 * np.linalg.norm(pc, axis=1)
     w = np.where(valid, pc[:, 2], 1.0)
     return pc[:, :2] / w[:, None], valid, measured
@@ -971,7 +983,7 @@ def _batch_centre_on(c_px: np.ndarray, u0: float, v0: float) -> np.ndarray:
     T = [[1, 0, u0], [0, 1, v0], [0, 0, 1]] (the part of the normalisation of
     :func:`_predicted_poles` that does not depend on g)."""
     t = np.array([[1.0, 0.0, u0], [0.0, 1.0, v0], [0.0, 0.0, 1.0]])
-    return np.einsum("ji,mjk,kl->mil", t, c_px, t)
+    return t.T @ c_px @ t
 
 
 _FLIP_SIGNS = np.outer(np.diag(_FLIP), np.diag(_FLIP))   # F·X·F = X ∘ this (F diagonal)
@@ -1030,7 +1042,7 @@ def _batch_measure(q: np.ndarray, ref: np.ndarray, rep: int,
     tinv = np.zeros((len(q), 3, 3))
     tinv[:, 0, 0] = tinv[:, 1, 1] = 1.0 / L
     tinv[:, 0, 2], tinv[:, 1, 2], tinv[:, 2, 2] = -cu / L, -cv / L, 1.0
-    c_px = np.einsum("mji,mjk,mkl->mil", tinv, c_out, tinv)
+    c_px = np.swapaxes(tinv, 1, 2) @ c_out @ tinv
     return pole, _batch_normalise(c_px), valid
 
 
@@ -1063,15 +1075,17 @@ def _gauss_newton_1d(residuals: Callable[[np.ndarray], tuple[np.ndarray, np.ndar
     Jacobian); ``whiten`` (m, 2, 2). Each step is clipped to [lo, hi] and halved while the
     cost does not decrease. Converged when the step is below ``xtol``: the stationary point
     of the cost, as a bounded scalar minimiser finds it, with a few batched evaluations
-    instead of tens of single ones. None if a selected frame turns invalid or the iteration
-    does not converge (the caller then falls back to a bounded scalar minimisation).
+    instead of tens of single ones; also converged when the predicted decrease jr²/jj is
+    below 1e-12 of the cost (rounding level). None if a selected frame turns invalid or the
+    iteration does not converge (the caller then falls back to a bounded scalar
+    minimisation).
     """
     def evaluate(g: float) -> tuple[float, float, float] | None:
         dg = 1e-4 * g
         r, valid = residuals(np.array([g, g + dg, g - dg]))
         if not np.all((valid & ok[None, :])[:, sel]):
             return None
-        wr = np.einsum("mij,gmj->gmi", whiten[sel], r[:, sel])
+        wr = (whiten[sel] @ r[:, sel][..., None])[..., 0]
         wj = (wr[1] - wr[2]) / (2.0 * dg)
         return float(np.sum(wr[0] * wr[0])), float(np.sum(wj * wr[0])), float(np.sum(wj * wj))
 
@@ -1084,6 +1098,8 @@ def _gauss_newton_1d(residuals: Callable[[np.ndarray], tuple[np.ndarray, np.ndar
         if not jj > 0:
             return None
         step = -jr / jj
+        if jr * jr / jj <= 1e-12 * cost:     # the predicted decrease is at rounding level
+            return min(max(g + step, lo), hi)
         for _half in range(30):
             g_new = min(max(g + step, lo), hi)
             if abs(g_new - g) <= xtol:
@@ -1091,7 +1107,7 @@ def _gauss_newton_1d(residuals: Callable[[np.ndarray], tuple[np.ndarray, np.ndar
             new = evaluate(g_new)
             if new is None:
                 return None
-            if new[0] <= cost:
+            if new[0] <= cost * (1.0 + 1e-13):
                 break
             step *= 0.5
         else:
@@ -1204,8 +1220,8 @@ def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
                                                      np.repeat(gs, k), u0, v0)
         pred, valid = pred.reshape(n_g, k, 2, 2), valid.reshape(n_g, k)
         d = pole[None, :, None, :] - pred
-        off = np.einsum("gmki,mi->gmk", pred - centre[None, :, None, :],
-                        np.repeat(minor, rep, axis=0))
+        off = np.sum((pred - centre[None, :, None, :])
+                     * np.repeat(minor, rep, axis=0)[None, :, None, :], axis=3)
         pick = np.argmax(off * np.repeat(sign, rep)[None, :, None], axis=2)
         return np.take_along_axis(d, pick[..., None, None], axis=2)[:, :, 0], valid
 
@@ -1234,8 +1250,8 @@ def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
 
     def chi2_of(r: np.ndarray, valid: np.ndarray) -> np.ndarray:
         """Whitened χ² (G, m) of residuals (G, m, 2); 1e12 where not valid or not ok."""
-        wr = np.einsum("mij,gmj->gmi", whiten, r)
-        return np.where(valid & ok, np.einsum("gmi,gmi->gm", wr, wr), 1e12)
+        wr = (whiten @ r[..., None])[..., 0]
+        return np.where(valid & ok, np.sum(wr * wr, axis=2), 1e12)
 
     def chi2(g: float) -> np.ndarray:
         return chi2_of(*residuals(np.array([g]), pole0, ct0, centre0, 1))[0]
