@@ -13,6 +13,13 @@ fixed in one frame (|z| ≥ 3) and the error rate among those; the decision on o
 tosses; the time per frame of each function.
 
     python benchmarks/bench_perspective.py [--tosses 16] [--frames 60] [--seed 1]
+
+With ``--decide TOSS_DIR [TOSS_DIR ...]`` it instead measures each toss once (the default
+pipeline's measure stage) and prints the time of the camera decision
+(:func:`coinvision.estimate.camera.decide_camera`: concentric pairs, focal length, bias),
+best of ``--repeat`` runs, with the decision itself:
+
+    python benchmarks/bench_perspective.py --decide data/toss27 [--repeat 5]
 """
 
 from __future__ import annotations
@@ -81,12 +88,42 @@ def angle_deg(u: np.ndarray, v: np.ndarray) -> float:
     return math.degrees(math.acos(min(1.0, abs(float(u @ v)))))
 
 
+def time_decisions(dirs: list[str], repeat: int) -> None:
+    """Best-of-`repeat` wall time of decide_camera on each measured toss (module docstring)."""
+    from pathlib import Path
+
+    from coinvision.estimate.camera import decide_camera
+    from coinvision.ingest.toss import open_toss
+    from coinvision.measure.frame import measure_frames
+    from coinvision.pipeline import stage_configs
+    from coinvision.pipeline_config import load_pipeline
+
+    pipe = load_pipeline("default")
+    for d in dirs:
+        toss = open_toss(Path(d))
+        ms = measure_frames(toss.frames, stage_configs(pipe, toss)[0])
+        h, w = toss.frames.shape
+        best = math.inf
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            cam = decide_camera(ms, toss.meta, image_size=(int(w), int(h)))
+            best = min(best, time.perf_counter() - t0)
+        print(f"{d}: decide_camera {1e3 * best:.1f} ms ({len(ms)} frames, best of {repeat}): "
+              f"{cam.text}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tosses", type=int, default=16)
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--decide", nargs="+", metavar="TOSS_DIR",
+                    help="time the camera decision on these tosses instead")
+    ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
+    if args.decide:
+        time_decisions(args.decide, args.repeat)
+        return
     rng = np.random.default_rng(args.seed)
 
     rel, zs, err_est, err_true, bias, tilt_fixed, tilt_wrong = [], [], [], [], [], 0, 0

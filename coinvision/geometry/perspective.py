@@ -1146,8 +1146,10 @@ def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
     centre scales like 1/f. The residual r_k(g) — measured minus the nearer prediction, px,
     g = 1/f — is whitened by its delta-method covariance (from the ellipses' covariances,
     evaluated at a first estimate) and Σ‖r_k‖² minimised over g: a log-spaced grid over
-    ``f_range``, then a bounded scalar minimisation; frames whose √χ²_k exceeds
-    ``outlier_z`` times a robust scale are dropped and the fit repeated.
+    ``f_range`` (its residuals computed once, in one batched call), then Gauss–Newton in g
+    inside the grid minimum's bracket (3 trial values per batched call; a bounded scalar
+    minimisation only if it fails); frames whose √χ²_k exceeds ``outlier_z`` times a robust
+    scale are dropped and the fit repeated (fits memoised per selection of frames).
     se(ĝ) = s/√(Σ‖∂r_k/∂g‖²) with s² the residual variance per degree of freedom (the
     frame-to-frame spread; floored at 1, i.e. never below the delta-method value). The
     vanishing line itself, and with it the classic circular-points equation for f (Kim, Kim
