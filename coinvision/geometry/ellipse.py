@@ -1072,6 +1072,18 @@ def _denormalise(pn: np.ndarray, pr: _Prepared) -> np.ndarray:
     return np.array([pr.mu[0] + s * pn[0], pr.mu[1] + s * pn[1], s * pn[2], s * pn[3], pn[4]])
 
 
+def _direct_start(points: np.ndarray, cfg: EllipseFitConfig
+                  ) -> tuple[_Prepared, np.ndarray] | FitFailure:
+    """Guarded, normalised points and the direct fit's parameters on them (or the failure)."""
+    pr = _prepare(points, cfg)
+    if isinstance(pr, FitFailure):
+        return pr
+    pn = _direct_normalised(pr, cfg)
+    if isinstance(pn, FitFailure):
+        return pn
+    return pr, np.array(pn)
+
+
 def _finish(pn: np.ndarray, pr: _Prepared, cfg: EllipseFitConfig, method: str,
             r: np.ndarray | None = None, J: np.ndarray | None = None, *,
             ssr: float | None = None, H: np.ndarray | None = None,
@@ -1427,13 +1439,11 @@ def fit_ellipse_direct(points: np.ndarray, *, config: EllipseFitConfig | None = 
         ``method="direct"`` (GUIDE §1 convention: a ≥ b, θ ∈ [0, π) from +u toward +v).
     """
     cfg = config or DEFAULT_CONFIG
-    pr = _prepare(points, cfg)
-    if isinstance(pr, FitFailure):
-        return pr
-    pn = _direct_normalised(pr, cfg)
-    if isinstance(pn, FitFailure):
-        return pn
-    return _finish(np.array(pn), pr, cfg, "direct", exact=exact)
+    started = _direct_start(points, cfg)
+    if isinstance(started, FitFailure):
+        return started
+    pr, p0 = started
+    return _finish(p0, pr, cfg, "direct", exact=exact)
 
 
 def fit_ellipse_cv2(points: np.ndarray, *, method: Literal["direct", "ams"] = "direct",
@@ -1546,13 +1556,10 @@ def fit_ellipse(points: np.ndarray, *, method: Literal["refined", "direct"] = "r
         return fit_ellipse_direct(points, config=cfg)
     if method != "refined":
         raise ValueError(f"unknown method {method!r} (expected 'refined' or 'direct')")
-    pr = _prepare(points, cfg)
-    if isinstance(pr, FitFailure):
-        return pr
-    pn = _direct_normalised(pr, cfg)
-    if isinstance(pn, FitFailure):
-        return pn
-    p0 = np.array(pn)
+    started = _direct_start(points, cfg)
+    if isinstance(started, FitFailure):
+        return started
+    pr, p0 = started
     start = _ams_normalised(pr) if cfg.ams_start else None
     out = _refine(pr, p0 if start is None else start, cfg)
     if isinstance(out, str):
