@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from coinvision.geometry.ellipse import (
@@ -16,16 +14,12 @@ from coinvision.geometry.ellipse import (
 
 
 def cv2_box_to_ellipse(box: tuple) -> Ellipse | None:
-    """An OpenCV RotatedRect ((cx, cy), (w, h), angle°) as an Ellipse (GUIDE §1), or None."""
+    """An OpenCV RotatedRect ((cx, cy), (w, h), angle°) as an Ellipse (GUIDE §1, through
+    :meth:`Ellipse.from_cv2_box`), or None if OpenCV returned no proper ellipse."""
     (cx, cy), (w, h), ang = box
     if not (np.isfinite([cx, cy, w, h, ang]).all() and w > 0 and h > 0):
         return None
-    theta = math.radians(ang)
-    a, b = 0.5 * w, 0.5 * h
-    if b > a:
-        a, b = b, a
-        theta += 0.5 * math.pi
-    return Ellipse(float(cx), float(cy), float(a), float(b), float(theta % math.pi))
+    return Ellipse.from_cv2_box(box)
 
 
 def fit(points: np.ndarray, method: str) -> EllipseFit | FitFailure:
@@ -36,12 +30,3 @@ def fit(points: np.ndarray, method: str) -> EllipseFit | FitFailure:
         return fit_ellipse_cv2(points, method="direct")
     return fit_ellipse(points, method=method)  # type: ignore[arg-type]
 
-
-def se_axis_ratio(f: EllipseFit) -> float:
-    """Standard error of b/a."""
-    return float(f.se_axis_ratio)
-
-
-def se_theta(f: EllipseFit) -> float:
-    """Standard error of θ, rad."""
-    return float(f.se_theta)

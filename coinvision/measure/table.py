@@ -46,7 +46,6 @@ import numpy as np
 import pandas as pd
 
 from coinvision.geometry.ellipse import EllipseFit
-from coinvision.measure import _fit
 from coinvision.measure.calibration import frame_calibration
 from coinvision.measure.types import FrameMeasurement
 from coinvision.physics.coin import US_HALF_DOLLAR
@@ -73,7 +72,7 @@ def _ellipse_cols(prefix: str, f: EllipseFit | None) -> dict[str, float]:
     e = f.ellipse
     return {f"{prefix}_cx": e.cx, f"{prefix}_cy": e.cy, f"{prefix}_a": e.a,
             f"{prefix}_b": e.b, f"{prefix}_theta": e.theta, f"{prefix}_rms": f.rms,
-            f"{prefix}_se_ratio": _fit.se_axis_ratio(f), f"{prefix}_se_theta": _fit.se_theta(f),
+            f"{prefix}_se_ratio": float(f.se_axis_ratio), f"{prefix}_se_theta": float(f.se_theta),
             f"{prefix}_n": float(f.n_points)}
 
 

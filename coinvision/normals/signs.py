@@ -215,7 +215,12 @@ def _viterbi_one(unary: list[list[float]], pair: list[list[list[float]]],
             back.append(arg)
         acc = new_acc
         backs.append(back)
-    j = min(states, key=acc.__getitem__)
+    return _backtrace(acc, backs)
+
+
+def _backtrace(acc: list[float], backs: list) -> tuple[list[int], float]:
+    """The cheapest final state (first minimum) and its path through the back-pointers."""
+    j = min(range(len(acc)), key=acc.__getitem__)
     cost = acc[j]
     path = [j]
     for back in reversed(backs):
@@ -248,15 +253,7 @@ def _viterbi_one4(unary: list[list[float]], pair: list[list[list[float]]]
             back.append(arg)
         a0, a1, a2, a3 = new[0] + u0, new[1] + u1, new[2] + u2, new[3] + u3
         backs.append((back[0], back[1], back[2], back[3]))
-    acc = [a0, a1, a2, a3]
-    j = min(range(4), key=acc.__getitem__)
-    cost = acc[j]
-    path = [j]
-    for bk in reversed(backs):
-        j = bk[j]
-        path.append(j)
-    path.reverse()
-    return path, cost
+    return _backtrace([a0, a1, a2, a3], backs)
 
 
 def _batch_costs(unary_one: np.ndarray, pair: np.ndarray) -> np.ndarray:
