@@ -1161,8 +1161,6 @@ def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
     ValueError
         If fewer than ``min_frames`` frames are usable, or `ratio` is outside (0, 1).
     """
-    from scipy.optimize import minimize_scalar
-
     cfg = config or DEFAULT_FOCAL_CONFIG
     if not 0 < ratio < 1:
         raise ValueError(f"ratio must lie in (0, 1), got {ratio!r}")
@@ -1279,7 +1277,9 @@ def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
         g0 = start if start is not None and lo <= start <= hi else float(grid[i])
         g = _gauss_newton_1d(lambda gs: residuals(gs, pole0, ct0, centre0, 1), whiten, ok,
                              sel, g0, lo, hi, xtol=1e-9 * hi)
-        if g is None:
+        if g is None:  # rare: scipy only here, not at import or on every call
+            from scipy.optimize import minimize_scalar
+
             res = minimize_scalar(lambda g: float(np.sum(chi2(g)[sel])), bounds=(lo, hi),
                                   method="bounded", options={"xatol": 1e-9 * hi})
             g = float(res.x)

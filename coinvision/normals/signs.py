@@ -50,9 +50,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from coinvision.normals.candidates import FrameNormals
+from coinvision.normals.minimize import minimize_bounded
 from coinvision.normals.model import (
     PrecessionFit,
     fit_precession,
@@ -397,9 +397,9 @@ def estimate_omega(cands: np.ndarray, t: np.ndarray, se: np.ndarray, allowed: np
     for i in cand_idx:
         a, b = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
         if b > a:
-            res = minimize_scalar(lambda o: float(rss(np.array([o]))[0]), bounds=(a, b),
-                                  method="bounded", options={"xatol": 1e-4 * grid[i]})
-            refined.append((float(res.x), float(res.fun)))
+            x, fx, _ = minimize_bounded(lambda o: float(rss(np.array([o]))[0]), float(a),
+                                        float(b), xatol=float(1e-4 * grid[i]))
+            refined.append((x, fx))
         else:
             refined.append((float(grid[i]), float(r[i])))
     least = min(v for _, v in refined)
