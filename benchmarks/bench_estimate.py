@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/bench_estimate.py [N_TOSSES] [--toss DIR] [--repeat R] [--profile]
+    python benchmarks/bench_estimate.py [N_TOSSES] [--toss DIR ...] [--repeat R] [--profile]
 
 Synthetic tosses from tests/test_normals_synth.make_toss (ψ ∈ [0.5, 1.57], 32–44 rev/s, 60–150
 frames at 400–1000 fps, gaps, 2 undetected outliers, ellipse noise b/a σ 0.001–0.003, θ σ
@@ -16,9 +16,12 @@ slope), the rest (up direction, τ fit, p, bookkeeping). Times are medians over 
 best of R runs, as this thread's CPU time (robust to other processes sharing the cores) and
 as wall time.
 
-``--toss DIR`` also measures a toss's frames once with the default pipeline (e.g.
-data/toss27) and times its estimation the same way; ``--profile`` adds a cProfile listing of
-that toss's estimation (top functions by own time).
+``--toss DIR [DIR ...]`` also measures each toss's frames once with the default pipeline
+(e.g. data/toss27, or /tmp/bb20/footage/toss*) and times its estimation the same way, and the
+camera decision (:func:`coinvision.estimate.camera.decide_camera`, as coinvision.pipeline
+calls it, best of R by CPU time); the last line, ``per toss (estimate + decide_camera)``, is
+the median over those tosses of the two together, CPU ms. ``--profile`` adds a cProfile
+listing of the first toss's estimation and camera decision (top functions by own time).
 """
 
 from __future__ import annotations
@@ -132,7 +135,23 @@ def synthetic(n: int, repeat: int, timer: StepTimer) -> None:
         print(_row(f"{name} (wall)", r["wall"]))
 
 
-def real_toss(path: Path, repeat: int, timer: StepTimer, profile: bool) -> None:
+def _best_cpu(fn: Callable[[], Any], repeat: int) -> tuple[Any, float, float]:
+    """Best-of-``repeat`` (by CPU) result, CPU and wall time of ``fn()``, s."""
+    best: tuple[Any, float, float] | None = None
+    for _ in range(repeat):
+        c0, w0 = time.thread_time(), time.perf_counter()
+        out = fn()
+        cpu, wall = time.thread_time() - c0, time.perf_counter() - w0
+        if best is None or cpu < best[1]:
+            best = (out, cpu, wall)
+    assert best is not None
+    return best
+
+
+def real_toss(path: Path, repeat: int, timer: StepTimer, profile: bool) -> tuple[float, float]:
+    """Print the estimation's steps and the camera decision's time for one toss; returns
+    (estimate, decide_camera) CPU s."""
+    from coinvision.estimate.camera import CameraConfig, decide_camera
     from coinvision.ingest.toss import open_toss
     from coinvision.measure.frame import measure_frames
     from coinvision.pipeline import stage_configs
@@ -141,38 +160,57 @@ def real_toss(path: Path, repeat: int, timer: StepTimer, profile: bool) -> None:
     toss = open_toss(path)
     mc, nc, sm, sc, ec = stage_configs(load_pipeline("default"), toss)
     meas = measure_frames(toss.frames, mc)
+    height, width = toss.frames.shape
+
+    def camera() -> Any:
+        return decide_camera(meas, toss.meta, image_size=(int(width), int(height)),
+                             config=CameraConfig())
+
+    cam, cam_cpu, cam_wall = _best_cpu(camera, repeat)
 
     def run() -> Any:
         return estimate_toss(meas, toss.meta, config=ec, signs=sm, normals_config=nc,
-                             signs_config=sc)
+                             signs_config=sc, camera=cam.pinhole,
+                             perspective_config=CameraConfig().perspective)
 
     est, cpu, wall = timer.run(run, repeat)
     print(f"{path}: {len(meas)} frames, psi {est.psi:.4f} "
           f"[{est.psi_ci95[0]:.4f}, {est.psi_ci95[1]:.4f}] ({est.psi_method}), "
-          f"best of {repeat}")
-    print(_header())
-    print(_row("default (cpu)", [cpu]))
-    print(_row("default (wall)", [wall]))
+          f"camera {cam.model}, best of {repeat}")
+    print(_header() + f"{'camera':>9s}{'both':>9s}")
+    print(_row("default (cpu)", [cpu])
+          + f"{1e3 * cam_cpu:9.2f}{1e3 * (cpu['total'] + cam_cpu):9.2f}")
+    print(_row("default (wall)", [wall])
+          + f"{1e3 * cam_wall:9.2f}{1e3 * (wall['total'] + cam_wall):9.2f}")
     if profile:
         prof = cProfile.Profile()
         prof.enable()
+        camera()
         run()
         prof.disable()
         pstats.Stats(prof).sort_stats("tottime").print_stats(20)
+    return cpu["total"], cam_cpu
 
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("n", nargs="?", type=int, default=40, help="synthetic tosses")
-    ap.add_argument("--toss", type=Path, help="also time this toss (frames measured once)")
+    ap.add_argument("--toss", type=Path, nargs="+",
+                    help="also time these tosses (frames measured once)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per toss, best kept")
     ap.add_argument("--profile", action="store_true", help="cProfile the --toss estimation")
     args = ap.parse_args(argv)
     timer = StepTimer()
     if args.n > 0:
         synthetic(args.n, args.repeat, timer)
-    if args.toss is not None:
-        real_toss(args.toss, args.repeat, timer, args.profile)
+    if args.toss:
+        times = [real_toss(p, args.repeat, timer, args.profile and i == 0)
+                 for i, p in enumerate(args.toss)]
+        est, cam = (1e3 * np.array(v) for v in zip(*times))
+        print(f"per toss (estimate + decide_camera), median of {len(times)} tosses, CPU: "
+              f"{float(np.median(est + cam)):.2f} ms (estimate {float(np.median(est)):.2f} ms, "
+              f"decide_camera {float(np.median(cam)):.2f} ms; means {float(np.mean(est)):.2f} "
+              f"+ {float(np.mean(cam)):.2f} ms)")
 
 
 if __name__ == "__main__":
