@@ -167,7 +167,9 @@ def initial_guess(normals: np.ndarray, t: np.ndarray, *, weights: np.ndarray | N
     pred = ph[0] + omega * (t - t[0])
     unwrapped = pred + np.angle(np.exp(1j * (ph - pred)))
     if len(t) >= 3 and np.ptp(t) > 0:
-        slope, _icpt = np.polyfit(t - t_ref, unwrapped, 1)
+        x = t - t_ref  # least-squares slope (np.polyfit's degree 1, in closed form)
+        slope = float(np.dot(x - x.mean(), unwrapped - unwrapped.mean()) / np.dot(x - x.mean(),
+                                                                                   x - x.mean()))
         if slope > 0 and abs(slope - omega) < 0.3 * omega:
             omega = float(slope)
     phase = float(np.angle(np.mean(np.exp(1j * (ph - omega * (t - t_ref))))))
@@ -328,6 +330,13 @@ def _robust(loss: str, f_scale: float, r: np.ndarray, j: np.ndarray | None
     if loss == "linear":
         return 0.5 * float(r @ r), r, j
     f2 = f_scale * f_scale
+    if loss == "soft_l1":
+        # ρ' + 2ρ''z = 1/(t√t) with t = 1 + z (the same quantities, fewer array passes)
+        t = 1.0 + (r * r) / f2
+        st = np.sqrt(t)
+        scale = np.sqrt(np.maximum(1.0 / (t * st), np.finfo(float).eps))
+        cost = f2 * float(np.sum(st - 1.0))
+        return cost, r / (st * scale), None if j is None else j * scale[:, None]
     rho0, rho1, rho2 = _rho(loss, (r * r) / f2)
     cost = 0.5 * f2 * float(np.sum(rho0))
     scale = rho1 + 2.0 * (rho2 / f2) * r * r
