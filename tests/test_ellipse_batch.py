@@ -1,0 +1,96 @@
+"""The batched orthogonal-distance refinement against the one-at-a-time refined fit and brute
+force."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from coinvision.geometry.ellipse import Ellipse, fit_ellipse, fit_ellipse_cv2
+from coinvision.geometry.ellipse_batch import _feet, refine_ellipses
+
+
+def _points(rng, a, ratio, theta, n, sigma, arc=2 * math.pi):
+    cx, cy = rng.uniform(20, 200, 2)
+    t = rng.uniform(0, arc, n)
+    x, y = a * np.cos(t), a * ratio * np.sin(t)
+    c, s = math.cos(theta), math.sin(theta)
+    p = np.column_stack((cx + c * x - s * y, cy + s * x + c * y))
+    return p + rng.normal(0, sigma, p.shape)
+
+
+@pytest.fixture(scope="module")
+def sets():
+    rng = np.random.default_rng(7)
+    out = []
+    for ratio in (1.0, 0.995, 0.8, 0.5, 0.3, 0.15):
+        for theta in (0.0, 0.4, 1.5, 2.9):
+            for sigma in (0.02, 0.2):
+                out.append(_points(rng, rng.uniform(12, 60), ratio, theta,
+                                   int(rng.integers(40, 300)), sigma))
+    return out
+
+
+def test_same_optimum_as_the_refined_fit(sets):
+    starts = [fit_ellipse_cv2(p, method="ams").ellipse for p in sets]
+    batch = refine_ellipses(sets, starts)
+    for p, got in zip(sets, batch):
+        ref = fit_ellipse(p)
+        assert got and ref and got.method == "refined"
+        se = np.sqrt(np.diag(ref.cov))
+        e, r = got.ellipse, ref.ellipse
+        # both stop within 1e-2 standard errors of the optimum (the same rule)
+        assert np.all(np.abs(np.subtract(e.params, r.params)[:4]) <= 0.03 * se[:4] + 1e-9)
+        if r.axis_ratio < 0.98:
+            assert abs(math.remainder(e.theta - r.theta, math.pi)) <= 0.03 * se[4] + 1e-9
+            np.testing.assert_allclose(got.cov, ref.cov, rtol=0.02, atol=1e-14)
+        else:
+            np.testing.assert_allclose(got.cov[:4, :4], ref.cov[:4, :4], rtol=0.02, atol=1e-14)
+        assert got.rms == pytest.approx(ref.rms, rel=1e-4)
+        assert 0 <= e.theta < math.pi and e.a >= e.b > 0
+
+
+def test_exact_circle_leaves_theta_free():
+    t = np.linspace(0, 2 * math.pi, 90, endpoint=False)
+    p = np.column_stack((50 + 20 * np.cos(t), 40 + 20 * np.sin(t)))
+    (got,) = refine_ellipses([p], [Ellipse(50.2, 39.9, 20.3, 19.8, 0.3)])
+    ref = fit_ellipse(p)
+    assert got and got.cov[4, 4] == math.inf == ref.cov[4, 4]
+    np.testing.assert_allclose(got.ellipse.params[:4], [50.0, 40.0, 20.0, 20.0], atol=1e-7)
+
+
+def test_feet_against_dense_search(rng):
+    a = np.full(400, 30.0)
+    b = rng.uniform(4.0, 30.0, 400)
+    t = rng.uniform(0, math.pi / 2, 400)
+    d = rng.uniform(-0.5, 0.5, 400)
+    nx, ny = b * np.cos(t), a * np.sin(t)
+    nn = np.hypot(nx, ny)
+    X = a * np.cos(t) + d * nx / nn
+    Y = b * np.sin(t) + d * ny / nn
+    X, Y = np.abs(X), np.abs(Y)
+    _phi, c, s, ok = _feet(X, Y, a, b, np.arctan2(a * Y, b * X))
+    assert ok.all()
+    grid = np.linspace(0, math.pi / 2, 20001)
+    for i in range(0, 400, 37):
+        dist = np.hypot(a[i] * np.cos(grid) - X[i], b[i] * np.sin(grid) - Y[i])
+        best = float(dist.min())
+        assert math.hypot(a[i] * c[i] - X[i], b[i] * s[i] - Y[i]) <= best + 1e-9
+
+
+def test_bad_start_and_tiny_sets_fall_back(rng):
+    p = _points(rng, 30, 0.6, 0.7, 120, 0.05)
+    few = p[:5]
+    far = Ellipse(500.0, 500.0, 3.0, 1.0, 0.0)
+    out = refine_ellipses([p, few, p], [fit_ellipse_cv2(p).ellipse, far, far])
+    ref = fit_ellipse(p)
+    assert out[0] and out[2]
+    np.testing.assert_allclose(out[2].ellipse.params[:4], ref.ellipse.params[:4], atol=1e-5)
+    assert not out[1]
+
+
+def test_one_start_per_set():
+    with pytest.raises(ValueError):
+        refine_ellipses([np.zeros((10, 2))], [])
