@@ -9,12 +9,11 @@ import contextlib
 import json
 import math
 import os
+import sys
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 
 @contextlib.contextmanager
@@ -61,11 +60,37 @@ def atomic_write_json(target: str | os.PathLike[str], obj: Any) -> None:
 
 
 def to_jsonable(obj: Any) -> Any:
-    """Plain JSON types: numpy scalars and arrays to Python, NaN and inf to None, paths to str."""
+    """Plain JSON types: numpy scalars and arrays to Python, NaN and inf to None, paths to str.
+
+    numpy is not imported here: if it has not been imported, no numpy object can exist.
+    """
+    np = sys.modules.get("numpy")
+    if np is None:
+        return _plain(obj)
+    return _with_numpy(obj, np)
+
+
+def _plain(obj: Any) -> Any:
     if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, bool):
+        return obj
+    if isinstance(obj, int):
+        return int(obj)
+    if isinstance(obj, float):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    return obj
+
+
+def _with_numpy(obj: Any, np: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _with_numpy(v, np) for k, v in obj.items()}
     if isinstance(obj, list | tuple | np.ndarray):
-        return [to_jsonable(v) for v in obj]
+        return [_with_numpy(v, np) for v in obj]
     if isinstance(obj, bool | np.bool_):
         return bool(obj)
     if isinstance(obj, int | np.integer):

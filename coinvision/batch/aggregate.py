@@ -52,8 +52,15 @@ def _finite(x: Any) -> float | None:
 
 
 def _t975(dof: int) -> float:
+    """t₀.₉₇₅ with ``dof`` degrees of freedom (the normal quantile for ``dof < 1``):
+    scipy's ``stdtrit``, from the table of its values in :mod:`coinvision.batch._t975` up to
+    400 degrees of freedom (no scipy import), else from scipy itself."""
     if dof < 1:
         return Z975
+    from coinvision.batch._t975 import T975
+
+    if dof <= len(T975):
+        return T975[dof - 1]
     from scipy.special import stdtrit
 
     return float(stdtrit(dof, 0.975))

@@ -14,11 +14,22 @@ worker raises is an ``error`` outcome with the one-line reason. A worker process
 time in a fresh pool, and the one that kills its worker again is an ``error`` outcome — the
 batch goes on. On KeyboardInterrupt (SIGINT; the command maps SIGTERM to it) the workers are
 terminated and the exception propagates; only finished folders exist.
+
+Start-up. On Linux the workers are forked from this process (start method ``fork``) once it
+has imported the pipeline's modules (:data:`PRELOAD`, with single-threaded BLAS/OpenMP), so
+that the interpreter start and the imports are paid once for all workers, no forkserver or
+resource-tracker process is started, and the workers begin on their first toss at once.
+Forking is safe only from a single-threaded process: if this process already runs other
+threads (a BLAS pool started by an earlier numpy import, a progress-bar monitor, a Dask
+client), the pool falls back to a forkserver preloading the same modules. The workers reset
+SIGTERM (the command maps it to KeyboardInterrupt in this process) and ignore SIGINT.
 """
 
 from __future__ import annotations
 
 import contextlib
+import gc
+import importlib
 import logging
 import multiprocessing
 import os
@@ -53,7 +64,7 @@ DIED = "the worker process died while analysing this toss (crashed or killed)"
 THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
               "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")
 
-#: Modules a forkserver imports once, before forking the workers.
+#: Modules imported once before the workers are forked (by this process, or by a forkserver).
 PRELOAD = ("coinvision.batch.engine", "numpy", "cv2", "coinvision.report.run")
 
 
@@ -124,8 +135,8 @@ class EngineConfig:
         Local: worker processes (None: all cores, at most one per task). Dask without a
         scheduler: workers of the LocalCluster.
     start_method : {"forkserver", "spawn", "fork"} or None
-        Local pool's multiprocessing context (None: forkserver where available, else spawn;
-        fork is unsafe once OpenCV's threads exist and is not recommended).
+        Local pool's multiprocessing context (None: :func:`choose_start_method` — fork from
+        this process when that is safe, else forkserver where available, else spawn).
     scheduler : str or None
         Dask scheduler address (None: a LocalCluster with ``jobs`` single-threaded workers).
     max_tasks_per_child : int or None
@@ -160,8 +171,11 @@ def limit_threads() -> None:
 
 
 def _init_worker(log_level: int = logging.ERROR) -> None:
-    # The parent handles SIGINT (Ctrl-C reaches the whole process group) and terminates us.
+    # The parent handles SIGINT (Ctrl-C reaches the whole process group) and terminates us
+    # (SIGTERM: a forked worker inherits the command's SIGTERM-as-KeyboardInterrupt handler,
+    # which would make a terminated worker report the interrupt and carry on).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     limit_threads()
     if log_level > logging.DEBUG and "cv2" in sys.modules:
         # OpenCV's own messages about corrupt frames: the reader reports them per toss.
@@ -261,9 +275,39 @@ def order_tasks(tasks: Iterable[TossTask]) -> list[TossTask]:
 
 
 def default_start_method() -> str:
-    """forkserver where the platform has it (Linux, macOS), else spawn."""
+    """fork on Linux, else forkserver where the platform has it (macOS), else spawn.
+
+    fork is the default only where it is known to be safe with OpenCV and numpy (Linux, from
+    a single-threaded process: :func:`choose_start_method` checks that when the pool starts).
+    """
     methods = multiprocessing.get_all_start_methods()
+    if sys.platform.startswith("linux") and "fork" in methods:
+        return "fork"
     return "forkserver" if "forkserver" in methods else "spawn"
+
+
+def thread_count() -> int | None:
+    """Threads of this process, native ones included (Linux: ``/proc/self/task``); None
+    where the OS does not say."""
+    try:
+        return len(os.listdir("/proc/self/task"))
+    except OSError:
+        return None
+
+
+def choose_start_method(requested: str | None = None, *,
+                        max_tasks_per_child: int | None = None) -> str:
+    """The start method a pool uses now: ``requested`` if given, else :func:`default_start_method`,
+    except that fork falls back to forkserver (or spawn) when this process runs more than one
+    thread (forking it could copy a lock held by another thread) or when workers are to be
+    restarted (``max_tasks_per_child``, which Python does not allow with fork)."""
+    if requested:
+        return requested
+    method = default_start_method()
+    if method == "fork" and (max_tasks_per_child is not None or thread_count() != 1):
+        methods = multiprocessing.get_all_start_methods()
+        method = "forkserver" if "forkserver" in methods else "spawn"
+    return method
 
 
 def _context(method: str | None, preload: Sequence[str]) -> multiprocessing.context.BaseContext:
@@ -276,11 +320,25 @@ def _context(method: str | None, preload: Sequence[str]) -> multiprocessing.cont
     return ctx
 
 
+def preload(modules: Sequence[str] = PRELOAD, *, log_level: int = logging.ERROR) -> None:
+    """Import ``modules`` into this process, before forking workers from it.
+
+    Done inside :func:`_worker_environment`, so that a numpy imported here for the first
+    time starts no BLAS/OpenMP threads (they would make forking unsafe, and the workers are
+    to be single-threaded anyway); this process's own numpy then stays single-threaded.
+    """
+    with _worker_environment(log_level):
+        for name in modules:
+            importlib.import_module(name)
+
+
 def prestart(start_method: str | None = None, *, log_level: int = logging.ERROR) -> None:
     """Start the forkserver now, preloading the pipeline's modules, so that this import
-    (the largest part of a batch's start-up) overlaps with the caller's own work.
+    overlaps with the caller's own work.
 
-    Does nothing unless the start method is forkserver. Safe to call more than once.
+    Does nothing unless the start method is forkserver (the default, fork, needs no server:
+    the pool preloads the modules into this process just before forking). Safe to call more
+    than once.
     """
     if (start_method or default_start_method()) != "forkserver":
         return
@@ -335,16 +393,39 @@ def run_local(tasks: Sequence[TossTask], settings: WorkerSettings, *, jobs: int,
     if not pending:
         return
     jobs = max(1, min(int(jobs), len(pending)))
-    # Preload the real pipeline's imports into the forkserver (once, not once per worker);
-    # an injected worker's module is imported by the workers themselves.
-    ctx = _context(start_method, PRELOAD if settings.worker is None else ())
+    # The real pipeline's modules, imported once before the workers start: into this process
+    # when they are forked from it, else into the forkserver. An injected worker's module is
+    # imported already (it pickles by reference).
+    modules = PRELOAD if settings.worker is None else ()
     kwargs: dict[str, Any] = {}
     if max_tasks_per_child is not None:
         kwargs["max_tasks_per_child"] = max_tasks_per_child
+    fresh: list[ProcessPoolExecutor] = []  # a pool whose workers are not started yet
 
     def new_pool() -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
-                                   initargs=(log_level,), **kwargs)
+        method = choose_start_method(start_method, max_tasks_per_child=max_tasks_per_child)
+        if method == "fork" and modules:
+            preload(modules, log_level=log_level)  # a no-op once imported
+            method = choose_start_method(start_method, max_tasks_per_child=max_tasks_per_child)
+        log.debug("local pool: %d worker(s), start method %s", jobs, method)
+        executor = ProcessPoolExecutor(max_workers=jobs, mp_context=_context(method, modules),
+                                       initializer=_init_worker, initargs=(log_level,),
+                                       **kwargs)
+        fresh[:] = [executor]
+        return executor
+
+    def submit(executor: ProcessPoolExecutor, task: TossTask) -> Future[TossOutcome]:
+        if executor not in fresh:
+            return executor.submit(execute_task, task, settings)
+        # The first submit starts the workers (all of them, with fork): the objects alive
+        # here now are frozen, so that the workers' garbage collector neither scans them nor
+        # copies their pages (copy-on-write) by touching them.
+        fresh.clear()
+        gc.freeze()
+        try:
+            return executor.submit(execute_task, task, settings)
+        finally:
+            gc.unfreeze()
 
     inflight: dict[Future[TossOutcome], TossTask] = {}
     with _worker_environment(log_level):
@@ -354,11 +435,11 @@ def run_local(tasks: Sequence[TossTask], settings: WorkerSettings, *, jobs: int,
                 if solo:
                     if not inflight:
                         task = solo.popleft()
-                        inflight[executor.submit(execute_task, task, settings)] = task
+                        inflight[submit(executor, task)] = task
                 else:
                     while pending and len(inflight) < jobs:
                         task = pending.popleft()
-                        inflight[executor.submit(execute_task, task, settings)] = task
+                        inflight[submit(executor, task)] = task
                 done, _ = wait(inflight, return_when=FIRST_COMPLETED)
                 broken: list[TossTask] = []
                 for fut in done:

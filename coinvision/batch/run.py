@@ -76,7 +76,8 @@ class BatchConfig:
     scheduler : str or None
         Dask scheduler address (None: a LocalCluster).
     start_method : str or None
-        Local pool's multiprocessing start method (None: forkserver, else spawn).
+        Local pool's multiprocessing start method (None: fork from this process where that
+        is safe, else forkserver, else spawn; :func:`coinvision.batch.engine.choose_start_method`).
     worker_log_level : int
         Logging level in the local worker processes (per-toss warnings also go to the
         ``warnings`` column).
@@ -149,13 +150,15 @@ def _absolute(source: Any) -> Any:
 
 def count_frames(source: Any) -> int | None:
     """Frames of a toss as found now (image files; a video's header); None if unknown."""
-    from coinvision.ingest.frames import VideoFile, list_images
+    from coinvision.ingest.listing import count_images
 
     try:
         if source.kind == "prefix":
             return len(source.files)
         if source.kind == "folder":
-            return len(list_images(source.path))
+            return count_images(source.path)
+        from coinvision.ingest.frames import VideoFile
+
         video = VideoFile(source.path)
         video.close()
         return len(video)
@@ -265,13 +268,11 @@ def run_batch(root: str | Path, *, out_dir: str | Path | None = None,
     """
     config = config or BatchConfig()
     if config.executor == "local" and worker is None and Path(root).is_dir():
-        # The forkserver imports the pipeline (~0.7 s) while this process imports the
-        # tables' modules and finds the tosses: the two overlap on two cores.
+        # Only with --start-method forkserver: the forkserver imports the pipeline while this
+        # process finds the tosses. By default (fork) the pool imports it into this process
+        # just before forking the workers, and not at all if every toss is reused.
         prestart(config.start_method, log_level=config.worker_log_level)
-    import scipy.special  # noqa: F401  (the mean p's t quantile, at the end)
-
     from coinvision.pipeline_config import load_pipeline
-    from coinvision.report import tables  # noqa: F401  (needed at the end; imported now)
 
     root = Path(root)
     if not root.is_dir():

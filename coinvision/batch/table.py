@@ -16,7 +16,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from coinvision.ingest.frames import natural_key
+from coinvision.ingest.listing import natural_key
 from coinvision.ioutil import atomic_write_text
 
 #: GUIDE §8's columns, in order (the user contract: never renamed).

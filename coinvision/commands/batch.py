@@ -84,7 +84,11 @@ class _Progress:
         if sys.stderr.isatty() and total:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total, unit="toss", file=sys.stderr, dynamic_ncols=True)
+            # No monitor thread (tqdm starts one per process by default): the workers are
+            # forked from this process after the bar exists, and forking is safe only from a
+            # single-threaded process (coinvision.batch.engine).
+            bar = type("_Bar", (tqdm,), {"monitor_interval": 0})
+            self.bar = bar(total=total, unit="toss", file=sys.stderr, dynamic_ncols=True)
 
     def __call__(self, outcome: Any, done: int, total: int) -> None:
         if self.quiet:

@@ -24,9 +24,8 @@ import logging
 import math
 import operator
 import os
-import re
 from abc import ABC, abstractmethod
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,20 +34,27 @@ import cv2
 import numpy as np
 
 from coinvision.errors import InputError
+from coinvision.ingest.listing import (  # noqa: F401  (re-exported: part of this module's API)
+    IMAGE_SUFFIXES,
+    VIDEO_SUFFIXES,
+    _suffix,
+    count_images,
+    image_names,
+    is_image_file,
+    is_video_file,
+    list_images,
+    natural_key,
+    natural_sorted,
+)
 
 logger = logging.getLogger(__name__)
 
-#: Image file suffixes read by :class:`ImageFolder` (compared case-insensitively).
-IMAGE_SUFFIXES = frozenset({".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp"})
-#: Video file suffixes read by :class:`VideoFile` (compared case-insensitively).
-VIDEO_SUFFIXES = frozenset({".mp4", ".avi", ".mov"})
 #: Frame rate assumed when nothing gives one (the paper's camera ran at about 600 fps).
 DEFAULT_FPS = 600.0
 
 _JPEG_SUFFIXES = frozenset({".jpg", ".jpeg"})
 _JPEG_TAIL = 64  # bytes at the end of a JPEG searched for its end-of-image marker
 _GRAB_AHEAD = 32  # a video forward jump up to this many frames grabs instead of seeking
-_DIGITS = re.compile(r"(\d+)")
 _DTYPES = (np.dtype(np.uint8), np.dtype(np.uint16))
 
 
@@ -81,49 +87,6 @@ class Frame:
     def ok(self) -> bool:
         """True if the frame was read (``image`` is not None)."""
         return self.image is not None
-
-
-def natural_key(name: str) -> tuple[Any, ...]:
-    """Sort key ordering digit runs by value, so ``frame_2`` < ``frame_10``.
-
-    The stem is compared before the suffix (``a.png`` < ``a2.png``); letters compare
-    case-insensitively; the name itself breaks ties, so the order is total and deterministic.
-    """
-    stem, dot, suffix = name.rpartition(".")
-    if not dot or not stem:
-        stem, suffix = name, ""
-    key: list[Any] = []
-    for i, part in enumerate(_DIGITS.split(stem)):
-        # split() alternates text (even positions) and digit runs (odd positions)
-        key.append((int(part), len(part)) if i % 2 else part.casefold())
-    return (tuple(key), suffix.casefold(), name)
-
-
-def natural_sorted(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
-    """``paths`` as :class:`~pathlib.Path` objects in natural order of their file names."""
-    return sorted((Path(p) for p in paths), key=lambda p: natural_key(p.name))
-
-
-def is_image_file(path: str | os.PathLike[str]) -> bool:
-    """True for a non-hidden file name with an image suffix (does not touch the disk)."""
-    p = Path(path)
-    return p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith(".")
-
-
-def is_video_file(path: str | os.PathLike[str]) -> bool:
-    """True for a non-hidden file name with a video suffix (does not touch the disk)."""
-    p = Path(path)
-    return p.suffix.lower() in VIDEO_SUFFIXES and not p.name.startswith(".")
-
-
-def list_images(directory: str | os.PathLike[str]) -> list[Path]:
-    """The image files directly in ``directory`` (not in subfolders), in natural order.
-
-    Hidden files (names starting with ``.``, e.g. macOS ``._frame.png``) are skipped.
-    """
-    with os.scandir(directory) as it:
-        files = [e.path for e in it if is_image_file(e.name) and e.is_file()]
-    return natural_sorted(files)
 
 
 def to_grey(image: np.ndarray, *, source: str = "image") -> np.ndarray:
@@ -332,21 +295,34 @@ class ImageFiles(FrameSequence):
 
     def __init__(self, files: Sequence[str | os.PathLike[str]], *, fps: float = DEFAULT_FPS,
                  name: str | None = None) -> None:
-        self.files: tuple[Path, ...] = tuple(Path(f) for f in files)
+        paths = tuple(Path(f) for f in files)
+        self._setup([str(p) for p in paths], [p.name for p in paths], name=name, fps=fps)
+        self._files: tuple[Path, ...] | None = paths
+
+    def _setup(self, paths: list[str], names: list[str], *, name: str | None,
+               fps: float) -> None:
         # per-frame strings worked out once: the reader should add almost nothing to decode
-        self._paths = [str(p) for p in self.files]
-        self._names = [p.name for p in self.files]
-        self._jpeg = [p.suffix.lower() in _JPEG_SUFFIXES for p in self.files]
+        self._paths = paths
+        self._names = names
+        self._jpeg = [_suffix(n).lower() in _JPEG_SUFFIXES for n in names]
+        self._files = None
         self._name = name if name is not None else (
-            str(self.files[0].parent) if self.files else "<no files>")
-        super().__init__(fps=fps)
+            os.path.dirname(paths[0]) or "." if paths else "<no files>")
+        FrameSequence.__init__(self, fps=fps)
+
+    @property
+    def files(self) -> tuple[Path, ...]:
+        """The frames' files, in frame order (made on first use)."""
+        if self._files is None:
+            self._files = tuple(Path(p) for p in self._paths)
+        return self._files
 
     @property
     def name(self) -> str:
         return self._name
 
     def __len__(self) -> int:
-        return len(self.files)
+        return len(self._paths)
 
     def _describe(self, i: int) -> tuple[str, str]:
         return self._names[i], self._paths[i]
@@ -355,7 +331,7 @@ class ImageFiles(FrameSequence):
         path = self._paths[i]
         image = cv2.imread(path, cv2.IMREAD_UNCHANGED)
         if image is None:
-            return None, _why_unreadable(self.files[i])
+            return None, _why_unreadable(Path(path))
         if self._jpeg[i] and not _jpeg_complete(path):
             # libjpeg pads a truncated JPEG with grey and returns it: reject it here.
             return None, "truncated JPEG (no end-of-image marker)"
@@ -367,7 +343,10 @@ class ImageFolder(ImageFiles):
     """Frames from the image files directly in a directory, in natural order.
 
     Only files with an image suffix (``IMAGE_SUFFIXES``, any case) count; hidden files and
-    subfolders are ignored. The listing is taken once, at construction.
+    subfolders are ignored. The listing is taken once, at construction (one ``os.scandir``),
+    unless ``names`` gives it: the image file names in the directory, in natural order, as
+    :func:`image_names` returns them (``open_toss`` lists the folder once for its checks and
+    passes them on; they are not checked again).
 
     Raises
     ------
@@ -375,19 +354,24 @@ class ImageFolder(ImageFiles):
         ``directory`` is not a directory, or holds no image files.
     """
 
-    def __init__(self, directory: str | os.PathLike[str], *, fps: float = DEFAULT_FPS) -> None:
+    def __init__(self, directory: str | os.PathLike[str], *, fps: float = DEFAULT_FPS,
+                 names: Sequence[str] | None = None) -> None:
         self.directory = Path(directory)
-        if not self.directory.is_dir():
-            raise InputError(f"{self.directory}: not a directory")
-        try:
-            files = list_images(self.directory)
-        except OSError as exc:
-            raise InputError(f"{self.directory}: cannot list directory: "
-                             f"{exc.strerror or exc}") from None
-        if not files:
+        if names is None:
+            if not self.directory.is_dir():
+                raise InputError(f"{self.directory}: not a directory")
+            try:
+                names = image_names(self.directory)
+            except OSError as exc:
+                raise InputError(f"{self.directory}: cannot list directory: "
+                                 f"{exc.strerror or exc}") from None
+        if not names:
             raise InputError(f"{self.directory}: no image files "
                              f"({', '.join(sorted(IMAGE_SUFFIXES))}) in this directory")
-        super().__init__(files, fps=fps, name=str(self.directory))
+        base = str(self.directory)
+        # str(Path(base) / n), without a Path per file
+        lead = "" if base == "." else (base if base.endswith(os.sep) else base + os.sep)
+        self._setup([lead + n for n in names], list(names), name=base, fps=fps)
 
 
 class PrefixGroup(ImageFiles):

@@ -14,6 +14,10 @@ A toss is (GUIDE §8)
 Frame rate precedence: the ``fps`` argument (the ``--fps`` option) > ``toss.json`` > the
 video's metadata > 600 fps with a warning. Nothing here writes anything, least of all into
 the input.
+
+Finding and classifying tosses (:func:`find_tosses`, :func:`source_for`) needs only the
+standard library (:mod:`coinvision.ingest.listing`); OpenCV and numpy are imported when a
+toss is opened (:func:`open_toss`).
 """
 
 from __future__ import annotations
@@ -25,24 +29,23 @@ import re
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from coinvision.errors import InputError
-from coinvision.ingest.frames import (
-    DEFAULT_FPS,
+from coinvision.ingest.listing import (
     IMAGE_SUFFIXES,
     VIDEO_SUFFIXES,
-    FrameSequence,
-    ImageFolder,
-    PrefixGroup,
-    VideoFile,
-    check_fps,
+    _suffix,
+    count_images,
+    image_names,
     is_image_file,
     is_video_file,
-    list_images,
     natural_key,
 )
 from coinvision.ingest.metadata import TOSS_JSON, TossMeta
+
+if TYPE_CHECKING:
+    from coinvision.ingest.frames import FrameSequence
 
 logger = logging.getLogger(__name__)
 
@@ -130,7 +133,9 @@ class Toss:
 
 def toss_prefix(filename: str | os.PathLike[str]) -> str | None:
     """The toss prefix of an image file name: ``toss27_0001.png`` → ``toss27``; else None."""
-    m = _PREFIX.match(Path(filename).stem)
+    name = filename if isinstance(filename, str) and "/" not in filename else Path(filename).name
+    suffix = _suffix(name)
+    m = _PREFIX.match(name[:-len(suffix)] if suffix else name)  # Path(name).stem
     return m.group("prefix") if m else None
 
 
@@ -194,10 +199,19 @@ def open_toss(path: str | os.PathLike[str] | TossSource, *, fps: float | None = 
         frames of several tosses by prefix); an unsupported file type; a video that cannot be
         opened; ``fps`` ≤ 0 or not finite; an invalid ``toss.json``.
     """
+    from coinvision.ingest.frames import (
+        DEFAULT_FPS,
+        ImageFolder,
+        PrefixGroup,
+        VideoFile,
+        check_fps,
+    )
+
+    names: list[str] | None = None
     if isinstance(path, TossSource):
         src = path
         if src.kind == "folder" and src.path.is_dir():
-            _check_toss_dir(src.path)  # as source_for does for a path
+            names = _check_toss_dir(src.path)  # as source_for does for a path
     else:
         src = source_for(path)
     if fps is not None:
@@ -213,7 +227,8 @@ def open_toss(path: str | os.PathLike[str] | TossSource, *, fps: float | None = 
         frames = PrefixGroup(src.files, src.prefix)
         video_fps = None
     else:
-        frames = ImageFolder(src.path)
+        frames = ImageFolder(src.path, names=names if names is not None
+                             else _check_toss_dir(src.path))
         video_fps = None
     warnings: list[str] = []
     fps_source: FpsSource
@@ -288,7 +303,7 @@ def find_tosses(root: str | os.PathLike[str]) -> list[TossSource]:
         if e.name.startswith(".") or e.name in IGNORED_DIRS or not e.is_dir():
             continue
         try:
-            has_images = bool(list_images(e.path))
+            has_images = count_images(e.path, stop_at=1) > 0
         except OSError as exc:
             logger.warning("%s: cannot list directory, skipped: %s", e.path,
                            exc.strerror or exc)
@@ -300,7 +315,7 @@ def find_tosses(root: str | os.PathLike[str]) -> list[TossSource]:
         if is_video_file(e.name) and e.is_file():
             found.append(TossSource(name=unique(Path(e.name).stem, e.name), path=Path(e.path),
                                     kind="video"))
-    images = [Path(e.path) for e in entries if is_image_file(e.name) and e.is_file()]
+    images = [e.path for e in entries if is_image_file(e.name) and e.is_file()]
     for prefix, files in split_by_prefix(images).items():
         name = prefix or _dir_name(root)
         found.append(TossSource(name=unique(name, f"{name}_frames"), path=root, kind="prefix",
@@ -315,14 +330,18 @@ def _dir_name(p: Path) -> str:
     return p.resolve().name or str(p)
 
 
-def _check_toss_dir(p: Path) -> None:
-    """Raise InputError if directory ``p`` is not one toss's frames (say what it holds)."""
+def _check_toss_dir(p: Path) -> list[str]:
+    """The image names in directory ``p`` (natural order), if it is one toss's frames;
+    else InputError saying what it holds. One ``os.scandir`` when it is a toss."""
     try:
-        images = list_images(p)
-        entries = sorted(os.listdir(p), key=natural_key)
+        images = image_names(p)
     except OSError as exc:
         raise InputError(f"{p}: cannot list directory: {exc.strerror or exc}") from None
     if not images:
+        try:
+            entries = sorted(os.listdir(p), key=natural_key)
+        except OSError as exc:
+            raise InputError(f"{p}: cannot list directory: {exc.strerror or exc}") from None
         hint = ""
         videos = [n for n in entries if is_video_file(n)]
         subdirs = [n for n in entries if (p / n).is_dir() and not n.startswith(".")]
@@ -332,16 +351,17 @@ def _check_toss_dir(p: Path) -> None:
             hint = "; its subfolders hold frames: use 'coinvision batch' for a folder of tosses"
         raise InputError(f"{p}: no image files ({', '.join(sorted(IMAGE_SUFFIXES))}) in this "
                          f"directory{hint}")
-    prefixes = [k for k in split_by_prefix(images) if k]
+    prefixes = sorted({k for n in images if (k := toss_prefix(n))}, key=natural_key)
     if len(prefixes) > 1:
         shown = ", ".join(prefixes[:3]) + (", ..." if len(prefixes) > 3 else "")
         raise InputError(f"{p}: holds the frames of {len(prefixes)} tosses by file-name prefix "
                          f"({shown}); use 'coinvision batch' to split them")
+    return images
 
 
 def _has_images(p: Path) -> bool:
     try:
-        return bool(list_images(p))
+        return count_images(p, stop_at=1) > 0
     except OSError:
         return False
 

@@ -2,6 +2,9 @@
 and the paper's Table 1 (stem-and-leaf of p) and Table 2 (the ψ values) as text (GUIDE §5).
 
 Pure formatting: functions return DataFrames, dicts and strings; nothing here writes files.
+The text tables (:func:`stem_and_leaf`, :func:`format_table1`, :func:`format_table2`) need
+only the standard library (a batch's main process writes them without importing numpy);
+numpy and pandas are imported by the functions that return arrays and DataFrames.
 
 Columns of :func:`p_table`
 --------------------------
@@ -15,13 +18,13 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-import pandas as pd
-
-from coinvision.physics.probability import p_same_side
+if TYPE_CHECKING:
+    import numpy as np
+    import pandas as pd
 
 __all__ = [
     "SUMMARY_FIELDS",
@@ -46,6 +49,8 @@ SUMMARY_FIELDS = ("count", "psi_mean", "psi_median", "psi_sd", "p_mean", "p_medi
 
 
 def _psi_array(psi: Sequence[float] | np.ndarray) -> np.ndarray:
+    import numpy as np
+
     a = np.asarray(psi, dtype=float).ravel()
     known = a[~np.isnan(a)]
     if np.any(known < 0) or np.any(known > np.pi):
@@ -69,6 +74,11 @@ def p_table(psi: Sequence[float] | np.ndarray,
     ValueError
         ψ outside [0, π], or ``toss`` of the wrong length.
     """
+    import numpy as np
+    import pandas as pd
+
+    from coinvision.physics.probability import p_same_side
+
     a = _psi_array(psi)
     labels = list(range(1, len(a) + 1)) if toss is None else list(toss)
     if len(labels) != len(a):
@@ -91,6 +101,10 @@ def summarise(psi: Sequence[float] | np.ndarray) -> dict[str, float | int]:
     ValueError
         No finite ψ, or ψ outside [0, π].
     """
+    import numpy as np
+
+    from coinvision.physics.probability import p_same_side
+
     a = _psi_array(psi)
     a = a[~np.isnan(a)]
     if a.size == 0:
@@ -110,8 +124,30 @@ def round_half_up(x: np.ndarray | Sequence[float], decimals: int = 3) -> np.ndar
     A guard of 1e-6 units absorbs binary representation (0.5005 → 501 thousandths, as
     printed, although 0.5005 is stored as 0.50049999…).
     """
+    import numpy as np
+
     scaled = np.asarray(x, dtype=float) * 10.0**decimals
     return np.floor(np.round(scaled, 6) + 0.5).astype(int)
+
+
+def _round_half_up_1(x: float, decimals: int = 3) -> int:
+    """:func:`round_half_up` of one float, in plain Python, with the same floating-point
+    operations (numpy's ``round(y, 6)`` is ``rint(y · 10⁶) / 10⁶``; ``round`` of a float is
+    round-half-even like ``rint``), hence the same result for every finite ``x``."""
+    scaled = float(x) * 10.0**decimals
+    return math.floor(float(round(scaled * 1e6)) / 1e6 + 0.5)
+
+
+def _floats(values: Sequence[float] | np.ndarray) -> list[float]:
+    """``values`` flattened to a list of Python floats (as ``np.asarray(.., float).ravel()``).
+
+    Without numpy imported no array can have been passed: the values are converted in plain
+    Python.
+    """
+    np = sys.modules.get("numpy")
+    if np is not None:
+        return np.asarray(values, dtype=float).ravel().tolist()
+    return [float(v) for v in values]
 
 
 def stem_and_leaf(p: Sequence[float] | np.ndarray) -> list[str]:
@@ -125,21 +161,23 @@ def stem_and_leaf(p: Sequence[float] | np.ndarray) -> list[str]:
     Examples: Table 2's ψ give ``"50 | 001111111222333334"``, ``"50 | 555"``, ``"51 | 3"``,
     ``"51 |"``, … ``"54 | 5"``.
     """
-    a = np.asarray(p, dtype=float).ravel()
-    a = a[~np.isnan(a)]
-    if a.size == 0:
+    a = [x for x in _floats(p) if not math.isnan(x)]
+    if not a:
         return []
-    if np.any(a < 0) or np.any(a > 1):
+    if any(x < 0 or x > 1 for x in a):
         raise ValueError("probabilities must lie in [0, 1]")
-    k = np.sort(round_half_up(a, 3))
-    stems, leaves = k // 10, k % 10
-    line = 2 * stems + (leaves >= 5)
-    width = len(str(int(stems.max())))
+    k = sorted(_round_half_up_1(x, 3) for x in a)
+    lines: dict[int, str] = {}
+    for v in k:
+        stem, leaf = divmod(v, 10)
+        ln = 2 * stem + (leaf >= 5)
+        lines[ln] = lines.get(ln, "") + str(leaf)
+    width = len(str(k[-1] // 10))
     out = []
-    for ln in range(int(line.min()), int(line.max()) + 1):
-        stem = str(ln // 2).rjust(width)
-        lv = "".join(str(int(d)) for d in leaves[line == ln])
-        out.append(f"{stem} | {lv}" if lv else f"{stem} |")
+    for ln in range(min(lines), max(lines) + 1):
+        stem_text = str(ln // 2).rjust(width)
+        lv = lines.get(ln, "")
+        out.append(f"{stem_text} | {lv}" if lv else f"{stem_text} |")
     return out
 
 
@@ -160,8 +198,7 @@ def format_table2(psi: Sequence[float] | np.ndarray, *, per_row: int = 5, decima
     """
     if per_row < 1:
         raise ValueError("per_row must be >= 1")
-    a = np.asarray(psi, dtype=float).ravel()
-    cells = ["-" if np.isnan(x) else f"{x:.{decimals}f}" for x in a]
+    cells = ["-" if math.isnan(x) else f"{x:.{decimals}f}" for x in _floats(psi)]
     width = max((len(c) for c in cells), default=0)
     rows = ["  ".join(c.rjust(width) for c in cells[i:i + per_row])
             for i in range(0, len(cells), per_row)]
@@ -191,6 +228,8 @@ def table_to_csv(table: pd.DataFrame) -> str:
 
 
 def _cell(x: Any, decimals: int) -> str:
+    import numpy as np
+
     if isinstance(x, float | np.floating):
         return "" if np.isnan(x) else f"{x:.{decimals}f}"
     return str(x)
@@ -206,6 +245,8 @@ def table_to_markdown(table: pd.DataFrame, *, decimals: int = 4) -> str:
 
 
 def _jsonable(x: Any) -> Any:
+    import numpy as np
+
     if isinstance(x, np.integer):
         return int(x)
     if isinstance(x, float | np.floating):
