@@ -9,7 +9,12 @@ import numpy as np
 import pytest
 
 from coinvision.geometry.ellipse import Ellipse, fit_ellipse, fit_ellipse_cv2
-from coinvision.geometry.ellipse_batch import _feet, refine_ellipses
+from coinvision.geometry.ellipse_batch import (
+    _feet,
+    complete_fits,
+    evaluate_ellipses,
+    refine_ellipses,
+)
 
 
 def _points(rng, a, ratio, theta, n, sigma, arc=2 * math.pi):
@@ -43,11 +48,13 @@ def test_same_optimum_as_the_refined_fit(sets):
         e, r = got.ellipse, ref.ellipse
         # both stop within 1e-2 standard errors of the optimum (the same rule)
         assert np.all(np.abs(np.subtract(e.params, r.params)[:4]) <= 0.03 * se[:4] + 1e-9)
-        if r.axis_ratio < 0.98:
+        # covariances agree to 2% of the standard errors' product (JᵀJ is taken at the last
+        # iterate, within 1e-2 standard errors of the optimum)
+        m = 5 if r.axis_ratio < 0.98 else 4
+        if m == 5:
             assert abs(math.remainder(e.theta - r.theta, math.pi)) <= 0.03 * se[4] + 1e-9
-            np.testing.assert_allclose(got.cov, ref.cov, rtol=0.02, atol=1e-14)
-        else:
-            np.testing.assert_allclose(got.cov[:4, :4], ref.cov[:4, :4], rtol=0.02, atol=1e-14)
+        scale = np.outer(se[:m], se[:m])
+        assert np.all(np.abs(got.cov[:m, :m] - ref.cov[:m, :m]) <= 0.02 * scale + 1e-14)
         assert got.rms == pytest.approx(ref.rms, rel=1e-4)
         assert 0 <= e.theta < math.pi and e.a >= e.b > 0
 
@@ -94,3 +101,28 @@ def test_bad_start_and_tiny_sets_fall_back(rng):
 def test_one_start_per_set():
     with pytest.raises(ValueError):
         refine_ellipses([np.zeros((10, 2))], [])
+
+
+def test_evaluate_gives_the_algebraic_fit_its_uncertainty(sets):
+    """The same ellipse as fit_ellipse_cv2, whose first-order (Sampson) rms and covariance
+    agree with the exact ones to first order in distance / curvature radius."""
+    refs = [fit_ellipse_cv2(p, method="ams") for p in sets]
+    got = evaluate_ellipses(sets, [r.ellipse for r in refs], method="ams")
+    for g, r in zip(got, refs):
+        assert g and g.method == "ams"
+        assert g.ellipse == r.ellipse
+        if r.ellipse.b > 8 and r.rms < 0.05:       # near the curve: first order is exact
+            assert g.rms == pytest.approx(r.rms, rel=0.02)
+            se = np.sqrt(np.diag(r.cov))[:4]
+            assert np.all(np.abs(g.cov[:4, :4] - r.cov[:4, :4]) <= 0.05 * np.outer(se, se))
+
+
+def test_complete_fits_mixes_both(sets):
+    starts = [fit_ellipse_cv2(p, method="ams").ellipse for p in sets[:6]]
+    mixed = complete_fits(sets[:6], starts, ["ams"] * 6, [True, False] * 3)
+    ref = refine_ellipses(sets[:6:2], starts[::2])
+    ev = evaluate_ellipses(sets[1:6:2], starts[1::2], method="ams")
+    for a, b in zip(mixed[::2], ref):
+        np.testing.assert_allclose(a.ellipse.params, b.ellipse.params, atol=1e-12)
+    for a, b in zip(mixed[1::2], ev):
+        assert a.ellipse == b.ellipse and a.rms == pytest.approx(b.rms, rel=1e-12)

@@ -1,4 +1,4 @@
-"""Orthogonal-distance refinement of many ellipses at once (pure numerics, vectorised).
+"""Orthogonal-distance refinement and evaluation of many ellipses at once (pure numerics).
 
 :func:`refine_ellipses` takes many point sets, each with a starting ellipse close to its
 optimum (an algebraic fit of the same points), and refines them all together: Gauss–Newton on
@@ -8,7 +8,8 @@ their number. It minimises the same sum of squares as :func:`coinvision.geometry
 fit_ellipse` (``method="refined"``) and reaches the same optimum, rms and covariance; a set
 where a foot or the iteration does not converge (points far from the ellipse, thin ellipses
 whose curvature radius b²/a is not large against the residuals) is handed to that fit, one at
-a time.
+a time. :func:`evaluate_ellipses` gives many algebraic fits their rms and covariance the
+same way, without moving them.
 
 Conventions (GUIDE §1): (u, v) px; ellipses (cx, cy, a, b, θ) with a ≥ b > 0, θ ∈ [0, π)
 from +u toward +v; the covariance is over those five parameters, σ̂²·(JᵀJ)⁻¹ with
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Literal
 
 import numpy as np
 
@@ -29,6 +31,7 @@ from coinvision.geometry.ellipse import (
     EllipseFitConfig,
     FitFailure,
     fit_ellipse,
+    fit_ellipse_cv2,
 )
 
 _HALF_PI = 0.5 * math.pi
@@ -111,12 +114,17 @@ def _gram(pts: np.ndarray, seg: np.ndarray, starts: np.ndarray, q: np.ndarray,
     return G, phi, set_ok
 
 
+def _theta_free(G: np.ndarray) -> np.ndarray:
+    """Where θ is not determined (JᵀJ's θθ entry negligible: a circle), per Gram matrix."""
+    diag = np.einsum("kii->ki", G[:, :4, :4])
+    return G[:, 4, 4] <= 1e-14 * np.maximum(diag.max(axis=1), 1e-300)
+
+
 def _step(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Gauss–Newton steps (k, 5) from the Gram matrices, and where θ is not determined."""
     H = G[:, :5, :5].copy()
     g = G[:, :5, 5].copy()
-    diag = np.einsum("kii->ki", H)
-    free_theta = H[:, 4, 4] <= 1e-14 * np.maximum(diag[:, :4].max(axis=1), 1e-300)
+    free_theta = _theta_free(G)
     if free_theta.any():                          # a circle: θ is arbitrary, keep it
         H[free_theta, 4, :] = 0.0
         H[free_theta, :, 4] = 0.0
@@ -143,7 +151,7 @@ def refine_ellipses(points: Sequence[np.ndarray], starts: Sequence[Ellipse], *,
     Parameters
     ----------
     points : sequence of numpy.ndarray, each (n_i, 2)
-        Edge points (u, v), px (GUIDE §1), n_i ≥ ``config.min_points``.
+        Edge points (u, v), px (GUIDE §1).
     starts : sequence of Ellipse
         A starting ellipse per set, near its optimum (e.g. ``cv2.fitEllipseAMS`` or the
         direct fit of the same points).
@@ -151,106 +159,233 @@ def refine_ellipses(points: Sequence[np.ndarray], starts: Sequence[Ellipse], *,
         Most Gauss–Newton steps; a set not converged by then is refined by
         :func:`~coinvision.geometry.ellipse.fit_ellipse` alone.
     config : EllipseFitConfig, optional
-        Guards (``min_points``, ``max_axis_span``), the stopping rule (``step_tol``: a set has
-        converged when its step δ is below that many standard errors, δᵀ·JᵀJ·δ ≤ tol²·σ̂²,
-        as in :func:`~coinvision.geometry.ellipse.fit_ellipse`) and the fallback's settings.
+        Guards (``min_points``, ``max_axis_span``), the stopping rule (``step_tol``, see
+        below) and the fallback's settings.
 
     Returns
     -------
     list of EllipseFit or FitFailure
         One per set, in order, ``method="refined"`` (or the fallback's result), a ≥ b and
-        θ ∈ [0, π); ``rms`` the exact RMS distance, ``cov`` σ̂²·(JᵀJ)⁻¹.
+        θ ∈ [0, π); ``rms`` the RMS distance, ``cov`` σ̂²·(JᵀJ)⁻¹.
+
+    Notes
+    -----
+    Stopping rule: as :func:`~coinvision.geometry.ellipse.fit_ellipse`, a set has converged
+    once the optimum is within ``step_tol`` standard errors, δᵀ·JᵀJ·δ ≤ tol²·σ̂², of the
+    last iterate. Gauss–Newton on these residuals converges linearly at a rate ρ of about
+    the residuals' size over the ellipse's least curvature radius, ρ ≈ rms·a/b²; the
+    optimum then lies within ρ·‖δ‖ of the iterate after a step δ, so a step is the last one
+    when δᵀ·JᵀJ·δ ≤ (tol/ρ)²·σ̂² (with ρ ≤ 0.1; otherwise the next step must be below tol
+    itself); σ̂² and ρ are the linear model's after the step, from SSR − δᵀ·JᵀJ·δ. From an
+    AMS start on sub-pixel edge points that is the first step. The sum of squares reported
+    is then that linear model's, and JᵀJ the last evaluation's.
     """
-    cfg = config or DEFAULT_CONFIG
+    return _complete(points, starts, [True] * len(points), ["refined"] * len(points),
+                     max_iter, config or DEFAULT_CONFIG)
+
+
+def evaluate_ellipses(points: Sequence[np.ndarray], ellipses: Sequence[Ellipse], *,
+                      method: Literal["direct", "ams"] = "direct",
+                      config: EllipseFitConfig | None = None) -> list[EllipseFit | FitFailure]:
+    """The EllipseFits of many algebraic fits: each ellipse's rms and covariance, all at once.
+
+    Parameters
+    ----------
+    points : sequence of numpy.ndarray, each (n_i, 2)
+        Edge points (u, v), px (GUIDE §1).
+    ellipses : sequence of Ellipse
+        OpenCV's ``method`` fit (``cv2.fitEllipseDirect`` or ``cv2.fitEllipseAMS``) of each
+        point set.
+    method : {"direct", "ams"}
+        Which fit the ellipses are (the results' ``method``, and the fall-back's).
+    config : EllipseFitConfig, optional
+        Guards.
+
+    Returns
+    -------
+    list of EllipseFit or FitFailure
+        One per set: the given ellipse with ``rms`` and ``cov`` = σ̂²·(JᵀJ)⁻¹ from the exact
+        orthogonal distances at it (the refined fit's quantities, at the algebraic
+        solution; to first order the Sampson ones of
+        :func:`~coinvision.geometry.ellipse.fit_ellipse_cv2`). A set whose feet do not all
+        converge, or whose covariance is undefined, gets ``fit_ellipse_cv2``'s result.
+    """
+    return _complete(points, ellipses, [False] * len(points), [method] * len(points), 0,
+                     config or DEFAULT_CONFIG)
+
+
+def complete_fits(points: Sequence[np.ndarray], ellipses: Sequence[Ellipse],
+                  methods: Sequence[str], refine: Sequence[bool], *,
+                  config: EllipseFitConfig | None = None) -> list[EllipseFit | FitFailure]:
+    """:func:`refine_ellipses` for the sets with ``refine`` true, :func:`evaluate_ellipses`
+    (``methods``: each set's algebraic fit, "direct" or "ams") for the others, in one pass."""
+    meth = [("refined" if r else m) for m, r in zip(methods, refine)]
+    return _complete(points, ellipses, list(refine), meth, 12, config or DEFAULT_CONFIG)
+
+
+def _fallback(points: np.ndarray, method: str, cfg: EllipseFitConfig
+              ) -> EllipseFit | FitFailure:
+    if method == "refined":
+        return fit_ellipse(points, config=cfg)
+    return fit_ellipse_cv2(points, method=method, config=cfg)  # type: ignore[arg-type]
+
+
+def _complete(points: Sequence[np.ndarray], starts: Sequence[Ellipse], refine: list[bool],
+              methods: list[str], max_iter: int, cfg: EllipseFitConfig
+              ) -> list[EllipseFit | FitFailure]:
     k = len(points)
     if k != len(starts):
         raise ValueError("one start per point set is needed")
     out: list[EllipseFit | FitFailure | None] = [None] * k
-    idx = [i for i in range(k) if len(points[i]) >= cfg.min_points and starts[i].b > 0]
-    for i in set(range(k)) - set(idx):
-        out[i] = fit_ellipse(points[i], config=cfg)
+    idx = [i for i in range(k) if len(points[i]) >= max(cfg.min_points, 6)
+           and starts[i].b > 0]
     if idx:
-        _refine_batch([points[i] for i in idx], [starts[i] for i in idx], idx, out,
-                      max_iter, cfg)
+        _batch([np.asarray(points[i], float) for i in idx], [starts[i] for i in idx],
+               np.array([refine[i] for i in idx]), [methods[i] for i in idx], idx, out,
+               max_iter, cfg)
+    for i in range(k):
+        if out[i] is None:
+            out[i] = _fallback(points[i], methods[i], cfg)
     return out  # type: ignore[return-value]
 
 
-def _refine_batch(points: list[np.ndarray], starts: list[Ellipse], idx: list[int],
-                  out: list, max_iter: int, cfg: EllipseFitConfig) -> None:
+def _batch(points: list[np.ndarray], starts: list[Ellipse], refine: np.ndarray,
+           methods: list[str], idx: list[int], out: list, max_iter: int,
+           cfg: EllipseFitConfig) -> None:
+    """Gauss–Newton on the sets still iterating (the others drop out as they converge, and
+    those not to refine after the first evaluation); a step that raises the sum of squares
+    is halved; a set whose feet have not converged by the third evaluation, whose step is
+    not finite, or whose axes turn non-positive, is left to the fallback (``out`` None)."""
+    k = len(points)
     counts = np.array([len(p) for p in points])
-    first = np.concatenate(([0], np.cumsum(counts)[:-1]))
-    pts = np.concatenate([np.asarray(p, float) for p in points])
-    seg = np.repeat(np.arange(len(points)), counts)
+    pts_all = np.concatenate(points)
+    seg_all = np.repeat(np.arange(k), counts)
+    phi_all = np.full(len(pts_all), np.nan)
     q = np.array([s.params for s in starts], float)
-    phi = None
-    done = np.zeros(len(points), bool)
-    failed = np.zeros(len(points), bool)
-    G_done = np.zeros((len(points), 6, 6))
+    state = np.zeros(k, np.int8)                 # 0 iterating, 1 converged, 2 fall back
+    G_done = np.zeros((k, 6, 6))
     q_done = q.copy()
-    free_done = np.zeros(len(points), bool)
-    ssr_prev = np.full(len(points), np.inf)
+    ssr_prev = np.full(k, np.inf)
     q_prev = q.copy()
     last = np.zeros_like(q)
-    for _ in range(max_iter):
-        G, phi, feet_ok = _gram(pts, seg, first, q, phi)
-        ssr = G[:, 5, 5]
-        worse = ~(ssr <= ssr_prev * (1.0 + 1e-12) + 1e-300) & ~done
-        if worse.any():                           # overshoot: back off to half the step
-            last[worse] *= 0.5
-            q[worse] = q_prev[worse] + last[worse]
-            failed |= worse & (np.abs(last).max(axis=1) < 1e-12)
-            continue
-        delta, free = _step(G)
-        step2 = np.einsum("ki,kij,kj->k", delta, G[:, :5, :5], delta)
-        small = step2 <= (cfg.step_tol ** 2 / (counts - 5)) * ssr + 1e-24 * counts
-        now = ~done & feet_ok & small
-        G_done[now], q_done[now], free_done[now] = G[now], q[now] + delta[now], free[now]
-        done |= now
-        failed |= ~np.isfinite(step2) & ~done
-        if (done | failed).all():
+    for it in range(max(max_iter, 1)):
+        live = np.flatnonzero(state == 0)
+        if not live.size:
             break
-        q_prev, ssr_prev, last = q.copy(), ssr.copy(), delta
-        live = ~done & ~failed
-        q[live] = q[live] + delta[live]
-        failed |= live & ~((q[:, 2] > 0) & (q[:, 3] > 0))
-    for j, i in enumerate(idx):
-        if done[j] and not failed[j]:
-            fit = _finish(q_done[j], G_done[j], bool(free_done[j]), int(counts[j]),
-                          points[j], cfg)
-            if fit is not None:
-                out[i] = fit
-                continue
-        out[i] = fit_ellipse(points[j], config=cfg)
-
-
-def _finish(p: np.ndarray, G: np.ndarray, free_theta: bool, n: int, pts: np.ndarray,
-            cfg: EllipseFitConfig) -> EllipseFit | None:
-    """The EllipseFit at the converged parameters (a ≥ b, θ ∈ [0, π)), or None if unguarded."""
-    if not (np.isfinite(p).all() and p[2] > 0 and p[3] > 0 and n > 5):
-        return None
-    H = G[:5, :5]
-    ssr = max(float(G[5, 5]), 0.0)
-    sigma2 = ssr / (n - 5)
-    try:
-        if free_theta:
-            cov = np.zeros((5, 5))
-            cov[:4, :4] = sigma2 * np.linalg.inv(H[:4, :4])
-            cov[4, 4] = math.inf
+        if it == 0:
+            pts, seg, sel = pts_all, seg_all, None
+            n_l = counts
         else:
+            rank = np.full(k, -1)
+            rank[live] = np.arange(live.size)
+            sel = rank[seg_all] >= 0
+            pts, seg = pts_all[sel], rank[seg_all[sel]]
+            n_l = counts[live]
+        first = np.concatenate(([0], np.cumsum(n_l)[:-1]))
+        G, phi, feet_ok = _gram(pts, seg, first, q[live], None if sel is None else phi_all[sel])
+        if sel is None:
+            phi_all = phi
+        else:
+            phi_all[sel] = phi
+        ssr = G[:, 5, 5]
+        if it == 0:                               # the algebraic fits: done, or fall back
+            keep = ~refine & feet_ok
+            G_done[keep] = G[keep]
+            state[keep] = 1
+            state[~refine & ~feet_ok] = 2
+            go = refine
+            G, ssr, feet_ok, ok = G[go], ssr[go], feet_ok[go], live[go]
+        else:
+            worse = ~(ssr <= ssr_prev[live] * (1.0 + 1e-12) + 1e-300)
+            if worse.any():                       # overshoot: back off to half the step
+                w = live[worse]
+                last[w] *= 0.5
+                q[w] = q_prev[w] + last[w]
+                state[w[np.abs(last[w]).max(axis=1) < 1e-12]] = 2
+            ok = live[~worse]
+            G, ssr, feet_ok = G[~worse], ssr[~worse], feet_ok[~worse]
+        if not ok.size:
+            continue
+        delta, _ = _step(G)
+        step2 = np.einsum("ki,kij,kj->k", delta, G[:, :5, :5], delta)
+        n_ok = counts[ok]
+        ssr_lin = np.maximum(ssr - step2, 0.0)     # the linear model's, after the step
+        sigma2 = ssr_lin / (n_ok - 5)
+        tol2 = np.full(len(ok), cfg.step_tol ** 2)
+        qa, qb = np.abs(q[ok, 2]), np.abs(q[ok, 3])
+        rho = np.sqrt(ssr_lin / n_ok) * np.maximum(qa, qb) / np.minimum(qa, qb) ** 2
+        fast = rho <= 0.1
+        tol2[fast] /= np.maximum(rho[fast], 1e-300) ** 2
+        now = feet_ok & (step2 <= tol2 * sigma2 + 1e-24 * n_ok)
+        conv = ok[now]
+        G_done[conv] = G[now]
+        G_done[conv, 5, 5] = ssr_lin[now]
+        q_done[conv] = q[conv] + delta[now]
+        state[conv] = 1
+        go = ~now & np.isfinite(step2) & (feet_ok | (it < 2))
+        state[ok[~now & ~go]] = 2
+        moving = ok[go]
+        q_prev[moving], ssr_prev[moving], last[moving] = q[moving], ssr[go], delta[go]
+        q[moving] = q[moving] + delta[go]
+        state[moving[~((q[moving, 2] > 0) & (q[moving, 3] > 0))]] = 2
+    done = np.flatnonzero(state == 1)
+    fits = _finish_many(q_done[done], G_done[done], counts[done],
+                        [points[j] for j in done], [methods[j] for j in done], cfg)
+    for j, f in zip(done.tolist(), fits):
+        out[idx[j]] = f
+
+
+def _finish_many(q: np.ndarray, G: np.ndarray, counts: np.ndarray, points: list[np.ndarray],
+                 methods: list[str], cfg: EllipseFitConfig) -> list[EllipseFit | None]:
+    """The EllipseFits at converged parameters (a ≥ b, θ ∈ [0, π)); None where a guard fails
+    (non-finite, non-positive axes, undefined covariance, absurd axes)."""
+    if not len(q):
+        return []
+    n = counts.astype(float)
+    ssr = np.maximum(G[:, 5, 5], 0.0)
+    sigma2 = ssr / (n - 5)
+    H = G[:, :5, :5].copy()
+    # θ is not determined for a circle: JᵀJ's θθ entry negligible, or (its JᵀJ taken one
+    # step before) axes equal to 1e-7, the same measure (θθ ∝ (a − b)²)
+    free = _theta_free(G) | (np.abs(q[:, 2] - q[:, 3]) <= 1e-7 * np.abs(q[:, 2:4]).max(axis=1))
+    H[free, 4, :] = 0.0
+    H[free, :, 4] = 0.0
+    H[free, 4, 4] = 1.0
+    with np.errstate(all="ignore"):
+        try:
             cov = np.linalg.inv(H)
-            cov = 0.5 * sigma2 * (cov + cov.T)
-    except np.linalg.LinAlgError:
-        return None
-    if not np.isfinite(cov[:4, :4]).all():
-        return None
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    span = math.hypot(*(hi - lo))
-    if max(p[2], p[3]) > cfg.max_axis_span * max(span, 1e-300):
-        return None
-    cx, cy, a, b, th = (float(v) for v in p)
-    if b > a:                                     # the same ellipse with a ≥ b
+        except np.linalg.LinAlgError:
+            cov = np.full(H.shape, np.nan)
+            for i in range(len(H)):
+                try:
+                    cov[i] = np.linalg.inv(H[i])
+                except np.linalg.LinAlgError:
+                    pass
+        cov = (0.5 * sigma2)[:, None, None] * (cov + cov.transpose(0, 2, 1))
+    cov[free, 4, :] = 0.0
+    cov[free, :, 4] = 0.0
+    cov[free, 4, 4] = math.inf
+    first = np.concatenate(([0], np.cumsum(counts)[:-1]))
+    allp = np.concatenate(points)
+    span = np.hypot(*(np.maximum.reduceat(allp, first) - np.minimum.reduceat(allp, first)).T)
+    ok = (np.isfinite(q).all(axis=1) & (q[:, 2] > 0) & (q[:, 3] > 0)
+          & np.isfinite(cov[:, :4, :4]).all(axis=(1, 2))
+          & (np.maximum(q[:, 2], q[:, 3]) <= cfg.max_axis_span * np.maximum(span, 1e-300)))
+    swap = q[:, 3] > q[:, 2]                      # the same ellipse with a ≥ b
+    if swap.any():
         perm = [0, 1, 3, 2, 4]
-        cov = cov[np.ix_(perm, perm)]
-        a, b, th = b, a, th + _HALF_PI
-    return EllipseFit(ellipse=Ellipse(cx, cy, a, b, th % math.pi),
-                      rms=math.sqrt(ssr / n), cov=cov, n_points=n, method="refined")
+        cov[swap] = cov[swap][:, perm][:, :, perm]
+        q = q.copy()
+        q[swap, 2], q[swap, 3] = q[swap, 3], q[swap, 2].copy()
+        q[swap, 4] += _HALF_PI
+    q[:, 4] %= math.pi
+    rms = np.sqrt(ssr / n)
+    out: list[EllipseFit | None] = []
+    for i, good in enumerate(ok.tolist()):
+        if not good:
+            out.append(None)
+            continue
+        cx, cy, a, b, th = q[i].tolist()
+        out.append(EllipseFit(ellipse=Ellipse(cx, cy, a, b, th), rms=float(rms[i]), cov=cov[i],
+                              n_points=int(counts[i]), method=methods[i]))
+    return out

@@ -24,9 +24,10 @@ def cv2_box_to_ellipse(box: tuple) -> Ellipse | None:
 
 def fit(points: np.ndarray, method: str) -> EllipseFit | FitFailure:
     """Fit an ellipse to (n, 2) points (u, v), px, with the geometry core: ``"refined"``
-    by ``fit_ellipse``; ``"direct"`` by ``fit_ellipse_cv2`` (the same Fitzgibbon estimator as
-    ``fit_ellipse_direct``, in OpenCV's C, with the same first-order rms and covariance)."""
-    if method == "direct":
-        return fit_ellipse_cv2(points, method="direct")
+    by ``fit_ellipse``; ``"direct"`` and ``"ams"`` by ``fit_ellipse_cv2`` (OpenCV's C; the
+    direct fit is the same Fitzgibbon estimator as ``fit_ellipse_direct``; both with the same
+    first-order rms and covariance)."""
+    if method in ("direct", "ams"):
+        return fit_ellipse_cv2(points, method=method)  # type: ignore[arg-type]
     return fit_ellipse(points, method=method)  # type: ignore[arg-type]
 

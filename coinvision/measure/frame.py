@@ -26,15 +26,17 @@ GUIDE §1: (u, v) px, origin at the top-left pixel's centre, a ≥ b, θ ∈ [0,
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from collections.abc import Iterable
-from typing import Any
+from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
 
-from coinvision.geometry.ellipse import Ellipse, EllipseFit
+from coinvision.geometry.ellipse import Ellipse, EllipseFit, FitFailure
+from coinvision.geometry.ellipse_batch import complete_fits, evaluate_ellipses
 from coinvision.measure import _fit
 from coinvision.measure.config import DEFAULT_CONFIG, MeasureConfig
 from coinvision.measure.subpixel import (
@@ -175,45 +177,51 @@ def _pick_coin(contours: Any, shape: tuple[int, int], cfg: MeasureConfig, *,
     return None, "no_coin", "no dark component of plausible size"
 
 
-def _find_coin(g8: np.ndarray, cfg: MeasureConfig, thr: int, hint: Ellipse | None
-               ) -> tuple[np.ndarray | None, str, str]:
-    """The coin's outline (image coordinates), its flag and reason (see :func:`_pick_coin`).
+def _find_coin_near(g8: np.ndarray, cfg: MeasureConfig, hint: Ellipse
+                    ) -> tuple[np.ndarray, int, float, float] | None:
+    """The coin's outline found in a crop around ``hint``, with the crop's Otsu levels.
 
-    With a ``hint`` (where the coin is expected) and the Otsu threshold, the search runs in a
-    crop around it first: a crop of half-size a·(1 + h/ρ) + hint_margin·a + hint_pad_px
-    about the hint's centre holds the whole silhouette of a coin of that major axis whatever
-    its tilt. It is kept if it yields a solid component clear of the crop's edges whose extent
-    fits the hint's major axis; otherwise (coin moved, lost, cut, occluded, or several
-    candidates) the whole frame is searched as without a hint.
+    The crop of half-size a·(1 + h/ρ + hint_margin) + hint_pad_px about the hint's centre
+    holds the whole silhouette of a coin of that major axis a whatever its tilt. It is
+    thresholded at its own Otsu level (the coin and its near surround: the same two grey
+    classes as the frame's, without the cost of the whole frame's histogram), and its
+    outline kept if it is a solid component clear of the crop's edges whose extent fits the
+    hint's major axis. Returns (outline in image coordinates, threshold, dark and light
+    class means), or None (coin moved, lost, cut, occluded, too little contrast, several
+    candidates, or an adaptive threshold): then the whole frame is searched.
     """
+    if cfg.threshold != "otsu" or not hint.a > 0:
+        return None
     h_img, w_img = g8.shape
-    if hint is not None and cfg.threshold == "otsu" and hint.a > 0:
-        r = hint.a * (1.0 + cfg.coin_thickness_ratio + cfg.hint_margin) + cfg.hint_pad_px
-        u0, v0 = max(int(hint.cx - r), 0), max(int(hint.cy - r), 0)
-        u1, v1 = min(int(hint.cx + r) + 2, w_img), min(int(hint.cy + r) + 2, h_img)
-        if u1 - u0 >= 8 and v1 - v0 >= 8 and (u1 - u0) * (v1 - v0) < 0.5 * h_img * w_img:
-            _, binary = cv2.threshold(g8[v0:v1, u0:u1], thr, 255, cv2.THRESH_BINARY_INV)
-            contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE,
-                                           offset=(u0, v0))
-            cnt, flag, _ = _pick_coin(contours, (h_img, w_img), cfg, window=(u0, v0, u1, v1))
-            if cnt is not None and not flag:
-                _, _, w, h = cv2.boundingRect(cnt)
-                if max(w, h) >= cfg.hint_min_extent * 2.0 * hint.a:
-                    return cnt, "", ""
-            logger.debug("coin not found whole near the hint; searching the whole frame")
+    r = hint.a * (1.0 + cfg.coin_thickness_ratio + cfg.hint_margin) + cfg.hint_pad_px
+    u0, v0 = max(int(hint.cx - r), 0), max(int(hint.cy - r), 0)
+    u1, v1 = min(int(hint.cx + r) + 2, w_img), min(int(hint.cy + r) + 2, h_img)
+    if not (u1 - u0 >= 8 and v1 - v0 >= 8 and (u1 - u0) * (v1 - v0) < 0.5 * h_img * w_img):
+        return None
+    crop = g8[v0:v1, u0:u1]
+    thr, binary = cv2.threshold(crop, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
+    dark_mean = cv2.mean(crop, binary)[0]
+    light_mean = cv2.mean(crop, cv2.bitwise_not(binary))[0]
+    if light_mean - dark_mean < cfg.min_contrast:
+        return None
+    contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE,
+                                   offset=(u0, v0))
+    cnt, flag, _ = _pick_coin(contours, (h_img, w_img), cfg, window=(u0, v0, u1, v1))
+    if cnt is None or flag:
+        return None
+    _, _, w, h = cv2.boundingRect(cnt)
+    if max(w, h) < cfg.hint_min_extent * 2.0 * hint.a:
+        return None
+    return cnt, int(thr), dark_mean, light_mean
+
+
+def _find_coin(g8: np.ndarray, cfg: MeasureConfig, thr: int
+               ) -> tuple[np.ndarray | None, str, str]:
+    """The coin's outline in the whole frame (image coordinates), its flag and reason (see
+    :func:`_pick_coin`)."""
     binary = _segment(g8, cfg, thr)
     contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     return _pick_coin(contours, g8.shape, cfg)
-
-
-def _residual_check(f: EllipseFit, pts: np.ndarray, cfg: MeasureConfig, what: str) -> str:
-    """The residual test: '' if the points are an ellipse's outline, else the reason."""
-    if f.rms > cfg.max_rms_px:
-        return f"{what} rms {f.rms:.2f} px > {cfg.max_rms_px}"
-    worst = float(np.max(np.abs(ellipse_residuals(f.ellipse, pts))))
-    if worst > cfg.max_residual_px:
-        return f"{what} largest residual {worst:.2f} px > {cfg.max_residual_px}"
-    return ""
 
 
 def _residual_check_ellipse(e: Ellipse, pts: np.ndarray, cfg: MeasureConfig, what: str) -> str:
@@ -228,19 +236,15 @@ def _residual_check_ellipse(e: Ellipse, pts: np.ndarray, cfg: MeasureConfig, wha
     return ""
 
 
-def _fit_points(pts: np.ndarray, cfg: MeasureConfig, what: str, *, check: bool = True,
-                method: str | None = None) -> tuple[EllipseFit | None, str]:
-    f = _fit.fit(pts, method or cfg.fit_method)
-    if not f:
-        return None, f"{what} fit failed: {f.reason}"
-    why = _residual_check(f, pts, cfg, what) if check else ""
-    return (None, why) if why else (f, "")
-
-
-def _first_ellipse(pts: np.ndarray) -> Ellipse | None:
+def _first_ellipse(pts: np.ndarray, method: str = "direct") -> Ellipse | None:
+    """OpenCV's direct (or AMS) fit of ≥ 6 points (u, v), px, or None where it finds none."""
     if len(pts) < 6:
         return None
-    return _fit.cv2_box_to_ellipse(cv2.fitEllipseDirect(pts.astype(np.float32)))
+    fitter = cv2.fitEllipseDirect if method == "direct" else cv2.fitEllipseAMS
+    try:
+        return _fit.cv2_box_to_ellipse(fitter(pts.astype(np.float32)))
+    except cv2.error:
+        return None
 
 
 def _refine(roi: np.ndarray, pts: np.ndarray, inside: float, outside: float | None,
@@ -258,8 +262,8 @@ def _refine(roi: np.ndarray, pts: np.ndarray, inside: float, outside: float | No
     return refined
 
 
-def _refine_local_inside(roi: np.ndarray, pts: np.ndarray, dark: float, cfg: MeasureConfig
-                         ) -> np.ndarray | None:
+def _refine_local_inside(roi: np.ndarray, pts: np.ndarray, dark: float, cfg: MeasureConfig,
+                         *, from_pixels: bool = False) -> np.ndarray | None:
     """Second sub-pixel pass of the rim with the grey level just inside each edge point.
 
     Where the shaded rim band of a thick coin forms the silhouette's edge, the inside of the
@@ -267,13 +271,15 @@ def _refine_local_inside(roi: np.ndarray, pts: np.ndarray, dark: float, cfg: Mea
     and the background then lies inside the true edge and shrinks the ellipse on that side.
     The inside level is sampled ``rim_inside_offset_px`` inside each first-pass point; where
     it exceeds black by more than ``rim_band_min_step`` of the edge's contrast it replaces
-    black, and the crossing is found again.
+    black, and the crossing is found again. With ``from_pixels`` the points are the pixel
+    outline's (which sits ≈ ½ px inside the edge, GUIDE §6) and this is the only pass: the
+    inside level is sampled ½ px less deep, the same distance from the edge.
     """
     e1 = _first_ellipse(pts)
     if e1 is None:
         return None
     normals = ellipse_normals(e1, pts)
-    off = cfg.rim_inside_offset_px
+    off = cfg.rim_inside_offset_px - (0.5 if from_pixels else 0.0)
     hw = cfg.profile_half_width_px
     offsets = profile_offsets(hw, cfg.profile_step_px)
     n_off = len(offsets)
@@ -331,7 +337,11 @@ def _midplane_ellipse(pts: np.ndarray, start: Ellipse, cfg: MeasureConfig) -> El
     ``midplane_iterations`` steps.
     """
     k2 = 0.5 * cfg.coin_thickness_ratio
-    e = start
+    # start: the silhouette's minor axis is the mid-plane's plus the half-length L/2 of the
+    # thickness segment (the major axis is the same), L/2 taken at the silhouette's b/a
+    c = start.axis_ratio
+    half = k2 * start.a * math.sqrt(max(1.0 - c * c, 0.0))
+    e = Ellipse(start.cx, start.cy, start.a, max(start.b - half, 0.5 * start.b), start.theta)
     for _ in range(cfg.midplane_iterations):
         e1 = _first_ellipse(midplane_points(pts, e, k2))
         if e1 is None or not e1.b > 0:
@@ -344,10 +354,12 @@ def _midplane_ellipse(pts: np.ndarray, start: Ellipse, cfg: MeasureConfig) -> El
     return e
 
 
+def _shift_ellipse(e: Ellipse, du: float, dv: float) -> Ellipse:
+    return Ellipse(e.cx + du, e.cy + dv, e.a, e.b, e.theta)
+
+
 def _shift(f: EllipseFit, du: float, dv: float) -> EllipseFit:
-    e = f.ellipse
-    moved = Ellipse(e.cx + du, e.cy + dv, e.a, e.b, e.theta)
-    return EllipseFit(moved, f.rms, f.cov, f.n_points, f.method)
+    return EllipseFit(_shift_ellipse(f.ellipse, du, dv), f.rms, f.cov, f.n_points, f.method)
 
 
 def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONFIG, *,
@@ -379,19 +391,51 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
         A frame with a rejecting flag (no_coin, touches_border, occluded_or_poor_fit,
         unreadable) has no rim and no inner fit.
     """
+    m, jobs, _ = _measure(image, config, frame, t, hint)
+    return _apply_refinements([(m, jobs)])[0]
+
+
+class _Job(NamedTuple):
+    """A fit to finish before a frame's measurement is complete (:func:`_apply_refinements`).
+
+    ``name`` is the FrameMeasurement field; ``points`` and ``ellipse`` (OpenCV's ``method``
+    fit of them) are in ROI coordinates, whose origin is (x0, y0) in the frame.
+    """
+
+    name: str
+    points: np.ndarray
+    ellipse: Ellipse
+    method: str
+    refine: bool
+    x0: float
+    y0: float
+
+
+def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
+             hint: Ellipse | None
+             ) -> tuple[FrameMeasurement, list[_Job], Ellipse | None]:
+    """:func:`measure_frame` up to its fits: the measurement without them, the fits to make
+    (:func:`_apply_refinements`) and the rim's algebraic ellipse in the frame (or None for a
+    rejected frame, which has no jobs)."""
     if image is None:
         return FrameMeasurement(frame, t, flags=frozenset({"unreadable"}),
-                                reason="no image (frame could not be read)")
-    cfg = config
+                                reason="no image (frame could not be read)"), [], None
     g8, gs = _grey(image)
-    thr, dark_mean, light_mean = _levels(g8)
-    if light_mean - dark_mean < cfg.min_contrast:
-        return FrameMeasurement(frame, t, flags=frozenset({"no_coin"}),
-                                reason=f"no dark object: grey classes {dark_mean:.0f} and "
-                                       f"{light_mean:.0f} differ by < {cfg.min_contrast}")
-    cnt, flag, reason = _find_coin(g8, cfg, thr, hint)
-    if cnt is None or flag:
-        return FrameMeasurement(frame, t, flags=frozenset({flag}), reason=reason)
+    near = _find_coin_near(g8, cfg, hint) if hint is not None else None
+    if near is not None:
+        cnt, thr, dark_mean, light_mean = near
+    else:
+        if hint is not None:
+            logger.debug("coin not found whole near the hint; searching the whole frame")
+        thr, dark_mean, light_mean = _levels(g8)
+        if light_mean - dark_mean < cfg.min_contrast:
+            return FrameMeasurement(frame, t, flags=frozenset({"no_coin"}),
+                                    reason=f"no dark object: grey classes {dark_mean:.0f} and "
+                                           f"{light_mean:.0f} differ by < {cfg.min_contrast}"
+                                    ), [], None
+        cnt, flag, reason = _find_coin(g8, cfg, thr)
+        if cnt is None or flag:
+            return FrameMeasurement(frame, t, flags=frozenset({flag}), reason=reason), [], None
 
     # region of interest around the coin
     h_img, w_img = g8.shape
@@ -411,55 +455,52 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
     dark_top = thr + 1 if cfg.threshold == "otsu" else int(0.5 * (dark_mean + light_mean))
     dark = _mode(hist, 0, dark_top)
 
-    # rim
-    rim_pts = _refine(roi, pts, dark, None, cfg) if cfg.subpixel else pts
-    if rim_pts is not None and cfg.subpixel and cfg.rim_local_inside:
-        rim_pts = _refine_local_inside(roi, rim_pts, dark, cfg)
+    # rim: one sub-pixel pass from the pixel outline (with the level just inside each point)
+    if not cfg.subpixel:
+        rim_pts = pts
+    elif cfg.rim_local_inside:
+        rim_pts = _refine_local_inside(roi, pts, dark, cfg, from_pixels=True)
+    else:
+        rim_pts = _refine(roi, pts, dark, None, cfg)
     if rim_pts is None:
-        return FrameMeasurement(frame, t, flags=frozenset({"occluded_or_poor_fit"}),
-                                reason="rim edge not found along most of the outline")
-    # Fits are direct (Fitzgibbon) until the end, where the one that carries the frame's
-    # normal (see _refine_carrier) is refined; near edge-on the silhouette's at once.
+        return _rejected(frame, t, "rim edge not found along most of the outline")
+    # The fits here are OpenCV's algebraic ones (bare ellipses); their rms and covariance,
+    # and with fit_method "refined" the refinement of the fit that carries the frame's normal
+    # (and, near edge-on, of the silhouette's), follow for many frames at once
+    # (_apply_refinements).
     refine = cfg.fit_method == "refined"
-    rim, why = _fit_points(rim_pts, cfg, "rim", check=False, method="direct")
+    rim = _first_ellipse(rim_pts)
     if rim is None:
-        return FrameMeasurement(frame, t, flags=frozenset({"occluded_or_poor_fit"}), reason=why)
-    rim_refined = False
-    if refine and (cfg.refine_all or rim.ellipse.axis_ratio < cfg.refine_rim_below_ratio):
-        rim, why = _fit_points(rim_pts, cfg, "rim", check=False)
-        if rim is None:
-            return FrameMeasurement(frame, t, flags=frozenset({"occluded_or_poor_fit"}),
-                                    reason=why)
-        rim_refined = True
+        return _rejected(frame, t, "rim fit failed: no ellipse through the edge points")
+    refine_rim = refine and (cfg.refine_all or rim.axis_ratio < cfg.refine_rim_below_ratio)
     flags: set[str] = set()
     reasons: list[str] = []
-    ratio = rim.ellipse.axis_ratio
+    ratio = rim.axis_ratio
     if ratio < cfg.edge_on_ratio:
         flags.add("edge_on")
     elif ratio > cfg.face_on_ratio:
         flags.add("face_on")
     # residual test: against the thick silhouette's model where the thickness is known
-    # the mid-plane ellipse (cv2's direct fits; its EllipseFit is made at the end)
-    plane: Ellipse = rim.ellipse
+    plane: Ellipse = rim
     mid_pts: np.ndarray | None = None
     if cfg.coin_thickness_ratio > 0 and "edge_on" not in flags:
-        e_mid = _midplane_ellipse(rim_pts, rim.ellipse, cfg)
+        e_mid = _midplane_ellipse(rim_pts, rim, cfg)
         if e_mid is not None:
             plane = e_mid
             mid_pts = midplane_points(rim_pts, e_mid, 0.5 * cfg.coin_thickness_ratio)
     why = (_residual_check_ellipse(plane, mid_pts, cfg, "rim (mid-plane)")
-           if mid_pts is not None else _residual_check(rim, rim_pts, cfg, "rim"))
+           if mid_pts is not None else _residual_check_ellipse(rim, rim_pts, cfg, "rim"))
     if why:
-        return FrameMeasurement(frame, t, flags=frozenset({"occluded_or_poor_fit"}), reason=why)
+        return _rejected(frame, t, why)
 
     # inner disk: white inside the coin's (eroded) mask
-    inner: EllipseFit | None = None
+    inner: Ellipse | None = None
+    inner_pts: np.ndarray | None = None
     white_mask: np.ndarray | None = None
     white = float("nan")
     lo_white = math.ceil(dark + cfg.min_contrast)
     n_bright = float(hist[lo_white:].sum())
-    rim_area = math.pi * rim.ellipse.a * rim.ellipse.b
-    if n_bright >= cfg.min_inner_area_fraction * rim_area:
+    if n_bright >= cfg.min_inner_area_fraction * rim.area:
         white_est = _mode(hist, lo_white, 256)
         least_white = dark + cfg.min_white_fraction * (light_mean - dark)
         if white_est < least_white:  # e.g. the shaded rim band of a thick coin near edge-on
@@ -469,8 +510,8 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
             t_in = dark + cfg.inner_level * (white_est - dark)
             white_mask = cv2.bitwise_and(
                 cv2.threshold(roi8, t_in, 255, cv2.THRESH_BINARY)[1], eroded)
-            inner, why, white = _measure_inner(roi, white_mask, dark, white_est, rim, cfg,
-                                               plane=plane)
+            inner, inner_pts, why, white = _measure_inner(roi, white_mask, dark, white_est,
+                                                          rim, cfg, plane=plane)
             if why:
                 reasons.append(why)
     else:
@@ -481,17 +522,21 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
 
     # marker: a mid-grey blob in the black annulus
     ref = white if inner is not None else light_mean
-    marker = _measure_marker(roi, eroded, white_mask, dark, ref, cfg, face=plane,
-                             inner=None if inner is None else inner.ellipse)
+    marker = _measure_marker(roi, eroded, white_mask, dark, ref, cfg, face=plane, inner=inner)
 
-    # the fits: refined for the ellipse that carries the normal where the inner disk does not
+    # the fits to finish; refined: the ellipse that carries the normal (the inner disk's;
+    # where there is none the mid-plane's, else the silhouette's), the near edge-on rim's
     carrier = refine and (inner is None or cfg.refine_all)
-    mid: EllipseFit | None = None
+    jobs: list[_Job] = []
     if mid_pts is not None:
-        mid = (_fit.fit(mid_pts, cfg.fit_method) if carrier else None) or (
-            _fit.fit(mid_pts, "direct") or None)
-    if carrier and not rim_refined and (mid_pts is None or cfg.refine_all):
-        rim = _fit.fit(rim_pts, cfg.fit_method) or rim
+        e_mid = _first_ellipse(mid_pts)
+        if e_mid is not None:
+            jobs.append(_Job("rim_mid", mid_pts, e_mid, "direct", carrier, x0, y0))
+    if carrier and (mid_pts is None or cfg.refine_all):
+        refine_rim = True
+    jobs.append(_Job("rim", rim_pts, rim, "direct", refine_rim, x0, y0))
+    if inner is not None and inner_pts is not None:
+        jobs.append(_Job("inner", inner_pts, inner, _inner_method(cfg), refine, x0, y0))
 
     heads: bool | None
     if inner is not None or marker is not None:
@@ -500,21 +545,78 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
         heads = None
     else:
         heads = False
-    rim = _shift(rim, x0, y0)
-    if mid is not None:
-        mid = _shift(mid, x0, y0)
-    if inner is not None:
-        inner = _shift(inner, x0, y0)
     marker_uv = None if marker is None else (marker[0] + x0, marker[1] + y0)
-    return FrameMeasurement(frame, t, rim=rim, inner=inner, marker_uv=marker_uv,
-                            heads_visible=heads, flags=frozenset(flags),
-                            reason="; ".join(reasons), rim_mid=mid)
+    m = FrameMeasurement(frame, t, marker_uv=marker_uv, heads_visible=heads,
+                         flags=frozenset(flags), reason="; ".join(reasons))
+    return m, jobs, _shift_ellipse(rim, x0, y0)
+
+
+def _rejected(frame: int, t: float, reason: str
+              ) -> tuple[FrameMeasurement, list[_Job], None]:
+    return FrameMeasurement(frame, t, flags=frozenset({"occluded_or_poor_fit"}),
+                            reason=reason), [], None
+
+
+def _inner_method(cfg: MeasureConfig) -> str:
+    """The inner disk's algebraic fit: AMS (nearest maximum likelihood, GUIDE §6) where it is
+    refined afterwards, else the direct fit."""
+    return "ams" if cfg.fit_method == "refined" else "direct"
+
+
+def _apply_refinements(items: list[tuple[FrameMeasurement, list[_Job]]]
+                       ) -> list[FrameMeasurement]:
+    """The measurements with their fits: every job's rms and covariance, refined where asked.
+
+    All frames' jobs at once (:func:`~coinvision.geometry.ellipse_batch.complete_fits`):
+    the orthogonal-distance refinement (``method="refined"``) for those to refine, the
+    algebraic fit's exact rms and covariance for the others and for a refinement that
+    fails. A frame whose rim
+    then has no fit is rejected (``occluded_or_poor_fit``); an inner disk without one is
+    dropped (``inner_missing``).
+    """
+    flat = [(i, job) for i, (_, jobs) in enumerate(items) for job in jobs]
+    fits: dict[tuple[int, str], EllipseFit | FitFailure] = {}
+    if flat:
+        done = complete_fits([j.points for _, j in flat], [j.ellipse for _, j in flat],
+                             [j.method for _, j in flat], [j.refine for _, j in flat])
+        for (i, j), f in zip(flat, done):
+            fits[i, j.name] = f
+        failed = [(i, j) for i, j in flat if j.refine and not fits[i, j.name]]
+        if failed:                               # keep the algebraic fit, with its errors
+            for (i, j), f in zip(failed, evaluate_ellipses(
+                    [j.points for _, j in failed], [j.ellipse for _, j in failed],
+                    method="direct")):
+                fits[i, j.name] = f
+    out = []
+    for i, (m, jobs) in enumerate(items):
+        if not jobs:
+            out.append(m)
+            continue
+        done = {j.name: _shift(f, j.x0, j.y0) if f else f
+                for j in jobs for f in [fits[i, j.name]]}
+        rim = done.get("rim")
+        if not rim:
+            out.append(FrameMeasurement(m.frame, m.t, flags=frozenset({"occluded_or_poor_fit"}),
+                                        reason=f"rim fit failed: {getattr(rim, 'reason', '')}"))
+            continue
+        flags, reason, heads = m.flags, m.reason, m.heads_visible
+        inner = done.get("inner") or None
+        if "inner" in done and inner is None:
+            flags = flags | {"inner_missing"}
+            reason = "; ".join(filter(None, (reason, f"inner fit failed: {done['inner']}")))
+            if m.marker_uv is None:
+                heads = None if "edge_on" in flags else False
+        out.append(dataclasses.replace(m, rim=rim, inner=inner, rim_mid=done.get("rim_mid") or None,
+                                       flags=flags, reason=reason, heads_visible=heads))
+    return out
 
 
 def _measure_inner(roi: np.ndarray, white_mask: np.ndarray, dark: float, white: float,
-                   rim: EllipseFit, cfg: MeasureConfig, *, plane: Ellipse | None = None
-                   ) -> tuple[EllipseFit | None, str, float]:
-    """The painted disk's fit (ROI coordinates), the reason if none, and the white level.
+                   rim: Ellipse, cfg: MeasureConfig, *, plane: Ellipse | None = None
+                   ) -> tuple[Ellipse | None, np.ndarray | None, str, float]:
+    """The painted disk's ellipse and edge points (ROI coordinates), the reason if none, and
+    the white level. The ellipse is OpenCV's algebraic fit (:func:`_inner_method`), with the
+    residual test.
 
     The disk lies in the face's plane: its b/a must agree with ``plane``'s (the mid-plane
     ellipse, else the silhouette's) within ``inner_ratio_tolerance``, and so must its major
@@ -522,32 +624,34 @@ def _measure_inner(roi: np.ndarray, white_mask: np.ndarray, dark: float, white: 
     """
     contours, _ = cv2.findContours(white_mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not contours:
-        return None, "no white component inside the coin", white
+        return None, None, "no white component inside the coin", white
     c = max(contours, key=cv2.contourArea)
     area = cv2.contourArea(c)
-    rim_area = math.pi * rim.ellipse.a * rim.ellipse.b
-    if area < cfg.min_inner_area_fraction * rim_area or len(c) < 6:
-        return None, f"white component too small ({area:.0f} px²)", white
+    if area < cfg.min_inner_area_fraction * rim.area or len(c) < 6:
+        return None, None, f"white component too small ({area:.0f} px²)", white
     pts = c[:, 0, :].astype(np.float64)
     if cfg.subpixel:
         pts = _refine(roi, pts, white, dark, cfg)
         if pts is None:
-            return None, "inner edge not found along most of the outline", white
-    f, why = _fit_points(pts, cfg, "inner")
-    if f is None:
-        return None, why, white
-    e, r = f.ellipse, rim.ellipse
+            return None, None, "inner edge not found along most of the outline", white
+    e = _first_ellipse(pts, _inner_method(cfg))
+    if e is None:
+        return None, None, "inner fit failed: no ellipse through the edge points", white
+    why = _residual_check_ellipse(e, pts, cfg, "inner")
+    if why:
+        return None, None, why, white
+    r = rim
     if math.hypot(e.cx - r.cx, e.cy - r.cy) > r.b + 2.0 or e.a >= r.a:
-        return None, "inner ellipse not inside the rim", white
+        return None, None, "inner ellipse not inside the rim", white
     if plane is not None:
         if abs(e.axis_ratio - plane.axis_ratio) > cfg.inner_ratio_tolerance:
-            return None, (f"inner b/a {e.axis_ratio:.3f} disagrees with the rim's "
+            return None, None, (f"inner b/a {e.axis_ratio:.3f} disagrees with the rim's "
                           f"{plane.axis_ratio:.3f}"), white
         d_th = abs(math.remainder(e.theta - plane.theta, math.pi))
         if plane.axis_ratio < 0.9 and d_th > cfg.inner_angle_tolerance:
-            return None, (f"inner angle {e.theta:.3f} disagrees with the rim's "
+            return None, None, (f"inner angle {e.theta:.3f} disagrees with the rim's "
                           f"{plane.theta:.3f}"), white
-    return f, "", white
+    return e, pts, "", white
 
 
 def _marker_like(uu: np.ndarray, vv: np.ndarray, face: Ellipse, centres: list[np.ndarray],
@@ -706,18 +810,27 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
         already warned, naming it) and the batch goes on.
     """
     out: list[FrameMeasurement] = []
+    pending: list[tuple[FrameMeasurement, list[_Job]]] = []
     seen: list[tuple[int, Ellipse]] = []
     for fr in frames:
         k = int(fr.index)
         hint = _predict(seen, k) if track else None
-        m = measure_frame(fr.image, config, frame=k, t=float(fr.t), hint=hint)
+        m, jobs, rim = _measure(fr.image, config, k, float(fr.t), hint)
         if fr.image is None:
             err = getattr(fr, "error", None)
             src = getattr(fr, "source", f"frame {fr.index}")
             m = FrameMeasurement(m.frame, m.t, flags=m.flags,
                                  reason=f"{src}: {err}" if err else m.reason)
-        elif m.usable and m.rim is not None:
-            seen = [*seen[-1:], (k, m.rim.ellipse)]
+        elif rim is not None:
+            seen = [*seen[-1:], (k, rim)]
         logger.debug("frame %d: flags %s %s", m.frame, sorted(m.flags), m.reason)
-        out.append(m)
+        pending.append((m, jobs))
+        if len(pending) >= _REFINE_CHUNK:
+            out.extend(_apply_refinements(pending))
+            pending = []
+    out.extend(_apply_refinements(pending))
     return out
+
+
+#: Frames whose fits are refined together by :func:`measure_frames`.
+_REFINE_CHUNK = 128

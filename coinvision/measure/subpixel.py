@@ -14,6 +14,8 @@ at (u, v) is ``image[v, u]`` for integer u, v.
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 
@@ -37,18 +39,16 @@ def ellipse_normals(ellipse: Ellipse, points: np.ndarray) -> np.ndarray:
         frame mapped back to the image: perpendicular to the ellipse through each point's
         confocal-like level set, pointing away from the centre.
     """
-    c, s = np.cos(ellipse.theta), np.sin(ellipse.theta)
-    du = points[:, 0] - ellipse.cx
-    dv = points[:, 1] - ellipse.cy
-    x = c * du + s * dv  # along the major axis
-    y = -s * du + c * dv  # along the minor axis
-    gx = x / (ellipse.a * ellipse.a)
-    gy = y / (ellipse.b * ellipse.b)
-    nu = c * gx - s * gy
-    nv = s * gx + c * gy
-    norm = np.hypot(nu, nv)
+    # the gradient R·diag(1/a², 1/b²)·Rᵀ·(p − c) (R the rotation by θ), as one 2×2 product
+    c, s = math.cos(ellipse.theta), math.sin(ellipse.theta)
+    ia2, ib2 = 1.0 / (ellipse.a * ellipse.a), 1.0 / (ellipse.b * ellipse.b)
+    m = np.array([[c * c * ia2 + s * s * ib2, c * s * (ia2 - ib2)],
+                  [c * s * (ia2 - ib2), s * s * ia2 + c * c * ib2]])
+    g = (points - (ellipse.cx, ellipse.cy)) @ m
+    norm = np.sqrt(np.einsum("ij,ij->i", g, g))
     norm[norm == 0] = 1.0
-    return np.column_stack((nu / norm, nv / norm))
+    g /= norm[:, None]
+    return g
 
 
 def ellipse_residuals(ellipse: Ellipse, points: np.ndarray) -> np.ndarray:
