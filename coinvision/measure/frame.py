@@ -322,10 +322,10 @@ def midplane_points(points: np.ndarray, ellipse: Ellipse, half_thickness_ratio: 
     """
     c = ellipse.axis_ratio
     half = half_thickness_ratio * ellipse.a * math.sqrt(max(1.0 - c * c, 0.0))
-    mu, mv = -math.sin(ellipse.theta), math.cos(ellipse.theta)
-    t = (points[:, 0] - ellipse.cx) * mu + (points[:, 1] - ellipse.cy) * mv
-    t = np.clip(t, -half, half)
-    return points - t[:, None] * np.array([mu, mv])
+    m = np.array([-math.sin(ellipse.theta), math.cos(ellipse.theta)])
+    t = (points - (ellipse.cx, ellipse.cy)) @ m
+    np.clip(t, -half, half, out=t)
+    return points - t[:, None] * m
 
 
 def _midplane_ellipse(pts: np.ndarray, start: Ellipse, cfg: MeasureConfig) -> Ellipse | None:
@@ -528,10 +528,8 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
     # where there is none the mid-plane's, else the silhouette's), the near edge-on rim's
     carrier = refine and (inner is None or cfg.refine_all)
     jobs: list[_Job] = []
-    if mid_pts is not None:
-        e_mid = _first_ellipse(mid_pts)
-        if e_mid is not None:
-            jobs.append(_Job("rim_mid", mid_pts, e_mid, "direct", carrier, x0, y0))
+    if mid_pts is not None:          # plane: the direct fit of the mid-plane points (to tol)
+        jobs.append(_Job("rim_mid", mid_pts, plane, "direct", carrier, x0, y0))
     if carrier and (mid_pts is None or cfg.refine_all):
         refine_rim = True
     jobs.append(_Job("rim", rim_pts, rim, "direct", refine_rim, x0, y0))
