@@ -24,7 +24,6 @@ from types import SimpleNamespace
 import cv2
 import numpy as np
 
-import coinvision.geometry.ellipse as geometry
 import coinvision.measure.frame as frame_mod
 from coinvision.measure import MeasureConfig, measure_frame, measure_frames
 from coinvision.synth.camera import CameraParams
@@ -33,16 +32,16 @@ from coinvision.synth.simulate import TossParams
 
 # stages timed by --breakdown: (module, function name, label)
 _STAGES = (
-    (frame_mod, "_levels", "frame histogram + Otsu"),
-    (frame_mod, "_find_coin", "threshold + contours + pick"),
-    (frame_mod, "_refine", "sub-pixel pass (rim 1st, inner)"),
-    (frame_mod, "_refine_local_inside", "rim 2nd sub-pixel pass"),
+    (frame_mod, "_levels", "frame histogram + Otsu (untracked)"),
+    (frame_mod, "_find_coin_near", "crop Otsu + contours + pick"),
+    (frame_mod, "_find_coin", "threshold + contours (untracked)"),
+    (frame_mod, "_refine_local_inside", "rim sub-pixel pass"),
+    (frame_mod, "_refine", "inner sub-pixel pass"),
     (frame_mod, "_midplane_ellipse", "mid-plane iteration"),
-    (frame_mod, "_measure_inner", "inner disk (incl. its fit)"),
+    (frame_mod, "_measure_inner", "inner disk (incl. its pass)"),
     (frame_mod, "_measure_marker", "marker"),
-    (geometry, "fit_ellipse_direct", "geometry direct fits"),
-    (geometry, "fit_ellipse_cv2", "geometry cv2 fits + covariance"),
-    (geometry, "_refine", "geometry LM refinements"),
+    (frame_mod, "_first_ellipse", "OpenCV algebraic fits"),
+    (frame_mod, "_apply_refinements", "batched rms/cov + refinement"),
 )
 
 
