@@ -6,28 +6,51 @@ An interrupted run therefore never leaves a half-written output file behind.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import math
 import os
 import sys
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+_TEMP_FLAGS = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
+_counter = itertools.count()
+
+
+def _create_temp(target: Path) -> tuple[int, Path]:
+    """Create a new, empty temporary file beside ``target``: (open descriptor, path).
+
+    Its name is ``.<target name>.<pid>.<n>.tmp`` (hidden, unique in this process; another
+    process's or an old leftover's name is skipped); its mode is that of any new file,
+    0o666 less the umask (applied by the OS: no umask call, which would not be thread-safe).
+    The folder is made if missing.
+    """
+    made_dir = False
+    for _ in range(1000):
+        tmp = target.with_name(f".{target.name}.{os.getpid()}.{next(_counter)}.tmp")
+        try:
+            return os.open(tmp, _TEMP_FLAGS, 0o666), tmp
+        except FileExistsError:
+            continue
+        except FileNotFoundError:
+            if made_dir:
+                raise
+            target.parent.mkdir(parents=True, exist_ok=True)
+            made_dir = True
+    raise FileExistsError(f"{target}: no free temporary file name beside it")
 
 
 @contextlib.contextmanager
 def atomic_path(target: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a temporary path beside ``target``; rename it onto ``target`` on success.
 
-    The temporary file is removed if the block raises.
+    The temporary file exists (empty) when the block starts and is removed if it raises.
     """
     target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    fd, tmp_path = _create_temp(target)
     os.close(fd)
-    tmp_path = Path(tmp)
-    os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp makes 0600; outputs are for sharing
     try:
         yield tmp_path
         os.replace(tmp_path, target)
@@ -37,16 +60,23 @@ def atomic_path(target: str | os.PathLike[str]) -> Iterator[Path]:
         raise
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
 def atomic_write_bytes(target: str | os.PathLike[str], data: bytes) -> None:
-    """Write ``data`` to ``target`` atomically."""
-    with atomic_path(target) as tmp:
-        tmp.write_bytes(data)
+    """Write ``data`` to ``target`` atomically (a temporary file beside it, then a rename:
+    open, write, close, rename — and a mkdir if the folder is missing)."""
+    target = Path(target)
+    fd, tmp_path = _create_temp(target)
+    try:
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view):]
+        finally:
+            os.close(fd)
+        os.replace(tmp_path, target)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            tmp_path.unlink()
+        raise
 
 
 def atomic_write_text(target: str | os.PathLike[str], text: str) -> None:

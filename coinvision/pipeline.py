@@ -10,10 +10,9 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from coinvision import __version__
 from coinvision.errors import AnalysisError
@@ -29,11 +28,15 @@ from coinvision.ingest.toss import Toss
 from coinvision.measure.calibration import CalibrationReport, check_calibration
 from coinvision.measure.config import MeasureConfig
 from coinvision.measure.frame import measure_frames
-from coinvision.measure.table import measurements_table
+from coinvision.measure.table import COLUMNS as MEASURE_COLUMNS
+from coinvision.measure.table import format_csv, measurement_rows, measurements_table
 from coinvision.measure.types import FrameMeasurement
 from coinvision.normals.candidates import NormalsConfig, normals_for_toss
 from coinvision.normals.signs import SignsConfig
 from coinvision.pipeline_config import PipelineConfig, build_stage_config
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 logger = logging.getLogger(__name__)
 
@@ -158,24 +161,21 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
                         camera)
 
 
-def frames_table(analysis: TossAnalysis) -> pd.DataFrame:
-    """frames.csv: the measurement columns plus the chosen normal.
+#: The columns of frames.csv, in order: the measurement columns, then the normals'.
+FRAMES_COLUMNS: tuple[str, ...] = (*MEASURE_COLUMNS, "measured", "nx", "ny", "nz", "candidate")
 
-    Adds to :func:`coinvision.measure.table.measurements_table`'s columns: ``nx``, ``ny``,
-    ``nz`` (the resolved heads normal, camera frame, GUIDE §1; empty where not resolved),
-    ``candidate`` (its Lemma-1 candidate index 0–3, rows (σ₁, σ₂) = (+,+), (−,+), (+,−),
-    (−,−); −1 where none) and ``normal_used`` (True if it entered the ψ estimates). ``used``
-    is then True only for frames whose normal was used.
-    """
-    df = measurements_table(analysis.measurements,
-                            coin_thickness_ratio=analysis.toss.meta.coin.thickness_ratio)
-    n = len(df)
+
+def _chosen_normals(analysis: TossAnalysis, frames: list[int]
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per row of ``frames``: the resolved normal (NaN where none), its candidate index (−1)
+    and whether it was used."""
+    n = len(frames)
     nxyz = np.full((n, 3), np.nan)
     cand = np.full(n, -1, dtype=int)
     used = np.zeros(n, dtype=bool)
     est = analysis.estimate
     if est is not None:
-        row_of = {int(f): i for i, f in enumerate(df["frame"].to_numpy())}
+        row_of = {int(f): i for i, f in enumerate(frames)}
         for k, f in enumerate(est.frames):
             i = row_of.get(int(f))
             if i is None:
@@ -183,11 +183,48 @@ def frames_table(analysis: TossAnalysis) -> pd.DataFrame:
             nxyz[i] = est.normals[k]
             cand[i] = int(est.chosen_index[k])
             used[i] = bool(est.used[k])
+    return nxyz, cand, used
+
+
+def frames_table(analysis: TossAnalysis) -> pd.DataFrame:
+    """frames.csv: the measurement columns plus the chosen normal.
+
+    Adds to :func:`coinvision.measure.table.measurements_table`'s columns: ``nx``, ``ny``,
+    ``nz`` (the resolved heads normal, camera frame, GUIDE §1; empty where not resolved),
+    ``candidate`` (its Lemma-1 candidate index 0–3, rows (σ₁, σ₂) = (+,+), (−,+), (+,−),
+    (−,−); −1 where none) and ``measured`` (the measurement's own ``used``: rim fitted, no
+    rejecting flag). ``used`` is then True only for frames whose normal entered the ψ
+    estimates. pandas is imported here (frames.csv itself is written by :func:`frames_csv`).
+    """
+    df = measurements_table(analysis.measurements,
+                            coin_thickness_ratio=analysis.toss.meta.coin.thickness_ratio)
+    nxyz, cand, used = _chosen_normals(analysis, [int(f) for f in df["frame"].to_numpy()])
     df["measured"] = df["used"]
     df["used"] = used
     df["nx"], df["ny"], df["nz"] = nxyz[:, 0], nxyz[:, 1], nxyz[:, 2]
     df["candidate"] = cand
     return df
+
+
+def frames_rows(analysis: TossAnalysis) -> list[dict[str, Any]]:
+    """The rows of :func:`frames_table` as dicts (keys :data:`FRAMES_COLUMNS`), without
+    pandas: the same values, for :func:`frames_csv`."""
+    rows = measurement_rows(analysis.measurements,
+                            coin_thickness_ratio=analysis.toss.meta.coin.thickness_ratio)
+    nxyz, cand, used = _chosen_normals(analysis, [int(r["frame"]) for r in rows])
+    normals = nxyz.tolist()
+    for i, row in enumerate(rows):
+        row["measured"] = row["used"]
+        row["used"] = bool(used[i])
+        row["nx"], row["ny"], row["nz"] = normals[i]
+        row["candidate"] = int(cand[i])
+    return rows
+
+
+def frames_csv(analysis: TossAnalysis) -> str:
+    """frames.csv's text: the bytes of ``frames_table(analysis).to_csv(index=False,
+    float_format="%.6g")``, written without pandas (:func:`coinvision.measure.table.format_csv`)."""
+    return format_csv(frames_rows(analysis), FRAMES_COLUMNS, float_format="%.6g")
 
 
 def summary_dict(analysis: TossAnalysis) -> dict[str, Any]:

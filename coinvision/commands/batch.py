@@ -101,7 +101,7 @@ class _Progress:
             return
         state = "ok" if outcome.ok else f"error: {outcome.error}"
         print(f"coinvision: batch: [{done}/{total}] {outcome.name}: {state} "
-              f"({outcome.seconds:.1f} s)", file=sys.stderr, flush=True)
+              f"({outcome.seconds:.2f} s)", file=sys.stderr, flush=True)
 
     def close(self) -> None:
         if self.bar is not None:
