@@ -54,7 +54,8 @@ def _normalised(cx: float, cy: float, a: float, b: float,
         If a parameter is not finite, an axis is negative, or both axes are zero.
     """
     cx, cy, a, b, theta = float(cx), float(cy), float(a), float(b), float(theta)
-    if not all(math.isfinite(x) for x in (cx, cy, a, b, theta)):
+    isfinite = math.isfinite
+    if not (isfinite(cx) and isfinite(cy) and isfinite(a) and isfinite(b) and isfinite(theta)):
         raise ValueError(f"non-finite ellipse parameter: {(cx, cy, a, b, theta)!r}")
     if a < 0.0 or b < 0.0:
         raise ValueError(f"negative semi-axis: a={a!r}, b={b!r}")
@@ -96,9 +97,8 @@ class Ellipse:
     theta: float
 
     def __post_init__(self) -> None:
-        values = _normalised(self.cx, self.cy, self.a, self.b, self.theta)
-        for name, value in zip(("cx", "cy", "a", "b", "theta"), values):
-            object.__setattr__(self, name, value)
+        cx, cy, a, b, theta = _normalised(self.cx, self.cy, self.a, self.b, self.theta)
+        self.__dict__.update(cx=cx, cy=cy, a=a, b=b, theta=theta)   # frozen: not setattr
 
     # ----------------------------------------------------------------------------- properties
     @property

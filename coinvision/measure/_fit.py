@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from coinvision.geometry.ellipse import (
@@ -17,7 +19,7 @@ def cv2_box_to_ellipse(box: tuple) -> Ellipse | None:
     """An OpenCV RotatedRect ((cx, cy), (w, h), angle°) as an Ellipse (GUIDE §1, through
     :meth:`Ellipse.from_cv2_box`), or None if OpenCV returned no proper ellipse."""
     (cx, cy), (w, h), ang = box
-    if not (np.isfinite([cx, cy, w, h, ang]).all() and w > 0 and h > 0):
+    if not (w > 0 and h > 0 and math.isfinite(cx + cy + w + h + ang)):
         return None
     return Ellipse.from_cv2_box(box)
 

@@ -324,7 +324,7 @@ def midplane_points(points: np.ndarray, ellipse: Ellipse, half_thickness_ratio: 
     half = half_thickness_ratio * ellipse.a * math.sqrt(max(1.0 - c * c, 0.0))
     m = np.array([-math.sin(ellipse.theta), math.cos(ellipse.theta)])
     t = (points - (ellipse.cx, ellipse.cy)) @ m
-    np.clip(t, -half, half, out=t)
+    np.minimum(np.maximum(t, -half, out=t), half, out=t)
     return points - t[:, None] * m
 
 
