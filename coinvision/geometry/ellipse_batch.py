@@ -30,6 +30,7 @@ from coinvision.geometry.ellipse import (
     EllipseFit,
     EllipseFitConfig,
     FitFailure,
+    _feet_exact,  # the core's safeguarded foot solver
     fit_ellipse,
     fit_ellipse_cv2,
 )
@@ -95,6 +96,18 @@ def _gram(pts: np.ndarray, seg: np.ndarray, starts: np.ndarray, q: np.ndarray,
     if phi is None:
         phi = np.arctan2(a * Y, b * X)
     phi, cf, sf, ok = _feet(X, Y, a, b, phi)
+    if not ok.all():
+        # points where plain Newton fails (inside the evolute near a thin ellipse's vertices):
+        # their whole set's feet by the core's safeguarded solver (a, b are the set's own)
+        for k in np.unique(seg[~ok]).tolist():
+            lo = int(starts[k])
+            hi = int(starts[k + 1]) if k + 1 < len(starts) else len(pts)
+            ak, bk = float(q[k, 2]), float(q[k, 3])
+            if not (ak > 0 and bk > 0) or bk > ak:
+                continue
+            phi[lo:hi], cf[lo:hi], sf[lo:hi] = _feet_exact(X[lo:hi], Y[lo:hi], ak, bk,
+                                                           phi[lo:hi])
+            ok[lo:hi] = np.isfinite(phi[lo:hi])
     cf = np.copysign(cf, xl)
     sf = np.copysign(sf, yl)
     nx, ny = b * cf, a * sf                      # outward normal at the foot (unnormalised)
