@@ -10,7 +10,9 @@ Levenberg–Marquardt on exact orthogonal distances, rms and covariance exact),
 rms and covariance), cv2.fitEllipse, cv2.fitEllipseAMS, cv2.fitEllipseDirect (float32 input,
 no covariance) and
 the scipy maximum-likelihood reference (``fit_ellipse_ml``, nested, 3 contours once); also
-the refined/cv2.fitEllipseDirect time ratio.
+``refined, batched``: :func:`coinvision.geometry.ellipse_batch.refine_ellipses` refining all
+30 contours in one call from their AMS fits (the measure stage's path), per fit; and the
+refined/cv2.fitEllipseDirect time ratio.
 
 Accuracy: RMS error in b/a over ``--trials`` seeded trials (ML on the first ``--ml-trials``;
 on those same trials the ratio refined/ML is printed), σ = 0.5 px, 300 points uniform in the
@@ -39,6 +41,7 @@ from coinvision.geometry.ellipse import (
     fit_ellipse_direct,
     fit_ellipse_ml,
 )
+from coinvision.geometry.ellipse_batch import refine_ellipses
 
 SIGMA = 0.5
 N_POINTS = 300
@@ -102,6 +105,13 @@ def speed(a: float, repeats: int) -> None:
                     fit(p)
                     best[i] = min(best[i], time.perf_counter() - t)
             row[name] = float(best.mean()) * 1e6
+        starts = [fit_ellipse_cv2(p, method="ams").ellipse for p in contours]
+        best_b = math.inf
+        for _ in range(repeats):
+            t = time.perf_counter()
+            refine_ellipses(contours, starts)
+            best_b = min(best_b, time.perf_counter() - t)
+        row["refined, batched (per fit, 30 at once)"] = best_b / len(contours) * 1e6
         t = time.perf_counter()
         for p in contours[:3]:
             fit_ellipse_ml(p)

@@ -305,8 +305,10 @@ def _pair_costs(cands: np.ndarray, t: np.ndarray, se: np.ndarray, psi: np.ndarra
     c2 = np.cos(psi)[:, None] ** 2
     expect = c2 + (1 - c2) * np.cos(omega * dt)[None, :]  # (G, m−1)
     sig = np.hypot(se[:-1], se[1:])[None, :] * np.maximum(np.sqrt(1 - expect**2), 0.05) + 1e-3
-    z = (dots[None] - expect[:, :, None, None]) / sig[:, :, None, None]
-    return np.minimum(z * z, cap)
+    z = dots[None] - expect[:, :, None, None]        # one (G, m−1, 4, 4) array, in place
+    z *= (1.0 / sig)[:, :, None, None]
+    np.square(z, out=z)
+    return np.minimum(z, cap, out=z)
 
 
 def _uniform_grid_trig(grid: np.ndarray, tc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
