@@ -3,21 +3,27 @@
 The pipeline for one grey image (all pure; no I/O):
 
 1. **Threshold** the whole frame (global Otsu, or a local-mean adaptive threshold) into dark
-   and light; the coin is black on a lighter background.
+   and light; the coin is black on a lighter background. With a tracking hint, a crop around
+   the coin's predicted place at the crop's own Otsu level first (:func:`_find_coin_near`).
 2. **Find the coin** among the dark components' outer outlines: not smaller than
    ``min_area_px``, not larger than ``max_area_fraction`` of the frame (background), not cut by
    the border (→ ``touches_border``), convex enough (solidity, → ``occluded_or_poor_fit``),
    darker than its surround by ``min_contrast`` (else ``no_coin``).
 3. **Rim**: the outline's pixel points, moved along the normals of a first ellipse fit to the
-   half-level crossing between the coin's black (median of the dark pixels near it) and the
-   local background level (sub-pixel, :mod:`coinvision.measure.subpixel`); fitted with the
-   geometry core; residual test (RMS, largest distance).
+   half-level crossing between the grey just inside (the coin's black, or the shaded rim
+   band) and the local background level (sub-pixel, :mod:`coinvision.measure.subpixel`);
+   fitted with OpenCV's direct fit; the thick coin's mid-plane ellipse; residual test (RMS,
+   largest distance).
 4. **Inner disk**: inside the coin's mask, white pixels above black + ``inner_level``·(white −
    black); the largest component, if big enough; its edge refined between the global white
    and black levels; fitted and tested likewise (a failure drops the disk: ``inner_missing``).
 5. **Marker**: the mid-grey blob of the black annulus (edge bands excluded) that has the painted
    marker's size and round shape at its place on the face (not the rim band's crescent); its
    centroid weighted by grey level above black (sub-pixel).
+
+6. **The fits' errors**: every fit's rms and covariance (exact orthogonal distances) and,
+   with ``fit_method="refined"``, the refinement of the fit that carries the normal, for many
+   frames at once (:func:`_apply_refinements`, :mod:`coinvision.geometry.ellipse_batch`).
 
 Everything after step 1 works on a small region of interest around the coin. Ellipses follow
 GUIDE §1: (u, v) px, origin at the top-left pixel's centre, a ≥ b, θ ∈ [0, π) from +u toward
