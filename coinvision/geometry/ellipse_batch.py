@@ -37,9 +37,11 @@ from coinvision.geometry.ellipse import (
 
 _HALF_PI = 0.5 * math.pi
 #: Newton steps on the feet per evaluation, and the largest last step (rad) that counts as
-#: converged (the distances are stationary in the foot angle: exact to ~1e-18 px then).
+#: converged: that step is applied, and Newton's quadratic convergence leaves the angle within
+#: ≈ K·step² ≈ 1e-12 rad (K = |g''/2g'| of order 1 away from the evolute's cusp); the
+#: distances are stationary in the foot angle, hence exact to rounding.
 _FOOT_ITER = 8
-_FOOT_TOL = 1e-9
+_FOOT_TOL = 1e-6
 
 
 def _feet(X: np.ndarray, Y: np.ndarray, a: np.ndarray, b: np.ndarray, phi: np.ndarray
