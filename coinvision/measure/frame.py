@@ -586,10 +586,11 @@ def _apply_refinements(items: list[tuple[FrameMeasurement, list[_Job]]]
         for (i, j), f in zip(flat, done):
             fits[i, j.name] = f
         failed = [(i, j) for i, j in flat if j.refine and not fits[i, j.name]]
-        if failed:                               # keep the algebraic fit, with its errors
-            for (i, j), f in zip(failed, evaluate_ellipses(
-                    [j.points for _, j in failed], [j.ellipse for _, j in failed],
-                    method="direct")):
+        for method in {j.method for _, j in failed}:  # keep the algebraic fit, with its errors
+            todo = [(i, j) for i, j in failed if j.method == method]
+            for (i, j), f in zip(todo, evaluate_ellipses(
+                    [j.points for _, j in todo], [j.ellipse for _, j in todo],
+                    method=method)):  # type: ignore[arg-type]
                 fits[i, j.name] = f
     out = []
     for i, (m, jobs) in enumerate(items):
