@@ -8,9 +8,10 @@ the coin's predicted place as a hint), :func:`coinvision.measure.measure_frame` 
 alone (no hint), and the paper's pipeline (pixel edges + direct fit). Interleaved repetitions,
 best of several rounds. Prints the ratio per frame size (the target is ≤ 1.3) and, with
 ``--breakdown``, where the measurement's time goes (ms per frame, inclusive; nested stages
-are also counted in their callers).
+are also counted in their callers); with ``--opencv``, the time spent inside OpenCV calls
+(the floor of this measurement without any Python, as a ratio to the decode).
 
-    python benchmarks/bench_measure.py [--frames N] [--rounds R] [--breakdown]
+    python benchmarks/bench_measure.py [--frames N] [--rounds R] [--breakdown] [--opencv]
 """
 
 from __future__ import annotations
@@ -115,11 +116,54 @@ def _breakdown(bufs: list, cfg: MeasureConfig, rounds: int) -> None:
         print(f"      {label:34s} {spent[label] / n * 1e3:7.3f} ms")
 
 
+def _opencv_floor(bufs: list, cfg: MeasureConfig, rounds: int) -> None:
+    """The time measure_frames spends inside OpenCV calls: every cv2 function wrapped in a
+    timer while the tracked default measurement runs. Its ratio to the decode is the least
+    the measurement could cost with these calls and no Python at all."""
+    import cv2 as cv
+
+    spent: dict[str, float] = collections.defaultdict(float)
+    calls: collections.Counter = collections.Counter()
+    imgs = [_decode(b) for b in bufs]
+    clip = [SimpleNamespace(index=i, t=i / 600.0, image=im) for i, im in enumerate(imgs)]
+    saved = {}
+    for name in dir(cv):
+        fn = getattr(cv, name)
+        if not name[:1].islower() or not callable(fn) or isinstance(fn, type):
+            continue
+
+        def timed(*a, _fn=fn, _name=name, **k):
+            t0 = time.perf_counter()
+            try:
+                return _fn(*a, **k)
+            finally:
+                spent[_name] += time.perf_counter() - t0
+                calls[_name] += 1
+        saved[name] = fn
+        setattr(cv, name, timed)
+    try:
+        for _ in range(rounds):
+            measure_frames(clip, cfg)
+    finally:
+        for name, fn in saved.items():
+            setattr(cv, name, fn)
+    n = rounds * len(bufs)
+    total = sum(spent.values()) / n
+    td, _ = _time_pair(lambda b: None, bufs, rounds)
+    print(f"    OpenCV calls inside the measurement: {total * 1e3:.3f} ms/frame "
+          f"({sum(calls.values()) / n:.1f} calls); (decode + these) / decode = "
+          f"{(td + total) / td:.2f}")
+    top = sorted(spent.items(), key=lambda kv: -kv[1])[:6]
+    print("      " + ", ".join(f"{k} {v / n * 1e6:.0f} µs ({calls[k] / n:.1f})" for k, v in top))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--breakdown", action="store_true", help="time the stages too")
+    ap.add_argument("--opencv", action="store_true",
+                    help="time the OpenCV calls inside the measurement (its floor)")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     configs = {"default": MeasureConfig(),
@@ -137,6 +181,8 @@ def main() -> None:
                       f"{tb / td:6.2f}")
         if args.breakdown:
             _breakdown(bufs, configs["default"], args.rounds)
+        if args.opencv:
+            _opencv_floor(bufs, configs["default"], args.rounds)
 
 
 if __name__ == "__main__":
