@@ -43,6 +43,19 @@ def _create_temp(target: Path) -> tuple[int, Path]:
 
 
 @contextlib.contextmanager
+def _replacing(tmp_path: Path, target: Path) -> Iterator[None]:
+    """On success of the block, rename ``tmp_path`` onto ``target``; if it raises, remove
+    ``tmp_path``."""
+    try:
+        yield
+        os.replace(tmp_path, target)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            tmp_path.unlink()
+        raise
+
+
+@contextlib.contextmanager
 def atomic_path(target: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a temporary path beside ``target``; rename it onto ``target`` on success.
 
@@ -51,13 +64,8 @@ def atomic_path(target: str | os.PathLike[str]) -> Iterator[Path]:
     target = Path(target)
     fd, tmp_path = _create_temp(target)
     os.close(fd)
-    try:
+    with _replacing(tmp_path, target):
         yield tmp_path
-        os.replace(tmp_path, target)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            tmp_path.unlink()
-        raise
 
 
 def atomic_write_bytes(target: str | os.PathLike[str], data: bytes) -> None:
@@ -65,18 +73,13 @@ def atomic_write_bytes(target: str | os.PathLike[str], data: bytes) -> None:
     open, write, close, rename — and a mkdir if the folder is missing)."""
     target = Path(target)
     fd, tmp_path = _create_temp(target)
-    try:
+    with _replacing(tmp_path, target):
         try:
             view = memoryview(data)
             while view:
                 view = view[os.write(fd, view):]
         finally:
             os.close(fd)
-        os.replace(tmp_path, target)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            tmp_path.unlink()
-        raise
 
 
 def atomic_write_text(target: str | os.PathLike[str], text: str) -> None:
@@ -96,36 +99,22 @@ def to_jsonable(obj: Any) -> Any:
     """
     np = sys.modules.get("numpy")
     if np is None:
-        return _plain(obj)
-    return _with_numpy(obj, np)
+        return _jsonable(obj, (list, tuple), (bool,), (int,), (float,))
+    return _jsonable(obj, (list, tuple, np.ndarray), (bool, np.bool_), (int, np.integer),
+                     (float, np.floating))
 
 
-def _plain(obj: Any) -> Any:
+def _jsonable(obj: Any, seqs: tuple[type, ...], bools: tuple[type, ...],
+              ints: tuple[type, ...], floats: tuple[type, ...]) -> Any:
     if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, bool):
-        return obj
-    if isinstance(obj, int):
-        return int(obj)
-    if isinstance(obj, float):
-        return float(obj) if math.isfinite(obj) else None
-    if isinstance(obj, os.PathLike):
-        return os.fspath(obj)
-    return obj
-
-
-def _with_numpy(obj: Any, np: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _with_numpy(v, np) for k, v in obj.items()}
-    if isinstance(obj, list | tuple | np.ndarray):
-        return [_with_numpy(v, np) for v in obj]
-    if isinstance(obj, bool | np.bool_):
+        return {str(k): _jsonable(v, seqs, bools, ints, floats) for k, v in obj.items()}
+    if isinstance(obj, seqs):
+        return [_jsonable(v, seqs, bools, ints, floats) for v in obj]
+    if isinstance(obj, bools):
         return bool(obj)
-    if isinstance(obj, int | np.integer):
+    if isinstance(obj, ints):
         return int(obj)
-    if isinstance(obj, float | np.floating):
+    if isinstance(obj, floats):
         return float(obj) if math.isfinite(obj) else None
     if isinstance(obj, os.PathLike):
         return os.fspath(obj)

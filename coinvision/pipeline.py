@@ -29,7 +29,7 @@ from coinvision.measure.calibration import CalibrationReport, check_calibration
 from coinvision.measure.config import MeasureConfig
 from coinvision.measure.frame import measure_frames
 from coinvision.measure.table import COLUMNS as MEASURE_COLUMNS
-from coinvision.measure.table import format_csv, measurement_rows, measurements_table
+from coinvision.measure.table import format_csv, measurement_rows
 from coinvision.measure.types import FrameMeasurement
 from coinvision.normals.candidates import NormalsConfig, normals_for_toss
 from coinvision.normals.signs import SignsConfig
@@ -186,29 +186,17 @@ def _chosen_normals(analysis: TossAnalysis, frames: list[int]
     return nxyz, cand, used
 
 
-def frames_table(analysis: TossAnalysis) -> pd.DataFrame:
-    """frames.csv: the measurement columns plus the chosen normal.
+def frames_rows(analysis: TossAnalysis) -> list[dict[str, Any]]:
+    """frames.csv's rows as dicts (keys :data:`FRAMES_COLUMNS`): the measurement columns plus
+    the chosen normal.
 
-    Adds to :func:`coinvision.measure.table.measurements_table`'s columns: ``nx``, ``ny``,
-    ``nz`` (the resolved heads normal, camera frame, GUIDE §1; empty where not resolved),
+    Adds to :func:`coinvision.measure.table.measurement_rows`'s columns: ``nx``, ``ny``,
+    ``nz`` (the resolved heads normal, camera frame, GUIDE §1; NaN where not resolved),
     ``candidate`` (its Lemma-1 candidate index 0–3, rows (σ₁, σ₂) = (+,+), (−,+), (+,−),
     (−,−); −1 where none) and ``measured`` (the measurement's own ``used``: rim fitted, no
     rejecting flag). ``used`` is then True only for frames whose normal entered the ψ
-    estimates. pandas is imported here (frames.csv itself is written by :func:`frames_csv`).
+    estimates.
     """
-    df = measurements_table(analysis.measurements,
-                            coin_thickness_ratio=analysis.toss.meta.coin.thickness_ratio)
-    nxyz, cand, used = _chosen_normals(analysis, [int(f) for f in df["frame"].to_numpy()])
-    df["measured"] = df["used"]
-    df["used"] = used
-    df["nx"], df["ny"], df["nz"] = nxyz[:, 0], nxyz[:, 1], nxyz[:, 2]
-    df["candidate"] = cand
-    return df
-
-
-def frames_rows(analysis: TossAnalysis) -> list[dict[str, Any]]:
-    """The rows of :func:`frames_table` as dicts (keys :data:`FRAMES_COLUMNS`), without
-    pandas: the same values, for :func:`frames_csv`."""
     rows = measurement_rows(analysis.measurements,
                             coin_thickness_ratio=analysis.toss.meta.coin.thickness_ratio)
     nxyz, cand, used = _chosen_normals(analysis, [int(r["frame"]) for r in rows])
@@ -221,10 +209,28 @@ def frames_rows(analysis: TossAnalysis) -> list[dict[str, Any]]:
     return rows
 
 
-def frames_csv(analysis: TossAnalysis) -> str:
+#: Column types of frames.csv's table where pandas cannot infer them (a toss with no frames).
+_FRAMES_DTYPES = {"frame": "int64", "t": "float64", "used": "bool", "measured": "bool",
+                  "nx": "float64", "ny": "float64", "nz": "float64", "candidate": "int64"}
+
+
+def frames_table(analysis: TossAnalysis, rows: list[dict[str, Any]] | None = None
+                 ) -> pd.DataFrame:
+    """frames.csv as a DataFrame (:func:`frames_rows`; pass ``rows`` if already made).
+    pandas is imported here; frames.csv itself is written by :func:`frames_csv`."""
+    import pandas as pd
+
+    rows = frames_rows(analysis) if rows is None else rows
+    df = pd.DataFrame(rows, columns=list(FRAMES_COLUMNS))
+    return df if rows else df.astype(_FRAMES_DTYPES)
+
+
+def frames_csv(analysis: TossAnalysis, rows: list[dict[str, Any]] | None = None) -> str:
     """frames.csv's text: the bytes of ``frames_table(analysis).to_csv(index=False,
-    float_format="%.6g")``, written without pandas (:func:`coinvision.measure.table.format_csv`)."""
-    return format_csv(frames_rows(analysis), FRAMES_COLUMNS, float_format="%.6g")
+    float_format="%.6g")``, written without pandas (:func:`coinvision.measure.table.format_csv`);
+    pass ``rows`` (:func:`frames_rows`) if already made."""
+    return format_csv(frames_rows(analysis) if rows is None else rows, FRAMES_COLUMNS,
+                      float_format="%.6g")
 
 
 def summary_dict(analysis: TossAnalysis) -> dict[str, Any]:

@@ -51,15 +51,12 @@ def test_batched_fits_equal_frame_by_frame(clip, cfg):
 
 
 def test_a_failed_refinement_keeps_the_algebraic_fit(clip, monkeypatch):
-    def no_refinement(points, ellipses, methods, refine, **kw):
-        from coinvision.geometry.ellipse_batch import evaluate_ellipses
-        out = []
-        for p, e, m, r in zip(points, ellipses, methods, refine):
-            out.append(FitFailure("test: no refinement") if r else
-                       evaluate_ellipses([p], [e], method=m)[0])
-        return out
+    """Every refinement fails (no Gauss–Newton step, and the one-at-a-time refined fit
+    fails too): complete_fits keeps each set's algebraic fit with its errors."""
+    import coinvision.geometry.ellipse_batch as batch
 
-    monkeypatch.setattr(frame_mod, "complete_fits", no_refinement)
+    monkeypatch.setattr(batch, "_step", lambda G: np.full((len(G), 5), np.nan))
+    monkeypatch.setattr(batch, "fit_ellipse", lambda p, **kw: FitFailure("test: no refinement"))
     ms = measure_frames(clip, MeasureConfig())
     inner = [m.inner for m in ms if m.inner is not None]
     assert inner and {f.method for f in inner} == {"ams"}     # the inner disk's AMS fit
@@ -74,8 +71,6 @@ def test_a_failed_rim_fit_rejects_the_frame(clip, monkeypatch):
         return [FitFailure("test: no fit")] * len(points)
 
     monkeypatch.setattr(frame_mod, "complete_fits", fail_rim)
-    monkeypatch.setattr(frame_mod, "evaluate_ellipses",
-                        lambda points, ellipses, **kw: [FitFailure("test: no fit")] * len(points))
     ms = measure_frames(clip[:6], MeasureConfig())
     assert all(not m.usable and "occluded_or_poor_fit" in m.flags for m in ms)
     assert all(m.reason == "rim fit failed: test: no fit" for m, u in zip(ms, usable) if u)

@@ -42,6 +42,8 @@ _HALF_PI = 0.5 * math.pi
 #: distances are stationary in the foot angle, hence exact to rounding.
 _FOOT_ITER = 8
 _FOOT_TOL = 1e-6
+#: Most Gauss–Newton steps of a refinement before it is left to ``fit_ellipse``.
+_MAX_ITER = 12
 
 
 def _feet(X: np.ndarray, Y: np.ndarray, a: np.ndarray, b: np.ndarray, phi: np.ndarray
@@ -135,31 +137,45 @@ def _theta_free(G: np.ndarray) -> np.ndarray:
     return G[:, 4, 4] <= 1e-14 * np.maximum(diag.max(axis=1), 1e-300)
 
 
-def _step(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Gauss–Newton steps (k, 5) from the Gram matrices, and where θ is not determined."""
-    H = G[:, :5, :5].copy()
-    g = G[:, :5, 5].copy()
-    free_theta = _theta_free(G)
-    if free_theta.any():                          # a circle: θ is arbitrary, keep it
-        H[free_theta, 4, :] = 0.0
-        H[free_theta, :, 4] = 0.0
-        H[free_theta, 4, 4] = 1.0
-        g[free_theta, 4] = 0.0
+def _pin_theta(H: np.ndarray, free: np.ndarray) -> None:
+    """Where θ is free (a circle), make JᵀJ (k, 5, 5) regular by fixing θ: its row and column
+    zero, its diagonal 1 (in place)."""
+    H[free, 4, :] = 0.0
+    H[free, :, 4] = 0.0
+    H[free, 4, 4] = 1.0
+
+
+def _per_matrix(fn, H: np.ndarray, *args: np.ndarray) -> np.ndarray:
+    """``fn(H, *args)`` over the stack; if a matrix is singular, matrix by matrix, NaN for
+    the singular ones."""
     with np.errstate(all="ignore"):
         try:
-            delta = -np.linalg.solve(H, g[:, :, None])[:, :, 0]
+            return fn(H, *args)
         except np.linalg.LinAlgError:
-            delta = np.full(g.shape, np.nan)
+            out = None
             for i in range(len(H)):
                 try:
-                    delta[i] = -np.linalg.solve(H[i], g[i])
+                    r = fn(H[i], *(a[i] for a in args))
                 except np.linalg.LinAlgError:
-                    pass
-    return delta, free_theta
+                    continue
+                if out is None:
+                    out = np.full((len(H), *np.shape(r)), np.nan)
+                out[i] = r
+            return out if out is not None else np.full(H.shape, np.nan)
+
+
+def _step(G: np.ndarray) -> np.ndarray:
+    """Gauss–Newton steps (k, 5) from the Gram matrices (θ kept where it is free)."""
+    H = G[:, :5, :5].copy()
+    g = G[:, :5, 5].copy()
+    free = _theta_free(G)
+    _pin_theta(H, free)
+    g[free, 4] = 0.0
+    return -_per_matrix(np.linalg.solve, H, g[:, :, None])[..., 0]
 
 
 def refine_ellipses(points: Sequence[np.ndarray], starts: Sequence[Ellipse], *,
-                    max_iter: int = 12,
+                    max_iter: int = _MAX_ITER,
                     config: EllipseFitConfig | None = None) -> list[EllipseFit | FitFailure]:
     """Refine many ellipse fits to their orthogonal-distance (maximum-likelihood) optimum.
 
@@ -233,9 +249,19 @@ def complete_fits(points: Sequence[np.ndarray], ellipses: Sequence[Ellipse],
                   methods: Sequence[str], refine: Sequence[bool], *,
                   config: EllipseFitConfig | None = None) -> list[EllipseFit | FitFailure]:
     """:func:`refine_ellipses` for the sets with ``refine`` true, :func:`evaluate_ellipses`
-    (``methods``: each set's algebraic fit, "direct" or "ams") for the others, in one pass."""
+    (``methods``: each set's algebraic fit, "direct" or "ams") for the others, in one pass.
+    Where a refinement fails (:class:`FitFailure`), the set's algebraic fit is evaluated
+    instead: the result is a refined fit where one exists, else the given one."""
+    cfg = config or DEFAULT_CONFIG
     meth = [("refined" if r else m) for m, r in zip(methods, refine)]
-    return _complete(points, ellipses, list(refine), meth, 12, config or DEFAULT_CONFIG)
+    out = _complete(points, ellipses, list(refine), meth, _MAX_ITER, cfg)
+    failed = [i for i, (r, f) in enumerate(zip(refine, out)) if r and not f]
+    for method in {methods[i] for i in failed}:
+        todo = [i for i in failed if methods[i] == method]
+        for i, f in zip(todo, _complete([points[i] for i in todo], [ellipses[i] for i in todo],
+                                        [False] * len(todo), [method] * len(todo), 0, cfg)):
+            out[i] = f
+    return out
 
 
 def _fallback(points: np.ndarray, method: str, cfg: EllipseFitConfig
@@ -321,7 +347,7 @@ def _batch(points: list[np.ndarray], starts: list[Ellipse], refine: np.ndarray,
             G, ssr, feet_ok = G[~worse], ssr[~worse], feet_ok[~worse]
         if not ok.size:
             continue
-        delta, _ = _step(G)
+        delta = _step(G)
         step2 = np.einsum("ki,kij,kj->k", delta, G[:, :5, :5], delta)
         n_ok = counts[ok]
         ssr_lin = np.maximum(ssr - step2, 0.0)     # the linear model's, after the step
@@ -363,20 +389,9 @@ def _finish_many(q: np.ndarray, G: np.ndarray, counts: np.ndarray, points: list[
     # θ is not determined for a circle: JᵀJ's θθ entry negligible, or (its JᵀJ taken one
     # step before) axes equal to 1e-7, the same measure (θθ ∝ (a − b)²)
     free = _theta_free(G) | (np.abs(q[:, 2] - q[:, 3]) <= 1e-7 * np.abs(q[:, 2:4]).max(axis=1))
-    H[free, 4, :] = 0.0
-    H[free, :, 4] = 0.0
-    H[free, 4, 4] = 1.0
-    with np.errstate(all="ignore"):
-        try:
-            cov = np.linalg.inv(H)
-        except np.linalg.LinAlgError:
-            cov = np.full(H.shape, np.nan)
-            for i in range(len(H)):
-                try:
-                    cov[i] = np.linalg.inv(H[i])
-                except np.linalg.LinAlgError:
-                    pass
-        cov = (0.5 * sigma2)[:, None, None] * (cov + cov.transpose(0, 2, 1))
+    _pin_theta(H, free)
+    cov = _per_matrix(np.linalg.inv, H)
+    cov = (0.5 * sigma2)[:, None, None] * (cov + cov.transpose(0, 2, 1))
     cov[free, 4, :] = 0.0
     cov[free, :, 4] = 0.0
     cov[free, 4, 4] = math.inf

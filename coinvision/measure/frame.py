@@ -42,7 +42,7 @@ import cv2
 import numpy as np
 
 from coinvision.geometry.ellipse import Ellipse, EllipseFit, FitFailure
-from coinvision.geometry.ellipse_batch import complete_fits, evaluate_ellipses
+from coinvision.geometry.ellipse_batch import complete_fits
 from coinvision.measure import _fit
 from coinvision.measure.config import DEFAULT_CONFIG, MeasureConfig
 from coinvision.measure.subpixel import (
@@ -574,9 +574,8 @@ def _apply_refinements(items: list[tuple[FrameMeasurement, list[_Job]]]
     All frames' jobs at once (:func:`~coinvision.geometry.ellipse_batch.complete_fits`):
     the orthogonal-distance refinement (``method="refined"``) for those to refine, the
     algebraic fit's exact rms and covariance for the others and for a refinement that
-    fails. A frame whose rim
-    then has no fit is rejected (``occluded_or_poor_fit``); an inner disk without one is
-    dropped (``inner_missing``).
+    fails. A frame whose rim then has no fit is rejected (``occluded_or_poor_fit``); an
+    inner disk without one is dropped (``inner_missing``).
     """
     flat = [(i, job) for i, (_, jobs) in enumerate(items) for job in jobs]
     fits: dict[tuple[int, str], EllipseFit | FitFailure] = {}
@@ -585,13 +584,6 @@ def _apply_refinements(items: list[tuple[FrameMeasurement, list[_Job]]]
                              [j.method for _, j in flat], [j.refine for _, j in flat])
         for (i, j), f in zip(flat, done):
             fits[i, j.name] = f
-        failed = [(i, j) for i, j in flat if j.refine and not fits[i, j.name]]
-        for method in {j.method for _, j in failed}:  # keep the algebraic fit, with its errors
-            todo = [(i, j) for i, j in failed if j.method == method]
-            for (i, j), f in zip(todo, evaluate_ellipses(
-                    [j.points for _, j in todo], [j.ellipse for _, j in todo],
-                    method=method)):  # type: ignore[arg-type]
-                fits[i, j.name] = f
     out = []
     for i, (m, jobs) in enumerate(items):
         if not jobs:
@@ -608,7 +600,8 @@ def _apply_refinements(items: list[tuple[FrameMeasurement, list[_Job]]]
         inner = done.get("inner") or None
         if "inner" in done and inner is None:
             flags = flags | {"inner_missing"}
-            reason = "; ".join(filter(None, (reason, f"inner fit failed: {done['inner']}")))
+            reason = "; ".join(filter(None, (reason,
+                                             f"inner fit failed: {done['inner'].reason}")))
             if m.marker_uv is None:
                 heads = None if "edge_on" in flags else False
         out.append(dataclasses.replace(m, rim=rim, inner=inner, rim_mid=done.get("rim_mid") or None,

@@ -21,7 +21,14 @@ import numpy as np
 from coinvision.errors import AnalysisError, InputError
 from coinvision.ingest.toss import Toss, TossSource, open_toss
 from coinvision.ioutil import atomic_write_json, atomic_write_text, to_jsonable
-from coinvision.pipeline import TossAnalysis, analyse_toss, frames_csv, frames_table, summary_dict
+from coinvision.pipeline import (
+    TossAnalysis,
+    analyse_toss,
+    frames_csv,
+    frames_rows,
+    frames_table,
+    summary_dict,
+)
 from coinvision.pipeline_config import PipelineConfig, load_pipeline
 from coinvision.report.data import ReportData
 
@@ -110,13 +117,14 @@ def write_toss_report(source: str | os.PathLike[str] | TossSource, *,
     out = Path(out_dir) if out_dir is not None else default_out_dir(toss.name)
     check_out_dir(out, toss.source)
     analysis = analyse_toss(toss, cfg, focal_px=focal_px)
-    atomic_write_text(out / "frames.csv", frames_csv(analysis))
+    rows = frames_rows(analysis)
+    atomic_write_text(out / "frames.csv", frames_csv(analysis, rows))
     summary = to_jsonable({**summary_dict(analysis), "plots": plots})
     if plots:
         from coinvision.report.figures import write_figures
         from coinvision.report.html import write_html
 
-        data = report_data(analysis, frames_table(analysis))
+        data = report_data(analysis, frames_table(analysis, rows))
         figures = write_figures(data, out)
         write_html(data, figures, out / "report.html")
     atomic_write_json(out / "summary.json", summary)
