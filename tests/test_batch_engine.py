@@ -82,6 +82,14 @@ def slow_worker(source, *, out_dir, pipeline, fps, plots):
     return fake_worker(source, out_dir=out_dir, pipeline=pipeline, fps=fps, plots=plots)
 
 
+def sleepy_worker(source, *, out_dir, pipeline, fps, plots):
+    """fake_worker for t0 and t1; every other toss sleeps far longer than any test waits, so
+    only a terminated worker is gone when the batch stops."""
+    if source.name not in ("t0", "t1"):
+        time.sleep(120)
+    return fake_worker(source, out_dir=out_dir, pipeline=pipeline, fps=fps, plots=plots)
+
+
 def refusing_worker(source, *, out_dir, pipeline, fps, plots):
     """Fails every toss: proves that --resume did not call the worker."""
     raise AnalysisError(f"{source.name}: worker called")
@@ -229,13 +237,14 @@ def test_leftovers_of_an_interrupted_run_are_cleaned(tmp_path: Path):
 _INTERRUPT_SCRIPT = textwrap.dedent("""
     import sys
     sys.path.insert(0, {tests!r})
-    from test_batch_engine import slow_worker
+    from test_batch_engine import slow_worker, sleepy_worker
     from coinvision.batch.run import BatchConfig, run_batch
     from coinvision.commands.batch import _sigterm_as_interrupt
     try:
         with _sigterm_as_interrupt():
-            run_batch({root!r}, out_dir={out!r}, config=BatchConfig(jobs=2),
-                      worker=slow_worker)
+            run_batch({root!r}, out_dir={out!r},
+                      config=BatchConfig(jobs=2, start_method={method!r}),
+                      worker={worker})
     except KeyboardInterrupt:
         sys.exit(130)
 """)
@@ -246,14 +255,69 @@ def _installed(out: Path) -> list[str]:
         if out.exists() else []
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT])
+def _children(pid: int) -> set[int]:
+    """Live processes whose parent is ``pid`` (Linux /proc)."""
+    kids = set()
+    for entry in os.scandir("/proc"):
+        if entry.name.isdigit():
+            try:
+                stat = Path(entry.path, "stat").read_text()
+            except OSError:
+                continue
+            fields = stat.rsplit(")", 1)[1].split()
+            if int(fields[1]) == pid and fields[0] != "Z":
+                kids.add(int(entry.name))
+    return kids
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("method", ["fork", "forkserver"])
+def test_interrupt_leaves_no_worker_behind(tmp_path: Path, sig, method):
+    """Workers busy on long tosses are terminated by SIGINT or SIGTERM: none outlives the
+    batch, whatever the start method (they would otherwise sleep for two minutes)."""
+    root = tmp_path / "root"
+    for i in range(6):
+        _make_toss(root / f"t{i}", 1)
+    out = tmp_path / "o"
+    script = _INTERRUPT_SCRIPT.format(tests=str(Path(__file__).parent), root=str(root),
+                                      out=str(out), method=method, worker="sleepy_worker")
+    proc = subprocess.Popen([sys.executable, "-c", script], stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    while len(_installed(out)) < 2 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    time.sleep(0.2)  # the workers have taken t2 and t3
+    workers = _children(proc.pid) if method == "fork" else set()
+    if method == "forkserver":  # the workers are the forkserver's children
+        workers = {k for s in _children(proc.pid) for k in _children(s)}
+    assert len(workers) == 2, "the two workers are running"
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130, err.decode()
+    deadline = time.monotonic() + 5
+    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not [w for w in workers if _alive(w)], "a worker outlived the batch"
+    assert not (out / "tosses.csv").exists()
+    assert sorted(_installed(out)) == ["t0", "t1"]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_interrupt_then_resume_equals_uninterrupted(tmp_path: Path, sig):
     root = tmp_path / "root"
     for i in range(8):
         _make_toss(root / f"t{i}", 1)
     out = tmp_path / "o"
     script = _INTERRUPT_SCRIPT.format(tests=str(Path(__file__).parent), root=str(root),
-                                      out=str(out))
+                                      out=str(out), method=None, worker="slow_worker")
     proc = subprocess.Popen([sys.executable, "-c", script], stderr=subprocess.PIPE)
     deadline = time.monotonic() + 30
     while len(_installed(out)) < 2 and time.monotonic() < deadline:

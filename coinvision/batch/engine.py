@@ -369,8 +369,20 @@ def _worker_environment(log_level: int = logging.ERROR) -> Iterator[None]:
                 os.environ[var] = value
 
 
-def _terminate(executor: ProcessPoolExecutor) -> None:
-    procs = list((getattr(executor, "_processes", None) or {}).values())
+def _child_pids() -> set[int]:
+    """The pids of this process's live multiprocessing children (public API only)."""
+    return {p.pid for p in multiprocessing.active_children() if p.pid is not None}
+
+
+def _terminate(executor: ProcessPoolExecutor, others: set[int]) -> None:
+    """Stop a pool's workers at once: every live multiprocessing child of this process that
+    was not already running when the pool was made (``others``: pids to leave alone).
+
+    ``multiprocessing.active_children`` is the public record of the processes this process
+    started; the pool's workers are among them whatever the start method (fork, forkserver,
+    spawn), so no private attribute of the executor is read.
+    """
+    procs = [p for p in multiprocessing.active_children() if p.pid not in others]
     for p in procs:
         with contextlib.suppress(Exception):
             p.terminate()
@@ -401,6 +413,9 @@ def run_local(tasks: Sequence[TossTask], settings: WorkerSettings, *, jobs: int,
     if max_tasks_per_child is not None:
         kwargs["max_tasks_per_child"] = max_tasks_per_child
     fresh: list[ProcessPoolExecutor] = []  # a pool whose workers are not started yet
+    # Children of this process that are not the pool's workers (the caller's own): an
+    # interrupt terminates every other child, i.e. the workers of whichever pool is running.
+    not_workers = _child_pids()
 
     def new_pool() -> ProcessPoolExecutor:
         method = choose_start_method(start_method, max_tasks_per_child=max_tasks_per_child)
@@ -472,7 +487,7 @@ def run_local(tasks: Sequence[TossTask], settings: WorkerSettings, *, jobs: int,
                     solo.extend(sorted(suspects, key=lambda t: t.name))
                 executor = new_pool()
         except BaseException:
-            _terminate(executor)
+            _terminate(executor, not_workers)
             for task in inflight.values():  # what the stopped workers left unfinished
                 shutil.rmtree(partial_dir(settings.out_dir, task.name), ignore_errors=True)
             raise
