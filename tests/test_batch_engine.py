@@ -177,7 +177,13 @@ def test_mixed_batch_marks_bad_tosses_and_keeps_good_rows(tmp_path: Path, good_r
     rows = _by_name(read_tosses_csv(tmp_path / "om" / "tosses.csv"))
     assert rows["bad_nocoin"]["status"] == "error"
     assert "no coin found" in rows["bad_nocoin"]["error"]
-    assert rows["boom"]["error"].startswith("internal error: ZeroDivisionError")
+    assert rows["boom"]["error"] == ("internal error: ZeroDivisionError: division by zero "
+                                     "(traceback in boom/error.txt)")
+    # The bug's traceback is kept where the row says, and the folder holds nothing else.
+    assert sorted(p.name for p in (tmp_path / "om" / "boom").iterdir()) == ["error.txt"]
+    trace = (tmp_path / "om" / "boom" / "error.txt").read_text()
+    assert "Traceback (most recent call last)" in trace
+    assert 'raise ZeroDivisionError("division by zero")' in trace and "fake_worker" in trace
     assert rows["empty"]["status"] == "error" and "no image files" in rows["empty"]["error"]
     assert all(rows[k]["psi"] == "" for k in ("bad_nocoin", "boom", "empty"))
     good_rows = read_tosses_csv(tmp_path / "og" / "tosses.csv")

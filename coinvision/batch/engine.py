@@ -9,7 +9,9 @@ whatever happens to the process (killed, interrupted).
 
 :func:`run_tasks` schedules the tasks largest first (the long ones do not form the tail), at
 most ``jobs`` at a time, and yields each :class:`TossOutcome` as it finishes. A toss whose
-worker raises is an ``error`` outcome with the one-line reason. A worker process that dies
+worker raises is an ``error`` outcome with the one-line reason; when the exception is not a
+:class:`~coinvision.errors.CoinvisionError` (a bug, not a bad toss), its traceback is kept as
+``<out>/<name>/error.txt`` and the reason names that file. A worker process that dies
 (crash, ``kill -9``) breaks the process pool: the tosses that were running are rerun one at a
 time in a fresh pool, and the one that kills its worker again is an ``error`` outcome — the
 batch goes on. On KeyboardInterrupt (SIGINT; the command maps SIGTERM to it) the workers are
@@ -37,6 +39,7 @@ import shutil
 import signal
 import sys
 import time
+import traceback
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -46,7 +49,7 @@ from pathlib import Path
 from typing import Any
 
 from coinvision.errors import CoinvisionError, InputError
-from coinvision.ioutil import atomic_write_json
+from coinvision.ioutil import atomic_write_json, atomic_write_text
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +60,8 @@ Worker = Callable[..., Mapping[str, Any]]
 PARTIAL_SUFFIX = ".partial"
 OLD_SUFFIX = ".old"
 SUMMARY_JSON = "summary.json"
+#: Written into a toss's folder, in place of its report, when the analysis hit a bug.
+ERROR_TXT = "error.txt"
 DIED = "the worker process died while analysing this toss (crashed or killed)"
 
 #: Environment variables set to "1" for the workers, so that 2 processes on 2 cores do not
@@ -254,11 +259,37 @@ def execute_task(task: TossTask, settings: WorkerSettings) -> TossOutcome:
         _install(partial, out_dir / task.name)
     except Exception as exc:
         shutil.rmtree(partial, ignore_errors=True)
+        reason = one_line(exc)
         if not isinstance(exc, CoinvisionError):
             log.debug("toss %s: unexpected error", task.name, exc_info=True)
-        return TossOutcome(task.name, "error", one_line(exc),
-                           seconds=time.perf_counter() - t0)
+            reason += _keep_traceback(out_dir, task.name, reason)
+        return TossOutcome(task.name, "error", reason, seconds=time.perf_counter() - t0)
     return TossOutcome(task.name, "ok", summary=stored, seconds=time.perf_counter() - t0)
+
+
+def _keep_traceback(out_dir: Path, name: str, reason: str) -> str:
+    """Install ``<out_dir>/<name>/error.txt`` holding the current exception's traceback (a
+    bug in the analysis, not a bad toss); return the note that names it for the toss's row,
+    or "" if it could not be written."""
+    partial = partial_dir(out_dir, name)
+    try:
+        partial.mkdir(parents=True)
+        text = (f"toss {name}: {reason}\n\ncoinvision {_version()} could not analyse this "
+                f"toss because of an error in its own code; please report it with this "
+                f"file.\n\n{traceback.format_exc()}")
+        atomic_write_text(partial / ERROR_TXT, text)
+        _install(partial, out_dir / name)
+    except OSError as exc:
+        shutil.rmtree(partial, ignore_errors=True)
+        log.warning("toss %s: could not write %s: %s", name, ERROR_TXT, exc)
+        return ""
+    return f" (traceback in {name}/{ERROR_TXT})"
+
+
+def _version() -> str:
+    from coinvision import __version__
+
+    return __version__
 
 
 def available_cores() -> int:
