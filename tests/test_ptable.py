@@ -60,6 +60,7 @@ def test_markdown_and_json_formats(capsys):
     obj = json.loads(out)
     assert len(obj["rows"]) == 27
     assert round(obj["summary"]["p_median"], 4) == 0.5027
+    assert _run(capsys, str(DATA), "--json")[1] == out  # --json is --format json
 
 
 def test_plain_list_with_comments_and_blanks(tmp_path, capsys):

@@ -22,11 +22,13 @@ FORMATS = ("text", "csv", "markdown", "json")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add ``FILE`` and ``--format``."""
+    """Add ``FILE``, ``--format`` and ``--json``."""
     parser.add_argument("file", metavar="FILE",
                         help="CSV with a 'psi' column, or one psi value (rad) a line")
     parser.add_argument("--format", choices=FORMATS, default="text",
                         help="output format (default: text = Table 1 and the summary)")
+    parser.add_argument("--json", dest="format", action="store_const", const="json",
+                        help="print JSON (the same as --format json)")
 
 
 def _parse_psi(text: str, where: str) -> float:
