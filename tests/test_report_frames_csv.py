@@ -173,3 +173,22 @@ def test_stem_and_leaf_equals_the_numpy_computation(rng, spread):
         p[rng.random(n) < 0.1] = np.nan
         assert stem_and_leaf(p) == _stem_and_leaf_numpy(p)
         assert stem_and_leaf(p.tolist()) == _stem_and_leaf_numpy(p)
+
+
+def test_every_frames_csv_column_is_documented():
+    """docs/frames-csv.md names every column frames.csv has, and no column it lacks."""
+    import re
+
+    from coinvision.pipeline import FRAMES_COLUMNS
+
+    doc = (Path(__file__).parents[1] / "docs" / "frames-csv.md").read_text()
+    table = doc[doc.index("| column | meaning |"):doc.index("## Flags")]
+    documented: set[str] = set()
+    for first in re.findall(r"^\| ([^|]+) \|", table, flags=re.M):
+        names = re.findall(r"`([a-z_0-9]+)`", first)
+        if "…" in first:  # "`inner_cx` … `inner_n`": the rim's fields with another prefix
+            prefix = names[0].split("_")[0] + "_"
+            names = [c for c in FRAMES_COLUMNS if c.startswith(prefix)]
+        documented |= set(names)
+    assert set(FRAMES_COLUMNS) <= documented, set(FRAMES_COLUMNS) - documented
+    assert documented <= set(FRAMES_COLUMNS), documented - set(FRAMES_COLUMNS)
