@@ -187,3 +187,72 @@ def test_missing_figure_file_is_logged(data: ReportData, tmp_path: Path,
     write_html(data, [Figure("tau", "t", "c", "fig_absent.png")], tmp_path / "report.html")
     assert any("fig_absent.png" in r.getMessage() for r in caplog.records)
     assert (tmp_path / "report.html").is_file()
+
+
+def _table_after(out: str, heading: str) -> list[list[str]]:
+    """The rows (cell texts) of the first <table> after ``<h2>heading</h2>``."""
+    part = out[out.index(f"<h2>{heading}</h2>"):]
+    part = part[:part.index("</table>") + len("</table>")]
+
+    class _Cells(HTMLParser):
+        def __init__(self) -> None:
+            super().__init__(convert_charrefs=True)
+            self.rows: list[list[str]] = []
+            self.cell: list[str] | None = None
+
+        def handle_starttag(self, tag: str, attrs: object) -> None:
+            if tag == "tr":
+                self.rows.append([])
+            elif tag in ("td", "th"):
+                self.cell = []
+
+        def handle_endtag(self, tag: str) -> None:
+            if tag in ("td", "th") and self.cell is not None:
+                self.rows[-1].append("".join(self.cell).strip())
+                self.cell = None
+
+        def handle_data(self, data: str) -> None:
+            if self.cell is not None:
+                self.cell.append(data)
+
+    p = _Cells()
+    p.feed(part)
+    return p.rows
+
+
+def test_real_report_fills_every_cell_the_summary_can(tmp_path: Path) -> None:
+    """On a real analysis: every estimate's value and 95 % interval that summary.json holds
+    is in its cell, and the sign resolution is words and a strip, not raw lists."""
+    import json
+
+    from test_report_cli import _render
+
+    from coinvision.cli import main
+
+    toss = _render(tmp_path / "toss_h", n_frames=40)
+    out = tmp_path / "out"
+    assert main([str(toss), "--out", str(out), "-q"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    page = (out / "report.html").read_text(encoding="utf-8")
+    _parse(page)  # well formed
+    head, *rows = _table_after(page, "Estimates of ψ")
+    col = {name: i for i, name in enumerate(head)}
+    by_key = {r[0]: r for r in rows}
+    filled = 0
+    for key in ("psi_plane", "psi_model", "psi_berry"):
+        row = by_key[key]
+        if s.get(key) is not None:
+            assert row[col["ψ (rad)"]] == f"{s[key]:.4f}", key
+        ci = s.get(f"{key}_ci95")
+        if ci is not None:
+            assert row[col["95% interval"]] == f"[{ci[0]:.4f}, {ci[1]:.4f}]", key
+            filled += 1
+        else:
+            assert row[col["95% interval"]] in ("", "n/a"), key
+    assert filled >= 2  # this toss has a marker: all three estimates carry intervals
+    sr = page[page.index("<h2>Sign resolution</h2>"):page.index("<h2>Figures</h2>")]
+    sign = s["sign_resolution"]
+    assert f"Method <b>{sign['method']}</b>" in sr
+    assert f"{sign['counts']['kept']} kept" in sr
+    assert sr.count("<rect ") == len(sign["frames"])  # one strip cell per frame
+    assert str(sign["chosen"][:6])[1:-1] not in sr and "[True" not in sr  # no raw lists

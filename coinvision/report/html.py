@@ -203,6 +203,8 @@ def _estimates(s: dict[str, Any]) -> str:
     rows, values = [], []
     for key, label, short in names:
         val, ci, note = _estimate(s.get(key))
+        if ci is None:  # summary.json keeps each estimate's interval beside it: psi_*_ci95
+            ci = interval_or_none(s.get(f"{key}_ci95"))
         if val is not None:
             values.append(val)
         if val is None and not note:
@@ -230,13 +232,84 @@ def _estimates(s: dict[str, Any]) -> str:
     return f"<table>{head}{''.join(rows)}</table>{agr}"
 
 
+#: Lemma-1 candidate index → (σ₁, σ₂) signs (tilt, face), as frames.csv's ``candidate``.
+_CANDIDATE_SIGNS = ("(+,+)", "(−,+)", "(+,−)", "(−,−)")
+#: Strip colours: the four candidates (heads toward the camera: blues; tails: oranges),
+#: a frame with candidates that sign resolution dropped, a frame without candidates.
+_CANDIDATE_COLOURS = ("#1f5fa8", "#6fa8dc", "#c55a11", "#f4b183")
+_DROPPED, _NO_CANDIDATE = "#8c959f", "#eaeef2"
+
+
+def _int_list(x: Any) -> list[int] | None:
+    if not isinstance(x, list | tuple):
+        return None
+    try:
+        return [int(v) for v in x]
+    except (TypeError, ValueError):
+        return None
+
+
+def _sign_strip(frames: list[int], chosen: list[int], kept: list[bool]) -> str:
+    """An inline SVG: one cell per frame in time order, coloured by the chosen candidate,
+    grey where the frame was dropped, pale where it had no candidates."""
+    n = len(frames)
+    w = max(2.0, min(8.0, 800.0 / max(n, 1)))
+    cells = []
+    for i, (f, c, k) in enumerate(zip(frames, chosen, kept)):
+        if k and 0 <= c < 4:
+            colour, what = _CANDIDATE_COLOURS[c], f"candidate {c} {_CANDIDATE_SIGNS[c]}"
+        elif c >= 0:
+            colour, what = _DROPPED, f"candidate {c} {_CANDIDATE_SIGNS[c % 4]}, dropped"
+        else:
+            colour, what = _NO_CANDIDATE, "no candidates"
+        cells.append(f"<rect x='{i * w:.2f}' y='0' width='{w:.2f}' height='18' "
+                     f"fill='{colour}'><title>frame {f}: {_e(what)}</title></rect>")
+    legend = " &nbsp; ".join(
+        f"<span style='color:{col}'>■</span> {_e(lab)}" for col, lab in
+        [*zip(_CANDIDATE_COLOURS, (f"{c} {_CANDIDATE_SIGNS[c]}" for c in range(4))),
+         (_DROPPED, "dropped"), (_NO_CANDIDATE, "no candidates")])
+    return (f"<svg role='img' aria-label='chosen candidate per frame' width='{n * w:.0f}' "
+            f"height='18' style='border:1px solid #d0d7de'>{''.join(cells)}</svg>"
+            f"<p class='sub'>frame {frames[0]} … {frames[-1]}, left to right; candidate "
+            f"(σ₁, σ₂) = (tilt, face; + face = heads toward the camera). {legend}</p>")
+
+
 def _sign_resolution(s: dict[str, Any]) -> str:
+    """The sign resolution in words and a strip of the chosen candidates (the per-frame
+    lists themselves stay in summary.json)."""
     sr = s.get("sign_resolution")
     if sr is None:
         return f"<p>{NA}</p>"
-    if isinstance(sr, dict):
-        return _kv_table(sr)
-    return f"<p>{_e(_short(sr, 1000))}</p>"
+    if not isinstance(sr, dict):
+        return f"<p>{_e(_short(sr, 1000))}</p>"
+    counts = sr.get("counts") if isinstance(sr.get("counts"), dict) else {}
+    frames, chosen = _int_list(sr.get("frames")), _int_list(sr.get("chosen"))
+    kept_raw = sr.get("kept")
+    kept = [bool(v) for v in kept_raw] if isinstance(kept_raw, list | tuple) else None
+    parts = [f"Method <b>{_e(sr.get('method', NA))}</b>"]
+    if counts:
+        words = {"frames_in": "frames in", "with_candidates": "with candidates",
+                 "kept": "kept (their normals enter the estimates)"}
+        parts.append(", ".join(f"{_e(_short(v))} {_e(words.get(k, k))}"
+                               for k, v in counts.items()))
+    unresolved = _int_list(sr.get("unresolved"))
+    if unresolved is not None:
+        parts.append(f"{len(unresolved)} unresolved" + (
+            f" (frames {_e(_short(unresolved, 80))})" if unresolved else ""))
+    text = "<p>" + "; ".join(parts) + ".</p>"
+    if frames and chosen and kept and len(frames) == len(chosen) == len(kept):
+        use = [c for c, k in zip(chosen, kept) if k and 0 <= c < 4]
+        tally = ", ".join(f"{_CANDIDATE_SIGNS[c]} {use.count(c)}" for c in range(4)
+                          if use.count(c))
+        if tally:
+            text += f"<p>Chosen candidates of the kept frames: {_e(tally)}.</p>"
+        text += _sign_strip(frames, chosen, kept)
+    other = {k: v for k, v in sr.items()
+             if k not in ("method", "counts", "frames", "chosen", "kept", "unresolved")}
+    if other:
+        text += _kv_table(other)
+    return text + ("<p class='sub'>The per-frame lists (<code>frames</code>, "
+                   "<code>chosen</code>, <code>kept</code>) are in summary.json.</p>")
 
 
 def _figures(figures: Iterable[Figure]) -> str:
