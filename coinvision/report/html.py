@@ -265,7 +265,8 @@ def _sign_strip(frames: list[int], chosen: list[int], kept: list[bool]) -> str:
         cells.append(f"<rect x='{i * w:.2f}' y='0' width='{w:.2f}' height='18' "
                      f"fill='{colour}'><title>frame {f}: {_e(what)}</title></rect>")
     legend = " &nbsp; ".join(
-        f"<span style='color:{col}'>■</span> {_e(lab)}" for col, lab in
+        f"<span style='display:inline-block;width:0.8em;height:0.8em;background:{col};"
+        f"border:1px solid #8c959f;vertical-align:middle'></span> {_e(lab)}" for col, lab in
         [*zip(_CANDIDATE_COLOURS, (f"{c} {_CANDIDATE_SIGNS[c]}" for c in range(4))),
          (_DROPPED, "dropped"), (_NO_CANDIDATE, "no candidates")])
     return (f"<svg role='img' aria-label='chosen candidate per frame' width='{n * w:.0f}' "
