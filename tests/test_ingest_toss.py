@@ -163,11 +163,21 @@ def test_directory_without_images(tmp_path):
     one_line_error(exc, empty, "no image files")
 
 
+def test_folder_holding_one_video_is_a_toss(tmp_path):
+    make_video(tmp_path / "v" / "clip.mp4")
+    (tmp_path / "v" / "toss.json").write_text('{"fps": 480}')
+    toss = open_toss(tmp_path / "v")
+    assert toss.source == tmp_path / "v" / "clip.mp4" and toss.name == "v"
+    assert toss.fps == 480 and toss.fps_source == "toss.json"
+    assert [t.name for t in find_tosses(tmp_path)] == ["v"]
+
+
 def test_directory_without_images_hints_at_video_and_batch(tmp_path):
     make_video(tmp_path / "v" / "clip.mp4")
+    make_video(tmp_path / "v" / "clip2.mp4")
     with pytest.raises(InputError) as exc:
         open_toss(tmp_path / "v")
-    one_line_error(exc, tmp_path / "v", "clip.mp4", "pass the video file")
+    one_line_error(exc, tmp_path / "v", "clip.mp4", "pass one of them")
     make_folder(tmp_path / "root" / "toss1")
     with pytest.raises(InputError) as exc:
         open_toss(tmp_path / "root")

@@ -34,13 +34,18 @@ import cv2
 import numpy as np
 
 from coinvision.errors import InputError
+from coinvision.ingest.imagesize import MAX_FRAME_PIXELS, check_image_header
 from coinvision.ingest.listing import (  # noqa: F401  (re-exported: part of this module's API)
+    CAMERA_SUFFIXES,
+    FILE_TOSS_SUFFIXES,
     IMAGE_SUFFIXES,
     VIDEO_SUFFIXES,
     _suffix,
     count_images,
     image_names,
+    is_camera_file,
     is_image_file,
+    is_toss_file,
     is_video_file,
     list_images,
     natural_key,
@@ -67,7 +72,8 @@ class Frame:
     index : int
         Index of the frame in the clip (0-based).
     t : float
-        Time of the frame, s: ``index / fps``.
+        Time of the frame, s: the camera's own time of the frame where the file has per-frame
+        timestamps (relative to the clip's first frame), else ``index / fps``.
     image : numpy.ndarray or None
         The grey image, 2-D (rows = v, columns = u, GUIDE §1), ``uint8`` or ``uint16`` as
         stored; None if the frame could not be read.
@@ -75,6 +81,10 @@ class Frame:
         Where the frame came from: the image's file name, or ``"<video name>#<index>"``.
     error : str or None
         Why the frame could not be read; None for a readable frame.
+    bit_depth : int or None
+        Significant bits of the samples (12 for 12-bit data in ``uint16``): the image's grey
+        range is 0 .. 2**bit_depth − 1. None: not known (then 8 for ``uint8``; for ``uint16``
+        the measurement infers it from the image).
     """
 
     index: int
@@ -82,6 +92,7 @@ class Frame:
     image: np.ndarray | None = field(repr=False)
     source: str
     error: str | None = None
+    bit_depth: int | None = None
 
     @property
     def ok(self) -> bool:
@@ -145,6 +156,10 @@ class FrameSequence(ABC):
         self._fps = check_fps(fps, source=self.name)
         self._ref: tuple[tuple[int, int], np.dtype[Any], str] | None = None
         self._warned: set[int] = set()
+        self._bits: int | None = None
+        #: Use the file's per-frame timestamps for ``Frame.t`` where it has them (else
+        #: index / fps). ``open_toss`` turns this off for a video whose rate the user gave.
+        self.use_timestamps = True
 
     # -- to implement -------------------------------------------------------------------
     @abstractmethod
@@ -189,6 +204,51 @@ class FrameSequence(ABC):
     def dtype(self) -> np.dtype[Any]:
         """Pixel type (``uint8`` or ``uint16``) of the first readable frame."""
         return self._reference()[1]
+
+    #: The format's name (``coinvision info``'s ``format``).
+    format_name = "frames"
+
+    @property
+    def timestamps(self) -> np.ndarray | None:
+        """Per-frame times in s from the file's own clock, relative to frame 0; None if the
+        file has none (then t = index / fps)."""
+        return None
+
+    @property
+    def header_fps(self) -> float | None:
+        """The frame rate the file's header states, 1/s; None if it states none."""
+        return None
+
+    @property
+    def bit_depth(self) -> int:
+        """Significant bits per sample: the header's for a camera file; 8 for ``uint8``
+        images; for ``uint16`` images the smallest of 10, 12, 14, 16 bits that holds the first
+        readable frame's maximum (a 12-bit camera's TIFFs hold 0..4095)."""
+        self._reference()
+        assert self._bits is not None
+        return self._bits
+
+    def time_of(self, i: int) -> float:
+        """``Frame.t`` of frame ``i``, s (see :attr:`timestamps`, :attr:`use_timestamps`)."""
+        ts = self.timestamps if self.use_timestamps else None
+        return float(ts[i]) if ts is not None else i / self._fps
+
+    def info(self) -> dict[str, Any]:
+        """What the sequence holds, without analysing it (``coinvision info``; the fields are
+        documented in docs/file-formats.md)."""
+        height, width = self.shape
+        ts = self.timestamps
+        rate_ts = timestamp_rate(ts) if ts is not None else None
+        n = len(self)
+        if ts is not None and n > 1:
+            duration = float(ts[-1] - ts[0]) + (1.0 / rate_ts if rate_ts else 0.0)
+        else:
+            duration = n / (self.header_fps or self._fps)
+        return {"format": self.format_name, "path": self.name, "frames": n, "width": int(width),
+                "height": int(height), "dtype": str(self.dtype), "bit_depth": self.bit_depth,
+                "frame_rate_header": self.header_fps, "frame_rate_timestamps": rate_ts,
+                "duration_s": duration, "gaps": timestamp_gaps(ts) if ts is not None else None,
+                "exposure_s": None, "model": None}
 
     def get_frame(self, i: int) -> Frame:
         """Decode frame ``i`` (negative indices count from the end).
@@ -242,7 +302,8 @@ class FrameSequence(ABC):
         else:
             error = None
             self._check_like_reference(i, image, path)
-        return Frame(index=i, t=i / self._fps, image=image, source=source, error=error)
+        return Frame(index=i, t=self.time_of(i), image=image, source=source, error=error,
+                     bit_depth=self._bits)
 
     def _check_like_reference(self, i: int, image: np.ndarray, path: str) -> None:
         if self._ref is None:
@@ -257,6 +318,11 @@ class FrameSequence(ABC):
             raise InputError(f"{path}: frame is {image.dtype} but the first readable frame "
                              f"({ref_source}) is {dtype}")
 
+    def _set_reference(self, j: int, image: np.ndarray) -> None:
+        self._ref = (image.shape[:2], image.dtype, self._describe(j)[0])
+        if self._bits is None:  # a camera file's header sets it; images: from the first frame
+            self._bits = 8 if image.dtype == np.uint8 else bits_for(int(image.max()))
+
     def _reference(
         self, upto: tuple[int, np.ndarray] | None = None,
     ) -> tuple[tuple[int, int], np.dtype[Any], str]:
@@ -270,13 +336,12 @@ class FrameSequence(ABC):
         for j in range(stop):
             image, error = self._read(j)
             if image is not None:
-                self._ref = (image.shape[:2], image.dtype, self._describe(j)[0])
-                return self._ref
+                self._set_reference(j, image)
+                return self._ref  # type: ignore[return-value]
             self._frame(j, None, error)  # logs the warning once
         if upto is not None:
-            image = upto[1]
-            self._ref = (image.shape[:2], image.dtype, self._describe(upto[0])[0])
-            return self._ref
+            self._set_reference(*upto)
+            return self._ref  # type: ignore[return-value]
         raise InputError(f"{self.name}: none of the {len(self)} frames can be read")
 
 
@@ -306,6 +371,8 @@ class ImageFiles(FrameSequence):
         self._names = names
         self._jpeg = [_suffix(n).lower() in _JPEG_SUFFIXES for n in names]
         self._files = None
+        #: Frame-size limit, px: a frame whose header claims more is unreadable (not decoded).
+        self.max_pixels = MAX_FRAME_PIXELS
         self._name = name if name is not None else (
             os.path.dirname(paths[0]) or "." if paths else "<no files>")
         FrameSequence.__init__(self, fps=fps)
@@ -329,6 +396,9 @@ class ImageFiles(FrameSequence):
 
     def _read(self, i: int) -> tuple[np.ndarray | None, str | None]:
         path = self._paths[i]
+        refused = check_image_header(path, max_pixels=self.max_pixels)
+        if refused is not None:
+            return None, refused
         image = cv2.imread(path, cv2.IMREAD_UNCHANGED)
         if image is None:
             return None, _why_unreadable(Path(path))
@@ -411,7 +481,8 @@ class VideoFile(FrameSequence):
         The video file.
     fps : float, optional
         Frames per second; None (default) uses the video's metadata (``metadata_fps``), or 600
-        if it has none.
+        if it has none, and each frame's ``t`` is its presentation time in the container (a
+        variable-frame-rate video keeps its real times). Given: t = index / fps.
 
     Attributes
     ----------
@@ -429,6 +500,8 @@ class VideoFile(FrameSequence):
         self._cap: Any = None
         self._next = 0  # index of the frame the capture will decode next
         self._last: tuple[int, np.ndarray | None, str | None] | None = None
+        self._pts: dict[int, float] = {}  # presentation time (s) of each frame decoded so far
+        self._all_pts: np.ndarray | None = None
         cap = self._open()
         meta_fps = float(cap.get(cv2.CAP_PROP_FPS))
         self.metadata_fps: float | None = (
@@ -442,6 +515,11 @@ class VideoFile(FrameSequence):
             self.close()
             raise InputError(f"{self.path}: the video holds no frames")
         super().__init__(fps=fps if fps is not None else (self.metadata_fps or DEFAULT_FPS))
+        # a rate given by the caller overrides the container's times (a high-speed camera's
+        # export often carries a playback rate): then t = index / fps
+        self.use_timestamps = fps is None
+
+    format_name = "video"
 
     @property
     def name(self) -> str:
@@ -449,6 +527,40 @@ class VideoFile(FrameSequence):
 
     def __len__(self) -> int:
         return self._n
+
+    @property
+    def header_fps(self) -> float | None:
+        return self.metadata_fps
+
+    @property
+    def timestamps(self) -> np.ndarray | None:
+        """The presentation times (s) of all frames, once :meth:`scan_timestamps` has run
+        (None before). Without a scan, each frame's ``t`` is still its own presentation time,
+        read as it is decoded (a variable-frame-rate phone video keeps its real times)."""
+        return self._all_pts
+
+    def scan_timestamps(self) -> np.ndarray:
+        """Grab through the whole video once and return every frame's presentation time, s
+        (FFmpeg's, via ``CAP_PROP_POS_MSEC``). Costs one decode pass."""
+        if self._all_pts is None:
+            self.close()
+            cap = self._capture()
+            out = []
+            while len(out) < self._n and cap.grab():
+                out.append(float(cap.get(cv2.CAP_PROP_POS_MSEC)) / 1000.0)
+                self._next += 1
+            self.close()
+            self._all_pts = np.asarray(out, dtype=float) if len(out) == self._n else None
+        return self._all_pts if self._all_pts is not None else np.arange(self._n) / self._fps
+
+    def time_of(self, i: int) -> float:
+        if self.use_timestamps:
+            if self._all_pts is not None:
+                return float(self._all_pts[i])
+            pts = self._pts.get(i)
+            if pts is not None:
+                return pts
+        return i / self._fps
 
     def _describe(self, i: int) -> tuple[str, str]:
         return f"{self.path.name}#{i}", f"{self.path} frame {i}"
@@ -523,6 +635,9 @@ class VideoFile(FrameSequence):
         else:
             ok, raw = self._cap.read()
             self._next = i + 1
+            pts = float(self._cap.get(cv2.CAP_PROP_POS_MSEC)) / 1000.0
+            if ok and math.isfinite(pts) and pts >= 0:
+                self._pts[i] = pts
             if ok and raw is not None:
                 image = to_grey(raw, source=f"{self.path} frame {i}")
             else:
@@ -556,3 +671,35 @@ def _jpeg_complete(path: str) -> bool:
             return b"\xff\xd9" in fh.read()
     except OSError:
         return False
+
+
+#: Bit depths a 16-bit image is taken to carry, smallest first (cameras write 10, 12, 14).
+_BIT_DEPTHS = (10, 12, 14, 16)
+
+
+def bits_for(max_value: int) -> int:
+    """The smallest of 8 (for max ≤ 255 in an 8-bit image only), 10, 12, 14, 16 bits whose
+    range 0 .. 2**bits − 1 holds ``max_value`` (a 16-bit image's real range)."""
+    for b in _BIT_DEPTHS:
+        if max_value < (1 << b):
+            return b
+    return 16
+
+
+def timestamp_rate(ts: np.ndarray | None) -> float | None:
+    """Frame rate measured from per-frame times (s): 1 / the median interval; None for fewer
+    than two frames or non-increasing times. The median ignores gaps (dropped frames)."""
+    if ts is None or len(ts) < 2:
+        return None
+    d = np.diff(np.asarray(ts, dtype=float))
+    med = float(np.median(d))
+    return 1.0 / med if med > 0 and math.isfinite(med) else None
+
+
+def timestamp_gaps(ts: np.ndarray | None, *, factor: float = 1.5) -> int:
+    """How many intervals between consecutive frames exceed ``factor`` × the median interval
+    (dropped or skipped frames, kept as gaps in t)."""
+    if ts is None or len(ts) < 3:
+        return 0
+    d = np.diff(np.asarray(ts, dtype=float))
+    return int(np.count_nonzero(d > factor * float(np.median(d))))

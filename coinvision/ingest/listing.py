@@ -1,6 +1,7 @@
 """File names of tosses: image and video suffixes, natural order, directory listings.
 
-Pure standard library (no OpenCV, no numpy), so that finding and counting the tosses of a
+The suffixes come from the reader registry (:mod:`coinvision.ingest.readers`). Pure standard
+library (no OpenCV, no numpy), so that finding and counting the tosses of a
 batch costs only the directory reads: the batch's main process imports this, not
 :mod:`coinvision.ingest.frames`. The functions work on plain name strings where they can
 (one ``os.scandir`` per folder, no ``Path`` object per file); :mod:`coinvision.ingest.frames`
@@ -15,10 +16,16 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-#: Image file suffixes read by ``ImageFolder`` (compared case-insensitively).
-IMAGE_SUFFIXES = frozenset({".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp"})
-#: Video file suffixes read by ``VideoFile`` (compared case-insensitively).
-VIDEO_SUFFIXES = frozenset({".mp4", ".avi", ".mov"})
+from coinvision.ingest.readers import suffixes
+
+#: Image file suffixes read by ``ImageFolder`` (compared case-insensitively; from the registry).
+IMAGE_SUFFIXES = suffixes("image")
+#: Video file suffixes read by ``VideoFile`` (compared case-insensitively; from the registry).
+VIDEO_SUFFIXES = suffixes("video")
+#: Camera file suffixes (Phantom ``.cine``, Photron ``.mraw``, NorPix ``.seq``; registry).
+CAMERA_SUFFIXES = suffixes("camera")
+#: Suffixes of a toss that is one file: a video or a camera file.
+FILE_TOSS_SUFFIXES = VIDEO_SUFFIXES | CAMERA_SUFFIXES
 
 _DIGITS = re.compile(r"(\d+)")
 
@@ -67,6 +74,18 @@ def is_video_file(path: str | os.PathLike[str]) -> bool:
     """True for a non-hidden file name with a video suffix (does not touch the disk)."""
     name = _name(path)
     return not name.startswith(".") and _suffix(name).lower() in VIDEO_SUFFIXES
+
+
+def is_camera_file(path: str | os.PathLike[str]) -> bool:
+    """True for a non-hidden file name with a camera-file suffix (does not touch the disk)."""
+    name = _name(path)
+    return not name.startswith(".") and _suffix(name).lower() in CAMERA_SUFFIXES
+
+
+def is_toss_file(path: str | os.PathLike[str]) -> bool:
+    """True for a non-hidden video or camera file name: a toss that is one file."""
+    name = _name(path)
+    return not name.startswith(".") and _suffix(name).lower() in FILE_TOSS_SUFFIXES
 
 
 def image_names(directory: str | os.PathLike[str]) -> list[str]:

@@ -4,15 +4,24 @@ A toss is (GUIDE §8)
 
 - a **directory of frames** (PNG, JPEG, TIFF incl. 16-bit, BMP, natural order); its metadata
   is ``toss.json`` in that directory; its name is the directory's name;
-- a **video file** (``.mp4``, ``.avi``, ``.mov``); its metadata is ``toss.json`` in the video's
+- a **video file** (``.mp4``, ``.avi``, ``.mov``) or a **camera file** (Phantom ``.cine``,
+  Photron ``.mraw`` with its ``.cihx``/``.cih`` beside it, NorPix ``.seq``; the readers come
+  from the registry :mod:`coinvision.ingest.readers`); its metadata is ``toss.json`` in the video's
   folder, overridden key by key by ``<video stem>.toss.json`` there if present (so a folder of
   videos can share one ``toss.json`` and each video refine it); its name is the video's stem;
+- a **folder holding exactly one video or camera file** (and no images), with its
+  ``toss.json``: the toss is that file; its name is the folder's name;
 - a **prefix group**: the frames in a flat directory whose file names carry the same toss
   prefix (``toss27_0001.png``, ``toss27-0001.png`` → ``toss27``); its metadata is the
   directory's ``toss.json`` overridden by ``<prefix>.toss.json``; its name is the prefix.
 
 Frame rate precedence: the ``fps`` argument (the ``--fps`` option) > ``toss.json`` > the
-video's metadata > 600 fps with a warning. Nothing here writes anything, least of all into
+rate measured from the file's per-frame timestamps > the rate its header states (a video's
+metadata) > 600 fps with a warning. Time: a camera file with per-frame timestamps (CINE's time
+block, SEQ's) gives each frame the camera's own time, whatever the rate (a rate that disagrees
+with the timestamps is a warning stating both); a video gives each frame its presentation time
+unless the rate was given (``--fps`` or ``toss.json``: then t = index / fps, as a high-speed
+camera's video export usually carries a playback rate); else t = index / fps. Nothing here writes anything, least of all into
 the input.
 
 Finding and classifying tosses (:func:`find_tosses`, :func:`source_for`) needs only the
@@ -33,13 +42,13 @@ from typing import TYPE_CHECKING, Any, Literal
 
 from coinvision.errors import InputError
 from coinvision.ingest.listing import (
+    FILE_TOSS_SUFFIXES,
     IMAGE_SUFFIXES,
-    VIDEO_SUFFIXES,
     _suffix,
     count_images,
     image_names,
     is_image_file,
-    is_video_file,
+    is_toss_file,
     natural_key,
 )
 from coinvision.ingest.metadata import TOSS_JSON, TossMeta
@@ -50,13 +59,17 @@ if TYPE_CHECKING:
 logger = logging.getLogger(__name__)
 
 TossKind = Literal["folder", "video", "prefix"]
-FpsSource = Literal["option", "toss.json", "video", "default"]
+FpsSource = Literal["option", "toss.json", "timestamps", "header", "video", "default"]
 
 #: Subfolder names that :func:`find_tosses` never treats as tosses (the default output place).
 IGNORED_DIRS = frozenset({"coinvision-out"})
 
 #: A frame rate from video metadata below this (fps) gets a warning (likely a playback rate).
 LOW_VIDEO_FPS = 100.0
+
+#: Two frame rates (header, timestamps, toss.json) that differ by more than this fraction are
+#: reported as disagreeing.
+RATE_TOLERANCE = 0.01
 
 # "<prefix><_ or -><digits>" at the end of a file stem; the prefix is everything before the
 # last separator followed by digits only.
@@ -74,7 +87,8 @@ class TossSource:
     path : Path
         The frames' directory (``folder``, ``prefix``) or the video file (``video``).
     kind : {"folder", "video", "prefix"}
-        A directory of frames, a video file, or a prefix group in a flat directory.
+        A directory of frames, a single file (a video or a camera file), or a prefix group in
+        a flat directory.
     files : tuple of Path
         The group's image files, in natural order (``prefix`` only; empty otherwise).
     prefix : str
@@ -115,11 +129,16 @@ class Toss:
     meta : TossMeta
         The merged ``toss.json`` contents (defaults where absent).
     fps : float
-        Frames per second used for t = index / fps.
-    fps_source : {"option", "toss.json", "video", "default"}
-        Where ``fps`` came from.
+        Frames per second (t = index / fps where the file has no per-frame timestamps).
+    fps_source : {"option", "toss.json", "timestamps", "header", "video", "default"}
+        Where ``fps`` came from (``timestamps``: measured from a camera file's per-frame
+        times; ``header``: a camera file's header; ``video``: a video's metadata).
     warnings : list of str
         Warnings for the report (each is also logged once when the toss is opened).
+    camera_file : dict or None
+        For a camera or video file: summary.json's ``camera_file`` (``format``,
+        ``bit_depth``, ``frame_rate_header``, ``frame_rate_timestamps``, ``exposure_s``,
+        ``model``; null where the header says nothing); None for image frames.
     """
 
     name: str
@@ -129,6 +148,7 @@ class Toss:
     fps: float
     fps_source: FpsSource
     warnings: list[str] = field(default_factory=list)
+    camera_file: dict[str, Any] | None = None
 
 
 def toss_prefix(filename: str | os.PathLike[str]) -> str | None:
@@ -165,16 +185,19 @@ def source_for(path: str | os.PathLike[str]) -> TossSource:
     if not p.exists():
         raise InputError(f"{p}: no such file or directory")
     if p.is_dir():
+        single = _single_toss_file(p)
+        if single is not None:
+            return TossSource(name=_dir_name(p), path=single, kind="video")
         _check_toss_dir(p)
         return TossSource(name=_dir_name(p), path=p, kind="folder")
-    if is_video_file(p.name):
+    if is_toss_file(p.name):
         return TossSource(name=p.stem, path=p, kind="video")
     if is_image_file(p.name):
         raise InputError(f"{p}: a single image is not a toss; pass the directory of frames "
                          f"({p.parent})")
-    suffixes = ", ".join(sorted(VIDEO_SUFFIXES))
+    suffixes = ", ".join(sorted(FILE_TOSS_SUFFIXES))
     raise InputError(f"{p}: unsupported file type {p.suffix or '(no suffix)'!r} (a toss is a "
-                     f"directory of frames or a video: {suffixes})")
+                     f"directory of frames, a video or a camera file: {suffixes})")
 
 
 def open_toss(path: str | os.PathLike[str] | TossSource, *, fps: float | None = None) -> Toss:
@@ -203,9 +226,11 @@ def open_toss(path: str | os.PathLike[str] | TossSource, *, fps: float | None = 
         DEFAULT_FPS,
         ImageFolder,
         PrefixGroup,
-        VideoFile,
         check_fps,
+        timestamp_gaps,
+        timestamp_rate,
     )
+    from coinvision.ingest.readers import open_file, spec_for
 
     names: list[str] | None = None
     if isinstance(path, TossSource):
@@ -218,42 +243,69 @@ def open_toss(path: str | os.PathLike[str] | TossSource, *, fps: float | None = 
         fps = check_fps(fps, source=str(src.path), what="--fps")
     meta = _read_meta(src.metadata_paths)
     frames: FrameSequence
+    camera = False
     if src.kind == "video":
         if not src.path.is_file():
             raise InputError(f"{src.path}: no such file")
-        frames = VideoFile(src.path)
-        video_fps = frames.metadata_fps
+        frames = open_file(src.path)
+        spec = spec_for(src.path)
+        camera = spec is not None and spec.kind == "camera"
+        header_fps = frames.header_fps
     elif src.kind == "prefix":
         frames = PrefixGroup(src.files, src.prefix)
-        video_fps = None
+        header_fps = None
     else:
         frames = ImageFolder(src.path, names=names if names is not None
                              else _check_toss_dir(src.path))
-        video_fps = None
+        header_fps = None
+    ts = frames.timestamps
+    ts_fps = timestamp_rate(ts)
     warnings: list[str] = []
     fps_source: FpsSource
     if fps is not None:
         fps_source = "option"
     elif meta.fps is not None:
         fps, fps_source = meta.fps, "toss.json"
-    elif video_fps is not None:
-        fps, fps_source = video_fps, "video"
-        if fps < LOW_VIDEO_FPS:
+    elif ts_fps is not None:
+        fps, fps_source = ts_fps, "timestamps"
+    elif header_fps is not None:
+        fps, fps_source = header_fps, "header" if camera else "video"
+        if fps < LOW_VIDEO_FPS and not camera:
             warnings.append(f"{src.path}: frame rate {fps:g} fps from the video's metadata; "
                             "high-speed cameras often store a playback rate there: set fps "
                             "in toss.json or --fps if the capture rate differs")
     else:
         fps, fps_source = DEFAULT_FPS, "default"
         where = "no --fps, no fps in toss.json" + (
-            ", none in the video's metadata" if src.kind == "video" else "")
+            ", none in the file's header" if src.kind == "video" else "")
         warnings.append(f"{src.path}: frame rate unknown ({where}): assuming {DEFAULT_FPS:g} "
                         "fps; times and spin rates scale with it")
     frames.fps = fps
+    if src.kind == "video" and not camera and fps_source in ("option", "toss.json"):
+        frames.use_timestamps = False  # the given rate overrides the container's times
+    if ts_fps is not None:
+        if header_fps is not None and not _rates_agree(header_fps, ts_fps):
+            warnings.append(f"{src.path}: the header says {header_fps:g} fps but the frames' "
+                            f"timestamps are {ts_fps:.6g} fps apart (the camera may have "
+                            "saved every n-th frame): t from the timestamps")
+        if fps_source in ("option", "toss.json") and not _rates_agree(fps, ts_fps):
+            warnings.append(f"{src.path}: fps {fps:g} ({fps_source}) disagrees with the "
+                            f"frames' timestamps ({ts_fps:.6g} fps): t from the timestamps")
+        gaps = timestamp_gaps(ts)
+        if gaps:
+            warnings.append(f"{src.path}: {gaps} gap(s) in the frames' timestamps (dropped or "
+                            "skipped frames), kept as gaps in t")
+    camera_file = None
+    if src.kind == "video":
+        info = frames.info()
+        camera_file = {k: info.get(k) for k in ("format", "bit_depth", "frame_rate_header",
+                                                 "frame_rate_timestamps", "exposure_s",
+                                                 "model")}
     for w in warnings:
         logger.warning("%s", w)
     logger.debug("%s: %d frames, %g fps (%s)", src.path, len(frames), fps, fps_source)
     return Toss(name=src.name, source=src.path, frames=frames, meta=meta, fps=fps,
-                fps_source=fps_source, warnings=warnings)
+                fps_source=fps_source, warnings=warnings, camera_file=camera_file)
 
 
 def find_tosses(root: str | os.PathLike[str]) -> list[TossSource]:
@@ -261,7 +313,9 @@ def find_tosses(root: str | os.PathLike[str]) -> list[TossSource]:
 
     - each subfolder with image files directly in it is one toss (``folder``; not recursive;
       hidden folders and ``coinvision-out`` are skipped);
-    - each video file in ``root`` is one toss (``video``);
+    - each subfolder without images holding exactly one video or camera file is one toss
+      (``video``, named after the subfolder);
+    - each video or camera file in ``root`` is one toss (``video``);
     - image files in ``root`` itself are split by :func:`toss_prefix` into ``prefix`` tosses;
       images without a prefix form one group named after ``root``.
 
@@ -311,8 +365,13 @@ def find_tosses(root: str | os.PathLike[str]) -> list[TossSource]:
         if has_images:
             found.append(TossSource(name=unique(e.name, e.name), path=Path(e.path),
                                     kind="folder"))
+        else:
+            single = _single_toss_file(Path(e.path))
+            if single is not None:
+                found.append(TossSource(name=unique(e.name, e.name), path=single,
+                                        kind="video"))
     for e in entries:
-        if is_video_file(e.name) and e.is_file():
+        if is_toss_file(e.name) and e.is_file():
             found.append(TossSource(name=unique(Path(e.name).stem, e.name), path=Path(e.path),
                                     kind="video"))
     images = [e.path for e in entries if is_image_file(e.name) and e.is_file()]
@@ -330,6 +389,24 @@ def _dir_name(p: Path) -> str:
     return p.resolve().name or str(p)
 
 
+def _rates_agree(a: float, b: float) -> bool:
+    return abs(a - b) <= RATE_TOLERANCE * max(abs(a), abs(b))
+
+
+def _single_toss_file(p: Path) -> Path | None:
+    """The one video or camera file in directory ``p`` if it holds no images and exactly one
+    such file (a toss given as its folder); else None."""
+    try:
+        with os.scandir(p) as it:
+            entries = [e for e in it if not e.name.startswith(".")]
+    except OSError:
+        return None
+    if any(is_image_file(e.name) for e in entries):
+        return None
+    files = [e for e in entries if is_toss_file(e.name) and e.is_file()]
+    return Path(files[0].path) if len(files) == 1 else None
+
+
 def _check_toss_dir(p: Path) -> list[str]:
     """The image names in directory ``p`` (natural order), if it is one toss's frames;
     else InputError saying what it holds. One ``os.scandir`` when it is a toss."""
@@ -343,10 +420,11 @@ def _check_toss_dir(p: Path) -> list[str]:
         except OSError as exc:
             raise InputError(f"{p}: cannot list directory: {exc.strerror or exc}") from None
         hint = ""
-        videos = [n for n in entries if is_video_file(n)]
+        videos = [n for n in entries if is_toss_file(n)]
         subdirs = [n for n in entries if (p / n).is_dir() and not n.startswith(".")]
         if videos:
-            hint = f"; it holds video {videos[0]!r}: pass the video file"
+            hint = (f"; it holds {len(videos)} video or camera files ({videos[0]!r}, ...): "
+                    "pass one of them, or use 'coinvision batch'")
         elif subdirs and any(_has_images(p / d) for d in subdirs):
             hint = "; its subfolders hold frames: use 'coinvision batch' for a folder of tosses"
         raise InputError(f"{p}: no image files ({', '.join(sorted(IMAGE_SUFFIXES))}) in this "
