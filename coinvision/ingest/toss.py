@@ -21,8 +21,9 @@ metadata) > 600 fps with a warning. Time: a camera file with per-frame timestamp
 block, SEQ's) gives each frame the camera's own time, whatever the rate (a rate that disagrees
 with the timestamps is a warning stating both); a video gives each frame its presentation time
 unless the rate was given (``--fps`` or ``toss.json``: then t = index / fps, as a high-speed
-camera's video export usually carries a playback rate); else t = index / fps. Nothing here writes anything, least of all into
-the input.
+camera's video export usually carries a playback rate); else t = index / fps.
+
+Nothing here writes anything, least of all into the input.
 
 Finding and classifying tosses (:func:`find_tosses`, :func:`source_for`) needs only the
 standard library (:mod:`coinvision.ingest.listing`); OpenCV and numpy are imported when a
