@@ -68,8 +68,13 @@ def _kernel(r: int) -> np.ndarray:
     return k
 
 
-def _grey(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(8-bit image for segmentation, image on the 8-bit scale for sampling)."""
+def _grey(image: np.ndarray, bit_depth: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(8-bit image for segmentation, image on the 8-bit scale for sampling).
+
+    A ``uint16`` image is scaled by its real range, 0 .. 2**bits − 1 → 0 .. 255 (12-bit data in
+    16-bit words is not divided by 257): ``bits`` is ``bit_depth`` (the file's, from the
+    reader) or, if not given or too small for the image, the smallest of 10, 12, 14, 16 bits
+    that holds the image's maximum. The sampled image keeps the full precision (float32)."""
     img = np.asarray(image)
     if img.ndim == 3:
         if img.shape[2] == 1:
@@ -84,13 +89,23 @@ def _grey(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if img.dtype == np.uint8:
         return img, img
     if img.dtype == np.uint16:
-        scaled = img.astype(np.float32) * np.float32(1.0 / 257.0)
+        top = int(img.max()) if img.size else 0
+        bits = bit_depth if bit_depth is not None and top < (1 << bit_depth) else _bits_for(top)
+        scaled = img.astype(np.float32) * np.float32(255.0 / ((1 << bits) - 1))
     else:
         scaled = img.astype(np.float32)
         if scaled.size and float(scaled.max()) <= 1.0:
             scaled *= 255.0
     g8 = np.clip(scaled + 0.5, 0, 255).astype(np.uint8)
     return g8, scaled
+
+
+def _bits_for(top: int) -> int:
+    """The smallest of 10, 12, 14, 16 bits whose range holds ``top``."""
+    for b in (10, 12, 14):
+        if top < (1 << b):
+            return b
+    return 16
 
 
 _GREYS = np.arange(256, dtype=np.float64)
@@ -369,15 +384,16 @@ def _shift(f: EllipseFit, du: float, dv: float) -> EllipseFit:
 
 
 def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONFIG, *,
-                  frame: int = 0, t: float = 0.0, hint: Ellipse | None = None
-                  ) -> FrameMeasurement:
+                  frame: int = 0, t: float = 0.0, hint: Ellipse | None = None,
+                  bit_depth: int | None = None) -> FrameMeasurement:
     """Measure the coin in one grey frame.
 
     Parameters
     ----------
     image : numpy.ndarray or None
-        Grey (or BGR) image, rows = v, columns = u (GUIDE §1); ``uint8``, ``uint16`` (divided
-        by 257) or float (0–255; 0–1 if its maximum is ≤ 1). None: an unreadable frame.
+        Grey (or BGR) image, rows = v, columns = u (GUIDE §1); ``uint8``, ``uint16`` (scaled
+        by its real range: ``bit_depth``, or the smallest of 10, 12, 14, 16 bits holding its
+        maximum) or float (0–255; 0–1 if its maximum is ≤ 1). None: an unreadable frame.
     config : MeasureConfig
         Tuning parameters.
     frame, t : int, float
@@ -388,6 +404,9 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
         in the whole frame if it is not found whole there. The result is the same as without
         a hint, except that among several plausible dark objects the one at the hint is
         taken rather than the largest.
+    bit_depth : int, optional
+        Significant bits of a ``uint16`` image (12 for a 12-bit camera); None: inferred from
+        the image's maximum.
 
     Returns
     -------
@@ -397,7 +416,7 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
         A frame with a rejecting flag (no_coin, touches_border, occluded_or_poor_fit,
         unreadable) has no rim and no inner fit.
     """
-    m, jobs, _ = _measure(image, config, frame, t, hint)
+    m, jobs, _ = _measure(image, config, frame, t, hint, bit_depth)
     return _apply_refinements([(m, jobs)])[0]
 
 
@@ -418,7 +437,7 @@ class _Job(NamedTuple):
 
 
 def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
-             hint: Ellipse | None
+             hint: Ellipse | None, bit_depth: int | None = None
              ) -> tuple[FrameMeasurement, list[_Job], Ellipse | None]:
     """:func:`measure_frame` up to its fits: the measurement without them, the fits to make
     (:func:`_apply_refinements`) and the rim's algebraic ellipse in the frame (or None for a
@@ -426,7 +445,7 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
     if image is None:
         return FrameMeasurement(frame, t, flags=frozenset({"unreadable"}),
                                 reason="no image (frame could not be read)"), [], None
-    g8, gs = _grey(image)
+    g8, gs = _grey(image, bit_depth)
     near = _find_coin_near(g8, cfg, hint) if hint is not None else None
     if near is not None:
         cnt, thr, dark_mean, light_mean = near
@@ -813,7 +832,8 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
     for fr in frames:
         k = int(fr.index)
         hint = _predict(seen, k) if track else None
-        m, jobs, rim = _measure(fr.image, config, k, float(fr.t), hint)
+        m, jobs, rim = _measure(fr.image, config, k, float(fr.t), hint,
+                                getattr(fr, "bit_depth", None))
         if fr.image is None:
             err = getattr(fr, "error", None)
             src = getattr(fr, "source", f"frame {fr.index}")
