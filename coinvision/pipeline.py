@@ -249,6 +249,7 @@ def summary_dict(analysis: TossAnalysis) -> dict[str, Any]:
         s.update(analysis.estimate.summary_fields())
     s["calibration"] = analysis.calibration.to_dict()
     s["camera"] = analysis.camera.to_dict() if analysis.camera is not None else None
+    s["camera_file"] = toss.camera_file  # the video's or camera file's header; None: images
     s.setdefault("sign_resolution", None)
     s["warnings"] = list(dict.fromkeys(analysis.warnings))
     s["pipeline"] = analysis.pipeline.to_dict()

@@ -77,8 +77,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="N x N anti-aliasing samples on edge pixels (default 6)")
     r.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     o = parser.add_argument_group("output")
-    o.add_argument("--format", choices=("png", "tiff16", "mp4", "avi"), default="png",
-                   help="frames as PNG or 16-bit TIFF files, or one mp4/avi video (default png)")
+    o.add_argument("--format", choices=("png", "tiff16", "mp4", "avi", "cine", "mraw"),
+                   default="png",
+                   help="frames as PNG or 16-bit TIFF files, one mp4/avi video, or one camera "
+                   "file: Phantom .cine or Photron .mraw+.cihx, 12-bit packed (default png)")
     o.add_argument("--notes", default="", help="the notes field of toss.json")
     o.add_argument("--force", action="store_true",
                    help="write into an existing non-empty OUT_DIR (old frames are removed)")
@@ -92,6 +94,8 @@ def _check(args: argparse.Namespace) -> None:
     if not (math.isfinite(args.psi) and 0.0 <= args.psi <= math.pi):
         raise InputError(f"render: --psi must be in [0, pi], got {args.psi!r}")
     positive("--fps", args.fps)
+    if args.format == "mraw" and args.fps != round(args.fps):
+        raise InputError(f"render: --format mraw needs an integer --fps, got {args.fps:g}")
     positive("--rev-s", args.rev_s)
     positive("--distance-mm", args.distance_mm)
     positive("--scale", args.scale)
@@ -143,7 +147,7 @@ def build_params(args: argparse.Namespace) -> tuple[Any, Any, Any]:
                               tails=args.tails, background=args.background,
                               noise_sigma=args.noise, blur=args.blur,
                               supersample=args.supersample, occluder=args.occluder,
-                              bit_depth=16 if args.format == "tiff16" else 8)
+                              bit_depth=16 if args.format in ("tiff16", "cine", "mraw") else 8)
     except ValueError as exc:
         raise InputError(f"render: {exc}") from None
     if camera.perspective and args.distance_mm < 4 * coin.radius_mm:

@@ -358,6 +358,8 @@ class ImageFiles(FrameSequence):
         Name of the sequence for messages (default: the first file's folder).
     """
 
+    format_name = "images"
+
     def __init__(self, files: Sequence[str | os.PathLike[str]], *, fps: float = DEFAULT_FPS,
                  name: str | None = None) -> None:
         paths = tuple(Path(f) for f in files)

@@ -97,16 +97,16 @@ def write_cine(path: str | os.PathLike[str], frames: Sequence[np.ndarray], fps: 
     ticks = (base + np.rint(t * 2.0**32).astype(np.uint64)).astype("<u8")
     exposure = exposure_s if exposure_s is not None else 0.5 / float(fps)
     setup = bytearray(_SETUP_LENGTH)
-    struct.pack_into("<H", setup, 0, min(int(round(fps)), 65535))
+    struct.pack_into("<H", setup, 0, min(round(fps), 65535))
     struct.pack_into("<H", setup, 142, _SETUP_LENGTH)
-    struct.pack_into("<I", setup, 768, int(round(fps)))
+    struct.pack_into("<I", setup, 768, round(fps))
     struct.pack_into("<I", setup, 800, 781)  # software version
     struct.pack_into("<I", setup, 808, 0)  # CFA: grey sensor
     struct.pack_into("<I", setup, 896, bits)  # RealBPP
-    struct.pack_into("<I", setup, 1568, int(round(exposure * 1e9)))
+    struct.pack_into("<I", setup, 1568, round(exposure * 1e9))
     # the u16 after each block's type is 1 where another block follows (as cameras write it)
     time_block = struct.pack("<IHH", 8 + 8 * n, 1002, 1) + ticks.tobytes()
-    exp_ticks = np.full(n, int(round(exposure * 2.0**32)), dtype="<u4")
+    exp_ticks = np.full(n, round(exposure * 2.0**32), dtype="<u4")
     exp_block = struct.pack("<IHH", 8 + 4 * n, 1003, 0) + exp_ticks.tobytes()
     off_bitmap, off_setup = 44, 84
     off_offsets = off_setup + len(setup) + len(time_block) + len(exp_block)
@@ -177,10 +177,11 @@ def write_mraw(path: str | os.PathLike[str], frames: Sequence[np.ndarray], fps: 
     else:
         raise ValueError(f"unsupported container {container} for {bits} bits")
     h, w = data[0].shape
-    rate = int(round(fps))
+    rate = fps
     out = Path(path)
     cihx = out.with_suffix(".cihx")
     atomic_write_bytes(out, raw)
-    atomic_write_text(cihx, _CIHX.format(rate=rate, shutter=2 * rate, shutter_ns=int(
-        round(0.5e9 / rate)), n=len(data), w=w, h=h, container=container, bits=bits))
+    atomic_write_text(cihx, _CIHX.format(rate=rate, shutter=2 * rate,
+                                         shutter_ns=round(0.5e9 / rate), n=len(data), w=w,
+                                         h=h, container=container, bits=bits))
     return out, cihx

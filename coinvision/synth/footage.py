@@ -8,6 +8,9 @@ Layout
 - ``png``: ``frame_0000.png``, ``frame_0001.png``, … (8-bit grey, or 16-bit if the frames
   are uint16);
 - ``tiff16``: ``frame_0000.tiff``, … 16-bit grey (8-bit frames are scaled ×257);
+- ``cine`` / ``mraw``: one camera file ``<name>.cine`` (Phantom, 12-bit packed) or
+  ``<name>.mraw`` + ``<name>.cihx`` (Photron, 12-bit packed): the frames on a 12-bit scale,
+  round(v · 4095 / 65535) of 16-bit frames (:mod:`coinvision.synth.camera_files`);
 - ``mp4`` / ``avi``: one video ``<name>.mp4`` / ``<name>.avi`` (``name`` defaults to the
   folder's name). mp4 uses the ``mp4v`` codec (lossy: it smooths the noise, and read back
   through OpenCV the grey levels come out ~4 lower); avi uses ``FFV1`` (lossless; ``MJPG`` if
@@ -112,9 +115,10 @@ from coinvision.ioutil import atomic_write_bytes, atomic_write_json
 log = logging.getLogger(__name__)
 
 TRUTH_JSON = "truth.json"
-FORMATS = ("png", "tiff16", "mp4", "avi")
+FORMATS = ("png", "tiff16", "mp4", "avi", "cine", "mraw")
 _VIDEO_CODECS = {"mp4": ("mp4v",), "avi": ("FFV1", "MJPG")}
-_OUTPUT_GLOBS = ("frame_*.png", "frame_*.tiff", "frame_*.tif", "*.mp4", "*.avi",
+_OUTPUT_GLOBS = ("frame_*.png", "frame_*.tiff", "frame_*.tif", "*.mp4", "*.avi", "*.cine",
+                 "*.mraw", "*.cihx",
                  TOSS_JSON, TRUTH_JSON)
 
 
@@ -228,7 +232,7 @@ def write_toss(out_dir: str | os.PathLike[str], frames: Sequence[np.ndarray],
         From :func:`~coinvision.synth.render.render_toss`; written with an ``output`` field.
     meta : TossMeta or None
         The ``toss.json`` contents; None: :func:`toss_meta` of ``truth``.
-    fmt : {"png", "tiff16", "mp4", "avi"}
+    fmt : {"png", "tiff16", "mp4", "avi", "cine", "mraw"}
     name : str or None
         Video file stem (default: the folder's name).
 
@@ -252,6 +256,19 @@ def write_toss(out_dir: str | os.PathLike[str], frames: Sequence[np.ndarray],
             data = _encode(frame if fmt == "png" else _to_uint16(frame), "." + ext)
             atomic_write_bytes(out / fname, data)
             written.append(out / fname)
+    elif fmt in ("cine", "mraw"):
+        from coinvision.synth.camera_files import to_bits, write_cine, write_mraw
+
+        stem = name or out.resolve().name or "toss"
+        samples = [to_bits(f, 12) for f in frames]
+        rate = float(meta.fps or truth["fps"])
+        if fmt == "cine":
+            written.append(write_cine(out / f"{stem}.cine", samples, rate, packing="packed12"))
+        else:
+            if rate != round(rate):
+                raise ValueError(f"an .mraw header holds an integer frame rate, not {rate:g}")
+            written.extend(write_mraw(out / f"{stem}.mraw", samples, int(rate), container=12))
+        extra["bit_depth"] = 12
     else:
         stem = name or out.resolve().name or "toss"
         path = out / f"{stem}.{fmt}"

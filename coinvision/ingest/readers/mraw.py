@@ -93,6 +93,40 @@ def _number(value: Any) -> float | None:
     return float(value)
 
 
+def read_header(path: str | Path) -> dict[str, Any]:
+    """A ``.cihx`` or ``.cih`` file's fields (:func:`parse_cihx` / :func:`parse_cih`), as text.
+
+    Raises
+    ------
+    OSError, ValueError
+        The file cannot be read or parsed.
+    """
+    hp = Path(path)
+    text = hp.read_bytes().decode("utf-8", errors="ignore")
+    return parse_cihx(text) if hp.suffix.lower() == ".cihx" else parse_cih(text)
+
+
+def header_info(path: str | Path) -> dict[str, Any]:
+    """``coinvision info``'s fields from a ``.cihx``/``.cih`` alone (its ``.mraw`` absent)."""
+    h = read_header(path)
+    rate = _number(h.get("record_rate"))
+    skip = int(_number(h.get("skip_frame")) or 1)
+    n = int(h["total_frames"]) if h.get("total_frames") else None
+    fps = rate / skip if rate else None
+    eff = h.get("effective_bit_depth") or h.get("color_bit")
+    ns, speed = _number(h.get("shutter_ns")), _number(h.get("shutter_speed"))
+    exposure = ns * 1e-9 if ns else (speed if speed and speed < 1 else
+                                     (1.0 / speed if speed else None))
+    return {"format": "mraw", "path": str(path), "frames": n,
+            "width": int(h["width"]) if h.get("width") else None,
+            "height": int(h["height"]) if h.get("height") else None,
+            "dtype": None, "bit_depth": int(eff) if eff else None,
+            "frame_rate_header": fps, "frame_rate_timestamps": None,
+            "duration_s": n / fps if n and fps else None, "gaps": None,
+            "exposure_s": exposure, "model": h.get("camera"), "mraw": None,
+            "header": {k: v for k, v in h.items() if v is not None}}
+
+
 class MrawFile(CameraFile):
     """A Photron ``.mraw`` recording (grey, 8, 12 packed or 16 bits), header beside it.
 
@@ -106,8 +140,7 @@ class MrawFile(CameraFile):
         if hp is None:
             raise self._fail("no .cihx or .cih header beside it (same name) to say its size "
                              "and bit depth")
-        text = hp.read_bytes().decode("utf-8", errors="ignore")
-        h = parse_cihx(text) if hp.suffix.lower() == ".cihx" else parse_cih(text)
+        h = read_header(hp)
         self.header_file = hp
         missing = [k for k in ("total_frames", "width", "height", "color_bit") if not h.get(k)]
         if missing:
