@@ -214,3 +214,28 @@ def test_video_frames_carry_presentation_times_unless_the_rate_is_given(tmp_path
     toss = open_toss(path)  # the rate is given: t = index / fps
     assert toss.fps_source == "toss.json" and not toss.frames.use_timestamps
     assert toss.frames[3].t == 3 / 1000
+
+
+@pytest.mark.slow
+def test_dropped_frames_stay_gaps_and_the_estimate_uses_the_real_times(tmp_path, render16):
+    """Frames 12-19 dropped from a .cine: t keeps the gap, ω_N and ψ stay right (with
+    t = index / fps the 8-frame jump would read as a faster spin)."""
+    frames, truth = render16
+    keep = [k for k in range(len(frames)) if not 12 <= k < 20]
+    twelve = [to_bits(frames[k], 12) for k in keep]
+    (tmp_path / "gap").mkdir()
+    path = write_cine(tmp_path / "gap" / "t.cine", twelve, 1024.0, packing="packed12",
+                      timestamps=[k / 1024.0 for k in keep])
+    meta = toss_meta(truth).to_dict()
+    meta.pop("fps")  # the camera's clock alone says when each frame was taken
+    (tmp_path / "gap" / "toss.json").write_text(json.dumps(meta))
+    toss = open_toss(path)
+    assert toss.frames[12].t == pytest.approx(20 / 1024.0, abs=1e-9)
+    assert any("1 gap(s)" in w for w in toss.warnings)
+    a = analyse_toss(toss, load_pipeline("default"))
+    assert a.ok, a.error
+    rows = [m.t for m in a.measurements]
+    assert rows[12] - rows[11] == pytest.approx(9 / 1024.0, abs=1e-9)
+    # tolerances: those of the full 40-frame clip's estimate on this render (ω_N to 1 %)
+    assert a.estimate.omega_n_rev_s == pytest.approx(truth["motion"]["omega_n_rev_s"], rel=0.01)
+    assert abs(a.estimate.psi - truth["motion"]["psi"]) < 0.05
