@@ -8,7 +8,7 @@ pixel's centre; a ≥ b; θ ∈ [0, π) from +u toward +v). NaN (written empty) 
 column                  meaning
 ======================  =====================================================================
 frame                   index of the frame in the clip
-t                       time, s (frame / fps)
+t                       time, s (the camera's clock where the file has one, else frame / fps)
 used                    True if the rim was fitted and no rejecting flag is set
 flags                   the frame's flags, ``;``-joined, sorted (empty: none)
 reason                  why a flag was set or a fit dropped, in words

@@ -28,7 +28,7 @@ class FrameMeasurement:
     frame : int
         Index of the frame in the clip.
     t : float
-        Time of the frame, s (t = frame / fps).
+        Time of the frame, s (the camera's clock where the file has one, else frame / fps).
     rim, inner : EllipseFit or None
         Fits of the coin's silhouette (black rim) and of the painted white inner disk, in
         GUIDE §1's convention; None where not measured.

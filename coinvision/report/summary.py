@@ -8,8 +8,11 @@ summary.json fields (GUIDE §8; angles in radians, rates in rev/s; null where no
 ``error``           the one-line reason for status "error", else null
 ``frames_total``    frames in the clip (readable or not)
 ``frames_used``     frames whose normal entered the estimates
-``fps``, ``fps_source``  frame rate used, and where it came from (option, toss.json, video,
-                    default)
+``fps``, ``fps_source``  frame rate used, and where it came from (option, toss.json,
+                    timestamps, header, video, default)
+``camera_file``     a camera or video file's header: format, bit_depth, frame_rate_header,
+                    frame_rate_timestamps, exposure_s, model (null where it says nothing);
+                    null for image frames (docs/file-formats.md)
 ``psi``             the reported ψ ∈ [0, π]: angle between the heads normal and the angular
                     momentum M̂ (M̂ oriented so the normal turns counter-clockwise about it)
 ``psi_folded``      min(ψ, π − ψ): what p depends on
