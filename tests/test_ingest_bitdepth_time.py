@@ -239,3 +239,25 @@ def test_dropped_frames_stay_gaps_and_the_estimate_uses_the_real_times(tmp_path,
     # tolerances: those of the full 40-frame clip's estimate on this render (ω_N to 1 %)
     assert a.estimate.omega_n_rev_s == pytest.approx(truth["motion"]["omega_n_rev_s"], rel=0.01)
     assert abs(a.estimate.psi - truth["motion"]["psi"]) < 0.05
+
+
+@pytest.mark.slow
+def test_batch_finds_and_analyses_camera_files(tmp_path, render16, capsys):
+    import csv
+
+    frames, truth = render16
+    twelve = [to_bits(f, 12) for f in frames]
+    root = tmp_path / "root"
+    (root / "mraw_toss").mkdir(parents=True)
+    write_cine(root / "cine_toss.cine", twelve, 1024.0)
+    write_mraw(root / "mraw_toss" / "rec.mraw", twelve, 1024)
+    (root / "mraw_toss" / "toss.json").write_text(json.dumps(toss_meta(truth).to_dict()))
+    before = sorted(p.relative_to(root).as_posix() for p in root.rglob("*"))
+    assert main(["batch", str(root), "--out", str(tmp_path / "out"), "--no-plots", "-j", "1",
+                 "-q"]) == 0
+    with open(tmp_path / "out" / "tosses.csv", newline="") as fh:
+        rows = {r["toss"]: r for r in csv.DictReader(fh)}
+    assert set(rows) == {"cine_toss", "mraw_toss"}
+    for r in rows.values():
+        assert r["status"] == "ok" and abs(float(r["psi"]) - truth["motion"]["psi"]) < 0.05
+    assert sorted(p.relative_to(root).as_posix() for p in root.rglob("*")) == before

@@ -149,7 +149,8 @@ def _absolute(source: Any) -> Any:
 
 
 def count_frames(source: Any) -> int | None:
-    """Frames of a toss as found now (image files; a video's header); None if unknown."""
+    """Frames of a toss as found now (image files; a video's or camera file's header); None
+    if unknown."""
     from coinvision.ingest.listing import count_images
 
     try:
@@ -157,12 +158,15 @@ def count_frames(source: Any) -> int | None:
             return len(source.files)
         if source.kind == "folder":
             return count_images(source.path)
-        from coinvision.ingest.frames import VideoFile
+        from coinvision.ingest.readers import open_file
 
-        video = VideoFile(source.path)
-        video.close()
-        return len(video)
-    except Exception:  # an unreadable video: the worker will say why
+        seq = open_file(source.path)  # a video or camera file: its reader from the registry
+        n = len(seq)
+        close = getattr(seq, "close", None)
+        if close is not None:
+            close()
+        return n
+    except Exception:  # an unreadable video or camera file: the worker will say why
         return None
 
 
