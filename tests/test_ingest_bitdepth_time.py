@@ -107,6 +107,13 @@ def test_render_command_writes_camera_files(tmp_path):
         assert truth["output"]["bit_depth"] == 12
         toss = open_toss(out)
         assert len(toss.frames) == 6 and toss.frames.bit_depth == 12
+        # analysed or not (6 frames), summary.json says what the file is
+        assert main([str(out), "--out", str(tmp_path / f"o_{fmt}"), "--no-plots", "-q"]) in (0, 1)
+        summary = json.loads((tmp_path / f"o_{fmt}" / "summary.json").read_text())
+        assert summary["camera_file"]["format"] == fmt
+        assert summary["camera_file"]["bit_depth"] == 12
+        assert summary["camera_file"]["frame_rate_header"] == 600.0
+        assert (summary["camera_file"]["frame_rate_timestamps"] is None) == (fmt == "mraw")
     assert main(["render", str(tmp_path / "x"), "--format", "mraw", "--fps", "599.5"]) == 2
 
 

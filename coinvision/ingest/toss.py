@@ -42,14 +42,16 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 from coinvision.errors import InputError
-from coinvision.ingest.listing import (
+from coinvision.ingest.listing import (  # noqa: F401  (VIDEO_SUFFIXES, is_video_file: kept)
     FILE_TOSS_SUFFIXES,
     IMAGE_SUFFIXES,
+    VIDEO_SUFFIXES,
     _suffix,
     count_images,
     image_names,
     is_image_file,
     is_toss_file,
+    is_video_file,
     natural_key,
 )
 from coinvision.ingest.metadata import TOSS_JSON, TossMeta
