@@ -233,6 +233,20 @@ def frames_csv(analysis: TossAnalysis, rows: list[dict[str, Any]] | None = None)
                       float_format="%.6g")
 
 
+def _camera_file(analysis: TossAnalysis) -> dict[str, Any] | None:
+    """summary.json's ``camera_file``: the video's or camera file's header (None for images);
+    for a video whose frames kept their presentation times, the rate measured from them."""
+    cf = analysis.toss.camera_file
+    frames = analysis.toss.frames
+    if (cf is not None and cf.get("frame_rate_timestamps") is None and cf.get("format") ==
+            "video" and getattr(frames, "use_timestamps", False) and analysis.measurements):
+        from coinvision.ingest.frames import timestamp_rate
+
+        cf = {**cf, "frame_rate_timestamps": timestamp_rate(
+            np.array([m.t for m in analysis.measurements]))}
+    return cf
+
+
 def summary_dict(analysis: TossAnalysis) -> dict[str, Any]:
     """summary.json for one toss (fields documented in ``coinvision.report.summary``)."""
     toss = analysis.toss
@@ -249,7 +263,7 @@ def summary_dict(analysis: TossAnalysis) -> dict[str, Any]:
         s.update(analysis.estimate.summary_fields())
     s["calibration"] = analysis.calibration.to_dict()
     s["camera"] = analysis.camera.to_dict() if analysis.camera is not None else None
-    s["camera_file"] = toss.camera_file  # the video's or camera file's header; None: images
+    s["camera_file"] = _camera_file(analysis)
     s.setdefault("sign_resolution", None)
     s["warnings"] = list(dict.fromkeys(analysis.warnings))
     s["pipeline"] = analysis.pipeline.to_dict()

@@ -217,6 +217,13 @@ def test_video_frames_carry_presentation_times_unless_the_rate_is_given(tmp_path
     assert [video[k].t for k in range(10)] == list(ts)
     fresh = VideoFile(path)  # no scan: each frame's own time, as it is decoded
     assert fresh[7].t == ts[7] and fresh.timestamps is None
+    from coinvision.pipeline import summary_dict
+
+    toss = open_toss(path)  # no rate given: the presentation times, and the rate from them
+    assert toss.fps_source == "video" and toss.frames.use_timestamps
+    summary = summary_dict(analyse_toss(toss, load_pipeline("default")))
+    assert summary["camera_file"]["format"] == "video"
+    assert summary["camera_file"]["frame_rate_timestamps"] == pytest.approx(240.0, rel=1e-3)
     (path.parent / "toss.json").write_text('{"fps": 1000}')
     toss = open_toss(path)  # the rate is given: t = index / fps
     assert toss.fps_source == "toss.json" and not toss.frames.use_timestamps

@@ -378,3 +378,11 @@ def test_seq_truncated_and_not_a_seq(tmp_path):
     p.write_bytes(b"\x00" * 9000)
     with pytest.raises(InputError, match="not a NorPix SEQ"):
         open_file(p)
+
+
+def test_a_photron_header_stands_for_its_mraw(tmp_path, rng):
+    mraw, cihx = write_mraw(tmp_path / "r.mraw", [rng.integers(0, 4096, (8, 8))] * 2, 500)
+    assert open_toss(cihx).source == mraw
+    mraw.unlink()
+    with pytest.raises(InputError, match=r"without its \.mraw"):
+        open_toss(cihx)

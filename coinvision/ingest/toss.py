@@ -195,6 +195,12 @@ def source_for(path: str | os.PathLike[str]) -> TossSource:
         return TossSource(name=_dir_name(p), path=p, kind="folder")
     if is_toss_file(p.name):
         return TossSource(name=p.stem, path=p, kind="video")
+    if p.suffix.lower() in (".cihx", ".cih"):  # a Photron header: the toss is its .mraw
+        mraw = next((m for m in (p.with_suffix(".mraw"), p.with_suffix(".MRAW")) if m.is_file()),
+                    None)
+        if mraw is None:
+            raise InputError(f"{p}: a Photron header without its .mraw beside it (no frames)")
+        return TossSource(name=p.stem, path=mraw, kind="video")
     if is_image_file(p.name):
         raise InputError(f"{p}: a single image is not a toss; pass the directory of frames "
                          f"({p.parent})")
