@@ -275,3 +275,73 @@ def test_batch_finds_and_analyses_camera_files(tmp_path, render16, capsys):
     for r in rows.values():
         assert r["status"] == "ok" and abs(float(r["psi"]) - truth["motion"]["psi"]) < 0.05
     assert sorted(p.relative_to(root).as_posix() for p in root.rglob("*")) == before
+
+
+def _box_chain(b: bytes, path: list[bytes], start: int = 0, end: int | None = None):
+    """Offsets of the nested MP4 boxes named by ``path`` (ISO BMFF: u32 size, 4-char type)."""
+    end = len(b) if end is None else end
+    i = start
+    while i < end:
+        size, kind = struct.unpack_from(">I4s", b, i)
+        if kind == path[0]:
+            if len(path) == 1:
+                return [i]
+            inner = _box_chain(b, path[1:], i + 8, i + size)
+            if inner:
+                return [i, *inner]
+        i += size
+    return None
+
+
+def _variable_rate_mp4(path: Path) -> list[float]:
+    """A 10-frame mp4 whose frames 5-9 are twice as far apart as frames 0-5 (a phone's
+    variable frame rate): OpenCV writes it at 240 fps, then its sample-time table (stts) is
+    rewritten to 5 × 1/240 s and 5 × 1/120 s, and its durations to match. Returns the
+    frames' times, s."""
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 240.0, (32, 24), False)
+    for k in range(10):
+        writer.write(np.full((24, 32), 20 * k, np.uint8))
+    writer.release()
+    b = bytearray(path.read_bytes())
+    mdhd = _box_chain(b, [b"moov", b"trak", b"mdia", b"mdhd"])[-1]
+    mvhd = _box_chain(b, [b"moov", b"mvhd"])[-1]
+    tkhd = _box_chain(b, [b"moov", b"trak", b"tkhd"])[-1]
+    elst = _box_chain(b, [b"moov", b"trak", b"edts", b"elst"])[-1]
+    media_scale = struct.unpack_from(">I", b, mdhd + 20)[0]
+    movie_scale = struct.unpack_from(">I", b, mvhd + 20)[0]
+    delta = media_scale // 240
+    ticks = [0]
+    for k in range(1, 10):
+        ticks.append(ticks[-1] + (delta if k <= 5 else 2 * delta))
+    duration = ticks[-1] + 2 * delta
+    struct.pack_into(">I", b, mdhd + 24, duration)
+    movie = round(duration * movie_scale / media_scale)
+    for off in (mvhd + 24, tkhd + 28, elst + 16):  # movie, track and edit durations
+        struct.pack_into(">I", b, off, movie)
+    chain = _box_chain(b, [b"moov", b"trak", b"mdia", b"minf", b"stbl", b"stts"])
+    new = struct.pack(">I4sIIIIII", 32, b"stts", 0, 2, 5, delta, 5, 2 * delta)
+    old = struct.unpack_from(">I", b, chain[-1])[0]
+    b[chain[-1]:chain[-1] + old] = new
+    for off in chain[:-1]:  # the parents grow with it (mdat comes first: no offset moves)
+        struct.pack_into(">I", b, off, struct.unpack_from(">I", b, off)[0] + len(new) - old)
+    path.write_bytes(bytes(b))
+    return [t / media_scale for t in ticks]
+
+
+def test_variable_frame_rate_video_keeps_its_real_times(tmp_path):
+    path = tmp_path / "phone.mp4"
+    times = _variable_rate_mp4(path)
+    video = VideoFile(path)
+    assert len(video) == 10
+    sequential = [(f.t, int(f.image[0, 0])) for f in video]
+    # FFmpeg's times in ms as doubles: equal to the table's to 1e-9 s
+    np.testing.assert_allclose([t for t, _ in sequential], times, rtol=0, atol=1e-9)
+    # the frames in order (each written as grey 20·k; mp4v is lossy by a few levels)
+    assert max(abs(g - 20 * k) for k, (_, g) in enumerate(sequential)) <= 4
+    for k in (7, 2, 9, 5):  # random access keeps each frame's own time
+        assert video[k].t == pytest.approx(times[k], abs=1e-9)
+    np.testing.assert_allclose(video.scan_timestamps(), times, rtol=0, atol=1e-9)
+    assert video.info()["frame_rate_timestamps"] == pytest.approx(240.0, rel=1e-6)
+    toss = open_toss(path)  # no fps given: t is the video's own clock
+    assert toss.frames[8].t == pytest.approx(times[8], abs=1e-9)
+    assert toss.frames[8].t != pytest.approx(8 / toss.fps, abs=1e-4)
