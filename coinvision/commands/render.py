@@ -45,6 +45,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="horizontal speed of the coin across the frame, mm/s (default 0)")
     g.add_argument("--leave-frame", action="store_true",
                    help="the coin drifts sideways and leaves the frame before the clip ends")
+    g.add_argument("--catch-time", type=float, default=None, metavar="T",
+                   help="flight time from the release to the catch, s (default 0.5); writes "
+                   "start_face and landed_face (from the exact motion) to toss.json; the clip "
+                   "stays centred on the apex, so it holds the release when "
+                   "(frames - 1) / fps >= T")
+    g.add_argument("--tails-up", action="store_true", help="start tails up (default heads)")
+    g.add_argument("--thrower", default=None, help="the thrower field of toss.json")
+    g.add_argument("--session", default=None, help="the session field of toss.json")
     c = parser.add_argument_group("the camera")
     c.add_argument("--size", type=_size, default=(320, 240), metavar="WxH",
                    help="image size (default 320x240)")
@@ -97,6 +105,7 @@ def _check(args: argparse.Namespace) -> None:
     positive("--scale", args.scale)
     positive("--focal-px", args.focal_px)
     positive("--pixel-aspect", args.pixel_aspect)
+    positive("--catch-time", args.catch_time)
     if args.frames < 1:
         raise InputError(f"render: --frames must be at least 1, got {args.frames}")
     if not (math.isfinite(args.thickness_mm) and args.thickness_mm >= 0):
@@ -134,7 +143,8 @@ def build_params(args: argparse.Namespace) -> tuple[Any, Any, Any]:
     try:
         toss = TossParams(psi=args.psi, rev_s=args.rev_s, m_azimuth=math.radians(args.m_azimuth),
                           start_tilt=math.radians(args.tilt), fps=args.fps,
-                          n_frames=args.frames, velocity_mm_s=(args.drift, 0.0, 0.0), coin=coin)
+                          n_frames=args.frames, velocity_mm_s=(args.drift, 0.0, 0.0), coin=coin,
+                          flight_time=args.catch_time or 0.5, heads_up=not args.tails_up)
         camera = CameraParams(width=w, height=h, projection=args.projection,
                               scale_px_per_mm=scale, focal_px=args.focal_px,
                               distance_mm=args.distance_mm, pixel_aspect=args.pixel_aspect,
@@ -164,8 +174,12 @@ def build_params(args: argparse.Namespace) -> tuple[Any, Any, Any]:
 
 def run(args: argparse.Namespace) -> int:
     """Render and write the toss; print one line saying what was written."""
+    from dataclasses import replace
+
     from coinvision.synth.footage import prepare_out_dir, toss_meta, write_toss
+    from coinvision.synth.outcome import toss_outcome
     from coinvision.synth.render import render_toss
+    from coinvision.synth.simulate import simulate
 
     toss, camera, render = build_params(args)
     out = prepare_out_dir(args.out_dir, force=args.force)
@@ -173,7 +187,13 @@ def run(args: argparse.Namespace) -> int:
         frames, truth = render_toss(toss, camera, render, seed=args.seed)
     except ValueError as exc:
         raise InputError(f"render: {exc}") from None
-    files = write_toss(out, frames, truth, toss_meta(truth, notes=args.notes), fmt=args.format)
+    meta = replace(toss_meta(truth, notes=args.notes), thrower=args.thrower,
+                   session=args.session)
+    if args.catch_time is not None:
+        outcome = toss_outcome(simulate(toss), toss.flight_time)
+        truth["outcome"] = outcome.to_dict()
+        meta = replace(meta, start_face=outcome.start_face, landed_face=outcome.landed_face)
+    files = write_toss(out, frames, truth, meta, fmt=args.format)
     if not getattr(args, "quiet", False):
         m = truth["motion"]
         print(f"wrote {len(frames)} frames ({args.format}) to {out}: psi={m['psi']:.4f} rad, "

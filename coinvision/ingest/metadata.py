@@ -14,6 +14,10 @@ Fields (all optional in the file):
     Focal length of a pinhole camera in pixels, if known (null: orthographic).
 ``notes``
     Free text.
+``thrower``, ``session``
+    Who tossed the coin and in which session (text; numbers are taken as text). Optional.
+``start_face``, ``landed_face``
+    ``"heads"`` or ``"tails"``: the face up at the release and when caught. Optional.
 
 Unknown keys are kept in ``extra`` and written back unchanged.
 """
@@ -40,6 +44,11 @@ _FLOAT_KEYS = (
     "focal_length_px",
 )
 
+#: The study fields (optional text; docs/study-json.md): who threw, and what was seen.
+STUDY_TEXT_KEYS = ("thrower", "session")
+STUDY_FACE_KEYS = ("start_face", "landed_face")
+FACES = ("heads", "tails")
+
 
 @dataclass(frozen=True)
 class TossMeta:
@@ -52,6 +61,10 @@ class TossMeta:
     inner_disk_ratio: float = 0.5
     focal_length_px: float | None = None
     notes: str = ""
+    thrower: str | None = None
+    session: str | None = None
+    start_face: str | None = None
+    landed_face: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -63,6 +76,9 @@ class TossMeta:
         """The ``toss.json`` dictionary (``extra`` keys merged in at the top level)."""
         d = asdict(self)
         extra = d.pop("extra")
+        for key in (*STUDY_TEXT_KEYS, *STUDY_FACE_KEYS):  # written only when recorded
+            if d[key] is None:
+                del d[key]
         return {**d, **extra}
 
     @classmethod
@@ -93,6 +109,15 @@ class TossMeta:
                     raise InputError(f"{source}: inner_disk_ratio must be < 1, got {value!r}")
             elif key == "notes":
                 value = "" if value is None else str(value)
+            elif key in STUDY_TEXT_KEYS and value is not None:
+                if isinstance(value, bool) or not isinstance(value, str | int | float):
+                    raise InputError(f"{source}: {key} must be text, got {value!r}")
+                value = str(value).strip() or None
+            elif key in STUDY_FACE_KEYS and value is not None:
+                if not isinstance(value, str) or value.strip().lower() not in FACES:
+                    raise InputError(f"{source}: {key} must be 'heads' or 'tails', "
+                                     f"got {value!r}")
+                value = value.strip().lower()
             kwargs[key] = value
         extra = {k: v for k, v in d.items() if k not in known}
         return cls(**kwargs, extra=extra)
