@@ -254,4 +254,11 @@ def summary_dict(analysis: TossAnalysis) -> dict[str, Any]:
     s["pipeline"] = analysis.pipeline.to_dict()
     s["version"] = __version__
     s["meta"] = toss.meta.to_dict()
+    from coinvision.study.faces import start_face_fields  # docs/study-json.md
+
+    faces, face_warnings = start_face_fields(
+        s, analysis.estimate, {m.frame: m.t for m in analysis.measurements},
+        toss.meta.start_face)
+    s.update(faces)
+    s["warnings"] += [w for w in face_warnings if w not in s["warnings"]]
     return s

@@ -30,6 +30,8 @@ GUIDE_COLUMNS: tuple[str, ...] = (
 EXTRA_COLUMNS: tuple[str, ...] = (
     "source", "frames_total", "fps", "phi", "psi_plane", "psi_model", "psi_berry",
     "pipeline", "version",
+    # the study fields (docs/study-json.md): toss.json's, and the start face read from the footage
+    "thrower", "session", "start_face", "landed_face", "start_face_observed",
 )
 
 COLUMNS: tuple[str, ...] = GUIDE_COLUMNS + EXTRA_COLUMNS
@@ -83,6 +85,9 @@ def row_from_summary(name: str, summary: Mapping[str, Any], *,
         "phi": summary.get("phi"), "psi_plane": summary.get("psi_plane"),
         "psi_model": summary.get("psi_model"), "psi_berry": summary.get("psi_berry"),
         "pipeline": _pipeline_name(summary.get("pipeline")), "version": summary.get("version"),
+        **{k: (summary.get("meta") or {}).get(k) for k in ("thrower", "session", "start_face",
+                                                            "landed_face")},
+        "start_face_observed": summary.get("start_face_observed"),
     }
 
 

@@ -77,6 +77,9 @@ class StudyDesign:
         sd of the measurement error of ψ (default 0.0005 rad, the footage's accuracy).
     bias : float
         Planted extra same-side probability (default 0: the model holds).
+    bias_sd : float
+        sd across throwers of a thrower's own extra same-side probability b_j ~ N(bias,
+        bias_sd²) (default 0); Pr(same side) = p_true + b_j, clipped to [0, 1].
     outcome_fraction : float
         Chance that a toss's outcome was recorded (default 1).
     """
@@ -96,13 +99,15 @@ class StudyDesign:
     heads_up_fraction: float = 0.5
     psi_noise: float = 0.0005
     bias: float = 0.0
+    bias_sd: float = 0.0
     outcome_fraction: float = 1.0
 
     def __post_init__(self) -> None:
         if self.n_throwers < 1 or self.tosses_per_thrower < 1:
             raise ValueError("need at least one thrower and one toss")
-        if not 0.0 <= self.bias < 0.5:
-            raise ValueError(f"bias must be in [0, 0.5), got {self.bias!r}")
+        if not -0.5 < self.bias < 0.5 or not 0.0 <= self.bias_sd < 0.25:
+            raise ValueError(f"need -0.5 < bias < 0.5 and 0 <= bias_sd < 0.25, got "
+                             f"{self.bias!r}, {self.bias_sd!r}")
         if not 0.0 <= self.outcome_fraction <= 1.0:
             raise ValueError("outcome_fraction must be in [0, 1]")
 
@@ -136,7 +141,8 @@ class SimulatedStudy:
     population_mean_p, population_sd_p : float
         Mean and sd of the throwers' mean p over the thrower population (quadrature).
     population_sd_logit : float
-        sd of logit(thrower mean p) over the population.
+        sd over the population of the logit of the throwers' same-side propensity (their
+        mean p plus their own bias b_j).
     """
 
     thrower: np.ndarray
@@ -220,6 +226,17 @@ def population_truth(design: StudyDesign) -> tuple[float, float, float]:
     return mean, sd, sd_logit
 
 
+def _outcome_sd_logit(design: StudyDesign, n: int = 20000) -> float:
+    """sd over the thrower population of logit(thrower mean p + b_j): Monte Carlo with ``n``
+    throwers (fixed seed; relative error about 1/√(2n) = 0.5%)."""
+    rng = np.random.default_rng(12345)
+    mu = design.psi_centre + design.between_psi_sd * rng.standard_normal(n)
+    s = design.psi_spread * np.exp(design.spread_sd_log * rng.standard_normal(n))
+    r = np.clip(_thrower_mean_p(mu, s, design.jitter)
+                + design.bias + design.bias_sd * rng.standard_normal(n), 1e-6, 1 - 1e-6)
+    return float(np.std(np.log(r / (1 - r)), ddof=1))
+
+
 def _unit_perp(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit vectors completing unit rows ``n`` (shape (m, 3)) to right-handed frames."""
     ref = np.where(np.abs(n[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]),
@@ -280,11 +297,14 @@ def simulate_study(design: StudyDesign, *, seed: int = 0,
     phi = np.arccos(np.clip(m_hat @ up, -1.0, 1.0))
     p_heads = np.asarray(p_same_side_general(psi, phi))
     p_true = np.where(heads, p_heads, 1.0 - p_heads)
-    if design.bias > 0:
-        room = np.maximum(1.0 - p_true, 1e-12)
-        flip = (~same) & (rng.random(n) < np.minimum(design.bias / room, 1.0))
-        same = same | flip
-        p_true = np.minimum(p_true + design.bias, 1.0)
+    b_j = design.bias + design.bias_sd * rng.standard_normal(j)
+    if design.bias or design.bias_sd:
+        b = b_j[idx]
+        u = rng.random(n)
+        up_flip = (~same) & (b > 0) & (u < b / np.maximum(1.0 - p_true, 1e-12))
+        down_flip = same & (b < 0) & (u < -b / np.maximum(p_true, 1e-12))
+        same = (same | up_flip) & ~down_flip
+        p_true = np.clip(p_true + b, 0.0, 1.0)
     start_face = np.where(heads, "heads", "tails")
     landed = np.where(same, start_face, np.where(heads, "tails", "heads"))
     recorded = rng.random(n) < design.outcome_fraction
@@ -295,6 +315,8 @@ def simulate_study(design: StudyDesign, *, seed: int = 0,
     p_pred = np.asarray(p_same_side(psi_meas))
     m_j = _thrower_mean_p(mu, spread, design.jitter)
     pop_mean, pop_sd, pop_sd_logit = population_truth(design)
+    if design.bias_sd:
+        pop_sd_logit = _outcome_sd_logit(design)
     return SimulatedStudy(
         thrower=labels[idx], psi=psi, psi_measured=psi_meas, phi=phi, rev_s=rev_s,
         flight_time=flight, p_predicted=p_pred, p_true=p_true, start_face=start_face,

@@ -33,10 +33,10 @@ __all__ = [
     "RandomEffects",
     "clopper_pearson",
     "cluster_mean",
+    "compare_predicted_observed",
     "group_index",
     "random_effects_logit_normal",
     "random_effects_normal",
-    "compare_predicted_observed",
     "wilson",
 ]
 
