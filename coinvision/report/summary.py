@@ -29,6 +29,9 @@ summary.json fields (GUIDE §8; angles in radians, rates in rev/s; null where no
 ``pipeline``        name, source, and every stage's settings
 ``version``         coinvision's version
 ``plots``           whether the figures and report.html were written
+``start_face_observed``  ``heads``/``tails``: the face up in the first flight frame (sign of
+                    τ = N·K), null where not read; ``start_face_observed_frame``, ``_tau``,
+                    ``_note`` say where and how (docs/study-json.md)
 """
 
 from __future__ import annotations
