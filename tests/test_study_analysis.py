@@ -127,3 +127,20 @@ def test_observed_start_face_rules():
     n2[1] = [1, 0.01, 0]
     r = observed_start_face(frames, t, n2, used, up)
     assert r["start_face_observed"] is None and "edge-on" in r["start_face_observed_note"]
+
+
+def test_start_face_disagreement_is_a_warning():
+    from types import SimpleNamespace
+
+    from coinvision.study.faces import start_face_fields
+
+    est = SimpleNamespace(frames=np.array([0, 1, 2]), used=np.array([True, True, True]),
+                          normals=np.array([[0, -0.9, 0.436]] * 3), up=(0.0, 1.0, 0.0))
+    times = {0: 0.0, 1: 1 / 600, 2: 2 / 600}
+    fields, warnings = start_face_fields({"sign_resolution": {"unresolved": []}}, est, times,
+                                         "heads")
+    assert fields["start_face_observed"] == "tails"
+    assert len(warnings) == 1 and warnings[0].startswith(
+        "start_face: toss.json says heads, the footage shows tails up from frame 0")
+    assert start_face_fields({}, est, times, "tails")[1] == []
+    assert start_face_fields({}, None, times, "tails")[0]["start_face_observed"] is None

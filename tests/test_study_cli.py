@@ -51,11 +51,12 @@ def test_study_rendered_three_throwers(tmp_path, capsys):
     k = sum(tr["outcome"]["same_side"] for tr in truth.values())
     assert study["pooled"]["same_side_observed"]["k"] == k
     assert [t["n"] for t in study["throwers"]] == [8, 8, 8]
-    # the footage's p against the truth's p(psi): psi within ~1e-3 rad gives p within 1e-3
+    # the footage's p against the truth's p(psi): |dp/dpsi| < 0.25 on [1.25, 1.55] and psi
+    # is within ~0.008 rad on these 32-px, 41-50-frame renders, so p is within 2e-3
     from coinvision.physics.probability import p_same_side
 
     p_truth = np.mean([p_same_side(tr["motion"]["psi"]) for tr in truth.values()])
-    assert study["pooled"]["p_predicted"]["mean"] == pytest.approx(p_truth, abs=1e-3)
+    assert study["pooled"]["p_predicted"]["mean"] == pytest.approx(p_truth, abs=2e-3)
     assert study["test"]["n"] == 24 and study["between_thrower_sd"]["predicted"] is not None
     # a second run reuses the batch's toss folders
     assert main(["study", str(root), "--out", str(out), "--no-plots", "-q"]) == 0

@@ -3,6 +3,7 @@ power.
 
     python pipelines/studies/study_sim.py [--reps 100] [--throwers 48] [--tosses 200]
         [--bias 0.02] [--between-psi-sd 0.05] [--bias-sd 0] [--seed0 0] [--out DIR]
+        [--study-figures DIR]
 
 Each replication draws a study with coinvision.study.simulate (throwers with their own ψ
 distributions shaped like the paper's Table 2, spins, flight times, outcomes from the exact
@@ -103,12 +104,24 @@ def main(argv: list[str] | None = None) -> int:
                     help="sd of the throwers' own extra same-side probability (default 0)")
     ap.add_argument("--seed0", type=int, default=0)
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--study-figures", type=Path, default=None, metavar="DIR",
+                    help="also write study.json and the study figures of the first "
+                    "replication (as coinvision study draws them) into DIR")
     args = ap.parse_args(argv)
     design = StudyDesign(n_throwers=args.throwers, tosses_per_thrower=args.tosses,
                          between_psi_sd=args.between_psi_sd, bias=0.0,
                          bias_sd=args.bias_sd)
     design = StudyDesign(**{**design.__dict__, "bias": args.bias})  # validated
     null = StudyDesign(**{**design.__dict__, "bias": 0.0})
+    if args.study_figures:
+        from coinvision.ioutil import atomic_write_json
+        from coinvision.study.analysis import analyse_study
+        from coinvision.study.figures import write_figures
+
+        args.study_figures.mkdir(parents=True, exist_ok=True)
+        first = analyse_study(simulate_study(null, seed=args.seed0).records())
+        write_figures(first, args.study_figures)
+        atomic_write_json(args.study_figures / "study.json", first)
     t0 = time.perf_counter()
     rows = [replicate(null, args.seed0 + i, args.bias) for i in range(args.reps)]
     res = {k: np.array([r[k] for r in rows]) for k in rows[0]}
