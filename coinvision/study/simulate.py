@@ -27,6 +27,7 @@ footage would give it.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -226,6 +227,7 @@ def population_truth(design: StudyDesign) -> tuple[float, float, float]:
     return mean, sd, sd_logit
 
 
+@functools.lru_cache(maxsize=16)
 def _outcome_sd_logit(design: StudyDesign, n: int = 20000) -> float:
     """sd over the thrower population of logit(thrower mean p + b_j): Monte Carlo with ``n``
     throwers (fixed seed; relative error about 1/√(2n) = 0.5%)."""
