@@ -23,6 +23,7 @@ Probabilities are dimensionless in [0, 1]; "sd" is a standard deviation.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -170,13 +171,15 @@ class RandomEffects:
     converged: bool
 
 
-def _profile_ci(nll_of_sd: callable, sd_hat: float, nll_hat: float,  # type: ignore[valid-type]
+def _profile_ci(nll_of_sd: Callable[[float], float], sd_hat: float, nll_hat: float,
                 scale: float) -> tuple[float, float] | None:
     """Where the profile negative log-likelihood rises 1.92 (χ²₁ 95%) from its minimum."""
     from scipy.optimize import brentq
 
     cut = nll_hat + 1.920729
-    f = lambda s: nll_of_sd(s) - cut  # noqa: E731
+    def f(s: float) -> float:
+        return nll_of_sd(s) - cut
+
     try:
         lo = 0.0 if f(0.0) <= 0 else brentq(f, 0.0, sd_hat, xtol=1e-10 * scale)
         hi_b = max(sd_hat, scale) * 2
