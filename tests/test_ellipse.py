@@ -18,6 +18,7 @@ from coinvision.geometry.ellipse import (
     fit_ellipse_direct,
     fit_ellipse_ml,
 )
+from tests.tolerances import assert_within_se
 
 
 def _theta_diff(t1: float, t2: float) -> float:
@@ -272,9 +273,13 @@ def test_ml_formulations_agree(rng: np.random.Generator) -> None:
     nested, full, ref = (fit_ellipse_ml(pts), fit_ellipse_ml(pts, formulation="full"),
                          fit_ellipse(pts))
     assert nested and full and ref
-    np.testing.assert_allclose(full.ellipse.params, nested.ellipse.params, rtol=0, atol=1e-6)
+    se = np.sqrt(np.diag(ref.cov))
+    # two scipy optimisers of one objective with finite-difference Jacobians (relative error
+    # ~1e-7): each stationary point is off by ~1e-7·√n se ≈ 1e-5 se; another local minimum
+    # (thin ellipses have them) is ≳ 0.1 se away and fails
+    assert_within_se(full.ellipse.params, nested.ellipse.params, se, 1e-4, what="full vs nested")
+    # at one minimum the costs differ at second order in that distance
     assert full.rms == pytest.approx(nested.rms, rel=1e-10)
     # the refinement stops once a step is below step_tol = 0.01 standard errors
-    se = np.sqrt(np.diag(ref.cov))
     assert np.all(np.abs(ref.ellipse.params - nested.ellipse.params) <= 0.02 * se)
     assert ref.rms == pytest.approx(nested.rms, rel=1e-6)

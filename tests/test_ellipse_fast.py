@@ -22,6 +22,7 @@ from coinvision.geometry.ellipse import (
     fit_ellipse_cv2,
     fit_ellipse_direct,
 )
+from tests.tolerances import assert_within_se, rounding
 
 
 def _golden_distance(X: np.ndarray, Y: np.ndarray, a: float, b: float) -> np.ndarray:
@@ -164,8 +165,11 @@ def test_joint_feet_iteration_agrees_with_nested(ratio: float, t1: float,
     joint = fit_ellipse(pts, config=EllipseFitConfig(max_joint_evaluations=16,
                                                      predict_stop=True))
     assert joint.method == nested.method == "refined"
+    # both stop on a step ≤ step_tol = 0.01 se (fast linear rate): each within ~0.01 se of
+    # the minimum. Thin noisy ellipses have other local minima ~0.2 se away (a seed that
+    # lands one there fails: a real disagreement of the two paths, not rounding)
     se = np.sqrt(np.diag(joint.cov))
-    assert np.all(np.abs(joint.ellipse.params - nested.ellipse.params) <= 0.02 * se)
+    assert_within_se(joint.ellipse.params, nested.ellipse.params, se, 0.02, what="joint")
     assert joint.rms == pytest.approx(nested.rms, rel=1e-6)
     d = joint.ellipse.distance(pts)           # rms is the exact orthogonal one
     assert joint.rms == pytest.approx(math.sqrt(np.mean(d * d)), rel=1e-6)
@@ -188,16 +192,29 @@ def test_fast_newton_feet_match_the_derivative_free_search(ratio: float,
     ref = _golden_distance(X, Y, a, b)
     np.testing.assert_allclose(np.hypot(X - a * c, Y - b * s), ref, rtol=0, atol=1e-9)
     np.testing.assert_allclose(c * c + s * s, 1.0, atol=1e-14)
-    _, cr, sr = E._foot_quadrant(X, Y, a, b, None, 40, E._FOOT_TOL)[:3]
-    np.testing.assert_allclose(np.column_stack((c, s)), np.column_stack((cr, sr)),
-                               rtol=0, atol=1e-11)
+    phr, cr, sr = E._foot_quadrant(X, Y, a, b, None, 40, E._FOOT_TOL)[:3]
+    # Newton stopped after a last step δ ≤ _FOOT_TOL_FAST is off by ≈ K·δ² (quadratic
+    # convergence, K = |g''/2g'| at the root: large on thin ellipses); the reference's last
+    # step is ≤ _FOOT_TOL (1e-8), so it is exact to rounding
+    tol = _newton_k(X, Y, a, b, phr) * E._FOOT_TOL_FAST ** 2 + rounding(1.0)
+    assert np.all(np.abs(c - cr) <= tol) and np.all(np.abs(s - sr) <= tol)
     warm = E._feet_newton(X, Y, a * 1.002, b * 0.998, phi)
     ref_w = E._feet_exact(X, Y, a * 1.002, b * 0.998, None)
     if ratio >= 0.2:                            # (thinner: a few may need the brackets)
         assert warm is not None
-    if warm is not None:
-        np.testing.assert_allclose(warm[1], ref_w[1], rtol=0, atol=1e-11)
-        np.testing.assert_allclose(warm[2], ref_w[2], rtol=0, atol=1e-11)
+    if warm is not None:                        # both are fast Newton: twice the K·δ² bound
+        tol_w = 2 * _newton_k(X, Y, a * 1.002, b * 0.998, ref_w[0]) * E._FOOT_TOL_FAST ** 2
+        assert np.all(np.abs(warm[1] - ref_w[1]) <= tol_w + rounding(1.0))
+        assert np.all(np.abs(warm[2] - ref_w[2]) <= tol_w + rounding(1.0))
+
+
+def _newton_k(X: np.ndarray, Y: np.ndarray, a: float, b: float, phi: np.ndarray) -> np.ndarray:
+    """K = |g''(φ) / 2g'(φ)| of the foot condition g(φ) = (e² cos φ − aX) sin φ + bY cos φ at
+    the root φ: Newton's error after a step δ is ≈ K·δ²."""
+    e2 = (a - b) * (a + b)
+    g1 = e2 * np.cos(2 * phi) - a * X * np.cos(phi) - b * Y * np.sin(phi)
+    g2 = -2 * e2 * np.sin(2 * phi) + a * X * np.sin(phi) - b * Y * np.cos(phi)
+    return np.abs(g2) / (2 * np.abs(g1))
 
 
 def test_fast_newton_feet_hand_hard_points_to_the_safeguarded_path() -> None:
@@ -225,10 +242,12 @@ def test_ams_start_reaches_the_same_optimum(ratio: float, t1: float,
         ams = fit_ellipse(pts)
         direct = fit_ellipse(pts, config=EllipseFitConfig(ams_start=False))
         assert ams.method == direct.method == "refined"
+        # both stop within ~0.01 se of a minimum (step_tol); θ compared modulo π. (As above:
+        # from a different start a thin ellipse can reach another local minimum, 0.3 se off)
         se = np.sqrt(np.diag(direct.cov))
         d = ams.ellipse.params - direct.ellipse.params
         d[4] = math.remainder(d[4], math.pi)
-        assert np.all(np.abs(d) <= 0.03 * se), (th, d / se)
+        assert_within_se(d, 0.0, se, 0.03, what=f"θ = {th}")
         assert ams.rms == pytest.approx(direct.rms, rel=1e-6)
         # the start itself: a ≥ b, θ ∈ [0, π), near the truth (GUIDE §1 normalisation)
         pr = E._prepare(pts, E.DEFAULT_CONFIG)

@@ -9,6 +9,7 @@ import pytest
 
 from coinvision.estimate.methods import bootstrap_plane_psi, plane_estimate
 from coinvision.geometry.plane import fit_plane
+from tests.tolerances import assert_within_se, rounding
 
 
 def _loop_bootstrap(nv, w, axis, idx):
@@ -100,7 +101,22 @@ def test_soft_l1_line_equals_scipy_least_squares(rng, n_out):
     got = _soft_l1_line(x, y, scale, start, f_scale=3.0)
     ref = least_squares(lambda b: (y - b[0] - b[1] * x) / scale, start, loss="soft_l1",
                         f_scale=3.0, xtol=1e-15, ftol=1e-15, gtol=1e-15).x
-    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-9)
+    # Two converged optimisers of one convex cost: IRLS converges linearly and stops on a
+    # relative step of 1e-13, so it sits a few 1e-8 se from the minimum (a slope of ~110
+    # moves ~1e-9 absolute between machines); 1e-6 of the parameters' standard error (noise
+    # `scale`) is far below anything that matters and far above where a wrong loss, weight
+    # or minimum would put it.
+    xd = np.column_stack([np.ones_like(x), x])
+    se = scale * np.sqrt(np.diag(np.linalg.inv(xd.T @ xd)))
+    assert_within_se(got, ref, se, 1e-6, what="IRLS vs least_squares")
+
+    def cost(b):  # Σ ρ(z), ρ(z) = 2(√(1+z) − 1) written without cancellation
+        z = ((y - b[0] - b[1] * x) / (scale * 3.0)) ** 2
+        return float(np.sum(2.0 * z / (np.sqrt(1.0 + z) + 1.0)))
+
+    # at one minimum the costs differ only at second order (≲ 1e-13 relative at 1e-6 se):
+    # IRLS's cost is not above scipy's beyond the rounding of a 60-term sum
+    assert cost(got) <= cost(ref) * (1.0 + rounding(60.0))
 
 
 @pytest.mark.parametrize("spectrum", [(1e-6, 0.19, 0.2), (1e-3, 0.1, 0.4), (0.1, 0.11, 0.3),
