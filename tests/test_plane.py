@@ -93,9 +93,12 @@ def test_noisy_circle(rng, psi):
     assert np.sqrt(np.mean(np.square(rms))) == pytest.approx(sd_axial * np.sqrt(27 / 30),
                                                               rel=0.1)
     errs = np.array(errs)
-    # ψ's error is ≈ sd_axial/√n per fit (the residuals along the axis, averaged)
+    # ψ = acos d with d the mean axial component: d's error is ≈ sd_axial/√n, so ψ's is
+    # ≈ sd_axial/(√n·sin ψ) = σ/√n per fit; an rms over 30 fits is within ~13 % (1/√60) of
+    # it, so 1.5× is a 4-sd bound (the old bound 2·sd_axial/√n lacked the 1/sin ψ: only
+    # 1.1× above the expectation at ψ = 0.6 and 2.5, it failed 3 seeds in 20)
     rmse = np.sqrt(np.mean(errs**2))
-    assert rmse < 2 * sd_axial / np.sqrt(30)
+    assert rmse < 1.5 * sigma / np.sqrt(30)
     assert abs(np.mean(errs)) < 4 * rmse / np.sqrt(30)
 
 
