@@ -251,10 +251,17 @@ def test_t975_table_is_scipys_stdtrit_exactly():
 
     from coinvision.batch._t975 import T975
     from coinvision.batch.aggregate import _t975
+    from tests.tolerances import rounding  # (here: the worker scripts import this module)
 
     assert len(T975) == 400
+    # closed forms at 1 and 2 dof (tan(0.475π); α·√(2/(1 − α²)), α = 0.95), to rounding
+    # (tan near π/2 amplifies its argument's rounding ~20×)
+    assert T975[0] == pytest.approx(math.tan(0.475 * math.pi), rel=rounding(1.0, cond=20.0))
+    assert T975[1] == pytest.approx(0.95 * math.sqrt(2.0 / (1.0 - 0.95**2)), rel=rounding(1.0))
     for dof, t in enumerate(T975, start=1):
-        assert t == float(stdtrit(dof, 0.975)), dof
+        # scipy's stdtrit: accurate to ~1e-11 relative in older releases (1.10.0 is 2e-11 off
+        # the closed form at 1 dof), to rounding in newer ones; the table is the exact values
+        assert t == pytest.approx(float(stdtrit(dof, 0.975)), rel=1e-10), dof
         assert _t975(dof) == t
     assert _t975(401) == float(stdtrit(401, 0.975))  # beyond the table: scipy itself
 
