@@ -28,6 +28,7 @@ __all__ = [
     "model_estimate",
     "p_interval",
     "plane_estimate",
+    "pose_misfit_se",
     "up_from_track",
 ]
 
@@ -163,6 +164,51 @@ def _smallest_eigvecs(cov: np.ndarray, start: np.ndarray, *, max_iter: int = 8
         lam2 = lam2.copy()
         lam2[bad] = evals[:, 1]
     return v, lam2
+
+
+def pose_misfit_se(normals: np.ndarray, t: np.ndarray, axis: np.ndarray, psi: float) -> float:
+    """The model-misfit standard error of ψ, rad, estimated from the toss itself.
+
+    Each frame's own angle to the axis, ψ_k = ∠(N_k, M̂), scatters about ψ by its
+    measurement error. Errors that depend on the coin's pose in the image (the blur's pull on
+    curved edges, the edge model's misfit at a given tilt) repeat each revolution of N about
+    M̂, and a mean over frames does not average them away: a toss holds only as many
+    independent looks at each pose as it has revolutions. So the term is the robust spread of
+    ψ_k − ψ (1.4826 × median absolute deviation) over √(number of revolutions), with at least
+    one revolution; the revolutions are counted from the normals themselves (the median
+    turning rate of N about M̂ times the time spanned). Frames nearer the mirror cone
+    (ψ_k closer to π − ψ than to ψ: a normal with the wrong sign pattern, which the robust
+    model fit sets aside) are left out of the spread. No constant is tuned: the term is what
+    this toss's normals say.
+
+    Parameters
+    ----------
+    normals : (n, 3) resolved unit normals (camera frame); t : (n,) times, s.
+    axis : (3,) unit M̂; psi : ψ, rad.
+
+    Returns
+    -------
+    float
+        The standard error, rad (0 for fewer than 3 frames).
+    """
+    nv, t = np.asarray(normals, float), np.asarray(t, float)
+    if len(t) < 3:
+        return 0.0
+    m = np.asarray(axis, float)
+    ang = np.arccos(np.clip(nv @ m, -1.0, 1.0))
+    near = np.abs(ang - psi) <= np.abs(ang - (math.pi - psi))  # not on the mirror cone
+    dev = (ang[near] if np.count_nonzero(near) >= 3 else ang) - psi
+    spread = 1.4826 * float(np.median(np.abs(dev - np.median(dev))))
+    g1, g2 = axis_basis(m)
+    order = np.argsort(t)
+    ph = np.unwrap(np.arctan2(nv[order] @ g2, nv[order] @ g1))
+    dt = np.diff(t[order])
+    good = dt > 0
+    n_rev = 1.0
+    if good.any():
+        rate = float(np.median(np.diff(ph)[good] / dt[good]))
+        n_rev = max(1.0, abs(rate) * float(np.ptp(t)) / (2 * math.pi))
+    return spread / math.sqrt(n_rev)
 
 
 def model_estimate(normals: np.ndarray, t: np.ndarray, *, se_tilt: np.ndarray,

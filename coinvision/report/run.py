@@ -117,6 +117,13 @@ def write_toss_report(source: str | os.PathLike[str] | TossSource, *,
     out = Path(out_dir) if out_dir is not None else default_out_dir(toss.name)
     check_out_dir(out, toss.source)
     analysis = analyse_toss(toss, cfg, focal_px=focal_px)
+    return write_analysis_report(analysis, out, plots=plots), out
+
+
+def write_analysis_report(analysis: TossAnalysis, out: Path, *, plots: bool = True
+                          ) -> dict[str, Any]:
+    """Write an analysis's report folder (frames.csv, figures, report.html, summary.json
+    last) and return summary.json's content (the Python API's ``Analysis.write``)."""
     rows = frames_rows(analysis)
     atomic_write_text(out / "frames.csv", frames_csv(analysis, rows))
     summary = to_jsonable({**summary_dict(analysis), "plots": plots})
@@ -128,7 +135,7 @@ def write_toss_report(source: str | os.PathLike[str] | TossSource, *,
         figures = write_figures(data, out)
         write_html(data, figures, out / "report.html")
     atomic_write_json(out / "summary.json", summary)
-    return summary, out
+    return summary
 
 
 def report_toss(source: str | os.PathLike[str] | TossSource, *, out_dir: str | os.PathLike[str],
