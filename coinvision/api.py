@@ -215,7 +215,8 @@ def analyse(frames: Any, fps: float | None = None, *,
     A rendered toss with known ψ, analysed from its arrays:
 
     >>> import coinvision
-    >>> from coinvision.synth import TossParams, render_toss
+    >>> from coinvision.synth.render import render_toss
+    >>> from coinvision.synth.simulate import TossParams
     >>> frames, truth = render_toss(TossParams(psi=1.2, n_frames=60), seed=1)
     >>> result = coinvision.analyse(frames, fps=600)
     >>> abs(result.psi - 1.2) < 0.002, result.summary["status"]
@@ -257,11 +258,14 @@ def measure_table(frames: Any, fps: float | None = None, *,
     Examples
     --------
     >>> import coinvision
-    >>> from coinvision.synth import TossParams, render_toss
+    >>> from coinvision.synth.render import render_toss
+    >>> from coinvision.synth.simulate import TossParams
     >>> frames, _ = render_toss(TossParams(n_frames=5), seed=2)
     >>> table = coinvision.measure_table(frames, fps=600)
-    >>> len(table), bool(table["rim_a"].gt(0).all())
-    (5, True)
+    >>> len(table), list(table.columns[:4])
+    (5, ['frame', 't', 'used', 'flags'])
+    >>> bool(table.loc[table["used"], "rim_a"].between(38, 44).all())  # the coin is 80 px across
+    True
     """
     import pandas as pd
 

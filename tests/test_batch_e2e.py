@@ -10,10 +10,12 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from coinvision.batch.table import read_tosses_csv
 from coinvision.cli import main
+from coinvision.physics.probability import p_same_side
 
 PSI = (1.30, 1.52)
 
@@ -59,16 +61,17 @@ def test_good_batch_recovers_psi_and_writes_everything(good_run: Path):
     assert [r["toss"] for r in rows] == ["toss1", "toss2"]
     for r, psi in zip(rows, PSI):
         assert r["status"] == "ok" and r["error"] == ""
+        # tiny renders (20 frames, coin 40 px): ψ within 0.05 of the render's truth, and the
+        # reported intervals cover the true ψ and the true p(ψ)
         assert abs(float(r["psi"]) - psi) < 0.05
-        assert float(r["psi_ci95_lo"]) <= float(r["psi"]) <= float(r["psi_ci95_hi"])
-        assert float(r["p_ci95_lo"]) <= float(r["p"]) <= float(r["p_ci95_hi"])
+        assert float(r["psi_ci95_lo"]) <= psi <= float(r["psi_ci95_hi"])
+        assert float(r["p_ci95_lo"]) <= p_same_side(psi) <= float(r["p_ci95_hi"])
         s = json.loads((good_run / r["toss"] / "summary.json").read_text())
         assert float(r["psi"]) == s["psi"] and int(r["frames_used"]) == s["frames_used"]
         assert (good_run / r["toss"] / "frames.csv").is_file()
     summary = json.loads((good_run / "summary.json").read_text())
     assert (summary["tosses"], summary["ok"], summary["error"]) == (2, 2, 0)
-    lo, hi = summary["p_mean_ci95"]
-    assert lo <= summary["p_mean"] <= hi
+    assert summary["p_mean"] == pytest.approx(np.mean([float(r["p"]) for r in rows]))
     table1 = (good_run / "table1.txt").read_text()
     assert summary["stem_and_leaf"] == table1.splitlines()[1:]
     assert "Table 2" in (good_run / "table2.txt").read_text()

@@ -28,9 +28,12 @@ def test_model_backed_by_berry_wins_over_an_outlying_plane_fit(tmp_path):
     write_toss(tmp_path / "toss23", frames, truth, toss_meta(truth))
     est = analyse_toss(open_toss(tmp_path / "toss23"), load_pipeline("default")).estimate
     assert est is not None and est.psi_berry is not None
-    assert abs(est.psi_model - est.psi_berry) < 0.005
-    if abs(est.psi_plane - est.psi_model) > 0.02:  # the situation this test is about
-        assert any("Berry phase agrees with the model" in w for w in est.warnings)
+    # the situation this test is about (fixed by the seed): the plane fit is far off the
+    # truth, the model fit and the Berry phase are not
+    assert abs(est.psi_plane - psi) > 0.02
+    assert abs(est.psi_model - psi) < 0.002 and abs(est.psi_berry - psi) < 0.002
+    assert any("Berry phase agrees with the model" in w for w in est.warnings)
     assert est.psi_method == "model"
-    assert abs(est.psi_folded - min(psi, math.pi - psi)) < 0.002
-    assert est.psi_ci95[0] <= est.psi <= est.psi_ci95[1]
+    # the reported interval covers the render's truth and stays informative
+    lo, hi = est.psi_ci95
+    assert lo <= psi <= hi and hi - lo < 0.01

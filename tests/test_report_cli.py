@@ -48,8 +48,12 @@ def test_report_writes_the_contract(toss_dir, tmp_path, capsys):
     assert set(SUMMARY_KEYS) <= set(summary)
     assert summary["status"] == "ok" and summary["toss"] == "toss_a"
     assert summary["frames_total"] == 60 and 5 <= summary["frames_used"] <= 60
+    # against the render's truth (ψ = 1.3, orthographic, noise 2, 60 frames): the README's
+    # whole-pipeline claim is |Δψ| ≤ 0.0012 rad on the accuracy renders; 0.003 allows for
+    # this shorter clip (60 frames); the 95% interval must cover the truth and be informative
     lo, hi = summary["psi_ci95"]
-    assert 0 <= lo <= summary["psi"] <= hi <= math.pi
+    assert abs(summary["psi"] - 1.3) <= 0.003
+    assert lo <= 1.3 <= hi and hi - lo < 0.02
     assert summary["psi_folded"] == pytest.approx(min(summary["psi"], math.pi - summary["psi"]))
     assert summary["pipeline"]["name"] == "default"
     frames = pd.read_csv(out / "frames.csv")
