@@ -1,8 +1,8 @@
 """The ψ estimates and their 95% intervals, the up direction K, τ(t) and p's interval.
 
-Conventions: camera frame (GUIDE §1), angles rad, ω rad/s, times s. ψ ∈ [0, π] is the angle
-between the heads normal and M̂, M̂ oriented so the normal turns counter-clockwise about it
-(GUIDE §3).
+Conventions: camera frame (docs/conventions.md §1), angles rad, ω rad/s, times s. ψ ∈ [0, π]
+is the angle between the heads normal and M̂, M̂ oriented so the normal turns counter-clockwise
+about it (docs/conventions.md §3).
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ class PlaneEstimate:
 
 def plane_estimate(normals: np.ndarray, t: np.ndarray, *, weights: np.ndarray | None = None,
                    n_boot: int = 1000, seed: int = 0) -> PlaneEstimate:
-    """Plane fit ψ = arccos d (GUIDE §3) and its percentile bootstrap interval.
+    """Plane fit ψ = arccos d (docs/conventions.md §3) and its percentile bootstrap interval.
 
     Frames are resampled with replacement (seeded); each resample's M̂ is signed to agree with
     the full fit's (so ψ and π − ψ are not mixed). The resamples are fitted all at once
@@ -79,7 +79,7 @@ def plane_estimate(normals: np.ndarray, t: np.ndarray, *, weights: np.ndarray | 
 
 def bootstrap_plane_psi(normals: np.ndarray, weights: np.ndarray, axis: np.ndarray,
                         idx: np.ndarray) -> np.ndarray:
-    """ψ of the plane fit (GUIDE §3) of each resample ``normals[idx[b]]``, batched.
+    """ψ of the plane fit (docs/conventions.md §3) of each resample ``normals[idx[b]]``, batched.
 
     Parameters
     ----------
@@ -266,7 +266,7 @@ def marker_angles(normals: np.ndarray, marker_uv: np.ndarray, face_uv: np.ndarra
 
 @dataclass(frozen=True)
 class BerryEstimate:
-    """ψ from the Berry phase (Theorem 4, GUIDE §3): the slope of α(t) is −ω_pr.
+    """ψ from the Berry phase (Theorem 4, docs/conventions.md §3): the slope of α(t) is −ω_pr.
 
     ``psi``, ``ci95`` rad; ``omega_pr`` rad/s and ``se_omega_pr``; ``n`` frames; ``t``, ``alpha``
     the unwrapped α(t) used.

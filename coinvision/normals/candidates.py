@@ -1,10 +1,11 @@
 """Per frame: the four Lemma-1 candidate normals, their allowed subset and their uncertainty.
 
-Conventions (GUIDE §1): image (u, v) px, u right, v down; camera frame X = +u, Y = −v, Z toward
-the viewer; ellipse angle θ ∈ [0, π) of the major axis from +u toward +v. N is the unit normal
-of the *heads* face. Candidate rows are in the order of
+Conventions (docs/conventions.md §1): image (u, v) px, u right, v down; camera frame X = +u,
+Y = −v, Z toward the viewer; ellipse angle θ ∈ [0, π) of the major axis from +u toward +v. N is
+the unit normal of the *heads* face. Candidate rows are in the order of
 :data:`coinvision.geometry.disk_normals.SIGN_PATTERNS`: (σ₁, σ₂) = (+,+), (−,+), (+,−), (−,−)
-of N = (σ₁·sin β·m̂_X, σ₁·sin β·m̂_Y, σ₂·cos β), m̂ = (sin θ, cos θ, 0) (GUIDE §2).
+of N = (σ₁·sin β·m̂_X, σ₁·sin β·m̂_Y, σ₂·cos β), m̂ = (sin θ, cos θ, 0)
+(docs/conventions.md §2).
 
 Which ellipse
     The painted inner disk lies on the face, so its b/a is exactly cos β; it is used where it is
@@ -108,7 +109,7 @@ class NormalsConfig:
     inner_min_a_px : float
         Smallest inner semi-major axis (px) trusted.
     face_on_ratio, edge_on_ratio : float
-        b/a thresholds for the ``face_on`` / ``edge_on`` flags (GUIDE §2).
+        b/a thresholds for the ``face_on`` / ``edge_on`` flags (docs/conventions.md §2).
     default_se_ratio, default_se_theta : float
         Standard errors of b/a and θ (rad) used where a fit's covariance is missing or invalid.
     se_floor : float
@@ -150,7 +151,7 @@ class NormalsConfig:
 
 @dataclass(frozen=True)
 class FrameNormals:
-    """One frame's candidate normals (camera frame, GUIDE §1–2).
+    """One frame's candidate normals (camera frame, docs/conventions.md §1–2).
 
     Parameters
     ----------
@@ -404,7 +405,7 @@ def normals_for_frames(measurements: Sequence[FrameMeasurement], meta: TossMeta 
     Parameters
     ----------
     measurements : sequence of FrameMeasurement
-        The frames' ellipses (GUIDE §1 convention) and face evidence.
+        The frames' ellipses (docs/conventions.md §1 convention) and face evidence.
     meta : TossMeta, optional
         Coin dimensions (ρ, h) and inner_disk_ratio; default: US half dollar, ratio 0.5.
     config : NormalsConfig, optional, keyword-only
@@ -612,7 +613,7 @@ def frame_normals(m: FrameMeasurement, meta: TossMeta | None = None, *,
     Parameters
     ----------
     m : FrameMeasurement
-        The frame's ellipses (GUIDE §1 convention) and face evidence.
+        The frame's ellipses (docs/conventions.md §1 convention) and face evidence.
     meta : TossMeta, optional
         Coin dimensions (ρ, h) and inner_disk_ratio; default: US half dollar, ratio 0.5.
     config : NormalsConfig, optional, keyword-only

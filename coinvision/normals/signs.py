@@ -1,4 +1,5 @@
-"""Sign resolution: one candidate normal per frame, chosen by continuity over time (GUIDE §2–3).
+"""Sign resolution: one candidate normal per frame, chosen by continuity over time
+(docs/conventions.md §2–3).
 
 Two methods:
 

@@ -1,9 +1,10 @@
 """Study: do the 95% ψ intervals cover the truth? (issue 16's acceptance)
 
-Usage::
+Usage (from the repository's root)::
 
     python -m pipelines.studies.intervals [--n 40] [--n-persp 20] [--seed0 0] [--keep DIR]
                                           [--csv OUT.csv] [--figure OUT.png]
+    python -m pipelines.studies.intervals --redraw OUT.csv --figure OUT.png
 
 Two sets of renders through the whole default pipeline: ``--n`` tosses drawn exactly as the
 accuracy study draws them (:func:`pipelines.studies.accuracy.random_toss`: orthographic,
@@ -108,9 +109,11 @@ def figure(df: pd.DataFrame, out: Path) -> None:
         g = df[df["kind"] == kind]
         ax1.scatter(g["half_width"], g["err"].abs(), marker=mk, s=18, label=kind,
                     c=np.where(g["covered"], "tab:blue", "tab:red"))
-    m = float(max(df["half_width"].max(), df["err"].abs().max())) * 1.1
-    ax1.plot([0, m], [0, m], "k--", lw=0.8, label="|error| = half width")
-    ax1.set(xlabel="95% half width (rad)", ylabel="|ψ̂ − ψ| (rad)", xlim=(0, m), ylim=(0, m))
+    lo = float(min(df["half_width"].min(), df["err"].abs().replace(0, np.nan).min())) / 1.5
+    hi = float(max(df["half_width"].max(), df["err"].abs().max())) * 1.5
+    ax1.plot([lo, hi], [lo, hi], "k--", lw=0.8, label="|error| = half width")
+    ax1.set(xscale="log", yscale="log", xlim=(lo, hi), ylim=(lo, hi),
+            xlabel="95% half width (rad)", ylabel="|ψ̂ − ψ| (rad)  (red: not covered)")
     ax1.legend(fontsize=7)
     z = df["z"].clip(-6, 6)
     ax2.hist(z, bins=np.linspace(-6, 6, 25), color="0.6")
@@ -131,7 +134,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--keep", type=Path, help="render into this folder and keep the tosses")
     ap.add_argument("--csv", type=Path)
     ap.add_argument("--figure", type=Path)
+    ap.add_argument("--redraw", type=Path, metavar="CSV",
+                    help="only redraw --figure from a --csv this study wrote")
     args = ap.parse_args(argv)
+    if args.redraw:
+        df = pd.read_csv(args.redraw)
+        figure(df[df["covered"].notna()].astype({"covered": bool}), args.figure)
+        return 0
     root = args.keep or Path(tempfile.mkdtemp(prefix="coinvision-intervals-"))
     rows = []
     specs = [("accuracy", s, random_toss(s)) for s in range(args.seed0, args.seed0 + args.n)]
