@@ -400,12 +400,16 @@ def normals_for_frames(measurements: Sequence[FrameMeasurement], meta: TossMeta 
 
     The one implementation behind :func:`frame_normals` (one frame) and
     :func:`normals_for_toss` (sorted by time): the ellipses are gathered into arrays and the
-    Lemma-1 candidates, standard errors and cues of all frames are computed together.
+    Lemma-1 candidates, standard errors and cues of all frames are computed together, in
+    named steps: gather the ellipses (:func:`_gather`), choose each frame's ellipse
+    (:func:`_choose_ellipse`), its candidates and errors (:func:`_tilts_and_errors`), the
+    face and tilt evidence (:func:`_cues`), the face rule, then one
+    :class:`FrameNormals` per frame (:func:`_frame_results`).
 
     Parameters
     ----------
     measurements : sequence of FrameMeasurement
-        The frames' ellipses (docs/conventions.md §1 convention) and face evidence.
+        The frames' ellipses (the convention of docs/conventions.md §1) and face evidence.
     meta : TossMeta, optional
         Coin dimensions (ρ, h) and inner_disk_ratio; default: US half dollar, ratio 0.5.
     config : NormalsConfig, optional, keyword-only
@@ -428,14 +432,48 @@ def normals_for_frames(measurements: Sequence[FrameMeasurement], meta: TossMeta 
     if face_rule is not None:
         _check_rule(face_rule)
     ms = list(measurements)
-    n = len(ms)
-    if n == 0:
+    if not ms:
         return []
-    # ------------------------------------------------------------------ gather the ellipses
+    g = _gather(ms)
+    ch = _choose_ellipse(g, cfg, meta)
+    te = _tilts_and_errors(g, ch, cfg, meta)
+    cue = _cues(g, ch, te, cfg, meta)
+    if face_rule is None:
+        n_yes, n_no = int(np.sum(cue.disk_seen == 1)), int(np.sum(cue.disk_seen == 0))
+        face_rule, why = _rule_from_counts(n_yes, n_no, int(np.sum(g.marker[ch.idx])), cfg)
+        log.debug("normals: face rule %s: %s", face_rule, why)
+    allowed, face_sign = _apply_face_array(
+        _face_signs(face_rule, g.marker[ch.idx], cue.disk_seen), te.cands[:, :, 2],
+        cue.allowed_no_face)
+    return _frame_results(ms, g, ch, te, cue, allowed, face_sign, face_rule)
+
+
+@dataclass(frozen=True)
+class _Gathered:
+    """The ellipses of n frames as arrays: rim, inner, mid (n, 6) = (cx, cy, a, b, θ, rms)
+    with their (n, 5, 5) covariances and presence, and the frames' evidence bits."""
+
+    rim: np.ndarray
+    inner: np.ndarray
+    mid: np.ndarray
+    covs: tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]
+    rim_p: np.ndarray
+    inner_p: np.ndarray
+    mid_p: np.ndarray
+    usable: np.ndarray
+    inner_none: np.ndarray
+    hv_false: np.ndarray
+    marker: np.ndarray
+    odd: list[tuple[int, int, object]]  # fits that are not EllipseFit (duck-typed)
+
+
+def _gather(ms: list[FrameMeasurement]) -> _Gathered:
+    """Step 1: every frame's three fits (rim, inner disk, mid-plane) and evidence, as arrays."""
+    n = len(ms)
     vals: list[float] = []
     covs: tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]] = ([], [], [])
     bits: list[bool] = []  # per frame: 3 fits present, usable, inner None, no disk, marker
-    odd: list[tuple[int, int, object]] = []  # fits that are not EllipseFit (duck-typed)
+    odd: list[tuple[int, int, object]] = []
     for i, m in enumerate(ms):
         for j, fit in enumerate((m.rim, m.inner, m.rim_mid)):
             if fit is not None and fit:
@@ -455,42 +493,91 @@ def normals_for_frames(measurements: Sequence[FrameMeasurement], meta: TossMeta 
                      m.heads_visible is False or "inner_missing" in m.flags,
                      m.marker_uv is not None))
     v = np.array(vals, dtype=float).reshape(n, 3, 6)
-    bit_arr = np.array(bits, dtype=bool).reshape(n, 7)
-    present = bit_arr[:, :3]
-    usable, inner_none, hv_false, marker = (bit_arr[:, 3], bit_arr[:, 4], bit_arr[:, 5],
-                                            bit_arr[:, 6])
-    rim, inner, mid = v[:, 0], v[:, 1], v[:, 2]
-    rim_p, inner_p, mid_p = present[:, 0], present[:, 1], present[:, 2]
+    b = np.array(bits, dtype=bool).reshape(n, 7)
+    return _Gathered(rim=v[:, 0], inner=v[:, 1], mid=v[:, 2], covs=covs, rim_p=b[:, 0],
+                     inner_p=b[:, 1], mid_p=b[:, 2], usable=b[:, 3], inner_none=b[:, 4],
+                     hv_false=b[:, 5], marker=b[:, 6], odd=odd)
+
+
+@dataclass(frozen=True)
+class _Chosen:
+    """Which ellipse carries each frame's normal: per frame (n,) ``inner_ok``, ``rim_ok``,
+    ``mid_ok``, ``rejected`` (an inner fit not trusted); ``idx`` the frames with candidates,
+    and on those (k,) ``i_ok``, ``r_ok``, ``use_mid``, ``use_rim``."""
+
+    inner_ok: np.ndarray
+    rim_ok: np.ndarray
+    mid_ok: np.ndarray
+    rejected: np.ndarray
+    idx: np.ndarray
+    i_ok: np.ndarray
+    r_ok: np.ndarray
+    use_mid: np.ndarray
+    use_rim: np.ndarray
+
+
+def _choose_ellipse(g: _Gathered, cfg: NormalsConfig, meta: TossMeta) -> _Chosen:
+    """Step 2: the painted disk where fitted and consistent with the rim (size, centre),
+    else the mid-plane ellipse (thickness modelled), else the rim silhouette."""
+    n = len(g.rim)
+    rim, inner = g.rim, g.inner
     radius_mm = meta.coin_diameter_mm / 2.0
     half_h = 0.5 * meta.coin_thickness_mm
-    # ----------------------------------------------------------- which ellipse (per frame)
     with np.errstate(invalid="ignore"):
-        rim_ok = usable & rim_p & (rim[:, 2] > 0)
-        mid_ok = mid_p & (mid[:, 2] > 0)
+        rim_ok = g.usable & g.rim_p & (rim[:, 2] > 0)
+        mid_ok = g.mid_p & (g.mid[:, 2] > 0)
         if cfg.source in ("auto", "inner"):
             ia = inner[:, 2]
-            inner_ok = (inner_p & (ia >= cfg.inner_min_a_px) & (inner[:, 3] > 0)
+            inner_ok = (g.inner_p & (ia >= cfg.inner_min_a_px) & (inner[:, 3] > 0)
                         & (inner[:, 5] <= cfg.inner_max_rms_px))
             expect_a = meta.inner_disk_ratio * rim[:, 2]
             max_off = half_h * (rim[:, 2] / radius_mm) + 3.0 + 0.1 * rim[:, 2]
             off_c = np.hypot(inner[:, 0] - rim[:, 0], inner[:, 1] - rim[:, 1])
-            inner_ok &= ~(rim_p & ((np.abs(ia - expect_a) > cfg.inner_size_tolerance * expect_a)
-                                   | (off_c > max_off)))
+            inner_ok &= ~(g.rim_p & ((np.abs(ia - expect_a) > cfg.inner_size_tolerance
+                                      * expect_a) | (off_c > max_off)))
         else:
             inner_ok = np.zeros(n, dtype=bool)
-    rejected = inner_p & ~inner_ok if cfg.source != "rim" else np.zeros(n, dtype=bool)
+    rejected = g.inner_p & ~inner_ok if cfg.source != "rim" else np.zeros(n, dtype=bool)
     has = inner_ok if cfg.source == "inner" else inner_ok | rim_ok
     idx = np.flatnonzero(has)
-    k_n = len(idx)
-    # --------------------------------------------- candidates, errors, cues (frames with some)
-    i_ok, r_ok, m_ok = inner_ok[idx], rim_ok[idx], mid_ok[idx]
+    i_ok, m_ok = inner_ok[idx], mid_ok[idx]
     use_mid = ~i_ok & m_ok & cfg.model_thickness
-    use_rim = ~i_ok & ~use_mid
-    fits = np.where(i_ok[:, None], inner[idx], np.where(use_mid[:, None], mid[idx], rim[idx]))
-    cov_r = np.array(covs[0], dtype=float)[idx]
-    cov_i = np.array(covs[1], dtype=float)[idx]
+    return _Chosen(inner_ok=inner_ok, rim_ok=rim_ok, mid_ok=mid_ok, rejected=rejected, idx=idx,
+                   i_ok=i_ok, r_ok=rim_ok[idx], use_mid=use_mid, use_rim=~i_ok & ~use_mid)
+
+
+@dataclass(frozen=True)
+class _Tilts:
+    """On the frames with candidates (k,): the tilt β, θ, sin β, cos β, the angular standard
+    errors (rad) ``se``, ``se_tilt``, ``se_az``, the (k, 4, 3) candidates and the chosen and
+    the rim's and the inner disk's (k, 5, 5) covariances."""
+
+    beta: np.ndarray
+    theta: np.ndarray
+    sin_b: np.ndarray
+    cos_b: np.ndarray
+    se: np.ndarray
+    se_tilt: np.ndarray
+    se_az: np.ndarray
+    cands: np.ndarray
+    cov_r: np.ndarray
+    cov_i: np.ndarray
+
+
+def _tilts_and_errors(g: _Gathered, ch: _Chosen, cfg: NormalsConfig, meta: TossMeta
+                      ) -> _Tilts:
+    """Step 3: β from the chosen ellipse's b/a (cos β for the disk or the mid-plane, the
+    thick-rim relation for the silhouette), the delta-method errors, the four candidates."""
+    idx, i_ok, use_mid, use_rim = ch.idx, ch.i_ok, ch.use_mid, ch.use_rim
+    k_n = len(idx)
+    radius_mm = meta.coin_diameter_mm / 2.0
+    half_h = 0.5 * meta.coin_thickness_mm
+    fits = np.where(i_ok[:, None], g.inner[idx],
+                    np.where(use_mid[:, None], g.mid[idx], g.rim[idx]))
+    cov_r = np.array(g.covs[0], dtype=float)[idx]
+    cov_i = np.array(g.covs[1], dtype=float)[idx]
     cov_f = np.where(i_ok[:, None, None], cov_i,
-                     np.where(use_mid[:, None, None], np.array(covs[2], dtype=float)[idx],
+                     np.where(use_mid[:, None, None], np.array(g.covs[2], dtype=float)[idx],
                               cov_r))
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         c = np.clip(fits[:, 3] / fits[:, 2], 0.0, 1.0)
@@ -502,7 +589,7 @@ def normals_for_frames(measurements: Sequence[FrameMeasurement], meta: TossMeta 
             beta = np.where(use_rim, beta_r, beta)
         theta = fits[:, 4]
         se_c, se_th = _ratio_se_array(fits, cov_f, cfg.default_se_ratio, cfg.default_se_theta)
-        for i, j, fit in odd:  # duck-typed fits: their own se_axis_ratio / se_theta or cov
+        for i, j, fit in g.odd:  # duck-typed fits: their own se_axis_ratio / se_theta or cov
             pos = int(np.searchsorted(idx, i))
             if pos < k_n and idx[pos] == i and (j == 1) == i_ok[pos] and \
                     (j == 2) == use_mid[pos]:
@@ -517,22 +604,50 @@ def normals_for_frames(measurements: Sequence[FrameMeasurement], meta: TossMeta 
         se = _elementwise(math.hypot, se_tilt, se_az)
         cands = (normal_candidates_array(cos_b, theta) if k_n
                  else np.empty((0, 4, 3)))
+    return _Tilts(beta=beta, theta=theta, sin_b=sin_b, cos_b=cos_b, se=se, se_tilt=se_tilt,
+                  se_az=se_az, cands=cands, cov_r=cov_r, cov_i=cov_i)
+
+
+@dataclass(frozen=True)
+class _Cues:
+    """On the frames with candidates (k,): the ``face_on``/``edge_on`` flags, ``disk_seen``
+    (1 seen, 0 missing where it would be seen, −1 unknown), the px/mm ``scale``, the tilt
+    cue's ``z_off`` and ``tilt_cue``, and ``allowed_no_face`` (k, 4)."""
+
+    face_on: np.ndarray
+    edge_on: np.ndarray
+    disk_seen: np.ndarray
+    scale: np.ndarray
+    z_off: np.ndarray
+    tilt_cue: np.ndarray
+    allowed_no_face: np.ndarray
+
+
+def _cues(g: _Gathered, ch: _Chosen, te: _Tilts, cfg: NormalsConfig, meta: TossMeta) -> _Cues:
+    """Step 4: the degenerate-view flags, the painted disk's face evidence and the thickness
+    parallax tilt cue (the disk's centre offset from the rim's along the image of m̂)."""
+    idx, i_ok, r_ok = ch.idx, ch.i_ok, ch.r_ok
+    k_n = len(idx)
+    rim, inner = g.rim, g.inner
+    radius_mm = meta.coin_diameter_mm / 2.0
+    half_h = 0.5 * meta.coin_thickness_mm
+    cos_b, sin_b, theta = te.cos_b, te.sin_b, te.theta
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         face_on = cos_b > cfg.face_on_ratio
         edge_on = cos_b < cfg.edge_on_ratio
-        disk_seen = np.where(i_ok, 1, np.where(inner_none[idx] & hv_false[idx]
+        disk_seen = np.where(i_ok, 1, np.where(g.inner_none[idx] & g.hv_false[idx]
                                                & (cos_b >= cfg.face_cue_min_ratio) & ~edge_on,
                                                0, -1))
-        ra = np.where(mid_ok[idx], mid[idx, 2], rim[idx, 2])
+        ra = np.where(ch.mid_ok[idx], g.mid[idx, 2], rim[idx, 2])
         scale = np.where(r_ok, ra / radius_mm,
                          np.where(i_ok, inner[idx, 2] / (meta.inner_disk_ratio * radius_mm),
                                   math.nan))
-        # tilt cue: the disk's centre offset from the rim's along the image of m̂
         both = i_ok & r_ok
         dx, dy = _elementwise(math.sin, theta), -_elementwise(math.cos, theta)
         d_img = np.stack((dx, dy), axis=1)  # image of m̂
         off = inner[idx, :2] - rim[idx, :2]
         proj = np.matmul(off[:, None, :], d_img[:, :, None])[:, 0, 0]
-        var = _quad(d_img, _centre_cov_array(cov_i) + _centre_cov_array(cov_r))
+        var = _quad(d_img, _centre_cov_array(te.cov_i) + _centre_cov_array(te.cov_r))
         se_proj = np.sqrt(np.maximum(var, 1e-12))
         z_off = np.where(both, proj / se_proj, math.nan)
         expect = half_h * scale * sin_b
@@ -544,30 +659,35 @@ def normals_for_frames(measurements: Sequence[FrameMeasurement], meta: TossMeta 
     allowed_no_face = np.ones((k_n, 4), dtype=bool)
     s12 = np.where(proj > 0, 1.0, -1.0)
     allowed_no_face[tilt_cue] = (_S12[None, :] == s12[:, None])[tilt_cue]
-    # ------------------------------------------------------------------------ the face rule
-    if face_rule is None:
-        n_yes, n_no = int(np.sum(disk_seen == 1)), int(np.sum(disk_seen == 0))
-        face_rule, why = _rule_from_counts(n_yes, n_no, int(np.sum(marker[idx])), cfg)
-        log.debug("normals: face rule %s: %s", face_rule, why)
-    allowed, face_sign = _apply_face_array(_face_signs(face_rule, marker[idx], disk_seen),
-                                           cands[:, :, 2], allowed_no_face)
-    # ---------------------------------------------------------------------- the results
+    return _Cues(face_on=face_on, edge_on=edge_on, disk_seen=disk_seen, scale=scale,
+                 z_off=z_off, tilt_cue=tilt_cue, allowed_no_face=allowed_no_face)
+
+
+def _frame_results(ms: list[FrameMeasurement], g: _Gathered, ch: _Chosen, te: _Tilts,
+                   cue: _Cues, allowed: np.ndarray, face_sign: np.ndarray, face_rule: str
+                   ) -> list[FrameNormals]:
+    """Step 5: one :class:`FrameNormals` per measurement (flags merged, lists for speed)."""
+    n = len(ms)
+    idx = ch.idx
+    k_n = len(idx)
     code = np.zeros(n, dtype=np.int64)
-    code[rejected] |= 1
-    code[idx] |= (_HAS_BIT | 2 * face_on + 4 * edge_on + 8 * tilt_cue
+    code[ch.rejected] |= 1
+    code[idx] |= (_HAS_BIT | 2 * cue.face_on + 4 * cue.edge_on + 8 * cue.tilt_cue
                   + 16 * (face_sign != 0))
     cand_all = np.full((n, 4, 3), math.nan)
-    cand_all[idx] = cands
+    cand_all[idx] = te.cands
     allowed_all = np.zeros((n, 4), dtype=bool)
     allowed_all[idx] = allowed
     pos_of = np.full(n, -1)
     pos_of[idx] = np.arange(k_n)
     codes, pos_l = code.tolist(), pos_of.tolist()
-    se_l, st_l, sa_l, b_l = se.tolist(), se_tilt.tolist(), se_az.tolist(), beta.tolist()
-    sc_l, z_l, fs_l, ds_l = scale.tolist(), z_off.tolist(), face_sign.tolist(), disk_seen.tolist()
-    mk_l, rok_l, iok_l = marker[idx].tolist(), r_ok.tolist(), i_ok.tolist()
-    rc_l = rim[idx, :2].tolist()
-    ic_l = inner[idx, :2].tolist()
+    se_l, st_l, sa_l, b_l = te.se.tolist(), te.se_tilt.tolist(), te.se_az.tolist(), \
+        te.beta.tolist()
+    sc_l, z_l = cue.scale.tolist(), cue.z_off.tolist()
+    fs_l, ds_l = face_sign.tolist(), cue.disk_seen.tolist()
+    mk_l, rok_l, iok_l = g.marker[idx].tolist(), ch.r_ok.tolist(), ch.i_ok.tolist()
+    rc_l = g.rim[idx, :2].tolist()
+    ic_l = g.inner[idx, :2].tolist()
     src_l = ["inner" if x else "rim" for x in iok_l]
     ds_vals = (None, False, True)  # disk_seen codes −1, 0, 1
     flag_cache: dict[tuple[frozenset[str], int], frozenset[str]] = {}
@@ -599,7 +719,7 @@ def normals_for_frames(measurements: Sequence[FrameMeasurement], meta: TossMeta 
             se=se_l[p], se_tilt=st_l[p], se_azimuth=sa_l[p], tilt=b_l[p], source=src_l[p],
             flags=flags, centre_uv=centre, face_centre_uv=face_centre, scale=sc_l[p],
             tilt_offset_z=z_l[p], disk_seen=ds_vals[ds_l[p] + 1], marker_seen=mk_l[p],
-            face_sign=fs_l[p], face_rule=face_rule, allowed_no_face=allowed_no_face[p]))
+            face_sign=fs_l[p], face_rule=face_rule, allowed_no_face=cue.allowed_no_face[p]))
     return out
 
 
