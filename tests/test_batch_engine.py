@@ -313,7 +313,7 @@ def test_default_out_dir_is_cwd_coinvision_out(tmp_path: Path, good_root: Path,
 
 
 def test_dask_local_cluster_gives_the_same_csv(tmp_path: Path, good_root: Path):
-    distributed = pytest.importorskip("distributed")
+    import distributed  # in the test dependencies (pyproject's "test" extra)
     _make_toss(good_root / "bad_x", 2)
     local = run_batch(good_root, out_dir=tmp_path / "local", config=BatchConfig(jobs=2),
                       worker=fake_worker)

@@ -84,7 +84,7 @@ def test_points_follow_the_image_convention() -> None:
 
 
 def test_cv2_box_round_trip_and_cv2_agreement() -> None:
-    cv2 = pytest.importorskip("cv2")
+    import cv2  # a core dependency
     for th in np.radians([0.0, 20.0, 90.0, 120.0, 179.0]):
         e = Ellipse(200.0, 150.0, 60.0, 25.0, th)
         back = Ellipse.from_cv2_box(e.to_cv2_box())

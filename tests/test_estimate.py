@@ -37,9 +37,11 @@ def _normal_err_deg(est, truth):
 
 
 def test_acceptance_sweep_default_vs_paper2007(rng):
-    """20 seeded tosses (ψ ∈ [0.5, 1.57], 38 ± 6 rev/s, 60–150 frames at 400–1000 fps, gaps,
-    outliers): default median ≤ 0.005, max ≤ 0.015, coverage ≥ 90%, normals ≤ 0.5° median;
-    the paper's pipeline is measurably worse."""
+    """A unit test of the estimate stage on the precession model's own data (make_toss: normals
+    from the model with the fit's own noise model; no README figure rests on it — those come
+    from renders, tests/test_accuracy_renders.py). 20 seeded tosses (ψ ∈ [0.5, 1.57], 38 ± 6
+    rev/s, 60–150 frames at 400–1000 fps, gaps, outliers): default median ≤ 0.005, max ≤
+    0.015, coverage ≥ 90%, normals ≤ 0.5° median; the paper's pipeline is measurably worse."""
     errs, cover, nmed, errs_paper = [], [], [], []
     for _ in range(20):
         meas, truth = make_toss(rng)

@@ -148,8 +148,6 @@ def test_truth_ellipses_pass_through_the_projected_circle(projection, rng):
 
 
 def test_private_conic_conversion_agrees_with_the_geometry_core(rng):
-    if not hasattr(Ellipse, "from_conic"):
-        pytest.skip("Ellipse.from_conic not available")
     camera = CameraParams(projection="perspective", distance_mm=300.0)
     for _ in range(10):
         n = rng.normal(size=3)

@@ -37,6 +37,7 @@ __all__ = [
     "estimator_names",
     "estimators",
     "register_estimator",
+    "unregister_estimator",
 ]
 
 #: Modules whose import registers the built-in estimators, in the order they run.
@@ -126,6 +127,15 @@ def register_estimator(name: str) -> Callable[[Estimator], Estimator]:
         _REGISTRY[name] = fn
         return fn
     return deco
+
+
+def unregister_estimator(name: str) -> None:
+    """Remove the estimator ``name`` registered outside :data:`BUILTIN_MODULES` (tests,
+    plug-ins); the built-ins cannot be removed (``plane`` is every choice's fallback)."""
+    fn = _REGISTRY.get(name)
+    if fn is not None and fn.__module__ in BUILTIN_MODULES:
+        raise ValueError(f"{name!r} is a built-in psi estimator and cannot be removed")
+    _REGISTRY.pop(name, None)
 
 
 def estimators() -> dict[str, Estimator]:
