@@ -100,13 +100,15 @@ TOSS_HALF_PI = dict(psi=1.5446, rev_s=33.0, m_azimuth=2.5, spin0=0.4, fps=966.0,
 
 @pytest.mark.parametrize("spec", [TOSS001, TOSS_HALF_PI], ids=["tails-only", "half-pi-painted"])
 def test_psi_on_renders(spec, tmp_path):
-    """ψ (folded) within 0.005 rad of the truth, the 95% interval covering it; omega_N right;
-    per-frame normals (up to the symmetries reported unresolved) within 0.5° median."""
+    """ψ (folded) within 0.002 rad of the truth (the README's whole-pipeline max, 0.0012 rad,
+    plus a 0.0008 margin for one toss of 60 frames), the 95% interval covering it; omega_N
+    right; per-frame normals (up to the symmetries reported unresolved) within 0.5° median
+    (the README's 0.06°; 0.5° is the issue-5 acceptance bound this test guards)."""
     frames, truth = _render(**{**spec, "n": max(spec["n"], 60)})
     an = _analyse(frames, truth, tmp_path)
     est = an.estimate
     assert est is not None, an.error
-    assert _folded_err(est, truth) <= 0.005
+    assert _folded_err(est, truth) <= 0.002
     assert _covers(est, truth)
     assert est.omega_n_rev_s == pytest.approx(truth["motion"]["omega_n_rev_s"], rel=0.01)
     true_n = {f["frame"]: np.array(f["normal"]) for f in truth["frames"]}
@@ -150,8 +152,10 @@ def _study_toss(seed: int) -> dict:
 
 @pytest.mark.slow
 def test_acceptance_sweep_on_renders(tmp_path):
-    """Eight rendered tosses of the acceptance distribution: default median ≤ 0.005 rad,
-    max ≤ 0.015, 95% intervals cover in ≥ 7 of 8; paper2007 measurably worse."""
+    """Eight rendered tosses of the accuracy study's distribution, the README's claims plus a
+    stated margin: median |Δψ| ≤ 0.0005 rad (claim 0.0002 over 20 tosses; + 0.0003, as the
+    median of 8 scatters more), max ≤ 0.002 (claim 0.0012; + 0.0008), 95% intervals cover in
+    ≥ 7 of 8 (the intervals study's 92%); paper2007 measurably worse."""
     errs, cover, errs_paper = [], [], []
     for seed in range(200, 208):
         spec = _study_toss(seed)
@@ -161,7 +165,7 @@ def test_acceptance_sweep_on_renders(tmp_path):
         cover.append(_covers(est, truth))
         paper = _analyse(frames, truth, tmp_path / f"p{seed}", "paper2007").estimate
         errs_paper.append(_folded_err(paper, truth))
-    assert np.median(errs) <= 0.005
-    assert max(errs) <= 0.015
+    assert np.median(errs) <= 0.0005
+    assert max(errs) <= 0.002
     assert sum(cover) >= 7
     assert np.median(errs_paper) > 5 * np.median(errs)

@@ -293,6 +293,8 @@ def fit_ellipse_ml(points: np.ndarray, *, formulation: Literal["nested", "full"]
     """
     from scipy.optimize import least_squares
 
+    # Longer than most (about 100 lines with its docstring) on purpose: the reference fit is
+    # kept in one piece, independent of the refinement it checks, so it can be read as such.
     cfg = config or DEFAULT_CONFIG
     pr = _prepare(points, cfg)
     if isinstance(pr, FitFailure):
