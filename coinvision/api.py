@@ -142,6 +142,8 @@ def _as_toss(frames: Any, fps: float | None, name: str | None, toss_fields: dict
              ) -> Toss:
     """An opened toss from a path or from frames, with ``toss_fields`` over toss.json."""
     if isinstance(frames, str | os.PathLike):
+        if fps is None and toss_fields.get("fps") is not None:
+            fps = toss_fields["fps"]  # a toss field given here overrides the file's
         toss = open_toss(frames, fps=fps)
         if name is not None:
             toss = replace(toss, name=name)

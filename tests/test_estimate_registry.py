@@ -99,3 +99,22 @@ def test_pose_misfit_ignores_frames_on_the_mirror_cone(rng):
     flipped[::3, 2] *= -1  # these frames now sit at π − ψ from M̂
     assert pose_misfit_se(flipped, t, axis, psi) == pytest.approx(clean, rel=0.35)
     assert pose_misfit_se(flipped, t, axis, psi) < 0.1 * (math.pi - 2 * psi)
+
+
+def test_t975_against_scipy():
+    """The interval multiplier against scipy's Student t quantile (the expansion's stated
+    accuracy: 0.004 at ν = 3, decreasing as 1/ν⁵)."""
+    from scipy.special import stdtrit
+
+    from coinvision.estimate.methods import Z95, t975, welch_dof
+
+    assert t975(1) == pytest.approx(stdtrit(1, 0.975), abs=1e-12)
+    assert t975(2) == pytest.approx(stdtrit(2, 0.975), abs=1e-12)
+    assert t975(3) == pytest.approx(stdtrit(3, 0.975), abs=0.004)
+    for nu in (5, 8, 20, 100):
+        assert t975(nu) == pytest.approx(stdtrit(nu, 0.975), abs=3e-4)
+    assert t975(math.inf) == Z95 and t975(5.9) == t975(5)
+    # Welch–Satterthwaite: one part alone keeps its dof; equal parts add theirs
+    assert welch_dof((0.3, 4.0)) == pytest.approx(4.0)
+    assert welch_dof((0.3, 4.0), (0.3, 4.0)) == pytest.approx(8.0)
+    assert welch_dof((0.3, math.inf), (0.0, 2.0)) == math.inf

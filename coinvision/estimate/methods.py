@@ -28,8 +28,11 @@ __all__ = [
     "model_estimate",
     "p_interval",
     "plane_estimate",
+    "pose_misfit",
     "pose_misfit_se",
+    "t975",
     "up_from_track",
+    "welch_dof",
 ]
 
 Z95 = 1.959963984540054
@@ -166,8 +169,10 @@ def _smallest_eigvecs(cov: np.ndarray, start: np.ndarray, *, max_iter: int = 8
     return v, lam2
 
 
-def pose_misfit_se(normals: np.ndarray, t: np.ndarray, axis: np.ndarray, psi: float) -> float:
-    """The model-misfit standard error of ψ, rad, estimated from the toss itself.
+def pose_misfit(normals: np.ndarray, t: np.ndarray, axis: np.ndarray, psi: float
+                ) -> tuple[float, float]:
+    """The model-misfit standard error of ψ (rad) estimated from the toss itself, and its
+    degrees of freedom.
 
     Each frame's own angle to the axis, ψ_k = ∠(N_k, M̂), scatters about ψ by its
     measurement error. Errors that depend on the coin's pose in the image (the blur's pull on
@@ -176,10 +181,11 @@ def pose_misfit_se(normals: np.ndarray, t: np.ndarray, axis: np.ndarray, psi: fl
     independent looks at each pose as it has revolutions. So the term is the robust spread of
     ψ_k − ψ (1.4826 × median absolute deviation) over √(number of revolutions), with at least
     one revolution; the revolutions are counted from the normals themselves (the median
-    turning rate of N about M̂ times the time spanned). Frames nearer the mirror cone
-    (ψ_k closer to π − ψ than to ψ: a normal with the wrong sign pattern, which the robust
-    model fit sets aside) are left out of the spread. No constant is tuned: the term is what
-    this toss's normals say.
+    turning rate of N about M̂ times the time spanned), and the spread, estimated from that
+    many independent looks, has (revolutions − 1) degrees of freedom (at least 1). Frames
+    nearer the mirror cone (ψ_k closer to π − ψ than to ψ: a normal with the wrong sign
+    pattern, which the robust model fit sets aside) are left out of the spread. No constant
+    is tuned: the term is what this toss's normals say.
 
     Parameters
     ----------
@@ -188,12 +194,14 @@ def pose_misfit_se(normals: np.ndarray, t: np.ndarray, axis: np.ndarray, psi: fl
 
     Returns
     -------
-    float
+    se : float
         The standard error, rad (0 for fewer than 3 frames).
+    dof : float
+        Its degrees of freedom (≥ 1).
     """
     nv, t = np.asarray(normals, float), np.asarray(t, float)
     if len(t) < 3:
-        return 0.0
+        return 0.0, 1.0
     m = np.asarray(axis, float)
     ang = np.arccos(np.clip(nv @ m, -1.0, 1.0))
     near = np.abs(ang - psi) <= np.abs(ang - (math.pi - psi))  # not on the mirror cone
@@ -208,7 +216,47 @@ def pose_misfit_se(normals: np.ndarray, t: np.ndarray, axis: np.ndarray, psi: fl
     if good.any():
         rate = float(np.median(np.diff(ph)[good] / dt[good]))
         n_rev = max(1.0, abs(rate) * float(np.ptp(t)) / (2 * math.pi))
-    return spread / math.sqrt(n_rev)
+    return spread / math.sqrt(n_rev), max(n_rev - 1.0, 1.0)
+
+
+def pose_misfit_se(normals: np.ndarray, t: np.ndarray, axis: np.ndarray, psi: float) -> float:
+    """The standard error of :func:`pose_misfit` alone, rad."""
+    return pose_misfit(normals, t, axis, psi)[0]
+
+
+def welch_dof(*parts: tuple[float, float]) -> float:
+    """Welch–Satterthwaite degrees of freedom of a sum of independent variance estimates.
+
+    ``parts`` are (standard error, degrees of freedom) pairs; the result is
+    (Σ s²)² / Σ (s⁴/ν), infinite when every s is 0 or every ν infinite.
+    """
+    num = sum(se * se for se, _ in parts) ** 2
+    den = sum(se ** 4 / nu for se, nu in parts if se > 0 and math.isfinite(nu))
+    return num / den if den > 0 else math.inf
+
+
+def t975(nu: float) -> float:
+    """Student's t quantile t₀.₉₇₅,ν for ν degrees of freedom (ν rounded down, ≥ 1).
+
+    Exact for ν = 1 (tan(0.475π)) and ν = 2 ((2p − 1)/√(2p(1 − p))); for ν ≥ 3 the
+    Cornish–Fisher expansion in 1/ν to fourth order (Abramowitz & Stegun 26.7.5), within
+    0.004 of the exact quantile at ν = 3 and 2·10⁻⁴ at ν = 5 (tests/test_estimate_registry.py
+    checks it against scipy); ∞ gives 1.95996.
+    """
+    if not math.isfinite(nu):
+        return Z95
+    nu = max(1, math.floor(nu))
+    if nu == 1:
+        return math.tan(0.475 * math.pi)
+    if nu == 2:
+        return 0.95 / math.sqrt(2 * 0.975 * 0.025)
+    z = Z95
+    z2 = z * z
+    g1 = (z2 + 1) * z / 4
+    g2 = ((5 * z2 + 16) * z2 + 3) * z / 96
+    g3 = (((3 * z2 + 19) * z2 + 17) * z2 - 15) * z / 384
+    g4 = ((((79 * z2 + 776) * z2 + 1482) * z2 - 1920) * z2 - 945) * z / 92160
+    return z + g1 / nu + g2 / nu**2 + g3 / nu**3 + g4 / nu**4
 
 
 def model_estimate(normals: np.ndarray, t: np.ndarray, *, se_tilt: np.ndarray,

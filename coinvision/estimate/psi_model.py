@@ -2,8 +2,9 @@
 §3), registered as ``model``; it also gives ω_N.
 
 The interval: the fit's standard error (Gauss–Newton, robust χ² scale, time-correlated
-sandwich) and the toss's pose-misfit term
-(:func:`coinvision.estimate.methods.pose_misfit_se`) in quadrature.
+sandwich) and the toss's pose-misfit term (:func:`coinvision.estimate.methods.pose_misfit`)
+in quadrature, times Student's t₀.₉₇₅ with the Welch–Satterthwaite degrees of freedom (the
+fit's: frames − 5; the term's: revolutions − 1).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import math
 
 import numpy as np
 
-from coinvision.estimate.methods import Z95, model_estimate, pose_misfit_se
+from coinvision.estimate.methods import model_estimate, pose_misfit, t975, welch_dof
 from coinvision.estimate.registry import EstimatorInputs, PsiEstimate, register_estimator
 
 __all__ = ["model"]
@@ -36,8 +37,11 @@ def model(x: EstimatorInputs) -> PsiEstimate:
         return PsiEstimate(name="model", psi=math.nan, ci95=None, axis=None, ok=False,
                            warnings=tuple(warnings))
     ok = fit.converged and math.isfinite(fit.se_psi)
-    se = math.hypot(fit.se_psi, pose_misfit_se(x.normals, x.t, fit.axis, fit.psi)) if ok \
-        else math.nan
-    ci = (max(0.0, fit.psi - Z95 * se), min(math.pi, fit.psi + Z95 * se)) if ok else None
+    se, ci = math.nan, None
+    if ok:
+        se_p, dof_p = pose_misfit(x.normals, x.t, fit.axis, fit.psi)
+        se = math.hypot(fit.se_psi, se_p)
+        k = t975(welch_dof((fit.se_psi, max(len(x.t) - 5, 1)), (se_p, dof_p)))
+        ci = (max(0.0, fit.psi - k * se), min(math.pi, fit.psi + k * se))
     return PsiEstimate(name="model", psi=fit.psi, ci95=ci, axis=fit.axis, ok=ok,
                        warnings=tuple(warnings), se=se, detail=fit)

@@ -1,14 +1,16 @@
 """ψ by the paper's plane fit (§5.2; ``docs/conventions.md`` §3), registered as ``plane``.
 
 The interval is the bootstrap over frames widened by the toss's pose-misfit term
-(:func:`coinvision.estimate.methods.pose_misfit_se`).
+(:func:`coinvision.estimate.methods.pose_misfit`): each side's standard error and the term in
+quadrature, times Student's t₀.₉₇₅ with the Welch–Satterthwaite degrees of freedom (the term
+is estimated from as many independent looks as the clip has revolutions).
 """
 
 from __future__ import annotations
 
 import math
 
-from coinvision.estimate.methods import Z95, plane_estimate, pose_misfit_se
+from coinvision.estimate.methods import Z95, plane_estimate, pose_misfit, t975, welch_dof
 from coinvision.estimate.registry import EstimatorInputs, PsiEstimate, register_estimator
 
 __all__ = ["plane"]
@@ -20,9 +22,12 @@ def plane(x: EstimatorInputs) -> PsiEstimate:
     cfg = x.config
     pl = plane_estimate(x.normals, x.t, weights=x.weights, n_boot=cfg.n_boot, seed=cfg.seed)
     lo, hi = pl.ci95
+    k = Z95
     if all(math.isfinite(v) for v in pl.ci95):
-        widen = Z95 * pose_misfit_se(x.normals, x.t, pl.axis, pl.psi)
-        lo = max(0.0, pl.psi - math.hypot(pl.psi - lo, widen))
-        hi = min(math.pi, pl.psi + math.hypot(hi - pl.psi, widen))
+        se_lo, se_hi = (pl.psi - lo) / Z95, (hi - pl.psi) / Z95  # the bootstrap's, per side
+        se_p, dof_p = pose_misfit(x.normals, x.t, pl.axis, pl.psi)
+        k = t975(welch_dof((0.5 * (se_lo + se_hi), max(len(x.t) - 3, 1)), (se_p, dof_p)))
+        lo = max(0.0, pl.psi - k * math.hypot(se_lo, se_p))
+        hi = min(math.pi, pl.psi + k * math.hypot(se_hi, se_p))
     return PsiEstimate(name="plane", psi=pl.psi, ci95=(lo, hi), axis=pl.axis, ok=True,
-                       se=(hi - lo) / (2 * Z95), detail=pl)
+                       se=(hi - lo) / (2 * k), detail=pl)
