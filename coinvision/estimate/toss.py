@@ -11,7 +11,8 @@ interval and p(ψ, φ).
 
 Intervals come from each toss's own evidence: the fits' residuals (bootstrap over frames,
 Gauss–Newton with the time-correlated sandwich) and the pose-misfit term
-(:func:`coinvision.estimate.methods.pose_misfit_se`); no constant is tuned on renders.
+(:func:`coinvision.estimate.methods.pose_misfit`, with Student t multipliers); no constant
+is tuned on renders.
 
 Choice of ``psi`` (``psi_method = "auto"``): the model fit when it converged and agrees with
 the plane fit (|Δψ| ≤ ``agree_z``·√(se_model² + se_plane²) + ``agree_tol``) or, failing that,

@@ -14,7 +14,7 @@ roll of up to ±20°, the principal point up to 15% of the field off centre and 
 track off the image centre. For each toss: the reported ψ's 95% interval, whether it covers
 the truth (ψ or π − ψ, the folded angle), and the error in units of the interval's half
 width. Only this study reads truth.json, never the pipeline. The intervals themselves hold
-no constant tuned on renders (``coinvision.estimate.methods.pose_misfit_se``).
+no constant tuned on renders (``coinvision.estimate.methods.pose_misfit``).
 """
 
 from __future__ import annotations
