@@ -18,7 +18,7 @@ as wall time.
 
 ``--toss DIR [DIR ...]`` also measures each toss's frames once with the default pipeline
 (e.g. data/toss27, or /tmp/bb20/footage/toss*) and times its estimation the same way, and the
-camera decision (:func:`coinvision.estimate.camera.decide_camera`, as coinvision.pipeline
+camera decision (:func:`coinvision.camera.decide.decide_camera`, as coinvision.pipeline
 calls it, best of R by CPU time); the last line, ``per toss (estimate + decide_camera)``, is
 the median over those tosses of the two together, CPU ms. ``--profile`` adds a cProfile
 listing of the first toss's estimation and camera decision (top functions by own time).
@@ -151,7 +151,7 @@ def _best_cpu(fn: Callable[[], Any], repeat: int) -> tuple[Any, float, float]:
 def real_toss(path: Path, repeat: int, timer: StepTimer, profile: bool) -> tuple[float, float]:
     """Print the estimation's steps and the camera decision's time for one toss; returns
     (estimate, decide_camera) CPU s."""
-    from coinvision.estimate.camera import CameraConfig, decide_camera
+    from coinvision.camera.decide import CameraConfig, decide_camera
     from coinvision.ingest.toss import open_toss
     from coinvision.measure.frame import measure_frames
     from coinvision.pipeline import stage_configs

@@ -1,4 +1,4 @@
-"""Benchmark of coinvision.geometry.perspective: accuracy and speed, measured in one run.
+"""Benchmark of coinvision.camera: accuracy and speed, measured in one run.
 
 Synthetic tosses (no images): a pinhole camera (f uniform in 900–1800 px, principal point at
 the centre of a 640×480 image), a coin of radius 15.3 mm with an inner disk of ratio 0.5 at a
@@ -16,7 +16,7 @@ tosses; the time per frame of each function.
 
 With ``--decide TOSS_DIR [TOSS_DIR ...]`` it instead measures each toss once (the default
 pipeline's measure stage) and prints the time of the camera decision
-(:func:`coinvision.estimate.camera.decide_camera`: concentric pairs, focal length, bias),
+(:func:`coinvision.camera.decide.decide_camera`: concentric pairs, focal length, bias),
 best of ``--repeat`` runs, with the decision itself:
 
     python benchmarks/bench_perspective.py --decide data/toss27 [--repeat 5]
@@ -30,15 +30,12 @@ import time
 
 import numpy as np
 
+from coinvision.camera.bias import orthographic_bias_deg
+from coinvision.camera.focal import estimate_focal_length
+from coinvision.camera.pinhole import PinholeCamera
+from coinvision.camera.poses import concentric_pose, resolve_tilt
 from coinvision.geometry.disk_normals import normal_candidates_array, project_disk
 from coinvision.geometry.ellipse import Ellipse
-from coinvision.geometry.perspective import (
-    PinholeCamera,
-    concentric_pose,
-    estimate_focal_length,
-    orthographic_bias_deg,
-    resolve_tilt,
-)
 
 RADIUS = 15.3
 RATIO = 0.5
@@ -92,7 +89,7 @@ def time_decisions(dirs: list[str], repeat: int) -> None:
     """Best-of-`repeat` wall time of decide_camera on each measured toss (module docstring)."""
     from pathlib import Path
 
-    from coinvision.estimate.camera import decide_camera
+    from coinvision.camera.decide import decide_camera
     from coinvision.ingest.toss import open_toss
     from coinvision.measure.frame import measure_frames
     from coinvision.pipeline import stage_configs

@@ -15,14 +15,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from coinvision import __version__
-from coinvision.errors import AnalysisError
-from coinvision.estimate.camera import (
+from coinvision.camera.decide import (
     CameraConfig,
     CameraModel,
     calibration_with_camera,
     decide_camera,
     refine_focal_length,
 )
+from coinvision.errors import AnalysisError
 from coinvision.estimate.toss import EstimateConfig, TossEstimate, estimate_toss
 from coinvision.ingest.toss import Toss
 from coinvision.measure.calibration import CalibrationReport, check_calibration
@@ -32,6 +32,7 @@ from coinvision.measure.table import COLUMNS as MEASURE_COLUMNS
 from coinvision.measure.table import format_csv, measurement_rows
 from coinvision.measure.types import FrameMeasurement
 from coinvision.normals.candidates import NormalsConfig, normals_for_toss
+from coinvision.normals.model import fit_precession, initial_guess
 from coinvision.normals.signs import SignsConfig
 from coinvision.pipeline_config import PipelineConfig, build_stage_config
 
@@ -95,11 +96,19 @@ def stage_configs(pipeline: PipelineConfig, toss: Toss
     return measure, normals, method, signs, estimate
 
 
+def precession_residuals(normals: np.ndarray, t: np.ndarray, se_tilt: np.ndarray,
+                         se_azimuth: np.ndarray) -> tuple[np.ndarray, int]:
+    """The precession model's whitened residuals for the focal length's refinement."""
+    fit = fit_precession(normals, t, se_tilt=se_tilt, se_azimuth=se_azimuth,
+                         init=initial_guess(normals, t))
+    return fit.residuals, fit.n
+
+
 def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None = None,
                  camera_config: CameraConfig | None = None) -> TossAnalysis:
     """Run ``pipeline`` on ``toss``: measure every frame, check calibration, estimate ψ.
 
-    The camera model (:func:`coinvision.estimate.camera.decide_camera`): orthographic, or
+    The camera model (:func:`coinvision.camera.decide.decide_camera`): orthographic, or
     pinhole with f from ``focal_px`` (a CLI option), toss.json's ``focal_length_px`` or
     estimated from the concentric pairs and refined by the precession model; the normals are
     then the perspective ones (:mod:`coinvision.normals.perspective`).
@@ -146,7 +155,8 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
             fns = normals_for_toss(measurements, toss.meta, config=normals_cfg)
             refined = refine_focal_length(
                 measurements, fns, estimate.frames, estimate.chosen_index, estimate.used,
-                estimate.normals, camera, toss.meta, config=cam_cfg)
+                estimate.normals, camera, toss.meta,
+                motion_residuals=precession_residuals, config=cam_cfg)
             if refined is not camera:
                 camera = refined
                 estimate = run(camera)

@@ -1,4 +1,4 @@
-"""Tests of coinvision.geometry.perspective against independent constructions.
+"""Tests of coinvision.camera against independent constructions.
 
 Independent constructions used: 3-D circle points projected through the pinhole by hand and
 fitted by an SVD conic fit; the orthographic projection of GUIDE §1 (project_disk) and
@@ -12,20 +12,14 @@ import math
 import numpy as np
 import pytest
 
+from coinvision.camera.bias import orthographic_bias_deg
+from coinvision.camera.conics import conic_matrix, ellipse_from_conic
+from coinvision.camera.focal import estimate_focal_length
+from coinvision.camera.pinhole import PinholeCamera
+from coinvision.camera.poses import circle_poses, concentric_pose, pencil_of_pair, resolve_tilt
+from coinvision.camera.settings import FocalLengthConfig
 from coinvision.geometry.disk_normals import normal_candidates_array, project_disk
 from coinvision.geometry.ellipse import Ellipse
-from coinvision.geometry.perspective import (
-    FocalLengthConfig,
-    PinholeCamera,
-    circle_poses,
-    concentric_pose,
-    conic_matrix,
-    ellipse_from_conic,
-    estimate_focal_length,
-    orthographic_bias_deg,
-    pencil_of_pair,
-    resolve_tilt,
-)
 
 RADIUS = 15.3
 RATIO = 0.5

@@ -12,24 +12,22 @@ import math
 import numpy as np
 import pytest
 
-from coinvision.estimate.camera import (
+from coinvision.camera.decide import (
     CameraConfig,
     CameraModel,
     calibration_with_camera,
     decide_camera,
 )
+from coinvision.camera.pairs import midplane_inner, pair_tilt
+from coinvision.camera.pinhole import PinholeCamera
+from coinvision.camera.poses import circle_poses
 from coinvision.geometry.disk_normals import normal_candidates_array
 from coinvision.geometry.ellipse import Ellipse, EllipseFit
-from coinvision.geometry.perspective import PinholeCamera, circle_poses
 from coinvision.ingest.metadata import TossMeta
 from coinvision.measure.calibration import CalibrationReport
 from coinvision.measure.types import FrameMeasurement
 from coinvision.normals.candidates import frame_normals
-from coinvision.normals.perspective import (
-    midplane_inner,
-    pair_tilt,
-    perspective_frame_normals,
-)
+from coinvision.normals.perspective import perspective_frame_normals
 
 RHO, H, K = 15.3, 2.15, 0.5
 CAM = PinholeCamera(1300.0, 239.5, 179.5)

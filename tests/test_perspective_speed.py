@@ -1,5 +1,5 @@
 """Tests of the batched fast paths of the camera decision against their one-at-a-time or
-brute-force references (coinvision.geometry.perspective, coinvision.normals.perspective).
+brute-force references (coinvision.camera, coinvision.normals.perspective).
 
 References: scipy's bounded scalar minimiser and a dense grid for the Gauss–Newton fit of
 1/f; the one-frame constructions (circle_poses, pencil_of_pair, pair_tilt, midplane_inner)
@@ -14,17 +14,14 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
 
+from coinvision.camera.batched import _batch_pencil_ratio
+from coinvision.camera.bias import orthographic_bias_deg
+from coinvision.camera.conics import conic_matrix
+from coinvision.camera.focal import _gauss_newton_1d
+from coinvision.camera.pinhole import PinholeCamera
+from coinvision.camera.poses import circle_poses, pencil_of_pair
 from coinvision.geometry.disk_normals import normal_candidates_array
 from coinvision.geometry.ellipse import Ellipse
-from coinvision.geometry.perspective import (
-    PinholeCamera,
-    _batch_pencil_ratio,
-    _gauss_newton_1d,
-    circle_poses,
-    conic_matrix,
-    orthographic_bias_deg,
-    pencil_of_pair,
-)
 from tests.test_perspective import RADIUS, RATIO, H, W, angle, random_pose, toss_pairs
 
 
@@ -149,7 +146,7 @@ def test_rim_bias_names_a_bad_frame_among_good_ones(rng):
 # ------------------------------------------------------------- batched poses and pairs
 @pytest.mark.parametrize("f", [400.0, 1300.0, 2.0e4])
 def test_batch_place_equals_circle_poses(rng, f):
-    from coinvision.geometry.perspective import (
+    from coinvision.camera.batched import (
         _batch_circle_image_centres,
         _batch_cone_normals,
         _batch_place,
@@ -184,8 +181,9 @@ def test_batch_place_equals_circle_poses(rng, f):
 
 @pytest.mark.parametrize("f", [None, 900.0, 1300.0, 3.0e4])
 def test_concentric_pairs_batched_equals_one_frame(f):
+    from coinvision.camera.pairs import _pick_one, concentric_pairs
+    from coinvision.camera.pairs import rim_fit as _rim_fit
     from coinvision.ingest.metadata import TossMeta
-    from coinvision.normals.perspective import _pick_one, _rim_fit, concentric_pairs
     from tests.test_perspective_pipeline import CAM, _toss
 
     ms = _toss(CAM, n_frames=30, seed=3)

@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from coinvision.camera.pairs import PerspectiveConfig
+from coinvision.camera.pinhole import PinholeCamera
 from coinvision.errors import AnalysisError
 from coinvision.estimate.methods import (
     Z95,
@@ -34,11 +36,10 @@ from coinvision.estimate.methods import (
     plane_estimate,
     up_from_track,
 )
-from coinvision.geometry.perspective import PinholeCamera
 from coinvision.ingest.metadata import TossMeta
 from coinvision.measure.types import FrameMeasurement
 from coinvision.normals.candidates import NormalsConfig, normals_for_toss
-from coinvision.normals.perspective import PerspectiveConfig, perspective_normals_for_toss
+from coinvision.normals.perspective import perspective_normals_for_toss
 from coinvision.normals.signs import SignsConfig, resolve_signs
 from coinvision.physics.probability import p_same_side, p_same_side_general
 

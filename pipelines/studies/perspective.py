@@ -31,10 +31,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from coinvision.estimate.camera import CameraConfig
+from coinvision.camera.decide import CameraConfig
+from coinvision.camera.pairs import PerspectiveConfig
 from coinvision.ingest.toss import open_toss
 from coinvision.normals.candidates import normals_for_toss
-from coinvision.normals.perspective import PerspectiveConfig, perspective_normals_for_toss
+from coinvision.normals.perspective import perspective_normals_for_toss
 from coinvision.pipeline import analyse_toss
 from coinvision.pipeline_config import load_pipeline
 from coinvision.synth.camera import CameraParams

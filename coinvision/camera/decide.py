@@ -6,13 +6,13 @@
 2. a focal length given as an option (``CameraConfig.focal_px``, source ``"option"``) or in
    toss.json (``focal_length_px``, source ``"toss.json"``);
 3. otherwise (``mode = "auto"``) the focal length estimated from the concentric pairs, the rim
-   and the painted disk carried to the mid-plane (:func:`coinvision.normals.perspective.
-   concentric_pairs`, :func:`coinvision.geometry.perspective.estimate_focal_length`), source
+   and the painted disk carried to the mid-plane (:func:`coinvision.camera.pairs.
+   concentric_pairs`, :func:`coinvision.camera.estimate_focal_length`), source
    ``"estimated"``; ``mode = "pinhole"`` requires an estimate (or a given f).
 
 The pinhole model is then kept only if it matters: where the orthographic Lemma-1 normals are
 within ``agree_deg`` of the perspective ones in every frame (95th percentile;
-:func:`coinvision.geometry.perspective.orthographic_bias_deg`), or 1/f is not significantly
+:func:`coinvision.camera.orthographic_bias_deg`), or 1/f is not significantly
 above 0, the model is ``"orthographic"`` and the pipeline's results are exactly the
 orthographic pipeline's. The principal point is the image centre ((W − 1)/2, (H − 1)/2) unless
 given. Units: px, degrees where named ``_deg``.
@@ -22,23 +22,21 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from coinvision.geometry.perspective import (
-    FocalLengthConfig,
-    FocalLengthEstimate,
-    PinholeCamera,
-    estimate_focal_length,
-    orthographic_bias_deg,
-)
+from coinvision.camera.bias import orthographic_bias_deg
+from coinvision.camera.focal import FocalLengthEstimate, estimate_focal_length
+from coinvision.camera.pairs import PerspectiveConfig, concentric_pairs
+from coinvision.camera.pinhole import PinholeCamera
+from coinvision.camera.poses import circle_poses
+from coinvision.camera.settings import FocalLengthConfig
 from coinvision.ingest.metadata import TossMeta
 from coinvision.measure.calibration import CalibrationReport
 from coinvision.measure.types import FrameMeasurement
-from coinvision.normals.perspective import PerspectiveConfig, concentric_pairs
 
 __all__ = ["CAMERA_MODES", "CameraConfig", "CameraModel", "calibration_with_camera",
            "decide_camera", "refine_focal_length"]
@@ -46,6 +44,10 @@ __all__ = ["CAMERA_MODES", "CameraConfig", "CameraModel", "calibration_with_came
 log = logging.getLogger(__name__)
 
 CAMERA_MODES = ("auto", "orthographic", "pinhole")
+
+MotionResiduals = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+                           tuple[np.ndarray, int]]
+"""(normals, t, se_tilt, se_azimuth) -> (whitened residuals, frames fitted) of a motion model."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -67,9 +69,9 @@ class CameraConfig:
         Rounds of (carry the disk to the mid-plane with the current camera, estimate f).
     min_separation_px : float
         Frames whose two tilts the thickness offset does not tell apart by this are left out
-        of the estimate (:func:`~coinvision.normals.perspective.concentric_pairs`).
+        of the estimate (:func:`~coinvision.camera.pairs.concentric_pairs`).
     focal : FocalLengthConfig
-        Settings of :func:`~coinvision.geometry.perspective.estimate_focal_length`.
+        Settings of :func:`~coinvision.camera.estimate_focal_length`.
     refine : bool
         Refine an estimated f by the precession model (:func:`refine_focal_length`).
     refine_range : (float, float)
@@ -312,6 +314,7 @@ def calibration_with_camera(report: CalibrationReport, camera: CameraModel) -> C
 def refine_focal_length(measurements: Sequence[FrameMeasurement], fns: Sequence[Any],
                         frames: np.ndarray, chosen: np.ndarray, used: np.ndarray,
                         normals: np.ndarray, camera: CameraModel, meta: TossMeta, *,
+                        motion_residuals: MotionResiduals,
                         config: CameraConfig | None = None) -> CameraModel:
     """Refine f so that the frames' perspective normals follow one precession (GUIDE §3).
 
@@ -335,6 +338,11 @@ def refine_focal_length(measurements: Sequence[FrameMeasurement], fns: Sequence[
     camera : CameraModel
         The first estimate (pinhole).
     meta : TossMeta
+    motion_residuals : callable, keyword-only
+        ``(normals (n, 3), t (n,), se_tilt (n,), se_azimuth (n,)) -> (whitened residuals,
+        n_frames)`` of the precession model fitted to those normals (the pipeline passes
+        :func:`coinvision.pipeline.precession_residuals`; the camera does not depend on
+        the motion model's code).
     config : CameraConfig, optional, keyword-only
 
     Returns
@@ -346,8 +354,6 @@ def refine_focal_length(measurements: Sequence[FrameMeasurement], fns: Sequence[
     """
     from scipy.optimize import minimize_scalar
 
-    from coinvision.geometry.perspective import circle_poses
-    from coinvision.normals.model import fit_precession, initial_guess
 
     cfg = config or CameraConfig()
     if camera.model != "pinhole" or not math.isfinite(camera.f_px):
@@ -385,8 +391,8 @@ def refine_focal_length(measurements: Sequence[FrameMeasurement], fns: Sequence[
             poses = circle_poses(ell, pin, rad)
             best = max(poses, key=lambda p: float(sgn * p.normal @ n0))
             nv[j] = sgn * best.normal
-        fit = fit_precession(nv, t, se_tilt=se_t, se_azimuth=se_a, init=initial_guess(nv, t))
-        return float(np.sum(np.minimum(fit.residuals ** 2, cfg.refine_cap))), fit.n
+        residuals, n_fit = motion_residuals(nv, t, se_t, se_a)
+        return float(np.sum(np.minimum(residuals ** 2, cfg.refine_cap))), n_fit
 
     try:
         lo, hi = cfg.refine_range

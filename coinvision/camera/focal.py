@@ -1,0 +1,404 @@
+"""The focal length of a pinhole camera from concentric circle pairs over a toss.
+
+See :func:`estimate_focal_length`.
+
+Conventions
+-----------
+Image: pixel coordinates (u, v), u right, v down, origin at the top-left pixel's centre.
+Camera frame: X = +u, Y = −v, Z toward the viewer; the camera centre is the origin and it looks
+along −Z (see :mod:`coinvision.camera.pinhole`). Conics are symmetric 3×3 matrices in pixel
+homogeneous coordinates, normalised as in :func:`coinvision.camera.conics.conic_matrix`;
+ellipses have a ≥ b > 0 px and θ ∈ [0, π) from +u toward +v. Units: px, mm, rad.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from coinvision.camera.batched import (
+    _as_ellipse_and_cov,
+    _batch_centre_on,
+    _batch_measure,
+    _batch_pencil_ratio,
+    _batch_predicted_poles_centred,
+    _central_jacobian,
+    _perturbations,
+)
+from coinvision.camera.conics import ConicLike
+from coinvision.camera.poses import pencil_of_pair
+from coinvision.camera.settings import DEFAULT_FOCAL_CONFIG, FocalLengthConfig
+from coinvision.geometry.ellipse import Ellipse
+
+log = logging.getLogger(__name__)
+
+__all__ = ["FocalLengthConfig", "FocalLengthEstimate", "estimate_focal_length"]
+
+
+# ============================================================================= focal length
+
+@dataclass(frozen=True)
+class FocalLengthEstimate:
+    """Focal length from imaged concentric pairs (:func:`estimate_focal_length`).
+
+    Unpacks as ``f, se_f, residuals = estimate``.
+
+    Parameters
+    ----------
+    f_px : float
+        Estimated focal length, px; ``inf`` when ``orthographic``.
+    se_f_px : float
+        Its standard error, px (``inf`` when orthographic).
+    f_lower_bound_px : float
+        f is above this at the ``orthographic_z`` level (one-sided).
+    orthographic : bool
+        1/f is not significantly above 0: the data cannot tell the pinhole from the
+        orthographic model (the two agree within the measurement error).
+    inverse_f, se_inverse_f : float
+        ĝ = 1/f̂, 1/px, and its standard error (the quantity actually estimated; ĝ may be
+        ≤ 0 when orthographic).
+    frame_f_px : numpy.ndarray
+        (n,) per-frame estimates 1/g_k, px, one Gauss–Newton step from ĝ on that frame alone
+        (``inf`` where g_k ≤ 0 or the frame is unusable).
+    residuals : numpy.ndarray
+        (n,) per-frame standardised residuals √χ²_k (2 d.o.f.) at f̂ (``inf`` where unusable).
+    residuals_px : numpy.ndarray
+        (n, 2) measured minus predicted image of the centre at f̂, px (0 where unusable).
+    used : numpy.ndarray
+        (n,) bool: the frame entered the final estimate.
+    reasons : tuple of str
+        Per frame: "" if used, else why not (e.g. "outlier", "ratio 0.61 ≠ 0.5").
+    """
+
+    f_px: float
+    se_f_px: float
+    f_lower_bound_px: float
+    orthographic: bool
+    inverse_f: float
+    se_inverse_f: float
+    frame_f_px: np.ndarray = field(repr=False)
+    residuals: np.ndarray = field(repr=False)
+    residuals_px: np.ndarray = field(repr=False)
+    used: np.ndarray = field(repr=False)
+    reasons: tuple[str, ...] = field(repr=False)
+
+    def __iter__(self) -> Iterator[object]:
+        return iter((self.f_px, self.se_f_px, self.residuals))
+
+    @property
+    def n_used(self) -> int:
+        """Number of frames in the final estimate."""
+        return int(np.count_nonzero(self.used))
+
+
+
+
+def _gauss_newton_1d(residuals: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+                     whiten: np.ndarray, ok: np.ndarray, sel: np.ndarray, g0: float,
+                     lo: float, hi: float, *, xtol: float, max_iter: int = 30) -> float | None:
+    """The minimiser of Σ_sel ‖W_k·r_k(g)‖² over g ∈ [lo, hi] by Gauss–Newton from g0.
+
+    ``residuals(gs)`` returns r (G, m, 2) and validity (G, m) at the trial values gs (G,)
+    (one batched call per step: g and g ± δ, δ = 1e-4·g, for the central-difference
+    Jacobian); ``whiten`` (m, 2, 2). Each step is clipped to [lo, hi] and halved while the
+    cost does not decrease. Converged when the step is below ``xtol``: the stationary point
+    of the cost, as a bounded scalar minimiser finds it, with a few batched evaluations
+    instead of tens of single ones; also converged when the predicted decrease jr²/jj is
+    below 1e-12 of the cost (rounding level). None if a selected frame turns invalid or the
+    iteration does not converge (the caller then falls back to a bounded scalar
+    minimisation).
+    """
+    def evaluate(g: float) -> tuple[float, float, float] | None:
+        dg = 1e-4 * g
+        r, valid = residuals(np.array([g, g + dg, g - dg]))
+        if not np.all((valid & ok[None, :])[:, sel]):
+            return None
+        wr = (whiten[sel] @ r[:, sel][..., None])[..., 0]
+        wj = (wr[1] - wr[2]) / (2.0 * dg)
+        return float(np.sum(wr[0] * wr[0])), float(np.sum(wj * wr[0])), float(np.sum(wj * wj))
+
+    g = min(max(g0, lo), hi)
+    cur = evaluate(g)
+    if cur is None:
+        return None
+    for _ in range(max_iter):
+        cost, jr, jj = cur
+        if not jj > 0:
+            return None
+        step = -jr / jj
+        if jr * jr / jj <= 1e-12 * cost:     # the predicted decrease is at rounding level
+            return min(max(g + step, lo), hi)
+        for _half in range(30):
+            g_new = min(max(g + step, lo), hi)
+            if abs(g_new - g) <= xtol:
+                return g_new
+            new = evaluate(g_new)
+            if new is None:
+                return None
+            if new[0] <= cost * (1.0 + 1e-13):
+                break
+            step *= 0.5
+        else:
+            return None
+        g, cur = g_new, new
+    return None
+
+
+def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
+                          principal_point: tuple[float, float], ratio: float,
+                          config: FocalLengthConfig | None = None) -> FocalLengthEstimate:
+    """Focal length, px, from many views of the same concentric pair by one camera.
+
+    Parameters
+    ----------
+    pairs : sequence of (outer, inner)
+        Per frame the images of the outer and the inner circle (Ellipse, EllipseFit — whose
+        covariance then weights the frame —, 6 coefficients or 3×3 matrix), px.
+    principal_point : (float, float), keyword-only
+        (u0, v0), px (usually the image centre ((W − 1)/2, (H − 1)/2)).
+    ratio : float, keyword-only
+        Inner/outer radius ratio ρ ∈ (0, 1).
+    config : FocalLengthConfig, optional, keyword-only
+
+    Returns
+    -------
+    FocalLengthEstimate
+        Unpacks as ``f, se_f, residuals``.
+
+    Notes
+    -----
+    Per frame the pair gives, camera-free, the image of the common centre (the pole of the
+    vanishing line, :func:`pencil_of_pair`). For a trial f, the outer conic alone has two
+    poses (:func:`circle_poses`), each predicting where the centre is imaged (the pole of its
+    vanishing line w.r.t. the conic); the perspective offset of that point from the ellipse
+    centre scales like 1/f. The residual r_k(g) — measured minus the nearer prediction, px,
+    g = 1/f — is whitened by its delta-method covariance (from the ellipses' covariances,
+    evaluated at a first estimate) and Σ‖r_k‖² minimised over g: a log-spaced grid over
+    ``f_range`` (its residuals computed once, in one batched call), then Gauss–Newton in g
+    inside the grid minimum's bracket (3 trial values per batched call; a bounded scalar
+    minimisation only if it fails); frames whose √χ²_k exceeds ``outlier_z`` times a robust
+    scale are dropped and the fit repeated (fits memoised per selection of frames).
+    se(ĝ) = s/√(Σ‖∂r_k/∂g‖²) with s² the residual variance per degree of freedom (the
+    frame-to-frame spread; floored at 1, i.e. never below the delta-method value). The
+    vanishing line itself, and with it the classic circular-points equation for f (Kim, Kim
+    & Kweon 2005), is too poorly measured with fitted ellipses: in the benchmark it had 4 %
+    median and 20 % worst error, against about 1 % here.
+
+    Raises
+    ------
+    ValueError
+        If fewer than ``min_frames`` frames are usable, or `ratio` is outside (0, 1).
+    """
+    cfg = config or DEFAULT_FOCAL_CONFIG
+    if not 0 < ratio < 1:
+        raise ValueError(f"ratio must lie in (0, 1), got {ratio!r}")
+    u0, v0 = float(principal_point[0]), float(principal_point[1])
+    n = len(pairs)
+    reasons = [""] * n
+    rows, covs, idx = [], [], []
+    cand: list[tuple[int, Ellipse, Ellipse, np.ndarray]] = []
+    for k, (outer, inner) in enumerate(pairs):
+        try:
+            eo, co = _as_ellipse_and_cov(outer, cfg)
+            ei, ci = _as_ellipse_and_cov(inner, cfg)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            reasons[k] = str(exc)
+            continue
+        cov = np.zeros((10, 10))
+        cov[:5, :5], cov[5:, 5:] = co, ci
+        cand.append((k, eo, ei, cov))
+    # the pencils' consistency, all pairs at once (pencil_of_pair only to name a failure)
+    p_all = np.array([np.concatenate((eo.params, ei.params)) for _, eo, ei, _ in cand])
+    measured, valid_p = (_batch_pencil_ratio(p_all, ratio) if cand
+                         else (np.zeros(0), np.zeros(0, bool)))
+    for j, (k, eo, ei, cov) in enumerate(cand):
+        rho = float(measured[j])
+        if not (valid_p[j] and eo.b > 0 and ei.b > 0):
+            try:
+                rho = pencil_of_pair(eo, ei, ratio=ratio).measured_ratio
+            except (ValueError, np.linalg.LinAlgError) as exc:
+                reasons[k] = str(exc)
+                continue
+        if abs(rho - ratio) > cfg.ratio_tolerance:
+            reasons[k] = f"ratio {rho:.3g} ≠ {ratio:.3g}"
+            continue
+        rows.append(p_all[j])
+        covs.append(cov)
+        idx.append(k)
+    if len(idx) < cfg.min_frames:
+        raise ValueError(f"only {len(idx)} usable frames for the focal length "
+                         f"(need {cfg.min_frames})")
+    p = np.array(rows)                       # (m, 10)
+    cov = np.array(covs)                     # (m, 10, 10)
+    m = len(idx)
+    minor = np.column_stack((np.sin(p[:, 4]), -np.cos(p[:, 4])))   # m̂ in (u, v)
+
+    def measure(q: np.ndarray, rep: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return _batch_measure(q, p[:, :3], rep, ratio)
+
+    def residuals(gs: np.ndarray, pole: np.ndarray, c_t: np.ndarray, centre: np.ndarray,
+                  rep: int) -> tuple[np.ndarray, np.ndarray]:
+        """Measured minus predicted centre image (G, k, 2) for the trial values gs (G,), the
+        prediction being the pose whose offset from the ellipse centre along m̂ has the
+        measured offset's sign; validity (G, k). One batched evaluation for all of gs.
+        ``c_t``: the outer conics centred on the principal point (:func:`_batch_centre_on`)."""
+        gs = np.atleast_1d(np.asarray(gs, dtype=float))
+        n_g, k = len(gs), len(c_t)
+        pred, valid = _batch_predicted_poles_centred(np.tile(c_t, (n_g, 1, 1)),
+                                                     np.repeat(gs, k), u0, v0)
+        pred, valid = pred.reshape(n_g, k, 2, 2), valid.reshape(n_g, k)
+        d = pole[None, :, None, :] - pred
+        off = np.sum((pred - centre[None, :, None, :])
+                     * np.repeat(minor, rep, axis=0)[None, :, None, :], axis=3)
+        pick = np.argmax(off * np.repeat(sign, rep)[None, :, None], axis=2)
+        return np.take_along_axis(d, pick[..., None, None], axis=2)[:, :, 0], valid
+
+    def residual(g: float, pole: np.ndarray, c_t: np.ndarray, centre: np.ndarray,
+                 rep: int) -> tuple[np.ndarray, np.ndarray]:
+        r, valid = residuals(np.array([g]), pole, c_t, centre, rep)
+        return r[0], valid[0]
+
+    pole0, cpx0, valid0 = measure(p, 1)
+    centre0 = p[:, :2]
+    q, h = _perturbations(p, cov)
+    pole_q, cpx_q, valid_q = measure(q, 20)
+    ct0, ct_q = _batch_centre_on(cpx0, u0, v0), _batch_centre_on(cpx_q, u0, v0)
+    ok = valid0 & np.all(valid_q.reshape(m, 20), axis=1)
+    # camera-free tilt: the offset of the centre's image along m̂ and its standard error
+    offset0 = np.einsum("mi,mi->m", pole0 - centre0, minor)
+    off_q = np.einsum("mi,mi->m", pole_q - q[:, :2], np.repeat(minor, 20, axis=0))
+    jac_off = _central_jacobian(off_q[:, None], h)[..., 0]                 # (m, 10)
+    se_off = np.sqrt(np.maximum(np.einsum("mp,mpq,mq->m", jac_off, cov, jac_off), 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z_tilt = np.where(se_off > 0, np.abs(offset0) / se_off, 0.0)
+    sign = np.where(offset0 >= 0, 1.0, -1.0)
+    confident = ok & (z_tilt >= cfg.tilt_z)
+
+    whiten = np.tile(np.eye(2) / max(cfg.centre_sigma_px, 1e-12), (m, 1, 1))
+
+    def chi2_of(r: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """Whitened χ² (G, m) of residuals (G, m, 2); 1e12 where not valid or not ok."""
+        wr = (whiten @ r[..., None])[..., 0]
+        return np.where(valid & ok, np.sum(wr * wr, axis=2), 1e12)
+
+    def chi2(g: float) -> np.ndarray:
+        return chi2_of(*residuals(np.array([g]), pole0, ct0, centre0, 1))[0]
+
+    scale = max(float(np.max(np.hypot(centre0[:, 0] - u0, centre0[:, 1] - v0))), 1.0)
+    g_lo, g_hi = 1.0 / (cfg.f_range[1] * scale), 1.0 / (cfg.f_range[0] * scale)
+    grid = np.geomspace(g_lo, g_hi, cfg.grid_points)
+    # the residuals on the grid do not depend on the whitening or the frames selected
+    r_grid, valid_grid = residuals(grid, pole0, ct0, centre0, 1)
+    chi2_grid: list[np.ndarray] = []
+    fits: dict[bytes, float] = {}      # per whitening: the minimiser for each selection
+
+    def fit(sel: np.ndarray, start: float | None = None) -> float:
+        key = sel.tobytes()
+        if key in fits:
+            return fits[key]
+        if not chi2_grid:
+            chi2_grid.append(chi2_of(r_grid, valid_grid))
+        cost = np.sum(chi2_grid[0][:, sel], axis=1)
+        i = int(np.argmin(cost))
+        lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+        # the grid's bracket as before; Gauss–Newton from the last minimiser if inside it
+        g0 = start if start is not None and lo <= start <= hi else float(grid[i])
+        g = _gauss_newton_1d(lambda gs: residuals(gs, pole0, ct0, centre0, 1), whiten, ok,
+                             sel, g0, lo, hi, xtol=1e-9 * hi)
+        if g is None:  # rare: scipy only here, not at import or on every call
+            from scipy.optimize import minimize_scalar
+
+            res = minimize_scalar(lambda g: float(np.sum(chi2(g)[sel])), bounds=(lo, hi),
+                                  method="bounded", options={"xatol": 1e-9 * hi})
+            g = float(res.x)
+        fits[key] = g
+        return g
+
+    detectable = np.count_nonzero(confident) >= cfg.min_frames
+    used = confident.copy() if detectable else ok.copy()
+    if np.count_nonzero(used) < cfg.min_frames:
+        raise ValueError(f"only {np.count_nonzero(used)} usable frames for the focal length "
+                         f"(need {cfg.min_frames})")
+    g_hat = fit(used)
+    if detectable:
+        # select on the *predicted* tilt signal, which does not depend on the noise of the
+        # measured offset (selecting on the measured |z| would bias f low on weak frames)
+        for _ in range(2):
+            pred, _ = _batch_predicted_poles_centred(ct0, g_hat, u0, v0)
+            half = 0.5 * np.abs(np.einsum("mi,mi->m", pred[:, 0] - pred[:, 1], minor))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                z_pred = np.where(se_off > 0, half / se_off, 0.0)
+            used = ok & (z_pred >= cfg.tilt_z)
+            if np.count_nonzero(used) < cfg.min_frames:
+                used = confident.copy()
+                break
+            g_hat = fit(used, g_hat)
+    else:
+        z_pred = z_tilt
+    # whitening from the delta method at the first estimate
+    r_q, valid_r = residual(g_hat, pole_q, ct_q, q[:, :2], 20)
+    jac = _central_jacobian(r_q, h)                                        # (m, 10, 2)
+    sig_r = np.einsum("mpi,mpq,mqj->mij", jac, cov, jac) + 1e-12 * np.eye(2)
+    whiten = np.linalg.inv(np.linalg.cholesky(sig_r))
+    chi2_grid.clear()
+    fits.clear()
+    base = used & np.all(valid_r.reshape(m, 20), axis=1)
+    used = base.copy()
+    for _ in range(cfg.max_iter):
+        g_hat = fit(used, g_hat)
+        c2 = chi2(g_hat)
+        robust = float(np.median(c2[used])) / (2.0 * math.log(2.0))
+        new_used = base & (c2 <= cfg.outlier_z ** 2 * max(robust, 1.0))
+        if np.count_nonzero(new_used) < cfg.min_frames or np.array_equal(new_used, used):
+            break
+        used = new_used
+    # linearisation at ĝ: standard error, the unconstrained step, per-frame estimates
+    dg = 1e-4 * g_hat
+    (r0, rp, rm), _ = residuals(np.array([g_hat, g_hat + dg, g_hat - dg]), pole0, ct0,
+                                centre0, 1)
+    wr = np.einsum("mij,mj->mi", whiten, r0)
+    wj = np.einsum("mij,mj->mi", whiten, (rp - rm) / (2 * dg))
+    jj_k, jr_k, c2 = (np.einsum("mi,mi->m", a, b) for a, b in ((wj, wj), (wj, wr), (wr, wr)))
+    jj, jr = float(np.sum(jj_k[used])), float(np.sum(jr_k[used]))
+    mu = int(np.count_nonzero(used))
+    s2 = max(float(np.sum(c2[used])) / max(2 * mu - 1, 1), 1.0)
+    se_g = math.sqrt(s2 / jj) if jj > 0 else math.inf
+    g_test = g_hat - jr / jj if (jj > 0 and g_hat <= g_lo * (1 + 1e-6)) else g_hat
+    z_orth = cfg.orthographic_z
+    bound = 1.0 / (max(g_test, 0.0) + z_orth * se_g) if se_g > 0 else math.inf
+    orthographic = not (detectable and g_test > z_orth * se_g)
+    if orthographic:
+        f, se_f = math.inf, math.inf
+        log.info("focal length: orthographic-compatible (%d frames with a resolved tilt; "
+                 "1/f = %.3g ± %.3g, f > %.0f px)", int(np.count_nonzero(confident)),
+                 g_test, se_g, bound)
+    else:
+        f, se_f = 1.0 / g_test, se_g / g_test ** 2
+    # per-frame outputs, in the caller's frame order
+    frame_f = np.full(n, np.inf)
+    chi = np.full(n, np.inf)
+    res_px = np.zeros((n, 2))
+    used_all = np.zeros(n, dtype=bool)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        g_k = np.where(jj_k > 0, g_hat - jr_k / jj_k, -1.0)
+    for j, k in enumerate(idx):
+        used_all[k] = bool(used[j])
+        if not ok[j]:
+            reasons[k] = "degenerate pencil under perturbation"
+            continue
+        chi[k], res_px[k] = math.sqrt(c2[j]), r0[j]
+        frame_f[k] = 1.0 / g_k[j] if g_k[j] > 0 else math.inf
+        if detectable and not base[j] and not used[j]:
+            reasons[k] = f"tilt not resolved in this frame (predicted |z| = {z_pred[j]:.2g})"
+        elif not used[j]:
+            reasons[k] = "outlier"
+    return FocalLengthEstimate(
+        f_px=f, se_f_px=se_f, f_lower_bound_px=bound, orthographic=orthographic,
+        inverse_f=g_test, se_inverse_f=se_g, frame_f_px=frame_f, residuals=chi,
+        residuals_px=res_px, used=used_all, reasons=tuple(reasons))
+
+
