@@ -22,6 +22,7 @@ from coinvision.camera.decide import (
     decide_camera,
     refine_focal_length,
 )
+from coinvision.camera.lens import intrinsics_from_meta
 from coinvision.errors import AnalysisError
 from coinvision.estimate.toss import EstimateConfig, TossEstimate, estimate_toss
 from coinvision.ingest.toss import Toss
@@ -121,7 +122,13 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
     measure_cfg, normals_cfg, signs_method, signs_cfg, estimate_cfg = stage_configs(
         pipeline, toss)
     warnings = list(toss.warnings)
-    measurements = measure_frames(toss.frames, measure_cfg)
+    lens = None   # the lens to undistort the edge points with (camera_matrix, dist_coeffs)
+    if toss.meta.camera_matrix is not None or toss.meta.dist_coeffs:
+        height, width = toss.frames.shape
+        lens = intrinsics_from_meta(toss.meta, (int(width), int(height)))
+        lens = lens if lens is not None and lens.distorts else None
+    measurements = measure_frames(toss.frames, measure_cfg,
+                                  point_map=None if lens is None else lens.undistort)
     unreadable = [m for m in measurements if "unreadable" in m.flags]
     if unreadable:
         warnings.append(f"{len(unreadable)} unreadable frame(s) skipped: "
@@ -141,8 +148,9 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
     if focal_px is not None:
         cam_cfg = replace(cam_cfg, focal_px=float(focal_px))
     height, width = toss.frames.shape
+    intrinsics = intrinsics_from_meta(toss.meta, (int(width), int(height)))
     camera = decide_camera(measurements, toss.meta, image_size=(int(width), int(height)),
-                           config=cam_cfg)
+                           config=cam_cfg, intrinsics=intrinsics)
 
     def run(cam: CameraModel) -> TossEstimate:
         return estimate_toss(measurements, toss.meta, config=estimate_cfg, signs=signs_method,

@@ -30,6 +30,7 @@ import numpy as np
 
 from coinvision.camera.bias import orthographic_bias_deg
 from coinvision.camera.focal import FocalLengthEstimate, estimate_focal_length
+from coinvision.camera.lens import Intrinsics
 from coinvision.camera.pairs import PerspectiveConfig, concentric_pairs
 from coinvision.camera.pinhole import PinholeCamera
 from coinvision.camera.poses import circle_poses
@@ -217,8 +218,8 @@ def _with_bias(cam: CameraModel, measurements: Sequence[FrameMeasurement], ratio
 
 
 def decide_camera(measurements: Sequence[FrameMeasurement], meta: TossMeta, *,
-                  image_size: tuple[int, int], config: CameraConfig | None = None
-                  ) -> CameraModel:
+                  image_size: tuple[int, int], config: CameraConfig | None = None,
+                  intrinsics: Intrinsics | None = None) -> CameraModel:
     """The camera model of a toss (module docstring).
 
     Parameters
@@ -230,6 +231,11 @@ def decide_camera(measurements: Sequence[FrameMeasurement], meta: TossMeta, *,
     image_size : (int, int), keyword-only
         (width, height) of the frames, px (for the default principal point).
     config : CameraConfig, optional, keyword-only
+    intrinsics : Intrinsics, optional, keyword-only
+        The camera's intrinsics from toss.json or its calibration file
+        (:func:`coinvision.camera.lens.intrinsics_from_meta`): f = fx and the principal
+        point (cx, cy) of the ideal image the measurements are in (``CameraConfig``'s
+        ``focal_px`` and ``principal_point`` override them).
 
     Returns
     -------
@@ -237,13 +243,16 @@ def decide_camera(measurements: Sequence[FrameMeasurement], meta: TossMeta, *,
     """
     cfg = config or CameraConfig()
     w, h = image_size
-    u0, v0 = cfg.principal_point or (0.5 * (w - 1), 0.5 * (h - 1))
+    centre = (0.5 * (w - 1), 0.5 * (h - 1)) if intrinsics is None else \
+        (intrinsics.cx, intrinsics.cy)
+    u0, v0 = cfg.principal_point or centre
     ratio = meta.inner_disk_ratio
     inf, nan = math.inf, math.nan
     if cfg.mode == "orthographic":
         return CameraModel("orthographic", inf, inf, u0, v0, "option",
                            text="orthographic (chosen)")
-    given = cfg.focal_px if cfg.focal_px is not None else meta.focal_length_px
+    given = cfg.focal_px if cfg.focal_px is not None else (
+        intrinsics.fx if intrinsics is not None else meta.focal_length_px)
     if given is not None:
         source = "option" if cfg.focal_px is not None else "toss.json"
         cam = CameraModel("pinhole", float(given), 0.0, u0, v0, source)

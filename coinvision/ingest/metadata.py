@@ -12,6 +12,15 @@ Fields (all optional in the file):
     Radius of the painted white disk over the coin's radius (default 0.5).
 ``focal_length_px``
     Focal length of a pinhole camera in pixels, if known (null: orthographic).
+``camera_matrix``, ``dist_coeffs``
+    OpenCV's intrinsic matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (px) and distortion
+    coefficients [k1, k2, p1, p2[, k3[, k4, k5, k6]]] (``docs/camera.md``).
+``calibration``
+    Path (relative to the toss.json) of an OpenCV FileStorage file (``.yml``, ``.yaml``,
+    ``.json``) with ``camera_matrix`` and ``distortion_coefficients``, as ``coinvision
+    calibrate`` writes it; values given in toss.json itself take precedence.
+``rolling_shutter_readout_s``
+    Time from the first to the last image row, s (0: a global shutter).
 ``notes``
     Free text.
 
@@ -41,6 +50,103 @@ _FLOAT_KEYS = (
 )
 
 
+def _camera_matrix(value: Any, source: str) -> tuple[tuple[float, float, float], ...] | None:
+    if value is None:
+        return None
+    try:
+        rows = tuple(tuple(float(x) for x in row) for row in value)
+    except (TypeError, ValueError):
+        rows = ()
+    if len(rows) != 3 or any(len(r) != 3 for r in rows) \
+            or not all(math.isfinite(x) for r in rows for x in r):
+        raise InputError(f"{source}: camera_matrix must be 3×3 numbers, got {value!r}")
+    (fx, skew, _), (zero, fy, _), last = rows
+    if not (fx > 0 and fy > 0) or skew != 0 or zero != 0 or last != (0.0, 0.0, 1.0):
+        raise InputError(f"{source}: camera_matrix must be [[fx, 0, cx], [0, fy, cy], "
+                         f"[0, 0, 1]] with fx, fy > 0, got {value!r}")
+    return rows
+
+
+def _dist_coeffs(value: Any, source: str) -> tuple[float, ...] | None:
+    if value is None:
+        return None
+    try:
+        coeffs = tuple(float(x) for x in value)
+    except (TypeError, ValueError):
+        coeffs = ()
+    if len(coeffs) not in (4, 5, 8) or not all(math.isfinite(x) for x in coeffs) \
+            or isinstance(value, str):
+        raise InputError(f"{source}: dist_coeffs must be 4, 5 or 8 numbers "
+                         f"[k1, k2, p1, p2, k3, ...], got {value!r}")
+    return coeffs
+
+
+def _calibration(value: Any, source: str) -> str | None:
+    if value is None:
+        return None
+    if not isinstance(value, str) or not value.strip():
+        raise InputError(f"{source}: calibration must be a file path, got {value!r}")
+    return value
+
+
+def _readout(value: Any, source: str) -> float:
+    if value is None:
+        return 0.0
+    if isinstance(value, bool) or not isinstance(value, int | float) \
+            or not math.isfinite(value) or value < 0:
+        raise InputError(f"{source}: rolling_shutter_readout_s must be a number >= 0, "
+                         f"got {value!r}")
+    return float(value)
+
+
+_CAMERA_KEYS = {"camera_matrix": _camera_matrix, "dist_coeffs": _dist_coeffs,
+                "calibration": _calibration, "rolling_shutter_readout_s": _readout}
+
+
+def _beside(path: str, source: str) -> Path:
+    """``path`` relative to the directory of the toss.json ``source`` (if it is a file)."""
+    p = Path(path)
+    src = Path(source)
+    return p if p.is_absolute() or not src.is_file() else src.parent / p
+
+
+def read_calibration(path: str | Path
+                     ) -> tuple[tuple[tuple[float, float, float], ...], tuple[float, ...]]:
+    """``camera_matrix`` and ``distortion_coefficients`` of an OpenCV FileStorage file.
+
+    Raises
+    ------
+    InputError
+        The file is missing, not a FileStorage file, or lacks a valid 3×3 ``camera_matrix``
+        or ``distortion_coefficients`` (the message names the file).
+    """
+    import cv2
+
+    path = Path(path)
+    if path.suffix.lower() not in (".yml", ".yaml", ".json"):
+        raise InputError(f"{path}: a calibration file must be .yml, .yaml or .json")
+    if not path.is_file():
+        raise InputError(f"{path}: calibration file not found")
+    try:
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    except cv2.error as exc:
+        raise InputError(f"{path}: cannot read the calibration file: "
+                         f"{str(exc).strip().splitlines()[-1]}") from None
+    try:
+        if not fs.isOpened():
+            raise InputError(f"{path}: cannot read the calibration file")
+        k = fs.getNode("camera_matrix").mat()
+        d = fs.getNode("distortion_coefficients").mat()
+    finally:
+        fs.release()
+    if k is None:
+        raise InputError(f"{path}: no camera_matrix in the calibration file")
+    if d is None:
+        raise InputError(f"{path}: no distortion_coefficients in the calibration file")
+    return (_camera_matrix(k.tolist(), str(path)),  # type: ignore[return-value]
+            _dist_coeffs(d.ravel().tolist(), str(path)))
+
+
 @dataclass(frozen=True)
 class TossMeta:
     """Metadata of one toss, as in ``toss.json``. Lengths in mm, fps in 1/s."""
@@ -51,6 +157,10 @@ class TossMeta:
     coin_mass_g: float = 11.34
     inner_disk_ratio: float = 0.5
     focal_length_px: float | None = None
+    camera_matrix: tuple[tuple[float, float, float], ...] | None = None
+    dist_coeffs: tuple[float, ...] | None = None
+    calibration: str | None = None
+    rolling_shutter_readout_s: float = 0.0
     notes: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -91,9 +201,18 @@ class TossMeta:
                     raise InputError(f"{source}: {key} must be positive, got {value!r}")
                 if key == "inner_disk_ratio" and not value < 1:
                     raise InputError(f"{source}: inner_disk_ratio must be < 1, got {value!r}")
+            elif key in _CAMERA_KEYS:
+                value = _CAMERA_KEYS[key](value, source)
             elif key == "notes":
                 value = "" if value is None else str(value)
             kwargs[key] = value
+        if kwargs.get("calibration") is not None:
+            k_file, d_file = read_calibration(_beside(kwargs["calibration"], source))
+            kwargs.setdefault("camera_matrix", k_file)
+            kwargs.setdefault("dist_coeffs", d_file)
+        if kwargs.get("dist_coeffs") and kwargs.get("camera_matrix") is None \
+                and kwargs.get("focal_length_px") is None:
+            raise InputError(f"{source}: dist_coeffs needs camera_matrix (or focal_length_px)")
         extra = {k: v for k, v in d.items() if k not in known}
         return cls(**kwargs, extra=extra)
 

@@ -374,6 +374,8 @@ def _read_json(path: Path) -> dict[str, Any] | None:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise InputError(f"{path}: cannot read toss metadata: {exc}") from None
     TossMeta.from_dict(d, source=str(path))  # validates; the error names this file
+    if isinstance(d, dict) and isinstance(d.get("calibration"), str):  # relative to this file
+        d = {**d, "calibration": str(path.parent / d["calibration"])}
     return d
 
 

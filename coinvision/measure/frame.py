@@ -35,7 +35,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any, NamedTuple
 
 import cv2
@@ -787,8 +787,28 @@ def _predict(track: list[tuple[int, Ellipse]], frame: int) -> Ellipse | None:
                    e1.theta)
 
 
+def _in_ideal_image(m: FrameMeasurement, jobs: list[_Job],
+                    point_map: Callable[[np.ndarray], np.ndarray]
+                    ) -> tuple[FrameMeasurement, list[_Job]]:
+    """The frame's edge points (and marker) moved by ``point_map`` (frame px → px, e.g. a
+    lens's undistortion) just before they are fitted; each algebraic fit is redone on the
+    moved points. The images are not resampled."""
+    out = []
+    for j in jobs:
+        pts = point_map(np.add(j.points, (j.x0, j.y0))) - (j.x0, j.y0)
+        ell = _first_ellipse(pts, j.method)
+        if ell is not None:
+            out.append(j._replace(points=pts, ellipse=ell))
+    if m.marker_uv is not None:
+        m = dataclasses.replace(m, marker_uv=tuple(float(x) for x in
+                                                   point_map(np.array([m.marker_uv]))[0]))
+    return m, out
+
+
 def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG, *,
-                   track: bool = True) -> list[FrameMeasurement]:
+                   track: bool = True,
+                   point_map: Callable[[np.ndarray], np.ndarray] | None = None
+                   ) -> list[FrameMeasurement]:
     """Measure every frame of a sequence (the batch wrapper of :func:`measure_frame`).
 
     Parameters
@@ -814,6 +834,8 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
         k = int(fr.index)
         hint = _predict(seen, k) if track else None
         m, jobs, rim = _measure(fr.image, config, k, float(fr.t), hint)
+        if point_map is not None and jobs:
+            m, jobs = _in_ideal_image(m, jobs, point_map)
         if fr.image is None:
             err = getattr(fr, "error", None)
             src = getattr(fr, "source", f"frame {fr.index}")

@@ -21,6 +21,7 @@ from typing import Literal
 
 import numpy as np
 
+from coinvision.camera.lens import Intrinsics
 from coinvision.geometry.ellipse import Ellipse
 
 DEFAULT_SCALE_PX_PER_MM = 80.0 / 30.6
@@ -52,6 +53,16 @@ class CameraParams:
     roll : float
         Camera roll, rad: the lab's up appears turned counter-clockwise on screen by ``roll``,
         K = (−sin roll, cos roll, 0) in the camera frame.
+    dist_coeffs : tuple of float or None
+        OpenCV lens distortion (k1, k2, p1, p2[, k3[, k4, k5, k6]]) in the normalised
+        coordinates of the matrix [[f, 0, u₀], [0, f·k, v₀], [0, 0, 1]] (f = :attr:`focal`, also
+        under orthographic projection, where it is the lens's nominal focal length):
+        :mod:`coinvision.camera.lens`. The images of circles (:meth:`circle_ellipse`, the
+        truth's ellipses) are then those of the *ideal* image (undistorted, square pixels of
+        focal length f), the coordinates the pipeline fits in.
+    rolling_shutter_readout_s : float
+        Time from the first to the last row's exposure, s (0: global shutter); row v is seen
+        at the frame's time + readout·v/(H − 1).
     """
 
     width: int = 320
@@ -63,6 +74,8 @@ class CameraParams:
     principal_point: tuple[float, float] | None = None
     pixel_aspect: float = 1.0
     roll: float = 0.0
+    dist_coeffs: tuple[float, ...] | None = None
+    rolling_shutter_readout_s: float = 0.0
 
     def __post_init__(self) -> None:
         if int(self.width) != self.width or int(self.height) != self.height \
@@ -76,7 +89,32 @@ class CameraParams:
                 raise ValueError(f"{name} must be positive, got {value!r}")
         if self.focal_px is not None and not (self.focal_px > 0 and math.isfinite(self.focal_px)):
             raise ValueError(f"focal_px must be positive, got {self.focal_px!r}")
+        if self.dist_coeffs is not None:
+            object.__setattr__(self, "dist_coeffs", tuple(float(c) for c in self.dist_coeffs))
+            self.lens  # validates  # noqa: B018
+            if any(self.dist_coeffs) and self.pixel_aspect != 1.0:
+                raise ValueError("a lens distortion needs square pixels (pixel_aspect 1)")
+        if not (self.rolling_shutter_readout_s >= 0 and math.isfinite(
+                self.rolling_shutter_readout_s)):
+            raise ValueError(f"rolling_shutter_readout_s must be >= 0, got "
+                             f"{self.rolling_shutter_readout_s!r}")
 
+    @property
+    def lens(self) -> Intrinsics | None:
+        """The lens model (:class:`~coinvision.camera.lens.Intrinsics`: fx = f, fy = f·k,
+        the principal point, the distortion), None without distortion."""
+        if not self.dist_coeffs or not any(self.dist_coeffs):
+            return None
+        u0, v0 = self.centre_px
+        f = self.focal
+        return Intrinsics(f, f * self.pixel_aspect, u0, v0, tuple(self.dist_coeffs))
+
+    @property
+    def camera_matrix(self) -> list[list[float]]:
+        """OpenCV's K of this camera: [[f, 0, u₀], [0, f·k, v₀], [0, 0, 1]]."""
+        u0, v0 = self.centre_px
+        f = self.focal
+        return [[f, 0.0, u0], [0.0, f * self.pixel_aspect, v0], [0.0, 0.0, 1.0]]
     @property
     def perspective(self) -> bool:
         """True for the pinhole camera."""
@@ -117,11 +155,23 @@ class CameraParams:
             "principal_point": list(self.centre_px),
             "pixel_aspect": float(self.pixel_aspect),
             "roll": float(self.roll),
+            "camera_matrix": self.camera_matrix,
+            "dist_coeffs": list(self.dist_coeffs) if self.dist_coeffs else None,
+            "rolling_shutter_readout_s": float(self.rolling_shutter_readout_s),
         }
 
     # ------------------------------------------------------------------------ projection
     def project(self, x: np.ndarray) -> np.ndarray:
-        """Image positions (u, v), px, of camera-frame points ``x`` (mm), shape (..., 2)."""
+        """Image positions (u, v), px, of camera-frame points ``x`` (mm), shape (..., 2),
+        through the lens (its distortion, if any)."""
+        uv = self.project_ideal(x)
+        lens = self.lens
+        if lens is None:
+            return uv
+        return lens.distort(uv.reshape(-1, 2)).reshape(uv.shape)
+
+    def project_ideal(self, x: np.ndarray) -> np.ndarray:
+        """:meth:`project` without the lens distortion (the ideal image), px."""
         x = np.asarray(x, dtype=float)
         u0, v0 = self.centre_px
         k = self.pixel_aspect
@@ -158,6 +208,10 @@ class CameraParams:
         """
         u0, v0 = self.centre_px
         k = self.pixel_aspect
+        lens = self.lens
+        if lens is not None:  # to the ideal image (square pixels of focal length f)
+            ideal = lens.undistort(np.column_stack((np.ravel(u), np.ravel(v))))
+            u, v = ideal[:, 0].reshape(np.shape(u)), ideal[:, 1].reshape(np.shape(v))
         if self.perspective:
             f = self.focal
             d = np.stack([(u - u0) / f, -(v - v0) / (f * k), -np.ones_like(u)], -1)
@@ -179,7 +233,8 @@ class CameraParams:
         """The image of a circle (camera frame, mm) as an ellipse (GUIDE §1 convention).
 
         Exact: the linear image of the circle (orthographic) or the conic projection
-        (perspective). An exactly edge-on circle gives b = 0 (a segment).
+        (perspective). An exactly edge-on circle gives b = 0 (a segment). With a lens
+        distortion, the ellipse of the ideal image (class docstring).
         """
         centre = np.asarray(centre, dtype=float)
         e1, e2 = _plane_basis(np.asarray(normal, dtype=float))
@@ -193,7 +248,7 @@ class CameraParams:
         else:
             jac = self._jacobian(centre)
         p = radius * jac @ np.column_stack([e1, e2])
-        u, v = self.project(centre)
+        u, v = self.project_ideal(centre)
         return Ellipse(*_normalise(float(u), float(v), *_linear_ellipse(p)))
 
     def _jacobian(self, x: np.ndarray) -> np.ndarray:

@@ -121,7 +121,16 @@ _OUTPUT_GLOBS = ("frame_*.png", "frame_*.tiff", "frame_*.tif", "*.mp4", "*.avi",
 def toss_meta(truth: dict[str, Any], *, notes: str = "") -> TossMeta:
     """The ``toss.json`` metadata that a person filming this rendered toss would record."""
     coin = truth["coin"]
+    cam = truth["camera"]
+    lens: dict[str, Any] = {}   # a distorting lens or an off-centre principal point
+    centre = [(truth["width"] - 1) / 2.0, (truth["height"] - 1) / 2.0]
+    if cam.get("dist_coeffs") or (cam.get("focal_px") and cam.get("principal_point")
+                                  and list(cam["principal_point"]) != centre):
+        lens = {"camera_matrix": tuple(tuple(r) for r in cam["camera_matrix"]),
+                "dist_coeffs": tuple(cam.get("dist_coeffs") or (0.0,) * 5)}
     return TossMeta(
+        **lens,
+        rolling_shutter_readout_s=float(cam.get("rolling_shutter_readout_s") or 0.0),
         fps=float(truth["fps"]),
         coin_diameter_mm=2.0 * float(coin["radius_mm"]),
         coin_thickness_mm=float(coin["thickness_mm"]),

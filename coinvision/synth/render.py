@@ -246,6 +246,7 @@ class _Pose:
     centre: np.ndarray
     heads_face: Ellipse
     tails_face: Ellipse
+    bounds: tuple[float, float, float, float] | None = None   # through a distorting lens
 
     @property
     def normal(self) -> np.ndarray:
@@ -255,9 +256,19 @@ class _Pose:
 def _make_pose(gamma: np.ndarray, centre: np.ndarray, coin: Coin, camera: CameraParams) -> _Pose:
     n = gamma[:, 2]
     hh = 0.5 * coin.thickness_mm
-    return _Pose(gamma, centre,
+    pose = _Pose(gamma, centre,
                  camera.circle_ellipse(centre + hh * n, n, coin.radius_mm),
                  camera.circle_ellipse(centre - hh * n, n, coin.radius_mm))
+    lens = camera.lens
+    if lens is None:
+        return pose
+    # the faces' outlines (ideal image) through the lens: the silhouette's bounds, + 1 px
+    t = np.linspace(0.0, 2.0 * math.pi, 96, endpoint=False)
+    pts = np.concatenate([e.points(t=t) for e in (pose.heads_face, pose.tails_face)])
+    d = lens.distort(pts)
+    return replace(pose, bounds=(float(d[:, 0].min()) - 1.0, float(d[:, 1].min()) - 1.0,
+                                 float(d[:, 0].max()) + 1.0, float(d[:, 1].max()) + 1.0))
+
 
 
 def _ellipse_halfwidths(e: Ellipse) -> tuple[float, float]:
@@ -267,6 +278,8 @@ def _ellipse_halfwidths(e: Ellipse) -> tuple[float, float]:
 
 def _silhouette_bounds(pose: _Pose) -> tuple[float, float, float, float]:
     """(u_min, v_min, u_max, v_max), px, of the coin's image (hull of the two faces)."""
+    if pose.bounds is not None:
+        return pose.bounds
     lo_u, lo_v, hi_u, hi_v = np.inf, np.inf, -np.inf, -np.inf
     for e in (pose.heads_face, pose.tails_face):
         hu, hv = _ellipse_halfwidths(e)
@@ -492,14 +505,14 @@ def pose_truth(gamma: np.ndarray, centre_mm: np.ndarray, *, coin: Coin, camera: 
         "normal": n.tolist(),
         "body_e1": e1.tolist(),
         "centre_mm": c.tolist(),
-        "centre_px": camera.project(c).tolist(),
+        "centre_px": camera.project_ideal(c).tolist(),
         "cos_view": cos_view,
         "rim": _ellipse_dict(rim),
         "rim_heads": _ellipse_dict(pose.heads_face),
         "rim_tails": _ellipse_dict(pose.tails_face),
         "inner": _ellipse_dict(inner),
         "inner_tails": _ellipse_dict(inner_t) if inner_t is not None else None,
-        "marker_uv": camera.project(marker_pt).tolist() if render.marker else None,
+        "marker_uv": camera.project_ideal(marker_pt).tolist() if render.marker else None,
         "visible_face": face,
         "in_frame": bool(in_frame),
         "visible": bool(visible),
@@ -608,6 +621,7 @@ def params_from_truth(truth: dict[str, Any]) -> tuple[TossParams, CameraParams, 
     toss = TossParams(**{k: tup(v) for k, v in truth["toss"].items()},
                       coin=Coin(c["radius_mm"], c["thickness_mm"], c["mass_g"]))
     cam = dict(truth["camera"])
+    cam.pop("camera_matrix", None)   # derived
     if cam["projection"] != "perspective":
         cam["focal_px"] = None
     camera = CameraParams(**{k: tup(v) for k, v in cam.items()})

@@ -1,0 +1,205 @@
+"""Study: real cameras (issue 14) — lens distortion, an off-centre principal point, a rolling
+shutter and close cameras, the pipeline against the renderer's truth.
+
+Usage::
+
+    python pipelines/studies/lens.py CASE [--n 10] [--seed0 0] [--keep DIR] [--csv OUT.csv]
+
+CASE is one of:
+
+- ``barrel``: 512×384, f = 732 px, 400 mm, OpenCV barrel distortion k1 = −0.08; each toss runs
+  with the intrinsics given (toss.json ``camera_matrix`` + ``dist_coeffs``) and without them
+  (f estimated, no undistortion); and the same toss rendered without distortion, f given.
+- ``offcentre``: 512×384, f = 732 px, 400 mm, principal point 40 px off the centre (random
+  direction); runs with the camera matrix given, with f only (principal point assumed at the
+  centre), and the same toss rendered with the principal point centred and f given.
+- ``rolling``: 640×480 at 240 fps, 38 rev/s, 4 ms top-to-bottom readout, orthographic; runs
+  with ``rolling_shutter_readout_s`` given and without.
+- ``close``: 512×384, 250 ± 50 mm, 32° horizontal field, both faces painted, the marker on
+  heads only, f estimated: f̂/f − 1, whether the 95% interval f̂ ± 1.96·se covers f, and
+  heads/tails swaps (used frames whose normal is > 90° from the truth's).
+
+Per toss and summarised: the folded |ψ̂ − ψ| and the median angle of the used per-frame
+normals from truth.json's (truth.json's normals are the heads normals in the camera frame, the
+same for every camera model). Only this study reads truth.json, never the pipeline.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import tempfile
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from coinvision.ingest.metadata import TossMeta
+from coinvision.ingest.toss import open_toss
+from coinvision.pipeline import analyse_toss
+from coinvision.pipeline_config import load_pipeline
+from coinvision.synth.camera import CameraParams
+from coinvision.synth.footage import toss_meta, write_toss
+from coinvision.synth.render import RenderParams, render_toss
+from coinvision.synth.simulate import TossParams
+
+Spec = tuple[TossParams, CameraParams, RenderParams]
+
+
+def _motion(rng: np.random.Generator, *, fps: float, n: int, vx_px: float, f: float,
+            distance: float, rev_s: float | None = None) -> TossParams:
+    vx = vx_px * distance / f / (n / fps) * float(rng.choice([-1, 1]))
+    return TossParams(psi=float(rng.uniform(0.5, 1.57)),
+                      rev_s=float(rev_s if rev_s is not None else rng.uniform(32, 44)),
+                      m_azimuth=float(rng.uniform(0, 2 * math.pi)),
+                      spin0=float(rng.uniform(0, 2 * math.pi)), fps=fps, n_frames=n,
+                      velocity_mm_s=(vx, 0.0, 0.0))
+
+
+def _render_params(rng: np.random.Generator, **kw: Any) -> RenderParams:
+    return RenderParams(noise_sigma=float(rng.uniform(0.5, 2.0)), background="gradient",
+                        marker=True, **kw)
+
+
+def barrel(seed: int) -> dict[str, Spec]:
+    rng = np.random.default_rng(seed)
+    cam = CameraParams(width=512, height=384, projection="perspective", focal_px=732.0,
+                       distance_mm=400.0, dist_coeffs=(-0.08, 0.0, 0.0, 0.0, 0.0))
+    toss = _motion(rng, fps=600.0, n=90, vx_px=0.6 * 512, f=732.0, distance=400.0)
+    rp = _render_params(rng)
+    return {"": (toss, cam, rp), "no_distortion": (toss, replace(cam, dist_coeffs=None), rp)}
+
+
+def offcentre(seed: int) -> dict[str, Spec]:
+    rng = np.random.default_rng(1000 + seed)
+    a = float(rng.uniform(0, 2 * math.pi))
+    pp = (255.5 + 40 * math.cos(a), 191.5 + 40 * math.sin(a))
+    cam = CameraParams(width=512, height=384, projection="perspective", focal_px=732.0,
+                       distance_mm=400.0, principal_point=pp)
+    toss = _motion(rng, fps=600.0, n=90, vx_px=0.6 * 512, f=732.0, distance=400.0)
+    rp = _render_params(rng)
+    return {"": (toss, cam, rp), "centred": (toss, replace(cam, principal_point=None), rp)}
+
+
+def rolling(seed: int) -> dict[str, Spec]:
+    rng = np.random.default_rng(2000 + seed)
+    cam = CameraParams(width=640, height=480, scale_px_per_mm=110 / 30.6,
+                       rolling_shutter_readout_s=0.004)
+    toss = _motion(rng, fps=240.0, n=36, vx_px=0.3 * 640, f=1.0, distance=30.6 / 110,
+                   rev_s=38.0)
+    return {"": (toss, cam, _render_params(rng, tails="painted"))}
+
+
+def close(seed: int) -> dict[str, Spec]:
+    rng = np.random.default_rng(3000 + seed)
+    distance = float(rng.uniform(200, 300))
+    f = 0.5 * 512 / math.tan(math.radians(16.0))
+    cam = CameraParams(width=512, height=384, projection="perspective", focal_px=f,
+                       distance_mm=distance)
+    toss = _motion(rng, fps=600.0, n=90, vx_px=0.4 * 512, f=f, distance=distance)
+    return {"": (toss, cam, _render_params(rng, tails="painted"))}
+
+
+CASES: dict[str, Callable[[int], dict[str, Spec]]] = {
+    "barrel": barrel, "offcentre": offcentre, "rolling": rolling, "close": close}
+
+
+def _metas(case: str, meta: TossMeta) -> dict[str, TossMeta]:
+    """The toss.json variants each toss is analysed with."""
+    if case == "barrel":
+        return {"given": meta,
+                "none": replace(meta, camera_matrix=None, dist_coeffs=None,
+                                focal_length_px=None)}
+    if case == "offcentre":
+        return {"given": meta, "f_only": replace(meta, camera_matrix=None, dist_coeffs=None)}
+    if case == "rolling":
+        return {"given": meta, "none": replace(meta, rolling_shutter_readout_s=0.0)}
+    return {"estimated": replace(meta, focal_length_px=None, camera_matrix=None,
+                                 dist_coeffs=None)}
+
+
+def _angles(analysis: Any, truth_normals: dict[int, np.ndarray]) -> np.ndarray:
+    est = analysis.estimate
+    nv, fr = est.normals[est.used], est.frames[est.used]
+    return np.array([math.degrees(math.acos(float(np.clip(nv[i] @ truth_normals[int(f)],
+                                                          -1, 1)))) for i, f in enumerate(fr)])
+
+
+def run_toss(root: Path, case: str, seed: int, pipeline: str = "default") -> list[dict]:
+    rows = []
+    for variant, spec in CASES[case](seed).items():
+        frames, truth = render_toss(*spec, seed=seed)
+        base = toss_meta(truth)
+        psi = float(truth["toss"]["psi"])
+        fold = min(psi, math.pi - psi)
+        tn = {int(f["frame"]): np.asarray(f["normal"], float) for f in truth["frames"]}
+        metas = _metas(case, base) if not variant else {variant: base}
+        for label, meta in metas.items():
+            d = root / f"{case}{seed:03d}_{label}"
+            if not (d / "truth.json").exists():
+                write_toss(d, frames, truth, meta)
+            a = analyse_toss(open_toss(d), load_pipeline(pipeline))
+            row: dict[str, Any] = {"case": case, "seed": seed, "run": label, "psi_true": psi,
+                                   "f_true": truth["camera"]["focal_px"]}
+            if a.estimate is None:
+                row["error"] = a.error
+                rows.append(row)
+                continue
+            ang = _angles(a, tn)
+            cam = a.camera
+            row.update(dpsi=abs(a.estimate.psi_folded - fold), psi=a.estimate.psi,
+                       normal_med_deg=float(np.median(ang)), used=len(ang),
+                       swaps=int(np.count_nonzero(ang > 90.0)),
+                       model=cam.model if cam else None,
+                       f_hat=cam.f_px if cam else math.nan,
+                       f_se=cam.se_f_px if cam else math.nan)
+            if row["f_true"]:
+                row["f_rel_err"] = row["f_hat"] / row["f_true"] - 1
+                row["f_covered"] = bool(abs(row["f_hat"] - row["f_true"])
+                                        <= 1.96 * row["f_se"])
+            rows.append(row)
+            print(f"{d.name}: dpsi {row['dpsi']:.4f} normals {row['normal_med_deg']:.3f} deg "
+                  f"swaps {row['swaps']}/{row['used']} model {row['model']} f "
+                  f"{row['f_hat']:.0f} ± {row['f_se']:.0f} (true {row['f_true']})",
+                  file=sys.stderr, flush=True)
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("case", choices=sorted(CASES))
+    ap.add_argument("--n", type=int, default=10)
+    ap.add_argument("--seed0", type=int, default=0)
+    ap.add_argument("--pipeline", default="default")
+    ap.add_argument("--keep", type=Path, help="render into this folder and keep the tosses")
+    ap.add_argument("--csv", type=Path, help="write the per-run rows here")
+    args = ap.parse_args(argv)
+    root = args.keep or Path(tempfile.mkdtemp(prefix=f"coinvision-{args.case}-"))
+    rows = [r for s in range(args.seed0, args.seed0 + args.n)
+            for r in run_toss(root, args.case, s, args.pipeline)]
+    df = pd.DataFrame(rows)
+    if args.csv:
+        df.to_csv(args.csv, index=False)
+    for label, g in df.groupby("run", sort=False):
+        ok = g.dropna(subset=["dpsi"]) if "dpsi" in g else g.iloc[:0]
+        line = (f"{args.case} / {label}: {len(ok)}/{len(g)} analysed; |dpsi| median "
+                f"{ok['dpsi'].median():.4f} max {ok['dpsi'].max():.4f} rad; normals median "
+                f"{ok['normal_med_deg'].median():.3f} deg (max of medians "
+                f"{ok['normal_med_deg'].max():.3f}); swaps {int(ok['swaps'].sum())} of "
+                f"{int(ok['used'].sum())} frames")
+        if "f_rel_err" in ok and ok["f_rel_err"].notna().any() and label == "estimated":
+            rel = ok["f_rel_err"].abs()
+            line += (f"; |f/f_true - 1| median {rel.median():.4f} max {rel.max():.4f}; "
+                     f"95% interval covers {int(ok['f_covered'].sum())}/{len(ok)}")
+        print(line)
+    json.dumps(rows, default=str)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
