@@ -1,4 +1,5 @@
-"""The command line: ``coinvision TOSS``, ``report``, ``batch``, ``render``, ``ptable``.
+"""The command line: ``coinvision TOSS``, ``report``, ``batch``, ``render``, ``ptable``,
+``calibrate``.
 
 A thin layer: each subcommand lives in ``coinvision.commands.<name>`` with
 ``add_arguments(parser)`` and ``run(args) -> int``; heavy imports happen inside ``run``.
@@ -23,6 +24,7 @@ COMMANDS: dict[str, str] = {
     "batch": "analyse every toss under a directory into a per-toss p(psi) table",
     "render": "render synthetic footage of a tossed coin with known truth",
     "ptable": "p(psi) table, summary and stem-and-leaf plot from a list of psi values",
+    "calibrate": "camera calibration (intrinsics, lens distortion) from chessboard images",
 }
 
 

@@ -24,6 +24,19 @@ def _size(text: str) -> tuple[int, int]:
     return int(m.group(1)), int(m.group(2))
 
 
+def _floats(*counts: int) -> Any:
+    def parse(text: str) -> tuple[float, ...]:
+        try:
+            vals = tuple(float(x) for x in text.split(","))
+        except ValueError:
+            vals = ()
+        if len(vals) not in counts or not all(math.isfinite(v) for v in vals):
+            raise argparse.ArgumentTypeError(
+                f"expected {' or '.join(map(str, counts))} comma-separated numbers, got {text!r}")
+        return vals
+    return parse
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The render command's options."""
     parser.add_argument("out_dir", metavar="OUT_DIR", help="toss folder to write")
@@ -60,6 +73,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="v scale over u scale (default 1: square pixels)")
     c.add_argument("--roll", type=float, default=0.0, metavar="DEG",
                    help="camera roll, degrees (lab up turned counter-clockwise on screen)")
+    c.add_argument("--principal-point", type=_floats(2), default=None, metavar="CX,CY",
+                   help="principal point, px (default: the image centre)")
+    c.add_argument("--dist-coeffs", type=_floats(4, 5, 8), default=None, metavar="K1,K2,P1,P2,K3",
+                   help="OpenCV lens distortion (normalised coordinates of f; default none)")
+    c.add_argument("--rolling-shutter-s", type=float, default=0.0, metavar="T",
+                   help="rolling-shutter readout, first to last row, s (default 0: global)")
+    c.add_argument("--chessboard", type=int, default=0, metavar="N",
+                   help="render N calibration chessboard images (board_00.png ...) with this "
+                        "camera instead of a toss, and boards.json with their true corners")
+    c.add_argument("--board", default="9x6", metavar="COLSxROWS",
+                   help="the chessboard's inner corners (default 9x6)")
+    c.add_argument("--square-mm", type=float, default=None, metavar="S",
+                   help="the chessboard's square, mm (default: the board fills ~70%% of the "
+                        "field at the camera distance)")
     r = parser.add_argument_group("the picture")
     r.add_argument("--noise", type=float, default=2.0,
                    help="sensor noise sigma, grey levels (default 2)")
@@ -138,7 +165,9 @@ def build_params(args: argparse.Namespace) -> tuple[Any, Any, Any]:
         camera = CameraParams(width=w, height=h, projection=args.projection,
                               scale_px_per_mm=scale, focal_px=args.focal_px,
                               distance_mm=args.distance_mm, pixel_aspect=args.pixel_aspect,
-                              roll=math.radians(args.roll))
+                              roll=math.radians(args.roll), principal_point=args.principal_point,
+                              dist_coeffs=args.dist_coeffs,
+                              rolling_shutter_readout_s=args.rolling_shutter_s)
         render = RenderParams(inner_disk_ratio=args.inner_ratio, marker=args.marker,
                               tails=args.tails, background=args.background,
                               noise_sigma=args.noise, blur=args.blur,
@@ -169,6 +198,14 @@ def run(args: argparse.Namespace) -> int:
 
     toss, camera, render = build_params(args)
     out = prepare_out_dir(args.out_dir, force=args.force)
+    if args.chessboard:
+        from coinvision.synth.chessboard import write_boards
+        write_boards(out, camera, args.chessboard, board=args.board, square_mm=args.square_mm,
+                     noise_sigma=args.noise, seed=args.seed)
+        if not getattr(args, "quiet", False):
+            print(f"wrote {args.chessboard} {args.board} chessboard images to {out}; "
+                  "boards.json holds the camera and the true corners")
+        return 0
     try:
         frames, truth = render_toss(toss, camera, render, seed=args.seed)
     except ValueError as exc:
