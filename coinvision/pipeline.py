@@ -9,6 +9,7 @@ the analysis carries ``error`` and whatever was measured.
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
@@ -22,13 +23,20 @@ from coinvision.camera.decide import (
     decide_camera,
     refine_focal_length,
 )
-from coinvision.camera.lens import intrinsics_from_meta
+from coinvision.camera.lens import RollingShutter, intrinsics_from_meta
+from coinvision.camera.shutter import (
+    ShutterCorrection,
+    centre_row_times,
+    centre_track,
+    fit_rotation,
+    midplane_outline,
+)
 from coinvision.errors import AnalysisError
 from coinvision.estimate.toss import EstimateConfig, TossEstimate, estimate_toss
 from coinvision.ingest.toss import Toss
 from coinvision.measure.calibration import CalibrationReport, check_calibration
 from coinvision.measure.config import MeasureConfig
-from coinvision.measure.frame import measure_frames
+from coinvision.measure.frame import PointMap, measure_frames
 from coinvision.measure.table import COLUMNS as MEASURE_COLUMNS
 from coinvision.measure.table import format_csv, measurement_rows
 from coinvision.measure.types import FrameMeasurement
@@ -105,6 +113,98 @@ def precession_residuals(normals: np.ndarray, t: np.ndarray, se_tilt: np.ndarray
     return fit.residuals, fit.n
 
 
+#: Under a rolling shutter the measure stage's residual tests (made before the outline is
+#: un-sheared) are widened by this factor; the un-sheared fits are then held to the usual RMS.
+ROLLING_SHUTTER_RELAX = 8.0
+#: The first pass's angular standard-error floor, rad (sheared outlines: 1–2° errors).
+ROLLING_SHUTTER_SE_FLOOR = math.radians(2.0)
+
+
+def _measure_rolling(toss: Toss, cfg: MeasureConfig, point_map: PointMap | None,
+                     estimate_cfg: EstimateConfig, normals_cfg: NormalsConfig, signs_method: str,
+                     signs_cfg: SignsConfig, warnings: list[str]) -> list[FrameMeasurement]:
+    """The measurements of a rolling-shutter toss (``coinvision.camera.shutter``).
+
+    A first pass measures the outlines as seen (residual tests widened; each frame at its
+    centre row's time) and keeps their edge points; the coin's rotation vector ω_N·M̂ is
+    fitted so that the un-sheared outlines are conics (:func:`~coinvision.camera.shutter.
+    fit_rotation`, at the first pass's ω_N); the second pass measures each edge point moved
+    to its frame's reference time. Falls back to the first pass, with a warning, if the
+    correction cannot be made."""
+    from coinvision.geometry.disk_normals import normal_candidates_array
+
+    height = int(toss.frames.shape[0])
+    shutter = RollingShutter(toss.meta.rolling_shutter_readout_s, height)
+    relaxed = replace(cfg, max_rms_px=ROLLING_SHUTTER_RELAX * cfg.max_rms_px,
+                      max_residual_px=ROLLING_SHUTTER_RELAX * cfg.max_residual_px)
+    seen: dict[int, dict[str, np.ndarray]] = {}
+
+    def keep(p: np.ndarray, k: int, name: str) -> np.ndarray:
+        q = point_map(p, k, name) if point_map is not None else np.asarray(p, float)
+        seen.setdefault(int(k), {})[name] = q
+        return q
+
+    first = centre_row_times(measure_frames(toss.frames, relaxed, point_map=keep), shutter)
+    frame_t = {int(fr.index): float(fr.t) for fr in toss.frames}
+    # the sheared outlines' normals are off by a degree or two and their inner/rim centre
+    # offsets (the tilt cue) by far more: the first pass trusts neither
+    rough = replace(normals_cfg, tilt_cue=False,
+                    se_floor=max(normals_cfg.se_floor, ROLLING_SHUTTER_SE_FLOOR))
+    radius, half_h = toss.meta.coin.radius_mm, 0.5 * toss.meta.coin_thickness_mm
+    try:
+        est = estimate_toss(first, toss.meta, config=estimate_cfg, signs=signs_method,
+                            normals_config=rough, signs_config=signs_cfg)
+        if est.omega_n is None:
+            raise AnalysisError("no precession model in the first pass")
+        poly, scale = centre_track(first, radius)
+        pts: dict[int, tuple[np.ndarray, str]] = {}
+        planes: dict[int, np.ndarray] = {}
+        for m in first:
+            got = seen.get(int(m.frame), {})
+            name = "inner" if m.inner is not None and m.inner and "inner" in got else \
+                "rim_mid" if m.rim_mid is not None and m.rim_mid and "rim_mid" in got else None
+            if not m.usable or name is None:
+                continue
+            ell = getattr(m, name).ellipse
+            pts[int(m.frame)] = (got[name], name)
+            planes[int(m.frame)] = normal_candidates_array(min(ell.b / ell.a, 1.0),
+                                                           ell.theta)[0][:2]
+        axis, omega, normals = fit_rotation(pts, frame_t, poly, planes, float(est.omega_n),
+                                            shutter=shutter, scale_px_per_mm=scale,
+                                            half_thickness_mm=half_h)
+    except (AnalysisError, ValueError) as exc:
+        warnings.append(f"rolling shutter: outlines not corrected ({exc})")
+        return first
+    corr = ShutterCorrection(shutter, axis, omega, frame_t, poly, normals, scale, half_h)
+    logger.info("rolling shutter: rotation %.1f rev/s about (%.3f, %.3f, %.3f)",
+                omega / (2 * math.pi), *axis)
+
+    def mapped(p: np.ndarray, k: int, name: str) -> np.ndarray:
+        if name == "rim_mid" and "rim" in seen.get(int(k), {}):   # from the corrected outline
+            return midplane_outline(corr(seen[int(k)]["rim"], k, "rim"),
+                                    0.5 * cfg.coin_thickness_ratio)
+        return corr(point_map(p, k, name) if point_map is not None else p, k, name)
+
+    second = measure_frames(toss.frames, relaxed, point_map=mapped)
+    return [_held_to(m, cfg, corr) for m in second]
+
+
+def _held_to(m: FrameMeasurement, cfg: MeasureConfig, corr: ShutterCorrection
+             ) -> FrameMeasurement:
+    """A corrected frame at its reference time, rejected if the fit carrying its normal (the
+    painted disk's, else the rim's mid-plane: the silhouette of a thick coin is no plane
+    figure, its map is approximate) is still poor."""
+    fit = m.inner if m.inner is not None and m.inner else \
+        m.rim_mid if m.rim_mid is not None and m.rim_mid else m.rim
+    if fit is not None and fit and fit.rms > cfg.max_rms_px:
+        return FrameMeasurement(m.frame, m.t, flags=frozenset({"occluded_or_poor_fit"}),
+                                reason=f"rim rms {fit.rms:.2f} px > {cfg.max_rms_px} after "
+                                       "the rolling-shutter correction")
+    if int(m.frame) in corr.frame_t:
+        m = replace(m, t=corr.ref_time(int(m.frame)))
+    return m
+
+
 def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None = None,
                  camera_config: CameraConfig | None = None) -> TossAnalysis:
     """Run ``pipeline`` on ``toss``: measure every frame, check calibration, estimate ψ.
@@ -127,8 +227,15 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
         height, width = toss.frames.shape
         lens = intrinsics_from_meta(toss.meta, (int(width), int(height)))
         lens = lens if lens is not None and lens.distorts else None
-    measurements = measure_frames(toss.frames, measure_cfg,
-                                  point_map=None if lens is None else lens.undistort)
+    point_map = None if lens is None else (lambda p, k, name: lens.undistort(p))
+    if toss.meta.rolling_shutter_readout_s > 0:
+        measurements = _measure_rolling(toss, measure_cfg, point_map, estimate_cfg,
+                                        normals_cfg, signs_method, signs_cfg, warnings)
+        # the un-sheared outlines' normals keep errors of about a degree
+        normals_cfg = replace(normals_cfg,
+                              se_floor=max(normals_cfg.se_floor, ROLLING_SHUTTER_SE_FLOOR))
+    else:
+        measurements = measure_frames(toss.frames, measure_cfg, point_map=point_map)
     unreadable = [m for m in measurements if "unreadable" in m.flags]
     if unreadable:
         warnings.append(f"{len(unreadable)} unreadable frame(s) skipped: "

@@ -23,7 +23,7 @@ def test_point_map_moves_the_fitted_points_not_the_tracking():
     seq = [Frame(index=k, t=k / 600, image=im, source=f"f{k}")
            for k, im in enumerate(frames) if k >= 30]
     plain = measure_frames(seq)
-    moved = measure_frames(seq, point_map=lambda p: np.add(p, (5.0, -3.0)))
+    moved = measure_frames(seq, point_map=lambda p, k, name: np.add(p, (5.0, -3.0)))
     assert sum(m.rim is not None for m in plain) >= 5
     for a, b in zip(plain, moved):
         assert (a.rim is None) == (b.rim is None)

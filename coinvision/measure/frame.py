@@ -787,28 +787,32 @@ def _predict(track: list[tuple[int, Ellipse]], frame: int) -> Ellipse | None:
                    e1.theta)
 
 
-def _in_ideal_image(m: FrameMeasurement, jobs: list[_Job],
-                    point_map: Callable[[np.ndarray], np.ndarray]
+PointMap = Callable[[np.ndarray, int, str], np.ndarray]
+"""(points (n, 2) frame px, frame index, fit name ``rim``/``rim_mid``/``inner``/``marker``) →
+the points (n, 2) in the coordinates the ellipses are fitted in."""
+
+
+def _in_ideal_image(m: FrameMeasurement, jobs: list[_Job], point_map: PointMap
                     ) -> tuple[FrameMeasurement, list[_Job]]:
-    """The frame's edge points (and marker) moved by ``point_map`` (frame px → px, e.g. a
-    lens's undistortion) just before they are fitted; each algebraic fit is redone on the
-    moved points. The images are not resampled."""
+    """The frame's edge points (and marker) moved by ``point_map`` (e.g. a lens's
+    undistortion) just before they are fitted; each algebraic fit is redone on the moved
+    points. The images are not resampled."""
     out = []
     for j in jobs:
-        pts = point_map(np.add(j.points, (j.x0, j.y0))) - (j.x0, j.y0)
+        pts = point_map(np.add(j.points, (j.x0, j.y0)), m.frame, j.name) - (j.x0, j.y0)
         ell = _first_ellipse(pts, j.method)
         if ell is not None:
             out.append(j._replace(points=pts, ellipse=ell))
     if m.marker_uv is not None:
         m = dataclasses.replace(m, marker_uv=tuple(float(x) for x in
-                                                   point_map(np.array([m.marker_uv]))[0]))
+                                                   point_map(np.array([m.marker_uv]),
+                                                             m.frame, "marker")[0]))
     return m, out
 
 
 def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG, *,
                    track: bool = True,
-                   point_map: Callable[[np.ndarray], np.ndarray] | None = None
-                   ) -> list[FrameMeasurement]:
+                   point_map: PointMap | None = None) -> list[FrameMeasurement]:
     """Measure every frame of a sequence (the batch wrapper of :func:`measure_frame`).
 
     Parameters

@@ -25,6 +25,7 @@ from __future__ import annotations
 import functools
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from typing import Any, Literal
 
@@ -140,8 +141,8 @@ def _shade(o: np.ndarray, d: np.ndarray, coin: Coin, rp: RenderParams,
         Ray origins and directions, body frame (mm).
     coin : Coin
     rp : RenderParams
-    light_b : numpy.ndarray, shape (3,)
-        Unit direction toward the light, body frame.
+    light_b : numpy.ndarray, shape (3,) or (n, 3)
+        Unit direction toward the light, body frame (per ray under a rolling shutter).
 
     Returns
     -------
@@ -208,7 +209,8 @@ def _shade(o: np.ndarray, d: np.ndarray, coin: Coin, rp: RenderParams,
         grey[td] = rp.inner_grey
     if band.any():
         with np.errstate(divide="ignore", invalid="ignore"):
-            lam = (px[band] * light_b[0] + py[band] * light_b[1]) / rho
+            lb = np.broadcast_to(light_b, (n, 3))[band]
+            lam = (px[band] * lb[:, 0] + py[band] * lb[:, 1]) / rho
         grey[band] = rp.rim_ambient + (rp.rim_grey - rp.rim_ambient) * np.clip(lam, 0.0, 1.0)
         label[band] = _BAND
     label[~hit] = _MISS
@@ -301,11 +303,16 @@ def _pixel_box(bounds: tuple[float, float, float, float], width: int,
 
 def _render_layer(pose: _Pose, box: tuple[int, int, int, int], coin: Coin,
                   camera: CameraParams, rp: RenderParams, *, supersample: int | None = None,
-                  shift: tuple[float, float] = (0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+                  shift: tuple[float, float] = (0.0, 0.0),
+                  rows_pose: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """Premultiplied grey and coverage (alpha) of the coin over ``box`` (noise-free).
 
     ``supersample`` overrides ``rp.supersample``; ``shift`` moves the sample lattice
     (modulo a pixel), so that the sub-frames of a blurred frame sample different points.
+    ``rows_pose`` (a rolling shutter): image rows (m,) → the coin's rotations (m, 3, 3) and
+    centres (m, 3) at those rows' times; every sample is cast against its pixel row's pose
+    (``pose`` then only sets the edge tests).
     """
     nss = int(rp.supersample if supersample is None else supersample)
     x0, y0, x1, y1 = box
@@ -323,7 +330,16 @@ def _render_layer(pose: _Pose, box: tuple[int, int, int, int], coin: Coin,
 
     def cast(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         o, d = camera.rays(u, v, centre)
-        return _shade((o - centre) @ gamma, d @ gamma, coin, rp, light_b)
+        if rows_pose is None:
+            return _shade((o - centre) @ gamma, d @ gamma, coin, rp, light_b)
+        rows, inv = np.unique(np.clip(np.rint(v), 0, camera.height - 1), return_inverse=True)
+        g_rows, c_rows = rows_pose(rows)
+        g, c = g_rows[inv], c_rows[inv]
+        n = len(u)
+        o_b = np.einsum("ni,nij->nj", np.broadcast_to(o, (n, 3)) - c, g)
+        d_b = np.einsum("ni,nij->nj", np.broadcast_to(d, (n, 3)), g)
+        l_b = np.einsum("i,nij->nj", light / np.linalg.norm(light), g)
+        return _shade(o_b, d_b, coin, rp, l_b)
 
     uu, vv = np.meshgrid(np.arange(sx0, sx1, dtype=float), np.arange(sy0, sy1, dtype=float))
     grey, hit, label = cast(uu.ravel(), vv.ravel())
@@ -629,6 +645,16 @@ def params_from_truth(truth: dict[str, Any]) -> tuple[TossParams, CameraParams, 
     return toss, camera, render, int(truth["seed"])
 
 
+def _rows_pose(motion: RigidMotion, t: float, readout: float, camera: CameraParams
+               ) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """Rows → the coin's rotations and centres (camera frame) at the rows' read-out times
+    t + readout·v/(H − 1) (a rolling shutter, first row at the frame's time)."""
+    def at_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        tr = t + readout * np.asarray(rows, float) / max(camera.height - 1, 1)
+        return motion.rotation(tr), motion.centre(tr) + camera.target
+    return at_rows
+
+
 def render_toss(toss: TossParams | None = None, camera: CameraParams | None = None,
                 render: RenderParams | None = None, *,
                 seed: int = 0) -> tuple[list[np.ndarray], dict[str, Any]]:
@@ -666,6 +692,7 @@ def render_toss(toss: TossParams | None = None, camera: CameraParams | None = No
         if zmax + target[2] > -2.0 * coin.radius_mm:
             raise ValueError("the coin passes behind or too close to the perspective camera")
     exposure = render.blur / toss.fps
+    readout = float(camera.rolling_shutter_readout_s)
     frames: list[np.ndarray] = []
     records: list[dict[str, Any]] = []
     n = toss.n_frames
@@ -678,7 +705,10 @@ def render_toss(toss: TossParams | None = None, camera: CameraParams | None = No
             [t + exposure * ((j + 0.5) / nsub - 0.5) for j in range(nsub)]
         poses = [_make_pose(motion.rotation(tj), motion.centre(tj) + target, coin, camera)
                  for tj in times]
-        bounds = np.array([_silhouette_bounds(p) for p in poses])
+        bounds = np.array([_silhouette_bounds(p) for p in poses] + [
+            _silhouette_bounds(_make_pose(motion.rotation(tj + dt), motion.centre(tj + dt)
+                                          + target, coin, camera))
+            for tj in (times[0], times[-1]) for dt in readout * np.linspace(0, 1, 9)[1:]])
         box = _pixel_box((bounds[:, 0].min(), bounds[:, 1].min(), bounds[:, 2].max(),
                           bounds[:, 3].max()), camera.width, camera.height)
         img = background.copy()
@@ -694,7 +724,8 @@ def render_toss(toss: TossParams | None = None, camera: CameraParams | None = No
                 shift = (0.0, 0.0) if nsub == 1 else \
                     ((j * 0.6180339887) % 1.0, (j * 0.7548776662) % 1.0)
                 lp, la = _render_layer(p, box, coin, camera, render, supersample=nss,
-                                       shift=shift)
+                                       shift=shift, rows_pose=None if not readout else
+                                       _rows_pose(motion, times[j], readout, camera))
                 acc_p += lp
                 acc_a += la
             acc_p /= len(poses)

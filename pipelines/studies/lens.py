@@ -15,6 +15,8 @@ CASE is one of:
   centre), and the same toss rendered with the principal point centred and f given.
 - ``rolling``: 640×480 at 240 fps, 38 rev/s, 4 ms top-to-bottom readout, orthographic; runs
   with ``rolling_shutter_readout_s`` given and without.
+- ``calibrate``: 10 chessboard images per camera (f 650–950 px, k1 −0.12…−0.03, principal
+  point up to 30 px off the centre, noise σ = 1) through ``coinvision calibrate``.
 - ``close``: 512×384, 250 ± 50 mm, 32° horizontal field, both faces painted, the marker on
   heads only, f estimated: f̂/f − 1, whether the 95% interval f̂ ± 1.96·se covers f, and
   heads/tails swaps (used frames whose normal is > 90° from the truth's).
@@ -105,6 +107,36 @@ def close(seed: int) -> dict[str, Spec]:
     return {"": (toss, cam, _render_params(rng, tails="painted"))}
 
 
+def calibrate_boards(root: Path, seed: int) -> dict[str, Any]:
+    """Render 10 boards through a barrel lens with an off-centre principal point, calibrate
+    them with ``coinvision calibrate`` and compare with the truth."""
+    from coinvision.cli import main as cli
+    from coinvision.synth.chessboard import write_boards
+
+    rng = np.random.default_rng(4000 + seed)
+    f = float(rng.uniform(650, 950))
+    k1 = float(rng.uniform(-0.12, -0.03))
+    pp = (255.5 + float(rng.uniform(-30, 30)), 191.5 + float(rng.uniform(-30, 30)))
+    cam = CameraParams(width=512, height=384, projection="perspective", focal_px=f,
+                       distance_mm=400.0, principal_point=pp, dist_coeffs=(k1, 0, 0, 0, 0))
+    d = root / f"boards{seed:03d}"
+    d.mkdir(parents=True, exist_ok=True)
+    write_boards(d, cam, 10, board="9x6", noise_sigma=1.0, seed=seed)
+    square = json.loads((d / "boards.json").read_text())["square_mm"]
+    out = d / "calibration.yml"
+    code = cli(["calibrate", str(d), "--board", "9x6", "--square-mm", str(square),
+                "--out", str(out), "-q"])
+    meta = TossMeta.from_dict({"calibration": str(out)})
+    k = np.array(meta.camera_matrix)
+    row = {"case": "calibrate", "seed": seed, "run": "calibrate", "exit": code, "f_true": f,
+           "k1_true": k1, "f_rel_err": k[0, 0] / f - 1, "fy_rel_err": k[1, 1] / f - 1,
+           "k1_err": meta.dist_coeffs[0] - k1,
+           "pp_err_px": float(np.hypot(k[0, 2] - pp[0], k[1, 2] - pp[1]))}
+    print(f"{d.name}: f {f:.1f} -> {k[0, 0]:.1f}, k1 {k1:.4f} -> {meta.dist_coeffs[0]:.4f}, "
+          f"pp error {row['pp_err_px']:.2f} px", file=sys.stderr, flush=True)
+    return row
+
+
 CASES: dict[str, Callable[[int], dict[str, Spec]]] = {
     "barrel": barrel, "offcentre": offcentre, "rolling": rolling, "close": close}
 
@@ -172,7 +204,7 @@ def run_toss(root: Path, case: str, seed: int, pipeline: str = "default") -> lis
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("case", choices=sorted(CASES))
+    ap.add_argument("case", choices=sorted([*CASES, "calibrate"]))
     ap.add_argument("--n", type=int, default=10)
     ap.add_argument("--seed0", type=int, default=0)
     ap.add_argument("--pipeline", default="default")
@@ -180,6 +212,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--csv", type=Path, help="write the per-run rows here")
     args = ap.parse_args(argv)
     root = args.keep or Path(tempfile.mkdtemp(prefix=f"coinvision-{args.case}-"))
+    if args.case == "calibrate":
+        df = pd.DataFrame([calibrate_boards(root, s)
+                           for s in range(args.seed0, args.seed0 + args.n)])
+        if args.csv:
+            df.to_csv(args.csv, index=False)
+        print(f"calibrate: {len(df)} cameras; |f/f_true - 1| max {df['f_rel_err'].abs().max():.5f}"
+              f" (fy {df['fy_rel_err'].abs().max():.5f}); |k1 error| max "
+              f"{df['k1_err'].abs().max():.5f}; principal point error max "
+              f"{df['pp_err_px'].max():.2f} px")
+        return 0
     rows = [r for s in range(args.seed0, args.seed0 + args.n)
             for r in run_toss(root, args.case, s, args.pipeline)]
     df = pd.DataFrame(rows)
@@ -197,7 +239,6 @@ def main(argv: list[str] | None = None) -> int:
             line += (f"; |f/f_true - 1| median {rel.median():.4f} max {rel.max():.4f}; "
                      f"95% interval covers {int(ok['f_covered'].sum())}/{len(ok)}")
         print(line)
-    json.dumps(rows, default=str)
     return 0
 
 
