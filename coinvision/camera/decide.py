@@ -143,6 +143,11 @@ class CameraModel:
         orthographic model would bias normals by up to 6.0°"``.
     estimate : FocalLengthEstimate or None
         The estimate itself, if one was made.
+    dist_coeffs : tuple of float
+        The lens distortion the edge points were undistorted with (OpenCV's order; ()
+        none).
+    readout_s : float
+        The rolling-shutter readout the outlines were corrected for, s (0: none).
     """
 
     model: str
@@ -157,6 +162,8 @@ class CameraModel:
     n_frames: int = 0
     text: str = ""
     estimate: FocalLengthEstimate | None = field(default=None, repr=False)
+    dist_coeffs: tuple[float, ...] = ()
+    readout_s: float = 0.0
 
     @property
     def pinhole(self) -> PinholeCamera | None:
@@ -167,7 +174,8 @@ class CameraModel:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (non-finite numbers as None): model, f_px, se_f_px, source, principal
-        point, f_lower_bound_px, bias figures, n_frames, text."""
+        point, f_lower_bound_px, bias figures, n_frames, text, dist_coeffs,
+        rolling_shutter_readout_s."""
         def num(x: float) -> float | None:
             return float(x) if math.isfinite(x) else None
         return {"model": self.model, "f_px": num(self.f_px), "se_f_px": num(self.se_f_px),
@@ -175,7 +183,9 @@ class CameraModel:
                 "f_lower_bound_px": num(self.f_lower_bound_px),
                 "orthographic_bias_deg_median": num(self.bias_deg_median),
                 "orthographic_bias_deg_max": num(self.bias_deg_max),
-                "n_frames": int(self.n_frames), "text": self.text}
+                "n_frames": int(self.n_frames), "text": self.text,
+                "dist_coeffs": list(self.dist_coeffs) or None,
+                "rolling_shutter_readout_s": float(self.readout_s)}
 
 
 def _bias(measurements: Sequence[FrameMeasurement], camera: PinholeCamera,
@@ -241,6 +251,16 @@ def decide_camera(measurements: Sequence[FrameMeasurement], meta: TossMeta, *,
     -------
     CameraModel
     """
+    cam = _decide(measurements, meta, image_size=image_size, config=config,
+                  intrinsics=intrinsics)
+    dist = intrinsics.dist if intrinsics is not None and intrinsics.distorts else ()
+    return replace(cam, dist_coeffs=tuple(dist), readout_s=meta.rolling_shutter_readout_s)
+
+
+def _decide(measurements: Sequence[FrameMeasurement], meta: TossMeta, *,
+            image_size: tuple[int, int], config: CameraConfig | None = None,
+            intrinsics: Intrinsics | None = None) -> CameraModel:
+    """:func:`decide_camera` without the lens fields."""
     cfg = config or CameraConfig()
     w, h = image_size
     centre = (0.5 * (w - 1), 0.5 * (h - 1)) if intrinsics is None else \

@@ -116,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
               "image_width": size[0], "image_height": size[1]}
     if args.json:
         print(json.dumps(result, indent=2))
-    else:
+    elif not getattr(args, "quiet", False):
         print(f"calibration from {len(used)} of {len(paths)} images ({size[0]}x{size[1]}): "
               f"fx {k[0, 0]:.2f} fy {k[1, 1]:.2f} cx {k[0, 2]:.2f} cy {k[1, 2]:.2f} px; "
               f"k1 {d[0, 0]:.5f} k2 {d[0, 1]:.5f} p1 {d[0, 2]:.5f} p2 {d[0, 3]:.5f} "
