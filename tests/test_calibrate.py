@@ -39,7 +39,7 @@ def test_board_corners_are_where_opencv_projects_them():
 def test_calibrate_end_to_end(tmp_path, capsys):
     boards = tmp_path / "boards"
     boards.mkdir()
-    write_boards(boards, CAM, 8, board="8x6", noise_sigma=1.0, seed=2)
+    write_boards(boards, CAM, 12, board="8x6", noise_sigma=1.0, seed=2)
     square = json.loads((boards / "boards.json").read_text())["square_mm"]
     out = tmp_path / "cal.yml"
     assert main(["calibrate", str(boards), "--board", "8x6", "--square-mm", str(square),

@@ -83,6 +83,13 @@ class CameraConfig:
         Fewest kept frames with a trusted disk for the refinement (else all kept frames).
     refine_cap : float
         Cap on each frame's whitened squared residual (σ² units): robustness.
+    refine_se_floor : float
+        Relative systematic error of a refined focal length, added in quadrature to its
+        statistical standard error: the precession model's residuals do not see the
+        silhouette's and the painted disk's fit biases (a few hundredths of a px); on the
+        project's close-camera renders f is off by 0.1–0.25 % with statistical errors of
+        0.1–0.2 % (``pipelines/studies/lens.py close``), and the perspective study's errors
+        reach 2 %.
     refine_orthographic_dchi2 : float
         In ``auto`` mode the refinement returns "orthographic" when the orthographic normals
         (f → ∞) fit the precession model within this Δχ² (scaled) of the best f.
@@ -104,6 +111,7 @@ class CameraConfig:
     refine_min_frames: int = 8
     refine_cap: float = 25.0
     refine_orthographic_dchi2: float = 9.0
+    refine_se_floor: float = 0.002
     perspective: PerspectiveConfig = field(default_factory=PerspectiveConfig)
 
     def __post_init__(self) -> None:
@@ -442,6 +450,7 @@ def refine_focal_length(measurements: Sequence[FrameMeasurement], fns: Sequence[
     curv = (cp - 2 * c0 + cm) / (h * h)
     s2 = max(c0 / max(2 * n_fit - 5, 1), 1.0)
     se = math.sqrt(2.0 * s2 / curv) if curv > 0 else math.inf
+    se = math.hypot(se, cfg.refine_se_floor * f_hat)
     if cfg.mode == "auto" and (c_inf - c0) / s2 < cfg.refine_orthographic_dchi2:
         text = (f"orthographic: the precession model fits as well without perspective "
                 f"(Δχ² = {(c_inf - c0) / s2:.1f} over {len(rows)} frames)")

@@ -85,7 +85,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     c.add_argument("--board", default="9x6", metavar="COLSxROWS",
                    help="the chessboard's inner corners (default 9x6)")
     c.add_argument("--square-mm", type=float, default=None, metavar="S",
-                   help="the chessboard's square, mm (default: the board fills ~70%% of the "
+                   help="the chessboard's square, mm (default: the board spans ~55%% of the "
                         "field at the camera distance)")
     r = parser.add_argument_group("the picture")
     r.add_argument("--noise", type=float, default=2.0,

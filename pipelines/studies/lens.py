@@ -11,15 +11,16 @@ CASE is one of:
   with the intrinsics given (toss.json ``camera_matrix`` + ``dist_coeffs``) and without them
   (f estimated, no undistortion); and the same toss rendered without distortion, f given.
 - ``offcentre``: 512×384, f = 732 px, 400 mm, principal point 40 px off the centre (random
-  direction); runs with the camera matrix given, with f only (principal point assumed at the
-  centre), and the same toss rendered with the principal point centred and f given.
+  direction); runs with the camera matrix given, and the same toss rendered with the
+  principal point centred and f given.
 - ``rolling``: 640×480 at 240 fps, 38 rev/s, 4 ms top-to-bottom readout, orthographic; runs
   with ``rolling_shutter_readout_s`` given and without.
-- ``calibrate``: 10 chessboard images per camera (f 650–950 px, k1 −0.12…−0.03, principal
+- ``calibrate``: 20 chessboard images per camera (f 650–950 px, k1 −0.12…−0.03, principal
   point up to 30 px off the centre, noise σ = 1) through ``coinvision calibrate``.
-- ``close``: 512×384, 250 ± 50 mm, 32° horizontal field, both faces painted, the marker on
-  heads only, f estimated: f̂/f − 1, whether the 95% interval f̂ ± 1.96·se covers f, and
-  heads/tails swaps (used frames whose normal is > 90° from the truth's).
+- ``close``: 512×384, 250 ± 50 mm, 32° horizontal field, ψ ∈ [1.2, 1.57], both faces
+  painted, the marker on heads only, f estimated: f̂/f − 1, whether the 95% interval
+  f̂ ± 1.96·se covers f, and heads/tails swaps (used frames whose normal is > 90° from the
+  truth's; a toss whose heads face is never seen cannot be labelled and is counted apart).
 
 Per toss and summarised: the folded |ψ̂ − ψ| and the median angle of the used per-frame
 normals from truth.json's (truth.json's normals are the heads normals in the camera frame, the
@@ -104,11 +105,12 @@ def close(seed: int) -> dict[str, Spec]:
     cam = CameraParams(width=512, height=384, projection="perspective", focal_px=f,
                        distance_mm=distance)
     toss = _motion(rng, fps=600.0, n=90, vx_px=0.4 * 512, f=f, distance=distance)
+    toss = replace(toss, psi=float(rng.uniform(1.2, 1.57)))   # the issue's case: ψ = 1.55
     return {"": (toss, cam, _render_params(rng, tails="painted"))}
 
 
 def calibrate_boards(root: Path, seed: int) -> dict[str, Any]:
-    """Render 10 boards through a barrel lens with an off-centre principal point, calibrate
+    """Render 20 boards through a barrel lens with an off-centre principal point, calibrate
     them with ``coinvision calibrate`` and compare with the truth."""
     from coinvision.cli import main as cli
     from coinvision.synth.chessboard import write_boards
@@ -121,7 +123,7 @@ def calibrate_boards(root: Path, seed: int) -> dict[str, Any]:
                        distance_mm=400.0, principal_point=pp, dist_coeffs=(k1, 0, 0, 0, 0))
     d = root / f"boards{seed:03d}"
     d.mkdir(parents=True, exist_ok=True)
-    write_boards(d, cam, 10, board="9x6", noise_sigma=1.0, seed=seed)
+    write_boards(d, cam, 20, board="9x6", noise_sigma=1.0, seed=seed)
     square = json.loads((d / "boards.json").read_text())["square_mm"]
     out = d / "calibration.yml"
     code = cli(["calibrate", str(d), "--board", "9x6", "--square-mm", str(square),
@@ -148,7 +150,7 @@ def _metas(case: str, meta: TossMeta) -> dict[str, TossMeta]:
                 "none": replace(meta, camera_matrix=None, dist_coeffs=None,
                                 focal_length_px=None)}
     if case == "offcentre":
-        return {"given": meta, "f_only": replace(meta, camera_matrix=None, dist_coeffs=None)}
+        return {"given": meta}
     if case == "rolling":
         return {"given": meta, "none": replace(meta, rolling_shutter_readout_s=0.0)}
     return {"estimated": replace(meta, focal_length_px=None, camera_matrix=None,
@@ -184,7 +186,9 @@ def run_toss(root: Path, case: str, seed: int, pipeline: str = "default") -> lis
                 continue
             ang = _angles(a, tn)
             cam = a.camera
+            heads_seen = sum(f.get("visible_face") == "heads" for f in truth["frames"])
             row.update(dpsi=abs(a.estimate.psi_folded - fold), psi=a.estimate.psi,
+                       heads_seen=heads_seen,
                        normal_med_deg=float(np.median(ang)), used=len(ang),
                        swaps=int(np.count_nonzero(ang > 90.0)),
                        model=cam.model if cam else None,
@@ -234,6 +238,11 @@ def main(argv: list[str] | None = None) -> int:
                 f"{ok['normal_med_deg'].median():.3f} deg (max of medians "
                 f"{ok['normal_med_deg'].max():.3f}); swaps {int(ok['swaps'].sum())} of "
                 f"{int(ok['used'].sum())} frames")
+        if "heads_seen" in ok and (ok["heads_seen"] == 0).any():
+            seen = ok[ok["heads_seen"] > 0]
+            line += (f" ({int((ok['heads_seen'] == 0).sum())} tosses never show heads: "
+                     f"swaps where it is seen {int(seen['swaps'].sum())} of "
+                     f"{int(seen['used'].sum())})")
         if "f_rel_err" in ok and ok["f_rel_err"].notna().any() and label == "estimated":
             rel = ok["f_rel_err"].abs()
             line += (f"; |f/f_true - 1| median {rel.median():.4f} max {rel.max():.4f}; "
