@@ -1,5 +1,5 @@
 """The command line: ``coinvision TOSS``, ``report``, ``batch``, ``render``, ``ptable``,
-``info``, ``study``.
+``info``, ``study``, ``calibrate``.
 
 A thin layer: each subcommand lives in ``coinvision.commands.<name>`` with
 ``add_arguments(parser)`` and ``run(args) -> int``; heavy imports happen inside ``run``.
@@ -26,6 +26,7 @@ COMMANDS: dict[str, str] = {
     "ptable": "p(psi) table, summary and stem-and-leaf plot from a list of psi values",
     "info": "what a toss or camera file holds (frames, size, bit depth, rates), not analysed",
     "study": "many throwers: predicted p from the footage against the recorded outcomes",
+    "calibrate": "camera calibration (intrinsics, lens distortion) from chessboard images",
 }
 
 

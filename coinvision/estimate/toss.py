@@ -31,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from coinvision.camera.pairs import PerspectiveConfig
+from coinvision.camera.pinhole import PinholeCamera
 from coinvision.errors import AnalysisError
 from coinvision.estimate.methods import Z95, UpDirection, fit_tau, p_interval, up_from_track
 from coinvision.estimate.registry import (
@@ -39,11 +41,10 @@ from coinvision.estimate.registry import (
     estimator_names,
     estimators,
 )
-from coinvision.geometry.perspective import PinholeCamera
 from coinvision.ingest.metadata import TossMeta
 from coinvision.measure.types import FrameMeasurement
 from coinvision.normals.candidates import FrameNormals, NormalsConfig, normals_for_toss
-from coinvision.normals.perspective import PerspectiveConfig, perspective_normals_for_toss
+from coinvision.normals.perspective import perspective_normals_for_toss
 from coinvision.normals.signs import SignResolution, SignsConfig, resolve_signs
 from coinvision.physics.probability import p_same_side, p_same_side_general
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 import functools
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from typing import Any, Literal
 
@@ -140,8 +141,8 @@ def _shade(o: np.ndarray, d: np.ndarray, coin: Coin, rp: RenderParams,
         Ray origins and directions, body frame (mm).
     coin : Coin
     rp : RenderParams
-    light_b : numpy.ndarray, shape (3,)
-        Unit direction toward the light, body frame.
+    light_b : numpy.ndarray, shape (3,) or (n, 3)
+        Unit direction toward the light, body frame (per ray under a rolling shutter).
 
     Returns
     -------
@@ -208,7 +209,8 @@ def _shade(o: np.ndarray, d: np.ndarray, coin: Coin, rp: RenderParams,
         grey[td] = rp.inner_grey
     if band.any():
         with np.errstate(divide="ignore", invalid="ignore"):
-            lam = (px[band] * light_b[0] + py[band] * light_b[1]) / rho
+            lb = np.broadcast_to(light_b, (n, 3))[band]
+            lam = (px[band] * lb[:, 0] + py[band] * lb[:, 1]) / rho
         grey[band] = rp.rim_ambient + (rp.rim_grey - rp.rim_ambient) * np.clip(lam, 0.0, 1.0)
         label[band] = _BAND
     label[~hit] = _MISS
@@ -246,6 +248,7 @@ class _Pose:
     centre: np.ndarray
     heads_face: Ellipse
     tails_face: Ellipse
+    bounds: tuple[float, float, float, float] | None = None   # through a distorting lens
 
     @property
     def normal(self) -> np.ndarray:
@@ -255,9 +258,19 @@ class _Pose:
 def _make_pose(gamma: np.ndarray, centre: np.ndarray, coin: Coin, camera: CameraParams) -> _Pose:
     n = gamma[:, 2]
     hh = 0.5 * coin.thickness_mm
-    return _Pose(gamma, centre,
+    pose = _Pose(gamma, centre,
                  camera.circle_ellipse(centre + hh * n, n, coin.radius_mm),
                  camera.circle_ellipse(centre - hh * n, n, coin.radius_mm))
+    lens = camera.lens
+    if lens is None:
+        return pose
+    # the faces' outlines (ideal image) through the lens: the silhouette's bounds, + 1 px
+    t = np.linspace(0.0, 2.0 * math.pi, 96, endpoint=False)
+    pts = np.concatenate([e.points(t=t) for e in (pose.heads_face, pose.tails_face)])
+    d = lens.distort(pts)
+    return replace(pose, bounds=(float(d[:, 0].min()) - 1.0, float(d[:, 1].min()) - 1.0,
+                                 float(d[:, 0].max()) + 1.0, float(d[:, 1].max()) + 1.0))
+
 
 
 def _ellipse_halfwidths(e: Ellipse) -> tuple[float, float]:
@@ -267,6 +280,8 @@ def _ellipse_halfwidths(e: Ellipse) -> tuple[float, float]:
 
 def _silhouette_bounds(pose: _Pose) -> tuple[float, float, float, float]:
     """(u_min, v_min, u_max, v_max), px, of the coin's image (hull of the two faces)."""
+    if pose.bounds is not None:
+        return pose.bounds
     lo_u, lo_v, hi_u, hi_v = np.inf, np.inf, -np.inf, -np.inf
     for e in (pose.heads_face, pose.tails_face):
         hu, hv = _ellipse_halfwidths(e)
@@ -288,11 +303,16 @@ def _pixel_box(bounds: tuple[float, float, float, float], width: int,
 
 def _render_layer(pose: _Pose, box: tuple[int, int, int, int], coin: Coin,
                   camera: CameraParams, rp: RenderParams, *, supersample: int | None = None,
-                  shift: tuple[float, float] = (0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+                  shift: tuple[float, float] = (0.0, 0.0),
+                  rows_pose: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """Premultiplied grey and coverage (alpha) of the coin over ``box`` (noise-free).
 
     ``supersample`` overrides ``rp.supersample``; ``shift`` moves the sample lattice
     (modulo a pixel), so that the sub-frames of a blurred frame sample different points.
+    ``rows_pose`` (a rolling shutter): image rows (m,) → the coin's rotations (m, 3, 3) and
+    centres (m, 3) at those rows' times; every sample is cast against its pixel row's pose
+    (``pose`` then only sets the edge tests).
     """
     nss = int(rp.supersample if supersample is None else supersample)
     x0, y0, x1, y1 = box
@@ -310,7 +330,16 @@ def _render_layer(pose: _Pose, box: tuple[int, int, int, int], coin: Coin,
 
     def cast(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         o, d = camera.rays(u, v, centre)
-        return _shade((o - centre) @ gamma, d @ gamma, coin, rp, light_b)
+        if rows_pose is None:
+            return _shade((o - centre) @ gamma, d @ gamma, coin, rp, light_b)
+        rows, inv = np.unique(np.clip(np.rint(v), 0, camera.height - 1), return_inverse=True)
+        g_rows, c_rows = rows_pose(rows)
+        g, c = g_rows[inv], c_rows[inv]
+        n = len(u)
+        o_b = np.einsum("ni,nij->nj", np.broadcast_to(o, (n, 3)) - c, g)
+        d_b = np.einsum("ni,nij->nj", np.broadcast_to(d, (n, 3)), g)
+        l_b = np.einsum("i,nij->nj", light / np.linalg.norm(light), g)
+        return _shade(o_b, d_b, coin, rp, l_b)
 
     uu, vv = np.meshgrid(np.arange(sx0, sx1, dtype=float), np.arange(sy0, sy1, dtype=float))
     grey, hit, label = cast(uu.ravel(), vv.ravel())
@@ -492,14 +521,14 @@ def pose_truth(gamma: np.ndarray, centre_mm: np.ndarray, *, coin: Coin, camera: 
         "normal": n.tolist(),
         "body_e1": e1.tolist(),
         "centre_mm": c.tolist(),
-        "centre_px": camera.project(c).tolist(),
+        "centre_px": camera.project_ideal(c).tolist(),
         "cos_view": cos_view,
         "rim": _ellipse_dict(rim),
         "rim_heads": _ellipse_dict(pose.heads_face),
         "rim_tails": _ellipse_dict(pose.tails_face),
         "inner": _ellipse_dict(inner),
         "inner_tails": _ellipse_dict(inner_t) if inner_t is not None else None,
-        "marker_uv": camera.project(marker_pt).tolist() if render.marker else None,
+        "marker_uv": camera.project_ideal(marker_pt).tolist() if render.marker else None,
         "visible_face": face,
         "in_frame": bool(in_frame),
         "visible": bool(visible),
@@ -608,11 +637,22 @@ def params_from_truth(truth: dict[str, Any]) -> tuple[TossParams, CameraParams, 
     toss = TossParams(**{k: tup(v) for k, v in truth["toss"].items()},
                       coin=Coin(c["radius_mm"], c["thickness_mm"], c["mass_g"]))
     cam = dict(truth["camera"])
+    cam.pop("camera_matrix", None)   # derived
     if cam["projection"] != "perspective":
         cam["focal_px"] = None
     camera = CameraParams(**{k: tup(v) for k, v in cam.items()})
     render = RenderParams(**{k: tup(v) for k, v in truth["render"].items()})
     return toss, camera, render, int(truth["seed"])
+
+
+def _rows_pose(motion: RigidMotion, t: float, readout: float, camera: CameraParams
+               ) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """Rows → the coin's rotations and centres (camera frame) at the rows' read-out times
+    t + readout·v/(H − 1) (a rolling shutter, first row at the frame's time)."""
+    def at_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        tr = t + readout * np.asarray(rows, float) / max(camera.height - 1, 1)
+        return motion.rotation(tr), motion.centre(tr) + camera.target
+    return at_rows
 
 
 def render_toss(toss: TossParams | None = None, camera: CameraParams | None = None,
@@ -652,6 +692,7 @@ def render_toss(toss: TossParams | None = None, camera: CameraParams | None = No
         if zmax + target[2] > -2.0 * coin.radius_mm:
             raise ValueError("the coin passes behind or too close to the perspective camera")
     exposure = render.blur / toss.fps
+    readout = float(camera.rolling_shutter_readout_s)
     frames: list[np.ndarray] = []
     records: list[dict[str, Any]] = []
     n = toss.n_frames
@@ -664,7 +705,10 @@ def render_toss(toss: TossParams | None = None, camera: CameraParams | None = No
             [t + exposure * ((j + 0.5) / nsub - 0.5) for j in range(nsub)]
         poses = [_make_pose(motion.rotation(tj), motion.centre(tj) + target, coin, camera)
                  for tj in times]
-        bounds = np.array([_silhouette_bounds(p) for p in poses])
+        bounds = np.array([_silhouette_bounds(p) for p in poses] + [
+            _silhouette_bounds(_make_pose(motion.rotation(tj + dt), motion.centre(tj + dt)
+                                          + target, coin, camera))
+            for tj in (times[0], times[-1]) for dt in readout * np.linspace(0, 1, 9)[1:]])
         box = _pixel_box((bounds[:, 0].min(), bounds[:, 1].min(), bounds[:, 2].max(),
                           bounds[:, 3].max()), camera.width, camera.height)
         img = background.copy()
@@ -680,7 +724,8 @@ def render_toss(toss: TossParams | None = None, camera: CameraParams | None = No
                 shift = (0.0, 0.0) if nsub == 1 else \
                     ((j * 0.6180339887) % 1.0, (j * 0.7548776662) % 1.0)
                 lp, la = _render_layer(p, box, coin, camera, render, supersample=nss,
-                                       shift=shift)
+                                       shift=shift, rows_pose=None if not readout else
+                                       _rows_pose(motion, times[j], readout, camera))
                 acc_p += lp
                 acc_a += la
             acc_p /= len(poses)

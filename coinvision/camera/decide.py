@@ -6,13 +6,13 @@
 2. a focal length given as an option (``CameraConfig.focal_px``, source ``"option"``) or in
    toss.json (``focal_length_px``, source ``"toss.json"``);
 3. otherwise (``mode = "auto"``) the focal length estimated from the concentric pairs, the rim
-   and the painted disk carried to the mid-plane (:func:`coinvision.normals.perspective.
-   concentric_pairs`, :func:`coinvision.geometry.perspective.estimate_focal_length`), source
+   and the painted disk carried to the mid-plane (:func:`coinvision.camera.pairs.
+   concentric_pairs`, :func:`coinvision.camera.estimate_focal_length`), source
    ``"estimated"``; ``mode = "pinhole"`` requires an estimate (or a given f).
 
 The pinhole model is then kept only if it matters: where the orthographic Lemma-1 normals are
 within ``agree_deg`` of the perspective ones in every frame (95th percentile;
-:func:`coinvision.geometry.perspective.orthographic_bias_deg`), or 1/f is not significantly
+:func:`coinvision.camera.orthographic_bias_deg`), or 1/f is not significantly
 above 0, the model is ``"orthographic"`` and the pipeline's results are exactly the
 orthographic pipeline's. The principal point is the image centre ((W − 1)/2, (H − 1)/2) unless
 given. Units: px, degrees where named ``_deg``.
@@ -22,23 +22,22 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from coinvision.geometry.perspective import (
-    FocalLengthConfig,
-    FocalLengthEstimate,
-    PinholeCamera,
-    estimate_focal_length,
-    orthographic_bias_deg,
-)
+from coinvision.camera.bias import orthographic_bias_deg
+from coinvision.camera.focal import FocalLengthEstimate, estimate_focal_length
+from coinvision.camera.lens import Intrinsics
+from coinvision.camera.pairs import PerspectiveConfig, concentric_pairs
+from coinvision.camera.pinhole import PinholeCamera
+from coinvision.camera.poses import circle_poses
+from coinvision.camera.settings import FocalLengthConfig
 from coinvision.ingest.metadata import TossMeta
 from coinvision.measure.calibration import CalibrationReport
 from coinvision.measure.types import FrameMeasurement
-from coinvision.normals.perspective import PerspectiveConfig, concentric_pairs
 
 __all__ = ["CAMERA_MODES", "CameraConfig", "CameraModel", "calibration_with_camera",
            "decide_camera", "refine_focal_length"]
@@ -46,6 +45,10 @@ __all__ = ["CAMERA_MODES", "CameraConfig", "CameraModel", "calibration_with_came
 log = logging.getLogger(__name__)
 
 CAMERA_MODES = ("auto", "orthographic", "pinhole")
+
+MotionResiduals = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+                           tuple[np.ndarray, int]]
+"""(normals, t, se_tilt, se_azimuth) -> (whitened residuals, frames fitted) of a motion model."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -67,9 +70,9 @@ class CameraConfig:
         Rounds of (carry the disk to the mid-plane with the current camera, estimate f).
     min_separation_px : float
         Frames whose two tilts the thickness offset does not tell apart by this are left out
-        of the estimate (:func:`~coinvision.normals.perspective.concentric_pairs`).
+        of the estimate (:func:`~coinvision.camera.pairs.concentric_pairs`).
     focal : FocalLengthConfig
-        Settings of :func:`~coinvision.geometry.perspective.estimate_focal_length`.
+        Settings of :func:`~coinvision.camera.estimate_focal_length`.
     refine : bool
         Refine an estimated f by the precession model (:func:`refine_focal_length`).
     refine_range : (float, float)
@@ -80,6 +83,13 @@ class CameraConfig:
         Fewest kept frames with a trusted disk for the refinement (else all kept frames).
     refine_cap : float
         Cap on each frame's whitened squared residual (σ² units): robustness.
+    refine_se_floor : float
+        Relative systematic error of a refined focal length, added in quadrature to its
+        statistical standard error: the precession model's residuals do not see the
+        silhouette's and the painted disk's fit biases (a few hundredths of a px); on the
+        project's close-camera renders f is off by 0.1–0.25 % with statistical errors of
+        0.1–0.2 % (``pipelines/studies/lens.py close``), and the perspective study's errors
+        reach 2 %.
     refine_orthographic_dchi2 : float
         In ``auto`` mode the refinement returns "orthographic" when the orthographic normals
         (f → ∞) fit the precession model within this Δχ² (scaled) of the best f.
@@ -101,6 +111,7 @@ class CameraConfig:
     refine_min_frames: int = 8
     refine_cap: float = 25.0
     refine_orthographic_dchi2: float = 9.0
+    refine_se_floor: float = 0.002
     perspective: PerspectiveConfig = field(default_factory=PerspectiveConfig)
 
     def __post_init__(self) -> None:
@@ -140,6 +151,11 @@ class CameraModel:
         orthographic model would bias normals by up to 6.0°"``.
     estimate : FocalLengthEstimate or None
         The estimate itself, if one was made.
+    dist_coeffs : tuple of float
+        The lens distortion the edge points were undistorted with (OpenCV's order; ()
+        none).
+    readout_s : float
+        The rolling-shutter readout the outlines were corrected for, s (0: none).
     """
 
     model: str
@@ -154,6 +170,8 @@ class CameraModel:
     n_frames: int = 0
     text: str = ""
     estimate: FocalLengthEstimate | None = field(default=None, repr=False)
+    dist_coeffs: tuple[float, ...] = ()
+    readout_s: float = 0.0
 
     @property
     def pinhole(self) -> PinholeCamera | None:
@@ -164,7 +182,8 @@ class CameraModel:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (non-finite numbers as None): model, f_px, se_f_px, source, principal
-        point, f_lower_bound_px, bias figures, n_frames, text."""
+        point, f_lower_bound_px, bias figures, n_frames, text, dist_coeffs,
+        rolling_shutter_readout_s."""
         def num(x: float) -> float | None:
             return float(x) if math.isfinite(x) else None
         return {"model": self.model, "f_px": num(self.f_px), "se_f_px": num(self.se_f_px),
@@ -172,7 +191,9 @@ class CameraModel:
                 "f_lower_bound_px": num(self.f_lower_bound_px),
                 "orthographic_bias_deg_median": num(self.bias_deg_median),
                 "orthographic_bias_deg_max": num(self.bias_deg_max),
-                "n_frames": int(self.n_frames), "text": self.text}
+                "n_frames": int(self.n_frames), "text": self.text,
+                "dist_coeffs": list(self.dist_coeffs) or None,
+                "rolling_shutter_readout_s": float(self.readout_s)}
 
 
 def _bias(measurements: Sequence[FrameMeasurement], camera: PinholeCamera,
@@ -215,8 +236,8 @@ def _with_bias(cam: CameraModel, measurements: Sequence[FrameMeasurement], ratio
 
 
 def decide_camera(measurements: Sequence[FrameMeasurement], meta: TossMeta, *,
-                  image_size: tuple[int, int], config: CameraConfig | None = None
-                  ) -> CameraModel:
+                  image_size: tuple[int, int], config: CameraConfig | None = None,
+                  intrinsics: Intrinsics | None = None) -> CameraModel:
     """The camera model of a toss (module docstring).
 
     Parameters
@@ -228,20 +249,38 @@ def decide_camera(measurements: Sequence[FrameMeasurement], meta: TossMeta, *,
     image_size : (int, int), keyword-only
         (width, height) of the frames, px (for the default principal point).
     config : CameraConfig, optional, keyword-only
+    intrinsics : Intrinsics, optional, keyword-only
+        The camera's intrinsics from toss.json or its calibration file
+        (:func:`coinvision.camera.lens.intrinsics_from_meta`): f = fx and the principal
+        point (cx, cy) of the ideal image the measurements are in (``CameraConfig``'s
+        ``focal_px`` and ``principal_point`` override them).
 
     Returns
     -------
     CameraModel
     """
+    cam = _decide(measurements, meta, image_size=image_size, config=config,
+                  intrinsics=intrinsics)
+    dist = intrinsics.dist if intrinsics is not None and intrinsics.distorts else ()
+    return replace(cam, dist_coeffs=tuple(dist), readout_s=meta.rolling_shutter_readout_s)
+
+
+def _decide(measurements: Sequence[FrameMeasurement], meta: TossMeta, *,
+            image_size: tuple[int, int], config: CameraConfig | None = None,
+            intrinsics: Intrinsics | None = None) -> CameraModel:
+    """:func:`decide_camera` without the lens fields."""
     cfg = config or CameraConfig()
     w, h = image_size
-    u0, v0 = cfg.principal_point or (0.5 * (w - 1), 0.5 * (h - 1))
+    centre = (0.5 * (w - 1), 0.5 * (h - 1)) if intrinsics is None else \
+        (intrinsics.cx, intrinsics.cy)
+    u0, v0 = cfg.principal_point or centre
     ratio = meta.inner_disk_ratio
     inf, nan = math.inf, math.nan
     if cfg.mode == "orthographic":
         return CameraModel("orthographic", inf, inf, u0, v0, "option",
                            text="orthographic (chosen)")
-    given = cfg.focal_px if cfg.focal_px is not None else meta.focal_length_px
+    given = cfg.focal_px if cfg.focal_px is not None else (
+        intrinsics.fx if intrinsics is not None else meta.focal_length_px)
     if given is not None:
         source = "option" if cfg.focal_px is not None else "toss.json"
         cam = CameraModel("pinhole", float(given), 0.0, u0, v0, source)
@@ -312,6 +351,7 @@ def calibration_with_camera(report: CalibrationReport, camera: CameraModel) -> C
 def refine_focal_length(measurements: Sequence[FrameMeasurement], fns: Sequence[Any],
                         frames: np.ndarray, chosen: np.ndarray, used: np.ndarray,
                         normals: np.ndarray, camera: CameraModel, meta: TossMeta, *,
+                        motion_residuals: MotionResiduals,
                         config: CameraConfig | None = None) -> CameraModel:
     """Refine f so that the frames' perspective normals follow one precession (GUIDE §3).
 
@@ -335,6 +375,11 @@ def refine_focal_length(measurements: Sequence[FrameMeasurement], fns: Sequence[
     camera : CameraModel
         The first estimate (pinhole).
     meta : TossMeta
+    motion_residuals : callable, keyword-only
+        ``(normals (n, 3), t (n,), se_tilt (n,), se_azimuth (n,)) -> (whitened residuals,
+        n_frames)`` of the precession model fitted to those normals (the pipeline passes
+        :func:`coinvision.pipeline.precession_residuals`; the camera does not depend on
+        the motion model's code).
     config : CameraConfig, optional, keyword-only
 
     Returns
@@ -346,8 +391,6 @@ def refine_focal_length(measurements: Sequence[FrameMeasurement], fns: Sequence[
     """
     from scipy.optimize import minimize_scalar
 
-    from coinvision.geometry.perspective import circle_poses
-    from coinvision.normals.model import fit_precession, initial_guess
 
     cfg = config or CameraConfig()
     if camera.model != "pinhole" or not math.isfinite(camera.f_px):
@@ -385,8 +428,8 @@ def refine_focal_length(measurements: Sequence[FrameMeasurement], fns: Sequence[
             poses = circle_poses(ell, pin, rad)
             best = max(poses, key=lambda p: float(sgn * p.normal @ n0))
             nv[j] = sgn * best.normal
-        fit = fit_precession(nv, t, se_tilt=se_t, se_azimuth=se_a, init=initial_guess(nv, t))
-        return float(np.sum(np.minimum(fit.residuals ** 2, cfg.refine_cap))), fit.n
+        residuals, n_fit = motion_residuals(nv, t, se_t, se_a)
+        return float(np.sum(np.minimum(residuals ** 2, cfg.refine_cap))), n_fit
 
     try:
         lo, hi = cfg.refine_range
@@ -407,6 +450,7 @@ def refine_focal_length(measurements: Sequence[FrameMeasurement], fns: Sequence[
     curv = (cp - 2 * c0 + cm) / (h * h)
     s2 = max(c0 / max(2 * n_fit - 5, 1), 1.0)
     se = math.sqrt(2.0 * s2 / curv) if curv > 0 else math.inf
+    se = math.hypot(se, cfg.refine_se_floor * f_hat)
     if cfg.mode == "auto" and (c_inf - c0) / s2 < cfg.refine_orthographic_dchi2:
         text = (f"orthographic: the precession model fits as well without perspective "
                 f"(Δχ² = {(c_inf - c0) / s2:.1f} over {len(rows)} frames)")
