@@ -25,6 +25,7 @@ from coinvision.estimate.camera import (
 )
 from coinvision.estimate.toss import EstimateConfig, TossEstimate, estimate_toss
 from coinvision.ingest.toss import Toss
+from coinvision.measure.background import SegmentationChoice, choose_segmentation
 from coinvision.measure.calibration import CalibrationReport, check_calibration
 from coinvision.measure.config import MeasureConfig
 from coinvision.measure.frame import measure_frames
@@ -63,6 +64,9 @@ class TossAnalysis:
         Every warning of every stage, in order.
     camera : CameraModel or None
         The camera model the normals were computed with (issue 7; summary.json ``camera``).
+    segmentation : SegmentationChoice or None
+        How the coin was segmented: against a background model or by threshold
+        (summary.json ``segmentation``).
     """
 
     toss: Toss
@@ -73,6 +77,7 @@ class TossAnalysis:
     error: str | None = None
     warnings: list[str] = field(default_factory=list)
     camera: CameraModel | None = None
+    segmentation: SegmentationChoice | None = None
 
     @property
     def ok(self) -> bool:
@@ -112,7 +117,10 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
     measure_cfg, normals_cfg, signs_method, signs_cfg, estimate_cfg = stage_configs(
         pipeline, toss)
     warnings = list(toss.warnings)
-    measurements = measure_frames(toss.frames, measure_cfg)
+    segmentation = choose_segmentation(toss.frames, measure_cfg)
+    if segmentation.warning:
+        warnings.append(segmentation.warning)
+    measurements = measure_frames(toss.frames, measure_cfg, background=segmentation.model)
     unreadable = [m for m in measurements if "unreadable" in m.flags]
     if unreadable:
         warnings.append(f"{len(unreadable)} unreadable frame(s) skipped: "
@@ -127,7 +135,8 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
         error = (f"none of the {len(measurements)} frames could be read "
                  f"(first: {unreadable[0].reason})")
         warnings.append(error)
-        return TossAnalysis(toss, pipeline, measurements, calibration, None, error, warnings)
+        return TossAnalysis(toss, pipeline, measurements, calibration, None, error, warnings,
+                            segmentation=segmentation)
     cam_cfg = camera_config or CameraConfig()
     if focal_px is not None:
         cam_cfg = replace(cam_cfg, focal_px=float(focal_px))
@@ -158,7 +167,7 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
     warnings.extend(w for w in calibration.warnings if w not in warnings)
     warnings.extend(warnings_est)
     return TossAnalysis(toss, pipeline, measurements, calibration, estimate, error, warnings,
-                        camera)
+                        camera, segmentation)
 
 
 #: The columns of frames.csv, in order: the measurement columns, then the normals'.
@@ -249,6 +258,8 @@ def summary_dict(analysis: TossAnalysis) -> dict[str, Any]:
         s.update(analysis.estimate.summary_fields())
     s["calibration"] = analysis.calibration.to_dict()
     s["camera"] = analysis.camera.to_dict() if analysis.camera is not None else None
+    s["segmentation"] = (analysis.segmentation.to_dict()
+                         if analysis.segmentation is not None else None)
     s.setdefault("sign_resolution", None)
     s["warnings"] = list(dict.fromkeys(analysis.warnings))
     s["pipeline"] = analysis.pipeline.to_dict()

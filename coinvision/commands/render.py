@@ -76,6 +76,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     r.add_argument("--supersample", type=int, default=6, metavar="N",
                    help="N x N anti-aliasing samples on edge pixels (default 6)")
     r.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    s = parser.add_argument_group("the scene (coinvision.synth.scene; all off by default)")
+    s.add_argument("--backdrop", choices=("none", "wood", "brick", "desk"), default="none",
+                   help="procedural backdrop: wood grain, brick wall, cluttered desk "
+                   "(default none: --background)")
+    s.add_argument("--shadow", type=float, default=0.0, metavar="DARKENING",
+                   help="the coin's cast shadow darkens the backdrop by this fraction (0..1)")
+    s.add_argument("--hold-frames", type=int, default=0, metavar="N",
+                   help="frames with the coin held by a hand before the release (default 0)")
+    s.add_argument("--catch-frames", type=int, default=0, metavar="N",
+                   help="frames with the coin caught by the hand after the flight (default 0)")
+    s.add_argument("--light", choices=("even", "side", "point"), default="even",
+                   help="lamp: even, a side lamp or a point lamp beside the coin")
+    s.add_argument("--light-ratio", type=float, default=1.0, metavar="R",
+                   help="the coin's bright side over its dark side under --light (default 1)")
+    s.add_argument("--light-angle", type=float, default=0.0, metavar="DEG",
+                   help="image direction toward the lamp, degrees from +u toward +v")
+    s.add_argument("--gloss", type=float, default=0.0, metavar="GREY",
+                   help="glossy paint: peak grey of the glare spot (default 0: matte)")
+    s.add_argument("--flicker", type=float, default=0.0, metavar="AMPLITUDE",
+                   help="relative flicker of the lighting's gain (default 0)")
+    s.add_argument("--flicker-hz", type=float, default=100.0,
+                   help="flicker frequency, Hz (default 100, mains)")
+    s.add_argument("--vignetting", type=float, default=0.0, metavar="FRACTION",
+                   help="darkening in the image corners (default 0)")
+    s.add_argument("--defocus", type=float, default=0.0, metavar="SIGMA_PX",
+                   help="defocus blur, Gaussian sigma in px (default 0)")
+    s.add_argument("--disk-grey", type=float, default=235.0, metavar="GREY",
+                   help="grey level of the painted disk (default 235; e.g. 130: a white disk "
+                   "that reads mid-grey)")
     o = parser.add_argument_group("output")
     o.add_argument("--format", choices=("png", "tiff16", "mp4", "avi"), default="png",
                    help="frames as PNG or 16-bit TIFF files, or one mp4/avi video (default png)")
@@ -143,6 +172,7 @@ def build_params(args: argparse.Namespace) -> tuple[Any, Any, Any]:
                               tails=args.tails, background=args.background,
                               noise_sigma=args.noise, blur=args.blur,
                               supersample=args.supersample, occluder=args.occluder,
+                              inner_grey=args.disk_grey,
                               bit_depth=16 if args.format == "tiff16" else 8)
     except ValueError as exc:
         raise InputError(f"render: {exc}") from None
@@ -162,15 +192,37 @@ def build_params(args: argparse.Namespace) -> tuple[Any, Any, Any]:
     return toss, camera, render
 
 
+def build_scene(args: argparse.Namespace) -> Any:
+    """The :class:`~coinvision.synth.scene.SceneParams` of parsed arguments, or None when
+    every scene option is off (the plain renderer is used then)."""
+    from coinvision.synth.scene import SceneParams
+
+    try:
+        scene = SceneParams(
+            backdrop=args.backdrop, shadow=args.shadow, hold_frames=args.hold_frames,
+            catch_frames=args.catch_frames, light=args.light, light_ratio=args.light_ratio,
+            light_angle=math.radians(args.light_angle), gloss=args.gloss,
+            flicker=args.flicker, flicker_hz=args.flicker_hz, vignetting=args.vignetting,
+            defocus_px=args.defocus)
+    except ValueError as exc:
+        raise InputError(f"render: {exc}") from None
+    return None if scene == SceneParams() else scene
+
+
 def run(args: argparse.Namespace) -> int:
     """Render and write the toss; print one line saying what was written."""
     from coinvision.synth.footage import prepare_out_dir, toss_meta, write_toss
     from coinvision.synth.render import render_toss
 
     toss, camera, render = build_params(args)
+    scene = build_scene(args)
     out = prepare_out_dir(args.out_dir, force=args.force)
     try:
-        frames, truth = render_toss(toss, camera, render, seed=args.seed)
+        if scene is None:
+            frames, truth = render_toss(toss, camera, render, seed=args.seed)
+        else:
+            from coinvision.synth.scene import render_scene
+            frames, truth = render_scene(toss, camera, render, scene, seed=args.seed)
     except ValueError as exc:
         raise InputError(f"render: {exc}") from None
     files = write_toss(out, frames, truth, toss_meta(truth, notes=args.notes), fmt=args.format)

@@ -110,6 +110,16 @@ class MeasureConfig:
     midplane_tol_px : float
         The mid-plane iteration stops when no parameter moves by more than this, px (θ as
         a·Δθ).
+    background : {"auto", "model", "off"}
+        Segmentation against a background model of the static camera's clip
+        (:mod:`coinvision.measure.background`): ``auto`` uses it where it finds the coin in
+        more of a subsample of frames than the threshold does, ``model`` always (unless the
+        camera moves), ``off`` never.
+    background_frames : int
+        Frames (spread over the clip) the background's per-pixel median is taken over.
+    background_max_changed : float
+        Above this median fraction of the image differing from the background, the camera is
+        taken as moving and the threshold is used (with a warning).
     """
 
     threshold: Literal["otsu", "adaptive"] = "otsu"
@@ -154,6 +164,9 @@ class MeasureConfig:
     coin_thickness_ratio: float = 2.15 / 15.3
     midplane_iterations: int = 10
     midplane_tol_px: float = 1e-3
+    background: Literal["auto", "model", "off"] = "auto"
+    background_frames: int = 12
+    background_max_changed: float = 0.35
 
     def __post_init__(self) -> None:
         if self.threshold not in ("otsu", "adaptive"):
@@ -175,6 +188,11 @@ class MeasureConfig:
                 raise ValueError(f"{name} must be in (0, 1]")
         if not 0 <= self.coin_thickness_ratio < 2:
             raise ValueError("coin_thickness_ratio must be in [0, 2)")
+        if self.background not in ("auto", "model", "off"):
+            raise ValueError(f"background must be 'auto', 'model' or 'off', "
+                             f"got {self.background!r}")
+        if self.background_frames < 5:
+            raise ValueError("background_frames must be >= 5")
         if self.mask_erosion_px < 0:
             raise ValueError("mask_erosion_px must be >= 0")
 

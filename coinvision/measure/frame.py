@@ -3,8 +3,12 @@
 The pipeline for one grey image (all pure; no I/O):
 
 1. **Threshold** the whole frame (global Otsu, or a local-mean adaptive threshold) into dark
-   and light; the coin is black on a lighter background. With a tracking hint, a crop around
-   the coin's predicted place at the crop's own Otsu level first (:func:`_find_coin_near`).
+   and light; the coin is black on a lighter background. With a background model of the
+   static camera (:mod:`coinvision.measure.background`), the frame flattened against it
+   (the backdrop's texture, clutter and uneven light divided out) is thresholded instead,
+   and the rim's edges are found in it; steps 4–5 read the frame itself. With a tracking
+   hint, a crop around the coin's predicted place at the crop's own Otsu level first
+   (:func:`_find_coin_near`).
 2. **Find the coin** among the dark components' outer outlines: not smaller than
    ``min_area_px``, not larger than ``max_area_fraction`` of the frame (background), not cut by
    the border (→ ``touches_border``), convex enough (solidity, → ``occluded_or_poor_fit``),
@@ -44,6 +48,7 @@ import numpy as np
 from coinvision.geometry.ellipse import Ellipse, EllipseFit, FitFailure
 from coinvision.geometry.ellipse_batch import complete_fits
 from coinvision.measure import _fit
+from coinvision.measure.background import BackgroundModel
 from coinvision.measure.config import DEFAULT_CONFIG, MeasureConfig
 from coinvision.measure.subpixel import (
     ellipse_normals,
@@ -242,6 +247,13 @@ def _residual_check_ellipse(e: Ellipse, pts: np.ndarray, cfg: MeasureConfig, wha
     return ""
 
 
+def _inliers(e: Ellipse, pts: np.ndarray, cfg: MeasureConfig) -> np.ndarray:
+    """Which points lie within 3 robust σ (1.4826·MAD, at least ``max_rms_px``) of ``e``."""
+    r = ellipse_residuals(e, pts)
+    sig = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+    return np.abs(r) <= max(3.0 * sig, cfg.max_rms_px)
+
+
 def _first_ellipse(pts: np.ndarray, method: str = "direct") -> Ellipse | None:
     """OpenCV's direct (or AMS) fit of ≥ 6 points (u, v), px, or None where it finds none."""
     if len(pts) < 6:
@@ -369,8 +381,8 @@ def _shift(f: EllipseFit, du: float, dv: float) -> EllipseFit:
 
 
 def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONFIG, *,
-                  frame: int = 0, t: float = 0.0, hint: Ellipse | None = None
-                  ) -> FrameMeasurement:
+                  frame: int = 0, t: float = 0.0, hint: Ellipse | None = None,
+                  background: BackgroundModel | None = None) -> FrameMeasurement:
     """Measure the coin in one grey frame.
 
     Parameters
@@ -388,6 +400,10 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
         in the whole frame if it is not found whole there. The result is the same as without
         a hint, except that among several plausible dark objects the one at the hint is
         taken rather than the largest.
+    background : BackgroundModel, optional
+        The static camera's background (:mod:`coinvision.measure.background`): the coin and
+        its rim are then found in the frame flattened against it (textured, cluttered or
+        unevenly lit backdrops); the painted disk and the marker in the frame itself.
 
     Returns
     -------
@@ -397,7 +413,7 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
         A frame with a rejecting flag (no_coin, touches_border, occluded_or_poor_fit,
         unreadable) has no rim and no inner fit.
     """
-    m, jobs, _ = _measure(image, config, frame, t, hint)
+    m, jobs, _ = _measure(image, config, frame, t, hint, background)
     return _apply_refinements([(m, jobs)])[0]
 
 
@@ -418,15 +434,20 @@ class _Job(NamedTuple):
 
 
 def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
-             hint: Ellipse | None
+             hint: Ellipse | None, background: BackgroundModel | None = None
              ) -> tuple[FrameMeasurement, list[_Job], Ellipse | None]:
     """:func:`measure_frame` up to its fits: the measurement without them, the fits to make
     (:func:`_apply_refinements`) and the rim's algebraic ellipse in the frame (or None for a
-    rejected frame, which has no jobs)."""
+    rejected frame, which has no jobs). With ``background`` the coin and its rim are found in
+    the frame flattened against it (:meth:`BackgroundModel.flatten`); the inner disk and the
+    marker are read in the frame itself."""
     if image is None:
         return FrameMeasurement(frame, t, flags=frozenset({"unreadable"}),
                                 reason="no image (frame could not be read)"), [], None
     g8, gs = _grey(image)
+    face8, face_gs = g8, gs      # the coin's face is read in the frame itself
+    if background is not None:   # find the coin and its rim against the static background
+        g8, gs = background.flatten(gs)
     near = _find_coin_near(g8, cfg, hint) if hint is not None else None
     if near is not None:
         cnt, thr, dark_mean, light_mean = near
@@ -460,14 +481,20 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
     hist = cv2.calcHist([roi8], [0], eroded, [256], [0, 256]).ravel()
     dark_top = thr + 1 if cfg.threshold == "otsu" else int(0.5 * (dark_mean + light_mean))
     dark = _mode(hist, 0, dark_top)
+    rim_roi, rim_dark = roi, dark
+    if background is not None:   # the face: the frame's own grey levels
+        roi = np.ascontiguousarray(face_gs[y0:y1, x0:x1], dtype=np.float32)
+        roi8 = face8[y0:y1, x0:x1]
+        hist = cv2.calcHist([roi8], [0], eroded, [256], [0, 256]).ravel()
+        dark = _mode(hist, 0, dark_top)
 
     # rim: one sub-pixel pass from the pixel outline (with the level just inside each point)
     if not cfg.subpixel:
         rim_pts = pts
     elif cfg.rim_local_inside:
-        rim_pts = _refine_local_inside(roi, pts, dark, cfg, from_pixels=True)
+        rim_pts = _refine_local_inside(rim_roi, pts, rim_dark, cfg, from_pixels=True)
     else:
-        rim_pts = _refine(roi, pts, dark, None, cfg)
+        rim_pts = _refine(rim_roi, pts, rim_dark, None, cfg)
     if rim_pts is None:
         return _rejected(frame, t, "rim edge not found along most of the outline")
     # The fits here are OpenCV's algebraic ones (bare ellipses); their rms and covariance,
@@ -494,6 +521,26 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
         if e_mid is not None:
             plane = e_mid
             mid_pts = midplane_points(rim_pts, e_mid, 0.5 * cfg.coin_thickness_ratio)
+    if background is not None:
+        # Against a textured backdrop the rim band can match the backdrop behind it (a grey
+        # band over a dark grain): there the outline cuts into the coin. Those points are
+        # dropped (twice, each time against the ellipse of the rest) if most remain.
+        n0 = len(rim_pts)
+        for _ in range(2):
+            ok = _inliers(plane, mid_pts if mid_pts is not None else rim_pts, cfg)
+            if ok.all() or ok.sum() < 0.6 * n0:
+                break
+            rim_pts = rim_pts[ok]
+            e1 = _first_ellipse(rim_pts)
+            if e1 is None:
+                return _rejected(frame, t, "rim fit failed: no ellipse through the edge points")
+            rim = plane = e1
+            mid_pts = None
+            if cfg.coin_thickness_ratio > 0 and "edge_on" not in flags:
+                e_mid = _midplane_ellipse(rim_pts, rim, cfg)
+                if e_mid is not None:
+                    plane = e_mid
+                    mid_pts = midplane_points(rim_pts, e_mid, 0.5 * cfg.coin_thickness_ratio)
     why = (_residual_check_ellipse(plane, mid_pts, cfg, "rim (mid-plane)")
            if mid_pts is not None else _residual_check_ellipse(rim, rim_pts, cfg, "rim"))
     if why:
@@ -788,7 +835,8 @@ def _predict(track: list[tuple[int, Ellipse]], frame: int) -> Ellipse | None:
 
 
 def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG, *,
-                   track: bool = True) -> list[FrameMeasurement]:
+                   track: bool = True, background: BackgroundModel | None = None
+                   ) -> list[FrameMeasurement]:
     """Measure every frame of a sequence (the batch wrapper of :func:`measure_frame`).
 
     Parameters
@@ -800,6 +848,9 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
     track : bool
         Pass each frame the coin's predicted place as ``hint`` (the last two usable frames'
         rims, extrapolated), so that the coin is looked for in a small crop first.
+    background : BackgroundModel, optional
+        See :func:`measure_frame` (:func:`coinvision.measure.background.choose_segmentation`
+        decides whether a clip has one).
 
     Returns
     -------
@@ -813,7 +864,7 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
     for fr in frames:
         k = int(fr.index)
         hint = _predict(seen, k) if track else None
-        m, jobs, rim = _measure(fr.image, config, k, float(fr.t), hint)
+        m, jobs, rim = _measure(fr.image, config, k, float(fr.t), hint, background)
         if fr.image is None:
             err = getattr(fr, "error", None)
             src = getattr(fr, "source", f"frame {fr.index}")

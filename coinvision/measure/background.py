@@ -1,0 +1,254 @@
+"""The static camera's background, modelled from the clip itself; the coin is what is not it.
+
+A coin is tossed in front of a camera that does not move, so every pixel shows the same
+backdrop in most frames. :func:`estimate_background` takes the per-pixel median over a
+subsample of frames spread over the clip (``background_frames``, default 12: the cost does
+not grow with the clip), each frame first divided by its global gain (flicker, auto
+exposure: the median of frame / background over a sparse grid of pixels).
+:meth:`BackgroundModel.flatten` then divides a frame by its gain and the background and
+scales it back to the background's median grey: the backdrop becomes flat, whatever its
+texture, vignetting, uneven light or clutter, and the dark coin stays dark (its shadow stays
+a mild darkening of the flat level). The measure stage finds the coin and its rim in the
+flattened image; the painted disk and the marker, inside the coin, are read in the frame
+itself.
+
+:func:`choose_segmentation` decides, per clip, between this model and the plain threshold of
+the frame (:mod:`coinvision.measure.frame`): it scores both on the subsample (frames in which
+a solid, elliptical coin outline is found) and takes the model only where it finds the coin
+in more of them. Where the frames differ from the median over most of the image (a moving or
+shaking camera, a cut) the model is not used, with a warning; nor where the coin stays put
+over most of the clip (the median is then the coin, and the model finds fewer coins).
+
+Pure numerics (no I/O); frames are read through the sequence passed in.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+from coinvision.measure.config import MeasureConfig
+
+#: Spacing of the grid of pixels that measures a frame's global gain, px.
+_GAIN_STEP = 8
+
+
+@dataclass(frozen=True, eq=False)
+class BackgroundModel:
+    """A static background and what flattens a frame against it.
+
+    Attributes
+    ----------
+    image : numpy.ndarray, float32 (height, width)
+        The background, grey levels on the 8-bit scale (the median of the gain-corrected
+        sample frames).
+    level : float
+        The flattened background's grey (the background's median).
+    frames : tuple of int
+        The clip's frames the model was estimated from.
+    """
+
+    image: np.ndarray
+    level: float
+    frames: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        b = np.maximum(self.image, 1.0).astype(np.float32)
+        object.__setattr__(self, "_inv", (np.float32(self.level) / b).astype(np.float32))
+        grid = b[_GAIN_STEP // 2::_GAIN_STEP, _GAIN_STEP // 2::_GAIN_STEP]
+        object.__setattr__(self, "_grid_inv", (1.0 / grid).astype(np.float32))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(height, width) of the frames it models."""
+        return self.image.shape  # type: ignore[return-value]
+
+    def gain(self, grey: np.ndarray) -> float:
+        """A frame's global gain against the background: the median of frame / background
+        over a grid of pixels every 8 px (the coin covers too few of them to move it)."""
+        g = grey[_GAIN_STEP // 2::_GAIN_STEP, _GAIN_STEP // 2::_GAIN_STEP]
+        r = g.astype(np.float32) * self._grid_inv
+        return max(float(np.median(r)), 1e-3)
+
+    def flatten(self, grey: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The frame flattened against the background: (8-bit image, float32 image).
+
+        level · frame / (gain · background): the background maps to ``level``, the coin to
+        its own grey in proportion to the light behind it.
+        """
+        g = self.gain(grey)
+        src = grey if grey.dtype == np.float32 else grey.astype(np.float32)
+        flat = cv2.multiply(src, self._inv, scale=1.0 / g)
+        g8 = cv2.convertScaleAbs(flat)
+        return g8, flat
+
+
+def _median_stack(stack: list[np.ndarray]) -> np.ndarray:
+    """Per-pixel median of equally shaped uint8 images (an odd-even transposition sort with
+    OpenCV's min/max: K² cheap passes instead of numpy's per-pixel partition)."""
+    a = [s.copy() for s in stack]
+    k = len(a)
+    for rnd in range(k):
+        for i in range(rnd % 2, k - 1, 2):
+            lo = cv2.min(a[i], a[i + 1])
+            a[i + 1] = cv2.max(a[i], a[i + 1])
+            a[i] = lo
+    if k % 2:
+        return a[k // 2].astype(np.float32)
+    return 0.5 * (a[k // 2 - 1].astype(np.float32) + a[k // 2].astype(np.float32))
+
+
+def sample_indices(n: int, k: int) -> list[int]:
+    """``k`` frame indices spread evenly over a clip of ``n`` frames (all if n ≤ k)."""
+    if n <= k:
+        return list(range(n))
+    return sorted({round(float(x)) for x in np.linspace(0, n - 1, k)})
+
+
+def estimate_background(images: Sequence[np.ndarray], frames: Sequence[int]
+                        ) -> BackgroundModel:
+    """The background of 8-bit grey frames: the per-pixel median after a global gain.
+
+    Two passes: the median of the raw frames, each frame's gain against it, then the median
+    of the frames divided by their gains.
+    """
+    med = _median_stack(list(images))
+    model = BackgroundModel(med, float(np.median(med)), tuple(frames))
+    gains = [model.gain(im) for im in images]
+    if max(gains) - min(gains) > 0.01:
+        scaled = [cv2.convertScaleAbs(im, alpha=1.0 / g) for im, g in zip(images, gains)]
+        med = _median_stack(scaled)
+        model = BackgroundModel(med, float(np.median(med)), tuple(frames))
+    return model
+
+
+def changed_fraction(model: BackgroundModel, g8: np.ndarray, *, rel: float = 0.12,
+                     abs_min: float = 10.0) -> float:
+    """Fraction of the gain grid's pixels where the frame differs from the background by more
+    than ``rel`` of it and ``abs_min`` grey levels (a coin covers a few percent)."""
+    s = _GAIN_STEP
+    g = g8[s // 2::s, s // 2::s].astype(np.float32)
+    b = model.image[s // 2::s, s // 2::s] * model.gain(g8)
+    d = np.abs(g - b)
+    return float(np.mean((d > rel * b) & (d > abs_min)))
+
+
+@dataclass(frozen=True)
+class SegmentationChoice:
+    """How a clip's coin is segmented (summary.json ``segmentation``).
+
+    Attributes
+    ----------
+    method : {"background", "threshold"}
+    model : BackgroundModel or None
+        The background model, where it is used.
+    reason : str
+        Why (one line).
+    scores : dict
+        Of the subsample's frames, how many gave a solid elliptical coin outline with each
+        method (``threshold``, ``background``), the sample's size (``frames``) and the median
+        fraction of the image that differs from the background (``changed``).
+    warning : str or None
+        A warning to report (a moving camera), else None.
+    """
+
+    method: str
+    model: BackgroundModel | None
+    reason: str
+    scores: dict[str, Any]
+    warning: str | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """summary.json's ``segmentation``: method, reason, scores, sample frames."""
+        return {"method": self.method, "reason": self.reason, **self.scores,
+                "sample": list(self.model.frames) if self.model is not None else None}
+
+
+def _good_outline(g8: np.ndarray, cfg: MeasureConfig) -> bool:
+    """A solid coin outline found by Otsu's threshold, elliptical within 1 px RMS."""
+    from coinvision.measure.frame import _find_coin, _levels
+
+    thr, dark, light = _levels(g8)
+    if light - dark < cfg.min_contrast:
+        return False
+    cnt, flag, _ = _find_coin(g8, cfg, thr)
+    if cnt is None or flag or len(cnt) < 12:
+        return False
+    pts = cnt[:, 0, :].astype(np.float32)
+    try:
+        (cx, cy), (d1, d2), ang = cv2.fitEllipseDirect(pts)
+    except cv2.error:
+        return False
+    a, b = 0.5 * max(d1, d2), 0.5 * min(d1, d2)
+    if not (a > 0 and b > 0):
+        return False
+    # distance of the outline's points from the ellipse, to first order: the algebraic
+    # residual of the normalised equation times b/2 (exact on the axes, enough as a test)
+    t = math.radians(ang if d1 >= d2 else ang + 90.0)
+    c, s = math.cos(t), math.sin(t)
+    du, dv = pts[:, 0] - cx, pts[:, 1] - cy
+    x, y = (c * du + s * dv) / a, (-s * du + c * dv) / b
+    r = np.sqrt(x * x + y * y) - 1.0
+    return float(np.sqrt(np.mean((r * b) ** 2))) < 1.0
+
+
+def choose_segmentation(frames: Any, cfg: MeasureConfig) -> SegmentationChoice:
+    """Background model or threshold for this clip (module docstring).
+
+    Parameters
+    ----------
+    frames : FrameSequence-like
+        ``len(frames)`` and ``frames[i].image`` (a grey or colour array, or None).
+    cfg : MeasureConfig
+        ``background`` ("auto", "model", "off") and ``background_frames``.
+    """
+    from coinvision.measure.frame import _grey
+
+    if cfg.background == "off":
+        return SegmentationChoice("threshold", None, "background model off (pipeline)", {})
+    try:
+        n = len(frames)
+    except TypeError:
+        return SegmentationChoice("threshold", None, "frames not indexable", {})
+    idx = sample_indices(n, cfg.background_frames)
+    images: list[np.ndarray] = []
+    used: list[int] = []
+    for i in idx:
+        img = frames[i].image
+        if img is None:
+            continue
+        g8 = _grey(img)[0]
+        if images and g8.shape != images[0].shape:
+            continue
+        images.append(g8)
+        used.append(i)
+    if len(images) < 5:
+        return SegmentationChoice("threshold", None,
+                                  f"too few frames ({len(images)}) for a background model", {})
+    model = estimate_background(images, used)
+    changed = float(np.median([changed_fraction(model, g) for g in images]))
+    scores: dict[str, Any] = {"frames": len(images), "changed": round(changed, 4)}
+    if changed > cfg.background_max_changed:
+        w = (f"the background changes over {100 * changed:.0f}% of the image between frames "
+             "(a moving camera?): the coin is segmented by threshold")
+        return SegmentationChoice("threshold", None, w, scores, warning=w)
+    good_t = sum(_good_outline(g, cfg) for g in images)
+    scores["threshold"] = good_t
+    if cfg.background == "auto" and good_t == len(images):
+        return SegmentationChoice("threshold", None,
+                                  "threshold finds the coin in every sample frame", scores)
+    good_b = sum(_good_outline(model.flatten(g)[0], cfg) for g in images)
+    scores["background"] = good_b
+    if cfg.background == "model" or good_b > good_t:
+        return SegmentationChoice("background", model,
+                                  f"background model finds the coin in {good_b} of "
+                                  f"{len(images)} sample frames, threshold in {good_t}",
+                                  scores)
+    return SegmentationChoice("threshold", None,
+                              f"threshold finds the coin in {good_t} of {len(images)} sample "
+                              f"frames, the background model in {good_b}", scores)
