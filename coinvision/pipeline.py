@@ -28,6 +28,7 @@ from coinvision.ingest.toss import Toss
 from coinvision.measure.background import SegmentationChoice, choose_segmentation
 from coinvision.measure.calibration import CalibrationReport, check_calibration
 from coinvision.measure.config import MeasureConfig
+from coinvision.measure.flight import Flight, FlightConfig, find_flight, mark_outside
 from coinvision.measure.frame import measure_frames
 from coinvision.measure.table import COLUMNS as MEASURE_COLUMNS
 from coinvision.measure.table import format_csv, measurement_rows
@@ -67,6 +68,9 @@ class TossAnalysis:
     segmentation : SegmentationChoice or None
         How the coin was segmented: against a background model or by threshold
         (summary.json ``segmentation``).
+    flight : Flight or None
+        The flight window (summary.json ``flight``); frames outside it are flagged
+        ``not_in_flight``.
     """
 
     toss: Toss
@@ -78,6 +82,7 @@ class TossAnalysis:
     warnings: list[str] = field(default_factory=list)
     camera: CameraModel | None = None
     segmentation: SegmentationChoice | None = None
+    flight: Flight | None = None
 
     @property
     def ok(self) -> bool:
@@ -121,6 +126,12 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
     if segmentation.warning:
         warnings.append(segmentation.warning)
     measurements = measure_frames(toss.frames, measure_cfg, background=segmentation.model)
+    flight: Flight | None = None
+    if any(m.usable for m in measurements):
+        height, width = toss.frames.shape
+        flight = find_flight(measurements, image_size=(int(width), int(height)))
+    if flight is not None:
+        measurements = mark_outside(measurements, flight)
     unreadable = [m for m in measurements if "unreadable" in m.flags]
     if unreadable:
         warnings.append(f"{len(unreadable)} unreadable frame(s) skipped: "
@@ -136,7 +147,14 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
                  f"(first: {unreadable[0].reason})")
         warnings.append(error)
         return TossAnalysis(toss, pipeline, measurements, calibration, None, error, warnings,
-                            segmentation=segmentation)
+                            segmentation=segmentation, flight=flight)
+    if flight is None and sum(m.usable for m in measurements) >= FlightConfig().min_frames:
+        warnings.extend(w for w in calibration.warnings if w not in warnings)
+        error = ("no flight found: the coin was measured in "
+                 f"{sum(m.usable for m in measurements)} frames but does not move in them")
+        warnings.append(error)
+        return TossAnalysis(toss, pipeline, measurements, calibration, None, error, warnings,
+                            segmentation=segmentation, flight=flight)
     cam_cfg = camera_config or CameraConfig()
     if focal_px is not None:
         cam_cfg = replace(cam_cfg, focal_px=float(focal_px))
@@ -167,7 +185,7 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
     warnings.extend(w for w in calibration.warnings if w not in warnings)
     warnings.extend(warnings_est)
     return TossAnalysis(toss, pipeline, measurements, calibration, estimate, error, warnings,
-                        camera, segmentation)
+                        camera, segmentation, flight)
 
 
 #: The columns of frames.csv, in order: the measurement columns, then the normals'.
@@ -258,6 +276,7 @@ def summary_dict(analysis: TossAnalysis) -> dict[str, Any]:
         s.update(analysis.estimate.summary_fields())
     s["calibration"] = analysis.calibration.to_dict()
     s["camera"] = analysis.camera.to_dict() if analysis.camera is not None else None
+    s["flight"] = analysis.flight.to_dict() if analysis.flight is not None else None
     s["segmentation"] = (analysis.segmentation.to_dict()
                          if analysis.segmentation is not None else None)
     s.setdefault("sign_resolution", None)

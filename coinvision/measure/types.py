@@ -6,7 +6,8 @@ from dataclasses import dataclass, field
 
 from coinvision.geometry.ellipse import EllipseFit
 
-# Flags a frame can carry (GUIDE §2, issue 4). A frame with any of REJECTING_FLAGS has no rim fit.
+# Flags a frame can carry (GUIDE §2, issue 4). A frame with any of REJECTING_FLAGS is not used
+# (and has no rim fit, except a not_in_flight frame).
 FLAGS = (
     "no_coin",             # no plausible coin component in the frame
     "touches_border",      # the coin's component is cut by the image border
@@ -15,8 +16,10 @@ FLAGS = (
     "face_on",             # b/a above the face-on threshold: tilt direction undefined
     "inner_missing",       # the painted inner disk was not found (tails, edge-on, or lost)
     "unreadable",          # the frame could not be decoded
+    "not_in_flight",       # outside the clip's flight window (held, caught): fits kept, unused
 )
-REJECTING_FLAGS = frozenset({"no_coin", "touches_border", "occluded_or_poor_fit", "unreadable"})
+REJECTING_FLAGS = frozenset({"no_coin", "touches_border", "occluded_or_poor_fit", "unreadable",
+                             "not_in_flight"})
 
 
 @dataclass(frozen=True)

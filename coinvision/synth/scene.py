@@ -229,16 +229,17 @@ def _glare(box: tuple[int, int, int, int], normal: np.ndarray, centre_px: tuple[
 
 
 # ------------------------------------------------------------------------------ the hand
-def _draw_hand(img: np.ndarray, cu: float, cv: float, r_img: float, gap: float,
+def _draw_hand(img: np.ndarray, cu: float, bottom: float, r_img: float, gap: float,
                grey: float) -> np.ndarray:
-    """Composite the hand below the coin centred (cu, cv) onto ``img``; its coverage.
+    """Composite the hand below the coin (centred at u = ``cu``, its image's lowest point at
+    v = ``bottom``) onto ``img``; its coverage.
 
     The palm (a disk of radius r) sits with its top ``gap`` px below the coin's lowest point
     (gap < 0: it overlaps the coin's lower part); the arm reaches down past the image's
     bottom edge.
     """
     h, w = img.shape
-    pv = cv + 2.0 * r_img + gap
+    pv = bottom + r_img + gap
     top = pv - 1.3 * r_img
     if top >= h:
         return np.zeros_like(img)
@@ -361,7 +362,8 @@ def render_scene(toss: TossParams | None = None, camera: CameraParams | None = N
         if scene.hand:
             gap = _hand_gap(k, n_hold, n_fl, n_catch, r_img, toss.fps)
             if gap is not None:
-                cov = _draw_hand(img, cu, cv, r_img, gap, scene.hand_grey)
+                cov = _draw_hand(img, cu, float(bounds[:, 3].max()), r_img, gap,
+                                 scene.hand_grey)
                 touched = bool(np.any((cov > 0) & (alpha_full > 0)))
         gain = 1.0 + scene.flicker * math.sin(2 * math.pi * scene.flicker_hz * k / toss.fps
                                               + flicker_phase)
@@ -429,12 +431,12 @@ def _hand_gap(k: int, n_hold: int, n_fl: int, n_catch: int, r_img: float,
               fps: float) -> float | None:
     """The palm's gap below the coin in frame ``k`` (px; < 0 overlapping), None: no hand.
 
-    Held: overlapping by 0.45 r. In flight the hand drops away from the release at 1.5 m/s-ish
-    (0.25 r px per frame at 600 fps, scaled by the frame rate) and comes back for the catch
+    Held: overlapping the coin's lower edge by 0.3 r. In flight the hand drops away from the
+    release (0.25 r px per frame at 600 fps, scaled by the frame rate) and comes back for the catch
     the same way; it starts and ends a third of a radius clear of the coin.
     """
     if k < n_hold or k >= n_hold + n_fl:
-        return -0.45 * r_img
+        return -0.3 * r_img
     j = k - n_hold
     speed = 0.25 * r_img * 600.0 / fps
     since = j if n_hold > 0 else math.inf

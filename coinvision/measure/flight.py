@@ -1,0 +1,164 @@
+"""The flight window of a whole clip: from the release to the catch, or out of the frame.
+
+A camera clip starts before the release (the coin held in a hand) and ends after the catch.
+Only the free flight obeys the motion the estimates fit, so :func:`find_flight` finds it from
+the per-frame measurements alone:
+
+1. the frames whose rim was measured (``usable``) are grouped into runs, two usable frames
+   belonging to one run when at most ``max_gap`` frames apart (edge-on or briefly poorly
+   fitted frames inside the flight);
+2. a usable frame in which the coin has not moved since the previous usable frame (its rim's
+   centre by less than ``static_fraction`` of its major axis and its b/a by less than
+   ``static_ratio``, per frame) is a coin at rest (held, or lying) and ends a run; a coin
+   spinning in flight changes its b/a or moves in nearly every frame;
+3. the flight is the run of moving frames with the most usable frames (at least
+   ``min_frames``); its first and last usable frames are the window;
+4. how it ended: ``clip_end`` when the window reaches the clip's last frame (or only
+   unreadable frames follow), ``left_frame`` when the next frame's coin is cut by the image
+   border or gone while the rim's track, extrapolated one frame, comes within one semi-major
+   axis (+ 2 px) of the border, else ``catch``.
+
+Frames outside the window are flagged ``not_in_flight`` (:func:`mark_outside`) and not used.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from coinvision.measure.types import FrameMeasurement
+
+
+@dataclass(frozen=True, kw_only=True)
+class FlightConfig:
+    """How the flight window is found (module docstring).
+
+    Parameters
+    ----------
+    max_gap : int
+        Most frames between two usable frames of one run.
+    min_frames : int
+        Fewest usable frames of a flight.
+    static_fraction, static_ratio : float
+        A frame whose rim's centre moved by less than ``static_fraction`` of its major axis
+        and whose b/a changed by less than ``static_ratio`` per frame since the previous
+        usable frame shows a coin at rest.
+    """
+
+    max_gap: int = 10
+    min_frames: int = 5
+    static_fraction: float = 0.03
+    static_ratio: float = 0.003
+
+
+@dataclass(frozen=True)
+class Flight:
+    """The flight window (summary.json ``flight``).
+
+    Attributes
+    ----------
+    first_frame, last_frame : int
+        The first and last frame of the free flight with the coin measured.
+    release_t, end_t : float
+        Their times, s.
+    end : {"catch", "left_frame", "clip_end"}
+        How the flight ended in the clip.
+    """
+
+    first_frame: int
+    last_frame: int
+    release_t: float
+    end_t: float
+    end: str
+
+    def to_dict(self) -> dict[str, Any]:
+        """summary.json's ``flight``."""
+        return dataclasses.asdict(self)
+
+
+def _runs(frames: list[int], max_gap: int) -> list[list[int]]:
+    """Positions in ``frames`` (sorted frame indices) grouped into runs."""
+    runs: list[list[int]] = []
+    for i, f in enumerate(frames):
+        if runs and f - frames[runs[-1][-1]] <= max_gap + 1:
+            runs[-1].append(i)
+        else:
+            runs.append([i])
+    return runs
+
+
+def find_flight(measurements: list[FrameMeasurement], *, image_size: tuple[int, int],
+                config: FlightConfig | None = None) -> Flight | None:
+    """The flight window of a clip, or None if it has none (module docstring).
+
+    Parameters
+    ----------
+    measurements : list of FrameMeasurement
+        One per frame of the clip, in order.
+    image_size : (int, int)
+        (width, height) of the frames, px.
+    config : FlightConfig
+    """
+    cfg = config or FlightConfig()
+    use = [m for m in measurements if m.usable]
+    if len(use) < cfg.min_frames:
+        return None
+    ell = [m.rim.ellipse for m in use]  # type: ignore[union-attr]
+    frames = np.array([m.frame for m in use])
+    cen = np.array([[e.cx, e.cy] for e in ell])
+    ratio = np.array([e.axis_ratio for e in ell])
+    major = np.array([e.a for e in ell])
+    dk = np.maximum(np.diff(frames), 1)
+    moved = (np.hypot(*np.diff(cen, axis=0).T) / dk >= cfg.static_fraction * major[1:]) | (
+        np.abs(np.diff(ratio)) / dk >= cfg.static_ratio)
+    # a frame moves if it moved since the previous usable frame (the first: toward the next)
+    moving = np.concatenate((moved[:1], moved)) if len(moved) else np.zeros(1, bool)
+    keep = [i for i in range(len(use)) if moving[i]]
+    best: list[int] | None = None
+    for run in _runs([int(frames[i]) for i in keep], cfg.max_gap):
+        if len(run) >= cfg.min_frames and (best is None or len(run) > len(best)):
+            best = [keep[i] for i in run]
+    if best is None:
+        return None
+    first, last = use[best[0]], use[best[-1]]
+    after = [m for m in measurements if m.frame > last.frame]
+    if not after or all("unreadable" in m.flags for m in after):
+        end = "clip_end"
+    else:
+        nxt = after[0]
+        width, height = image_size
+        # the track's last frames (edge-on centres are poor: left out where others remain),
+        # a straight line through them extrapolated to the next frame
+        tail = [use[i] for i in best[-6:]]
+        clear = [m for m in tail if "edge_on" not in m.flags]
+        tail = clear if len(clear) >= 2 else tail
+        e = tail[-1].rim.ellipse  # type: ignore[union-attr]
+        cu, cv = e.cx, e.cy
+        if len(tail) >= 2:
+            kk = np.array([m.frame for m in tail], float)
+            uv = np.array([[m.rim.ellipse.cx, m.rim.ellipse.cy] for m in tail])  # type: ignore[union-attr]
+            cu = float(np.polyval(np.polyfit(kk, uv[:, 0], 1), nxt.frame))
+            cv = float(np.polyval(np.polyfit(kk, uv[:, 1], 1), nxt.frame))
+        r = e.a + 2.0      # the coin's reach, px (its silhouette is within a of the centre)
+        near_border = cu - r < 0 or cv - r < 0 or cu + r > width - 1 or cv + r > height - 1
+        gone = bool(nxt.flags & {"touches_border", "no_coin"})
+        end = "left_frame" if gone and near_border else "catch"
+    return Flight(first.frame, last.frame, float(first.t), float(last.t), end)
+
+
+def mark_outside(measurements: list[FrameMeasurement], flight: Flight
+                 ) -> list[FrameMeasurement]:
+    """The measurements with the frames outside the flight flagged ``not_in_flight`` (their
+    fits are kept for frames.csv, but they are no longer usable)."""
+    out = []
+    for m in measurements:
+        if flight.first_frame <= m.frame <= flight.last_frame:
+            out.append(m)
+        else:
+            why = "outside the flight window"
+            out.append(dataclasses.replace(m, flags=m.flags | {"not_in_flight"},
+                                           reason="; ".join(filter(None, (m.reason, why)))))
+    return out
