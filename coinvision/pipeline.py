@@ -23,6 +23,7 @@ from coinvision.estimate.camera import (
     decide_camera,
     refine_focal_length,
 )
+from coinvision.estimate.status import toss_status
 from coinvision.estimate.toss import EstimateConfig, TossEstimate, estimate_toss
 from coinvision.ingest.toss import Toss
 from coinvision.measure.background import SegmentationChoice, choose_segmentation
@@ -71,6 +72,9 @@ class TossAnalysis:
     flight : Flight or None
         The flight window (summary.json ``flight``); frames outside it are flagged
         ``not_in_flight``.
+    uncertain : tuple of str
+        Why an estimated ψ is not to be trusted (:mod:`coinvision.estimate.status`); empty
+        when it is (status ``ok``).
     """
 
     toss: Toss
@@ -83,11 +87,19 @@ class TossAnalysis:
     camera: CameraModel | None = None
     segmentation: SegmentationChoice | None = None
     flight: Flight | None = None
+    uncertain: tuple[str, ...] = ()
 
     @property
     def ok(self) -> bool:
         """True if ψ was estimated."""
         return self.estimate is not None
+
+    @property
+    def status(self) -> str:
+        """``ok``, ``uncertain`` (ψ estimated, but see :attr:`uncertain`) or ``error``."""
+        if self.estimate is None:
+            return "error"
+        return "uncertain" if self.uncertain else "ok"
 
 
 def stage_configs(pipeline: PipelineConfig, toss: Toss
@@ -184,8 +196,12 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
     calibration = calibration_with_camera(calibration, camera)
     warnings.extend(w for w in calibration.warnings if w not in warnings)
     warnings.extend(warnings_est)
+    uncertain: tuple[str, ...] = ()
+    if estimate is not None:
+        uncertain = toss_status(estimate, float(toss.fps)).reasons
+        warnings.extend(f"uncertain: {r}" for r in uncertain)
     return TossAnalysis(toss, pipeline, measurements, calibration, estimate, error, warnings,
-                        camera, segmentation, flight)
+                        camera, segmentation, flight, uncertain)
 
 
 #: The columns of frames.csv, in order: the measurement columns, then the normals'.
@@ -265,7 +281,8 @@ def summary_dict(analysis: TossAnalysis) -> dict[str, Any]:
     toss = analysis.toss
     s: dict[str, Any] = {
         "toss": toss.name, "source": str(toss.source),
-        "status": "ok" if analysis.ok else "error", "error": analysis.error,
+        "status": analysis.status,
+        "error": "; ".join(analysis.uncertain) if analysis.uncertain else analysis.error,
         "frames_total": len(analysis.measurements), "frames_used": 0,
         "fps": toss.fps, "fps_source": toss.fps_source,
         "psi": None, "psi_folded": None, "psi_ci95": None, "psi_method": None,

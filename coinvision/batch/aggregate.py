@@ -103,13 +103,15 @@ def _sd(values: Sequence[float]) -> float | None:
 def batch_statistics(rows: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
     """The numbers of a batch's summary.json (without the tables), from its tosses.csv rows.
 
-    Keys: ``tosses``, ``ok``, ``error`` (counts); ``psi_n``, ``psi_mean``, ``psi_sd`` (rad,
+    Keys: ``tosses``, ``ok``, ``uncertain``, ``error`` (counts; only ``ok`` tosses enter the
+    statistics); ``psi_n``, ``psi_mean``, ``psi_sd`` (rad,
     sample sd); ``p_n``, ``p_mean``, ``p_median``, ``p_sd``; ``p_mean_se``, ``p_mean_ci95``
     [lo, hi], ``p_se_measurement`` (rms per-toss se), ``p_sd_between`` (see the module
     docstring); ``errors`` {toss: reason}. Statistics are None where there are no values.
     """
     rows = list(rows)
     ok = [r for r in rows if r.get("status") == "ok"]
+    n_uncertain = sum(r.get("status") == "uncertain" for r in rows)
     psi = [v for r in ok if (v := _finite(r.get("psi"))) is not None]
     p_rows = [(v, r) for r in ok if (v := _finite(r.get("p"))) is not None]
     p = [v for v, _ in p_rows]
@@ -118,7 +120,8 @@ def batch_statistics(rows: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
         lo, hi = _finite(r.get("p_ci95_lo")), _finite(r.get("p_ci95_hi"))
         intervals.append((lo, hi) if lo is not None and hi is not None and hi >= lo else None)
     out: dict[str, Any] = {
-        "tosses": len(rows), "ok": len(ok), "error": len(rows) - len(ok),
+        "tosses": len(rows), "ok": len(ok), "uncertain": n_uncertain,
+        "error": len(rows) - len(ok) - n_uncertain,
         "psi_n": len(psi),
         "psi_mean": statistics.fmean(psi) if psi else None,
         "psi_sd": _sd(psi),

@@ -108,8 +108,8 @@ class BatchResult:
 
     @property
     def n_error(self) -> int:
-        """Tosses with status ``error``."""
-        return sum(r["status"] != "ok" for r in self.rows)
+        """Tosses with status ``error`` (``uncertain`` ones were analysed)."""
+        return sum(r["status"] not in ("ok", "uncertain") for r in self.rows)
 
     @property
     def exit_code(self) -> int:
@@ -320,7 +320,8 @@ def run_batch(root: str | Path, *, out_dir: str | Path | None = None,
         if config.resume:
             summary = read_summary(out / task.name / SUMMARY_JSON)
             why = why_not_reusable(summary, _expected(task, frames[task.name], config, pipeline))
-            if why is None and summary is not None and summary.get("status", "ok") == "ok":
+            if why is None and summary is not None and summary.get("status", "ok") in (
+                    "ok", "uncertain"):
                 outcomes[task.name] = TossOutcome(task.name, "ok", summary=summary, reused=True)
                 continue
             log.debug("toss %s: not reused: %s", task.name, why or "it failed")
@@ -349,7 +350,7 @@ def run_batch(root: str | Path, *, out_dir: str | Path | None = None,
     for task in tasks:
         oc = outcomes[task.name]
         summary = oc.summary or {}
-        if oc.ok and summary.get("status", "ok") == "ok":
+        if oc.ok and summary.get("status", "ok") in ("ok", "uncertain"):
             rows.append(row_from_summary(task.name, summary, source=rel[task.name],
                                          frames_total=frames[task.name]))
         else:

@@ -35,6 +35,7 @@ EXTRA_COLUMNS: tuple[str, ...] = (
 COLUMNS: tuple[str, ...] = GUIDE_COLUMNS + EXTRA_COLUMNS
 
 OK = "ok"
+UNCERTAIN = "uncertain"
 ERROR = "error"
 
 def _pair(value: Any) -> tuple[Any, Any]:
@@ -51,7 +52,8 @@ def _pipeline_name(value: Any) -> Any:
 
 def row_from_summary(name: str, summary: Mapping[str, Any], *,
                      source: str = "", frames_total: int | None = None) -> dict[str, Any]:
-    """The tosses.csv row of a toss that was analysed (status ``ok``).
+    """The tosses.csv row of a toss that was analysed (status ``ok``, or ``uncertain`` with
+    the reasons in ``error`` when its summary says so).
 
     Parameters
     ----------
@@ -71,7 +73,9 @@ def row_from_summary(name: str, summary: Mapping[str, Any], *,
         warnings = [warnings]
     total = summary.get("frames_total", frames_total)
     return {
-        "toss": name, "status": OK, "error": "",
+        "toss": name,
+        "status": UNCERTAIN if summary.get("status") == UNCERTAIN else OK,
+        "error": str(summary.get("error") or "") if summary.get("status") == UNCERTAIN else "",
         "frames_used": summary.get("frames_used"),
         "psi": summary.get("psi"), "psi_folded": summary.get("psi_folded"),
         "psi_ci95_lo": psi_lo, "psi_ci95_hi": psi_hi,

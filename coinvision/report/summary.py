@@ -4,8 +4,13 @@ summary.json fields (GUIDE §8; angles in radians, rates in rev/s; null where no
 
 ``toss``            name of the toss (its directory's name, or the video's stem)
 ``source``          the path analysed
-``status``          "ok", or "error" when the toss could not be analysed (see ``error``)
-``error``           the one-line reason for status "error", else null
+``status``          "ok"; "uncertain" when ψ was estimated but is not to be trusted
+                    (coinvision.estimate.status); "error" when the toss could not be analysed
+``error``           the one-line reason for status "error" or "uncertain", else null
+``flight``          the flight window: first_frame, last_frame, release_t, end_t (s), end
+                    (catch | left_frame | clip_end); null when none was found
+``segmentation``    how the coin was segmented: method (background | threshold), reason,
+                    the sample's scores (coinvision.measure.background)
 ``frames_total``    frames in the clip (readable or not)
 ``frames_used``     frames whose normal entered the estimates
 ``fps``, ``fps_source``  frame rate used, and where it came from (option, toss.json, video,
@@ -72,6 +77,8 @@ def format_summary(summary: dict[str, Any]) -> str:
                      f"   p(psi, phi) = {_fmt(summary.get('p_psi_phi'))}"
                      f" (phi = {_fmt(summary.get('phi'), 3)} rad)")
         lines.append(f"  omega_N = {_fmt(summary.get('omega_n_rev_s'), 1)} rev/s")
+        if summary.get("status") == "uncertain":
+            lines.append(f"  status: uncertain: {summary.get('error')}")
     lines.append(f"  frames used {s.get('frames_used', 0)} of {s.get('frames_total', 0)}"
                  f" at {_fmt(s.get('fps'), 1)} fps ({s.get('fps_source', '?')})")
     calib = summary.get("calibration") or {}

@@ -1,0 +1,97 @@
+"""Honest status: is an estimated ψ to be trusted (``ok``) or not (``uncertain``)?
+
+A toss whose ψ was estimated is ``uncertain`` (summary.json and tosses.csv ``status``; the
+reasons, joined by "; ", in ``error``) when
+
+- **the estimates disagree**: the reported ψ and another estimate of it (plane fit,
+  precession model, Berry phase) differ by more than ``agree_z`` combined standard errors
+  (from their 95% intervals) plus ``agree_tol`` (a bias they share, rad);
+- **the spin is implausible**: ω_N/2π outside ``rev_s_range`` (rev/s; hand tosses turn at
+  30–45 rev/s, the paper's coins at 36–40), or **aliased**: more than ``max_rev_per_frame``
+  turns of the normal between frames (at ½ the samples cannot tell the spin from its
+  alias);
+- **too few frames** back it: fewer than ``min_frames`` frames used.
+
+Pure: reads a :class:`~coinvision.estimate.toss.TossEstimate`, no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from coinvision.estimate.toss import Z95
+
+
+@dataclass(frozen=True, kw_only=True)
+class StatusConfig:
+    """When a toss is ``uncertain`` (module docstring). Angles in rad, rates in rev/s."""
+
+    agree_z: float = 3.0
+    agree_tol: float = 0.002
+    rev_s_range: tuple[float, float] = (5.0, 100.0)
+    max_rev_per_frame: float = 0.35
+    min_frames: int = 15
+
+
+@dataclass(frozen=True)
+class TossStatus:
+    """``status`` (``ok`` | ``uncertain``) and the reasons (empty when ok)."""
+
+    status: str
+    reasons: tuple[str, ...] = ()
+
+    @property
+    def error(self) -> str | None:
+        """summary.json's ``error`` for this status: the reasons, or None when ok."""
+        return "; ".join(self.reasons) if self.reasons else None
+
+
+def _se(ci: Any) -> float:
+    if ci is None:
+        return math.nan
+    lo, hi = float(ci[0]), float(ci[1])
+    return (hi - lo) / (2.0 * Z95)
+
+
+def toss_status(est: Any, fps: float, config: StatusConfig | None = None) -> TossStatus:
+    """The status of an estimated toss (module docstring).
+
+    Parameters
+    ----------
+    est : TossEstimate
+        ``psi``, ``psi_ci95``, ``psi_method``, the three estimates with their intervals,
+        ``omega_n_rev_s`` and ``frames_used``.
+    fps : float
+        The clip's frame rate, 1/s.
+    config : StatusConfig
+    """
+    cfg = config or StatusConfig()
+    reasons: list[str] = []
+    others = {"plane": (est.psi_plane, est.psi_plane_ci95),
+              "model": (est.psi_model, est.psi_model_ci95),
+              "berry": (est.psi_berry, est.psi_berry_ci95)}
+    se_rep = _se(est.psi_ci95)
+    for name, (psi, ci) in others.items():
+        if name == est.psi_method or psi is None or not math.isfinite(psi):
+            continue
+        se = _se(ci)
+        if not (math.isfinite(se) and math.isfinite(se_rep)):
+            continue
+        tol = cfg.agree_z * math.hypot(se, se_rep) + cfg.agree_tol
+        d = float(psi) - float(est.psi)
+        if abs(d) > tol:
+            reasons.append(f"psi estimates disagree: {name} {psi:.4f} vs {est.psi_method} "
+                           f"{est.psi:.4f} rad (beyond {tol:.4f})")
+    rev = est.omega_n_rev_s
+    if rev is not None and math.isfinite(rev):
+        lo, hi = cfg.rev_s_range
+        if not lo <= rev <= hi:
+            reasons.append(f"implausible spin rate {rev:.1f} rev/s (outside {lo:g}-{hi:g})")
+        if fps > 0 and rev / fps > cfg.max_rev_per_frame:
+            reasons.append(f"spin {rev:.1f} rev/s is {rev / fps:.2f} turns per frame at "
+                           f"{fps:g} fps (aliased?)")
+    if est.frames_used < cfg.min_frames:
+        reasons.append(f"only {est.frames_used} frames used (fewer than {cfg.min_frames})")
+    return TossStatus("uncertain" if reasons else "ok", tuple(reasons))
