@@ -10,7 +10,9 @@ reasons, joined by "; ", in ``error``) when
   30–45 rev/s, the paper's coins at 36–40), or **aliased**: more than ``max_rev_per_frame``
   turns of the normal between frames (at ½ the samples cannot tell the spin from its
   alias);
-- **too few frames** back it: fewer than ``min_frames`` frames used.
+- **too few frames** back it: fewer than ``min_frames`` frames used;
+- **its interval is wide**: the reported ψ's 95% interval is wider than ±``max_halfwidth``
+  rad (the sign resolution or the fit could not pin it down).
 
 Pure: reads a :class:`~coinvision.estimate.toss.TossEstimate`, no I/O.
 """
@@ -33,6 +35,7 @@ class StatusConfig:
     rev_s_range: tuple[float, float] = (5.0, 100.0)
     max_rev_per_frame: float = 0.35
     min_frames: int = 15
+    max_halfwidth: float = 0.02
 
 
 @dataclass(frozen=True)
@@ -92,6 +95,9 @@ def toss_status(est: Any, fps: float, config: StatusConfig | None = None) -> Tos
         if fps > 0 and rev / fps > cfg.max_rev_per_frame:
             reasons.append(f"spin {rev:.1f} rev/s is {rev / fps:.2f} turns per frame at "
                            f"{fps:g} fps (aliased?)")
+    half = 0.5 * (float(est.psi_ci95[1]) - float(est.psi_ci95[0]))
+    if not half <= cfg.max_halfwidth:
+        reasons.append(f"psi interval ±{half:.4f} rad wider than ±{cfg.max_halfwidth:g}")
     if est.frames_used < cfg.min_frames:
         reasons.append(f"only {est.frames_used} frames used (fewer than {cfg.min_frames})")
     return TossStatus("uncertain" if reasons else "ok", tuple(reasons))

@@ -14,8 +14,9 @@ itself.
 
 :func:`choose_segmentation` decides, per clip, between this model and the plain threshold of
 the frame (:mod:`coinvision.measure.frame`): it scores both on the subsample (frames in which
-a solid, elliptical coin outline is found) and takes the model only where it finds the coin
-in more of them. Where the frames differ from the median over most of the image (a moving or
+a solid, elliptical coin outline is found, not at the same place as in another of them: a
+dark round object of the backdrop stays put) and takes the model only where it finds the
+coin in more of them. Where the frames differ from the median over most of the image (a moving or
 shaking camera, a cut) the model is not used, with a warning; nor where the coin stays put
 over most of the clip (the median is then the coin, and the model finds fewer coins).
 
@@ -150,8 +151,9 @@ class SegmentationChoice:
     reason : str
         Why (one line).
     scores : dict
-        Of the subsample's frames, how many gave a solid elliptical coin outline with each
-        method (``threshold``, ``background``), the sample's size (``frames``) and the median
+        Of the subsample's frames, how many gave a solid elliptical coin outline (not at the
+        same place as in another sample frame) with each method (``threshold``,
+        ``background``), the sample's size (``frames``) and the median
         fraction of the image that differs from the background (``changed``).
     warning : str or None
         A warning to report (a moving camera), else None.
@@ -169,24 +171,28 @@ class SegmentationChoice:
                 "sample": list(self.model.frames) if self.model is not None else None}
 
 
-def _good_outline(g8: np.ndarray, cfg: MeasureConfig) -> bool:
-    """A solid coin outline found by Otsu's threshold, elliptical within 1 px RMS."""
+def _good_outline(g8: np.ndarray, cfg: MeasureConfig, cap: int | None = None
+                  ) -> tuple[float, float] | None:
+    """The centre of a solid coin outline found by Otsu's threshold, elliptical within 1 px
+    RMS, or None."""
     from coinvision.measure.frame import _find_coin, _levels
 
     thr, dark, light = _levels(g8)
     if light - dark < cfg.min_contrast:
-        return False
+        return None
+    if cap is not None:
+        thr = min(thr, cap)
     cnt, flag, _ = _find_coin(g8, cfg, thr)
     if cnt is None or flag or len(cnt) < 12:
-        return False
+        return None
     pts = cnt[:, 0, :].astype(np.float32)
     try:
         (cx, cy), (d1, d2), ang = cv2.fitEllipseDirect(pts)
     except cv2.error:
-        return False
+        return None
     a, b = 0.5 * max(d1, d2), 0.5 * min(d1, d2)
     if not (a > 0 and b > 0):
-        return False
+        return None
     # distance of the outline's points from the ellipse, to first order: the algebraic
     # residual of the normalised equation times b/2 (exact on the axes, enough as a test)
     t = math.radians(ang if d1 >= d2 else ang + 90.0)
@@ -194,7 +200,19 @@ def _good_outline(g8: np.ndarray, cfg: MeasureConfig) -> bool:
     du, dv = pts[:, 0] - cx, pts[:, 1] - cy
     x, y = (c * du + s * dv) / a, (-s * du + c * dv) / b
     r = np.sqrt(x * x + y * y) - 1.0
-    return float(np.sqrt(np.mean((r * b) ** 2))) < 1.0
+    return (cx, cy) if float(np.sqrt(np.mean((r * b) ** 2))) < 1.0 else None
+
+
+def _moving_count(centres: list[tuple[float, float] | None]) -> int:
+    """Sample frames with a good outline that is not where another sample frame's is (within
+    2 px): a dark round object of the backdrop stays put, the tossed coin does not."""
+    pts = [c for c in centres if c is not None]
+    n = 0
+    for i, c in enumerate(pts):
+        if not any(j != i and math.hypot(c[0] - q[0], c[1] - q[1]) < 2.0
+                   for j, q in enumerate(pts)):
+            n += 1
+    return n
 
 
 def choose_segmentation(frames: Any, cfg: MeasureConfig) -> SegmentationChoice:
@@ -237,14 +255,15 @@ def choose_segmentation(frames: Any, cfg: MeasureConfig) -> SegmentationChoice:
         w = (f"the background changes over {100 * changed:.0f}% of the image between frames "
              "(a moving camera?): the coin is segmented by threshold")
         return SegmentationChoice("threshold", None, w, scores, warning=w)
-    good_t = sum(_good_outline(g, cfg) for g in images)
+    good_t = _moving_count([_good_outline(g, cfg) for g in images])
     scores["threshold"] = good_t
     if cfg.background == "auto" and good_t == len(images):
         return SegmentationChoice("threshold", None,
                                   "threshold finds the coin in every sample frame", scores)
-    good_b = sum(_good_outline(model.flatten(g)[0], cfg) for g in images)
+    cap = int(0.5 * model.level)
+    good_b = _moving_count([_good_outline(model.flatten(g)[0], cfg, cap) for g in images])
     scores["background"] = good_b
-    if cfg.background == "model" or good_b > good_t:
+    if cfg.background == "model" or good_b >= good_t:
         return SegmentationChoice("background", model,
                                   f"background model finds the coin in {good_b} of "
                                   f"{len(images)} sample frames, threshold in {good_t}",

@@ -11,8 +11,12 @@ the per-frame measurements alone:
    centre by less than ``static_fraction`` of its major axis and its b/a by less than
    ``static_ratio``, per frame) is a coin at rest (held, or lying) and ends a run; a coin
    spinning in flight changes its b/a or moves in nearly every frame;
-3. the flight is the run of moving frames with the most usable frames (at least
-   ``min_frames``); its first and last usable frames are the window;
+3. runs parted only by rejected frames (none cut by the border or empty) are joined (the
+   coin crossing a backdrop as dark as itself); the flight is the run of moving frames with
+   the most usable frames (at least ``min_frames``); its first and last usable frames are
+   the window, stretched to the clip's first (last) frame over at most ``max_gap``
+   rejected frames none of which is cut by the border or empty (a clip that starts or
+   ends in flight);
 4. how it ended: ``clip_end`` when the window reaches the clip's last frame (or only
    unreadable frames follow), ``left_frame`` when the next frame's coin is cut by the image
    border or gone while the rim's track, extrapolated one frame, comes within one semi-major
@@ -90,6 +94,12 @@ def _runs(frames: list[int], max_gap: int) -> list[list[int]]:
     return runs
 
 
+def measurements_between(measurements: list[FrameMeasurement], k0: int, k1: int
+                         ) -> list[FrameMeasurement]:
+    """The measurements of frames strictly between frames ``k0`` and ``k1``."""
+    return [m for m in measurements if k0 < m.frame < k1]
+
+
 def find_flight(measurements: list[FrameMeasurement], *, image_size: tuple[int, int],
                 config: FlightConfig | None = None) -> Flight | None:
     """The flight window of a clip, or None if it has none (module docstring).
@@ -117,13 +127,35 @@ def find_flight(measurements: list[FrameMeasurement], *, image_size: tuple[int, 
     # a frame moves if it moved since the previous usable frame (the first: toward the next)
     moving = np.concatenate((moved[:1], moved)) if len(moved) else np.zeros(1, bool)
     keep = [i for i in range(len(use)) if moving[i]]
+    runs = [[keep[i] for i in run] for run in _runs([int(frames[i]) for i in keep], cfg.max_gap)]
+    # runs parted only by rejected frames inside the image (the coin crossing a backdrop as
+    # dark as itself) are one flight; a coin at rest, cut by the border or gone parts them
+    merged: list[list[int]] = []
+    for run in runs:
+        if merged:
+            k0, k1 = use[merged[-1][-1]].frame, use[run[0]].frame
+            between = measurements_between(measurements, k0, k1)
+            if not any(m.usable or m.flags & {"touches_border", "no_coin"} for m in between):
+                merged[-1] = merged[-1] + run
+                continue
+        merged.append(run)
     best: list[int] | None = None
-    for run in _runs([int(frames[i]) for i in keep], cfg.max_gap):
+    for run in merged:
         if len(run) >= cfg.min_frames and (best is None or len(run) > len(best)):
-            best = [keep[i] for i in run]
+            best = run
     if best is None:
         return None
     first, last = use[best[0]], use[best[-1]]
+    # a clip that starts (ends) in flight: a few rejected frames before (after) the run,
+    # none of them cut by the border (a hand reaching in, the coin leaving), belong to it
+    before = [m for m in measurements if m.frame < first.frame]
+    if before and len(before) <= cfg.max_gap and not any(
+            m.usable or m.flags & {"touches_border", "no_coin"} for m in before):
+        first = before[0]
+    tail_after = [m for m in measurements if m.frame > last.frame]
+    if tail_after and len(tail_after) <= cfg.max_gap and not any(
+            m.usable or m.flags & {"touches_border", "no_coin"} for m in tail_after):
+        last = tail_after[-1]
     after = [m for m in measurements if m.frame > last.frame]
     if not after or all("unreadable" in m.flags for m in after):
         end = "clip_end"

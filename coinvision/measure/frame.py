@@ -188,8 +188,8 @@ def _pick_coin(contours: Any, shape: tuple[int, int], cfg: MeasureConfig, *,
     return None, "no_coin", "no dark component of plausible size"
 
 
-def _find_coin_near(g8: np.ndarray, cfg: MeasureConfig, hint: Ellipse
-                    ) -> tuple[np.ndarray, int, float, float] | None:
+def _find_coin_near(g8: np.ndarray, cfg: MeasureConfig, hint: Ellipse, *,
+                    cap: int | None = None) -> tuple[np.ndarray, int, float, float] | None:
     """The coin's outline found in a crop around ``hint``, with the crop's Otsu levels.
 
     The crop of half-size a·(1 + h/ρ + hint_margin) + hint_pad_px about the hint's centre
@@ -211,6 +211,8 @@ def _find_coin_near(g8: np.ndarray, cfg: MeasureConfig, hint: Ellipse
         return None
     crop = g8[v0:v1, u0:u1]
     thr, binary = cv2.threshold(crop, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
+    if cap is not None and thr > cap:
+        thr, binary = cv2.threshold(crop, cap, 255, cv2.THRESH_BINARY_INV)
     dark_mean = cv2.mean(crop, binary)[0]
     light_mean = cv2.mean(crop, cv2.bitwise_not(binary))[0]
     if light_mean - dark_mean < cfg.min_contrast:
@@ -448,13 +450,18 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
     face8, face_gs = g8, gs      # the coin's face is read in the frame itself
     if background is not None:   # find the coin and its rim against the static background
         g8, gs = background.flatten(gs)
-    near = _find_coin_near(g8, cfg, hint) if hint is not None else None
+    # against the background model the backdrop is at ``level`` and a cast shadow darkens it
+    # by up to ~half: the coin's black is looked for below half the level
+    cap = None if background is None else int(0.5 * background.level)
+    near = _find_coin_near(g8, cfg, hint, cap=cap) if hint is not None else None
     if near is not None:
         cnt, thr, dark_mean, light_mean = near
     else:
         if hint is not None:
             logger.debug("coin not found whole near the hint; searching the whole frame")
         thr, dark_mean, light_mean = _levels(g8)
+        if cap is not None and thr > cap:
+            thr = cap
         if light_mean - dark_mean < cfg.min_contrast:
             return FrameMeasurement(frame, t, flags=frozenset({"no_coin"}),
                                     reason=f"no dark object: grey classes {dark_mean:.0f} and "
