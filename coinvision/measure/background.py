@@ -15,10 +15,13 @@ itself.
 :func:`choose_segmentation` decides, per clip, between this model and the plain threshold of
 the frame (:mod:`coinvision.measure.frame`): it scores both on the subsample (frames in which
 a solid, elliptical coin outline is found, not at the same place as in another of them: a
-dark round object of the backdrop stays put) and takes the model only where it finds the
-coin in more of them. Where the frames differ from the median over most of the image (a moving or
-shaking camera, a cut) the model is not used, with a warning; nor where the coin stays put
-over most of the clip (the median is then the coin, and the model finds fewer coins).
+dark round object of the backdrop stays put). The threshold is kept where it finds the coin
+in every sample frame; otherwise the model is taken where it finds the coin in at least as
+many. Where the frames differ from the median over more than ``background_max_changed`` of
+the image (a moving or shaking camera, a cut) the model is not used, with a warning (a
+camera panning over a mostly uniform scene changes few pixels and is not detected; there
+the threshold suits). Nor is it where the coin stays put over most of the clip (the median
+is then the coin, and the model finds fewer coins).
 
 Pure numerics (no I/O); frames are read through the sequence passed in.
 """

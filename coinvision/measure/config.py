@@ -166,7 +166,7 @@ class MeasureConfig:
     midplane_tol_px: float = 1e-3
     background: Literal["auto", "model", "off"] = "auto"
     background_frames: int = 12
-    background_max_changed: float = 0.35
+    background_max_changed: float = 0.15
 
     def __post_init__(self) -> None:
         if self.threshold not in ("otsu", "adaptive"):

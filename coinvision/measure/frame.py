@@ -58,7 +58,7 @@ from coinvision.measure.subpixel import (
     refine_edge_points,
     sample_profiles,
 )
-from coinvision.measure.types import FrameMeasurement
+from coinvision.measure.types import REJECTING_FLAGS, FrameMeasurement
 
 logger = logging.getLogger(__name__)
 
@@ -438,6 +438,25 @@ class _Job(NamedTuple):
 def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
              hint: Ellipse | None, background: BackgroundModel | None = None
              ) -> tuple[FrameMeasurement, list[_Job], Ellipse | None]:
+    """:func:`_measure_once`; against a background model, a frame rejected as a poor fit is
+    measured again with the coin's black looked for below half the flattened backdrop's level
+    (a cast shadow darkens the backdrop by up to about half, and at Otsu's level it can join
+    the coin's outline). Only where that second pass is not rejected does it replace the
+    first (it sits the pixel outline deeper inside the edge, which the sub-pixel pass
+    mostly but not wholly undoes: ~0.05 px)."""
+    out = _measure_once(image, cfg, frame, t, hint, background)
+    if background is not None and "occluded_or_poor_fit" in out[0].flags:
+        again = _measure_once(image, cfg, frame, t, hint, background,
+                              cap=int(0.5 * background.level))
+        if not again[0].flags & REJECTING_FLAGS:
+            return again
+    return out
+
+
+def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
+                  hint: Ellipse | None, background: BackgroundModel | None = None,
+                  cap: int | None = None
+                  ) -> tuple[FrameMeasurement, list[_Job], Ellipse | None]:
     """:func:`measure_frame` up to its fits: the measurement without them, the fits to make
     (:func:`_apply_refinements`) and the rim's algebraic ellipse in the frame (or None for a
     rejected frame, which has no jobs). With ``background`` the coin and its rim are found in
@@ -450,9 +469,6 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
     face8, face_gs = g8, gs      # the coin's face is read in the frame itself
     if background is not None:   # find the coin and its rim against the static background
         g8, gs = background.flatten(gs)
-    # against the background model the backdrop is at ``level`` and a cast shadow darkens it
-    # by up to ~half: the coin's black is looked for below half the level
-    cap = None if background is None else int(0.5 * background.level)
     near = _find_coin_near(g8, cfg, hint, cap=cap) if hint is not None else None
     if near is not None:
         cnt, thr, dark_mean, light_mean = near

@@ -1,0 +1,118 @@
+"""The static camera's background model (coinvision.measure.background) and its use."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from coinvision.measure.background import (
+    _median_stack,
+    choose_segmentation,
+    estimate_background,
+    sample_indices,
+)
+from coinvision.measure.config import MeasureConfig
+from coinvision.measure.frame import measure_frame
+from coinvision.synth.camera import CameraParams
+from coinvision.synth.render import RenderParams
+from coinvision.synth.scene import SceneParams, make_backdrop, render_scene
+from coinvision.synth.simulate import TossParams
+
+
+@pytest.mark.parametrize("k", [5, 6, 11, 12])
+def test_median_stack_is_the_median(k):
+    rng = np.random.default_rng(k)
+    stack = [rng.integers(0, 256, (7, 9), dtype=np.uint8) for _ in range(k)]
+    assert np.array_equal(_median_stack(stack), np.median(np.stack(stack), axis=0))
+
+
+def test_sample_indices_spread_over_the_clip():
+    assert sample_indices(5, 12) == [0, 1, 2, 3, 4]
+    idx = sample_indices(1000, 12)
+    assert len(idx) == 12 and idx[0] == 0 and idx[-1] == 999
+
+
+class _Frames:
+    """A minimal indexable clip: ``len`` and ``[i].image``."""
+
+    def __init__(self, images):
+        self.images = images
+
+    def __len__(self):
+        return len(self.images)
+
+    def __getitem__(self, i):
+        return type("F", (), {"image": self.images[i]})()
+
+
+def _textured_clip(n=12, flicker=0.0):
+    """A dark disk crossing a wood backdrop, with a global gain per frame."""
+    bg = make_backdrop("wood", 120, 200, np.random.default_rng(0), scale_px=30)
+    vv, uu = np.mgrid[0:120, 0:200]
+    out = []
+    for k in range(n):
+        img = bg.copy()
+        img[np.hypot(uu - (20 + 14 * k), vv - 60) < 12] = 30.0
+        img *= 1.0 + flicker * math.sin(1.3 * k)
+        out.append(np.clip(np.rint(img), 0, 255).astype(np.uint8))
+    return bg, out
+
+
+def test_background_recovered_under_flicker():
+    bg, frames = _textured_clip(flicker=0.1)
+    model = estimate_background(frames, list(range(len(frames))))
+    # the median is of gain-corrected frames: the backdrop up to one global factor
+    scale = float(np.median(model.image / bg))
+    assert np.median(np.abs(model.image / scale - bg)) < 1.0       # quantisation: ±0.5 grey
+    # flattened: the backdrop is flat at the model's level, the disk stays dark
+    flat8, _ = model.flatten(frames[5])
+    disk = np.hypot(*np.mgrid[-60:60, -90:110]) < 8
+    assert np.std(flat8[~np.roll(disk, 0)][:2000]) < 4.0
+    assert flat8[60, 90] < 0.4 * model.level
+
+
+def test_choose_segmentation_textured_plain_and_moving_camera():
+    cfg = MeasureConfig()
+    _, frames = _textured_clip()
+    ch = choose_segmentation(_Frames(frames), cfg)
+    assert ch.method == "background" and ch.model is not None and ch.warning is None
+    vv, uu = np.mgrid[0:120, 0:200]
+    plain = []
+    for k in range(12):
+        f = np.full((120, 200), 200, np.uint8)
+        f[np.hypot(uu - (20 + 14 * k), vv - 60) < 12] = 30
+        plain.append(f)
+    assert choose_segmentation(_Frames(plain), cfg).method == "threshold"
+    wide = make_backdrop("wood", 120, 600, np.random.default_rng(1), scale_px=30)
+    moving = [np.clip(wide[:, 30 * k:30 * k + 200], 0, 255).astype(np.uint8)
+              for k in range(12)]      # the camera pans 30 px a frame
+    ch = choose_segmentation(_Frames(moving), cfg)
+    assert ch.method == "threshold" and "moving camera" in ch.warning
+    assert choose_segmentation(_Frames(frames), MeasureConfig(background="off")).model is None
+
+
+def test_rim_on_wood_with_the_model_as_on_a_plain_wall():
+    toss = TossParams(n_frames=40, fps=600.0, velocity_mm_s=(1600.0, 0.0, 0.0))
+    camera = CameraParams(width=240, height=180, scale_px_per_mm=60.0 / 30.6)
+    rp = RenderParams(supersample=3, noise_sigma=1.0)
+    wood, truth = render_scene(toss, camera, rp, SceneParams(backdrop="wood", shadow=0.3),
+                               seed=5)
+    plain, _ = render_scene(toss, camera, rp, SceneParams(), seed=5)
+    ch = choose_segmentation(_Frames(wood), MeasureConfig())
+    assert ch.method == "background"
+    diffs = []
+    for k in range(0, 40, 4):
+        if truth["frames"][k]["rim"]["b"] / truth["frames"][k]["rim"]["a"] < 0.4:
+            continue
+        m = measure_frame(wood[k], background=ch.model)
+        ref = measure_frame(plain[k])           # the threshold path on the plain wall
+        if m.rim_mid is not None and ref.rim_mid is not None:
+            e, r = m.rim_mid.ellipse, ref.rim_mid.ellipse
+            diffs.append(max(abs(e.cx - r.cx), abs(e.cy - r.cy), abs(e.b / e.a - r.b / r.a) * e.a))
+    # most such frames measured, and as on the plain wall to a tenth of a pixel: the grain
+    # and the shadow under the rim move a few half-level crossings, which the fit averages
+    # (measured: median 0.05 px; the rejected-frame retry below half the level adds ~0.05)
+    assert len(diffs) >= 4
+    assert float(np.median(diffs)) < 0.1
