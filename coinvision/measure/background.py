@@ -175,9 +175,9 @@ class SegmentationChoice:
 
 
 def _good_outline(g8: np.ndarray, cfg: MeasureConfig, cap: int | None = None
-                  ) -> tuple[float, float] | None:
-    """The centre of a solid coin outline found by Otsu's threshold, elliptical within 1 px
-    RMS, or None."""
+                  ) -> tuple[float, float, float, float] | None:
+    """(centre u, v, semi-axes a, b), px, of a solid coin outline found by Otsu's threshold
+    (at most ``cap``), elliptical within 1 px RMS, or None."""
     from coinvision.measure.frame import _find_coin, _levels
 
     thr, dark, light = _levels(g8)
@@ -203,16 +203,18 @@ def _good_outline(g8: np.ndarray, cfg: MeasureConfig, cap: int | None = None
     du, dv = pts[:, 0] - cx, pts[:, 1] - cy
     x, y = (c * du + s * dv) / a, (-s * du + c * dv) / b
     r = np.sqrt(x * x + y * y) - 1.0
-    return (cx, cy) if float(np.sqrt(np.mean((r * b) ** 2))) < 1.0 else None
+    return (cx, cy, a, b) if float(np.sqrt(np.mean((r * b) ** 2))) < 1.0 else None
 
 
-def _moving_count(centres: list[tuple[float, float] | None]) -> int:
-    """Sample frames with a good outline that is not where another sample frame's is (within
-    2 px): a dark round object of the backdrop stays put, the tossed coin does not."""
-    pts = [c for c in centres if c is not None]
+def _moving_count(outlines: list[tuple[float, float, float, float] | None]) -> int:
+    """Sample frames with a good outline unlike every other sample frame's (another centre
+    within 2 px and semi-axes within 1 px): a dark round object of the backdrop stays put
+    and keeps its shape, the tossed coin moves or turns."""
+    pts = [c for c in outlines if c is not None]
     n = 0
     for i, c in enumerate(pts):
         if not any(j != i and math.hypot(c[0] - q[0], c[1] - q[1]) < 2.0
+                   and abs(c[2] - q[2]) < 1.0 and abs(c[3] - q[3]) < 1.0
                    for j, q in enumerate(pts)):
             n += 1
     return n
@@ -263,10 +265,11 @@ def choose_segmentation(frames: Any, cfg: MeasureConfig) -> SegmentationChoice:
     if cfg.background == "auto" and good_t == len(images):
         return SegmentationChoice("threshold", None,
                                   "threshold finds the coin in every sample frame", scores)
+
     cap = int(0.5 * model.level)
     good_b = _moving_count([_good_outline(model.flatten(g)[0], cfg, cap) for g in images])
     scores["background"] = good_b
-    if cfg.background == "model" or good_b >= good_t:
+    if cfg.background == "model" or (good_b > 0 and good_b >= good_t):
         return SegmentationChoice("background", model,
                                   f"background model finds the coin in {good_b} of "
                                   f"{len(images)} sample frames, threshold in {good_t}",
