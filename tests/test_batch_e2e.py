@@ -58,7 +58,9 @@ def test_good_batch_recovers_psi_and_writes_everything(good_run: Path):
     rows = read_tosses_csv(good_run / "tosses.csv")
     assert [r["toss"] for r in rows] == ["toss1", "toss2"]
     for r, psi in zip(rows, PSI):
-        assert r["status"] == "ok" and r["error"] == ""
+        # 20-frame renders: a toss backed by few frames is analysed but honestly uncertain
+        assert r["status"] in ("ok", "uncertain")
+        assert (r["error"] == "") == (r["status"] == "ok")
         assert abs(float(r["psi"]) - psi) < 0.05
         assert float(r["psi_ci95_lo"]) <= float(r["psi"]) <= float(r["psi_ci95_hi"])
         assert float(r["p_ci95_lo"]) <= float(r["p"]) <= float(r["p_ci95_hi"])
@@ -66,7 +68,10 @@ def test_good_batch_recovers_psi_and_writes_everything(good_run: Path):
         assert float(r["psi"]) == s["psi"] and int(r["frames_used"]) == s["frames_used"]
         assert (good_run / r["toss"] / "frames.csv").is_file()
     summary = json.loads((good_run / "summary.json").read_text())
-    assert (summary["tosses"], summary["ok"], summary["error"]) == (2, 2, 0)
+    n_unc = sum(r["status"] == "uncertain" for r in rows)
+    assert (summary["tosses"], summary["ok"], summary["uncertain"], summary["error"]) == (
+        2, 2 - n_unc, n_unc, 0)
+    assert summary["ok"] >= 1
     lo, hi = summary["p_mean_ci95"]
     assert lo <= summary["p_mean"] <= hi
     table1 = (good_run / "table1.txt").read_text()
