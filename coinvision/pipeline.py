@@ -198,7 +198,8 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
     warnings.extend(warnings_est)
     uncertain: tuple[str, ...] = ()
     if estimate is not None:
-        uncertain = toss_status(estimate, float(toss.fps)).reasons
+        disk = sum(m.usable and m.inner is not None for m in measurements)
+        uncertain = toss_status(estimate, float(toss.fps), disk_frames=disk).reasons
         warnings.extend(f"uncertain: {r}" for r in uncertain)
     return TossAnalysis(toss, pipeline, measurements, calibration, estimate, error, warnings,
                         camera, segmentation, flight, uncertain)

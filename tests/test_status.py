@@ -37,6 +37,12 @@ def test_wide_interval_is_uncertain():
     assert st.status == "uncertain" and "interval" in st.error
 
 
+def test_unreadable_face_is_uncertain():
+    st = toss_status(_est(), 600.0, disk_frames=2)
+    assert st.status == "uncertain" and "painted disk" in st.error
+    assert toss_status(_est(), 600.0, disk_frames=40).status == "ok"
+
+
 def test_berry_disagreement_counts_too():
     st = toss_status(_est(psi_berry=1.05, psi_berry_ci95=(1.045, 1.055)), 600.0)
     assert st.status == "uncertain" and "berry" in st.error

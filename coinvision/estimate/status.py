@@ -12,7 +12,11 @@ reasons, joined by "; ", in ``error``) when
   alias);
 - **too few frames** back it: fewer than ``min_frames`` frames used;
 - **its interval is wide**: the reported ψ's 95% interval is wider than ±``max_halfwidth``
-  rad (the sign resolution or the fit could not pin it down).
+  rad (the sign resolution or the fit could not pin it down);
+- **the face cannot be read**: the painted disk was measured in fewer than
+  ``min_disk_frames`` frames (glare, a disk that reads mid-grey, or the painted face never
+  turned to the camera): which face is seen, and the normals' thickness-free ellipse, then
+  rest on the coin's outline alone.
 
 Pure: reads a :class:`~coinvision.estimate.toss.TossEstimate`, no I/O.
 """
@@ -36,6 +40,7 @@ class StatusConfig:
     max_rev_per_frame: float = 0.35
     min_frames: int = 15
     max_halfwidth: float = 0.02
+    min_disk_frames: int = 5
 
 
 @dataclass(frozen=True)
@@ -58,7 +63,8 @@ def _se(ci: Any) -> float:
     return (hi - lo) / (2.0 * Z95)
 
 
-def toss_status(est: Any, fps: float, config: StatusConfig | None = None) -> TossStatus:
+def toss_status(est: Any, fps: float, config: StatusConfig | None = None, *,
+                disk_frames: int | None = None) -> TossStatus:
     """The status of an estimated toss (module docstring).
 
     Parameters
@@ -69,6 +75,8 @@ def toss_status(est: Any, fps: float, config: StatusConfig | None = None) -> Tos
     fps : float
         The clip's frame rate, 1/s.
     config : StatusConfig
+    disk_frames : int, optional
+        Frames in which the painted disk was measured (None: not checked).
     """
     cfg = config or StatusConfig()
     reasons: list[str] = []
@@ -98,6 +106,9 @@ def toss_status(est: Any, fps: float, config: StatusConfig | None = None) -> Tos
     half = 0.5 * (float(est.psi_ci95[1]) - float(est.psi_ci95[0]))
     if not half <= cfg.max_halfwidth:
         reasons.append(f"psi interval ±{half:.4f} rad wider than ±{cfg.max_halfwidth:g}")
+    if disk_frames is not None and disk_frames < cfg.min_disk_frames:
+        reasons.append(f"the painted disk was measured in only {disk_frames} frames (fewer "
+                       f"than {cfg.min_disk_frames}): the face cannot be read")
     if est.frames_used < cfg.min_frames:
         reasons.append(f"only {est.frames_used} frames used (fewer than {cfg.min_frames})")
     return TossStatus("uncertain" if reasons else "ok", tuple(reasons))
