@@ -7,11 +7,14 @@ included, as the pipeline runs, it times per frame:
 - the threshold path: :func:`coinvision.measure.measure_frames` without a background (on the
   same frames, most of them then rejected, so the same toss is also timed on a plain wall);
 - the background path: :func:`coinvision.measure.background.choose_segmentation` (decoding
-  and scoring its sample of frames, the median) plus ``measure_frames`` with the model;
+  and scoring its sample of frames, the median) plus ``measure_frames`` with the model, on
+  the wood clip and (forced, ``background="model"``) on the plain one;
 
 and prints the background path's time per frame over the threshold path's on the plain wall
-(the measurement as it is today), for clips of ``--frames`` frames (the choice's fixed cost
-is spread over the clip: longer clips pay less per frame). Interleaved, best of rounds.
+(the measurement as it is today): on the same plain frames (what the model itself adds) and
+on the wood frames (which also have more outline points to trim), for clips of ``--frames``
+frames (the choice's fixed cost is spread over the clip: longer clips pay less per frame).
+Interleaved, best of rounds.
 
     python benchmarks/bench_background.py [--frames 100 400] [--rounds 3] [--size 320x240]
 """
@@ -68,11 +71,14 @@ def main(argv: list[str] | None = None) -> int:
     cv2.setNumThreads(1)
     w, h = (int(x) for x in args.size.lower().split("x"))
     cfg_off, cfg = MeasureConfig(background="off"), MeasureConfig()
-    print(f"{'frames':>6s} {'plain thr ms/f':>14s} {'wood thr ms/f':>13s} "
-          f"{'wood model ms/f':>15s} {'(choice ms)':>11s} {'model/plain':>11s}")
+    print(f"{'frames':>6s} {'plain thr ms/f':>14s} {'plain model':>11s} {'wood thr':>8s} "
+          f"{'wood model':>10s} {'(choice ms)':>11s} {'plain model/thr':>15s} "
+          f"{'wood model/plain thr':>20s}")
     for n in args.frames:
         plain, wood = _clip(n, w, h, "none"), _clip(n, w, h, "wood")
-        best = {"plain": np.inf, "wood": np.inf, "model": np.inf, "choice": np.inf}
+        best = {"plain": np.inf, "wood": np.inf, "model": np.inf, "choice": np.inf,
+                "plain_model": np.inf}
+        forced = MeasureConfig(background="model")
         for _ in range(args.rounds):
             t0 = time.perf_counter()
             measure_frames(iter(plain), cfg_off)
@@ -87,9 +93,14 @@ def main(argv: list[str] | None = None) -> int:
             best["model"] = min(best["model"], time.perf_counter() - t0)
             best["choice"] = min(best["choice"], t1 - t0)
             assert ch.method == "background", ch.reason
+            t0 = time.perf_counter()
+            chp = choose_segmentation(plain, forced)
+            measure_frames(iter(plain), forced, background=chp.model)
+            best["plain_model"] = min(best["plain_model"], time.perf_counter() - t0)
         ms = {k: 1e3 * v / n for k, v in best.items()}
-        print(f"{n:6d} {ms['plain']:14.3f} {ms['wood']:13.3f} {ms['model']:15.3f} "
-              f"{1e3 * best['choice']:11.1f} {ms['model'] / ms['plain']:11.2f}")
+        print(f"{n:6d} {ms['plain']:14.3f} {ms['plain_model']:11.3f} {ms['wood']:8.3f} "
+              f"{ms['model']:10.3f} {1e3 * best['choice']:11.1f} "
+              f"{ms['plain_model'] / ms['plain']:15.2f} {ms['model'] / ms['plain']:20.2f}")
     return 0
 
 
