@@ -32,10 +32,13 @@ from coinvision.camera.shutter import (
     midplane_outline,
 )
 from coinvision.errors import AnalysisError
+from coinvision.estimate.status import toss_status
 from coinvision.estimate.toss import EstimateConfig, TossEstimate, estimate_toss
 from coinvision.ingest.toss import Toss
+from coinvision.measure.background import BackgroundModel, SegmentationChoice, choose_segmentation
 from coinvision.measure.calibration import CalibrationReport, check_calibration
 from coinvision.measure.config import MeasureConfig
+from coinvision.measure.flight import Flight, FlightConfig, find_flight, mark_outside
 from coinvision.measure.frame import PointMap, measure_frames
 from coinvision.measure.table import COLUMNS as MEASURE_COLUMNS
 from coinvision.measure.table import format_csv, measurement_rows
@@ -73,6 +76,15 @@ class TossAnalysis:
         Every warning of every stage, in order.
     camera : CameraModel or None
         The camera model the normals were computed with (issue 7; summary.json ``camera``).
+    segmentation : SegmentationChoice or None
+        How the coin was segmented: against a background model or by threshold
+        (summary.json ``segmentation``).
+    flight : Flight or None
+        The flight window (summary.json ``flight``); frames outside it are flagged
+        ``not_in_flight``.
+    uncertain : tuple of str
+        Why an estimated ψ is not to be trusted (:mod:`coinvision.estimate.status`); empty
+        when it is (status ``ok``).
     """
 
     toss: Toss
@@ -83,11 +95,21 @@ class TossAnalysis:
     error: str | None = None
     warnings: list[str] = field(default_factory=list)
     camera: CameraModel | None = None
+    segmentation: SegmentationChoice | None = None
+    flight: Flight | None = None
+    uncertain: tuple[str, ...] = ()
 
     @property
     def ok(self) -> bool:
         """True if ψ was estimated."""
         return self.estimate is not None
+
+    @property
+    def status(self) -> str:
+        """``ok``, ``uncertain`` (ψ estimated, but see :attr:`uncertain`) or ``error``."""
+        if self.estimate is None:
+            return "error"
+        return "uncertain" if self.uncertain else "ok"
 
 
 def stage_configs(pipeline: PipelineConfig, toss: Toss
@@ -122,7 +144,8 @@ ROLLING_SHUTTER_SE_FLOOR = math.radians(2.0)
 
 def _measure_rolling(toss: Toss, cfg: MeasureConfig, point_map: PointMap | None,
                      estimate_cfg: EstimateConfig, normals_cfg: NormalsConfig, signs_method: str,
-                     signs_cfg: SignsConfig, warnings: list[str]) -> list[FrameMeasurement]:
+                     signs_cfg: SignsConfig, warnings: list[str], *,
+                     background: BackgroundModel | None = None) -> list[FrameMeasurement]:
     """The measurements of a rolling-shutter toss (``coinvision.camera.shutter``).
 
     A first pass measures the outlines as seen (residual tests widened; each frame at its
@@ -144,7 +167,8 @@ def _measure_rolling(toss: Toss, cfg: MeasureConfig, point_map: PointMap | None,
         seen.setdefault(int(k), {})[name] = q
         return q
 
-    first = centre_row_times(measure_frames(toss.frames, relaxed, point_map=keep), shutter)
+    first = centre_row_times(measure_frames(toss.frames, relaxed, point_map=keep,
+                                               background=background), shutter)
     frame_t = {int(fr.index): float(fr.t) for fr in toss.frames}
     # the sheared outlines' normals are off by a degree or two and their inner/rim centre
     # offsets (the tilt cue) by far more: the first pass trusts neither
@@ -185,7 +209,7 @@ def _measure_rolling(toss: Toss, cfg: MeasureConfig, point_map: PointMap | None,
                                     0.5 * cfg.coin_thickness_ratio)
         return corr(point_map(p, k, name) if point_map is not None else p, k, name)
 
-    second = measure_frames(toss.frames, relaxed, point_map=mapped)
+    second = measure_frames(toss.frames, relaxed, point_map=mapped, background=background)
     return [_held_to(m, cfg, corr) for m in second]
 
 
@@ -222,6 +246,9 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
     measure_cfg, normals_cfg, signs_method, signs_cfg, estimate_cfg = stage_configs(
         pipeline, toss)
     warnings = list(toss.warnings)
+    segmentation = choose_segmentation(toss.frames, measure_cfg)
+    if segmentation.warning:
+        warnings.append(segmentation.warning)
     lens = None   # the lens to undistort the edge points with (camera_matrix, dist_coeffs)
     if toss.meta.camera_matrix is not None or toss.meta.dist_coeffs:
         height, width = toss.frames.shape
@@ -230,12 +257,20 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
     point_map = None if lens is None else (lambda p, k, name: lens.undistort(p))
     if toss.meta.rolling_shutter_readout_s > 0:
         measurements = _measure_rolling(toss, measure_cfg, point_map, estimate_cfg,
-                                        normals_cfg, signs_method, signs_cfg, warnings)
+                                        normals_cfg, signs_method, signs_cfg, warnings,
+                                        background=segmentation.model)
         # the un-sheared outlines' normals keep errors of about a degree
         normals_cfg = replace(normals_cfg,
                               se_floor=max(normals_cfg.se_floor, ROLLING_SHUTTER_SE_FLOOR))
     else:
-        measurements = measure_frames(toss.frames, measure_cfg, point_map=point_map)
+        measurements = measure_frames(toss.frames, measure_cfg, point_map=point_map,
+                                      background=segmentation.model)
+    flight: Flight | None = None
+    if any(m.usable for m in measurements):
+        height, width = toss.frames.shape
+        flight = find_flight(measurements, image_size=(int(width), int(height)))
+    if flight is not None:
+        measurements = mark_outside(measurements, flight)
     unreadable = [m for m in measurements if "unreadable" in m.flags]
     if unreadable:
         warnings.append(f"{len(unreadable)} unreadable frame(s) skipped: "
@@ -250,7 +285,15 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
         error = (f"none of the {len(measurements)} frames could be read "
                  f"(first: {unreadable[0].reason})")
         warnings.append(error)
-        return TossAnalysis(toss, pipeline, measurements, calibration, None, error, warnings)
+        return TossAnalysis(toss, pipeline, measurements, calibration, None, error, warnings,
+                            segmentation=segmentation, flight=flight)
+    if flight is None and sum(m.usable for m in measurements) >= FlightConfig().min_frames:
+        warnings.extend(w for w in calibration.warnings if w not in warnings)
+        error = ("no flight found: the coin was measured in "
+                 f"{sum(m.usable for m in measurements)} frames but does not move in them")
+        warnings.append(error)
+        return TossAnalysis(toss, pipeline, measurements, calibration, None, error, warnings,
+                            segmentation=segmentation, flight=flight)
     cam_cfg = camera_config or CameraConfig()
     if focal_px is not None:
         cam_cfg = replace(cam_cfg, focal_px=float(focal_px))
@@ -282,8 +325,13 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
     calibration = calibration_with_camera(calibration, camera)
     warnings.extend(w for w in calibration.warnings if w not in warnings)
     warnings.extend(warnings_est)
+    uncertain: tuple[str, ...] = ()
+    if estimate is not None:
+        disk = sum(m.usable and m.inner is not None for m in measurements)
+        uncertain = toss_status(estimate, float(toss.fps), disk_frames=disk).reasons
+        warnings.extend(f"uncertain: {r}" for r in uncertain)
     return TossAnalysis(toss, pipeline, measurements, calibration, estimate, error, warnings,
-                        camera)
+                        camera, segmentation, flight, uncertain)
 
 
 #: The columns of frames.csv, in order: the measurement columns, then the normals'.
@@ -377,7 +425,8 @@ def summary_dict(analysis: TossAnalysis) -> dict[str, Any]:
     toss = analysis.toss
     s: dict[str, Any] = {
         "toss": toss.name, "source": str(toss.source),
-        "status": "ok" if analysis.ok else "error", "error": analysis.error,
+        "status": analysis.status,
+        "error": "; ".join(analysis.uncertain) if analysis.uncertain else analysis.error,
         "frames_total": len(analysis.measurements), "frames_used": 0,
         "fps": toss.fps, "fps_source": toss.fps_source,
         "psi": None, "psi_folded": None, "psi_ci95": None, "psi_method": None,
@@ -389,6 +438,9 @@ def summary_dict(analysis: TossAnalysis) -> dict[str, Any]:
     s["calibration"] = analysis.calibration.to_dict()
     s["camera"] = analysis.camera.to_dict() if analysis.camera is not None else None
     s["camera_file"] = _camera_file(analysis)
+    s["flight"] = analysis.flight.to_dict() if analysis.flight is not None else None
+    s["segmentation"] = (analysis.segmentation.to_dict()
+                         if analysis.segmentation is not None else None)
     s.setdefault("sign_resolution", None)
     s["warnings"] = list(dict.fromkeys(analysis.warnings))
     s["pipeline"] = analysis.pipeline.to_dict()

@@ -3,8 +3,12 @@
 The pipeline for one grey image (all pure; no I/O):
 
 1. **Threshold** the whole frame (global Otsu, or a local-mean adaptive threshold) into dark
-   and light; the coin is black on a lighter background. With a tracking hint, a crop around
-   the coin's predicted place at the crop's own Otsu level first (:func:`_find_coin_near`).
+   and light; the coin is black on a lighter background. With a background model of the
+   static camera (:mod:`coinvision.measure.background`), the frame flattened against it
+   (the backdrop's texture, clutter and uneven light divided out) is thresholded instead,
+   and the rim's edges are found in it; steps 4–5 read the frame itself. With a tracking
+   hint, a crop around the coin's predicted place at the crop's own Otsu level first
+   (:func:`_find_coin_near`).
 2. **Find the coin** among the dark components' outer outlines: not smaller than
    ``min_area_px``, not larger than ``max_area_fraction`` of the frame (background), not cut by
    the border (→ ``touches_border``), convex enough (solidity, → ``occluded_or_poor_fit``),
@@ -44,6 +48,7 @@ import numpy as np
 from coinvision.geometry.ellipse import Ellipse, EllipseFit, FitFailure
 from coinvision.geometry.ellipse_batch import complete_fits
 from coinvision.measure import _fit
+from coinvision.measure.background import BackgroundModel
 from coinvision.measure.config import DEFAULT_CONFIG, MeasureConfig
 from coinvision.measure.subpixel import (
     ellipse_normals,
@@ -53,7 +58,7 @@ from coinvision.measure.subpixel import (
     refine_edge_points,
     sample_profiles,
 )
-from coinvision.measure.types import FrameMeasurement
+from coinvision.measure.types import REJECTING_FLAGS, FrameMeasurement
 
 logger = logging.getLogger(__name__)
 
@@ -198,8 +203,8 @@ def _pick_coin(contours: Any, shape: tuple[int, int], cfg: MeasureConfig, *,
     return None, "no_coin", "no dark component of plausible size"
 
 
-def _find_coin_near(g8: np.ndarray, cfg: MeasureConfig, hint: Ellipse
-                    ) -> tuple[np.ndarray, int, float, float] | None:
+def _find_coin_near(g8: np.ndarray, cfg: MeasureConfig, hint: Ellipse, *,
+                    cap: int | None = None) -> tuple[np.ndarray, int, float, float] | None:
     """The coin's outline found in a crop around ``hint``, with the crop's Otsu levels.
 
     The crop of half-size a·(1 + h/ρ + hint_margin) + hint_pad_px about the hint's centre
@@ -221,6 +226,8 @@ def _find_coin_near(g8: np.ndarray, cfg: MeasureConfig, hint: Ellipse
         return None
     crop = g8[v0:v1, u0:u1]
     thr, binary = cv2.threshold(crop, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
+    if cap is not None and thr > cap:
+        thr, binary = cv2.threshold(crop, cap, 255, cv2.THRESH_BINARY_INV)
     dark_mean = cv2.mean(crop, binary)[0]
     light_mean = cv2.mean(crop, cv2.bitwise_not(binary))[0]
     if light_mean - dark_mean < cfg.min_contrast:
@@ -255,6 +262,13 @@ def _residual_check_ellipse(e: Ellipse, pts: np.ndarray, cfg: MeasureConfig, wha
     if worst > cfg.max_residual_px:
         return f"{what} largest residual {worst:.2f} px > {cfg.max_residual_px}"
     return ""
+
+
+def _inliers(e: Ellipse, pts: np.ndarray, cfg: MeasureConfig) -> np.ndarray:
+    """Which points lie within 3 robust σ (1.4826·MAD, at least ``max_rms_px``) of ``e``."""
+    r = ellipse_residuals(e, pts)
+    sig = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+    return np.abs(r) <= max(3.0 * sig, cfg.max_rms_px)
 
 
 def _first_ellipse(pts: np.ndarray, method: str = "direct") -> Ellipse | None:
@@ -385,7 +399,8 @@ def _shift(f: EllipseFit, du: float, dv: float) -> EllipseFit:
 
 def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONFIG, *,
                   frame: int = 0, t: float = 0.0, hint: Ellipse | None = None,
-                  bit_depth: int | None = None) -> FrameMeasurement:
+                  bit_depth: int | None = None,
+                  background: BackgroundModel | None = None) -> FrameMeasurement:
     """Measure the coin in one grey frame.
 
     Parameters
@@ -407,6 +422,10 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
     bit_depth : int, optional
         Significant bits of a ``uint16`` image (12 for a 12-bit camera); None: inferred from
         the image's maximum.
+    background : BackgroundModel, optional
+        The static camera's background (:mod:`coinvision.measure.background`): the coin and
+        its rim are then found in the frame flattened against it (textured, cluttered or
+        unevenly lit backdrops); the painted disk and the marker in the frame itself.
 
     Returns
     -------
@@ -416,7 +435,7 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
         A frame with a rejecting flag (no_coin, touches_border, occluded_or_poor_fit,
         unreadable) has no rim and no inner fit.
     """
-    m, jobs, _ = _measure(image, config, frame, t, hint, bit_depth)
+    m, jobs, _ = _measure(image, config, frame, t, hint, bit_depth, background)
     return _apply_refinements([(m, jobs)])[0]
 
 
@@ -437,22 +456,49 @@ class _Job(NamedTuple):
 
 
 def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
-             hint: Ellipse | None, bit_depth: int | None = None
+             hint: Ellipse | None, bit_depth: int | None = None,
+             background: BackgroundModel | None = None
              ) -> tuple[FrameMeasurement, list[_Job], Ellipse | None]:
+    """:func:`_measure_once`; against a background model, a frame rejected as a poor fit is
+    measured again with the coin's black looked for below half the flattened backdrop's level
+    (a cast shadow darkens the backdrop by up to about half, and at Otsu's level it can join
+    the coin's outline). Only where that second pass is not rejected does it replace the
+    first (it sits the pixel outline deeper inside the edge, which the sub-pixel pass
+    mostly but not wholly undoes: ~0.05 px)."""
+    out = _measure_once(image, cfg, frame, t, hint, bit_depth, background)
+    if background is not None and "occluded_or_poor_fit" in out[0].flags:
+        again = _measure_once(image, cfg, frame, t, hint, bit_depth, background,
+                              cap=int(0.5 * background.level))
+        if not again[0].flags & REJECTING_FLAGS:
+            return again
+    return out
+
+
+def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
+                  hint: Ellipse | None, bit_depth: int | None = None,
+                  background: BackgroundModel | None = None, cap: int | None = None
+                  ) -> tuple[FrameMeasurement, list[_Job], Ellipse | None]:
     """:func:`measure_frame` up to its fits: the measurement without them, the fits to make
     (:func:`_apply_refinements`) and the rim's algebraic ellipse in the frame (or None for a
-    rejected frame, which has no jobs)."""
+    rejected frame, which has no jobs). With ``background`` the coin and its rim are found in
+    the frame flattened against it (:meth:`BackgroundModel.flatten`); the inner disk and the
+    marker are read in the frame itself."""
     if image is None:
         return FrameMeasurement(frame, t, flags=frozenset({"unreadable"}),
                                 reason="no image (frame could not be read)"), [], None
     g8, gs = _grey(image, bit_depth)
-    near = _find_coin_near(g8, cfg, hint) if hint is not None else None
+    face8, face_gs = g8, gs      # the coin's face is read in the frame itself
+    if background is not None:   # find the coin and its rim against the static background
+        g8, gs = background.flatten(gs)
+    near = _find_coin_near(g8, cfg, hint, cap=cap) if hint is not None else None
     if near is not None:
         cnt, thr, dark_mean, light_mean = near
     else:
         if hint is not None:
             logger.debug("coin not found whole near the hint; searching the whole frame")
         thr, dark_mean, light_mean = _levels(g8)
+        if cap is not None and thr > cap:
+            thr = cap
         if light_mean - dark_mean < cfg.min_contrast:
             return FrameMeasurement(frame, t, flags=frozenset({"no_coin"}),
                                     reason=f"no dark object: grey classes {dark_mean:.0f} and "
@@ -479,14 +525,20 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
     hist = cv2.calcHist([roi8], [0], eroded, [256], [0, 256]).ravel()
     dark_top = thr + 1 if cfg.threshold == "otsu" else int(0.5 * (dark_mean + light_mean))
     dark = _mode(hist, 0, dark_top)
+    rim_roi, rim_dark = roi, dark
+    if background is not None:   # the face: the frame's own grey levels
+        roi = np.ascontiguousarray(face_gs[y0:y1, x0:x1], dtype=np.float32)
+        roi8 = face8[y0:y1, x0:x1]
+        hist = cv2.calcHist([roi8], [0], eroded, [256], [0, 256]).ravel()
+        dark = _mode(hist, 0, dark_top)
 
     # rim: one sub-pixel pass from the pixel outline (with the level just inside each point)
     if not cfg.subpixel:
         rim_pts = pts
     elif cfg.rim_local_inside:
-        rim_pts = _refine_local_inside(roi, pts, dark, cfg, from_pixels=True)
+        rim_pts = _refine_local_inside(rim_roi, pts, rim_dark, cfg, from_pixels=True)
     else:
-        rim_pts = _refine(roi, pts, dark, None, cfg)
+        rim_pts = _refine(rim_roi, pts, rim_dark, None, cfg)
     if rim_pts is None:
         return _rejected(frame, t, "rim edge not found along most of the outline")
     # The fits here are OpenCV's algebraic ones (bare ellipses); their rms and covariance,
@@ -513,6 +565,26 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
         if e_mid is not None:
             plane = e_mid
             mid_pts = midplane_points(rim_pts, e_mid, 0.5 * cfg.coin_thickness_ratio)
+    if background is not None:
+        # Against a textured backdrop the rim band can match the backdrop behind it (a grey
+        # band over a dark grain): there the outline cuts into the coin. Those points are
+        # dropped (twice, each time against the ellipse of the rest) if most remain.
+        n0 = len(rim_pts)
+        for _ in range(2):
+            ok = _inliers(plane, mid_pts if mid_pts is not None else rim_pts, cfg)
+            if ok.all() or ok.sum() < 0.6 * n0:
+                break
+            rim_pts = rim_pts[ok]
+            e1 = _first_ellipse(rim_pts)
+            if e1 is None:
+                return _rejected(frame, t, "rim fit failed: no ellipse through the edge points")
+            rim = plane = e1
+            mid_pts = None
+            if cfg.coin_thickness_ratio > 0 and "edge_on" not in flags:
+                e_mid = _midplane_ellipse(rim_pts, rim, cfg)
+                if e_mid is not None:
+                    plane = e_mid
+                    mid_pts = midplane_points(rim_pts, e_mid, 0.5 * cfg.coin_thickness_ratio)
     why = (_residual_check_ellipse(plane, mid_pts, cfg, "rim (mid-plane)")
            if mid_pts is not None else _residual_check_ellipse(rim, rim_pts, cfg, "rim"))
     if why:
@@ -830,8 +902,8 @@ def _in_ideal_image(m: FrameMeasurement, jobs: list[_Job], point_map: PointMap
 
 
 def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG, *,
-                   track: bool = True,
-                   point_map: PointMap | None = None) -> list[FrameMeasurement]:
+                   track: bool = True, point_map: PointMap | None = None,
+                   background: BackgroundModel | None = None) -> list[FrameMeasurement]:
     """Measure every frame of a sequence (the batch wrapper of :func:`measure_frame`).
 
     Parameters
@@ -843,6 +915,9 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
     track : bool
         Pass each frame the coin's predicted place as ``hint`` (the last two usable frames'
         rims, extrapolated), so that the coin is looked for in a small crop first.
+    background : BackgroundModel, optional
+        See :func:`measure_frame` (:func:`coinvision.measure.background.choose_segmentation`
+        decides whether a clip has one).
 
     Returns
     -------
@@ -857,7 +932,7 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
         k = int(fr.index)
         hint = _predict(seen, k) if track else None
         m, jobs, rim = _measure(fr.image, config, k, float(fr.t), hint,
-                                getattr(fr, "bit_depth", None))
+                                getattr(fr, "bit_depth", None), background)
         if point_map is not None and jobs:
             m, jobs = _in_ideal_image(m, jobs, point_map)
         if fr.image is None:
