@@ -1,6 +1,7 @@
 """Decode cost of 8-bit grey PNG frames: bare cv2.imread vs reading through ImageFolder.
 
-The pipeline's per-frame speed is measured against bare decode (GUIDE §6), so the reader must
+The pipeline's per-frame speed is measured against bare decode (docs/conventions.md §6), so the
+reader must
 add almost nothing on top of it. For 320×240 and 640×480 frames (a dark coin with a white inner
 disk on a lit background, noise σ = 2 grey levels, as the renderer makes them) this prints the
 milliseconds per frame of

@@ -1,4 +1,4 @@
-"""Speed and accuracy of the ellipse fits (GUIDE §6 anchors; issue 2 acceptance).
+"""Speed and accuracy of the ellipse fits (docs/conventions.md §6 anchors; issue 2 acceptance).
 
 Speed: µs per fit of a 300-point contour (σ = 0.5 px noise, a = 50 px; b/a = 0.5 and 0.08),
 for each of 30 contours the fastest of ``--repeats`` calls (robust to other processes on a

@@ -364,7 +364,8 @@ def frames_rows(analysis: TossAnalysis) -> list[dict[str, Any]]:
     the chosen normal.
 
     Adds to :func:`coinvision.measure.table.measurement_rows`'s columns: ``nx``, ``ny``,
-    ``nz`` (the resolved heads normal, camera frame, GUIDE §1; NaN where not resolved),
+    ``nz`` (the resolved heads normal, camera frame, docs/conventions.md §1; NaN where not
+    resolved),
     ``candidate`` (its Lemma-1 candidate index 0–3, rows (σ₁, σ₂) = (+,+), (−,+), (+,−),
     (−,−); −1 where none) and ``measured`` (the measurement's own ``used``: rim fitted, no
     rejecting flag). ``used`` is then True only for frames whose normal entered the ψ

@@ -32,7 +32,7 @@ from coinvision.batch.engine import (
     order_tasks,
 )
 from coinvision.batch.run import BatchConfig, run_batch
-from coinvision.batch.table import COLUMNS, GUIDE_COLUMNS, read_tosses_csv
+from coinvision.batch.table import COLUMNS, CONTRACT_COLUMNS, read_tosses_csv
 from coinvision.cli import main
 from coinvision.errors import AnalysisError
 from coinvision.ioutil import atomic_write_json
@@ -151,7 +151,7 @@ def test_jobs_1_and_2_give_identical_csv(tmp_path: Path, good_root: Path):
     rows = read_tosses_csv(tmp_path / "o1" / "tosses.csv")
     assert [r["toss"] for r in rows] == ["toss1", "toss2", "toss3", "toss10", "toss11"]
     header = _csv(tmp_path / "o1").splitlines()[0].split(",")
-    assert tuple(header[:len(GUIDE_COLUMNS)]) == GUIDE_COLUMNS and tuple(header) == COLUMNS
+    assert tuple(header[:len(CONTRACT_COLUMNS)]) == CONTRACT_COLUMNS and tuple(header) == COLUMNS
     # Values are exact (shortest round-trip floats) and the summary matches the folder.
     for r in rows:
         s = json.loads((tmp_path / "o1" / r["toss"] / "summary.json").read_text())

@@ -12,7 +12,7 @@ import pytest
 from coinvision.batch.aggregate import Z975, batch_statistics, mean_with_interval
 from coinvision.batch.table import (
     COLUMNS,
-    GUIDE_COLUMNS,
+    CONTRACT_COLUMNS,
     error_row,
     format_cell,
     format_tosses_csv,
@@ -26,7 +26,7 @@ TABLE2 = [1.3697, 1.2125, 1.4682, 1.2778, 1.3103, 1.2611, 1.5528, 1.4478, 1.5211
 
 
 def test_guide_columns_come_first_in_order():
-    assert COLUMNS[:15] == GUIDE_COLUMNS == (
+    assert COLUMNS[:15] == CONTRACT_COLUMNS == (
         "toss", "status", "error", "frames_used", "psi", "psi_folded", "psi_ci95_lo",
         "psi_ci95_hi", "psi_method", "p", "p_ci95_lo", "p_ci95_hi", "p_psi_phi",
         "omega_n_rev_s", "warnings")

@@ -38,7 +38,8 @@ def _circle(centre: np.ndarray, n: np.ndarray, r: float, m: int = 1440) -> np.nd
 
 def _project(p: np.ndarray, *, s: float, focal: float | None, aspect: float = 1.0,
              u0: float = 320.0, v0: float = 240.0) -> np.ndarray:
-    """Camera frame X right, Y up, Z toward the viewer (GUIDE §1); a pinhole at Z = D."""
+    """Camera frame X right, Y up, Z toward the viewer (docs/conventions.md §1); a pinhole at Z =
+    D."""
     if focal is None:
         x, y = s * p[:, 0], s * p[:, 1]
     else:

@@ -1,4 +1,4 @@
-"""Lemma 1 corrected (GUIDE §2): four candidate normals from one ellipse."""
+"""Lemma 1 corrected (docs/conventions.md §2): four candidate normals from one ellipse."""
 
 from __future__ import annotations
 
@@ -30,7 +30,8 @@ def _rotation_z_to(n: np.ndarray) -> np.ndarray:
 
 
 def _image_points(n: np.ndarray, radius: float, centre=(0.0, 0.0), k: int = 721) -> np.ndarray:
-    """Orthographic image (u, v) of a disk's rim: u = u0 + X, v = v0 − Y (GUIDE §1)."""
+    """Orthographic image (u, v) of a disk's rim: u = u0 + X, v = v0 − Y (docs/conventions.md
+    §1)."""
     t = np.linspace(0.0, 2 * np.pi, k, endpoint=False)
     circle = radius * np.stack([np.cos(t), np.sin(t), np.zeros_like(t)], axis=1)
     pts = circle @ _rotation_z_to(n / np.linalg.norm(n)).T

@@ -1,4 +1,4 @@
-"""Monte-Carlo accuracy of the ellipse fits (issue 2 acceptance; GUIDE §6 anchors).
+"""Monte-Carlo accuracy of the ellipse fits (issue 2 acceptance; docs/conventions.md §6 anchors).
 
 σ = 0.5 px isotropic noise on 300 points uniformly spread in the parametric angle, a = 50 px,
 random centre and angle; seeded. Cases: full ring b/a = 0.5, ring b/a = 0.08 (near edge-on),

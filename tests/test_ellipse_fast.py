@@ -249,7 +249,7 @@ def test_ams_start_reaches_the_same_optimum(ratio: float, t1: float,
         d[4] = math.remainder(d[4], math.pi)
         assert_within_se(d, 0.0, se, 0.03, what=f"θ = {th}")
         assert ams.rms == pytest.approx(direct.rms, rel=1e-6)
-        # the start itself: a ≥ b, θ ∈ [0, π), near the truth (GUIDE §1 normalisation)
+        # the start itself: a ≥ b, θ ∈ [0, π), near the truth (docs/conventions.md §1 normalisation)
         pr = E._prepare(pts, E.DEFAULT_CONFIG)
         st = E._ams_normalised(pr)
         assert st is not None and st[2] >= st[3] > 0 and 0.0 <= st[4] < math.pi
@@ -280,7 +280,7 @@ def test_cv2_ams_fit_and_guards(rng: np.random.Generator) -> None:
     pts = e.points(t=rng.uniform(0, 2 * math.pi, 300)) + rng.normal(0, 0.5, (300, 2))
     ams, ref = fit_ellipse_cv2(pts, method="ams"), fit_ellipse(pts)
     assert ams.method == "ams"
-    # near edge-on the AMS fit stays unbiased (Fitzgibbon's is not: GUIDE §6)
+    # near edge-on the AMS fit stays unbiased (Fitzgibbon's is not: docs/conventions.md §6)
     se = ref.se_axis_ratio
     assert abs(ams.ellipse.axis_ratio - e.axis_ratio) <= 4.0 * se
     assert abs(ams.ellipse.axis_ratio - ref.ellipse.axis_ratio) <= 4.0 * se

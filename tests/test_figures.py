@@ -38,7 +38,8 @@ def _png_size(path: Path) -> tuple[int, int]:
 
 
 def _normal_for(theta: float, beta: float) -> np.ndarray:
-    """Heads-up unit normal whose disk image has major-axis angle θ and tilt β (GUIDE §2)."""
+    """Heads-up unit normal whose disk image has major-axis angle θ and tilt β (docs/conventions.md
+    §2)."""
     m = np.array([math.sin(theta), math.cos(theta)])  # minor-axis unit vector, camera X, Y
     return np.array([math.sin(beta) * m[0], math.sin(beta) * m[1], math.cos(beta)])
 
@@ -100,7 +101,8 @@ def test_ellipse_outline_axes_and_closure() -> None:
 
 def test_normal_tip_is_the_orthographic_image_of_the_normal() -> None:
     n = np.array([0.36, -0.48, 0.8])
-    # GUIDE §1: (X, Y, Z) -> (u0 + s X, v0 - s Y); the point centre + L·N, s = 1 px/px.
+    # docs/conventions.md §1: (X, Y, Z) -> (u0 + s X, v0 - s Y); the point centre + L·N, s = 1
+    # px/px.
     tip = normal_tip(50.0, 40.0, 20.0, n)
     assert tip == pytest.approx((50.0 + 20.0 * 0.36, 40.0 + 20.0 * 0.48))
     # and it lies along the disk image's minor axis
@@ -117,7 +119,7 @@ def test_precession_circle(psi: float, axis: tuple[float, float, float]) -> None
     c = precession_circle(axis, psi, n=73)
     np.testing.assert_allclose(np.linalg.norm(c, axis=1), 1.0, atol=1e-12)
     np.testing.assert_allclose(np.arccos(np.clip(c @ m, -1, 1)), psi, atol=1e-6)
-    if 0.1 < psi < math.pi - 0.1:  # counter-clockwise about M̂ (GUIDE §3)
+    if 0.1 < psi < math.pi - 0.1:  # counter-clockwise about M̂ (docs/conventions.md §3)
         assert np.all(np.cross(c[:-1], c[1:]) @ m > 0)
 
 

@@ -1,6 +1,7 @@
 """A synthetic ReportData for the report's figure and HTML tests, and checks of its construction.
 
-The toss follows the precession model (GUIDE §3, Theorem 1*): N(t) = cos ψ·M̂ + sin ψ·(cos(ω t +
+The toss follows the precession model (docs/conventions.md §3, Theorem 1*): N(t) = cos ψ·M̂ + sin
+ψ·(cos(ω t +
 θ₀)·Ĝ₁ + sin(ω t + θ₀)·Ĝ₂). Images are rasterised directly from the 3-D disk (each pixel is
 back-projected onto the coin's plane, orthographically), independently of the ellipse formula used
 for the frames table, and the test below checks the two agree.
@@ -40,7 +41,8 @@ def raster_disk(cx: float, cy: float, normal: np.ndarray, *, radius: float = R_P
                 supersample: int = 3) -> np.ndarray:
     """8-bit image of a thin disk of unit normal ``normal`` centred at (cx, cy), orthographic.
 
-    Each (sub)pixel (u, v) is back-projected to X = u − cx, Y = −(v − cy) (GUIDE §1) and lifted
+    Each (sub)pixel (u, v) is back-projected to X = u − cx, Y = −(v − cy) (docs/conventions.md §1)
+    and lifted
     onto the disk's plane N·P = 0; it is on the coin if |P| ≤ radius. The painted inner disk
     (|P| ≤ inner_ratio·radius) shows only if the heads face looks at the camera (N_Z > 0).
     """
@@ -105,7 +107,7 @@ def make_report_data(*, n_frames: int = 90, fps: float = 600.0, psi: float = 1.2
             "frame": int(fr[k]), "t": float(t[k]), "used": used, "flags": ";".join(flags),
             "rim_cx": cx[k], "rim_cy": cy[k], "rim_a": a, "rim_b": b, "rim_theta": th,
             # the painted face sits h/2 above the mid-plane: its centre's image is offset
-            # by (h/2)·(n_X, −n_Y) (orthographic, GUIDE §1)
+            # by (h/2)·(n_X, −n_Y) (orthographic, docs/conventions.md §1)
             "inner_cx": cx[k] + 0.5 * H_OVER_R * a * n[k, 0] if heads else np.nan,
             "inner_cy": cy[k] - 0.5 * H_OVER_R * a * n[k, 1] if heads else np.nan,
             "inner_a": INNER_RATIO * a if heads else np.nan,

@@ -139,7 +139,8 @@ def test_theta_convention_over_the_sweep(sweep):
 
 @pytest.mark.parametrize("theta_deg", [0.0, 45.0, 90.0, 135.0, 179.9])
 def test_paper_pipeline_shrinks_and_ours_does_not(rng, theta_deg):
-    """Pixel contours sit ≈ 0.47 px inside the edge (GUIDE §6); sub-pixel edges do not."""
+    """Pixel contours sit ≈ 0.47 px inside the edge (docs/conventions.md §6); sub-pixel edges do
+    not."""
     img = draw_coin(a=40, b=20, theta=math.radians(theta_deg), rng=rng)
     ours, paper = measure_frame(img, THIN).rim.ellipse, measure_frame(img, PAPER).rim.ellipse
     assert abs(ours.a - 40) < 0.05 and abs(ours.b - 20) < 0.05

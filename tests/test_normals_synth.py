@@ -1,8 +1,10 @@
 """Synthetic FrameMeasurements of a torque-free coin, for the normals/signs/estimate tests.
 
-``make_toss`` builds the truth from the precession model (physics.precession, GUIDE §3), the
+``make_toss`` builds the truth from the precession model (physics.precession, docs/conventions.md
+§3), the
 body rotation Γ(t) = Rot(M̂, ω_N t)·Γ₀·Rot(e₃, −ω_pr t) for the marker, a parabolic centre
-track, and projects it orthographically (GUIDE §1) to ellipses with ``project_disk``: the
+track, and projects it orthographically (docs/conventions.md §1) to ellipses with ``project_disk``:
+the
 rim with the thickness inflation (b/a = cos β + (h/2ρ)·sin β, axes swapped where that exceeds
 1), the inner disk h/2 above the mid-plane. Noise on the ellipse parameters as stated in its
 covariance (honest errors). The tests in this file check the helper itself.

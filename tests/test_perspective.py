@@ -1,7 +1,7 @@
 """Tests of coinvision.camera against independent constructions.
 
 Independent constructions used: 3-D circle points projected through the pinhole by hand and
-fitted by an SVD conic fit; the orthographic projection of GUIDE §1 (project_disk) and
+fitted by an SVD conic fit; the orthographic projection of docs/conventions.md §1 (project_disk) and
 Lemma 1 (normal_candidates) in the limit D → ∞; the true normals of the simulated circles.
 """
 

@@ -1,4 +1,4 @@
-"""Plane fit to unit normals (GUIDE §3 / §5.2): axis M̂, d = cos ψ, orientation."""
+"""Plane fit to unit normals (docs/conventions.md §3 / §5.2): axis M̂, d = cos ψ, orientation."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The renderer against its own truth, and its options (GUIDE §1 conventions)."""
+"""The renderer against its own truth, and its options (docs/conventions.md §1 conventions)."""
 
 from __future__ import annotations
 
@@ -166,7 +166,8 @@ def test_private_conic_conversion_agrees_with_the_geometry_core(rng):
 
 @pytest.mark.parametrize("beta_deg", [30.0, 60.0, 80.0, 88.0, 90.0])
 def test_thick_coin_silhouette_minor_axis(beta_deg):
-    """Silhouette half-width along the minor axis ≈ a·cos β + (h/2)·sin β·s (GUIDE §2)."""
+    """Silhouette half-width along the minor axis ≈ a·cos β + (h/2)·sin β·s (docs/conventions.md
+    §2)."""
     camera = CameraParams()
     s = camera.scale_px_per_mm
     coin = US_HALF_DOLLAR

@@ -1,4 +1,4 @@
-"""The exact simulator against independent computations (GUIDE §3, Theorem 4)."""
+"""The exact simulator against independent computations (docs/conventions.md §3, Theorem 4)."""
 
 from __future__ import annotations
 

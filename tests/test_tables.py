@@ -1,4 +1,4 @@
-"""p(ψ) tables, summary and the paper's Tables 1–2 (GUIDE §5)."""
+"""p(ψ) tables, summary and the paper's Tables 1–2 (docs/conventions.md §5)."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ from coinvision.report.tables import (
 )
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "paper2007" / "table2_psi.csv"
-GUIDE_PSI = [float(x) for x in (
+PAPER_TABLE2_PSI = [float(x) for x in (
     "1.3697 1.2125 1.4682 1.2778 1.3103 1.2611 1.5528 1.4478 1.5211 1.5182 1.5100 1.2560 "
     "1.4797 1.4829 1.4705 1.5228 1.4696 1.5114 1.5102 1.4983 1.4962 1.4603 1.5176 1.4408 "
     "1.4519 1.5489 1.4800").split()]
@@ -43,7 +43,7 @@ def test_data_file_is_the_guide_table2():
     df = pd.read_csv(DATA)
     assert list(df.columns) == ["toss", "psi"]
     assert df["toss"].tolist() == list(range(1, 28))
-    assert df["psi"].tolist() == GUIDE_PSI
+    assert df["psi"].tolist() == PAPER_TABLE2_PSI
 
 
 def test_p_table_columns_and_values():
@@ -63,7 +63,7 @@ def test_p_table_columns_and_values():
 
 
 def test_summary_reproduces_the_paper():
-    s = summarise(GUIDE_PSI)
+    s = summarise(PAPER_TABLE2_PSI)
     assert tuple(s) == SUMMARY_FIELDS
     assert s["count"] == 27
     assert round(s["psi_mean"], 3) == 1.446 and round(s["psi_sd"], 3) == 0.097
@@ -72,9 +72,9 @@ def test_summary_reproduces_the_paper():
     assert round(s["p_sd"], 4) == 0.0125
     # independent: the statistics module's sample sd (ddof = 1)
     import statistics
-    assert s["psi_sd"] == pytest.approx(statistics.stdev(GUIDE_PSI), rel=1e-12)
+    assert s["psi_sd"] == pytest.approx(statistics.stdev(PAPER_TABLE2_PSI), rel=1e-12)
     # the population sd would not reproduce 0.097
-    assert round(float(np.std(GUIDE_PSI)), 3) != 0.097
+    assert round(float(np.std(PAPER_TABLE2_PSI)), 3) != 0.097
 
 
 def test_summary_edge_cases():
@@ -87,7 +87,7 @@ def test_summary_edge_cases():
 
 
 def test_stem_and_leaf_reproduces_table1():
-    p = p_table(GUIDE_PSI)["p"]
+    p = p_table(PAPER_TABLE2_PSI)["p"]
     assert stem_and_leaf(p) == TABLE1
     text = format_table1(p)
     assert text.splitlines()[1:] == TABLE1
@@ -95,7 +95,7 @@ def test_stem_and_leaf_reproduces_table1():
 
 
 def test_truncating_would_not_reproduce_table1():
-    p = p_table(GUIDE_PSI)["p"].to_numpy()
+    p = p_table(PAPER_TABLE2_PSI)["p"].to_numpy()
     truncated = np.floor(p * 1000) / 1000 + 1e-9
     assert stem_and_leaf(truncated) != TABLE1
 
@@ -116,17 +116,17 @@ def test_stem_and_leaf_layout_rules():
 
 
 def test_format_table2_rows_as_printed():
-    lines = format_table2(GUIDE_PSI).splitlines()
+    lines = format_table2(PAPER_TABLE2_PSI).splitlines()
     assert lines[1] == "1.3697  1.2125  1.4682  1.2778  1.3103"
     assert lines[-1] == "1.5489  1.4800"
     assert len(lines) == 1 + 6
     cells = " ".join(lines[1:]).split()
-    assert [float(c) for c in cells] == GUIDE_PSI
+    assert [float(c) for c in cells] == PAPER_TABLE2_PSI
     assert format_table2([1.0, np.nan], title=False) == "1.0000       -\n"
 
 
 def test_format_summary_decimals():
-    text = format_summary(summarise(GUIDE_PSI))
+    text = format_summary(summarise(PAPER_TABLE2_PSI))
     assert "mean 1.446" in text and "sd 0.097" in text
     assert "mean 0.508" in text and "median 0.5027" in text and "sd 0.0125" in text
 

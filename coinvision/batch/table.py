@@ -1,6 +1,6 @@
 """``tosses.csv``: the per-toss p(ψ) table of a batch (one row per toss).
 
-The columns (documented in ``docs/tosses-csv.md``) start with GUIDE §8's, in this order, and
+The columns (documented in ``docs/tosses-csv.md``) start with docs/contract.md's, in this order, and
 extend after them; :data:`COLUMNS` is the full list. Rows are sorted by toss name in natural
 order (``toss2`` before ``toss10``), so the file does not depend on the order in which the
 tosses finished, nor on ``--jobs``. Floats are written in Python's shortest round-trip form;
@@ -19,14 +19,14 @@ from typing import Any
 from coinvision.ingest.listing import natural_key
 from coinvision.ioutil import atomic_write_text
 
-#: GUIDE §8's columns, in order (the user contract: never renamed).
-GUIDE_COLUMNS: tuple[str, ...] = (
+#: docs/contract.md's columns, in order (the user contract: never renamed).
+CONTRACT_COLUMNS: tuple[str, ...] = (
     "toss", "status", "error", "frames_used", "psi", "psi_folded", "psi_ci95_lo",
     "psi_ci95_hi", "psi_method", "p", "p_ci95_lo", "p_ci95_hi", "p_psi_phi", "omega_n_rev_s",
     "warnings",
 )
 
-#: Columns after GUIDE §8's: where the toss came from and the other estimates of its report.
+#: Columns after docs/contract.md's: where the toss came from and the other estimates of its report.
 EXTRA_COLUMNS: tuple[str, ...] = (
     "source", "frames_total", "fps", "phi", "psi_plane", "psi_model", "psi_berry",
     "pipeline", "version",
@@ -34,7 +34,7 @@ EXTRA_COLUMNS: tuple[str, ...] = (
     "thrower", "session", "start_face", "landed_face", "start_face_observed",
 )
 
-COLUMNS: tuple[str, ...] = GUIDE_COLUMNS + EXTRA_COLUMNS
+COLUMNS: tuple[str, ...] = CONTRACT_COLUMNS + EXTRA_COLUMNS
 
 OK = "ok"
 UNCERTAIN = "uncertain"
@@ -62,7 +62,7 @@ def row_from_summary(name: str, summary: Mapping[str, Any], *,
     name : str
         The toss's name (its row key).
     summary : mapping
-        The toss's ``summary.json`` content (GUIDE §8 keys; missing keys give empty cells).
+        The toss's ``summary.json`` content (docs/contract.md keys; missing keys give empty cells).
     source : str
         Where the toss came from, relative to the batch's root (POSIX separators).
     frames_total : int, optional

@@ -353,7 +353,8 @@ def refine_focal_length(measurements: Sequence[FrameMeasurement], fns: Sequence[
                         normals: np.ndarray, camera: CameraModel, meta: TossMeta, *,
                         motion_residuals: MotionResiduals,
                         config: CameraConfig | None = None) -> CameraModel:
-    """Refine f so that the frames' perspective normals follow one precession (GUIDE §3).
+    """Refine f so that the frames' perspective normals follow one precession (docs/conventions.md
+    §3).
 
     With the signs resolved at a first f, each kept frame's normal is recomputed for trial
     focal lengths (the two-fold pose of the painted disk where it was trusted — its conic is

@@ -156,7 +156,7 @@ def pair_tilt(rim: EllipseFit | Ellipse, inner: EllipseFit | Ellipse, camera: Pi
     Parameters
     ----------
     rim : EllipseFit or Ellipse
-        The rim's mid-plane ellipse (GUIDE §1: px, a ≥ b, θ from +u toward +v).
+        The rim's mid-plane ellipse (docs/conventions.md §1: px, a ≥ b, θ from +u toward +v).
     inner : EllipseFit or Ellipse
         The painted disk's ellipse (on the face seen).
     camera : PinholeCamera
@@ -205,7 +205,7 @@ def midplane_inner(inner: EllipseFit | Ellipse, pose: CirclePose | tuple[np.ndar
     Parameters
     ----------
     inner : EllipseFit or Ellipse
-        The painted disk's image, px (GUIDE §1).
+        The painted disk's image, px (docs/conventions.md §1).
     pose : CirclePose, or (normal, scale) for ``camera=None``
         The rim's pose: normal toward the camera and centre (mm, camera frame); orthographic:
         the normal and the scale s, px/mm.

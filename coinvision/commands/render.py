@@ -1,7 +1,8 @@
 """``coinvision render OUT_DIR``: synthetic footage of a tossed coin, with its truth.
 
 Writes OUT_DIR/frame_0000.png … (or one video), toss.json and truth.json
-(coinvision.synth.footage documents the files). Defaults: a natural toss (GUIDE §5): ψ = 1.48,
+(coinvision.synth.footage documents the files). Defaults: a natural toss (docs/conventions.md §5): ψ
+= 1.48,
 38 rev/s, 600 fps, 100 frames, 320×240, orthographic, the coin ≈ 80 px across, noise σ = 2.
 """
 

@@ -1,6 +1,7 @@
-"""One ellipse → four candidate disk normals (GUIDE §2, the paper's Lemma 1 corrected).
+"""One ellipse → four candidate disk normals (docs/conventions.md §2, the paper's Lemma 1
+corrected).
 
-Conventions (GUIDE §1)
+Conventions (docs/conventions.md §1)
 ----------------------
 Image: pixel coordinates (u, v), u right, v down. Camera frame: X = +u, Y = −v, Z toward the
 viewer; orthographic projection (X, Y, Z) → (u, v) = (u0 + X, v0 − Y) with lengths in px.
@@ -43,7 +44,7 @@ FACE_ON_RATIO = 0.97
 
 EDGE_ON_RATIO = 0.12
 """Default: b/a below this is flagged edge-on (β > 83°; the visible face is unreliable and the
-rim's minor axis is biased by the coin's thickness, GUIDE §2)."""
+rim's minor axis is biased by the coin's thickness, docs/conventions.md §2)."""
 
 SIGN_PATTERNS = np.array([(+1, +1), (-1, +1), (+1, -1), (-1, -1)], dtype=float)
 """Row order (σ₁, σ₂) of the four candidates: (+,+), (−,+), (+,−), (−,−)."""
@@ -51,7 +52,7 @@ SIGN_PATTERNS = np.array([(+1, +1), (-1, +1), (+1, -1), (-1, -1)], dtype=float)
 
 @dataclass(frozen=True)
 class NormalCandidates:
-    """The four candidate unit normals of a disk seen as one ellipse (GUIDE §2).
+    """The four candidate unit normals of a disk seen as one ellipse (docs/conventions.md §2).
 
     Parameters
     ----------
@@ -125,7 +126,7 @@ def normal_candidates(axis_ratio: float, theta: float, *,
     axis_ratio : float
         c = b/a in [0, 1].
     theta : float
-        Major-axis angle, rad, from +u toward +v (GUIDE §1).
+        Major-axis angle, rad, from +u toward +v (docs/conventions.md §1).
     face_on_ratio : float, keyword-only
         Flag ``face_on`` when c > this (default 0.97, i.e. β < 14.1°).
     edge_on_ratio : float, keyword-only
@@ -148,7 +149,7 @@ def candidates_from_ellipse(ellipse: Ellipse, **kwargs: float) -> NormalCandidat
 
 def project_disk(normal: np.ndarray, radius_px: float,
                  centre_uv: tuple[float, float] = (0.0, 0.0)) -> Ellipse:
-    """The orthographic image of a disk with the given normal (GUIDE §1 conventions).
+    """The orthographic image of a disk with the given normal (docs/conventions.md §1 conventions).
 
     Parameters
     ----------
@@ -217,7 +218,7 @@ def normal_se(axis_ratio: float, theta: float, se_axis_ratio: float, se_theta: f
     -------
     float
         Angular standard error in rad; ``inf`` face-on (c = 1) if se_axis_ratio > 0, where the
-        delta method breaks down (the tilt is then ill-conditioned: GUIDE §2).
+        delta method breaks down (the tilt is then ill-conditioned: docs/conventions.md §2).
     """
     del theta
     c = min(max(float(axis_ratio), 0.0), 1.0)

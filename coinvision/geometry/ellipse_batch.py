@@ -11,7 +11,8 @@ whose curvature radius b²/a is not large against the residuals) is handed to th
 a time. :func:`evaluate_ellipses` gives many algebraic fits their rms and covariance the
 same way, without moving them.
 
-Conventions (GUIDE §1): (u, v) px; ellipses (cx, cy, a, b, θ) with a ≥ b > 0, θ ∈ [0, π)
+Conventions (docs/conventions.md §1): (u, v) px; ellipses (cx, cy, a, b, θ) with a ≥ b > 0, θ ∈ [0,
+π)
 from +u toward +v; the covariance is over those five parameters, σ̂²·(JᵀJ)⁻¹ with
 σ̂² = SSR/(n − 5), θ's variance ``inf`` where θ is not determined (a circle).
 """
@@ -182,7 +183,7 @@ def refine_ellipses(points: Sequence[np.ndarray], starts: Sequence[Ellipse], *,
     Parameters
     ----------
     points : sequence of numpy.ndarray, each (n_i, 2)
-        Edge points (u, v), px (GUIDE §1).
+        Edge points (u, v), px (docs/conventions.md §1).
     starts : sequence of Ellipse
         A starting ellipse per set, near its optimum (e.g. ``cv2.fitEllipseAMS`` or the
         direct fit of the same points).
@@ -223,7 +224,7 @@ def evaluate_ellipses(points: Sequence[np.ndarray], ellipses: Sequence[Ellipse],
     Parameters
     ----------
     points : sequence of numpy.ndarray, each (n_i, 2)
-        Edge points (u, v), px (GUIDE §1).
+        Edge points (u, v), px (docs/conventions.md §1).
     ellipses : sequence of Ellipse
         OpenCV's ``method`` fit (``cv2.fitEllipseDirect`` or ``cv2.fitEllipseAMS``) of each
         point set.

@@ -1,10 +1,12 @@
-"""Plane fit to unit normals: the precession axis M̂ and ψ (GUIDE §3, the paper's §5.2).
+"""Plane fit to unit normals: the precession axis M̂ and ψ (docs/conventions.md §3, the paper's
+§5.2).
 
 Under torque-free motion the heads normal N(t) turns on a circle about the angular momentum
 direction M̂: N·M̂ = cos ψ for all t. Minimising Σ w_k (N_k·m − d)² over unit m and d gives m
 = the eigenvector of the smallest eigenvalue of the (weighted) covariance of the N_k and
 d = m·mean(N_k); ψ = arccos d. The sign of m is fixed by the rotation sense: dN/dt = ω M̂ × N
-with ω > 0, i.e. time-ordered normals turn counter-clockwise about M̂ (GUIDE §3). That makes
+with ω > 0, i.e. time-ordered normals turn counter-clockwise about M̂ (docs/conventions.md §3). That
+makes
 ψ ∈ [0, π] meaningful (ψ > π/2 ⇔ d < 0).
 """
 
@@ -22,7 +24,7 @@ _DEGENERATE_EIG = 1e-12
 
 @dataclass(frozen=True)
 class PlaneFit:
-    """The plane N·M̂ = d fitted to unit normals (camera frame, GUIDE §1).
+    """The plane N·M̂ = d fitted to unit normals (camera frame, docs/conventions.md §1).
 
     Parameters
     ----------

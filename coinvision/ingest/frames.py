@@ -3,7 +3,8 @@
 The interface follows pims' ``FramesSequence``: a :class:`FrameSequence` knows its length,
 frame shape, dtype and frame rate, and decodes one frame at a time in :meth:`get_frame`
 (nothing is decoded by ``len()``; a long clip never sits in memory whole). Every frame comes
-as a :class:`Frame` carrying its index in the clip and its time t = index / fps (GUIDE §1).
+as a :class:`Frame` carrying its index in the clip and its time t = index / fps (docs/conventions.md
+§1).
 
 Images are grey, 2-D, ``uint8`` or ``uint16`` as stored: colour (BGR, BGRA) is converted to
 grey keeping the bit depth; a grey+alpha image keeps its grey channel.
@@ -75,7 +76,8 @@ class Frame:
         Time of the frame, s: the camera's own time of the frame where the file has per-frame
         timestamps (relative to the clip's first frame), else ``index / fps``.
     image : numpy.ndarray or None
-        The grey image, 2-D (rows = v, columns = u, GUIDE §1), ``uint8`` or ``uint16`` as
+        The grey image, 2-D (rows = v, columns = u, docs/conventions.md §1), ``uint8`` or ``uint16``
+        as
         stored; None if the frame could not be read.
     source : str
         Where the frame came from: the image's file name, or ``"<video name>#<index>"``.

@@ -1,4 +1,4 @@
-"""``toss.json``: what the person filming a toss knew (GUIDE §8).
+"""``toss.json``: what the person filming a toss knew (docs/contract.md).
 
 Fields (all optional in the file):
 

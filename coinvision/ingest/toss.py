@@ -1,6 +1,6 @@
 """A toss: its frames, its ``toss.json`` and its frame rate; finding the tosses under a root.
 
-A toss is (GUIDE §8)
+A toss is (docs/contract.md)
 
 - a **directory of frames** (PNG, JPEG, TIFF incl. 16-bit, BMP, natural order); its metadata
   is ``toss.json`` in that directory; its name is the directory's name;

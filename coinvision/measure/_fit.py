@@ -1,4 +1,5 @@
-"""The measure stage's access to the geometry core's ellipse fits (GUIDE §1 normalisation)."""
+"""The measure stage's access to the geometry core's ellipse fits (docs/conventions.md §1
+normalisation)."""
 
 from __future__ import annotations
 
@@ -16,7 +17,8 @@ from coinvision.geometry.ellipse import (
 
 
 def cv2_box_to_ellipse(box: tuple) -> Ellipse | None:
-    """An OpenCV RotatedRect ((cx, cy), (w, h), angle°) as an Ellipse (GUIDE §1, through
+    """An OpenCV RotatedRect ((cx, cy), (w, h), angle°) as an Ellipse (docs/conventions.md §1,
+    through
     :meth:`Ellipse.from_cv2_box`), or None if OpenCV returned no proper ellipse."""
     (cx, cy), (w, h), ang = box
     if not (w > 0 and h > 0 and math.isfinite(cx + cy + w + h + ang)):

@@ -21,7 +21,7 @@ What breaks that, and how it shows:
 - **moving depth**: a drifts in time;
 - **wrong paint ratio**: inner a / rim a differs from toss.json's ``inner_disk_ratio``.
 
-All in px and rad; ellipses in GUIDE §1's convention.
+All in px and rad; ellipses in the convention of docs/conventions.md §1.
 """
 
 from __future__ import annotations

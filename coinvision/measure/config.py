@@ -22,7 +22,8 @@ class MeasureConfig:
         A pixel is dark if it is this many grey levels below its local mean.
     subpixel : bool
         Move edge points to the half-level crossing of the grey profile (default), instead of
-        fitting the pixel-level contour (the paper's; ≈ 0.47 px inside the edge, GUIDE §6).
+        fitting the pixel-level contour (the paper's; ≈ 0.47 px inside the edge, docs/conventions.md
+        §6).
     fit_method : {"refined", "direct"}
         Ellipse fit of the geometry core: the direct (Fitzgibbon) fit, or the direct fit
         refined to the orthogonal-distance optimum (default). With "refined", only the fit

@@ -30,7 +30,8 @@ The pipeline for one grey image (all pure; no I/O):
    frames at once (:func:`_apply_refinements`, :mod:`coinvision.geometry.ellipse_batch`).
 
 Everything after step 1 works on a small region of interest around the coin. Ellipses follow
-GUIDE §1: (u, v) px, origin at the top-left pixel's centre, a ≥ b, θ ∈ [0, π) from +u toward
+docs/conventions.md §1: (u, v) px, origin at the top-left pixel's centre, a ≥ b, θ ∈ [0, π) from +u
+toward
 +v.
 """
 
@@ -307,7 +308,8 @@ def _refine_local_inside(roi: np.ndarray, pts: np.ndarray, dark: float, cfg: Mea
     The inside level is sampled ``rim_inside_offset_px`` inside each first-pass point; where
     it exceeds black by more than ``rim_band_min_step`` of the edge's contrast it replaces
     black, and the crossing is found again. With ``from_pixels`` the points are the pixel
-    outline's (which sits ≈ ½ px inside the edge, GUIDE §6) and this is the only pass: the
+    outline's (which sits ≈ ½ px inside the edge, docs/conventions.md §6) and this is the only pass:
+    the
     inside level is sampled ½ px less deep, the same distance from the edge.
     """
     e1 = _first_ellipse(pts)
@@ -351,7 +353,7 @@ def midplane_points(points: np.ndarray, ellipse: Ellipse, half_thickness_ratio: 
     points : numpy.ndarray, (n, 2)
         Outline points (u, v), px.
     ellipse : Ellipse
-        Current estimate of the mid-plane ellipse (GUIDE §1).
+        Current estimate of the mid-plane ellipse (docs/conventions.md §1).
     half_thickness_ratio : float
         h/(2ρ).
     """
@@ -406,7 +408,8 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
     Parameters
     ----------
     image : numpy.ndarray or None
-        Grey (or BGR) image, rows = v, columns = u (GUIDE §1); ``uint8``, ``uint16`` (scaled
+        Grey (or BGR) image, rows = v, columns = u (docs/conventions.md §1); ``uint8``, ``uint16``
+        (scaled
         by its real range: ``bit_depth``, or the smallest of 10, 12, 14, 16 bits holding its
         maximum) or float (0–255; 0–1 if its maximum is ≤ 1). None: an unreadable frame.
     config : MeasureConfig
@@ -415,7 +418,8 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
         Frame index and time (s), copied into the result.
     hint : Ellipse, optional
         Where the coin is expected (e.g. its rim in the previous frame, moved on by its
-        velocity; image px, GUIDE §1). The coin is looked for in a crop around it first, and
+        velocity; image px, docs/conventions.md §1). The coin is looked for in a crop around it
+        first, and
         in the whole frame if it is not found whole there. The result is the same as without
         a hint, except that among several plausible dark objects the one at the hint is
         taken rather than the largest.
@@ -430,7 +434,8 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
     Returns
     -------
     FrameMeasurement
-        ``rim`` and ``inner`` ellipse fits (GUIDE §1: px, a ≥ b, θ ∈ [0, π) from +u toward
+        ``rim`` and ``inner`` ellipse fits (docs/conventions.md §1: px, a ≥ b, θ ∈ [0, π) from +u
+        toward
         +v) or None, ``marker_uv`` (px) or None, ``heads_visible``, ``flags`` and ``reason``.
         A frame with a rejecting flag (no_coin, touches_border, occluded_or_poor_fit,
         unreadable) has no rim and no inner fit.
@@ -653,7 +658,8 @@ def _rejected(frame: int, t: float, reason: str
 
 
 def _inner_method(cfg: MeasureConfig) -> str:
-    """The inner disk's algebraic fit: AMS (nearest maximum likelihood, GUIDE §6) where it is
+    """The inner disk's algebraic fit: AMS (nearest maximum likelihood, docs/conventions.md §6)
+    where it is
     refined afterwards, else the direct fit."""
     return "ams" if cfg.fit_method == "refined" else "direct"
 

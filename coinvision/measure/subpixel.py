@@ -1,14 +1,16 @@
 """Sub-pixel edge localisation along ellipse normals (pure numerics, vectorised).
 
 Pixel-level contours of a thresholded image are the centres of the boundary pixels: they sit
-about half a pixel inside the true edge (GUIDE §6), which shrinks both axes and biases b/a.
+about half a pixel inside the true edge (docs/conventions.md §6), which shrinks both axes and biases
+b/a.
 Here every contour point is moved along the outward normal of a first ellipse fit to where
 the grey profile crosses the half level between the two sides' grey levels (linear
 interpolation between bilinear samples taken with ``cv2.remap``). For a symmetric blur the
 half-level crossing of a straight step edge is the edge itself; on a curved edge the bias is
 of order σ²/(2R) (σ the blur, R the radius of curvature), a few thousandths of a pixel here.
 
-Coordinates follow GUIDE §1: (u, v) px, origin at the top-left pixel's centre, so a sample
+Coordinates follow docs/conventions.md §1: (u, v) px, origin at the top-left pixel's centre, so a
+sample
 at (u, v) is ``image[v, u]`` for integer u, v.
 """
 
@@ -28,7 +30,7 @@ def ellipse_normals(ellipse: Ellipse, points: np.ndarray) -> np.ndarray:
     Parameters
     ----------
     ellipse : Ellipse
-        GUIDE §1 convention (θ from +u toward +v).
+        docs/conventions.md §1 convention (θ from +u toward +v).
     points : numpy.ndarray, shape (n, 2)
         (u, v) px.
 
@@ -86,7 +88,7 @@ def refine_edge_points(
     Parameters
     ----------
     image : numpy.ndarray, float32, 2-D
-        Grey image (any scale); rows are v, columns u (GUIDE §1).
+        Grey image (any scale); rows are v, columns u (docs/conventions.md §1).
     points : numpy.ndarray, shape (n, 2)
         Starting points (u, v), px, e.g. pixel-level contour points.
     normals : numpy.ndarray, shape (n, 2)
@@ -139,7 +141,8 @@ def sample_profiles(image: np.ndarray, points: np.ndarray, normals: np.ndarray,
     """Bilinear grey samples at ``points + samples·normals``: an (n, k) float32 array.
 
     One ``cv2.remap`` for all points and offsets; outside the image the border is replicated.
-    ``points`` (n, 2) and ``normals`` (n, 2) in (u, v) px (GUIDE §1), ``samples`` (k,) px.
+    ``points`` (n, 2) and ``normals`` (n, 2) in (u, v) px (docs/conventions.md §1), ``samples`` (k,)
+    px.
     """
     pts = points.astype(np.float32, copy=False)
     nrm = normals.astype(np.float32, copy=False)

@@ -1,7 +1,8 @@
 """The measure stage's per-frame table (the measurement columns of frames.csv).
 
 One row per frame, in frame order; ``frame`` is the frame's index in the clip. Lengths in px,
-angles in rad, ellipses in GUIDE §1's convention (u right, v down, origin at the top-left
+angles in rad, ellipses in the convention of docs/conventions.md §1 (u right, v down, origin at the
+top-left
 pixel's centre; a ≥ b; θ ∈ [0, π) from +u toward +v). NaN (written empty) where not measured.
 
 ======================  =====================================================================
@@ -35,7 +36,8 @@ cal_theta_diff          inner θ − rim θ, wrapped to [−π/2, π/2), rad
 cal_major_ratio         inner a / rim a (the painted radius ratio, orthographically)
 ======================  =====================================================================
 
-The normals stage adds ``nx``, ``ny``, ``nz`` (frames.csv, GUIDE §8). See docs/frames-csv.md.
+The normals stage adds ``nx``, ``ny``, ``nz`` (frames.csv, docs/contract.md). See
+docs/frames-csv.md.
 
 frames.csv is written by :func:`format_csv` from the rows of :func:`measurement_rows` (plus
 the normals' columns), without pandas: the same bytes as the DataFrame's

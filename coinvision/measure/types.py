@@ -6,7 +6,8 @@ from dataclasses import dataclass, field
 
 from coinvision.geometry.ellipse import EllipseFit
 
-# Flags a frame can carry (GUIDE §2, issue 4). A frame with any of REJECTING_FLAGS is not used
+# Flags a frame can carry (docs/conventions.md §2, issue 4). A frame with any of REJECTING_FLAGS is
+# not used
 # (and has no rim fit, except a not_in_flight frame).
 FLAGS = (
     "no_coin",             # no plausible coin component in the frame
@@ -34,7 +35,7 @@ class FrameMeasurement:
         Time of the frame, s (the camera's clock where the file has one, else frame / fps).
     rim, inner : EllipseFit or None
         Fits of the coin's silhouette (black rim) and of the painted white inner disk, in
-        GUIDE §1's convention; None where not measured.
+        the convention of docs/conventions.md §1; None where not measured.
     marker_uv : tuple of float or None
         Image position (u, v), px, of the orientation marker (mid-grey dot), if seen.
     heads_visible : bool or None

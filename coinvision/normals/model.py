@@ -1,8 +1,9 @@
-"""Robust fit of the precession model N(t) (Theorem 1*, GUIDE §3) to a sequence of unit normals.
+"""Robust fit of the precession model N(t) (Theorem 1*, docs/conventions.md §3) to a sequence of
+unit normals.
 
 N(t) = cos ψ·M̂ + sin ψ·(cos(ω_N (t − t_ref) + θ₀)·Ĝ₁ + sin(ω_N (t − t_ref) + θ₀)·Ĝ₂), with
 (Ĝ₁, Ĝ₂, M̂) right-handed and ω_N > 0, so the normal turns counter-clockwise about M̂ and
-ψ ∈ [0, π]. Vectors in the camera frame (GUIDE §1), angles in rad, times in s.
+ψ ∈ [0, π]. Vectors in the camera frame (docs/conventions.md §1), angles in rad, times in s.
 
 The residual of a frame is the model's displacement from the observed normal in the observed
 normal's tangent plane, along ∂N/∂β (tilt, the meridian about the line of sight Z) and along

@@ -5,7 +5,8 @@ Lemma-1 candidates. With a known pinhole camera (:class:`~coinvision.camera.
 PinholeCamera`) this module replaces them, in the same 4-row layout, by the exact perspective
 poses, and fixes the tilt in one frame where both circles are seen.
 
-Conventions (GUIDE §1): image (u, v) px, u right, v down; camera frame X = +u, Y = −v, Z toward
+Conventions (docs/conventions.md §1): image (u, v) px, u right, v down; camera frame X = +u, Y = −v,
+Z toward
 the viewer, the camera looking along −Z; N the *heads* normal. Candidate rows follow
 :data:`coinvision.geometry.disk_normals.SIGN_PATTERNS`, (σ₁, σ₂) = (+,+), (−,+), (+,−), (−,−):
 with p₊, p₋ the two poses of the face seen (the normal toward the camera, ordered like the

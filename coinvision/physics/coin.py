@@ -1,4 +1,5 @@
-"""The coin as a homogeneous cylinder: dimensions and moments of inertia (GUIDE §3)."""
+"""The coin as a homogeneous cylinder: dimensions and moments of inertia (docs/conventions.md
+§3)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Torque-free motion of the coin: precession of the normal and the Berry phase (GUIDE §3).
+"""Torque-free motion of the coin: precession of the normal and the Berry phase (docs/conventions.md
+§3).
 
 Units: angles in rad, angular velocities in rad/s, times in s. Vectors in any fixed
 right-handed frame (the camera frame in this project).
@@ -134,7 +135,8 @@ def precession_normals(t: np.ndarray | float, *, axis: np.ndarray, psi: float, o
 
 def tau_model(t: np.ndarray | float, psi: float, phi: float, omega_n: float,
               phase: float) -> np.ndarray | float:
-    """τ(t) = N(t)·K = A + B·cos(ω_N t + θ₀'), A = cos ψ cos φ, B = sin ψ sin φ (GUIDE §3).
+    """τ(t) = N(t)·K = A + B·cos(ω_N t + θ₀'), A = cos ψ cos φ, B = sin ψ sin φ (docs/conventions.md
+    §3).
 
     Parameters
     ----------

@@ -1,4 +1,5 @@
-"""The chance that the coin lands as it started (GUIDE §4; the paper's Theorems 2 and 2*).
+"""The chance that the coin lands as it started (docs/conventions.md §4; the paper's Theorems 2 and
+2*).
 
 A coin caught by hand (no bounce) shows heads up when τ = N·K > 0 at the catch, K the up
 direction. With a uniform random phase of the precession at the catch, the probability is the

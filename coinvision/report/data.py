@@ -23,10 +23,11 @@ class ReportData:
     Parameters
     ----------
     summary : dict
-        The ``summary.json`` content (GUIDE §8 keys: ``psi``, ``psi_ci95``, ``p``, ...).
+        The ``summary.json`` content (docs/contract.md keys: ``psi``, ``psi_ci95``, ``p``, ...).
     frames : pandas.DataFrame
         The ``frames.csv`` content: one row per frame, columns ``frame``, ``t``, ``used``,
-        ``flags``, ``rim_cx`` … ``inner_theta`` (px, rad, GUIDE §1), ``nx``, ``ny``, ``nz``.
+        ``flags``, ``rim_cx`` … ``inner_theta`` (px, rad, docs/conventions.md §1), ``nx``, ``ny``,
+        ``nz``.
     t : numpy.ndarray
         (n,) times, s, of the frames whose normals were resolved.
     raw_normals : numpy.ndarray

@@ -11,7 +11,8 @@ Five figures, after the paper's (Diaconis, Holmes & Montgomery 2007):
 ``calibration``  per-frame checks: rim major axis, inner/rim radius ratio, centre offset vs tilt,
                  and the calibration verdict.
 
-Conventions (GUIDE §1): image (u, v) in px, u right, v down, origin at the top-left pixel's
+Conventions (docs/conventions.md §1): image (u, v) in px, u right, v down, origin at the top-left
+pixel's
 centre; ellipse angle θ of the major axis from +u toward +v; normals in the camera frame
 (X = +u, Y = −v, Z toward the viewer). Images are drawn in image coordinates (origin top-left,
 v axis pointing down), so overlays use (u, v) directly.
@@ -102,7 +103,7 @@ class Figure:
 
 def ellipse_outline(cx: float, cy: float, a: float, b: float, theta: float,
                     n: int = 120) -> tuple[np.ndarray, np.ndarray]:
-    """Points on an ellipse in image coordinates (GUIDE §1).
+    """Points on an ellipse in image coordinates (docs/conventions.md §1).
 
     Parameters
     ----------
@@ -129,7 +130,8 @@ def ellipse_outline(cx: float, cy: float, a: float, b: float, theta: float,
 def normal_tip(cx: float, cy: float, length: float, normal: np.ndarray) -> tuple[float, float]:
     """Image position of the tip of the normal drawn from an ellipse's centre.
 
-    The orthographic image (GUIDE §1: u = u0 + X, v = v0 − Y) of the point centre + length·N.
+    The orthographic image (docs/conventions.md §1: u = u0 + X, v = v0 − Y) of the point centre +
+    length·N.
 
     Parameters
     ----------
@@ -150,7 +152,7 @@ def normal_tip(cx: float, cy: float, length: float, normal: np.ndarray) -> tuple
 
 
 def precession_circle(axis: np.ndarray, psi: float, n: int = 181) -> np.ndarray:
-    """The circle of unit vectors at angle ψ about an axis (GUIDE §3, Theorem 1*).
+    """The circle of unit vectors at angle ψ about an axis (docs/conventions.md §3, Theorem 1*).
 
     Parameters
     ----------

@@ -376,7 +376,7 @@ def render_html(data: ReportData, figures: Iterable[Figure], *,
     Parameters
     ----------
     data : ReportData
-        The toss's analysis (``summary`` with GUIDE §8 keys; tolerant of missing keys).
+        The toss's analysis (``summary`` with docs/contract.md keys; tolerant of missing keys).
     figures : iterable of Figure
         The figures to show, in order; their ``filename`` is used as a relative link.
     summary_href, frames_href : str
@@ -406,7 +406,8 @@ def render_html(data: ReportData, figures: Iterable[Figure], *,
         f"<h2>Figures</h2>{_figures(figs)}\n"
         f"<h2>Frames</h2>{_frames_table(data.frames)}\n"
         f"<h2>Files</h2><ul><li><a href='{_e(summary_href)}'>{_e(summary_href)}</a> — the "
-        f"summary (GUIDE §8 fields)</li><li><a href='{_e(frames_href)}'>{_e(frames_href)}</a>"
+        f"summary, every estimate and its interval</li>"
+        f"<li><a href='{_e(frames_href)}'>{_e(frames_href)}</a>"
         " — one row per frame</li>"
         + "".join(f"<li><a href='{_e(f.filename)}'>{_e(f.filename)}</a></li>" for f in figs)
         + f"</ul>\n<footer>{footer}</footer>\n</body></html>\n"

@@ -38,7 +38,7 @@ DEFAULT_OUT_ROOT = Path("coinvision-out")
 
 
 def default_out_dir(name: str) -> Path:
-    """``./coinvision-out/<name>/`` (GUIDE §8)."""
+    """``./coinvision-out/<name>/`` (docs/contract.md)."""
     return DEFAULT_OUT_ROOT / name
 
 

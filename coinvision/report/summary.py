@@ -1,6 +1,6 @@
 """``summary.json`` for one toss, and the short human summary printed by ``coinvision TOSS``.
 
-summary.json fields (GUIDE §8; angles in radians, rates in rev/s; null where not available):
+summary.json fields (docs/contract.md; angles in radians, rates in rev/s; null where not available):
 
 ``toss``            name of the toss (its directory's name, or the video's stem)
 ``source``          the path analysed
@@ -52,7 +52,7 @@ SUMMARY_KEYS = (
     "psi_method", "psi_plane", "psi_model", "psi_berry", "omega_n_rev_s", "phi", "p", "p_ci95",
     "p_psi_phi", "calibration", "sign_resolution", "warnings", "pipeline", "version",
 )
-"""The keys GUIDE §8 guarantees, in order (summary.json has these and more)."""
+"""The keys docs/contract.md guarantees, in order (summary.json has these and more)."""
 
 
 def _fmt(x: Any, digits: int = 4) -> str:

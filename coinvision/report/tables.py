@@ -1,5 +1,6 @@
 """p(ψ) tables from per-toss ψ: the DataFrame, its CSV / Markdown / JSON forms, the summary,
-and the paper's Table 1 (stem-and-leaf of p) and Table 2 (the ψ values) as text (GUIDE §5).
+and the paper's Table 1 (stem-and-leaf of p) and Table 2 (the ψ values) as text (docs/conventions.md
+§5).
 
 Pure formatting: functions return DataFrames, dicts and strings; nothing here writes files.
 The text tables (:func:`stem_and_leaf`, :func:`format_table1`, :func:`format_table2`) need

@@ -1,7 +1,7 @@
 """Synthetic footage: an exact rigid-body simulator and a renderer with known truth.
 
 - :mod:`coinvision.synth.simulate`: ``TossParams`` → ``simulate`` → ``RigidMotion`` (closed-form
-  torque-free motion and parabolic flight; GUIDE §3).
+  torque-free motion and parabolic flight; docs/conventions.md §3).
 - :mod:`coinvision.synth.camera`: ``CameraParams`` (orthographic / perspective, roll, pixel
   aspect) and the exact images of circles.
 - :mod:`coinvision.synth.render`: ``RenderParams`` and ``render_toss(toss, camera, render, *,

@@ -1,6 +1,7 @@
 """Cameras for the renderer: projection, rays, and the exact images of circles (ellipses).
 
-Camera frame (GUIDE §1): X = +u, Y = −v, Z toward the viewer. The camera looks along −Z at
+Camera frame (docs/conventions.md §1): X = +u, Y = −v, Z toward the viewer. The camera looks along
+−Z at
 its *target point* T = (0, 0, −distance_mm); scene positions are given relative to T.
 
 - Orthographic: (X, Y, Z) → (u, v) = (u₀ + s·X, v₀ − s·k·Y), s in px/mm, k the pixel aspect
@@ -10,7 +11,7 @@ its *target point* T = (0, 0, −distance_mm); scene positions are given relativ
 The image of a circle is an ellipse. Under orthographic projection it is the image of the
 unit circle by a 2×2 linear map; under perspective it is the conic Q = adj(H)ᵀ·diag(1, 1, −1)·
 adj(H), with H the homography from the circle's plane to the image, converted to an ellipse
-in GUIDE §1's convention (centre, a ≥ b, θ ∈ [0, π) from +u toward +v).
+in the convention of docs/conventions.md §1 (centre, a ≥ b, θ ∈ [0, π) from +u toward +v).
 """
 
 from __future__ import annotations
@@ -230,7 +231,8 @@ class CameraParams:
 
     # ------------------------------------------------------------------- images of circles
     def circle_ellipse(self, centre: np.ndarray, normal: np.ndarray, radius: float) -> Ellipse:
-        """The image of a circle (camera frame, mm) as an ellipse (GUIDE §1 convention).
+        """The image of a circle (camera frame, mm) as an ellipse (docs/conventions.md §1
+        convention).
 
         Exact: the linear image of the circle (orthographic) or the conic projection
         (perspective). An exactly edge-on circle gives b = 0 (a segment). With a lens
@@ -282,7 +284,8 @@ def _plane_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _normalise(cx: float, cy: float, a: float, b: float,
                theta: float) -> tuple[float, float, float, float, float]:
-    """Put ellipse parameters into GUIDE §1's convention: a ≥ b ≥ 0, θ ∈ [0, π)."""
+    """Put ellipse parameters into the convention of docs/conventions.md §1: a ≥ b ≥ 0, θ ∈ [0,
+    π)."""
     if b > a:
         a, b, theta = b, a, theta + 0.5 * math.pi
     theta = math.fmod(theta, math.pi)

@@ -16,14 +16,15 @@ Layout
   through OpenCV the grey levels come out ~4 lower); avi uses ``FFV1`` (lossless; ``MJPG`` if
   FFV1 is unavailable). Videos are 8-bit, stored as BGR with equal channels.
 
-Beside the frames: ``toss.json`` (what a person filming would record; GUIDE §8 and
+Beside the frames: ``toss.json`` (what a person filming would record; docs/contract.md and
 :mod:`coinvision.ingest.metadata`: ``fps``, ``coin_diameter_mm``, ``coin_thickness_mm``,
 ``coin_mass_g``, ``inner_disk_ratio``, ``focal_length_px`` — null for an orthographic camera —
 and ``notes``) and ``truth.json`` (the renderer's truth; the pipeline never reads it).
 
 truth.json
 ----------
-Angles in rad, lengths in mm, image positions in px (GUIDE §1: u right, v down, origin at
+Angles in rad, lengths in mm, image positions in px (docs/conventions.md §1: u right, v down, origin
+at
 the top-left pixel's centre); vectors in the camera frame (X = +u, Y = −v, Z toward the
 viewer). Ellipses are objects ``{cx, cy, a, b, theta}`` with a ≥ b ≥ 0 and θ ∈ [0, π) the
 major axis's angle from +u toward +v.
@@ -60,7 +61,7 @@ Top level:
     ``frame``
         Index in the clip.
     ``t``
-        Clip time k/fps, s (GUIDE §1); ``t_flight`` is the time since the release.
+        Clip time k/fps, s (docs/conventions.md §1); ``t_flight`` is the time since the release.
     ``normal``
         The true heads normal N (unit).
     ``body_e1``

@@ -494,7 +494,8 @@ def pose_truth(gamma: np.ndarray, centre_mm: np.ndarray, *, coin: Coin, camera: 
         The per-frame truth fields that do not depend on the clip (see docs/truth-json.md):
         ``normal``, ``body_e1``, ``centre_mm``, ``centre_px``, ``cos_view``, ``rim``,
         ``rim_heads``, ``rim_tails``, ``inner``, ``inner_tails``, ``marker_uv``,
-        ``visible_face``, ``in_frame``, ``visible``. Ellipses in GUIDE §1's convention
+        ``visible_face``, ``in_frame``, ``visible``. Ellipses in the convention of
+        docs/conventions.md §1
         (px, a ≥ b, θ ∈ [0, π) from +u toward +v).
     """
     gamma = np.asarray(gamma, dtype=float)
@@ -675,7 +676,8 @@ def render_toss(toss: TossParams | None = None, camera: CameraParams | None = No
         ``render.bit_depth == 16``).
     truth : dict
         JSON-ready: every parameter and, per frame, the clip time, the true heads normal
-        (camera frame), centre, the analytic ellipses (GUIDE §1), the marker's image, the
+        (camera frame), centre, the analytic ellipses (docs/conventions.md §1), the marker's image,
+        the
         face seen, in_frame and occluded. Fields: docs/truth-json.md.
     """
     toss = toss or TossParams()

@@ -1,6 +1,6 @@
 """The exact motion of a tossed coin: torque-free symmetric top plus a parabolic flight.
 
-Closed form, no numerical integration (GUIDE §3). The coin is a homogeneous cylinder
+Closed form, no numerical integration (docs/conventions.md §3). The coin is a homogeneous cylinder
 (:class:`coinvision.physics.coin.Coin`) with body axes (e₁, e₂, e₃), e₃ the heads normal.
 With angular momentum M = I₁·ω_N·M̂ fixed in space,
 
@@ -14,12 +14,14 @@ apex, g = 9.81 m/s² and K the lab's up direction.
 Frames. Everything here is expressed in one right-handed frame, the *lab* frame of
 :class:`TossParams`: x horizontal (to the right in an unrolled camera), y = K up, z toward the
 camera. :meth:`RigidMotion.rotated` expresses the same motion in another frame; the renderer
-uses it with the camera roll, so that in the camera frame (GUIDE §1: X = +u, Y = −v, Z toward
+uses it with the camera roll, so that in the camera frame (docs/conventions.md §1: X = +u, Y = −v, Z
+toward
 the viewer) the lab's up is K = (−sin roll, cos roll, 0): a positive roll turns the lab
 counter-clockwise on screen.
 
 Times. ``t`` arguments are seconds since the release (the start of the flight, when N = N₀).
-A clip of ``n_frames`` frames at ``fps`` has clip times t_k = k/fps (GUIDE §1) and flight
+A clip of ``n_frames`` frames at ``fps`` has clip times t_k = k/fps (docs/conventions.md §1) and
+flight
 times t_release_k = t_k + :attr:`RigidMotion.clip_start`; by default the clip is centred on
 the apex of the flight (a 1/6 s clip then moves the coin only ~35 mm).
 """
@@ -168,7 +170,7 @@ class TossParams:
 
     @property
     def clip_times(self) -> np.ndarray:
-        """Clip times t_k = k/fps, s (GUIDE §1)."""
+        """Clip times t_k = k/fps, s (docs/conventions.md §1)."""
         return np.arange(self.n_frames) / self.fps
 
 
@@ -218,7 +220,7 @@ class RigidMotion:
 
     @property
     def phi(self) -> float:
-        """φ = ∠(K, M̂), rad (GUIDE §3)."""
+        """φ = ∠(K, M̂), rad (docs/conventions.md §3)."""
         return float(np.arccos(np.clip(np.dot(self.up, self.m_hat), -1.0, 1.0)))
 
     @property
@@ -271,7 +273,8 @@ class RigidMotion:
     def alpha(self, t: np.ndarray | float) -> np.ndarray:
         """Angle α(t), rad in (−π, π], in the coin's plane from M̂'s projection to e₁.
 
-        Measured about N (right-hand rule); dα/dt = −ω_pr (GUIDE §3, Theorem 4). Undefined
+        Measured about N (right-hand rule); dα/dt = −ω_pr (docs/conventions.md §3, Theorem 4).
+        Undefined
         (returned as 0 from the fallback direction) where N ∥ M̂.
         """
         g = self.rotation(t)

@@ -4,7 +4,8 @@ A :class:`CameraFile` parses its header at construction (nothing is decoded, and
 checked against the header: a truncated file, or a header whose sizes do not fit the file, is an
 :class:`~coinvision.errors.InputError` naming the file), then memory-maps the file read-only on
 first use and decodes one frame at a time: a 4 GB recording never sits in memory whole. Frames
-come at the camera's full bit depth (``uint16`` for more than 8 bits), rows top-down (GUIDE §1),
+come at the camera's full bit depth (``uint16`` for more than 8 bits), rows top-down
+(docs/conventions.md §1),
 ``Frame.t`` from the camera's per-frame clock where the file has one.
 """
 
