@@ -39,12 +39,13 @@ def test_readme_options_are_the_parsers(capsys):
     para = text[text.index("Options. Every command"):]
     para = " ".join(para[:para.index("\n\n")].split())
     takes = {}
-    for command in ("report", "batch", "render", "ptable"):
+    for command in ("report", "batch", "render", "ptable", "info", "study", "calibrate"):
         assert main([command, "--help"]) == 0
         takes[command] = set(re.findall(r"(?<![\w-])(--?[a-z][a-z-]*)", capsys.readouterr().out))
     claims = {
         "report": "`report` and `batch` take", "batch": "`report` and `batch` take",
-        "render": "`render` takes", "ptable": "`ptable` takes",
+        "render": "`render` takes", "ptable": "`ptable` takes", "info": "`info` takes",
+        "study": "`study` takes", "calibrate": "`calibrate` takes",
     }
     for command, lead in claims.items():
         sentence = para[para.index(lead):].split(". ")[0]
