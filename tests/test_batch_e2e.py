@@ -1,4 +1,5 @@
-"""``coinvision batch`` end to end on tiny renders (20 frames, 160×120) with the real pipeline."""
+"""``coinvision batch`` end to end on small renders (30 frames, 160×120, coin 49 px) with the real
+pipeline."""
 
 from __future__ import annotations
 
@@ -26,8 +27,10 @@ def _render(folder: Path, psi: float, seed: int, **toss_kw) -> None:
     from coinvision.synth.render import render_toss
     from coinvision.synth.simulate import TossParams
 
-    camera = CameraParams(width=160, height=120, scale_px_per_mm=1.3)
-    frames, truth = render_toss(TossParams(psi=psi, n_frames=20, **toss_kw), camera, seed=seed)
+    # big and long enough that the good tosses' intervals are within the status rule's ±0.02
+    # (a smaller, shorter toss is honestly `uncertain`, which is not what this test is about)
+    camera = CameraParams(width=160, height=120, scale_px_per_mm=1.6)
+    frames, truth = render_toss(TossParams(psi=psi, n_frames=30, **toss_kw), camera, seed=seed)
     write_toss(folder, frames, truth)
 
 
@@ -60,11 +63,9 @@ def test_good_batch_recovers_psi_and_writes_everything(good_run: Path):
     rows = read_tosses_csv(good_run / "tosses.csv")
     assert [r["toss"] for r in rows] == ["toss1", "toss2"]
     for r, psi in zip(rows, PSI):
-        # tiny renders (20 frames, coin 40 px): a toss backed by few frames is analysed but
-        # may be honestly uncertain; ψ within 0.05 of the render's truth, and the reported
-        # intervals cover the true ψ and the true p(ψ)
-        assert r["status"] in ("ok", "uncertain")
-        assert (r["error"] == "") == (r["status"] == "ok")
+        # ψ within 0.05 of the render's truth, and the reported intervals cover the true ψ
+        # and the true p(ψ)
+        assert r["status"] == "ok" and r["error"] == ""
         assert abs(float(r["psi"]) - psi) < 0.05
         assert float(r["psi_ci95_lo"]) <= psi <= float(r["psi_ci95_hi"])
         assert float(r["p_ci95_lo"]) <= p_same_side(psi) <= float(r["p_ci95_hi"])
@@ -72,13 +73,9 @@ def test_good_batch_recovers_psi_and_writes_everything(good_run: Path):
         assert float(r["psi"]) == s["psi"] and int(r["frames_used"]) == s["frames_used"]
         assert (good_run / r["toss"] / "frames.csv").is_file()
     summary = json.loads((good_run / "summary.json").read_text())
-    n_unc = sum(r["status"] == "uncertain" for r in rows)
     assert (summary["tosses"], summary["ok"], summary["uncertain"], summary["error"]) == (
-        2, 2 - n_unc, n_unc, 0)
-    assert summary["ok"] >= 1
-    # only ok tosses enter the batch's mean p
-    assert summary["p_mean"] == pytest.approx(
-        np.mean([float(r["p"]) for r in rows if r["status"] == "ok"]))
+        2, 2, 0, 0)
+    assert summary["p_mean"] == pytest.approx(np.mean([float(r["p"]) for r in rows]))
     table1 = (good_run / "table1.txt").read_text()
     assert summary["stem_and_leaf"] == table1.splitlines()[1:]
     assert "Table 2" in (good_run / "table2.txt").read_text()

@@ -16,7 +16,7 @@ def _render(root, name, *, psi, rev_s, frames, thrower, tails, seed):
     # fps 600 and catch time (frames - 1)/600: the clip runs from the release to the catch
     catch = (frames - 1) / 600.0
     args = ["render", str(root / name), "--psi", f"{psi:.4f}", "--rev-s", f"{rev_s:.3f}",
-            "--frames", str(frames), "--catch-time", repr(catch), "--size", "128x96",
+            "--frames", str(frames), "--catch-time", repr(catch), "--size", "192x144",
             "--supersample", "2", "--seed", str(seed), "--thrower", thrower, "-q"]
     if tails:
         args.append("--tails-up")
@@ -40,8 +40,14 @@ def test_study_rendered_three_throwers(tmp_path, capsys):
     for f in ("study.html", "tosses.csv", *FIGURES):
         assert (out / f).stat().st_size > 0, f
     assert study["figures"] == list(FIGURES)
-    assert study["tosses"] == {"total": 24, "predicted": 24, "with_outcome": 24, "both": 24,
-                               "excluded": 0}
+    # a toss whose ψ interval is too wide to trust (status `uncertain`) gives no prediction,
+    # but it is listed with its reason, and its outcome still counts as observed
+    counts = study["tosses"]
+    excluded = {e["toss"]: e for e in study["excluded"]}
+    assert counts["total"] == counts["with_outcome"] == 24
+    assert counts["predicted"] == counts["both"] == 24 - len(excluded) >= 16
+    assert counts["excluded"] == len(excluded)
+    assert all(e["status"] == "uncertain" and e["reason"] for e in excluded.values())
     rows = {r["toss"]: r for r in study["per_toss"]}
     for name, tr in truth.items():
         # the release is the clip's frame 0 in every toss: the face read from the footage
@@ -52,13 +58,15 @@ def test_study_rendered_three_throwers(tmp_path, capsys):
     assert study["pooled"]["same_side_observed"]["k"] == k
     assert [t["n"] for t in study["throwers"]] == [8, 8, 8]
     # the footage's p against the truth's p(psi): |dp/dpsi| < 0.25 on [1.25, 1.55] and psi
-    # is within ~0.008 rad on these 32-px, 41-50-frame renders, so p is within 2e-3
+    # is within ~0.008 rad on these 41-50-frame renders, so p is within 2e-3
     from coinvision.physics.probability import p_same_side
 
-    p_truth = np.mean([p_same_side(tr["motion"]["psi"]) for tr in truth.values()])
+    p_truth = np.mean([p_same_side(tr["motion"]["psi"]) for name, tr in truth.items()
+                       if name not in excluded])
     assert study["pooled"]["p_predicted"]["mean"] == pytest.approx(p_truth, abs=2e-3)
-    assert study["test"]["n"] == 24 and study["between_thrower_sd"]["predicted"] is not None
-    # a second run reuses the batch's toss folders
+    assert study["test"]["n"] == counts["both"]
+    assert study["between_thrower_sd"]["predicted"] is not None
+    # a second run reuses the batch's toss folders (ok and uncertain alike)
     assert main(["study", str(root), "--out", str(out), "--no-plots", "-q"]) == 0
     again = json.loads((out / "study.json").read_text())
     assert again["batch"]["reused"] == 24 and again["figures"] == []
