@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import os
 
 import numpy as np
 import pytest
@@ -10,8 +11,13 @@ import pytest
 
 @pytest.fixture
 def rng() -> np.random.Generator:
-    """A seeded random generator: every test that draws numbers is repeatable."""
-    return np.random.default_rng(20070101)
+    """A seeded random generator: every test that draws numbers is repeatable.
+
+    The seed is 20070101 unless the environment variable ``COINVISION_TEST_SEED`` sets
+    another (an integer): sweeps over seeds check that a statistical test does not pass at
+    one seed only.
+    """
+    return np.random.default_rng(int(os.environ.get("COINVISION_TEST_SEED", "20070101")))
 
 
 @pytest.fixture(autouse=True)

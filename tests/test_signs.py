@@ -49,17 +49,33 @@ def test_omega_from_sign_free_invariants(rng):
 
 
 def test_global_resolves_every_kept_frame(rng):
-    """Default cues: kept normals match the truth (median ≤ 0.5°, none off by > 5°)."""
+    """Default cues: kept normals match the truth (median ≤ 0.5°; none off by more than both
+    5° and 5 of its standard errors). A toss whose heads face never turns toward the camera
+    (≈ 1 in 8 of make_toss's) has no tilt cue in any frame under orthographic projection: the
+    result may be the truth's −R_z image, and must say the tilt is unresolved."""
+    n_tilt = 0
     for _ in range(8):
         meas, truth = make_toss(rng)
-        sr = resolve_signs(normals_for_toss(meas, truth.meta))
+        fns = normals_for_toss(meas, truth.meta)
+        sr = resolve_signs(fns)
+        has_tilt = any("tilt_cue" in f.flags for f in fns if f.has_candidates)
+        n_tilt += has_tilt
+        se = {f.frame: f.se for f in fns if f.has_candidates}
         err = _errors_deg(sr, truth)
+        if not has_tilt:
+            assert [u.split(":")[0] for u in sr.unresolved] == ["tilt"]
+            err = np.minimum(err, _errors_deg(sr, truth, ROT_PI_Z))
+        else:
+            assert sr.unresolved == ()
+        z = np.radians(err) / np.array([se[int(f)] for f, k in zip(sr.frames, sr.kept) if k])
         assert np.median(err) <= 0.5
-        assert np.max(err) < 5.0
+        # a wrong sign moves a normal by ≥ 2β, far beyond its errors except face-on, where
+        # the thick rim's fold leaves β ≲ 8° undetermined (se ≈ 4.6°)
+        assert not np.any((err > 5.0) & (z > 5.0))
         assert sr.counts["frames_in"] == len(meas)
         assert sr.counts["kept"] >= 0.9 * sr.counts["with_candidates"]
         assert not any(int(f) in truth.outliers for f, k in zip(sr.frames, sr.kept) if k)
-        assert sr.unresolved == ()
+    assert n_tilt >= 4  # P(≥ 5 of 8 without the tilt cue) ≈ 1e-3
 
 
 def test_without_tilt_cue_only_the_rotation_about_z_is_ambiguous(rng):

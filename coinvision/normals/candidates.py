@@ -601,6 +601,15 @@ def _tilts_and_errors(g: _Gathered, ch: _Chosen, cfg: NormalsConfig, meta: TossM
         se_tilt = np.where(np.isfinite(dbeta), np.abs(dbeta) * se_c, math.inf)
         se_tilt = np.minimum(_elementwise(math.hypot, se_tilt, cfg.se_floor), cfg.se_max)
         se_az = np.minimum(_elementwise(math.hypot, sin_b * se_th, cfg.se_floor), cfg.se_max)
+        if np.any(use_rim) and k_half > 0:
+            # the fold of b/a = cos β + k·sin β: every β in [0, 2·atan k] images with b/a ≥ 1
+            # (the silhouette's axes swap, θ turns by 90°), so a silhouette within noise of
+            # b/a = 1/√(1 + k²) leaves the normal anywhere within ≈ β of the line of sight
+            # (up to 2·atan k ≈ 8° for the half dollar): not the delta method's ~1°
+            fold = use_rim & (c >= 1.0 / math.hypot(1.0, k_half) - 3.0 * se_c)
+            spread = np.minimum(beta / math.sqrt(3.0), cfg.se_max)
+            se_tilt = np.where(fold, np.maximum(se_tilt, spread), se_tilt)
+            se_az = np.where(fold, np.maximum(se_az, spread), se_az)
         se = _elementwise(math.hypot, se_tilt, se_az)
         cands = (normal_candidates_array(cos_b, theta) if k_n
                  else np.empty((0, 4, 3)))
