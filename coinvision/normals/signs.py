@@ -328,19 +328,28 @@ def _uniform_grid_trig(grid: np.ndarray, tc: np.ndarray) -> tuple[np.ndarray, np
 
 
 def estimate_omega(cands: np.ndarray, t: np.ndarray, se: np.ndarray, allowed: np.ndarray, *,
-                   rev_s_range: tuple[float, float] = (5.0, 120.0)) -> float:
+                   rev_s_range: tuple[float, float] = (5.0, 120.0),
+                   reject_z: float = 4.0) -> float:
     """ω_N (rad/s) from the sign-free invariants of the candidate normals.
 
     Parameters
     ----------
     cands : (m, 4, 3) candidates; t : (m,) s; se : (m,) rad; allowed : (m, 4) bool.
+    rev_s_range : (float, float), keyword-only
+        Search range of ω_N / 2π, rev/s.
+    reject_z : float, keyword-only
+        Second pass: frames whose weighted residual at the first estimate exceeds this many
+        robust standard deviations (1.4826 × the median absolute one) are left out, and ω is
+        searched again within one grid step of it. A bad ellipse fit moves the invariants by
+        tens of its standard errors, and the least-squares periodogram follows it (ω off by
+        a few 0.1 %, where the frames' own noise gives ~ 0.01 %).
 
     Returns
     -------
     float
         The lowest trial ω whose harmonic (ω, 2ω) regression of N_X² − N_Y², 2N_XN_Y, N_Z²
         (and of the cue-fixed N_Z on ω alone) leaves a residual within 5% of the least one,
-        refined by a bounded 1-D minimisation.
+        refined by a bounded 1-D minimisation; then the same without the outlying frames.
     """
     n0 = cands[:, 0]
     feats = np.column_stack([n0[:, 0]**2 - n0[:, 1]**2, 2 * n0[:, 0] * n0[:, 1], n0[:, 2]**2])
@@ -354,38 +363,57 @@ def estimate_omega(cands: np.ndarray, t: np.ndarray, se: np.ndarray, allowed: np
     lo, hi = rev_s_range
     dt_min = float(np.min(np.diff(np.sort(t)))) if len(t) > 1 else 1e-3
     hi = min(hi, 0.45 / max(dt_min, 1e-9))
-
-    nz_known = int(np.count_nonzero(zknown))
-    eye5, eye3 = 1e-9 * np.eye(5), 1e-9 * np.eye(3)
-    wz, yz = w[zknown], zval[zknown]
-
-    def rss(omegas: np.ndarray, trig: tuple[np.ndarray, np.ndarray] | None = None
-            ) -> np.ndarray:
-        if trig is None:
-            ph = np.atleast_1d(np.asarray(omegas, float))[:, None] * tc[None, :]
-            c, s = np.cos(ph), np.sin(ph)
-        else:
-            c, s = trig
-        xt = np.stack([np.ones_like(c), c, s, (c - s) * (c + s), 2 * c * s],
-                      axis=1)  # (G, 5, m): 1, cos, sin of ω t and 2ω t
-        xtw = xt * w  # (G, 5, m)
-        x = xt.transpose(0, 2, 1)
-        coef = np.linalg.solve(xtw @ x + eye5, xtw @ feats)  # (G, 5, 3)
-        r = feats[None] - x @ coef
-        total = np.einsum("gmf,gmf,m->g", r, r, w)
-        if nz_known >= 6:
-            x3t = xt[:, :3][:, :, zknown]
-            x3tw = x3t * wz
-            x3 = x3t.transpose(0, 2, 1)
-            coef3 = np.linalg.solve(x3tw @ x3 + eye3, (x3tw @ yz)[..., None])
-            r3 = yz[None] - (x3 @ coef3)[..., 0]
-            total += np.einsum("gm,gm,m->g", r3, r3, wz)
-        return total
-
     step = 2 * math.pi / (10 * span)
     grid = np.arange(2 * math.pi * lo, 2 * math.pi * hi, step)
     if len(grid) < 3:
         grid = np.linspace(2 * math.pi * lo, 2 * math.pi * hi, 50)
+    omega = _omega_search(grid, tc, feats, w, zknown, zval)
+    per_frame = _omega_rss(np.array([omega]), tc, feats, w, zknown, zval, per_frame=True)[0]
+    mad = 1.4826 * float(np.median(np.sqrt(per_frame)))
+    keep = np.sqrt(per_frame) <= reject_z * mad
+    if mad > 0 and 5 <= np.count_nonzero(keep) < len(t):
+        local = np.linspace(omega - step, omega + step, 5)
+        omega = _omega_search(local, tc, feats, w * keep, zknown & keep, zval)
+    return omega
+
+
+def _omega_rss(omegas: np.ndarray, tc: np.ndarray, feats: np.ndarray, w: np.ndarray,
+               zknown: np.ndarray, zval: np.ndarray,
+               trig: tuple[np.ndarray, np.ndarray] | None = None, *,
+               per_frame: bool = False) -> np.ndarray:
+    """Weighted residual of the harmonic regressions at each trial ω: (G,), or (G, m) per
+    frame if ``per_frame`` (see :func:`estimate_omega`)."""
+    if trig is None:
+        ph = np.atleast_1d(np.asarray(omegas, float))[:, None] * tc[None, :]
+        c, s = np.cos(ph), np.sin(ph)
+    else:
+        c, s = trig
+    xt = np.stack([np.ones_like(c), c, s, (c - s) * (c + s), 2 * c * s],
+                  axis=1)  # (G, 5, m): 1, cos, sin of ω t and 2ω t
+    xtw = xt * w  # (G, 5, m)
+    x = xt.transpose(0, 2, 1)
+    coef = np.linalg.solve(xtw @ x + 1e-9 * np.eye(5), xtw @ feats)  # (G, 5, 3)
+    r = feats[None] - x @ coef
+    total = np.einsum("gmf,gmf,m->gm", r, r, w)
+    wz, yz = w[zknown], zval[zknown]
+    if np.count_nonzero(zknown) >= 6:
+        x3t = xt[:, :3][:, :, zknown]
+        x3tw = x3t * wz
+        x3 = x3t.transpose(0, 2, 1)
+        coef3 = np.linalg.solve(x3tw @ x3 + 1e-9 * np.eye(3), (x3tw @ yz)[..., None])
+        r3 = yz[None] - (x3 @ coef3)[..., 0]
+        total[:, zknown] += r3 * r3 * wz
+    return total if per_frame else total.sum(axis=1)
+
+
+def _omega_search(grid: np.ndarray, tc: np.ndarray, feats: np.ndarray, w: np.ndarray,
+                  zknown: np.ndarray, zval: np.ndarray) -> float:
+    """The lowest refined local minimum of :func:`_omega_rss` on ``grid`` within 5% of the
+    least one (see :func:`estimate_omega`)."""
+    def rss(omegas: np.ndarray, trig: tuple[np.ndarray, np.ndarray] | None = None
+            ) -> np.ndarray:
+        return _omega_rss(omegas, tc, feats, w, zknown, zval, trig)
+
     r = rss(grid, _uniform_grid_trig(grid, tc))
     best = float(r.min())
     # local minima of the grid near the best, each refined (a grid step can miss a narrow
