@@ -519,6 +519,9 @@ def _global(cands: np.ndarray, allowed: np.ndarray, t: np.ndarray, se: np.ndarra
                 sel = np.zeros(m, bool)
                 sel[a:b] = True
                 starts.append((path, sel))
+    # the greedy rule's path: a start that follows the local continuity alone, where the
+    # model-free Viterbi's one ψ can join mirror-image segments (thickness-biased tilts)
+    starts.append((_paper2007(cands, allowed, t, cfg), None))
     # Each step is a function of the assignment alone (fit → Viterbi → next assignment), so
     # starts whose assignments meet share their fits and steps: memoised by assignment.
     dots = _candidate_dots(cands)
@@ -536,8 +539,8 @@ def _global(cands: np.ndarray, allowed: np.ndarray, t: np.ndarray, se: np.ndarra
             memo[key] = (fit, d2)
         return fit, d2
 
-    best: tuple[float, np.ndarray, PrecessionFit | None] | None = None
-    for s_i, (start, sel) in enumerate(starts):
+    results: list[tuple[np.ndarray, PrecessionFit | None, np.ndarray | None]] = []
+    for start, sel in starts:
         idx = start
         fit, d2 = fit_d2(idx, sel)
         for _ in range(cfg.max_iter):
@@ -557,10 +560,17 @@ def _global(cands: np.ndarray, allowed: np.ndarray, t: np.ndarray, se: np.ndarra
                 break
             idx, sel = new_idx, None
             fit, d2 = fit_d2(idx, None)
+        results.append((idx, fit, d2))
+    # the starts' results compete on one scale: each fit's own robust χ² (scale2) would make
+    # a worse fit cheaper (its residuals divided by a larger scale)
+    scales = [fit.scale2 for _, fit, _ in results if fit is not None]
+    s_ref = min(scales) if scales else 1.0
+    best: tuple[float, np.ndarray, PrecessionFit | None] | None = None
+    for s_i, (idx, fit, d2) in enumerate(results):
         if fit is None:
             cost = math.inf
         else:
-            cost = _robust_cost(d2[np.arange(m), idx] / fit.scale2, cfg.unary_cap) + float(
+            cost = _robust_cost(d2[np.arange(m), idx] / s_ref, cfg.unary_cap) + float(
                 penalty[np.arange(m), idx].sum())
         log.debug("global start %d: cost %.1f", s_i, cost)
         if best is None or cost < best[0]:
