@@ -66,17 +66,26 @@ def test_acceptance_sweep_default_vs_paper2007(rng):
 
 
 def test_berry_phase_recovers_psi(rng):
+    """Wherever the toss shows the marker on enough open frames, the Berry phase is available
+    and matches ψ. A toss whose heads face hardly turns toward the camera has no such frames
+    (43 of 240 make_toss tosses, seeds 1-40): there it may be missing, so 4 of 6 tosses with
+    it is not guaranteed (fails 7% of the time)."""
     n_b = 0
     for _ in range(6):
         meas, truth = make_toss(rng)
         est = estimate_toss(meas, truth.meta, config=FAST)
+        # frames with the marker and the face open enough, by the truth, with a margin
+        n_open = sum(m.marker_uv is not None
+                     and truth.normals[m.frame][2] > FAST.berry_min_nz + 0.05 for m in meas)
+        if n_open >= FAST.berry_min_frames + 4:
+            assert est.psi_berry is not None
         if est.psi_berry is None:
             continue
         n_b += 1
         assert est.psi_berry == pytest.approx(truth.psi, abs=0.01)
         lo, hi = est.psi_berry_ci95
         assert lo - 0.002 <= truth.psi <= hi + 0.002
-    assert n_b >= 4
+    assert n_b >= 2  # P(≥ 5 of 6 tosses without open marker frames) < 1e-3
 
 
 def test_berry_estimate_noise_free_from_body_rotation():
@@ -115,13 +124,24 @@ def test_small_psi_gives_p_one(rng):
 
 
 def test_phi_and_p_psi_phi_match_truth(rng):
+    """φ and p(ψ, φ) match the truth; where the warnings say the tilt is unresolved (no frame
+    with a tilt cue: heads never faces the camera) they may be the −R_z image's, π − φ and
+    1 − p(ψ, φ), the two together."""
     for _ in range(5):
         meas, truth = make_toss(rng)
         est = estimate_toss(meas, truth.meta, config=FAST)
         assert est.up_source == "track"
-        assert np.allclose(est.up, truth.up, atol=1e-3)
-        assert est.phi == pytest.approx(truth.phi, abs=0.01)
-        assert est.p_psi_phi == pytest.approx(truth.p_psi_phi, abs=0.02)
+        # the up direction's angular precision is 1/z, z = ‖a‖/σ_a of the track's parabola
+        up_z = up_from_track(np.array([m.t for m in meas]),
+                             np.array([(m.rim.ellipse.cx, m.rim.ellipse.cy) for m in meas])).z
+        err_up = math.acos(min(1.0, float(np.dot(est.up, truth.up))))
+        assert err_up <= max(1e-3, 4.0 / up_z)
+        phi, p = truth.phi, truth.p_psi_phi
+        if any(w.startswith("sign resolution: tilt") for w in est.warnings) and \
+                abs(est.phi - (math.pi - phi)) < abs(est.phi - phi):
+            phi, p = math.pi - phi, 1.0 - p
+        assert est.phi == pytest.approx(phi, abs=0.01)
+        assert est.p_psi_phi == pytest.approx(p, abs=0.02)
         assert est.tau["A"] == pytest.approx(est.tau["A_expected"], abs=0.01)
         assert est.tau["B"] == pytest.approx(est.tau["B_expected"], abs=0.01)
 
