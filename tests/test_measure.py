@@ -313,18 +313,23 @@ def test_refine_edge_points_on_a_straight_edge(rng, angle_deg, blur):
     t = np.linspace(-8, 8, 33)
     pts = np.column_stack((24 - t * nv, 24 + t * nu))  # on the line through (24, 24)
     normals = np.tile([nu, nv], (len(pts), 1))
-    errs = []
+    errs, errs0 = [], []
     for offset in np.linspace(-0.5, 0.5, 9):
         cov = (x > offset).mean(axis=(2, 3))  # the bright side: beyond the edge along n
-        img = cv2.GaussianBlur(30 + 170 * cov, (0, 0), blur) + rng.normal(0, 2, cov.shape)
-        out, keep = refine_edge_points(img.astype(np.float32), pts, normals, 30.0, None)
-        assert keep.all()
-        d = (out[:, 0] - 24) * nu + (out[:, 1] - 24) * nv
-        assert np.std(d) < 0.05
-        errs.append(np.median(d) - offset)
-    errs = np.array(errs)
-    assert np.max(np.abs(errs)) < 0.06
-    assert abs(np.mean(errs)) < 0.015
+        clean = cv2.GaussianBlur(30 + 170 * cov, (0, 0), blur)
+        for img, dest in ((clean + rng.normal(0, 2, cov.shape), errs), (clean, errs0)):
+            out, keep = refine_edge_points(img.astype(np.float32), pts, normals, 30.0, None)
+            assert keep.all()
+            d = (out[:, 0] - 24) * nu + (out[:, 1] - 24) * nv
+            assert np.std(d) < 0.05
+            dest.append(np.median(d) - offset)
+    errs, errs0 = np.array(errs), np.array(errs0)
+    # noise-free: the interpolation's own phase error (0.048 px at most, blur 0.7 on axis)
+    assert np.max(np.abs(errs0)) < 0.05
+    assert abs(np.mean(errs0)) < 0.006  # 0.0049 px at blur 1.2
+    # with σ = 2 grey: plus 4 × the median's noise (sd ≤ 0.013 px over 20 seeds, any case)
+    assert np.max(np.abs(errs)) < 0.05 + 4 * 0.013
+    assert abs(np.mean(errs)) < 0.006 + 4 * 0.013 / 3  # the mean of 9 phases
 
 
 def test_ellipse_normals_and_residuals_against_brute_force(rng):
