@@ -127,7 +127,10 @@ def test_tilt_cue_with_noise_is_right_where_used(rng):
                 n_used += 1
                 assert fn.allowed.sum() == 1
                 err = _min_err(fn.candidates[fn.allowed], truth.normals[m.frame])
-                assert math.degrees(err) < 5.0
+                # right: the allowed candidate is the nearest of the four (a wrong σ₁ is 2β
+                # off), and within its errors (se reaches 2–3° at small β, so not "< 5°")
+                assert err == pytest.approx(_min_err(fn.candidates, truth.normals[m.frame]))
+                assert err < max(math.radians(5.0), 4 * fn.se)
             if m.inner is not None and fn.tilt > math.radians(25):
                 n_heads += 1
     assert n_heads > 20
