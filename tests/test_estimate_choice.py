@@ -33,11 +33,38 @@ def test_model_backed_by_berry_wins_over_an_outlying_plane_fit(tmp_path):
     assert abs(est.psi_plane - psi) > 0.02
     assert abs(est.psi_model - psi) < 0.002 and abs(est.psi_berry - psi) < 0.002
     # (since the global sign resolution compares its starts on one scale, the plane fit is
-    # 0.029 off here, not 0.093, and no longer flagged as disagreeing: where it is, the Berry
-    # phase must be what backs the model)
-    if any("disagree" in w for w in est.warnings):
-        assert any("Berry phase agrees with the model" in w for w in est.warnings)
+    # 0.029 off here, not 0.093: within its own wide bootstrap interval, so the estimates are
+    # not flagged as disagreeing; the rule for a flagged disagreement is tested below)
     assert est.psi_method == "model"
     # the reported interval covers the render's truth and stays informative
     lo, hi = est.psi_ci95
     assert lo <= psi <= hi and hi - lo < 0.01
+
+
+def _estimate(name: str, psi: float, ok: bool = True):
+    from coinvision.estimate.registry import PsiEstimate
+
+    return PsiEstimate(name=name, psi=psi, ci95=(psi - 0.01, psi + 0.01), axis=None, ok=ok)
+
+
+def test_disagreeing_model_and_plane_the_berry_phase_decides():
+    """When the model and plane fits disagree, the model is reported only if the Berry phase
+    backs it (with a warning saying so); otherwise the plane fit, and a model that failed is
+    never reported."""
+    from coinvision.estimate.toss import EstimateConfig, _choose
+
+    results = {"plane": _estimate("plane", 1.40), "model": _estimate("model", 1.48),
+               "berry": _estimate("berry", 1.479)}
+    cfg = EstimateConfig()
+    warnings: list[str] = []
+    assert _choose(results, cfg, agree=False, berry_backs_model=True, warnings=warnings) == "model"
+    assert any("Berry phase agrees with the model" in w for w in warnings)
+    warnings.clear()
+    assert _choose(results, cfg, agree=False, berry_backs_model=False,
+                   warnings=warnings) == "plane"
+    assert any("reporting the plane fit" in w for w in warnings)
+    warnings.clear()
+    assert _choose(results, cfg, agree=True, berry_backs_model=False, warnings=warnings) == "model"
+    assert warnings == []
+    failed = {**results, "model": _estimate("model", 1.48, ok=False)}
+    assert _choose(failed, cfg, agree=True, berry_backs_model=True, warnings=warnings) == "plane"
