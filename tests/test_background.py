@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 from coinvision.measure.background import (
-    _median_stack,
+    _bright_stack,
+    _good_outline,
+    bright_rank,
     choose_segmentation,
     estimate_background,
     sample_indices,
@@ -22,10 +24,49 @@ from coinvision.synth.simulate import TossParams
 
 
 @pytest.mark.parametrize("k", [5, 6, 11, 12])
-def test_median_stack_is_the_median(k):
+def test_bright_stack_is_the_kth_brightest(k):
     rng = np.random.default_rng(k)
     stack = [rng.integers(0, 256, (7, 9), dtype=np.uint8) for _ in range(k)]
-    assert np.array_equal(_median_stack(stack), np.median(np.stack(stack), axis=0))
+    r = bright_rank(k)
+    assert r == math.ceil(k / 3)
+    expect = np.sort(np.stack(stack), axis=0)[k - r]      # numpy's sort, independent
+    assert np.array_equal(_bright_stack(stack), expect)
+
+
+def test_background_of_a_large_coin_that_moves_little():
+    # a dark disk 60 px across moving 5 px a frame (55 px over the clip): pixel (60, 120) is
+    # covered in 8 of the 12 frames, so the median is the coin; the backdrop, seen in the
+    # other 4 (a third), must be the model's
+    bg = make_backdrop("wood", 120, 200, np.random.default_rng(0), scale_px=30)
+    vv, uu = np.mgrid[0:120, 0:200]
+    frames = []
+    for k in range(12):
+        img = bg.copy()
+        img[np.hypot(uu - (72 + 5 * k), vv - 60) < 30] = 30.0
+        frames.append(np.clip(np.rint(img), 0, 255).astype(np.uint8))
+    covered = np.mean([f[60, 120] == 30 for f in frames])
+    assert covered == pytest.approx(8 / 12)
+    assert abs(float(np.median(np.stack(frames), axis=0)[60, 120]) - 30) < 1   # median: coin
+    model = estimate_background(frames, list(range(12)))
+    assert abs(model.image[60, 120] - bg[60, 120]) < 1.0          # quantisation: ±0.5 grey
+    assert choose_segmentation(_Frames(frames), MeasureConfig()).method == "background"
+
+
+def test_good_outline_tolerates_a_thick_coin_seen_large():
+    # a thick coin's dark silhouette: two face ellipses offset by its thickness (h = 0.14 a),
+    # seen tilted (b/a = 0.3), a = 60 px; off an ellipse by ~2 px RMS, it is still a coin
+    cfg = MeasureConfig()
+    vv, uu = np.mgrid[0:240, 0:320]
+    a, b, h = 60.0, 18.0, cfg.coin_thickness_ratio * 60.0
+    img = np.full((240, 320), 200, np.uint8)
+    for dv in np.linspace(-h / 2, h / 2, 9):
+        img[((uu - 160) / a) ** 2 + ((vv - 120 - dv) / b) ** 2 < 1] = 30
+    got = _good_outline(img, cfg)
+    assert got is not None and abs(got[2] - a) < 2.0
+    blob = np.full((240, 320), 200, np.uint8)       # a non-elliptical dark blob: not a coin
+    blob[100:140, 100:220] = 30
+    blob[60:180, 140:180] = 30
+    assert _good_outline(blob, cfg) is None
 
 
 def test_sample_indices_spread_over_the_clip():
@@ -63,7 +104,7 @@ def _textured_clip(n=12, flicker=0.0):
 def test_background_recovered_under_flicker():
     bg, frames = _textured_clip(flicker=0.1)
     model = estimate_background(frames, list(range(len(frames))))
-    # the median is of gain-corrected frames: the backdrop up to one global factor
+    # the background is of gain-corrected frames: the backdrop up to one global factor
     scale = float(np.median(model.image / bg))
     assert np.median(np.abs(model.image / scale - bg)) < 1.0       # quantisation: ±0.5 grey
     # flattened: the backdrop is flat at the model's level, the disk stays dark

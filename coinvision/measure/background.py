@@ -1,9 +1,10 @@
 """The static camera's background, modelled from the clip itself; the coin is what is not it.
 
 A coin is tossed in front of a camera that does not move, so every pixel shows the same
-backdrop in most frames. :func:`estimate_background` takes the per-pixel median over a
-subsample of frames spread over the clip (``background_frames``, default 12: the cost does
-not grow with the clip), each frame first divided by its global gain (flicker, auto
+backdrop in many frames. :func:`estimate_background` takes, per pixel, the ⌈K/3⌉-th
+brightest value of a subsample of K frames spread over the clip (``background_frames``,
+default 12: the cost does not grow with the clip; the dark coin may cover a pixel in up to
+two thirds of them), each frame first divided by its global gain (flicker, auto
 exposure: the median of frame / background over a sparse grid of pixels).
 :meth:`BackgroundModel.flatten` then divides a frame by its gain and the background and
 scales it back to the background's median grey: the backdrop becomes flat, whatever its
@@ -20,7 +21,7 @@ in every sample frame; otherwise the model is taken where it finds the coin in a
 many. Where the frames differ from the median over more than ``background_max_changed`` of
 the image (a moving or shaking camera, a cut) the model is not used, with a warning (a
 camera panning over a mostly uniform scene changes few pixels and is not detected; there
-the threshold suits). Nor is it where the coin stays put over most of the clip (the median
+the threshold suits). Nor is it where the coin stays put over most of the clip (the background
 is then the coin, and the model finds fewer coins).
 
 Pure numerics (no I/O); frames are read through the sequence passed in.
@@ -49,8 +50,8 @@ class BackgroundModel:
     Attributes
     ----------
     image : numpy.ndarray, float32 (height, width)
-        The background, grey levels on the 8-bit scale (the median of the gain-corrected
-        sample frames).
+        The background, grey levels on the 8-bit scale (the ⌈K/3⌉-th brightest of the
+        K gain-corrected sample frames).
     level : float
         The flattened background's grey (the background's median).
     frames : tuple of int
@@ -92,9 +93,15 @@ class BackgroundModel:
         return g8, flat
 
 
-def _median_stack(stack: list[np.ndarray]) -> np.ndarray:
-    """Per-pixel median of equally shaped uint8 images (an odd-even transposition sort with
-    OpenCV's min/max: K² cheap passes instead of numpy's per-pixel partition)."""
+#: The background must be seen at a pixel in at least this fraction of the sample frames
+#: (:func:`estimate_background`): the dark coin may cover it in all the others.
+_BRIGHT_FRACTION = 1.0 / 3.0
+
+
+def _sorted_stack(stack: list[np.ndarray]) -> list[np.ndarray]:
+    """Per-pixel sort of equally shaped uint8 images, darkest first (an odd-even
+    transposition sort with OpenCV's min/max: K² cheap passes instead of numpy's per-pixel
+    partition)."""
     a = [s.copy() for s in stack]
     k = len(a)
     for rnd in range(k):
@@ -102,9 +109,19 @@ def _median_stack(stack: list[np.ndarray]) -> np.ndarray:
             lo = cv2.min(a[i], a[i + 1])
             a[i + 1] = cv2.max(a[i], a[i + 1])
             a[i] = lo
-    if k % 2:
-        return a[k // 2].astype(np.float32)
-    return 0.5 * (a[k // 2 - 1].astype(np.float32) + a[k // 2].astype(np.float32))
+    return a
+
+
+def bright_rank(k: int) -> int:
+    """How many of ``k`` samples are at least as bright as the background's (the
+    ``bright_rank(k)``-th brightest is taken): ⌈k/3⌉, at least 1."""
+    return max(1, math.ceil(k * _BRIGHT_FRACTION - 1e-9))
+
+
+def _bright_stack(stack: list[np.ndarray]) -> np.ndarray:
+    """Per-pixel ``bright_rank(K)``-th brightest of K equally shaped uint8 images."""
+    a = _sorted_stack(stack)
+    return a[len(a) - bright_rank(len(a))].astype(np.float32)
 
 
 def sample_indices(n: int, k: int) -> list[int]:
@@ -116,18 +133,23 @@ def sample_indices(n: int, k: int) -> list[int]:
 
 def estimate_background(images: Sequence[np.ndarray], frames: Sequence[int]
                         ) -> BackgroundModel:
-    """The background of 8-bit grey frames: the per-pixel median after a global gain.
+    """The background of 8-bit grey frames after a global gain: per pixel, the
+    ``bright_rank(K)``-th brightest (⌈K/3⌉-th) of the K frames.
 
-    Two passes: the median of the raw frames, each frame's gain against it, then the median
-    of the frames divided by their gains.
+    The coin is darker than what is behind it, so this is the backdrop wherever the backdrop
+    is seen in at least a third of the frames: a large coin that moves little may cover a
+    pixel in up to two thirds of them (the median, right only below a half, would then be
+    the coin and the model would find no coin). The coin's bright parts (the painted disk, a
+    highlight) must cover a pixel in fewer than a third. Two passes: the raw frames, each
+    frame's gain against their background, then the frames divided by their gains.
     """
-    med = _median_stack(list(images))
-    model = BackgroundModel(med, float(np.median(med)), tuple(frames))
+    bg = _bright_stack(list(images))
+    model = BackgroundModel(bg, float(np.median(bg)), tuple(frames))
     gains = [model.gain(im) for im in images]
     if max(gains) - min(gains) > 0.01:
         scaled = [cv2.convertScaleAbs(im, alpha=1.0 / g) for im, g in zip(images, gains)]
-        med = _median_stack(scaled)
-        model = BackgroundModel(med, float(np.median(med)), tuple(frames))
+        bg = _bright_stack(scaled)
+        model = BackgroundModel(bg, float(np.median(bg)), tuple(frames))
     return model
 
 
@@ -177,7 +199,8 @@ class SegmentationChoice:
 def _good_outline(g8: np.ndarray, cfg: MeasureConfig, cap: int | None = None
                   ) -> tuple[float, float, float, float] | None:
     """(centre u, v, semi-axes a, b), px, of a solid coin outline found by Otsu's threshold
-    (at most ``cap``), elliptical within 1 px RMS, or None."""
+    (at most ``cap``), elliptical within 1 px RMS (more for a thick coin seen large), or
+    None."""
     from coinvision.measure.frame import _find_coin, _levels
 
     thr, dark, light = _levels(g8)
@@ -203,7 +226,11 @@ def _good_outline(g8: np.ndarray, cfg: MeasureConfig, cap: int | None = None
     du, dv = pts[:, 0] - cx, pts[:, 1] - cy
     x, y = (c * du + s * dv) / a, (-s * du + c * dv) / b
     r = np.sqrt(x * x + y * y) - 1.0
-    return (cx, cy, a, b) if float(np.sqrt(np.mean((r * b) ** 2))) < 1.0 else None
+    # a thick coin's silhouette is two offset face ellipses and their band, not an ellipse:
+    # off it by up to ≈ h/4 RMS tilted (h = the thickness in px, h/ρ·a), so the tolerance is
+    # 1 px on small coins and 0.3 h on large ones (2.5 px at a = 60 px)
+    tol = max(1.0, 0.3 * cfg.coin_thickness_ratio * a)
+    return (cx, cy, a, b) if float(np.sqrt(np.mean((r * b) ** 2))) < tol else None
 
 
 def _moving_count(outlines: list[tuple[float, float, float, float] | None]) -> int:

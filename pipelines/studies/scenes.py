@@ -49,19 +49,28 @@ CONDITIONS = ("plain", "wood", "brick", "desk", "shadow", "hand", "side_light", 
               "combined")
 
 
-def condition_params(cond: str, seed: int) -> tuple[TossParams, CameraParams, RenderParams,
-                                                    SceneParams]:
-    """One toss of the study's distribution under ``cond`` (seeded)."""
+def condition_params(cond: str, seed: int, *, size: tuple[int, int] = (240, 180),
+                     coin_px: tuple[float, float] = (48.0, 48.0)
+                     ) -> tuple[TossParams, CameraParams, RenderParams, SceneParams]:
+    """One toss of the study's distribution under ``cond`` (seeded).
+
+    ``size`` is the image (width, height), px; the coin's diameter is drawn uniformly in
+    ``coin_px`` (px). The coin drifts 2.2 diameters across the frame, or as far as the image
+    allows with a 10 px margin each side (at least 1.2 diameters).
+    """
     rng = np.random.default_rng([seed, 13])
     fps = float(rng.uniform(600, 1000))
     n = int(rng.integers(60, 76))
     duration = n / fps
-    drift = 2.2 * 30.6 / duration
+    d_px = float(coin_px[0]) if coin_px[0] == coin_px[1] else \
+        float(np.random.default_rng([seed, 13, 1]).uniform(*coin_px))
+    drift_d = max(1.2, min(2.2, (size[0] - d_px - 20.0) / d_px))
+    drift = drift_d * 30.6 / duration
     toss = TossParams(psi=float(rng.uniform(0.5, 1.57)), rev_s=float(rng.uniform(32, 44)),
                       m_azimuth=float(rng.uniform(0, 2 * math.pi)),
                       spin0=float(rng.uniform(0, 2 * math.pi)), fps=fps, n_frames=n,
                       velocity_mm_s=(drift * (1 if rng.integers(2) else -1), 0.0, 0.0))
-    camera = CameraParams(width=240, height=180, scale_px_per_mm=48.0 / 30.6)
+    camera = CameraParams(width=int(size[0]), height=int(size[1]), scale_px_per_mm=d_px / 30.6)
     render = RenderParams(marker=bool(rng.integers(2)), noise_sigma=float(rng.uniform(0.5, 2.5)),
                           supersample=2, blur=float(rng.uniform(0.0, 0.2)))
     light_ratio = float(rng.uniform(1.1, 1.3))
@@ -173,6 +182,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n", type=int, default=20, help="tosses per condition")
     ap.add_argument("--seed0", type=int, default=0)
     ap.add_argument("--conditions", nargs="+", default=["all"], help="conditions or 'all'")
+    ap.add_argument("--size", type=int, nargs=2, default=[240, 180], metavar=("W", "H"),
+                    help="image size, px (accuracy.py renders 320 240)")
+    ap.add_argument("--coin-px", type=float, nargs=2, default=[48.0, 48.0],
+                    metavar=("MIN", "MAX"),
+                    help="coin diameter range, px (accuracy.py draws 60 120)")
     ap.add_argument("--keep", type=Path, help="render into this folder and keep the tosses")
     ap.add_argument("--csv", type=Path, help="write the per-toss rows here")
     args = ap.parse_args(argv)
@@ -183,7 +197,8 @@ def main(argv: list[str] | None = None) -> int:
         for seed in range(args.seed0, args.seed0 + args.n):
             d = root / cond / f"toss{seed:03d}"
             if not (d / "truth.json").exists():
-                toss, camera, render, scene = condition_params(cond, seed)
+                toss, camera, render, scene = condition_params(
+                    cond, seed, size=tuple(args.size), coin_px=tuple(args.coin_px))
                 frames, truth = render_scene(toss, camera, render, scene, seed=seed)
                 write_toss(d, frames, truth, toss_meta(truth))
             r = evaluate(d, cond, seed)
