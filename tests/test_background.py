@@ -53,20 +53,24 @@ def test_background_of_a_large_coin_that_moves_little():
 
 
 def test_good_outline_tolerates_a_thick_coin_seen_large():
-    # a thick coin's dark silhouette: two face ellipses offset by its thickness (h = 0.14 a),
-    # seen tilted (b/a = 0.3), a = 60 px; off an ellipse by ~2 px RMS, it is still a coin
+    # under the cap a large thick coin's outline is its dark face and the part of its band
+    # left dark: here the face ellipse (a = 60 px, b/a = 0.3) and, on one half, the band of a
+    # coin h = 0.14 a thick (8.4 px); off an ellipse by 1-2.5 px RMS, under a cap it is still
+    # a coin; the threshold's own test (no cap) stays at 1 px
     cfg = MeasureConfig()
     vv, uu = np.mgrid[0:240, 0:320]
     a, b, h = 60.0, 18.0, cfg.coin_thickness_ratio * 60.0
     img = np.full((240, 320), 200, np.uint8)
-    for dv in np.linspace(-h / 2, h / 2, 9):
-        img[((uu - 160) / a) ** 2 + ((vv - 120 - dv) / b) ** 2 < 1] = 30
-    got = _good_outline(img, cfg)
+    img[((uu - 160) / a) ** 2 + ((vv - 120) / b) ** 2 < 1] = 30
+    for dv in np.linspace(0, h, 9):
+        img[(((uu - 160) / a) ** 2 + ((vv - 120 - dv) / b) ** 2 < 1) & (uu > 160)] = 30
+    got = _good_outline(img, cfg, 100)
     assert got is not None and abs(got[2] - a) < 2.0
+    assert _good_outline(img, cfg) is None
     blob = np.full((240, 320), 200, np.uint8)       # a non-elliptical dark blob: not a coin
     blob[100:140, 100:220] = 30
     blob[60:180, 140:180] = 30
-    assert _good_outline(blob, cfg) is None
+    assert _good_outline(blob, cfg, 100) is None
 
 
 def test_sample_indices_spread_over_the_clip():

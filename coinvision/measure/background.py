@@ -199,8 +199,8 @@ class SegmentationChoice:
 def _good_outline(g8: np.ndarray, cfg: MeasureConfig, cap: int | None = None
                   ) -> tuple[float, float, float, float] | None:
     """(centre u, v, semi-axes a, b), px, of a solid coin outline found by Otsu's threshold
-    (at most ``cap``), elliptical within 1 px RMS (more for a thick coin seen large), or
-    None."""
+    (at most ``cap``), elliptical within 1 px RMS (under a cap, more for a thick coin seen
+    large), or None."""
     from coinvision.measure.frame import _find_coin, _levels
 
     thr, dark, light = _levels(g8)
@@ -226,10 +226,11 @@ def _good_outline(g8: np.ndarray, cfg: MeasureConfig, cap: int | None = None
     du, dv = pts[:, 0] - cx, pts[:, 1] - cy
     x, y = (c * du + s * dv) / a, (-s * du + c * dv) / b
     r = np.sqrt(x * x + y * y) - 1.0
-    # a thick coin's silhouette is two offset face ellipses and their band, not an ellipse:
-    # off it by up to ≈ h/4 RMS tilted (h = the thickness in px, h/ρ·a), so the tolerance is
-    # 1 px on small coins and 0.3 h on large ones (2.5 px at a = 60 px)
-    tol = max(1.0, 0.3 * cfg.coin_thickness_ratio * a)
+    # under a cap the coin's grey rim band is partly cut away: the outline is the dark face
+    # and part of the band, off an ellipse by up to ≈ h/4 RMS (h = the thickness in px,
+    # h/ρ·a), so the tolerance there is 0.3 h on large coins (2.5 px at a = 60 px), 1 px on
+    # small ones; without a cap (the plain threshold's own test) 1 px
+    tol = max(1.0, 0.3 * cfg.coin_thickness_ratio * a) if cap is not None else 1.0
     return (cx, cy, a, b) if float(np.sqrt(np.mean((r * b) ** 2))) < tol else None
 
 
