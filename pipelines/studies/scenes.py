@@ -3,13 +3,16 @@
 Usage::
 
     python pipelines/studies/scenes.py [--n 20] [--seed0 0] [--conditions all]
+                                       [--size W H] [--coin-px MIN MAX]
                                        [--keep DIR] [--csv OUT.csv]
 
 Each condition is rendered alone (and all of them combined) on ``--n`` seeded tosses with
-:func:`coinvision.synth.scene.render_scene` (small renders, to be affordable on two shared
-cores): orthographic 240×180, the coin ≈ 48 px across, ψ ∈ [0.5, 1.57] (as accuracy.py),
-32–44 rev/s, 60–75 frames of flight at 600–1000 fps, the coin drifting ≈ 2.2 diameters across
-the frame (a static camera's background model needs the coin to move), noise σ 0.5–2.5,
+:func:`coinvision.synth.scene.render_scene`: orthographic, by default 240×180 with the coin
+48 px across (small, to be affordable on two shared cores; ``--size 320 240 --coin-px 60
+120`` is accuracy.py's image and coin size), ψ ∈ [0.5, 1.57] (as accuracy.py), 32–44 rev/s,
+60–75 frames of flight at 600–1000 fps, the coin drifting ≈ 2.2 diameters across the frame
+(a static camera's background model needs the coin to move; a large coin drifts as far as
+the image allows, at least 1.2 diameters), noise σ 0.5–2.5,
 motion blur 0–0.2 of the frame interval, 2×2 anti-aliasing, the marker on half of the
 tosses. The default pipeline runs on each; the study compares with the renderer's
 truth.json (only the study reads it) and prints per condition:
