@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -26,7 +27,11 @@ def test_model_backed_by_berry_wins_over_an_outlying_plane_fit(tmp_path):
     render = RenderParams(marker=True, noise_sigma=2.0, blur=0.15, background="gradient")
     frames, truth = render_toss(toss, render=render, seed=seed)
     write_toss(tmp_path / "toss23", frames, truth, toss_meta(truth))
-    est = analyse_toss(open_toss(tmp_path / "toss23"), load_pipeline("default")).estimate
+    # the plain threshold's segmentation, pinned: the situation is the estimate stage's, and
+    # the clip's choice of segmentation (a tie here) would change the frames it is built on
+    base = load_pipeline("default")
+    pipe = replace(base, measure={**base.measure, "background": "off"})
+    est = analyse_toss(open_toss(tmp_path / "toss23"), pipe).estimate
     assert est is not None and est.psi_berry is not None
     # the situation this test is about (fixed by the seed): the plane fit is far off the
     # truth, the model fit and the Berry phase are not
