@@ -53,3 +53,43 @@ def test_barrel_distortion_with_and_without_calibration(tmp_path):
     summary = json.loads((tmp_path / "barrel000_given" / "toss.json").read_text())
     assert summary["dist_coeffs"][0] == -0.08 and math.isclose(summary["camera_matrix"][0][0],
                                                                732.0)
+
+
+def test_focal_jackknife_matches_block_means():
+    """The refined f's jackknife (coinvision.camera.decide._jackknife_se) against an
+    independent computation: with cost Σ (f − x_i)² the refit with block b left out is the
+    mean of the other rows, so se² = (B − 1)/B Σ (m₋b − m̄)² in closed form. Tolerance: the
+    1-D minimiser stops at 1e-4·f (0.01 px here), far below the se (≈ 0.5 px)."""
+    from coinvision.camera.decide import _jackknife_se
+
+    rng = np.random.default_rng(5)
+    x = 100.0 + rng.normal(0.0, 1.0, 100) + np.repeat(rng.normal(0.0, 2.0, 10), 10)
+
+    def cost_on(f, sel=None):
+        xs = x if sel is None else x[sel]
+        return float(np.sum((f - xs) ** 2)), len(xs)
+
+    got = _jackknife_se(cost_on, len(x), float(x.mean()), 0.5, blocks=10, min_rows=8)
+    loo = np.array([np.delete(x, np.s_[10 * b:10 * b + 10]).mean() for b in range(10)])
+    want = math.sqrt(9 / 10 * np.sum((loo - loo.mean()) ** 2))
+    assert got == pytest.approx(want, abs=0.02)
+    # the blocks' shared offsets (σ = 2 per block of 10) are what the jackknife sees
+    # (expected ≈ 0.64): the iid standard error of the mean (≈ 0.22) misses them
+    assert got > 2.0 * x.std(ddof=1) / math.sqrt(len(x))
+    assert _jackknife_se(cost_on, 3, 100.0, 0.5, blocks=10, min_rows=8) == 0.0
+
+
+@pytest.mark.slow
+def test_close_camera_no_silent_face_swap(tmp_path):
+    """Issue 14's close camera (lens.py close, seed 0): both faces painted, the heads marker
+    never found (the heads face shows in 5 of 90 frames). The faces cannot be told apart, so
+    the toss is uncertain, not an ok toss with heads and tails swapped; f within 3 %, its
+    95 % interval covering the truth."""
+    sys.path.insert(0, str(STUDIES))
+    try:
+        import lens as study
+    finally:
+        sys.path.remove(str(STUDIES))
+    (row,) = study.run_toss(tmp_path, "close", 0)
+    assert row["status"] == "uncertain" or row["swaps"] == 0
+    assert abs(row["f_rel_err"]) <= 0.03 and row["f_covered"]

@@ -70,3 +70,15 @@ def test_tosses_csv_and_batch_summary_count_uncertain_apart():
     assert (stats["tosses"], stats["ok"], stats["uncertain"], stats["error"]) == (3, 1, 1, 1)
     # only ok tosses enter the statistics
     assert stats["psi_n"] == 1 and stats["psi_mean"] == 1.2
+
+
+def test_unresolved_face_is_uncertain():
+    """No face cue (both faces painted, the heads marker hardly seen): the labelling is an
+    assumption, so the toss is uncertain rather than silently ok (issue 14's close cameras)."""
+    face = "face: no face cue (the painted face seen was taken as heads): may be swapped"
+    st = toss_status(_est(sign_resolution={"unresolved": [face]}), 600.0)
+    assert st.status == "uncertain" and "heads and tails cannot be told apart" in st.error
+    tilt = "tilt: no tilt cue"
+    assert toss_status(_est(sign_resolution={"unresolved": [tilt]}), 600.0).status == "ok"
+    assert toss_status(_est(sign_resolution={"unresolved": [face]}), 600.0,
+                       StatusConfig(face_unresolved=False)).status == "ok"

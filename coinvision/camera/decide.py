@@ -83,13 +83,13 @@ class CameraConfig:
         Fewest kept frames with a trusted disk for the refinement (else all kept frames).
     refine_cap : float
         Cap on each frame's whitened squared residual (σ² units): robustness.
-    refine_se_floor : float
-        Relative systematic error of a refined focal length, added in quadrature to its
-        statistical standard error: the precession model's residuals do not see the
-        silhouette's and the painted disk's fit biases (a few hundredths of a px); on the
-        project's close-camera renders f is off by 0.1–0.25 % with statistical errors of
-        0.1–0.2 % (``pipelines/studies/lens.py close``), and the perspective study's errors
-        reach 2 %.
+    refine_blocks : int
+        The refined f's standard error is a delete-one-block jackknife over this many blocks
+        of consecutive frames (each block left out in turn, f refitted): the toss's own
+        spread, which sees the misfit that the residuals' curvature misses (the silhouette's
+        and the painted disk's fit biases change slowly along the toss, so neighbouring
+        frames' residuals are correlated). The larger of it and the curvature's error is
+        reported. 0: the curvature's error only.
     refine_orthographic_dchi2 : float
         In ``auto`` mode the refinement returns "orthographic" when the orthographic normals
         (f → ∞) fit the precession model within this Δχ² (scaled) of the best f.
@@ -111,7 +111,7 @@ class CameraConfig:
     refine_min_frames: int = 8
     refine_cap: float = 25.0
     refine_orthographic_dchi2: float = 9.0
-    refine_se_floor: float = 0.002
+    refine_blocks: int = 10
     perspective: PerspectiveConfig = field(default_factory=PerspectiveConfig)
 
     def __post_init__(self) -> None:
@@ -348,6 +348,38 @@ def calibration_with_camera(report: CalibrationReport, camera: CameraModel) -> C
                    warnings=warnings)
 
 
+def _jackknife_se(cost_on: Any, n: int, f_hat: float, se0: float, *, blocks: int,
+                  min_rows: int) -> float:
+    """Delete-one-block jackknife standard error of the refined f, px.
+
+    The ``n`` rows (in time order) are cut into ``blocks`` runs of consecutive frames; with
+    each run left out, f is refitted (bounded 1-D minimisation of ``cost_on(f, rows)`` within
+    ±max(8·se0, 5 %) of ``f_hat``) and se² = (B − 1)/B · Σ (f_b − f̄)². Returns 0 where
+    fewer than 2 blocks can be left out with ``min_rows`` rows kept."""
+    from scipy.optimize import minimize_scalar
+
+    b = min(blocks, n // 2)
+    if b < 2 or n - -(-n // b) < min_rows:
+        return 0.0
+    edges = np.linspace(0, n, b + 1).round().astype(int)
+    half = max(8.0 * se0, 0.05 * f_hat)
+    fs = []
+    for k in range(b):
+        keep = np.r_[np.arange(0, edges[k]), np.arange(edges[k + 1], n)]
+        try:
+            res = minimize_scalar(lambda f, keep=keep: cost_on(float(f), keep)[0],
+                                  bounds=(f_hat - half, f_hat + half), method="bounded",
+                                  options={"xatol": 1e-4 * f_hat})
+        except (ValueError, np.linalg.LinAlgError):
+            continue
+        fs.append(float(res.x))
+    if len(fs) < 2:
+        return 0.0
+    fs_a = np.asarray(fs)
+    m = len(fs_a)
+    return float(math.sqrt((m - 1) / m * np.sum((fs_a - fs_a.mean()) ** 2)))
+
+
 def refine_focal_length(measurements: Sequence[FrameMeasurement], fns: Sequence[Any],
                         frames: np.ndarray, chosen: np.ndarray, used: np.ndarray,
                         normals: np.ndarray, camera: CameraModel, meta: TossMeta, *,
@@ -386,9 +418,10 @@ def refine_focal_length(measurements: Sequence[FrameMeasurement], fns: Sequence[
     Returns
     -------
     CameraModel
-        ``camera`` with the refined f and its standard error (from the curvature of the cost,
-        scaled by the robust χ² per degree of freedom), or ``camera`` unchanged if there are
-        too few frames or the refinement fails.
+        ``camera`` with the refined f and its standard error (the larger of the cost's
+        curvature, scaled by the robust χ² per degree of freedom, and a delete-one-block
+        jackknife over runs of consecutive frames, ``CameraConfig.refine_blocks``), or
+        ``camera`` unchanged if there are too few frames or the refinement fails.
     """
     from scipy.optimize import minimize_scalar
 
@@ -422,15 +455,24 @@ def refine_focal_length(measurements: Sequence[FrameMeasurement], fns: Sequence[
     se_t = np.array([r[6] for r in rows])
     se_a = np.array([r[7] for r in rows])
 
-    def cost(f: float) -> tuple[float, int]:
+    order = np.argsort(t, kind="stable")
+    rows = [rows[j] for j in order]
+    t, se_t, se_a = t[order], se_t[order], se_a[order]
+
+    def cost_on(f: float, sel: np.ndarray | None = None) -> tuple[float, int]:
         pin = PinholeCamera(f, camera.u0, camera.v0)
-        nv = np.empty((len(rows), 3))
-        for j, (_, ell, rad, sgn, n0, *_rest) in enumerate(rows):
+        idx = np.arange(len(rows)) if sel is None else sel
+        nv = np.empty((len(idx), 3))
+        for j, r in enumerate(idx):
+            _, ell, rad, sgn, n0, *_rest = rows[int(r)]
             poses = circle_poses(ell, pin, rad)
             best = max(poses, key=lambda p: float(sgn * p.normal @ n0))
             nv[j] = sgn * best.normal
-        residuals, n_fit = motion_residuals(nv, t, se_t, se_a)
+        residuals, n_fit = motion_residuals(nv, t[idx], se_t[idx], se_a[idx])
         return float(np.sum(np.minimum(residuals ** 2, cfg.refine_cap))), n_fit
+
+    def cost(f: float) -> tuple[float, int]:
+        return cost_on(f)
 
     try:
         lo, hi = cfg.refine_range
@@ -451,7 +493,12 @@ def refine_focal_length(measurements: Sequence[FrameMeasurement], fns: Sequence[
     curv = (cp - 2 * c0 + cm) / (h * h)
     s2 = max(c0 / max(2 * n_fit - 5, 1), 1.0)
     se = math.sqrt(2.0 * s2 / curv) if curv > 0 else math.inf
-    se = math.hypot(se, cfg.refine_se_floor * f_hat)
+    if math.isfinite(se) and cfg.refine_blocks >= 2:
+        se_jack = _jackknife_se(cost_on, len(rows), f_hat, se, blocks=cfg.refine_blocks,
+                                min_rows=cfg.refine_min_frames)
+        log.debug("focal length: curvature se %.2f px, block jackknife se %.2f px", se,
+                  se_jack)
+        se = max(se, se_jack)
     if cfg.mode == "auto" and (c_inf - c0) / s2 < cfg.refine_orthographic_dchi2:
         text = (f"orthographic: the precession model fits as well without perspective "
                 f"(Δχ² = {(c_inf - c0) / s2:.1f} over {len(rows)} frames)")

@@ -16,7 +16,11 @@ reasons, joined by "; ", in ``error``) when
 - **the face cannot be read**: the painted disk was measured in fewer than
   ``min_disk_frames`` frames (glare, a disk that reads mid-grey, or the painted face never
   turned to the camera): which face is seen, and the normals' thickness-free ellipse, then
-  rest on the coin's outline alone.
+  rest on the coin's outline alone;
+- **the faces cannot be told apart**: the sign resolution found no face cue (both faces
+  painted and the heads-only marker seen in too few frames, or no marker at all): which face
+  is heads was assumed, so ψ may be π − ψ (``face_unresolved``; the sign resolution's
+  ``unresolved`` entry starting ``face:``).
 
 Pure: reads a :class:`~coinvision.estimate.toss.TossEstimate`, no I/O.
 """
@@ -41,6 +45,7 @@ class StatusConfig:
     min_frames: int = 15
     max_halfwidth: float = 0.02
     min_disk_frames: int = 5
+    face_unresolved: bool = True
 
 
 @dataclass(frozen=True)
@@ -109,6 +114,11 @@ def toss_status(est: Any, fps: float, config: StatusConfig | None = None, *,
     if disk_frames is not None and disk_frames < cfg.min_disk_frames:
         reasons.append(f"the painted disk was measured in only {disk_frames} frames (fewer "
                        f"than {cfg.min_disk_frames}): the face cannot be read")
+    unresolved = (getattr(est, "sign_resolution", None) or {}).get("unresolved", ())
+    if cfg.face_unresolved and any(str(u).startswith("face:") for u in unresolved):
+        reasons.append("heads and tails cannot be told apart (no face cue: both faces look "
+                       "alike and the marker was seen in too few frames); the labelling may "
+                       "be swapped (psi -> pi - psi)")
     if est.frames_used < cfg.min_frames:
         reasons.append(f"only {est.frames_used} frames used (fewer than {cfg.min_frames})")
     return TossStatus("uncertain" if reasons else "ok", tuple(reasons))

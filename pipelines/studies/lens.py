@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from coinvision.camera.decide import CameraConfig
 from coinvision.ingest.metadata import TossMeta
 from coinvision.ingest.toss import open_toss
 from coinvision.pipeline import analyse_toss
@@ -164,7 +165,8 @@ def _angles(analysis: Any, truth_normals: dict[int, np.ndarray]) -> np.ndarray:
                                                           -1, 1)))) for i, f in enumerate(fr)])
 
 
-def run_toss(root: Path, case: str, seed: int, pipeline: str = "default") -> list[dict]:
+def run_toss(root: Path, case: str, seed: int, pipeline: str = "default",
+             camera_config: CameraConfig | None = None) -> list[dict]:
     rows = []
     for variant, spec in CASES[case](seed).items():
         frames, truth = render_toss(*spec, seed=seed)
@@ -177,7 +179,7 @@ def run_toss(root: Path, case: str, seed: int, pipeline: str = "default") -> lis
             d = root / f"{case}{seed:03d}_{label}"
             if not (d / "truth.json").exists():
                 write_toss(d, frames, truth, meta)
-            a = analyse_toss(open_toss(d), load_pipeline(pipeline))
+            a = analyse_toss(open_toss(d), load_pipeline(pipeline), camera_config=camera_config)
             row: dict[str, Any] = {"case": case, "seed": seed, "run": label, "psi_true": psi,
                                    "f_true": truth["camera"]["focal_px"]}
             if a.estimate is None:
@@ -188,7 +190,7 @@ def run_toss(root: Path, case: str, seed: int, pipeline: str = "default") -> lis
             cam = a.camera
             heads_seen = sum(f.get("visible_face") == "heads" for f in truth["frames"])
             row.update(dpsi=abs(a.estimate.psi_folded - fold), psi=a.estimate.psi,
-                       heads_seen=heads_seen,
+                       heads_seen=heads_seen, status=a.status,
                        normal_med_deg=float(np.median(ang)), used=len(ang),
                        swaps=int(np.count_nonzero(ang > 90.0)),
                        model=cam.model if cam else None,
@@ -201,7 +203,8 @@ def run_toss(root: Path, case: str, seed: int, pipeline: str = "default") -> lis
             rows.append(row)
             print(f"{d.name}: dpsi {row['dpsi']:.4f} normals {row['normal_med_deg']:.3f} deg "
                   f"swaps {row['swaps']}/{row['used']} model {row['model']} f "
-                  f"{row['f_hat']:.0f} ± {row['f_se']:.0f} (true {row['f_true']})",
+                  f"{row['f_hat']:.1f} ± {row['f_se']:.1f} (true {row['f_true']:.1f}) "
+                  f"{row['status']}",
                   file=sys.stderr, flush=True)
     return rows
 
@@ -212,6 +215,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n", type=int, default=10)
     ap.add_argument("--seed0", type=int, default=0)
     ap.add_argument("--pipeline", default="default")
+    ap.add_argument("--refine-blocks", type=int, default=None,
+                    help="CameraConfig.refine_blocks (0: the focal length's curvature error "
+                         "only)")
     ap.add_argument("--keep", type=Path, help="render into this folder and keep the tosses")
     ap.add_argument("--csv", type=Path, help="write the per-run rows here")
     args = ap.parse_args(argv)
@@ -226,8 +232,10 @@ def main(argv: list[str] | None = None) -> int:
               f"{df['k1_err'].abs().max():.5f}; principal point error max "
               f"{df['pp_err_px'].max():.2f} px")
         return 0
+    cam_cfg = (None if args.refine_blocks is None
+               else CameraConfig(refine_blocks=args.refine_blocks))
     rows = [r for s in range(args.seed0, args.seed0 + args.n)
-            for r in run_toss(root, args.case, s, args.pipeline)]
+            for r in run_toss(root, args.case, s, args.pipeline, cam_cfg)]
     df = pd.DataFrame(rows)
     if args.csv:
         df.to_csv(args.csv, index=False)
@@ -238,6 +246,12 @@ def main(argv: list[str] | None = None) -> int:
                 f"{ok['normal_med_deg'].median():.3f} deg (max of medians "
                 f"{ok['normal_med_deg'].max():.3f}); swaps {int(ok['swaps'].sum())} of "
                 f"{int(ok['used'].sum())} frames")
+        if "status" in ok and (ok["status"] == "uncertain").any():
+            sure = ok[ok["status"] == "ok"]
+            line += (f"; {int((ok['status'] == 'uncertain').sum())} uncertain, swaps in the "
+                     f"{len(sure)} ok tosses {int(sure['swaps'].sum())} of "
+                     f"{int(sure['used'].sum())} frames, tosses swapped as a whole (ok): "
+                     f"{int((sure['swaps'] > 0.5 * sure['used']).sum())}")
         if "heads_seen" in ok and (ok["heads_seen"] == 0).any():
             seen = ok[ok["heads_seen"] > 0]
             line += (f" ({int((ok['heads_seen'] == 0).sum())} tosses never show heads: "
