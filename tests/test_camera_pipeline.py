@@ -60,7 +60,7 @@ def test_focal_jackknife_matches_block_means():
     independent computation: with cost Σ (f − x_i)² the refit with block b left out is the
     mean of the other rows, so se² = (B − 1)/B Σ (m₋b − m̄)² in closed form. Tolerance: the
     1-D minimiser stops at 1e-4·f (0.01 px here), far below the se (≈ 0.5 px)."""
-    from coinvision.camera.decide import _jackknife_se
+    from coinvision.camera.decide import _jackknife_se, _student_factor
 
     rng = np.random.default_rng(5)
     x = 100.0 + rng.normal(0.0, 1.0, 100) + np.repeat(rng.normal(0.0, 2.0, 10), 10)
@@ -77,6 +77,8 @@ def test_focal_jackknife_matches_block_means():
     # (expected ≈ 0.64): the iid standard error of the mean (≈ 0.22) misses them
     assert got > 2.0 * x.std(ddof=1) / math.sqrt(len(x))
     assert _jackknife_se(cost_on, 3, 100.0, 0.5, blocks=10, min_rows=8) == 0.0
+    # 9 degrees of freedom: t₀.₉₇₅ = 2.2622 (tables), z₀.₉₇₅ = 1.9600
+    assert _student_factor(9) == pytest.approx(2.2622 / 1.9600, rel=1e-4)
 
 
 @pytest.mark.slow

@@ -88,8 +88,9 @@ class CameraConfig:
         of consecutive frames (each block left out in turn, f refitted): the toss's own
         spread, which sees the misfit that the residuals' curvature misses (the silhouette's
         and the painted disk's fit biases change slowly along the toss, so neighbouring
-        frames' residuals are correlated). The larger of it and the curvature's error is
-        reported. 0: the curvature's error only.
+        frames' residuals are correlated). Scaled by t₀.₉₇₅(B − 1)/z₀.₉₇₅ so that ±1.96·se
+        is the jackknife's Student-t 95 % interval (B − 1 degrees of freedom); the larger of
+        it and the curvature's error is reported. 0: the curvature's error only.
     refine_orthographic_dchi2 : float
         In ``auto`` mode the refinement returns "orthographic" when the orthographic normals
         (f → ∞) fit the precession model within this Δχ² (scaled) of the best f.
@@ -380,6 +381,14 @@ def _jackknife_se(cost_on: Any, n: int, f_hat: float, se0: float, *, blocks: int
     return float(math.sqrt((m - 1) / m * np.sum((fs_a - fs_a.mean()) ** 2)))
 
 
+def _student_factor(dof: int) -> float:
+    """t₀.₉₇₅(dof) / z₀.₉₇₅: scales a standard error estimated with ``dof`` degrees of
+    freedom so that ±1.96·se is its Student-t 95 % interval."""
+    from scipy.stats import norm, t
+
+    return float(t.ppf(0.975, dof) / norm.ppf(0.975))
+
+
 def refine_focal_length(measurements: Sequence[FrameMeasurement], fns: Sequence[Any],
                         frames: np.ndarray, chosen: np.ndarray, used: np.ndarray,
                         normals: np.ndarray, camera: CameraModel, meta: TossMeta, *,
@@ -496,6 +505,7 @@ def refine_focal_length(measurements: Sequence[FrameMeasurement], fns: Sequence[
     if math.isfinite(se) and cfg.refine_blocks >= 2:
         se_jack = _jackknife_se(cost_on, len(rows), f_hat, se, blocks=cfg.refine_blocks,
                                 min_rows=cfg.refine_min_frames)
+        se_jack *= _student_factor(min(cfg.refine_blocks, len(rows) // 2) - 1)
         log.debug("focal length: curvature se %.2f px, block jackknife se %.2f px", se,
                   se_jack)
         se = max(se, se_jack)
