@@ -3,13 +3,8 @@
 Used by the focal-length estimate and the concentric pairs; each mirrors a one-frame
 function of :mod:`coinvision.camera.poses` or :mod:`coinvision.camera.conics`.
 
-Conventions
------------
-Image: pixel coordinates (u, v), u right, v down, origin at the top-left pixel's centre.
-Camera frame: X = +u, Y = −v, Z toward the viewer; the camera centre is the origin and it looks
-along −Z (see :mod:`coinvision.camera.pinhole`). Conics are symmetric 3×3 matrices in pixel
-homogeneous coordinates, normalised as in :func:`coinvision.camera.conics.conic_matrix`;
-ellipses have a ≥ b > 0 px and θ ∈ [0, π) from +u toward +v. Units: px, mm, rad.
+Conventions: those of :mod:`coinvision.camera.conics` (image, camera frame, conics,
+ellipses; docs/conventions.md §1). Units: px, mm, rad.
 """
 
 from __future__ import annotations

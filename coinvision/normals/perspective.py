@@ -5,35 +5,16 @@ Lemma-1 candidates. With a known pinhole camera (:class:`~coinvision.camera.
 PinholeCamera`) this module replaces them, in the same 4-row layout, by the exact perspective
 poses, and fixes the tilt in one frame where both circles are seen.
 
-Conventions (docs/conventions.md §1): image (u, v) px, u right, v down; camera frame X = +u, Y = −v,
-Z toward
-the viewer, the camera looking along −Z; N the *heads* normal. Candidate rows follow
-:data:`coinvision.geometry.disk_normals.SIGN_PATTERNS`, (σ₁, σ₂) = (+,+), (−,+), (+,−), (−,−):
-with p₊, p₋ the two poses of the face seen (the normal toward the camera, ordered like the
-orthographic σ₁ = +1, −1 candidates, :func:`~coinvision.camera.circle_poses`),
+Conventions: docs/conventions.md §1 (image (u, v) px, u right, v down; camera frame X = +u,
+Y = −v, Z toward the viewer, the camera looking along −Z; N the *heads* normal). Candidate
+rows follow :data:`coinvision.geometry.disk_normals.SIGN_PATTERNS`, (σ₁, σ₂) = (+,+), (−,+),
+(+,−), (−,−): with p₊, p₋ the two poses of the face seen (the normal toward the camera,
+ordered like the orthographic σ₁ = +1, −1 candidates, :func:`~coinvision.camera.circle_poses`),
 the rows are (p₊, p₋, −p₋, −p₊): rows 0–1 are "heads seen", rows 2–3 "tails seen".
 
-Geometry of the painted coin
-----------------------------
-The rim's mid-plane circle (radius ρ; ``FrameMeasurement.rim_mid``, else the silhouette
-``rim``) and the painted disk (radius k·ρ, k = ``inner_disk_ratio``) are concentric but **not
-coplanar**: the disk lies on the face seen, h/2 along the normal toward the camera. So:
-
-- **Tilt in one frame** (:func:`pair_tilt`): each of the rim's two poses (n_i, C_i) predicts
-  the disk's image exactly, the image of the circle (C_i + (h/2)·n_i, n_i, k·ρ). The two
-  predicted centres differ by ≈ 2·(h/2)·s·sin β (the thickness offset, s px/mm) plus the
-  perspective offset ≈ a²(1 − k²)·sin 2β/(2f); the measured disk centre picks one. The tilt
-  is fixed where the difference of the two distances exceeds ``tilt_z`` standard errors.
-- **Concentric pair for the focal length** (:func:`midplane_inner`): the disk is carried to
-  the mid-plane by the homography H = P·A_mid·A_face⁻¹·P⁻¹ (A = [e₁, e₂, centre] of the
-  plane, P the camera matrix), the image of the translation by −(h/2)·n, so that the rim and
-  the carried disk are a coplanar concentric pair for
-  :func:`~coinvision.camera.estimate_focal_length`. Without a camera
-  (``camera=None``) the orthographic limit is used: a translation of the image by
-  −(h/2)·s·(n_X, −n_Y).
-- **Normal**: where the disk is trusted, from the disk's own two perspective poses (its conic
-  is measured far better than the silhouette's), the one nearer the chosen rim pose;
-  elsewhere from the rim's.
+The geometry of the painted coin's two circles (the tilt in one frame from the disk's
+thickness offset, the concentric pair for the focal length, which pose carries the normal) is
+:mod:`coinvision.camera.pairs`'s; this module only applies it frame by frame.
 """
 
 from __future__ import annotations
