@@ -1,7 +1,7 @@
 """``coinvision study`` on rendered footage with known outcomes: throwers x tosses.
 
     python pipelines/studies/study_render.py [--throwers 3] [--tosses 8] [--frames 41:51]
-        [--size 128x96] [--seed 17] [--out DIR]
+        [--size 192x144] [--seed 17] [--out DIR]
 
 Each toss is rendered by ``coinvision render --catch-time T`` with T = (frames - 1)/fps, so
 the clip runs from the release (frame 0) to the catch; ψ, spin, frames and the start face
@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--throwers", type=int, default=3)
     ap.add_argument("--tosses", type=int, default=8)
     ap.add_argument("--frames", default="41:51", help="frames drawn from LO:HI (HI excluded)")
-    ap.add_argument("--size", default="128x96")
+    ap.add_argument("--size", default="192x144")
     ap.add_argument("--seed", type=int, default=17)
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
