@@ -25,7 +25,7 @@ from __future__ import annotations
 import functools
 import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
 from typing import Any, Literal
 
@@ -656,6 +656,30 @@ def _rows_pose(motion: RigidMotion, t: float, readout: float, camera: CameraPara
     return at_rows
 
 
+def coin_layer(poses: Sequence[Any], box: tuple[int, int, int, int], coin: Any,
+               camera: Any, render: RenderParams, *,
+               rows_pose: Callable[[int], Any] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The coin over one exposure, inside ``box`` (x0, y0, x1, y1) px: its premultiplied grey
+    and its coverage (0..1), each the mean over the exposure's sub-frame ``poses``.
+
+    Sub-frames share the anti-aliasing: with more than one, each gets fewer samples, on
+    lattices shifted by the golden-ratio sequence. ``rows_pose(j)``, if given, is sub-frame
+    j's pose per image row (rolling shutter).
+    """
+    x0, y0, x1, y1 = box
+    nsub = len(poses)
+    acc_p = np.zeros((y1 - y0, x1 - x0))
+    acc_a = np.zeros_like(acc_p)
+    nss = render.supersample if nsub == 1 else max(2, round(render.supersample / math.sqrt(nsub)))
+    for j, p in enumerate(poses):
+        shift = (0.0, 0.0) if nsub == 1 else ((j * 0.6180339887) % 1.0, (j * 0.7548776662) % 1.0)
+        lp, la = _render_layer(p, box, coin, camera, render, supersample=nss, shift=shift,
+                               rows_pose=None if rows_pose is None else rows_pose(j))
+        acc_p += lp
+        acc_a += la
+    return acc_p / nsub, acc_a / nsub
+
+
 def render_toss(toss: TossParams | None = None, camera: CameraParams | None = None,
                 render: RenderParams | None = None, *,
                 seed: int = 0) -> tuple[list[np.ndarray], dict[str, Any]]:
@@ -717,21 +741,9 @@ def render_toss(toss: TossParams | None = None, camera: CameraParams | None = No
         x0, y0, x1, y1 = box
         alpha = None
         if x1 > x0 and y1 > y0:
-            acc_p = np.zeros((y1 - y0, x1 - x0))
-            acc_a = np.zeros_like(acc_p)
-            # Sub-frames share the anti-aliasing: fewer samples each, on shifted lattices.
-            nss = render.supersample if nsub == 1 else \
-                max(2, round(render.supersample / math.sqrt(nsub)))
-            for j, p in enumerate(poses):
-                shift = (0.0, 0.0) if nsub == 1 else \
-                    ((j * 0.6180339887) % 1.0, (j * 0.7548776662) % 1.0)
-                lp, la = _render_layer(p, box, coin, camera, render, supersample=nss,
-                                       shift=shift, rows_pose=None if not readout else
-                                       _rows_pose(motion, times[j], readout, camera))
-                acc_p += lp
-                acc_a += la
-            acc_p /= len(poses)
-            alpha = acc_a / len(poses)
+            rows = None if not readout else \
+                (lambda j, ts=times: _rows_pose(motion, ts[j], readout, camera))
+            acc_p, alpha = coin_layer(poses, box, coin, camera, render, rows_pose=rows)
             img[y0:y1, x0:x1] = acc_p + (1.0 - alpha) * img[y0:y1, x0:x1]
         occluded = False
         if render.occluder and n > 1:

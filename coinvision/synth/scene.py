@@ -331,19 +331,7 @@ def render_scene(toss: TossParams | None = None, camera: CameraParams | None = N
         alpha_full = np.zeros((h, w))
         cu, cv = (float(x) for x in camera.project(centre))
         if x1 > x0 and y1 > y0:
-            acc_p = np.zeros((y1 - y0, x1 - x0))
-            acc_a = np.zeros_like(acc_p)
-            nss = render.supersample if nsub == 1 else \
-                max(2, round(render.supersample / math.sqrt(nsub)))
-            for i, p in enumerate(poses):
-                shift = (0.0, 0.0) if nsub == 1 else \
-                    ((i * 0.6180339887) % 1.0, (i * 0.7548776662) % 1.0)
-                lp, la = _r._render_layer(p, box, coin, camera, render, supersample=nss,
-                                          shift=shift)
-                acc_p += lp
-                acc_a += la
-            acc_p /= len(poses)
-            alpha = acc_a / len(poses)
+            acc_p, alpha = _r.coin_layer(poses, box, coin, camera, render)
             if scene.gloss > 0:
                 acc_p = acc_p + alpha * _glare(box, motion.rotation(t)[:, 2], (cu, cv), r_img,
                                                scene)
