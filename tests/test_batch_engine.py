@@ -284,22 +284,30 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
+def _batch_with_two_done(tmp_path: Path, n: int, method: str | None, worker: str
+                         ) -> tuple[Path, Path, subprocess.Popen]:
+    """Start a batch of ``n`` one-frame tosses in a subprocess (``worker`` from this module,
+    2 jobs, start ``method``) and return once two toss folders are installed."""
+    root = tmp_path / "root"
+    for i in range(n):
+        _make_toss(root / f"t{i}", 1)
+    out = tmp_path / "o"
+    script = _INTERRUPT_SCRIPT.format(tests=str(Path(__file__).parent), root=str(root),
+                                      out=str(out), method=method, worker=worker)
+    proc = subprocess.Popen([sys.executable, "-c", script], stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    while len(_installed(out)) < 2 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    return root, out, proc
+
+
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 @pytest.mark.parametrize("method", ["fork", "forkserver"])
 def test_interrupt_leaves_no_worker_behind(tmp_path: Path, sig, method):
     """Workers busy on long tosses are terminated by SIGINT or SIGTERM: none outlives the
     batch, whatever the start method (they would otherwise sleep for two minutes)."""
-    root = tmp_path / "root"
-    for i in range(6):
-        _make_toss(root / f"t{i}", 1)
-    out = tmp_path / "o"
-    script = _INTERRUPT_SCRIPT.format(tests=str(Path(__file__).parent), root=str(root),
-                                      out=str(out), method=method, worker="sleepy_worker")
-    proc = subprocess.Popen([sys.executable, "-c", script], stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 60
-    while len(_installed(out)) < 2 and time.monotonic() < deadline:
-        time.sleep(0.02)
+    _, out, proc = _batch_with_two_done(tmp_path, 6, method, "sleepy_worker")
     time.sleep(0.2)  # the workers have taken t2 and t3
     workers = _children(proc.pid) if method == "fork" else set()
     if method == "forkserver":  # the workers are the forkserver's children
@@ -318,16 +326,7 @@ def test_interrupt_leaves_no_worker_behind(tmp_path: Path, sig, method):
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_interrupt_then_resume_equals_uninterrupted(tmp_path: Path, sig):
-    root = tmp_path / "root"
-    for i in range(8):
-        _make_toss(root / f"t{i}", 1)
-    out = tmp_path / "o"
-    script = _INTERRUPT_SCRIPT.format(tests=str(Path(__file__).parent), root=str(root),
-                                      out=str(out), method=None, worker="slow_worker")
-    proc = subprocess.Popen([sys.executable, "-c", script], stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 30
-    while len(_installed(out)) < 2 and time.monotonic() < deadline:
-        time.sleep(0.02)
+    root, out, proc = _batch_with_two_done(tmp_path, 8, None, "slow_worker")
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130, err.decode()
