@@ -29,10 +29,13 @@ def test_point_map_moves_the_fitted_points_not_the_tracking():
         assert (a.rim is None) == (b.rim is None)
         if a.rim is None:
             continue
-        # the same points shifted: the same fit shifted (to the fit's convergence, 1e-6 px)
+        # the same points shifted: the same fit shifted. The rim's fit is OpenCV's algebraic
+        # fit, computed in float32: shifted points round differently, by ~2⁻²⁴·|u| ≈ 2e-5 px
+        # at |u| ≈ 300 px (OpenCV 4.14 gave 1.9e-6 here, 5.x less); 1e-4 px is above that
+        # rounding and far below any real error in moving the points (≳ 0.01 px)
         assert (b.rim.ellipse.cx - a.rim.ellipse.cx, b.rim.ellipse.cy - a.rim.ellipse.cy) == \
-            pytest.approx((5.0, -3.0), abs=1e-6)
-        assert b.rim.ellipse.a == pytest.approx(a.rim.ellipse.a, abs=1e-6)
+            pytest.approx((5.0, -3.0), abs=1e-4)
+        assert b.rim.ellipse.a == pytest.approx(a.rim.ellipse.a, abs=1e-4)
         if a.marker_uv is not None:
             assert np.allclose(np.subtract(b.marker_uv, a.marker_uv), (5.0, -3.0))
 

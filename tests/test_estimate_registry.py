@@ -108,8 +108,13 @@ def test_t975_against_scipy():
 
     from coinvision.estimate.methods import Z95, t975, welch_dof
 
-    assert t975(1) == pytest.approx(stdtrit(1, 0.975), abs=1e-12)
-    assert t975(2) == pytest.approx(stdtrit(2, 0.975), abs=1e-12)
+    # ν = 1, 2 have closed forms (tan(0.475π); √2·0.95/√(1 − 0.95²)),
+    # exact to rounding; scipy's quantile is accurate to ~1e-11 relative (1.13 gives
+    # 12.7062047362 at ν = 1 against tan(0.475π) = 12.7062047364)
+    assert t975(1) == pytest.approx(math.tan(0.475 * math.pi), rel=1e-14)
+    assert t975(2) == pytest.approx(0.95 * math.sqrt(2.0 / (1.0 - 0.95**2)), rel=1e-14)
+    assert t975(1) == pytest.approx(stdtrit(1, 0.975), rel=1e-10)
+    assert t975(2) == pytest.approx(stdtrit(2, 0.975), rel=1e-10)
     assert t975(3) == pytest.approx(stdtrit(3, 0.975), abs=0.004)
     for nu in (5, 8, 20, 100):
         assert t975(nu) == pytest.approx(stdtrit(nu, 0.975), abs=3e-4)

@@ -55,7 +55,11 @@ def test_edge_evidence_and_measurement_follow_the_true_radius(study, growth):
     # measured ≤ 3e-3 px/frame), which bounds what the directions can tell apart
     assert np.allclose(ev["level_trend"][:, 0], growth, atol=1.5e-3)
     assert np.allclose(ev["level_trend"][:, 1:], growth, atol=4e-3)
-    assert np.allclose(ev["gradmax_trend"], growth, atol=4e-3)
+    # the steepest point's sub-pixel place (a parabola through three gradient samples) carries
+    # more of that phase error than a level crossing: on a quarter outline up to 4.3e-3
+    # px/frame (OpenCV 4.14's remap); 6e-3 still tells 0 from the 0.01 px/frame growth
+    assert abs(ev["gradmax_trend"][0] - growth) < 1.5e-3
+    assert np.allclose(ev["gradmax_trend"][1:], growth, atol=6e-3)
     assert abs(ev["width_trend"]) < 1e-3
     assert np.all(ev["frames"]["background_at_top"] > 0.99)
     r = study.measured(frames)

@@ -45,7 +45,9 @@ def test_study_rendered_three_throwers(tmp_path, capsys):
     counts = study["tosses"]
     excluded = {e["toss"]: e for e in study["excluded"]}
     assert counts["total"] == counts["with_outcome"] == 24
-    assert counts["predicted"] == counts["both"] == 24 - len(excluded) >= 16
+    # at least half predicted: on these ~3-revolution clips the intervals are conservative
+    # (README, rendered study: 6–9 of 24 uncertain for their width alone, by library version)
+    assert counts["predicted"] == counts["both"] == 24 - len(excluded) >= 12
     assert counts["excluded"] == len(excluded)
     assert all(e["status"] == "uncertain" and e["reason"] for e in excluded.values())
     rows = {r["toss"]: r for r in study["per_toss"]}

@@ -137,15 +137,21 @@ class Intrinsics:
     def undistort(self, uv: np.ndarray) -> np.ndarray:
         """Image points (n, 2), px, moved to the ideal image (module docstring), px.
 
-        OpenCV's iterative inversion (``cv2.undistortPoints``, to 1e-12 in normalised
+        OpenCV's iterative inversion (``cv2.undistortPointsIter``, in OpenCV 5
+        ``cv2.undistortPoints``, to 1e-12 in normalised
         coordinates); the identity where :attr:`distorts` is False.
         """
         p = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
         if not self.distorts or len(p) == 0:
             return p.copy()
         d = np.asarray(self.dist if self.dist else (0.0, 0.0, 0.0, 0.0), dtype=np.float64)
-        out = cv2.undistortPoints(p.reshape(-1, 1, 2), self.K, d, None, self.K_ideal,
-                                  criteria=_UNDISTORT_CRITERIA)
+        src = p.reshape(-1, 1, 2)
+        if hasattr(cv2, "undistortPointsIter"):  # OpenCV 4: the iteration's own entry point
+            out = cv2.undistortPointsIter(src, self.K, d, None, self.K_ideal,
+                                          _UNDISTORT_CRITERIA)
+        else:  # OpenCV 5 folded it into undistortPoints
+            out = cv2.undistortPoints(src, self.K, d, None, self.K_ideal,
+                                      criteria=_UNDISTORT_CRITERIA)
         return out.reshape(-1, 2).astype(np.float64)
 
     def distort(self, uv_ideal: np.ndarray) -> np.ndarray:
