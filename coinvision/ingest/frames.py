@@ -163,6 +163,17 @@ class FrameSequence(ABC):
         #: index / fps). ``open_toss`` turns this off for a video whose rate the user gave.
         self.use_timestamps = True
 
+    def close(self) -> None:
+        """Release what the reader holds open (a capture, a memory map); reading again reopens
+        it. Image files are opened per frame: nothing is held here."""
+        return None
+
+    def __enter__(self) -> FrameSequence:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     # -- to implement -------------------------------------------------------------------
     @abstractmethod
     def __len__(self) -> int:
@@ -575,12 +586,6 @@ class VideoFile(FrameSequence):
             self._cap.release()
             self._cap = None
         self._next = 0
-
-    def __enter__(self) -> VideoFile:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()

@@ -125,12 +125,6 @@ class CameraFile(FrameSequence):
         """Drop the memory map (it is made again if frames are read again)."""
         self._mm = None
 
-    def __enter__(self) -> CameraFile:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_mm"] = None
