@@ -192,8 +192,68 @@ def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
     if not 0 < ratio < 1:
         raise ValueError(f"ratio must lie in (0, 1), got {ratio!r}")
     u0, v0 = float(principal_point[0]), float(principal_point[1])
-    n = len(pairs)
-    reasons = [""] * n
+    p, cov, idx, reasons = _usable_pairs(pairs, ratio, cfg)
+    pr = _measure_pairs(p, cov, u0, v0, ratio, cfg)
+    m = len(idx)
+    scale = max(float(np.max(np.hypot(pr.centre0[:, 0] - u0, pr.centre0[:, 1] - v0))), 1.0)
+    g_lo, g_hi = 1.0 / (cfg.f_range[1] * scale), 1.0 / (cfg.f_range[0] * scale)
+    fit = _InverseFocalFit(pr, np.geomspace(g_lo, g_hi, cfg.grid_points),
+                           np.tile(np.eye(2) / max(cfg.centre_sigma_px, 1e-12), (m, 1, 1)))
+    detectable = np.count_nonzero(pr.confident) >= cfg.min_frames
+    used, g_hat, z_pred = _fit_tilted_frames(fit, pr, detectable, cfg)
+    base = _rewhiten(fit, pr, g_hat, used)
+    used, g_hat = _drop_outliers(fit, base, g_hat, cfg)
+    lin = _linearise(pr, fit.whiten, g_hat, used)
+    g_test = g_hat - lin.jr / lin.jj if (lin.jj > 0 and g_hat <= g_lo * (1 + 1e-6)) else g_hat
+    z_orth = cfg.orthographic_z
+    se_g = lin.se_g
+    bound = 1.0 / (max(g_test, 0.0) + z_orth * se_g) if se_g > 0 else math.inf
+    orthographic = not (detectable and g_test > z_orth * se_g)
+    if orthographic:
+        f, se_f = math.inf, math.inf
+        log.info("focal length: orthographic-compatible (%d frames with a resolved tilt; "
+                 "1/f = %.3g ± %.3g, f > %.0f px)", int(np.count_nonzero(pr.confident)),
+                 g_test, se_g, bound)
+    else:
+        f, se_f = 1.0 / g_test, se_g / g_test ** 2
+    frame_f, chi, res_px, used_all = _per_frame_outputs(
+        len(pairs), idx, reasons, pr, lin, g_hat, used, base, z_pred, detectable)
+    return FocalLengthEstimate(
+        f_px=f, se_f_px=se_f, f_lower_bound_px=bound, orthographic=orthographic,
+        inverse_f=g_test, se_inverse_f=se_g, frame_f_px=frame_f, residuals=chi,
+        residuals_px=res_px, used=used_all, reasons=tuple(reasons))
+
+
+def _usable_pairs(pairs: Sequence[tuple[ConicLike, ConicLike]], ratio: float,
+                  cfg: FocalLengthConfig) -> tuple[np.ndarray, np.ndarray, list[int], list[str]]:
+    """The frames whose pair reads as ellipses with the known radius ratio.
+
+    Parameters
+    ----------
+    pairs : sequence of (outer, inner)
+        As for :func:`estimate_focal_length`, px.
+    ratio : float
+        The known inner/outer radius ratio ρ.
+    cfg : FocalLengthConfig
+
+    Returns
+    -------
+    p : numpy.ndarray
+        (m, 10) the usable frames' outer then inner ellipse parameters (cx, cy, a, b, θ), px
+        and rad.
+    cov : numpy.ndarray
+        (m, 10, 10) their block-diagonal covariance.
+    idx : list of int
+        The usable frames' positions in ``pairs``.
+    reasons : list of str
+        Per frame of ``pairs``: "" or why it is not usable (updated later by the caller).
+
+    Raises
+    ------
+    ValueError
+        If fewer than ``cfg.min_frames`` frames are usable.
+    """
+    reasons = [""] * len(pairs)
     rows, covs, idx = [], [], []
     cand: list[tuple[int, Ellipse, Ellipse, np.ndarray]] = []
     for k, (outer, inner) in enumerate(pairs):
@@ -227,40 +287,100 @@ def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
     if len(idx) < cfg.min_frames:
         raise ValueError(f"only {len(idx)} usable frames for the focal length "
                          f"(need {cfg.min_frames})")
-    p = np.array(rows)                       # (m, 10)
-    cov = np.array(covs)                     # (m, 10, 10)
-    m = len(idx)
-    minor = np.column_stack((np.sin(p[:, 4]), -np.cos(p[:, 4])))   # m̂ in (u, v)
+    return np.array(rows), np.array(covs), idx, reasons
 
-    def measure(q: np.ndarray, rep: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return _batch_measure(q, p[:, :3], rep, ratio)
 
-    def residuals(gs: np.ndarray, pole: np.ndarray, c_t: np.ndarray, centre: np.ndarray,
+@dataclass(frozen=True)
+class _MeasuredPairs:
+    """What the usable pairs measure, camera-free, and their perturbed copies (step 2).
+
+    Attributes (m usable frames; ``_q`` arrays: 20 perturbed copies per frame, frame-major)
+    ----------
+    p, cov : numpy.ndarray
+        (m, 10), (m, 10, 10): the pairs' parameters and covariance (:func:`_usable_pairs`).
+    u0, v0 : float
+        Principal point, px.
+    minor : numpy.ndarray
+        (m, 2) the outer ellipse's minor-axis direction m̂ in (u, v).
+    pole0, centre0, ct0 : numpy.ndarray
+        The measured image of the common centre (m, 2), px; the outer ellipse's centre (m, 2),
+        px; the outer conics centred on the principal point (m, 3, 3).
+    q, h, pole_q, ct_q : numpy.ndarray
+        The perturbed parameters (20m, 10) and steps (:func:`_perturbations`), their centre
+        images and centred conics.
+    ok : numpy.ndarray
+        (m,) bool: the pencil is valid, also under every perturbation.
+    se_off, z_tilt, sign : numpy.ndarray
+        (m,) the standard error of the centre image's offset along m̂, px; |offset| / se; the
+        offset's sign (±1).
+    confident : numpy.ndarray
+        (m,) bool: ``ok`` and the tilt resolved (z_tilt ≥ ``tilt_z``).
+    """
+
+    p: np.ndarray
+    cov: np.ndarray
+    u0: float
+    v0: float
+    minor: np.ndarray
+    pole0: np.ndarray
+    centre0: np.ndarray
+    ct0: np.ndarray
+    q: np.ndarray
+    h: np.ndarray
+    pole_q: np.ndarray
+    ct_q: np.ndarray
+    ok: np.ndarray
+    se_off: np.ndarray
+    z_tilt: np.ndarray
+    sign: np.ndarray
+    confident: np.ndarray
+
+    def residuals(self, gs: np.ndarray, pole: np.ndarray, c_t: np.ndarray, centre: np.ndarray,
                   rep: int) -> tuple[np.ndarray, np.ndarray]:
-        """Measured minus predicted centre image (G, k, 2) for the trial values gs (G,), the
-        prediction being the pose whose offset from the ellipse centre along m̂ has the
-        measured offset's sign; validity (G, k). One batched evaluation for all of gs.
-        ``c_t``: the outer conics centred on the principal point (:func:`_batch_centre_on`)."""
+        """Measured minus predicted centre image (G, k, 2), px, for the trial values gs (G,).
+
+        The prediction is the pose whose offset from the ellipse centre along m̂ has the
+        measured offset's sign; validity (G, k). One batched evaluation for all of gs (1/px).
+        ``c_t``: the outer conics centred on the principal point (:func:`_batch_centre_on`);
+        ``rep``: the copies per frame (1, or 20 for the perturbed ones).
+        """
         gs = np.atleast_1d(np.asarray(gs, dtype=float))
         n_g, k = len(gs), len(c_t)
         pred, valid = _batch_predicted_poles_centred(np.tile(c_t, (n_g, 1, 1)),
-                                                     np.repeat(gs, k), u0, v0)
+                                                     np.repeat(gs, k), self.u0, self.v0)
         pred, valid = pred.reshape(n_g, k, 2, 2), valid.reshape(n_g, k)
         d = pole[None, :, None, :] - pred
         off = np.sum((pred - centre[None, :, None, :])
-                     * np.repeat(minor, rep, axis=0)[None, :, None, :], axis=3)
-        pick = np.argmax(off * np.repeat(sign, rep)[None, :, None], axis=2)
+                     * np.repeat(self.minor, rep, axis=0)[None, :, None, :], axis=3)
+        pick = np.argmax(off * np.repeat(self.sign, rep)[None, :, None], axis=2)
         return np.take_along_axis(d, pick[..., None, None], axis=2)[:, :, 0], valid
 
-    def residual(g: float, pole: np.ndarray, c_t: np.ndarray, centre: np.ndarray,
-                 rep: int) -> tuple[np.ndarray, np.ndarray]:
-        r, valid = residuals(np.array([g]), pole, c_t, centre, rep)
-        return r[0], valid[0]
+    def residuals0(self, gs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`residuals` of the measured (unperturbed) pairs, (G, m, 2) px and (G, m)."""
+        return self.residuals(gs, self.pole0, self.ct0, self.centre0, 1)
 
-    pole0, cpx0, valid0 = measure(p, 1)
+
+def _measure_pairs(p: np.ndarray, cov: np.ndarray, u0: float, v0: float, ratio: float,
+                   cfg: FocalLengthConfig) -> _MeasuredPairs:
+    """The centre's image per usable pair, its perturbed copies and the camera-free tilt test.
+
+    Parameters
+    ----------
+    p, cov : numpy.ndarray
+        From :func:`_usable_pairs` (px, rad).
+    u0, v0 : float
+        Principal point, px.
+    ratio : float
+        Inner/outer radius ratio ρ.
+    cfg : FocalLengthConfig
+        ``tilt_z``: the offset's z above which a frame's tilt counts as resolved.
+    """
+    m = len(p)
+    minor = np.column_stack((np.sin(p[:, 4]), -np.cos(p[:, 4])))   # m̂ in (u, v)
+    pole0, cpx0, valid0 = _batch_measure(p, p[:, :3], 1, ratio)
     centre0 = p[:, :2]
     q, h = _perturbations(p, cov)
-    pole_q, cpx_q, valid_q = measure(q, 20)
+    pole_q, cpx_q, valid_q = _batch_measure(q, p[:, :3], 20, ratio)
     ct0, ct_q = _batch_centre_on(cpx0, u0, v0), _batch_centre_on(cpx_q, u0, v0)
     ok = valid0 & np.all(valid_q.reshape(m, 20), axis=1)
     # camera-free tilt: the offset of the centre's image along m̂ and its standard error
@@ -272,89 +392,168 @@ def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
         z_tilt = np.where(se_off > 0, np.abs(offset0) / se_off, 0.0)
     sign = np.where(offset0 >= 0, 1.0, -1.0)
     confident = ok & (z_tilt >= cfg.tilt_z)
+    return _MeasuredPairs(p, cov, u0, v0, minor, pole0, centre0, ct0, q, h, pole_q, ct_q, ok,
+                          se_off, z_tilt, sign, confident)
 
-    whiten = np.tile(np.eye(2) / max(cfg.centre_sigma_px, 1e-12), (m, 1, 1))
 
-    def chi2_of(r: np.ndarray, valid: np.ndarray) -> np.ndarray:
-        """Whitened χ² (G, m) of residuals (G, m, 2); 1e12 where not valid or not ok."""
-        wr = (whiten @ r[..., None])[..., 0]
-        return np.where(valid & ok, np.sum(wr * wr, axis=2), 1e12)
+class _InverseFocalFit:
+    """The whitened least-squares fit of g = 1/f (1/px) to a selection of frames (step 3).
 
-    def chi2(g: float) -> np.ndarray:
-        return chi2_of(*residuals(np.array([g]), pole0, ct0, centre0, 1))[0]
+    A log-spaced grid of g (its residuals computed once, in one batched call), then
+    Gauss–Newton inside the grid minimum's bracket (a bounded scalar minimisation only if it
+    fails); the minimisers are memoised per selection of frames, for the current whitening
+    ``whiten`` (m, 2, 2).
+    """
 
-    scale = max(float(np.max(np.hypot(centre0[:, 0] - u0, centre0[:, 1] - v0))), 1.0)
-    g_lo, g_hi = 1.0 / (cfg.f_range[1] * scale), 1.0 / (cfg.f_range[0] * scale)
-    grid = np.geomspace(g_lo, g_hi, cfg.grid_points)
-    # the residuals on the grid do not depend on the whitening or the frames selected
-    r_grid, valid_grid = residuals(grid, pole0, ct0, centre0, 1)
-    chi2_grid: list[np.ndarray] = []
-    fits: dict[bytes, float] = {}      # per whitening: the minimiser for each selection
+    def __init__(self, pairs: _MeasuredPairs, grid: np.ndarray, whiten: np.ndarray) -> None:
+        self.pairs = pairs
+        self.grid = grid
+        self.whiten = whiten
+        # the residuals on the grid do not depend on the whitening or the frames selected
+        self._r_grid, self._valid_grid = pairs.residuals0(grid)
+        self._chi2_grid: np.ndarray | None = None
+        self._fits: dict[bytes, float] = {}
 
-    def fit(sel: np.ndarray, start: float | None = None) -> float:
+    def rewhiten(self, whiten: np.ndarray) -> None:
+        """Use the whitening ``whiten`` (m, 2, 2) from now on (the memoised fits are dropped)."""
+        self.whiten = whiten
+        self._chi2_grid = None
+        self._fits.clear()
+
+    def chi2_of(self, r: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """Whitened χ² (G, m) of residuals (G, m, 2) px; 1e12 where not valid or not ok."""
+        wr = (self.whiten @ r[..., None])[..., 0]
+        return np.where(valid & self.pairs.ok, np.sum(wr * wr, axis=2), 1e12)
+
+    def chi2(self, g: float) -> np.ndarray:
+        """Per-frame whitened χ² (m,) at g, 1/px."""
+        return self.chi2_of(*self.pairs.residuals0(np.array([g])))[0]
+
+    def __call__(self, sel: np.ndarray, start: float | None = None) -> float:
+        """The minimiser ĝ, 1/px, of Σ_sel χ²_k(g); Gauss–Newton from ``start`` if bracketed."""
         key = sel.tobytes()
-        if key in fits:
-            return fits[key]
-        if not chi2_grid:
-            chi2_grid.append(chi2_of(r_grid, valid_grid))
-        cost = np.sum(chi2_grid[0][:, sel], axis=1)
+        if key in self._fits:
+            return self._fits[key]
+        if self._chi2_grid is None:
+            self._chi2_grid = self.chi2_of(self._r_grid, self._valid_grid)
+        grid = self.grid
+        cost = np.sum(self._chi2_grid[:, sel], axis=1)
         i = int(np.argmin(cost))
         lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
         # the grid's bracket as before; Gauss–Newton from the last minimiser if inside it
         g0 = start if start is not None and lo <= start <= hi else float(grid[i])
-        g = _gauss_newton_1d(lambda gs: residuals(gs, pole0, ct0, centre0, 1), whiten, ok,
-                             sel, g0, lo, hi, xtol=1e-9 * hi)
+        g = _gauss_newton_1d(self.pairs.residuals0, self.whiten, self.pairs.ok, sel, g0, lo, hi,
+                             xtol=1e-9 * hi)
         if g is None:  # rare: scipy only here, not at import or on every call
             from scipy.optimize import minimize_scalar
 
-            res = minimize_scalar(lambda g: float(np.sum(chi2(g)[sel])), bounds=(lo, hi),
+            res = minimize_scalar(lambda g: float(np.sum(self.chi2(g)[sel])), bounds=(lo, hi),
                                   method="bounded", options={"xatol": 1e-9 * hi})
             g = float(res.x)
-        fits[key] = g
+        self._fits[key] = g
         return g
 
-    detectable = np.count_nonzero(confident) >= cfg.min_frames
-    used = confident.copy() if detectable else ok.copy()
+
+def _fit_tilted_frames(fit: _InverseFocalFit, pr: _MeasuredPairs, detectable: bool,
+                       cfg: FocalLengthConfig) -> tuple[np.ndarray, float, np.ndarray]:
+    """The first ĝ (1/px) on the frames whose tilt is resolved, re-selected on the prediction.
+
+    Returns the frames used (m,) bool, ĝ and the predicted tilt z (m,) of each frame (the
+    measured z_tilt when the tilt is detectable in too few frames: then all ``ok`` frames).
+
+    Raises
+    ------
+    ValueError
+        If fewer than ``cfg.min_frames`` frames are usable.
+    """
+    used = pr.confident.copy() if detectable else pr.ok.copy()
     if np.count_nonzero(used) < cfg.min_frames:
         raise ValueError(f"only {np.count_nonzero(used)} usable frames for the focal length "
                          f"(need {cfg.min_frames})")
     g_hat = fit(used)
-    if detectable:
-        # select on the *predicted* tilt signal, which does not depend on the noise of the
-        # measured offset (selecting on the measured |z| would bias f low on weak frames)
-        for _ in range(2):
-            pred, _ = _batch_predicted_poles_centred(ct0, g_hat, u0, v0)
-            half = 0.5 * np.abs(np.einsum("mi,mi->m", pred[:, 0] - pred[:, 1], minor))
-            with np.errstate(divide="ignore", invalid="ignore"):
-                z_pred = np.where(se_off > 0, half / se_off, 0.0)
-            used = ok & (z_pred >= cfg.tilt_z)
-            if np.count_nonzero(used) < cfg.min_frames:
-                used = confident.copy()
-                break
-            g_hat = fit(used, g_hat)
-    else:
-        z_pred = z_tilt
-    # whitening from the delta method at the first estimate
-    r_q, valid_r = residual(g_hat, pole_q, ct_q, q[:, :2], 20)
-    jac = _central_jacobian(r_q, h)                                        # (m, 10, 2)
-    sig_r = np.einsum("mpi,mpq,mqj->mij", jac, cov, jac) + 1e-12 * np.eye(2)
-    whiten = np.linalg.inv(np.linalg.cholesky(sig_r))
-    chi2_grid.clear()
-    fits.clear()
-    base = used & np.all(valid_r.reshape(m, 20), axis=1)
+    if not detectable:
+        return used, g_hat, pr.z_tilt
+    # select on the *predicted* tilt signal, which does not depend on the noise of the
+    # measured offset (selecting on the measured |z| would bias f low on weak frames)
+    for _ in range(2):
+        pred, _ = _batch_predicted_poles_centred(pr.ct0, g_hat, pr.u0, pr.v0)
+        half = 0.5 * np.abs(np.einsum("mi,mi->m", pred[:, 0] - pred[:, 1], pr.minor))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z_pred = np.where(pr.se_off > 0, half / pr.se_off, 0.0)
+        used = pr.ok & (z_pred >= cfg.tilt_z)
+        if np.count_nonzero(used) < cfg.min_frames:
+            used = pr.confident.copy()
+            break
+        g_hat = fit(used, g_hat)
+    return used, g_hat, z_pred
+
+
+def _rewhiten(fit: _InverseFocalFit, pr: _MeasuredPairs, g_hat: float,
+              used: np.ndarray) -> np.ndarray:
+    """Whiten ``fit`` by the residuals' delta-method covariance at ĝ (1/px).
+
+    Returns the frames still usable: ``used`` and valid under every perturbation, (m,) bool.
+    """
+    m = len(pr.p)
+    r_q, valid_r = pr.residuals(np.array([g_hat]), pr.pole_q, pr.ct_q, pr.q[:, :2], 20)
+    r_q, valid_r = r_q[0], valid_r[0]
+    jac = _central_jacobian(r_q, pr.h)                                     # (m, 10, 2)
+    sig_r = np.einsum("mpi,mpq,mqj->mij", jac, pr.cov, jac) + 1e-12 * np.eye(2)
+    fit.rewhiten(np.linalg.inv(np.linalg.cholesky(sig_r)))
+    return used & np.all(valid_r.reshape(m, 20), axis=1)
+
+
+def _drop_outliers(fit: _InverseFocalFit, base: np.ndarray, g_hat: float,
+                   cfg: FocalLengthConfig) -> tuple[np.ndarray, float]:
+    """Refit ĝ (1/px) dropping frames with √χ²_k above ``outlier_z`` × a robust scale.
+
+    Returns the frames used (m,) bool and ĝ.
+    """
     used = base.copy()
     for _ in range(cfg.max_iter):
         g_hat = fit(used, g_hat)
-        c2 = chi2(g_hat)
+        c2 = fit.chi2(g_hat)
         robust = float(np.median(c2[used])) / (2.0 * math.log(2.0))
         new_used = base & (c2 <= cfg.outlier_z ** 2 * max(robust, 1.0))
         if np.count_nonzero(new_used) < cfg.min_frames or np.array_equal(new_used, used):
             break
         used = new_used
-    # linearisation at ĝ: standard error, the unconstrained step, per-frame estimates
+    return used, g_hat
+
+
+@dataclass(frozen=True)
+class _Linearisation:
+    """The fit linearised at ĝ (:func:`_linearise`).
+
+    Attributes
+    ----------
+    r0 : numpy.ndarray
+        (m, 2) residuals at ĝ, px.
+    jj_k, jr_k, c2 : numpy.ndarray
+        (m,) per frame: ‖W∂r/∂g‖², (W∂r/∂g)·(Wr), ‖Wr‖².
+    jj, jr : float
+        Their sums over the frames used.
+    se_g : float
+        Standard error of ĝ, 1/px.
+    """
+
+    r0: np.ndarray
+    jj_k: np.ndarray
+    jr_k: np.ndarray
+    c2: np.ndarray
+    jj: float
+    jr: float
+    se_g: float
+
+
+def _linearise(pr: _MeasuredPairs, whiten: np.ndarray, g_hat: float,
+               used: np.ndarray) -> _Linearisation:
+    """Linearisation at ĝ (1/px): its standard error, the unconstrained step's terms, per frame.
+
+    se(ĝ) = s/√(Σ‖∂r_k/∂g‖²), s² the residual variance per degree of freedom floored at 1.
+    """
     dg = 1e-4 * g_hat
-    (r0, rp, rm), _ = residuals(np.array([g_hat, g_hat + dg, g_hat - dg]), pole0, ct0,
-                                centre0, 1)
+    (r0, rp, rm), _ = pr.residuals0(np.array([g_hat, g_hat + dg, g_hat - dg]))
     wr = np.einsum("mij,mj->mi", whiten, r0)
     wj = np.einsum("mij,mj->mi", whiten, (rp - rm) / (2 * dg))
     jj_k, jr_k, c2 = (np.einsum("mi,mi->m", a, b) for a, b in ((wj, wj), (wj, wr), (wr, wr)))
@@ -362,38 +561,32 @@ def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
     mu = int(np.count_nonzero(used))
     s2 = max(float(np.sum(c2[used])) / max(2 * mu - 1, 1), 1.0)
     se_g = math.sqrt(s2 / jj) if jj > 0 else math.inf
-    g_test = g_hat - jr / jj if (jj > 0 and g_hat <= g_lo * (1 + 1e-6)) else g_hat
-    z_orth = cfg.orthographic_z
-    bound = 1.0 / (max(g_test, 0.0) + z_orth * se_g) if se_g > 0 else math.inf
-    orthographic = not (detectable and g_test > z_orth * se_g)
-    if orthographic:
-        f, se_f = math.inf, math.inf
-        log.info("focal length: orthographic-compatible (%d frames with a resolved tilt; "
-                 "1/f = %.3g ± %.3g, f > %.0f px)", int(np.count_nonzero(confident)),
-                 g_test, se_g, bound)
-    else:
-        f, se_f = 1.0 / g_test, se_g / g_test ** 2
-    # per-frame outputs, in the caller's frame order
+    return _Linearisation(r0, jj_k, jr_k, c2, jj, jr, se_g)
+
+
+def _per_frame_outputs(n: int, idx: list[int], reasons: list[str], pr: _MeasuredPairs,
+                       lin: _Linearisation, g_hat: float, used: np.ndarray, base: np.ndarray,
+                       z_pred: np.ndarray, detectable: bool,
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per frame of the caller's ``n``, in its order: f_k (px), √χ²_k, residual (px), used.
+
+    ``reasons`` is completed in place (why a usable frame was not used).
+    """
     frame_f = np.full(n, np.inf)
     chi = np.full(n, np.inf)
     res_px = np.zeros((n, 2))
     used_all = np.zeros(n, dtype=bool)
     with np.errstate(divide="ignore", invalid="ignore"):
-        g_k = np.where(jj_k > 0, g_hat - jr_k / jj_k, -1.0)
+        g_k = np.where(lin.jj_k > 0, g_hat - lin.jr_k / lin.jj_k, -1.0)
     for j, k in enumerate(idx):
         used_all[k] = bool(used[j])
-        if not ok[j]:
+        if not pr.ok[j]:
             reasons[k] = "degenerate pencil under perturbation"
             continue
-        chi[k], res_px[k] = math.sqrt(c2[j]), r0[j]
+        chi[k], res_px[k] = math.sqrt(lin.c2[j]), lin.r0[j]
         frame_f[k] = 1.0 / g_k[j] if g_k[j] > 0 else math.inf
         if detectable and not base[j] and not used[j]:
             reasons[k] = f"tilt not resolved in this frame (predicted |z| = {z_pred[j]:.2g})"
         elif not used[j]:
             reasons[k] = "outlier"
-    return FocalLengthEstimate(
-        f_px=f, se_f_px=se_f, f_lower_bound_px=bound, orthographic=orthographic,
-        inverse_f=g_test, se_inverse_f=se_g, frame_f_px=frame_f, residuals=chi,
-        residuals_px=res_px, used=used_all, reasons=tuple(reasons))
-
-
+    return frame_f, chi, res_px, used_all
