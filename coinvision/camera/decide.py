@@ -432,12 +432,60 @@ def refine_focal_length(measurements: Sequence[FrameMeasurement], fns: Sequence[
         jackknife over runs of consecutive frames, ``CameraConfig.refine_blocks``), or
         ``camera`` unchanged if there are too few frames or the refinement fails.
     """
-    from scipy.optimize import minimize_scalar
-
-
     cfg = config or CameraConfig()
     if camera.model != "pinhole" or not math.isfinite(camera.f_px):
         return camera
+    rows = _refine_rows(measurements, fns, frames, chosen, used, normals, meta, cfg)
+    if rows is None:
+        return camera
+    cost_on = _RefineCost(rows, camera.u0, camera.v0, motion_residuals, cfg.refine_cap)
+    try:
+        f_hat, at_edge, c0, n_fit, curv, c_inf = _minimise_refine_cost(cost_on, camera.f_px,
+                                                                       cfg)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        log.info("focal length refinement failed: %s", exc)
+        return camera
+    s2 = max(c0 / max(2 * n_fit - 5, 1), 1.0)
+    se = math.sqrt(2.0 * s2 / curv) if curv > 0 else math.inf
+    if math.isfinite(se) and cfg.refine_blocks >= 2:
+        se_jack = _jackknife_se(cost_on, len(rows), f_hat, se, blocks=cfg.refine_blocks,
+                                min_rows=cfg.refine_min_frames)
+        se_jack *= _student_factor(min(cfg.refine_blocks, len(rows) // 2) - 1)
+        log.debug("focal length: curvature se %.2f px, block jackknife se %.2f px", se,
+                  se_jack)
+        se = max(se, se_jack)
+    if cfg.mode == "auto" and (c_inf - c0) / s2 < cfg.refine_orthographic_dchi2:
+        text = (f"orthographic: the precession model fits as well without perspective "
+                f"(Δχ² = {(c_inf - c0) / s2:.1f} over {len(rows)} frames)")
+        log.info("focal length refinement: %s", text)
+        return replace(camera, model="orthographic", f_px=math.inf, se_f_px=math.inf,
+                       f_lower_bound_px=f_hat, n_frames=len(rows), text=text)
+    if at_edge or not math.isfinite(se):
+        log.info("focal length refinement inconclusive (f = %.0f px at the edge of the "
+                 "range or flat cost); keeping %.0f px", f_hat, camera.f_px)
+        return camera
+    log.info("focal length refined by the precession model: %.0f -> %.0f ± %.0f px "
+             "(%d frames)", camera.f_px, f_hat, se, len(rows))
+    refined = replace(camera, f_px=f_hat, se_f_px=se, n_frames=len(rows))
+    agree = cfg.agree_deg if cfg.mode == "auto" else -1.0
+    return _with_bias(refined, measurements, meta.inner_disk_ratio, agree)
+
+
+#: One frame of the refinement (:func:`_refine_rows`): inner disk?, its Ellipse (px), the
+#: circle's radius (mm), the face sign (±1), the chosen heads normal (3,), t (s), se_tilt and
+#: se_azimuth (rad).
+_RefineRow = tuple[bool, Any, float, float, np.ndarray, float, float, float]
+
+
+def _refine_rows(measurements: Sequence[FrameMeasurement], fns: Sequence[Any],
+                 frames: np.ndarray, chosen: np.ndarray, used: np.ndarray, normals: np.ndarray,
+                 meta: TossMeta, cfg: CameraConfig) -> list[_RefineRow] | None:
+    """The kept frames :func:`refine_focal_length` recomputes, in time order (None: too few).
+
+    Each frame's painted-disk conic where its normal came from the disk, else the rim's
+    (mid-plane where measured); only the disk's frames if there are ``refine_min_frames``
+    of them.
+    """
     radius = 0.5 * meta.coin_diameter_mm
     by_m = {int(m.frame): m for m in measurements}
     by_f = {int(f.frame): f for f in fns}
@@ -459,69 +507,81 @@ def refine_focal_length(measurements: Sequence[FrameMeasurement], fns: Sequence[
     if n_inner >= cfg.refine_min_frames:
         rows = [r for r in rows if r[0]]
     if len(rows) < cfg.refine_min_frames:
-        return camera
+        return None
     t = np.array([r[5] for r in rows])
-    se_t = np.array([r[6] for r in rows])
-    se_a = np.array([r[7] for r in rows])
-
     order = np.argsort(t, kind="stable")
-    rows = [rows[j] for j in order]
-    t, se_t, se_a = t[order], se_t[order], se_a[order]
+    return [rows[j] for j in order]
 
-    def cost_on(f: float, sel: np.ndarray | None = None) -> tuple[float, int]:
-        pin = PinholeCamera(f, camera.u0, camera.v0)
-        idx = np.arange(len(rows)) if sel is None else sel
+
+class _RefineCost:
+    """Σ min(r_k², cap) of the precession model's whitened residuals at a trial f (px).
+
+    Called as ``cost(f, sel=None) -> (cost, n_fit)``: the normals of the rows ``sel`` (all if
+    None) recomputed with the pinhole camera (f, u0, v0) — the pose nearer the chosen normal,
+    with its face sign — and the motion model fitted to them (``n_fit`` frames).
+    """
+
+    def __init__(self, rows: list[_RefineRow], u0: float, v0: float,
+                 motion_residuals: MotionResiduals, cap: float) -> None:
+        self.rows = rows
+        self.u0, self.v0 = u0, v0
+        self.motion_residuals = motion_residuals
+        self.cap = cap
+        self.t = np.array([r[5] for r in rows])
+        self.se_t = np.array([r[6] for r in rows])
+        self.se_a = np.array([r[7] for r in rows])
+
+    def __call__(self, f: float, sel: np.ndarray | None = None) -> tuple[float, int]:
+        """The cost and the number of frames fitted, at f (px), over the rows ``sel``."""
+        pin = PinholeCamera(f, self.u0, self.v0)
+        idx = np.arange(len(self.rows)) if sel is None else sel
         nv = np.empty((len(idx), 3))
         for j, r in enumerate(idx):
-            _, ell, rad, sgn, n0, *_rest = rows[int(r)]
+            _, ell, rad, sgn, n0, *_rest = self.rows[int(r)]
             poses = circle_poses(ell, pin, rad)
             best = max(poses, key=lambda p: float(sgn * p.normal @ n0))
             nv[j] = sgn * best.normal
-        residuals, n_fit = motion_residuals(nv, t[idx], se_t[idx], se_a[idx])
-        return float(np.sum(np.minimum(residuals ** 2, cfg.refine_cap))), n_fit
+        residuals, n_fit = self.motion_residuals(nv, self.t[idx], self.se_t[idx],
+                                                 self.se_a[idx])
+        return float(np.sum(np.minimum(residuals ** 2, self.cap))), n_fit
 
-    def cost(f: float) -> tuple[float, int]:
-        return cost_on(f)
 
-    try:
-        lo, hi = cfg.refine_range
-        grid = camera.f_px * np.geomspace(lo, hi, cfg.refine_grid)
-        costs = np.array([cost(float(f))[0] for f in grid])
-        i = int(np.argmin(costs))
-        a, b = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
-        res = minimize_scalar(lambda f: cost(float(f))[0], bounds=(a, b), method="bounded",
-                              options={"xatol": 1e-4 * grid[i]})
-        f_hat = float(res.x)
-        c0, n_fit = cost(f_hat)
-        h = 0.01 * f_hat
-        cp, cm = cost(f_hat + h)[0], cost(f_hat - h)[0]
-        c_inf = cost(1e4 * camera.f_px)[0]
-    except (ValueError, np.linalg.LinAlgError) as exc:
-        log.info("focal length refinement failed: %s", exc)
-        return camera
+def _minimise_refine_cost(cost: _RefineCost, f0: float, cfg: CameraConfig
+                          ) -> tuple[float, bool, float, int, float, float]:
+    """Minimise ``cost`` over f ∈ f0 × ``refine_range`` (px): a log grid, then bounded.
+
+    Returns
+    -------
+    f_hat : float
+        The minimiser, px.
+    at_edge : bool
+        The grid's minimum was at an end of the range.
+    c0 : float
+        The cost at f_hat; ``n_fit`` its number of frames fitted.
+    n_fit : int
+    curv : float
+        Its second difference at f_hat ± 1 %, 1/px².
+    c_inf : float
+        The cost at 10⁴ × f0 (nearly orthographic).
+
+    Raises
+    ------
+    ValueError, numpy.linalg.LinAlgError
+        From the poses or the motion fit.
+    """
+    from scipy.optimize import minimize_scalar
+
+    lo, hi = cfg.refine_range
+    grid = f0 * np.geomspace(lo, hi, cfg.refine_grid)
+    costs = np.array([cost(float(f))[0] for f in grid])
+    i = int(np.argmin(costs))
+    a, b = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+    res = minimize_scalar(lambda f: cost(float(f))[0], bounds=(a, b), method="bounded",
+                          options={"xatol": 1e-4 * grid[i]})
+    f_hat = float(res.x)
+    c0, n_fit = cost(f_hat)
+    h = 0.01 * f_hat
+    cp, cm = cost(f_hat + h)[0], cost(f_hat - h)[0]
+    c_inf = cost(1e4 * f0)[0]
     curv = (cp - 2 * c0 + cm) / (h * h)
-    s2 = max(c0 / max(2 * n_fit - 5, 1), 1.0)
-    se = math.sqrt(2.0 * s2 / curv) if curv > 0 else math.inf
-    if math.isfinite(se) and cfg.refine_blocks >= 2:
-        se_jack = _jackknife_se(cost_on, len(rows), f_hat, se, blocks=cfg.refine_blocks,
-                                min_rows=cfg.refine_min_frames)
-        se_jack *= _student_factor(min(cfg.refine_blocks, len(rows) // 2) - 1)
-        log.debug("focal length: curvature se %.2f px, block jackknife se %.2f px", se,
-                  se_jack)
-        se = max(se, se_jack)
-    if cfg.mode == "auto" and (c_inf - c0) / s2 < cfg.refine_orthographic_dchi2:
-        text = (f"orthographic: the precession model fits as well without perspective "
-                f"(Δχ² = {(c_inf - c0) / s2:.1f} over {len(rows)} frames)")
-        log.info("focal length refinement: %s", text)
-        return replace(camera, model="orthographic", f_px=math.inf, se_f_px=math.inf,
-                       f_lower_bound_px=f_hat, n_frames=len(rows), text=text)
-    at_edge = i in (0, len(grid) - 1)
-    if at_edge or not math.isfinite(se):
-        log.info("focal length refinement inconclusive (f = %.0f px at the edge of the "
-                 "range or flat cost); keeping %.0f px", f_hat, camera.f_px)
-        return camera
-    log.info("focal length refined by the precession model: %.0f -> %.0f ± %.0f px "
-             "(%d frames)", camera.f_px, f_hat, se, len(rows))
-    refined = replace(camera, f_px=f_hat, se_f_px=se, n_frames=len(rows))
-    agree = cfg.agree_deg if cfg.mode == "auto" else -1.0
-    return _with_bias(refined, measurements, meta.inner_disk_ratio, agree)
+    return f_hat, i in (0, len(grid) - 1), c0, n_fit, curv, c_inf
