@@ -727,16 +727,8 @@ def render_toss(toss: TossParams | None = None, camera: CameraParams | None = No
         t = float(motion.clip_flight_times(t_clip))
         centre = motion.centre(t) + target
         nsub = _n_subframes(motion, t, camera, render, centre, exposure)
-        times = [t] if nsub == 1 else \
-            [t + exposure * ((j + 0.5) / nsub - 0.5) for j in range(nsub)]
-        poses = [_make_pose(motion.rotation(tj), motion.centre(tj) + target, coin, camera)
-                 for tj in times]
-        bounds = np.array([_silhouette_bounds(p) for p in poses] + [
-            _silhouette_bounds(_make_pose(motion.rotation(tj + dt), motion.centre(tj + dt)
-                                          + target, coin, camera))
-            for tj in (times[0], times[-1]) for dt in readout * np.linspace(0, 1, 9)[1:]])
-        box = _pixel_box((bounds[:, 0].min(), bounds[:, 1].min(), bounds[:, 2].max(),
-                          bounds[:, 3].max()), camera.width, camera.height)
+        times, poses = exposure_poses(motion, t, nsub, exposure, coin, camera)
+        box = _exposure_box(motion, poses, times, readout, coin, camera)
         img = background.copy()
         x0, y0, x1, y1 = box
         alpha = None
@@ -747,23 +739,8 @@ def render_toss(toss: TossParams | None = None, camera: CameraParams | None = No
             img[y0:y1, x0:x1] = acc_p + (1.0 - alpha) * img[y0:y1, x0:x1]
         occluded = False
         if render.occluder and n > 1:
-            progress = (k / (n - 1) - render.occluder_start) / max(render.occluder_duration, 1e-9)
-            if progress > 0:
-                progress = min(progress, 1.0)
-                cu, cv = camera.project(centre)
-                cu = min(max(cu, 0.0), camera.width - 1.0)
-                cv = min(max(cv, 0.0), camera.height - 1.0)
-                start_x = camera.width + HAND_REACH * r_img + 2.0
-                end_x = cu + HAND_REACH * r_img
-                palm = (start_x + progress * (end_x - start_x), cv - 0.2 * r_img)
-                drawn = _draw_occluder(img, palm, r_img, render.occluder_grey)
-                if drawn is not None and alpha is not None:
-                    (hx0, hy0, hx1, hy1), cov = drawn
-                    ix0, iy0, ix1, iy1 = max(x0, hx0), max(y0, hy0), min(x1, hx1), min(y1, hy1)
-                    if ix1 > ix0 and iy1 > iy0:
-                        a_sub = alpha[iy0 - y0:iy1 - y0, ix0 - x0:ix1 - x0]
-                        c_sub = cov[iy0 - hy0:iy1 - hy0, ix0 - hx0:ix1 - hx0]
-                        occluded = bool(np.any((a_sub > 0) & (c_sub > 0)))
+            occluded = _occlude(img, k / (n - 1), camera.project(centre), r_img, box, alpha,
+                                camera, render)
         if render.noise_sigma > 0:
             img += render.noise_sigma * noise_rng.standard_normal(img.shape)
         frames.append(_quantise(img, render.bit_depth))
@@ -774,12 +751,100 @@ def render_toss(toss: TossParams | None = None, camera: CameraParams | None = No
         rec["occluded"] = occluded
         rec["n_subframes"] = nsub
         records.append(rec)
-    truth = _plain({
+    truth = _plain({**truth_header(toss, camera, render, motion, seed=seed, n_frames=n),
+                    "frames": records})
+    return frames, truth
+
+
+def exposure_poses(motion: RigidMotion, t: float, nsub: int, exposure: float, coin: Coin,
+                   camera: CameraParams) -> tuple[list[float], list[_Pose]]:
+    """The sub-frame times (s, flight clock) and poses of one exposure centred on ``t``.
+
+    Parameters
+    ----------
+    motion : RigidMotion
+        The coin's motion in the camera frame (:func:`camera_motion`).
+    t : float
+        The frame's flight time, s.
+    nsub : int
+        Number of sub-frames (1: the instant ``t`` only).
+    exposure : float
+        Exposure time, s; the sub-frames sit at the centres of ``nsub`` equal slices of it.
+    coin : Coin
+    camera : CameraParams
+        Its ``target`` (mm) is added to the motion's centre.
+    """
+    target = camera.target
+    times = [t] if nsub == 1 else \
+        [t + exposure * ((j + 0.5) / nsub - 0.5) for j in range(nsub)]
+    poses = [_make_pose(motion.rotation(tj), motion.centre(tj) + target, coin, camera)
+             for tj in times]
+    return times, poses
+
+
+def _exposure_box(motion: RigidMotion, poses: Sequence[_Pose], times: Sequence[float],
+                  readout: float, coin: Coin, camera: CameraParams) -> tuple[int, int, int, int]:
+    """The pixel box (x0, y0, x1, y1) holding the coin over the exposure and the readout (s).
+
+    The silhouettes' bounds of the sub-frame ``poses`` and, for a rolling shutter, of the
+    first and last sub-frame's poses over the ``readout`` time after them.
+    """
+    target = camera.target
+    bounds = np.array([_silhouette_bounds(p) for p in poses] + [
+        _silhouette_bounds(_make_pose(motion.rotation(tj + dt), motion.centre(tj + dt)
+                                      + target, coin, camera))
+        for tj in (times[0], times[-1]) for dt in readout * np.linspace(0, 1, 9)[1:]])
+    return _pixel_box((bounds[:, 0].min(), bounds[:, 1].min(), bounds[:, 2].max(),
+                       bounds[:, 3].max()), camera.width, camera.height)
+
+
+def _occlude(img: np.ndarray, fraction: float, centre_px: np.ndarray, r_img: float,
+             box: tuple[int, int, int, int], alpha: np.ndarray | None, camera: CameraParams,
+             render: RenderParams) -> bool:
+    """Draw ``render.occluder``'s hand into ``img`` at ``fraction`` (0..1) of the clip.
+
+    The palm comes in from the right edge toward the coin's image centre ``centre_px`` (px)
+    between ``occluder_start`` and ``occluder_start + occluder_duration``; ``r_img`` is the
+    coin's image radius, px. Returns True if the hand covers the coin (its coverage ``alpha``
+    inside ``box``).
+    """
+    progress = (fraction - render.occluder_start) / max(render.occluder_duration, 1e-9)
+    if progress <= 0:
+        return False
+    x0, y0, x1, y1 = box
+    progress = min(progress, 1.0)
+    cu, cv = centre_px
+    cu = min(max(cu, 0.0), camera.width - 1.0)
+    cv = min(max(cv, 0.0), camera.height - 1.0)
+    start_x = camera.width + HAND_REACH * r_img + 2.0
+    end_x = cu + HAND_REACH * r_img
+    palm = (start_x + progress * (end_x - start_x), cv - 0.2 * r_img)
+    drawn = _draw_occluder(img, palm, r_img, render.occluder_grey)
+    if drawn is None or alpha is None:
+        return False
+    (hx0, hy0, hx1, hy1), cov = drawn
+    ix0, iy0, ix1, iy1 = max(x0, hx0), max(y0, hy0), min(x1, hx1), min(y1, hy1)
+    if ix1 > ix0 and iy1 > iy0:
+        a_sub = alpha[iy0 - y0:iy1 - y0, ix0 - x0:ix1 - x0]
+        c_sub = cov[iy0 - hy0:iy1 - hy0, ix0 - hx0:ix1 - hx0]
+        return bool(np.any((a_sub > 0) & (c_sub > 0)))
+    return False
+
+
+def truth_header(toss: TossParams, camera: CameraParams, render: RenderParams,
+                 motion: RigidMotion, *, seed: int, n_frames: int) -> dict[str, Any]:
+    """truth.json's top level before the frames: format, seed, clip, coin, motion, parameters.
+
+    Units: mm, s, rad, kg·m² (docs/truth-json.md). Not yet :func:`_plain`.
+    """
+    coin = toss.coin
+    target = camera.target
+    return {
         "format": TRUTH_FORMAT,
         "version": TRUTH_VERSION,
         "seed": int(seed),
         "fps": float(toss.fps),
-        "n_frames": int(n),
+        "n_frames": int(n_frames),
         "width": int(camera.width),
         "height": int(camera.height),
         "coin": {"radius_mm": coin.radius_mm, "thickness_mm": coin.thickness_mm,
@@ -804,6 +869,4 @@ def render_toss(toss: TossParams | None = None, camera: CameraParams | None = No
         "toss": {k: v for k, v in asdict(toss).items() if k != "coin"},
         "camera": camera.to_dict(),
         "render": asdict(render),
-        "frames": records,
-    })
-    return frames, truth
+    }

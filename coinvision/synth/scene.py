@@ -296,12 +296,7 @@ def render_scene(toss: TossParams | None = None, camera: CameraParams | None = N
         background = make_backdrop(scene.backdrop, h, w, np.random.default_rng(ss_bg),
                                    scale_px=2.0 * r_img)
     noise_rng = np.random.default_rng(ss_noise)
-    vignette = None
-    if scene.vignetting > 0:
-        vv, uu = np.mgrid[0:h, 0:w].astype(float)
-        rr2 = ((uu - (w - 1) / 2) ** 2 + (vv - (h - 1) / 2) ** 2) / (((w - 1) / 2) ** 2
-                                                                   + ((h - 1) / 2) ** 2)
-        vignette = 1.0 - scene.vignetting * rr2
+    vignette = _vignette(h, w, scene.vignetting) if scene.vignetting > 0 else None
     flicker_phase = float(rng_scene.uniform(0, 2 * math.pi))
     exposure = render.blur / toss.fps
     n_hold, n_fl, n_catch = int(scene.hold_frames), toss.n_frames, int(scene.catch_frames)
@@ -319,33 +314,14 @@ def render_scene(toss: TossParams | None = None, camera: CameraParams | None = N
         t = float(motion.clip_flight_times(flight_clip[j]))
         centre = motion.centre(t) + target
         nsub = 1 if held else _r._n_subframes(motion, t, camera, render, centre, exposure)
-        times = [t] if nsub == 1 else \
-            [t + exposure * ((i + 0.5) / nsub - 0.5) for i in range(nsub)]
-        poses = [_r._make_pose(motion.rotation(ti), motion.centre(ti) + target, coin, camera)
-                 for ti in times]
+        _times, poses = _r.exposure_poses(motion, t, nsub, exposure, coin, camera)
         bounds = np.array([_r._silhouette_bounds(p) for p in poses])
         box = _r._pixel_box((bounds[:, 0].min(), bounds[:, 1].min(), bounds[:, 2].max(),
                              bounds[:, 3].max()), w, h)
         img = background.copy()
-        x0, y0, x1, y1 = box
-        alpha_full = np.zeros((h, w))
         cu, cv = (float(x) for x in camera.project(centre))
-        if x1 > x0 and y1 > y0:
-            acc_p, alpha = _r.coin_layer(poses, box, coin, camera, render)
-            if scene.gloss > 0:
-                acc_p = acc_p + alpha * _glare(box, motion.rotation(t)[:, 2], (cu, cv), r_img,
-                                               scene)
-            if light is not None:
-                acc_p = acc_p * light[y0:y1, x0:x1]
-            alpha_full[y0:y1, x0:x1] = alpha
-            if scene.shadow > 0:
-                du, dv = scene.shadow_offset_px
-                mat = np.float32([[1, 0, du], [0, 1, dv]])
-                sh = cv2.warpAffine(alpha_full, mat, (w, h))
-                if scene.shadow_blur_px > 0:
-                    sh = cv2.GaussianBlur(sh, (0, 0), scene.shadow_blur_px)
-                img *= 1.0 - scene.shadow * sh
-            img[y0:y1, x0:x1] = acc_p + (1.0 - alpha) * img[y0:y1, x0:x1]
+        alpha_full = _composite_coin(img, poses, box, motion.rotation(t)[:, 2], (cu, cv),
+                                     r_img, light, coin, camera, render, scene)
         touched = False
         if scene.hand:
             gap = _hand_gap(k, n_hold, n_fl, n_catch, r_img, toss.fps)
@@ -373,46 +349,94 @@ def render_scene(toss: TossParams | None = None, camera: CameraParams | None = N
         rec["hand"] = touched
         rec["gain"] = gain
         records.append(rec)
-    fl = [r["frame"] for r in records if r["in_flight"] and r["in_frame"]]
-    flight: dict[str, Any] | None = None
-    if fl:
-        first = fl[0]
-        last = first
-        while last + 1 < n_total and records[last + 1]["in_flight"] \
-                and records[last + 1]["in_frame"]:
-            last += 1
-        if last == n_total - 1:
-            end = "clip_end"
-        elif not records[last + 1]["in_frame"] and records[last + 1]["in_flight"]:
-            end = "left_frame"
-        else:
-            end = "catch"
-        flight = {"first_frame": first, "last_frame": last, "release_t": first / toss.fps,
-                  "end_t": last / toss.fps, "end": end}
     truth = _r._plain({
-        "format": _r.TRUTH_FORMAT, "version": _r.TRUTH_VERSION, "seed": int(seed),
-        "fps": float(toss.fps), "n_frames": int(n_total), "width": int(w), "height": int(h),
-        "coin": {"radius_mm": coin.radius_mm, "thickness_mm": coin.thickness_mm,
-                 "mass_g": coin.mass_g, "i1_kg_m2": coin.i1, "i3_kg_m2": coin.i3,
-                 "inertia_factor": coin.inertia_factor},
-        "motion": {
-            "psi": motion.psi, "psi_folded": min(motion.psi, math.pi - motion.psi),
-            "phi": motion.phi, "m_hat": motion.m_hat, "up": motion.up,
-            "omega_n_rad_s": motion.omega_n, "omega_n_rev_s": motion.omega_n / (2.0 * math.pi),
-            "omega_pr_rad_s": motion.omega_pr,
-            "berry_phase_per_rev": -2.0 * math.pi * coin.inertia_factor * math.cos(motion.psi),
-            "gravity_mm_s2": _r.G_MM_S2, "t_apex": motion.t_apex,
-            "clip_start": motion.clip_start, "apex_mm": motion.apex_mm + target,
-            "velocity_mm_s": motion.velocity_mm_s,
-        },
-        "toss": {kk: v for kk, v in asdict(toss).items() if kk != "coin"},
-        "camera": camera.to_dict(),
-        "render": asdict(render),
+        **_r.truth_header(toss, camera, render, motion, seed=seed, n_frames=n_total),
         "scene": asdict(scene),
-        "flight": flight,
+        "flight": _flight_span(records, toss.fps),
         "frames": records,
     })
     return frames, truth
+
+
+def _vignette(h: int, w: int, amount: float) -> np.ndarray:
+    """The (h, w) vignetting gain 1 − amount·(r/r_corner)², r from the image centre, px."""
+    vv, uu = np.mgrid[0:h, 0:w].astype(float)
+    rr2 = ((uu - (w - 1) / 2) ** 2 + (vv - (h - 1) / 2) ** 2) / (((w - 1) / 2) ** 2
+                                                               + ((h - 1) / 2) ** 2)
+    return 1.0 - amount * rr2
+
+
+def _composite_coin(img: np.ndarray, poses: list[Any], box: tuple[int, int, int, int],
+                    normal: np.ndarray, centre_px: tuple[float, float], r_img: float,
+                    light: np.ndarray | None, coin: Any, camera: CameraParams,
+                    render: RenderParams, scene: SceneParams) -> np.ndarray:
+    """Draw the coin over ``img`` (in place) inside ``box``: glare, lamp, its cast shadow.
+
+    Parameters
+    ----------
+    img : numpy.ndarray
+        (h, w) float grey frame, the backdrop so far.
+    poses : list
+        The exposure's sub-frame poses (:func:`coinvision.synth.render.exposure_poses`).
+    box : (int, int, int, int)
+        (x0, y0, x1, y1) px, the coin's pixel box (nothing drawn if empty).
+    normal : numpy.ndarray
+        (3,) the heads normal at the frame's time, camera frame (for the glare).
+    centre_px : (float, float)
+        The coin centre's image (u, v), px; ``r_img`` its image radius, px.
+    light : numpy.ndarray or None
+        (h, w) lamp gain (:func:`_light_field`).
+
+    Returns
+    -------
+    numpy.ndarray
+        (h, w) the coin's coverage 0..1 (all 0 outside ``box``).
+    """
+    h, w = img.shape
+    x0, y0, x1, y1 = box
+    alpha_full = np.zeros((h, w))
+    if not (x1 > x0 and y1 > y0):
+        return alpha_full
+    acc_p, alpha = _r.coin_layer(poses, box, coin, camera, render)
+    if scene.gloss > 0:
+        acc_p = acc_p + alpha * _glare(box, normal, centre_px, r_img, scene)
+    if light is not None:
+        acc_p = acc_p * light[y0:y1, x0:x1]
+    alpha_full[y0:y1, x0:x1] = alpha
+    if scene.shadow > 0:
+        du, dv = scene.shadow_offset_px
+        mat = np.float32([[1, 0, du], [0, 1, dv]])
+        sh = cv2.warpAffine(alpha_full, mat, (w, h))
+        if scene.shadow_blur_px > 0:
+            sh = cv2.GaussianBlur(sh, (0, 0), scene.shadow_blur_px)
+        img *= 1.0 - scene.shadow * sh
+    img[y0:y1, x0:x1] = acc_p + (1.0 - alpha) * img[y0:y1, x0:x1]
+    return alpha_full
+
+
+def _flight_span(records: list[dict[str, Any]], fps: float) -> dict[str, Any] | None:
+    """truth.json's ``flight``: the first run of free, wholly visible frames (None: none).
+
+    ``first_frame``, ``last_frame``; ``release_t``, ``end_t`` (s, clip clock at ``fps``);
+    ``end``: ``clip_end``, ``left_frame`` or ``catch``.
+    """
+    n_total = len(records)
+    fl = [r["frame"] for r in records if r["in_flight"] and r["in_frame"]]
+    if not fl:
+        return None
+    first = fl[0]
+    last = first
+    while last + 1 < n_total and records[last + 1]["in_flight"] \
+            and records[last + 1]["in_frame"]:
+        last += 1
+    if last == n_total - 1:
+        end = "clip_end"
+    elif not records[last + 1]["in_frame"] and records[last + 1]["in_flight"]:
+        end = "left_frame"
+    else:
+        end = "catch"
+    return {"first_frame": first, "last_frame": last, "release_t": first / fps,
+            "end_t": last / fps, "end": end}
 
 
 def _hand_gap(k: int, n_hold: int, n_fl: int, n_catch: int, r_img: float,
