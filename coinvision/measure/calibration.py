@@ -240,7 +240,54 @@ def check_calibration(measurements: Sequence[FrameMeasurement], *,
         return CalibrationReport(False, "unchecked", msg, fig, [msg])
     warnings: list[str] = []
     models: list[str] = []
+    pairs = _two_circle_figures(both, coin_thickness_ratio, fig)
+    _check_perspective(pairs, fig, cfg, models, warnings)
+    _check_paint_ratio(pairs.k_meas, inner_disk_ratio, fig, cfg, warnings)
+    _check_rim_major(rims, fig, cfg, models, warnings)
+    model = models[0] if models else "orthographic"
+    summary = (f"centre offset median {fig['centre_offset_median_px']:.2f} px "
+               f"({fig['centre_offset_excess_median_px']:+.2f} px beyond the coin's thickness "
+               f"parallax), radius ratio "
+               f"{fig['radius_ratio_mean']:.3f} ± {fig['radius_ratio_sd']:.3f}, rim major axis "
+               f"{fig['rim_major_mean_px']:.1f} ± {fig['rim_major_sd_px']:.1f} px")
+    if warnings:
+        verdict = f"{model} check failed: " + "; ".join(warnings)
+    else:
+        verdict = f"{model} OK: {summary}"
+    return CalibrationReport(not warnings, model, verdict, fig, warnings)
 
+
+@dataclass(frozen=True)
+class _TwoCircles:
+    """Per frame with both ellipses (:func:`_two_circle_figures`), (n,) arrays.
+
+    Attributes
+    ----------
+    excess : numpy.ndarray
+        Centre offset beyond the coin's thickness term, px.
+    k_meas : numpy.ndarray
+        Measured inner/rim major-axis ratio.
+    a_both : numpy.ndarray
+        The rim's (mid-plane where measured) semi-major axis, px.
+    c_in, s_in : numpy.ndarray
+        cos and sin of the painted disk's tilt (its axis ratio b/a, at most 1).
+    """
+
+    excess: np.ndarray
+    k_meas: np.ndarray
+    a_both: np.ndarray
+    c_in: np.ndarray
+    s_in: np.ndarray
+
+
+def _two_circle_figures(both: Sequence[FrameMeasurement], coin_thickness_ratio: float,
+                        fig: dict[str, Any]) -> _TwoCircles:
+    """:func:`frame_calibration` of each frame with both ellipses, and their medians in ``fig``.
+
+    Adds ``centre_offset_median_px``, ``centre_offset_excess_median_px``,
+    ``radius_ratio_mean``, ``radius_ratio_sd``, ``axis_ratio_diff_median``,
+    ``theta_diff_median`` (over frames tilted to b/a < 0.9; rad) to ``fig``.
+    """
     cal = [frame_calibration(_rim(m), m.inner.ellipse,  # type: ignore[union-attr]
                              coin_thickness_ratio=coin_thickness_ratio,
                              midplane=m.rim_mid is not None) for m in both]
@@ -259,11 +306,20 @@ def check_calibration(measurements: Sequence[FrameMeasurement], *,
     tilted = c_in < 0.9
     fig["theta_diff_median"] = (float(np.median([c.theta_diff for c, t in zip(cal, tilted)
                                                  if t])) if tilted.any() else float("nan"))
+    return _TwoCircles(excess, k_meas, a_both, c_in, s_in)
 
-    # perspective: excess offset growing with tilt, slope 1/f
-    kk = float(np.clip(np.median(k_meas), 0.0, 0.99))
-    x = a_both * a_both * (1.0 - kk * kk) * c_in * s_in
-    p, se, _ = _lstsq(np.column_stack((np.ones_like(x), x)), excess)
+
+def _check_perspective(pairs: _TwoCircles, fig: dict[str, Any], cfg: CalibrationConfig,
+                       models: list[str], warnings: list[str]) -> None:
+    """Perspective: the excess centre offset growing with tilt, slope 1/f (1/px).
+
+    Adds ``perspective_slope``, ``perspective_slope_se``, ``focal_length_px`` and
+    ``perspective_excess_45_px`` to ``fig``; appends ``perspective?`` and its warning.
+    """
+    kk = float(np.clip(np.median(pairs.k_meas), 0.0, 0.99))
+    a_both = pairs.a_both
+    x = a_both * a_both * (1.0 - kk * kk) * pairs.c_in * pairs.s_in
+    p, se, _ = _lstsq(np.column_stack((np.ones_like(x), x)), pairs.excess)
     slope, slope_se = float(p[1]), float(se[1])
     a_mean = float(np.mean(a_both))
     excess45 = slope * a_mean * a_mean * (1.0 - kk * kk) * 0.5
@@ -280,14 +336,26 @@ def check_calibration(measurements: Sequence[FrameMeasurement], *,
             f"{fig['centre_offset_excess_median_px']:.2f} px (median) beyond the coin's "
             f"thickness, {excess45:.2f} px at 45° tilt, growing with tilt{f_txt}")
 
-    # paint ratio
+
+def _check_paint_ratio(k_meas: np.ndarray, inner_disk_ratio: float, fig: dict[str, Any],
+                       cfg: CalibrationConfig, warnings: list[str]) -> None:
+    """The measured inner/rim ratio against toss.json's ``inner_disk_ratio``; warns if off."""
     k_sem = fig["radius_ratio_sd"] / math.sqrt(len(k_meas))
     if abs(fig["radius_ratio_mean"] - inner_disk_ratio) > max(cfg.ratio_tol, cfg.z * k_sem):
         warnings.append(f"wrong paint ratio?: inner/rim major axes {fig['radius_ratio_mean']:.3f}"
                         f" ± {fig['radius_ratio_sd']:.3f}, toss.json inner_disk_ratio "
                         f"{inner_disk_ratio:.3f}")
 
-    # the rim's major axis: a = A·(1 + δ cos 2(θ − θ0)) + drift
+
+def _check_rim_major(rims: Sequence[FrameMeasurement], fig: dict[str, Any],
+                     cfg: CalibrationConfig, models: list[str], warnings: list[str]) -> None:
+    """The rim's major axis a = A·(1 + δ cos 2(θ − θ0)) + drift (px): pixel aspect, depth drift.
+
+    Adds ``rim_major_mean_px``, ``rim_major_sd_px``, ``aspect_amplitude`` (δ),
+    ``aspect_amplitude_se``, ``aspect_angle`` (θ0, rad), ``pixel_aspect``, ``depth_drift``
+    (relative, over the toss), ``depth_drift_se``, ``rim_major_residual_rel_sd`` to ``fig``
+    (NaN with too few frames); appends ``non-square pixels?`` / ``moving depth?`` and warnings.
+    """
     a_rim = np.array([_rim(m).a for m in rims])
     th = np.array([_rim(m).theta for m in rims])
     tt = np.array([m.t for m in rims], dtype=float)
@@ -298,47 +366,35 @@ def check_calibration(measurements: Sequence[FrameMeasurement], *,
     if span > 0:
         cols.append((tt - tt.mean()) / span)
     design = np.column_stack(cols)
-    if len(a_rim) > design.shape[1] + 1:
-        p, se, sd = _lstsq(design, a_rim)
-        h12 = math.hypot(p[1], p[2])
-        amp = h12 / p[0]
-        amp_se = (math.hypot(p[1] * se[1], p[2] * se[2]) / h12 if h12 > 0
-                  else math.hypot(se[1], se[2]) / math.sqrt(2.0)) / p[0]
-        fig["aspect_amplitude"] = amp
-        fig["aspect_amplitude_se"] = amp_se
-        fig["aspect_angle"] = (0.5 * math.atan2(p[2], p[1])) % math.pi
-        fig["pixel_aspect"] = (1.0 + amp) / (1.0 - amp)
-        drift = float(p[3] / p[0]) if span > 0 else float("nan")
-        drift_se = float(se[3] / p[0]) if span > 0 else float("nan")
-        fig["depth_drift"] = drift
-        fig["depth_drift_se"] = drift_se
-        fig["rim_major_residual_rel_sd"] = sd / p[0]
-        if amp > max(cfg.aspect_tol, cfg.z * amp_se):
-            models.append("non-square pixels?")
-            warnings.append(
-                f"non-square pixels?: the rim's major axis varies with its image angle by "
-                f"±{100 * amp:.1f}% (longest at θ = {math.degrees(fig['aspect_angle']):.0f}°): "
-                f"pixel aspect ≈ {fig['pixel_aspect']:.3f}")
-        if span > 0 and abs(drift) > max(cfg.depth_tol, cfg.z * drift_se):
-            models.append("moving depth?")
-            warnings.append(f"moving depth?: the rim's major axis drifts by {100 * drift:+.1f}% "
-                            "over the toss (the coin moves toward or away from the camera)")
-        if sd / p[0] > cfg.major_tol:
-            warnings.append(f"the rim's major axis is not constant: scatter "
-                            f"{100 * sd / p[0]:.1f}% after the model")
-    else:
+    if not len(a_rim) > design.shape[1] + 1:
         for key in ("aspect_amplitude", "aspect_amplitude_se", "aspect_angle", "pixel_aspect",
                     "depth_drift", "depth_drift_se", "rim_major_residual_rel_sd"):
             fig[key] = float("nan")
-
-    model = models[0] if models else "orthographic"
-    summary = (f"centre offset median {fig['centre_offset_median_px']:.2f} px "
-               f"({fig['centre_offset_excess_median_px']:+.2f} px beyond the coin's thickness "
-               f"parallax), radius ratio "
-               f"{fig['radius_ratio_mean']:.3f} ± {fig['radius_ratio_sd']:.3f}, rim major axis "
-               f"{fig['rim_major_mean_px']:.1f} ± {fig['rim_major_sd_px']:.1f} px")
-    if warnings:
-        verdict = f"{model} check failed: " + "; ".join(warnings)
-    else:
-        verdict = f"{model} OK: {summary}"
-    return CalibrationReport(not warnings, model, verdict, fig, warnings)
+        return
+    p, se, sd = _lstsq(design, a_rim)
+    h12 = math.hypot(p[1], p[2])
+    amp = h12 / p[0]
+    amp_se = (math.hypot(p[1] * se[1], p[2] * se[2]) / h12 if h12 > 0
+              else math.hypot(se[1], se[2]) / math.sqrt(2.0)) / p[0]
+    fig["aspect_amplitude"] = amp
+    fig["aspect_amplitude_se"] = amp_se
+    fig["aspect_angle"] = (0.5 * math.atan2(p[2], p[1])) % math.pi
+    fig["pixel_aspect"] = (1.0 + amp) / (1.0 - amp)
+    drift = float(p[3] / p[0]) if span > 0 else float("nan")
+    drift_se = float(se[3] / p[0]) if span > 0 else float("nan")
+    fig["depth_drift"] = drift
+    fig["depth_drift_se"] = drift_se
+    fig["rim_major_residual_rel_sd"] = sd / p[0]
+    if amp > max(cfg.aspect_tol, cfg.z * amp_se):
+        models.append("non-square pixels?")
+        warnings.append(
+            f"non-square pixels?: the rim's major axis varies with its image angle by "
+            f"±{100 * amp:.1f}% (longest at θ = {math.degrees(fig['aspect_angle']):.0f}°): "
+            f"pixel aspect ≈ {fig['pixel_aspect']:.3f}")
+    if span > 0 and abs(drift) > max(cfg.depth_tol, cfg.z * drift_se):
+        models.append("moving depth?")
+        warnings.append(f"moving depth?: the rim's major axis drifts by {100 * drift:+.1f}% "
+                        "over the toss (the coin moves toward or away from the camera)")
+    if sd / p[0] > cfg.major_tol:
+        warnings.append(f"the rim's major axis is not constant: scatter "
+                        f"{100 * sd / p[0]:.1f}% after the model")
