@@ -279,57 +279,19 @@ def run_batch(root: str | Path, *, out_dir: str | Path | None = None,
     from coinvision.pipeline_config import load_pipeline
 
     root = Path(root)
-    if not root.is_dir():
-        raise InputError(f"{root}: " + ("not a directory (batch takes a directory of tosses)"
-                                        if root.exists() else "no such file or directory"))
-    out = Path(out_dir) if out_dir is not None else default_out_dir(root)
-    check_out_dir(root, out)
-    _check_fps(config.fps)
-    if config.focal_px is not None and not (math.isfinite(config.focal_px)
-                                            and config.focal_px > 0):
-        raise InputError(f"--focal-px must be a positive number of px, got {config.focal_px!r}")
-    if config.executor == "dask":
-        require_dask()
-    elif config.executor != "local":
-        raise InputError(f"unknown executor {config.executor!r} (local or dask)")
+    out = _check_batch_args(root, out_dir, config)
     pipeline = load_pipeline(config.pipeline)
     pipeline_arg = config.pipeline
     if pipeline.source and not pipeline.source.startswith("builtin:"):
         pipeline_arg = str(Path(pipeline.source).resolve())
 
     sources, not_tosses = discover(root)
-    tasks: list[TossTask] = []
-    frames: dict[str, int | None] = {}
-    rel: dict[str, str] = {}
-    reserved = {TOSSES_CSV, SUMMARY_JSON, TABLE1, TABLE2}
-    for src in sources:
-        if src.name in reserved:
-            not_tosses[src.name] = (f"{src.path}: the toss's name clashes with the batch's "
-                                    f"{src.name}; rename it")
-            continue
-        n = count_frames(src)
-        frames[src.name] = n
-        rel[src.name] = _relative_source(src, root)
-        tasks.append(TossTask(src.name, _absolute(src), size=n or 0))
-        if _inside(root.resolve(), (out / src.name).resolve()):
-            raise InputError(f"{out / src.name}: toss {src.name!r} would be written over the "
-                             f"input {root} (choose another --out)")
+    tasks, frames, rel = _batch_tasks(root, out, sources, not_tosses)
     log.info("%s: %d toss(es), %d other folder(s)", root, len(tasks), len(not_tosses))
 
     out.mkdir(parents=True, exist_ok=True)
     clean_leftovers(out)
-    outcomes: dict[str, TossOutcome] = {}
-    todo: list[TossTask] = []
-    for task in tasks:
-        if config.resume:
-            summary = read_summary(out / task.name / SUMMARY_JSON)
-            why = why_not_reusable(summary, _expected(task, frames[task.name], config, pipeline))
-            if why is None and summary is not None and summary.get("status", "ok") in (
-                    "ok", "uncertain"):
-                outcomes[task.name] = TossOutcome(task.name, "ok", summary=summary, reused=True)
-                continue
-            log.debug("toss %s: not reused: %s", task.name, why or "it failed")
-        todo.append(task)
+    outcomes, todo = _reused_outcomes(tasks, out, frames, config, pipeline)
     reused = tuple(sorted(outcomes))
     if reused:
         log.info("resume: %d toss(es) reused, %d to analyse", len(reused), len(todo))
@@ -349,7 +311,92 @@ def run_batch(root: str | Path, *, out_dir: str | Path | None = None,
         done += 1
         if on_outcome is not None:
             on_outcome(outcome, done, len(todo))
+    rows = _batch_rows(tasks, outcomes, frames, rel, not_tosses)
+    return _write_outputs(root, out, rows, pipeline.name, reused, seconds)
 
+
+def _check_batch_args(root: Path, out_dir: str | Path | None, config: BatchConfig) -> Path:
+    """Check ROOT, the output folder and the settings before anything runs; the output folder.
+
+    Raises
+    ------
+    InputError
+        ROOT missing or not a directory, --out inside ROOT, bad --fps or --focal-px, an
+        unknown executor, dask missing.
+    """
+    if not root.is_dir():
+        raise InputError(f"{root}: " + ("not a directory (batch takes a directory of tosses)"
+                                        if root.exists() else "no such file or directory"))
+    out = Path(out_dir) if out_dir is not None else default_out_dir(root)
+    check_out_dir(root, out)
+    _check_fps(config.fps)
+    if config.focal_px is not None and not (math.isfinite(config.focal_px)
+                                            and config.focal_px > 0):
+        raise InputError(f"--focal-px must be a positive number of px, got {config.focal_px!r}")
+    if config.executor == "dask":
+        require_dask()
+    elif config.executor != "local":
+        raise InputError(f"unknown executor {config.executor!r} (local or dask)")
+    return out
+
+
+def _batch_tasks(root: Path, out: Path, sources: Sequence[Any], not_tosses: dict[str, str]
+                 ) -> tuple[list[TossTask], dict[str, int | None], dict[str, str]]:
+    """One task per toss source; its frame count and its path relative to ROOT, by name.
+
+    A toss named like one of the batch's own files goes to ``not_tosses`` (updated in place)
+    with the reason.
+
+    Raises
+    ------
+    InputError
+        A toss's report folder would be written inside ROOT.
+    """
+    tasks: list[TossTask] = []
+    frames: dict[str, int | None] = {}
+    rel: dict[str, str] = {}
+    reserved = {TOSSES_CSV, SUMMARY_JSON, TABLE1, TABLE2}
+    for src in sources:
+        if src.name in reserved:
+            not_tosses[src.name] = (f"{src.path}: the toss's name clashes with the batch's "
+                                    f"{src.name}; rename it")
+            continue
+        n = count_frames(src)
+        frames[src.name] = n
+        rel[src.name] = _relative_source(src, root)
+        tasks.append(TossTask(src.name, _absolute(src), size=n or 0))
+        if _inside(root.resolve(), (out / src.name).resolve()):
+            raise InputError(f"{out / src.name}: toss {src.name!r} would be written over the "
+                             f"input {root} (choose another --out)")
+    return tasks, frames, rel
+
+
+def _reused_outcomes(tasks: Sequence[TossTask], out: Path, frames: dict[str, int | None],
+                     config: BatchConfig, pipeline: Any
+                     ) -> tuple[dict[str, TossOutcome], list[TossTask]]:
+    """With ``--resume``: the tosses whose complete report folders are reused, and the rest.
+
+    Returns the reused outcomes by name and the tasks still to analyse, in order.
+    """
+    outcomes: dict[str, TossOutcome] = {}
+    todo: list[TossTask] = []
+    for task in tasks:
+        if config.resume:
+            summary = read_summary(out / task.name / SUMMARY_JSON)
+            why = why_not_reusable(summary, _expected(task, frames[task.name], config, pipeline))
+            if why is None and summary is not None and summary.get("status", "ok") in (
+                    "ok", "uncertain"):
+                outcomes[task.name] = TossOutcome(task.name, "ok", summary=summary, reused=True)
+                continue
+            log.debug("toss %s: not reused: %s", task.name, why or "it failed")
+        todo.append(task)
+    return outcomes, todo
+
+
+def _batch_rows(tasks: Sequence[TossTask], outcomes: dict[str, TossOutcome],
+                frames: dict[str, int | None], rel: dict[str, str],
+                not_tosses: dict[str, str]) -> list[dict[str, Any]]:
+    """tosses.csv's rows, sorted: each task's summary or error, then the folders not tosses."""
     rows: list[dict[str, Any]] = []
     for task in tasks:
         oc = outcomes[task.name]
@@ -363,8 +410,7 @@ def run_batch(root: str | Path, *, out_dir: str | Path | None = None,
                                   frames_total=frames[task.name]))
     for name, reason in not_tosses.items():
         rows.append(error_row(name, reason, source=name))
-    rows = [dict(r) for r in sort_rows(rows)]
-    return _write_outputs(root, out, rows, pipeline.name, reused, seconds)
+    return [dict(r) for r in sort_rows(rows)]
 
 
 def _write_outputs(root: Path, out: Path, rows: list[dict[str, Any]], pipeline_name: str,
