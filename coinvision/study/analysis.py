@@ -140,6 +140,18 @@ def analyse_arrays(thrower: np.ndarray, p: np.ndarray, same_side: np.ndarray, *,
     p = np.asarray(p, dtype=float)
     y = np.asarray(same_side, dtype=float)
     notes: list[str] = []
+    pooled = _pooled(thrower, p, y, config, notes)
+    between = _between_thrower(thrower, p, y, config, notes)
+    test = _test(thrower, p, y, notes)
+    return {"pooled": pooled, "between_thrower_sd": between, "test": test, "notes": notes}
+
+
+def _pooled(thrower: np.ndarray, p: np.ndarray, y: np.ndarray, config: StudyConfig,
+            notes: list[str]) -> dict[str, Any]:
+    """study.json's ``pooled``: the mean predicted p (cluster-robust) and the observed rate.
+
+    ``p``, ``y`` as :func:`analyse_arrays`' (NaN: none); appends to ``notes``.
+    """
     has_p, has_y = np.isfinite(p), np.isfinite(y)
     pooled: dict[str, Any] = {"p_predicted": None, "same_side_observed": None}
     if has_p.any():
@@ -161,7 +173,16 @@ def analyse_arrays(thrower: np.ndarray, p: np.ndarray, same_side: np.ndarray, *,
         pooled["same_side_observed"] = obs
     else:
         notes.append("no toss has a recorded outcome: nothing observed, no test")
+    return pooled
 
+
+def _between_thrower(thrower: np.ndarray, p: np.ndarray, y: np.ndarray, config: StudyConfig,
+                     notes: list[str]) -> dict[str, Any]:
+    """study.json's ``between_thrower_sd``: random-effects fits of p and of the outcomes.
+
+    Fitted with at least ``config.min_throwers_random_effects`` throwers; appends to ``notes``.
+    """
+    has_p, has_y = np.isfinite(p), np.isfinite(y)
     between: dict[str, Any] = {"predicted": None, "observed": None}
     labels_p = np.unique(thrower[has_p])
     if labels_p.size >= config.min_throwers_random_effects:
@@ -181,7 +202,16 @@ def analyse_arrays(thrower: np.ndarray, p: np.ndarray, same_side: np.ndarray, *,
     elif has_y.any():
         notes.append(f"between-thrower sd of the outcomes not fitted: {labels_y.size} "
                      f"thrower(s) with outcomes, need {config.min_throwers_random_effects}")
+    return between
 
+
+def _test(thrower: np.ndarray, p: np.ndarray, y: np.ndarray,
+          notes: list[str]) -> dict[str, Any] | None:
+    """study.json's ``test``: observed against predicted over the tosses with both (or None).
+
+    Appends to ``notes``.
+    """
+    has_p, has_y = np.isfinite(p), np.isfinite(y)
     both = has_p & has_y
     test = None
     if both.any():
@@ -202,7 +232,7 @@ def analyse_arrays(thrower: np.ndarray, p: np.ndarray, same_side: np.ndarray, *,
             notes.append("test: one thrower only; only the binomial (unclustered) test")
     elif has_y.any() and has_p.any():
         notes.append("no toss has both a predicted p and an outcome: no test")
-    return {"pooled": pooled, "between_thrower_sd": between, "test": test, "notes": notes}
+    return test
 
 
 def analyse_study(records: Sequence[Mapping[str, Any]], *,
@@ -214,6 +244,38 @@ def analyse_study(records: Sequence[Mapping[str, Any]], *,
     dict
         ``tosses`` (counts), ``pooled``, ``throwers``, ``between_thrower_sd``, ``test``,
         ``references``, ``excluded``, ``notes`` and ``per_toss`` (one row per toss).
+    """
+    rows, excluded, notes = _study_rows(records)
+    n_out = sum(r["same_side"] is not None for r in rows)
+    thrower = np.array([r["thrower"] for r in rows], dtype=str)
+    p = np.array([np.nan if r["p"] is None else r["p"] for r in rows], dtype=float)
+    y = np.array([np.nan if r["same_side"] is None else r["same_side"] for r in rows],
+                 dtype=float)
+    psi = np.array([np.nan if r["psi"] is None else r["psi"] for r in rows], dtype=float)
+    core = (analyse_arrays(thrower, p, y, config=config) if rows else
+            {"pooled": {"p_predicted": None, "same_side_observed": None},
+             "between_thrower_sd": {"predicted": None, "observed": None}, "test": None,
+             "notes": ["no tosses"]})
+
+    throwers = _thrower_entries(rows, thrower, p, y, psi, config, core["notes"])
+    return {
+        "tosses": {"total": len(rows), "predicted": int(np.isfinite(p).sum()),
+                   "with_outcome": n_out, "both": int((np.isfinite(p) & np.isfinite(y)).sum()),
+                   "excluded": len(excluded)},
+        "pooled": core["pooled"], "throwers": throwers,
+        "between_thrower_sd": core["between_thrower_sd"], "test": core["test"],
+        "references": REFERENCES, "excluded": excluded, "notes": notes + core["notes"],
+        "per_toss": rows,
+    }
+
+
+def _study_rows(records: Sequence[Mapping[str, Any]]
+                ) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[str]]:
+    """study.json's ``per_toss`` rows, its ``excluded`` list and the notes on the records.
+
+    Each row: toss, thrower (``UNKNOWN_THROWER`` if none), session, status, ψ (rad) and p
+    (ok tosses with a p only), the recorded and observed start faces, the landed face and
+    ``same_side`` (1.0, 0.0 or None: the start face recorded, else read from the footage).
     """
     notes: list[str] = []
     excluded: list[dict[str, Any]] = []
@@ -260,17 +322,17 @@ def analyse_study(records: Sequence[Mapping[str, Any]], *,
     if rows and 0 < n_out < len(rows):
         notes.append(f"outcomes recorded for {n_out} of {len(rows)} tosses: the observed "
                      "rate and the test use those")
+    return rows, excluded, notes
 
-    thrower = np.array([r["thrower"] for r in rows], dtype=str)
-    p = np.array([np.nan if r["p"] is None else r["p"] for r in rows], dtype=float)
-    y = np.array([np.nan if r["same_side"] is None else r["same_side"] for r in rows],
-                 dtype=float)
-    psi = np.array([np.nan if r["psi"] is None else r["psi"] for r in rows], dtype=float)
-    core = (analyse_arrays(thrower, p, y, config=config) if rows else
-            {"pooled": {"p_predicted": None, "same_side_observed": None},
-             "between_thrower_sd": {"predicted": None, "observed": None}, "test": None,
-             "notes": ["no tosses"]})
 
+def _thrower_entries(rows: list[dict[str, Any]], thrower: np.ndarray, p: np.ndarray,
+                     y: np.ndarray, psi: np.ndarray, config: StudyConfig,
+                     notes: list[str]) -> list[dict[str, Any]]:
+    """study.json's ``throwers``: per thrower (sorted) the counts, ψ (rad), mean p, outcomes.
+
+    ``thrower``, ``p``, ``y``, ``psi``: (n,) per row of ``rows`` (NaN: none); appends to
+    ``notes``.
+    """
     throwers = []
     for lab in sorted(set(thrower.tolist())):
         sel = thrower == lab
@@ -287,15 +349,7 @@ def analyse_study(records: Sequence[Mapping[str, Any]], *,
             "same_side_observed": _observed(int(ys.sum()), int(ys.size), config.level),
         }
         if ps.size == 1:
-            core["notes"].append(f"thrower {lab}: one toss with a prediction, no interval "
+            notes.append(f"thrower {lab}: one toss with a prediction, no interval "
                                  "of its mean p")
         throwers.append(entry)
-    return {
-        "tosses": {"total": len(rows), "predicted": int(np.isfinite(p).sum()),
-                   "with_outcome": n_out, "both": int((np.isfinite(p) & np.isfinite(y)).sum()),
-                   "excluded": len(excluded)},
-        "pooled": core["pooled"], "throwers": throwers,
-        "between_thrower_sd": core["between_thrower_sd"], "test": core["test"],
-        "references": REFERENCES, "excluded": excluded, "notes": notes + core["notes"],
-        "per_toss": rows,
-    }
+    return throwers
