@@ -18,8 +18,10 @@ batch goes on. On KeyboardInterrupt (SIGINT; the command maps SIGTERM to it) the
 terminated and the exception propagates; only finished folders exist.
 
 Start-up. On Linux the workers are forked from this process (start method ``fork``) once it
-has imported the pipeline's modules (:data:`PRELOAD`, with single-threaded BLAS/OpenMP), so
-that the interpreter start and the imports are paid once for all workers, no forkserver or
+has imported the pipeline's modules (:data:`PRELOAD`, with single-threaded BLAS/OpenMP) and
+loaded the compiled kernels (:func:`coinvision.jit.warm_up`: numba's compiler set up, the
+cached kernels loaded, compiled first if the cache is empty), so that the interpreter start,
+the imports and the kernels are paid once for all workers, no forkserver or
 resource-tracker process is started, and the workers begin on their first toss at once.
 Forking is safe only from a single-threaded process: if this process already runs other
 threads (a BLAS pool started by an earlier numpy import, a progress-bar monitor, a Dask
@@ -71,6 +73,10 @@ THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
 
 #: Modules imported once before the workers are forked (by this process, or by a forkserver).
 PRELOAD = ("coinvision.batch.engine", "numpy", "cv2", "coinvision.report.run")
+
+#: Run after :data:`PRELOAD` when the workers are forked from this process: loads the
+#: compiled kernels once, before the fork ("module:function").
+WARM_UP = "coinvision.jit:warm_up"
 
 
 @dataclass(frozen=True)
@@ -351,8 +357,10 @@ def _context(method: str | None, preload: Sequence[str]) -> multiprocessing.cont
     return ctx
 
 
-def preload(modules: Sequence[str] = PRELOAD, *, log_level: int = logging.ERROR) -> None:
-    """Import ``modules`` into this process, before forking workers from it.
+def preload(modules: Sequence[str] = PRELOAD, *, log_level: int = logging.ERROR,
+            warm_up: str | None = WARM_UP) -> None:
+    """Import ``modules`` into this process, then run ``warm_up`` ("module:function", once
+    per process), before forking workers from it.
 
     Done inside :func:`_worker_environment`, so that a numpy imported here for the first
     time starts no BLAS/OpenMP threads (they would make forking unsafe, and the workers are
@@ -361,6 +369,14 @@ def preload(modules: Sequence[str] = PRELOAD, *, log_level: int = logging.ERROR)
     with _worker_environment(log_level):
         for name in modules:
             importlib.import_module(name)
+        if warm_up and warm_up not in _warmed:
+            module, _, function = warm_up.partition(":")
+            seconds = getattr(importlib.import_module(module), function)()
+            _warmed.add(warm_up)
+            log.debug("warm-up %s: %.3f s", warm_up, seconds)
+
+
+_warmed: set[str] = set()
 
 
 def prestart(start_method: str | None = None, *, log_level: int = logging.ERROR) -> None:

@@ -1,0 +1,122 @@
+"""coinvision.jit: the cache fallbacks (a run never fails for an unwritable cache) and the
+warm-up that the batch runs before forking its workers."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import stat
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numba
+import numpy as np
+import pytest
+
+from coinvision import jit
+
+ROOT = Path(__file__).resolve().parent.parent
+needs_jit = pytest.mark.skipif(os.environ.get("NUMBA_DISABLE_JIT") == "1",
+                               reason="the compiled dispatchers (NUMBA_DISABLE_JIT=1 is set)")
+
+
+def _add(x, y):  # numba-compatible; compiled by the tests below
+    return x + y
+
+
+def _compile_without_writable_cache(real):
+    """jit's compile step as numba behaves where no cache folder is writable unless
+    ``CACHE_DIR`` is set (the RuntimeError numba raises when a cached kernel is made without
+    a cache locator)."""
+    def fake(fn, opts):
+        if opts.get("cache") and not numba.config.CACHE_DIR:
+            raise RuntimeError("cannot cache function: no locator available")
+        return real(fn, opts)
+    return fake
+
+
+def test_kernel_falls_back_to_a_private_temporary_cache(monkeypatch, tmp_path: Path):
+    monkeypatch.setattr(jit, "_compile", _compile_without_writable_cache(jit._compile))
+    monkeypatch.setattr(jit.tempfile, "gettempdir", lambda: str(tmp_path))
+    before = numba.config.CACHE_DIR
+    k = jit.kernel(_add)
+    assert k(1.5, 2.0) == 3.5
+    assert numba.config.CACHE_DIR == before  # restored: other numba users are not affected
+    folder = tmp_path / f"coinvision-numba-cache-{os.getuid()}"
+    assert folder.is_dir()
+    assert stat.S_IMODE(folder.stat().st_mode) & 0o077 == 0  # this user's only
+    assert any(folder.rglob("*.nbi"))  # the kernel was cached there
+
+
+def test_kernel_compiles_uncached_with_one_warning_when_nothing_is_writable(monkeypatch,
+                                                                            caplog):
+    monkeypatch.setattr(jit, "_compile", _compile_without_writable_cache(jit._compile))
+    monkeypatch.setattr(jit, "fallback_cache_dir", lambda: None)
+    monkeypatch.setattr(jit, "_uncached_warned", False)
+    with caplog.at_level(logging.WARNING, logger="coinvision.jit"):
+        k1 = jit.kernel(_add)
+        k2 = jit.kernel(lambda x: x * 2.0)
+    assert k1(1.0, 2.0) == 3.0 and k2(2.0) == 4.0
+    warnings = [r for r in caplog.records if "NUMBA_CACHE_DIR" in r.getMessage()]
+    assert len(warnings) == 1
+
+
+def test_fallback_cache_dir_refuses_a_folder_others_can_write(monkeypatch, tmp_path: Path):
+    monkeypatch.setattr(jit.tempfile, "gettempdir", lambda: str(tmp_path))
+    folder = tmp_path / f"coinvision-numba-cache-{os.getuid()}"
+    folder.mkdir()
+    folder.chmod(0o777)
+    assert jit.fallback_cache_dir() is None
+    folder.chmod(0o700)
+    assert jit.fallback_cache_dir() == str(folder)
+
+
+@needs_jit
+def test_warm_up_loads_the_kernels_that_declared_an_example_call(monkeypatch):
+    monkeypatch.setattr(jit, "WARM_CALLS", [])
+    k = jit.kernel(lambda x: x.sum(), warm=lambda k: k(np.zeros(2)), cache=False)
+    cold = jit.kernel(lambda x: x.sum() + 1.0, cache=False)
+    assert not k.signatures and not cold.signatures  # numba compiles on the first call
+    assert jit.warm_up() >= 0.0
+    assert len(k.signatures) == 1  # loaded (compiled here: cache off in this test)
+    assert not cold.signatures  # no example call: left for its first use
+    assert k(np.ones(3)) == 3.0
+
+
+@needs_jit
+def test_the_batch_loads_the_kernels_before_forking_its_workers():
+    """engine.preload (the fork path) runs jit.warm_up once, single-threaded: what the
+    workers forked afterwards inherit."""
+    script = textwrap.dedent("""
+        import json, sys
+        from coinvision import jit
+        calls = []
+        jit.WARM_CALLS.append(lambda: calls.append(1))
+        from coinvision.batch import engine
+        engine.preload()
+        engine.preload()
+        print(json.dumps({"first": len(jit._first.signatures), "calls": len(calls),
+                          "threads": engine.thread_count(),
+                          "method": engine.choose_start_method()}))
+    """)
+    # BLAS single-threaded from the start: this script imports numpy (with jit) before
+    # preload, which the command does not
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+    proc = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300, env=env)
+    assert proc.returncode == 0, proc.stderr
+    info = json.loads(proc.stdout)
+    assert info["first"] == 1  # numba's compiler is set up in the parent
+    assert info["calls"] == 1  # once per process
+    if info["threads"] is not None:
+        assert info["threads"] == 1
+        assert info["method"] == "fork"
+
+
+@needs_jit
+def test_kernel_options_are_the_projects():
+    assert jit.KERNEL_OPTIONS == {"cache": True, "nogil": True, "fastmath": False}
+    assert jit._first.targetoptions.get("nogil") is True
