@@ -47,6 +47,9 @@ KERNEL_OPTIONS: dict[str, Any] = {"cache": True, "nogil": True, "fastmath": Fals
 #: the kernels were made; :func:`warm_up` runs them.
 WARM_CALLS: list[Callable[[], Any]] = []
 
+#: How many kernels the imported modules made (this module's own excluded).
+made = 0
+
 _uncached_warned = False
 
 
@@ -74,7 +77,9 @@ def kernel(fn: F | None = None, /, *, warm: Callable[[Any], Any] | None = None,
     opts = {**KERNEL_OPTIONS, **options}
 
     def make(f: Callable[..., Any]) -> Any:
+        global made
         dispatcher = _njit(f, opts)
+        made += 1
         if warm is not None:
             WARM_CALLS.append(lambda: warm(dispatcher))
         return dispatcher
@@ -136,8 +141,7 @@ def fallback_cache_dir() -> str | None:
     return path
 
 
-@kernel
-def _first(x: Any) -> float:  # pragma: no cover - compiled
+def _first_py(x: Any) -> float:  # pragma: no cover - compiled
     """The smallest kernel: loading it sets numba's compiler up in this process."""
     s = 0.0
     for i in range(x.shape[0]):
@@ -145,9 +149,14 @@ def _first(x: Any) -> float:  # pragma: no cover - compiled
     return s
 
 
+_first = _njit(_first_py, KERNEL_OPTIONS)
+
+
 def warm_up() -> float:
     """Set numba's compiler up in this process and load every kernel that declared an
     example call (from the disk cache; compiling it if not cached yet).
+
+    Does nothing when no imported module made a kernel (nothing to set up for).
 
     Returns
     -------
@@ -157,6 +166,8 @@ def warm_up() -> float:
     import numpy as np
 
     t0 = time.perf_counter()
+    if not made:
+        return 0.0
     _first(np.zeros(1))
     for call in WARM_CALLS:
         call()

@@ -86,6 +86,14 @@ def test_warm_up_loads_the_kernels_that_declared_an_example_call(monkeypatch):
     assert k(np.ones(3)) == 3.0
 
 
+def test_warm_up_does_nothing_when_no_module_made_a_kernel(monkeypatch):
+    calls = []
+    monkeypatch.setattr(jit, "WARM_CALLS", [lambda: calls.append(1)])
+    monkeypatch.setattr(jit, "made", 0)
+    assert jit.warm_up() == 0.0
+    assert calls == []
+
+
 @needs_jit
 def test_the_batch_loads_the_kernels_before_forking_its_workers():
     """engine.preload (the fork path) runs jit.warm_up once, single-threaded: what the
@@ -94,6 +102,7 @@ def test_the_batch_loads_the_kernels_before_forking_its_workers():
         import json, sys
         from coinvision import jit
         calls = []
+        jit.kernel(lambda x: x + 1.0, cache=False)  # a module made a kernel
         jit.WARM_CALLS.append(lambda: calls.append(1))
         from coinvision.batch import engine
         engine.preload()
