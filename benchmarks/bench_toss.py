@@ -31,6 +31,7 @@ import argparse
 import json
 import os
 import re
+import resource
 import shutil
 import subprocess
 import sys
@@ -54,15 +55,23 @@ def install(target: Path) -> float:
     return time.perf_counter() - t0
 
 
+def _cpu() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
 def run_toss(cmd_prefix: list[str], toss: Path, out: Path, env: dict[str, str],
              cwd: Path) -> tuple[float, int, str, float | None]:
-    """Run ``coinvision TOSS --no-plots --out OUT``; (wall s, exit code, stderr, ψ)."""
+    """Run ``coinvision TOSS --no-plots --out OUT``; (wall s, exit code, stderr, ψ). The
+    run's CPU time (user + system, s) is kept in ``run_toss.cpu``: on a shared machine it
+    is the steadier figure (wall includes waiting for a core)."""
     shutil.rmtree(out, ignore_errors=True)
     cmd = [*cmd_prefix, sys.executable, "-m", "coinvision", str(toss), "--no-plots", "-q",
            "--out", str(out)]
-    t0 = time.perf_counter()
+    c0, t0 = _cpu(), time.perf_counter()
     proc = subprocess.run(cmd, env=env, cwd=cwd, capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    run_toss.cpu = _cpu() - c0  # type: ignore[attr-defined]
     psi = None
     summary = out / "summary.json"
     if summary.is_file():
@@ -112,15 +121,17 @@ def main() -> None:
         if code != 0:
             sys.exit(f"first run failed (exit {code}):\n{err}")
         caches = sorted(p.name for p in target.rglob("*.nbi"))
-        print(f"first run after the install (compiling): {wall:6.2f} s, psi = {psi0:.7f}, "
+        print(f"first run after the install (compiling): {wall:6.2f} s "
+              f"(CPU {run_toss.cpu:.2f} s), psi = {psi0:.7f}, "  # type: ignore[attr-defined]
               f"{len(caches)} kernel cache index(es) written beside the modules")
-        walls = []
+        walls, cpus = [], []
         for r in range(args.repeats):
             wall, code, err, psi = run_toss([], toss, tmp / f"out{r}", env, tmp)
             assert code == 0 and psi == psi0, (code, psi, err)
             walls.append(wall)
+            cpus.append(run_toss.cpu)  # type: ignore[attr-defined]
         print(f"warm run: best {min(walls):6.2f} s  walls {[round(w, 2) for w in walls]}  "
-              f"(target <= 1.0 s)")
+              f"(target <= 1.0 s); CPU best {min(cpus):.2f} s")
         wall, code, err, psi = run_toss([], toss, tmp / "out_imp",
                                         {**env, "PYTHONPROFILEIMPORTTIME": "1"}, tmp)
         times = import_times(err)
@@ -128,12 +139,16 @@ def main() -> None:
             f"{k} {v:.3f}" for k, v in times.items()) + "  (absent: not imported)")
         warm = subprocess.run(
             [sys.executable, "-c",
-             "import time; t = time.perf_counter(); import coinvision.report.run; "
-             "t1 = time.perf_counter(); from coinvision.jit import warm_up; s = warm_up(); "
-             "print(f'{t1 - t:.3f} {s:.3f}')"],
+             "import time; t = time.perf_counter(); c = time.process_time(); "
+             "import coinvision.report.run; t1 = time.perf_counter(); "
+             "c1 = time.process_time(); from coinvision.jit import warm_up; s = warm_up(); "
+             "c2 = time.process_time(); "
+             "print(f'{t1 - t:.3f} {c1 - c:.3f} {s:.3f} {c2 - c1:.3f}')"],
             env=env, cwd=tmp, capture_output=True, text=True, check=True).stdout.split()
-        print(f"in a fresh process: importing the pipeline {warm[0]} s, then loading the "
-              f"cached kernels (coinvision.jit.warm_up) {warm[1]} s")
+        print(f"in a fresh process: importing the pipeline {warm[0]} s (CPU {warm[1]} s), "
+              f"then numba's set-up and the kernels with an example call "
+              f"(coinvision.jit.warm_up) {warm[2]} s (CPU {warm[3]} s; 0 if no module made "
+              f"a kernel)")
         if args.read_only:
             read_only(target, toss, tmp, env, psi0)
     finally:
@@ -142,53 +157,63 @@ def main() -> None:
 
 def read_only(target: Path, toss: Path, tmp: Path, env: dict[str, str], psi0: float) -> None:
     """Runs from a read-only copy of the install (without its kernel caches) and a read-only
-    home, in a private mount namespace; then with the temporary directory read-only too."""
-    if shutil.which("unshare") is None or os.geteuid() != 0:
-        print("read-only: skipped (needs root and unshare)")
+    home, in a private mount namespace; then with every temporary directory Python would
+    choose read-only too (``TMPDIR``, /tmp, /var/tmp and the working folder; the outputs then
+    go to /dev/shm)."""
+    if shutil.which("unshare") is None or os.geteuid() != 0 or not os.path.isdir("/dev/shm"):
+        print("read-only: skipped (needs root, unshare and /dev/shm)")
         return
     ro = tmp / "ro_site"
     shutil.copytree(target, ro, ignore=shutil.ignore_patterns("*.nbi", "*.nbc"))
     home = tmp / "ro_home"
     home.mkdir()
-    (tmp / "out_ro").mkdir()
-    for k, label in enumerate(("install and home read-only",
-                               "install, home and temporary directory read-only")):
-        private_tmp = tmp / f"ro_tmp{k}"
-        private_tmp.mkdir()
-        dirs = [str(ro), str(home), *([str(private_tmp)] if k else [])]
-        mounts = " && ".join(f"mount --bind {d} {d} && mount -o remount,bind,ro {d}"
-                             for d in dirs)
-        run_env = {**env, "PYTHONPATH": str(ro), "HOME": str(home), "TMPDIR": str(private_tmp)}
-        run_env.pop("XDG_CACHE_HOME", None)
-        warm = ("import logging, time; logging.basicConfig(); t = time.perf_counter(); "
-                "from coinvision.jit import warm_up; warm_up(); "
-                "print(f'{time.perf_counter() - t:.2f}')")
-        for attempt in ("first", "second"):
-            out = tmp / "out_ro" / f"{k}_{attempt}"
-            shutil.rmtree(out, ignore_errors=True)
-            t0 = time.perf_counter()
-            proc = subprocess.run(
-                ["unshare", "-m", "sh", "-c",
-                 f'{mounts} && exec "$@"', "sh", sys.executable, "-m", "coinvision",
-                 str(toss), "--no-plots", "--out", str(out)],
-                env=run_env, cwd=tmp, capture_output=True, text=True)
-            wall = time.perf_counter() - t0
-            psi = (json.loads((out / "summary.json").read_text()).get("psi")
-                   if (out / "summary.json").is_file() else None)
-            note = proc.stderr.strip().splitlines()
-            print(f"read-only ({label}), {attempt} run: exit {proc.returncode}, "
-                  f"{wall:6.2f} s, psi {'same' if psi == psi0 else psi}"
-                  + (f"; stderr: {note[0]}" if note else ""))
-            if proc.returncode != 0:
-                print(proc.stderr)
-            # every kernel with an example call, and numba's set-up (a run that calls none)
-            proc = subprocess.run(
-                ["unshare", "-m", "sh", "-c", f'{mounts} && exec "$@"', "sh",
-                 sys.executable, "-c", warm], env=run_env, cwd=tmp, capture_output=True,
-                text=True)
-            note = proc.stderr.strip().splitlines()
-            print(f"    coinvision.jit.warm_up there: exit {proc.returncode}, "
-                  f"{proc.stdout.strip() or '-'} s" + (f"; stderr: {note[0]}" if note else ""))
+    shm = Path(tempfile.mkdtemp(prefix="bench_toss_", dir="/dev/shm"))
+    # jit's own kernel, loaded as if a module had made one: where its cache goes
+    warm = ("import logging, time; logging.basicConfig(); t = time.perf_counter(); "
+            "import coinvision.jit as jit; jit.made = max(jit.made, 1); jit.warm_up(); "
+            "print(f'{time.perf_counter() - t:.2f}')")
+    try:
+        for k, label in enumerate(("install and home read-only",
+                                   "install, home and every temporary directory read-only")):
+            private_tmp = tmp / f"ro_tmp{k}"
+            private_tmp.mkdir()
+            dirs = [str(ro), str(home)]
+            if k:
+                dirs += [d for d in ("/tmp", "/var/tmp") if os.path.isdir(d)]
+            mounts = " && ".join(f"mount --bind {d} {d} && mount -o remount,bind,ro {d}"
+                                 for d in dirs)
+            run_env = {**env, "PYTHONPATH": str(ro), "HOME": str(home),
+                       "TMPDIR": str(home if k else private_tmp)}
+            run_env.pop("XDG_CACHE_HOME", None)
+            for attempt in ("first", "second"):
+                out = shm / f"{k}_{attempt}"
+                t0 = time.perf_counter()
+                proc = subprocess.run(
+                    ["unshare", "-m", "sh", "-c", f'{mounts} && exec "$@"', "sh",
+                     sys.executable, "-m", "coinvision", str(toss), "--no-plots", "--out",
+                     str(out)], env=run_env, cwd=home, capture_output=True, text=True)
+                wall = time.perf_counter() - t0
+                psi = (json.loads((out / "summary.json").read_text()).get("psi")
+                       if (out / "summary.json").is_file() else None)
+                note = proc.stderr.strip().splitlines()
+                print(f"read-only ({label}), {attempt} run: exit {proc.returncode}, "
+                      f"{wall:6.2f} s, psi {'same' if psi == psi0 else psi}"
+                      + (f"; stderr: {note[0]}" if note else ""))
+                if proc.returncode != 0:
+                    print(proc.stderr)
+                proc = subprocess.run(
+                    ["unshare", "-m", "sh", "-c", f'{mounts} && exec "$@"', "sh",
+                     sys.executable, "-c", warm], env=run_env, cwd=home, capture_output=True,
+                    text=True)
+                note = proc.stderr.strip().splitlines()
+                cached = sorted(str(p) for d in (private_tmp, home, ro)
+                                for p in d.rglob("*.nbi"))
+                print(f"    coinvision.jit.warm_up there: exit {proc.returncode}, "
+                      f"{proc.stdout.strip() or '-'} s"
+                      + (f"; stderr: {note[-1]}" if note else "")
+                      + f"; kernel caches: {cached or 'none'}")
+    finally:
+        shutil.rmtree(shm, ignore_errors=True)
 
 
 if __name__ == "__main__":

@@ -128,8 +128,9 @@ def fallback_cache_dir() -> str | None:
         uid = os.getuid()
     except AttributeError:  # pragma: no cover - Windows has no uid; numba's home cache works
         return None
-    path = os.path.join(tempfile.gettempdir(), f"coinvision-numba-cache-{uid}")
     try:
+        # gettempdir raises FileNotFoundError where no temporary directory is writable
+        path = os.path.join(tempfile.gettempdir(), f"coinvision-numba-cache-{uid}")
         os.makedirs(path, mode=0o700, exist_ok=True)
         st = os.lstat(path)
         if (not stat.S_ISDIR(st.st_mode) or st.st_uid != uid

@@ -86,6 +86,13 @@ def test_warm_up_loads_the_kernels_that_declared_an_example_call(monkeypatch):
     assert k(np.ones(3)) == 3.0
 
 
+def test_fallback_cache_dir_is_none_where_no_temporary_directory_is_usable(monkeypatch):
+    def none_usable() -> str:
+        raise FileNotFoundError("No usable temporary directory found")
+    monkeypatch.setattr(jit.tempfile, "gettempdir", none_usable)
+    assert jit.fallback_cache_dir() is None
+
+
 def test_warm_up_does_nothing_when_no_module_made_a_kernel(monkeypatch):
     calls = []
     monkeypatch.setattr(jit, "WARM_CALLS", [lambda: calls.append(1)])
