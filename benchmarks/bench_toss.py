@@ -12,8 +12,9 @@ the one imported):
    walls;
 3. one warm run under ``python -X importtime``: the import time of the heavy dependencies and
    of coinvision's own modules, and the time the run spends loading the cached kernels
-   (``coinvision.jit.warm_up`` timed in a separate process: numba's set-up plus every kernel
-   that declared an example call);
+   (``coinvision.jit.warm_up`` timed in a separate process after the pipeline's imports:
+   numba's set-up plus every kernel that declared an example call, run even if no module
+   made a kernel yet, so that numba's own start-up cost is measured);
 4. ``--read-only`` (Linux, as root, needs ``unshare``): the same install mounted read-only
    and a read-only home, so that numba can write neither beside the modules nor into
    ``~/.cache``: the run must still succeed (the kernels' cache then goes to a private folder
@@ -40,6 +41,21 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
+#: Times, in a fresh process, the pipeline's imports, numba's import and coinvision.jit.warm_up
+#: (run as if a module had made a kernel, so that numba's own start-up is measured even before
+#: any module makes one): wall and CPU s of each.
+PROBE = """
+import time
+t0, c0 = time.perf_counter(), time.process_time()
+import coinvision.report.run
+t1, c1 = time.perf_counter(), time.process_time()
+import coinvision.jit as jit
+t2, c2 = time.perf_counter(), time.process_time()
+jit.made = max(jit.made, 1)
+jit.warm_up()
+t3, c3 = time.perf_counter(), time.process_time()
+print(*(f"{x:.3f}" for x in (t1 - t0, c1 - c0, t2 - t1, c2 - c1, t3 - t2, c3 - c2)))
+"""
 HEAVY = ("numpy", "cv2", "numba", "llvmlite", "scipy", "pandas", "matplotlib")
 
 
@@ -137,18 +153,15 @@ def main() -> None:
         times = import_times(err)
         print("imports of the warm run (cumulative, s): " + ", ".join(
             f"{k} {v:.3f}" for k, v in times.items()) + "  (absent: not imported)")
-        warm = subprocess.run(
-            [sys.executable, "-c",
-             "import time; t = time.perf_counter(); c = time.process_time(); "
-             "import coinvision.report.run; t1 = time.perf_counter(); "
-             "c1 = time.process_time(); from coinvision.jit import warm_up; s = warm_up(); "
-             "c2 = time.process_time(); "
-             "print(f'{t1 - t:.3f} {c1 - c:.3f} {s:.3f} {c2 - c1:.3f}')"],
-            env=env, cwd=tmp, capture_output=True, text=True, check=True).stdout.split()
-        print(f"in a fresh process: importing the pipeline {warm[0]} s (CPU {warm[1]} s), "
-              f"then numba's set-up and the kernels with an example call "
-              f"(coinvision.jit.warm_up) {warm[2]} s (CPU {warm[3]} s; 0 if no module made "
-              f"a kernel)")
+        probes = [[float(x) for x in subprocess.run(
+            [sys.executable, "-c", PROBE], env=env, cwd=tmp, capture_output=True, text=True,
+            check=True).stdout.split()] for _ in range(1 + args.repeats)]
+        # the first probe may compile jit's own kernel: the best of the others, per column
+        warm = [f"{min(col):.3f}" for col in zip(*probes[1:] or probes)]
+        print(f"in a fresh process, wall (CPU) s: importing the pipeline {warm[0]} "
+              f"({warm[1]}); then numba, if the pipeline did not import it, {warm[2]} "
+              f"({warm[3]}); numba's set-up and the kernels with an example call "
+              f"(coinvision.jit.warm_up) {warm[4]} ({warm[5]})")
         if args.read_only:
             read_only(target, toss, tmp, env, psi0)
     finally:
