@@ -132,6 +132,19 @@ def test_the_batch_loads_the_kernels_before_forking_its_workers():
         assert info["method"] == "fork"
 
 
+def test_the_batch_imports_no_numba_when_no_pipeline_module_makes_a_kernel():
+    script = textwrap.dedent("""
+        import json, sys
+        from coinvision.batch import engine
+        engine.preload(("numpy",))
+        print(json.dumps(sorted(m for m in ("numba", "coinvision.jit") if m in sys.modules)))
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout) == []
+
+
 @needs_jit
 def test_kernel_options_are_the_projects():
     assert jit.KERNEL_OPTIONS == {"cache": True, "nogil": True, "fastmath": False}

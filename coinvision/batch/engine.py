@@ -360,7 +360,9 @@ def _context(method: str | None, preload: Sequence[str]) -> multiprocessing.cont
 def preload(modules: Sequence[str] = PRELOAD, *, log_level: int = logging.ERROR,
             warm_up: str | None = WARM_UP) -> None:
     """Import ``modules`` into this process, then run ``warm_up`` ("module:function", once
-    per process), before forking workers from it.
+    per process, and only if its module was imported by them: the compiled kernels' module,
+    which no pipeline module imports unless it makes a kernel), before forking workers from
+    it.
 
     Done inside :func:`_worker_environment`, so that a numpy imported here for the first
     time starts no BLAS/OpenMP threads (they would make forking unsafe, and the workers are
@@ -369,9 +371,9 @@ def preload(modules: Sequence[str] = PRELOAD, *, log_level: int = logging.ERROR,
     with _worker_environment(log_level):
         for name in modules:
             importlib.import_module(name)
-        if warm_up and warm_up not in _warmed:
-            module, _, function = warm_up.partition(":")
-            seconds = getattr(importlib.import_module(module), function)()
+        module, _, function = (warm_up or "").partition(":")
+        if module in sys.modules and warm_up not in _warmed:
+            seconds = getattr(sys.modules[module], function)()
             _warmed.add(warm_up)
             log.debug("warm-up %s: %.3f s", warm_up, seconds)
 
