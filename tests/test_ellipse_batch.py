@@ -1,5 +1,5 @@
-"""The batched orthogonal-distance refinement against the one-at-a-time refined fit and brute
-force."""
+"""The batched orthogonal-distance refinement (the one refinement kernel, many sets per call)
+against the scipy maximum-likelihood reference, and its fallbacks."""
 
 from __future__ import annotations
 
@@ -8,9 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from coinvision.geometry.ellipse import Ellipse, fit_ellipse, fit_ellipse_cv2
+from coinvision.geometry.ellipse import Ellipse, fit_ellipse, fit_ellipse_cv2, fit_ellipse_ml
 from coinvision.geometry.ellipse_batch import (
-    _feet,
     complete_fits,
     evaluate_ellipses,
     refine_ellipses,
@@ -38,23 +37,28 @@ def sets():
     return out
 
 
-def test_same_optimum_as_the_refined_fit(sets):
+def test_same_optimum_as_scipy_least_squares(sets):
+    # the reference: scipy.optimize.least_squares on the orthogonal distances, each from its
+    # own foot-point solve (dense sampling + Newton), independent of the kernels; started
+    # from the same AMS fit, so both descend into the same minimum
     starts = [fit_ellipse_cv2(p, method="ams").ellipse for p in sets]
     batch = refine_ellipses(sets, starts)
-    for p, got in zip(sets, batch):
-        ref = fit_ellipse(p)
+    for p, s0, got in zip(sets, starts, batch):
+        ref = fit_ellipse_ml(p, start=s0)
         assert got and ref and got.method == "refined"
         se = np.sqrt(np.diag(ref.cov))
         e, r = got.ellipse, ref.ellipse
-        # both stop within 1e-2 standard errors of the optimum (the same rule)
-        assert np.all(np.abs(np.subtract(e.params, r.params)[:4]) <= 0.03 * se[:4] + 1e-9)
+        # the refinement stops within 1e-2 standard errors of the optimum (step_tol); the
+        # reference converges to ~1e-14
+        assert np.all(np.abs(np.subtract(e.params, r.params)[:4]) <= 0.02 * se[:4] + 1e-9)
         # covariances agree to 2% of the standard errors' product (JᵀJ is taken at the last
         # iterate, within 1e-2 standard errors of the optimum)
         m = 5 if r.axis_ratio < 0.98 else 4
         if m == 5:
-            assert abs(math.remainder(e.theta - r.theta, math.pi)) <= 0.03 * se[4] + 1e-9
+            assert abs(math.remainder(e.theta - r.theta, math.pi)) <= 0.02 * se[4] + 1e-9
         scale = np.outer(se[:m], se[:m])
         assert np.all(np.abs(got.cov[:m, :m] - ref.cov[:m, :m]) <= 0.02 * scale + 1e-14)
+        # the sum of squares is stationary at the optimum: 1e-2 se away changes it by ~1e-4/n
         assert got.rms == pytest.approx(ref.rms, rel=1e-4)
         assert 0 <= e.theta < math.pi and e.a >= e.b > 0
 
@@ -66,25 +70,6 @@ def test_exact_circle_leaves_theta_free():
     ref = fit_ellipse(p)
     assert got and got.cov[4, 4] == math.inf == ref.cov[4, 4]
     np.testing.assert_allclose(got.ellipse.params[:4], [50.0, 40.0, 20.0, 20.0], atol=1e-7)
-
-
-def test_feet_against_dense_search(rng):
-    a = np.full(400, 30.0)
-    b = rng.uniform(4.0, 30.0, 400)
-    t = rng.uniform(0, math.pi / 2, 400)
-    d = rng.uniform(-0.5, 0.5, 400)
-    nx, ny = b * np.cos(t), a * np.sin(t)
-    nn = np.hypot(nx, ny)
-    X = a * np.cos(t) + d * nx / nn
-    Y = b * np.sin(t) + d * ny / nn
-    X, Y = np.abs(X), np.abs(Y)
-    _phi, c, s, ok = _feet(X, Y, a, b, np.arctan2(a * Y, b * X))
-    assert ok.all()
-    grid = np.linspace(0, math.pi / 2, 20001)
-    for i in range(0, 400, 37):
-        dist = np.hypot(a[i] * np.cos(grid) - X[i], b[i] * np.sin(grid) - Y[i])
-        best = float(dist.min())
-        assert math.hypot(a[i] * c[i] - X[i], b[i] * s[i] - Y[i]) <= best + 1e-9
 
 
 def test_bad_start_and_tiny_sets_fall_back(rng):

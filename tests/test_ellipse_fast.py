@@ -1,19 +1,26 @@
-"""Tests of the fast ellipse-fit machinery: foot points, Jacobians, the closed-form pieces.
+"""Tests of the compiled ellipse kernels and the closed-form pieces.
 
-Each piece is checked against an independent computation: foot points against a
-derivative-free search of the boundary, Jacobians against finite differences of the
-distances, the closed-form eigen/Cholesky steps against LAPACK, the Sampson shortcut against
-the exact distances where first order holds.
+Each piece is checked against an independent computation: the one foot-point kernel against a
+derivative-free search of the boundary, the refinement kernel's Gram matrix against finite
+differences of the distances, its 5×5 solve against LAPACK, the closed-form eigen step
+against LAPACK, the Sampson shortcut against the exact distances where first order holds;
+the kernels' source run as plain Python (``NUMBA_DISABLE_JIT=1``) against the compiled run.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from coinvision.geometry import ellipse as E
+from coinvision.geometry import ellipse_refine as R
 from coinvision.geometry.ellipse import (
     Ellipse,
     EllipseFitConfig,
@@ -22,7 +29,7 @@ from coinvision.geometry.ellipse import (
     fit_ellipse_cv2,
     fit_ellipse_direct,
 )
-from tests.tolerances import assert_within_se, rounding
+from tests.tolerances import assert_within_se
 
 
 def _golden_distance(X: np.ndarray, Y: np.ndarray, a: float, b: float) -> np.ndarray:
@@ -46,6 +53,14 @@ def _golden_distance(X: np.ndarray, Y: np.ndarray, a: float, b: float) -> np.nda
     return np.sqrt(np.minimum(f(0.5 * (lo + hi)), d2.min(axis=1)))
 
 
+def _feet1(X: np.ndarray, Y: np.ndarray, a: float, b: float,
+           phi0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The foot kernel point by point (cold start, or warm from `phi0`)."""
+    p0 = np.full(X.size, math.nan) if phi0 is None else phi0
+    out = np.array([E._foot(float(x), float(y), a, b, float(q)) for x, y, q in zip(X, Y, p0)])
+    return out[:, 0], out[:, 1], out[:, 2]
+
+
 @pytest.mark.parametrize("ratio", [0.5, 0.2, 0.08, 0.02])
 def test_feet_near_the_cusp_match_a_derivative_free_search(ratio: float,
                                                             rng: np.random.Generator) -> None:
@@ -55,25 +70,148 @@ def test_feet_near_the_cusp_match_a_derivative_free_search(ratio: float,
     # around the major vertex and the evolute's cusp (x = e²/a), inside and out, and random
     X = np.concatenate([rng.uniform(e2 / a - 1.0, a + 1.0, 150), rng.uniform(0.0, 60.0, 50)])
     Y = np.concatenate([np.abs(rng.normal(0.0, 0.5, 150)), rng.uniform(0.0, 2 * b, 50)])
-    phi, c, s = E._feet_exact(X, Y, a, b, None)
+    phi, c, s = _feet1(X, Y, a, b)
     d = np.hypot(X - a * c, Y - b * s)
+    # (the search's error: golden section to ~1e-17 rad, where the distance is stationary)
     np.testing.assert_allclose(d, _golden_distance(X, Y, a, b), rtol=0, atol=1e-9)
     assert np.all((phi >= 0.0) & (phi <= 0.5 * math.pi))
     np.testing.assert_allclose(c * c + s * s, 1.0, atol=1e-14)
-    # warm-started from perturbed angles: the same feet
-    _, c2, s2 = E._feet_exact(X, Y, a, b, np.clip(phi + rng.normal(0, 0.05, phi.size),
-                                                   0.0, 0.5 * math.pi))
-    np.testing.assert_allclose(np.hypot(X - a * c2, Y - b * s2), d, rtol=0, atol=1e-12)
+    # warm-started from perturbed angles, and from the worst warm starts (the ends of
+    # [0, π/2]): the same feet, to rounding
+    for phi0 in (np.clip(phi + rng.normal(0, 0.05, phi.size), 0.0, 0.5 * math.pi),
+                 np.zeros(phi.size), np.full(phi.size, 0.5 * math.pi)):
+        _, c2, s2 = _feet1(X, Y, a, b, phi0)
+        np.testing.assert_allclose(np.hypot(X - a * c2, Y - b * s2), d, rtol=0, atol=1e-12)
+
+
+def test_feet_kernel_batched_over_ellipses_against_dense_search(rng: np.random.Generator
+                                                                ) -> None:
+    # one call, each point with its own ellipse (b > a too, as inside an iteration), all four
+    # quadrants, points on the axes and at the centre, near the curve and far from it
+    n = 300
+    a = rng.uniform(5.0, 40.0, n)
+    b = a * rng.choice([1.0, 0.7, 0.2, 0.05, 1.6], n)
+    t = rng.uniform(0, 2 * math.pi, n)
+    d = rng.choice([0.0, 0.3, -0.3, 5.0, -0.9], n) * np.minimum(a, b)
+    nx, ny = b * np.cos(t), a * np.sin(t)
+    nn = np.hypot(nx, ny)
+    xl = a * np.cos(t) + d * nx / nn
+    yl = b * np.sin(t) + d * ny / nn
+    xl[:10] = 0.0
+    yl[10:20] = 0.0
+    xl[20:25] = yl[20:25] = 0.0
+    c, s = E._feet(xl, yl, a, b)
+    np.testing.assert_allclose(c * c + s * s, 1.0, atol=1e-14)
+    got = np.hypot(a * c - xl, b * s - yl)
+    grid = np.linspace(0, 2 * math.pi, 400001)
+    cg, sg = np.cos(grid), np.sin(grid)
+    for i in range(n):
+        best = float(np.hypot(a[i] * cg - xl[i], b[i] * sg - yl[i]).min())
+        # never farther than the best of the dense search (grid step 1.6e-5 rad) …
+        assert got[i] <= best + 1e-9
+        # … nor nearer than the grid allows (triangle inequality: the grid's nearest point is
+        # within max(a, b)·h/2 of the true foot, h the grid step)
+        assert got[i] >= best - max(a[i], b[i]) * grid[1] / 2 - 1e-12
+
+
+@pytest.mark.parametrize("ratio", [1.0, 0.5, 0.2, 0.08])
+def test_feet_near_the_boundary_match_the_derivative_free_search(
+        ratio: float, rng: np.random.Generator) -> None:
+    # points within a few px of the boundary (where the fits evaluate them), cold and warm
+    a, b = 50.0, 50.0 * ratio
+    t = rng.uniform(0.0, 0.5 * math.pi, 300)
+    n = np.column_stack((b * np.cos(t), a * np.sin(t)))
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    d0 = rng.normal(0.0, 1.0, 300)
+    X = np.abs(a * np.cos(t) + d0 * n[:, 0])
+    Y = np.abs(b * np.sin(t) + d0 * n[:, 1])
+    phi, c, s = _feet1(X, Y, a, b)
+    np.testing.assert_allclose(np.hypot(X - a * c, Y - b * s), _golden_distance(X, Y, a, b),
+                               rtol=0, atol=1e-9)
+    np.testing.assert_allclose(c * c + s * s, 1.0, atol=1e-14)
+    # warm-started from the feet of a nearby ellipse (as the refinement does)
+    a2, b2 = a * 1.002, b * 0.998
+    _, cw, sw = _feet1(X, Y, a2, b2, phi)
+    np.testing.assert_allclose(np.hypot(X - a2 * cw, Y - b2 * sw),
+                               _golden_distance(X, Y, a2, b2), rtol=0, atol=1e-9)
+
+
+def test_hard_points_from_poor_starts() -> None:
+    # inside the evolute near the cusp, Newton from a poor start leaves the bracket: the
+    # bisection safeguard must still find the nearest point; also on the axes
+    a, b = 50.0, 4.0
+    X = np.array([a - b * b / a - 0.3, 20.0, 49.0, 0.0, 45.0, 60.0])
+    Y = np.array([1e-3, 0.1, 0.01, 2.0, 0.0, 0.0])
+    _, c, s = _feet1(X, Y, a, b, np.full(X.size, 1.5))
+    np.testing.assert_allclose(np.hypot(X - a * c, Y - b * s), _golden_distance(X, Y, a, b),
+                               rtol=0, atol=1e-9)
+
+
+def test_kernel_step_matches_lapack(rng: np.random.Generator) -> None:
+    # the refinement kernel's 5×5 Cholesky solve (written out inside the compiled loop)
+    for _ in range(50):
+        Q = rng.normal(size=(5, 8))
+        H = Q @ Q.T
+        g = rng.normal(size=5)
+        G = np.zeros((6, 6))
+        G[:5, :5], G[:5, 5] = H, g
+        for lam in (0.0, 1e-3, 10.0):
+            Hd = H + lam * np.diag(np.diag(H))
+            got = np.empty(5)
+            assert R._solve(G, lam, False, got)
+            np.testing.assert_allclose(got, -np.linalg.solve(Hd, g), rtol=1e-9, atol=1e-12)
+            assert R._quad(G, got) == pytest.approx(float(got @ H @ got))
+        got = np.empty(5)                      # θ held: the 4×4 system, no θ step
+        assert R._solve(G, 0.0, True, got)
+        np.testing.assert_allclose(got[:4], -np.linalg.solve(H[:4, :4], g[:4]), rtol=1e-9,
+                                   atol=1e-12)
+        assert got[4] == 0.0
+    G = np.zeros((6, 6))
+    G[:5, :5] = np.diag([1.0, 1.0, -1.0, 1.0, 1.0])      # indefinite: no step
+    assert not R._solve(G, 0.0, False, np.empty(5))
+
+
+_SAME_SOURCE = """
+import json, math, sys
+import numpy as np
+sys.path.insert(0, {root!r})
+from coinvision.geometry.ellipse import Ellipse, fit_ellipse
+from coinvision.geometry.ellipse_batch import refine_ellipses
+rng = np.random.default_rng(5)
+e = Ellipse(100.0, 80.0, 40.0, 12.0, 0.6)
+p = e.points(t=rng.uniform(0, 2 * math.pi, 80)) + rng.normal(0, 0.3, (80, 2))
+f = fit_ellipse(p)
+(g,) = refine_ellipses([p], [Ellipse(100.5, 80.2, 40.3, 12.2, 0.62)])
+print(json.dumps([list(f.ellipse.params), f.rms, list(g.ellipse.params), g.rms]))
+"""
+
+
+def test_kernels_run_as_plain_python() -> None:
+    # NUMBA_DISABLE_JIT=1 runs the same source as Python: the same fits
+    root = str(Path(__file__).resolve().parents[1])
+    runs = []
+    for flag in ("1", "0"):
+        env = {**os.environ, "NUMBA_DISABLE_JIT": flag}
+        out = subprocess.run([sys.executable, "-c", _SAME_SOURCE.format(root=root)], env=env,
+                             capture_output=True, text=True, check=True, timeout=300)
+        runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+    py, jit = runs
+    # the same operations in the same order; libm and LLVM may round differently (~1e-16
+    # relative), which the stop leaves at that size: 1e-9 px is far above it
+    np.testing.assert_allclose(py[0], jit[0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(py[2], jit[2], rtol=0, atol=1e-9)
+    assert py[1] == pytest.approx(jit[1], rel=1e-9)
+    assert py[3] == pytest.approx(jit[3], rel=1e-9)
 
 
 @pytest.mark.parametrize("ratio", [0.7, 0.08])
-def test_evaluator_gram_matches_finite_differences(ratio: float,
+def test_refinement_gram_matches_finite_differences(ratio: float,
                                                    rng: np.random.Generator) -> None:
     e = Ellipse(0.3, -0.2, 1.4, 1.4 * ratio, 0.9)
     pts = e.points(t=rng.uniform(0, 2 * math.pi, 80)) + rng.normal(0, 0.02, (80, 2))
     xy = np.ascontiguousarray(pts.T)
     p = e.params
-    G, _, _ = E._Evaluator(xy).evaluate(p, None, exact=True)
+    G = E._evaluate(xy, p)
 
     def sd(q: np.ndarray) -> np.ndarray:
         return Ellipse(*q).signed_distance(pts)
@@ -92,7 +230,7 @@ def test_evaluator_gram_matches_finite_differences(ratio: float,
 def test_sampson_gram_is_first_order_exact(rng: np.random.Generator) -> None:
     e = Ellipse(0.1, 0.2, 1.3, 0.6, 2.0)
     xy = np.ascontiguousarray(e.points(t=rng.uniform(0, 2 * math.pi, 60)).T)
-    ex, _, _ = E._Evaluator(xy).evaluate(e.params, None, exact=True)
+    ex = E._evaluate(xy, e.params)
     sa = E._sampson_gram(xy, e.params)
     np.testing.assert_allclose(sa[:5, :5], ex[:5, :5], rtol=1e-10, atol=1e-12)
     assert abs(sa[5, 5]) < 1e-25 and abs(ex[5, 5]) < 1e-25
@@ -140,96 +278,6 @@ def test_largest_real_eigenpair_matches_lapack(rng: np.random.Generator) -> None
         assert min(np.linalg.norm(v - ref), np.linalg.norm(v + ref)) < 1e-8
         # the ellipse condition singles it out (Fitzgibbon: exactly one eigenvalue ≥ 0)
         assert 4 * v[0] * v[2] - v[1] ** 2 > 0
-
-
-def test_damped_step_matches_lapack(rng: np.random.Generator) -> None:
-    for _ in range(50):
-        R = rng.normal(size=(5, 8))
-        H = R @ R.T
-        g = rng.normal(size=5)
-        for lam in (0.0, 1e-3, 10.0):
-            Hd = H + lam * np.diag(np.diag(H))
-            got = E._damped_step(H.tolist(), g.tolist(), lam)
-            np.testing.assert_allclose(got, -np.linalg.solve(Hd, g), rtol=1e-9, atol=1e-12)
-            assert E._quad5(H.tolist(), got) == pytest.approx(float(np.dot(got, H @ got)))
-    indefinite = np.diag([1.0, 1.0, -1.0, 1.0, 1.0])
-    assert E._damped_step(indefinite.tolist(), [1.0] * 5, 0.0) is None
-
-
-@pytest.mark.parametrize(("ratio", "t1"), [(0.08, 2 * math.pi), (0.5, math.pi)])
-def test_joint_feet_iteration_agrees_with_nested(ratio: float, t1: float,
-                                                 rng: np.random.Generator) -> None:
-    e = Ellipse(150.0, 250.0, 50.0, 50.0 * ratio, 2.5)
-    pts = e.points(t=rng.uniform(0, t1, 300)) + rng.normal(0, 0.5, (300, 2))
-    nested = fit_ellipse(pts)
-    joint = fit_ellipse(pts, config=EllipseFitConfig(max_joint_evaluations=16,
-                                                     predict_stop=True))
-    assert joint.method == nested.method == "refined"
-    # both stop on a step ≤ step_tol = 0.01 se (fast linear rate): each within ~0.01 se of
-    # the minimum. Thin noisy ellipses have other local minima ~0.2 se away (a seed that
-    # lands one there fails: a real disagreement of the two paths, not rounding)
-    se = np.sqrt(np.diag(joint.cov))
-    assert_within_se(joint.ellipse.params, nested.ellipse.params, se, 0.02, what="joint")
-    assert joint.rms == pytest.approx(nested.rms, rel=1e-6)
-    d = joint.ellipse.distance(pts)           # rms is the exact orthogonal one
-    assert joint.rms == pytest.approx(math.sqrt(np.mean(d * d)), rel=1e-6)
-
-
-@pytest.mark.parametrize("ratio", [1.0, 0.5, 0.2, 0.08])
-def test_fast_newton_feet_match_the_derivative_free_search(ratio: float,
-                                                           rng: np.random.Generator) -> None:
-    # points within a few px of the boundary (where the fits evaluate them), cold and warm
-    a, b = 50.0, 50.0 * ratio
-    t = rng.uniform(0.0, 0.5 * math.pi, 300)
-    n = np.column_stack((b * np.cos(t), a * np.sin(t)))
-    n /= np.linalg.norm(n, axis=1)[:, None]
-    d0 = rng.normal(0.0, 1.0, 300)
-    X = np.abs(a * np.cos(t) + d0 * n[:, 0])
-    Y = np.abs(b * np.sin(t) + d0 * n[:, 1])
-    fast = E._feet_newton(X, Y, a, b, None)
-    assert fast is not None                     # the fast path is what the fits take
-    phi, c, s = fast
-    ref = _golden_distance(X, Y, a, b)
-    np.testing.assert_allclose(np.hypot(X - a * c, Y - b * s), ref, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(c * c + s * s, 1.0, atol=1e-14)
-    phr, cr, sr = E._foot_quadrant(X, Y, a, b, None, 40, E._FOOT_TOL)[:3]
-    # Newton stopped after a last step δ ≤ _FOOT_TOL_FAST is off by ≈ K·δ² (quadratic
-    # convergence, K = |g''/2g'| at the root: large on thin ellipses); the reference's last
-    # step is ≤ _FOOT_TOL (1e-8), so it is exact to rounding
-    tol = _newton_k(X, Y, a, b, phr) * E._FOOT_TOL_FAST ** 2 + rounding(1.0)
-    assert np.all(np.abs(c - cr) <= tol) and np.all(np.abs(s - sr) <= tol)
-    warm = E._feet_newton(X, Y, a * 1.002, b * 0.998, phi)
-    ref_w = E._feet_exact(X, Y, a * 1.002, b * 0.998, None)
-    if ratio >= 0.2:                            # (thinner: a few may need the brackets)
-        assert warm is not None
-    if warm is not None:                        # both are fast Newton: twice the K·δ² bound
-        tol_w = 2 * _newton_k(X, Y, a * 1.002, b * 0.998, ref_w[0]) * E._FOOT_TOL_FAST ** 2
-        assert np.all(np.abs(warm[1] - ref_w[1]) <= tol_w + rounding(1.0))
-        assert np.all(np.abs(warm[2] - ref_w[2]) <= tol_w + rounding(1.0))
-
-
-def _newton_k(X: np.ndarray, Y: np.ndarray, a: float, b: float, phi: np.ndarray) -> np.ndarray:
-    """K = |g''(φ) / 2g'(φ)| of the foot condition g(φ) = (e² cos φ − aX) sin φ + bY cos φ at
-    the root φ: Newton's error after a step δ is ≈ K·δ²."""
-    e2 = (a - b) * (a + b)
-    g1 = e2 * np.cos(2 * phi) - a * X * np.cos(phi) - b * Y * np.sin(phi)
-    g2 = -2 * e2 * np.sin(2 * phi) + a * X * np.sin(phi) - b * Y * np.cos(phi)
-    return np.abs(g2) / (2 * np.abs(g1))
-
-
-def test_fast_newton_feet_hand_hard_points_to_the_safeguarded_path() -> None:
-    # inside the evolute near the cusp, Newton from a poor start needs the brackets: the fast
-    # path must give up (None) rather than return an unconverged foot, and _feet_exact
-    # must still be exact
-    a, b = 50.0, 4.0
-    X = np.array([a - b * b / a - 0.3, 20.0, 49.0])
-    Y = np.array([1e-3, 0.1, 0.01])
-    phi0 = np.array([1.5, 1.5, 1.5])
-    fast = E._feet_newton(X, Y, a, b, phi0, n_iter=2)
-    assert fast is None
-    _, c, s = E._feet_exact(X, Y, a, b, phi0)
-    np.testing.assert_allclose(np.hypot(X - a * c, Y - b * s), _golden_distance(X, Y, a, b),
-                               rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize(("ratio", "t1"), [(0.08, 2 * math.pi), (0.5, math.pi),

@@ -55,7 +55,14 @@ def test_a_failed_refinement_keeps_the_algebraic_fit(clip, monkeypatch):
     fails too): complete_fits keeps each set's algebraic fit with its errors."""
     import coinvision.geometry.ellipse_batch as batch
 
-    monkeypatch.setattr(batch, "_step", lambda G: np.full((len(G), 5), np.nan))
+    real = batch._odr
+
+    def no_step(pts, off, q0, refine, *args):       # every refinement's step fails
+        q, G, status = real(pts, off, q0, np.zeros_like(refine), *args)
+        status[refine != 0] = batch.FAILED
+        return q, G, status
+
+    monkeypatch.setattr(batch, "_odr", no_step)
     monkeypatch.setattr(batch, "fit_ellipse", lambda p, **kw: FitFailure("test: no refinement"))
     ms = measure_frames(clip, MeasureConfig())
     inner = [m.inner for m in ms if m.inner is not None]

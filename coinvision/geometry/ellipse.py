@@ -56,16 +56,11 @@ from coinvision.geometry.ellipse_algebraic import (  # noqa: F401  (re-exported)
 )
 from coinvision.geometry.ellipse_distance import (  # noqa: F401  (re-exported)
     _covariance,
-    _feet_exact,
-    _feet_newton,
-    _foot_angles,
-    _foot_angles_bracket,
+    _feet,
+    _foot,
     _foot_local,
-    _foot_quadrant,
     _foot_start,
     _local,
-    _residuals_jacobian,
-    _rj_from_feet,
     _sampson_gram,
     _sampson_residuals_jacobian,
 )
@@ -73,7 +68,6 @@ from coinvision.geometry.ellipse_model import (  # noqa: F401  (re-exported)
     _AMS_MAX_AXIS,
     _EPS,
     _FOOT_TOL,
-    _FOOT_TOL_FAST,
     _HALF_PI,
     _TWO_PI,
     DEFAULT_CONFIG,
@@ -87,12 +81,9 @@ from coinvision.geometry.ellipse_model import (  # noqa: F401  (re-exported)
     _normalised,
 )
 from coinvision.geometry.ellipse_refine import (  # noqa: F401  (re-exported)
-    _damped_step,
-    _Evaluator,
-    _predicted_small,
-    _quad5,
+    _evaluate,
+    _odr,
     _refine,
-    _refine_loop,
 )
 
 log = logging.getLogger(__name__)
@@ -248,7 +239,7 @@ def fit_ellipse(points: np.ndarray, *, method: Literal["refined", "direct"] = "r
         return started
     pr, p0 = started
     start = _ams_normalised(pr) if cfg.ams_start else None
-    out = _refine(pr, p0 if start is None else start, cfg)
+    out = _refine(pr.xy, p0 if start is None else start, cfg)
     if isinstance(out, str):
         log.debug("ellipse refinement failed (%s); falling back to the direct fit", out)
         return _finish(p0, pr, cfg, "direct-fallback", exact=False)

@@ -15,7 +15,6 @@ import numpy as np
 
 from coinvision.geometry.ellipse_distance import (
     _covariance,
-    _residuals_jacobian,
     _sampson_gram,
 )
 from coinvision.geometry.ellipse_model import (
@@ -27,6 +26,7 @@ from coinvision.geometry.ellipse_model import (
     FitFailure,
     _conic_to_params_floats,
 )
+from coinvision.geometry.ellipse_refine import _evaluate
 
 
 @dataclass(frozen=True)
@@ -267,8 +267,9 @@ def _finish(pn: np.ndarray, pr: _Prepared, cfg: EllipseFitConfig, method: str,
     if ssr is None or H is None:
         if r is None or J is None:
             if exact:
-                r, J, _ = _residuals_jacobian(pr.x, pr.y, pn)
-                H = J.T @ J
+                G = _evaluate(pr.xy, pn)
+                H, r = G[:5, :5], None
+                ssr = float(G[5, 5])
             else:
                 G = _sampson_gram(pr.xy, pn)
                 H, r = G[:5, :5], None

@@ -1,20 +1,20 @@
 """Orthogonal-distance refinement and evaluation of many ellipses at once (pure numerics).
 
 :func:`refine_ellipses` takes many point sets, each with a starting ellipse close to its
-optimum (an algebraic fit of the same points), and refines them all together: Gauss–Newton on
-the exact orthogonal distances, every point's foot on its ellipse found by Newton's method,
-all point sets concatenated so that each step costs a fixed number of numpy calls whatever
-their number. It minimises the same sum of squares as :func:`coinvision.geometry.ellipse.
-fit_ellipse` (``method="refined"``) and reaches the same optimum, rms and covariance; a set
-where a foot or the iteration does not converge (points far from the ellipse, thin ellipses
-whose curvature radius b²/a is not large against the residuals) is handed to that fit, one at
-a time. :func:`evaluate_ellipses` gives many algebraic fits their rms and covariance the
-same way, without moving them.
+optimum (an algebraic fit of the same points), and refines them all together in one call of
+the compiled refinement kernel :func:`coinvision.geometry.ellipse_refine._odr` (the one
+:func:`coinvision.geometry.ellipse.fit_ellipse` uses too, there with Levenberg–Marquardt
+damping): Gauss–Newton on the exact orthogonal distances, every point's foot on its ellipse
+by the one foot-point solver. It minimises the same sum of squares as ``fit_ellipse``
+(``method="refined"``) and reaches the same optimum, rms and covariance; a set where the
+iteration does not converge (thin ellipses whose curvature radius b²/a is not large against
+the residuals, starts far from the points) is handed to that fit, one at a time.
+:func:`evaluate_ellipses` gives many algebraic fits their rms and covariance the same way,
+without moving them.
 
-Conventions (docs/conventions.md §1): (u, v) px; ellipses (cx, cy, a, b, θ) with a ≥ b > 0, θ ∈ [0,
-π)
-from +u toward +v; the covariance is over those five parameters, σ̂²·(JᵀJ)⁻¹ with
-σ̂² = SSR/(n − 5), θ's variance ``inf`` where θ is not determined (a circle).
+Conventions (docs/conventions.md §1): (u, v) px; ellipses (cx, cy, a, b, θ) with
+a ≥ b > 0, θ ∈ [0, π) from +u toward +v; the covariance is over those five parameters,
+σ̂²·(JᵀJ)⁻¹ with σ̂² = SSR/(n − 5), θ's variance ``inf`` where θ is not determined (a circle).
 """
 
 from __future__ import annotations
@@ -31,105 +31,15 @@ from coinvision.geometry.ellipse import (
     EllipseFit,
     EllipseFitConfig,
     FitFailure,
-    _feet_exact,  # the core's safeguarded foot solver
     fit_ellipse,
     fit_ellipse_cv2,
 )
+from coinvision.geometry.ellipse_refine import FAILED, OK, RULE_BATCH, _odr  # noqa: F401
 
 _HALF_PI = 0.5 * math.pi
-#: Newton steps on the feet per evaluation, and the largest last step (rad) that counts as
-#: converged: that step is applied, and Newton's quadratic convergence leaves the angle within
-#: ≈ K·step² ≈ 1e-12 rad (K = |g''/2g'| of order 1 away from the evolute's cusp); the
-#: distances are stationary in the foot angle, hence exact to rounding.
-_FOOT_ITER = 8
-_FOOT_TOL = 1e-6
-#: Most Gauss–Newton steps of a refinement before it is left to ``fit_ellipse``.
+#: Most evaluations (Gauss–Newton steps and halvings) of a refinement before it is left to
+#: ``fit_ellipse``.
 _MAX_ITER = 12
-
-
-def _feet(X: np.ndarray, Y: np.ndarray, a: np.ndarray, b: np.ndarray, phi: np.ndarray
-          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """First-quadrant feet of (X, Y) ≥ 0 on ellipses (a, b) (per point), by Newton's method.
-
-    Minimises D(φ) = (a cos φ − X)² + (b sin φ − Y)² over φ ∈ [0, π/2] from ``phi``.
-    Returns (φ, cos φ, sin φ, converged): converged where the last step was at most
-    ``_FOOT_TOL`` at a minimum (D'' > 0).
-    """
-    e2 = (a - b) * (a + b)
-    ax, by = a * X, b * Y
-    ok = np.zeros(X.shape, bool)
-    live: np.ndarray | None = None               # after two sweeps: the unconverged only
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for it in range(_FOOT_ITER):
-            if live is None:
-                p, e, u, w = phi, e2, ax, by
-            else:
-                p, e, u, w = phi[live], e2[live], ax[live], by[live]
-            c, s = np.cos(p), np.sin(p)
-            m = u - e * c                        # a X − e² cos φ
-            g = w * c - s * m                    # −D'(φ)/2: > 0 left of the root
-            h = s * (e * s + w) + c * m          # D''(φ)/2, > 0 at a minimum
-            step = g / h
-            conv = (np.abs(step) <= _FOOT_TOL) & (h > 0.0)
-            p = np.clip(p + step, 0.0, _HALF_PI)
-            if live is None:
-                phi, ok = p, conv
-            else:
-                phi[live], ok[live] = p, conv
-            if ok.all():
-                break
-            if it >= 1:
-                live = np.flatnonzero(~ok)
-    return phi, np.cos(phi), np.sin(phi), ok
-
-
-def _gram(pts: np.ndarray, seg: np.ndarray, starts: np.ndarray, q: np.ndarray,
-          phi: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per set: the 6×6 Gram matrix of [J | r] (JᵀJ, Jᵀr, SSR), the feet, feet converged.
-
-    ``q`` (k, 5) parameters; ``seg`` each point's set; ``starts`` the sets' first indices.
-    """
-    qp = q[seg]
-    th = qp[:, 4]
-    c0, s0 = np.cos(th), np.sin(th)
-    du = pts[:, 0] - qp[:, 0]
-    dv = pts[:, 1] - qp[:, 1]
-    xl = c0 * du + s0 * dv
-    yl = c0 * dv - s0 * du
-    a, b = qp[:, 2], qp[:, 3]
-    X, Y = np.abs(xl), np.abs(yl)
-    if phi is None:
-        phi = np.arctan2(a * Y, b * X)
-    phi, cf, sf, ok = _feet(X, Y, a, b, phi)
-    if not ok.all():
-        # points where plain Newton fails (inside the evolute near a thin ellipse's vertices):
-        # their whole set's feet by the core's safeguarded solver (a, b are the set's own)
-        for k in np.unique(seg[~ok]).tolist():
-            lo = int(starts[k])
-            hi = int(starts[k + 1]) if k + 1 < len(starts) else len(pts)
-            ak, bk = float(q[k, 2]), float(q[k, 3])
-            if not (ak > 0 and bk > 0) or bk > ak:
-                continue
-            phi[lo:hi], cf[lo:hi], sf[lo:hi] = _feet_exact(X[lo:hi], Y[lo:hi], ak, bk,
-                                                           phi[lo:hi])
-            ok[lo:hi] = np.isfinite(phi[lo:hi])
-    cf = np.copysign(cf, xl)
-    sf = np.copysign(sf, yl)
-    nx, ny = b * cf, a * sf                      # outward normal at the foot (unnormalised)
-    nn = np.hypot(nx, ny)
-    nx /= nn
-    ny /= nn
-    A = np.empty((len(pts), 6))
-    A[:, 5] = nx * (xl - a * cf) + ny * (yl - b * sf)   # signed distance, > 0 outside
-    A[:, 0] = s0 * ny - c0 * nx                  # ∂r/∂cx
-    A[:, 1] = -(s0 * nx + c0 * ny)               # ∂r/∂cy
-    A[:, 2] = -nx * cf                           # ∂r/∂a
-    A[:, 3] = -ny * sf                           # ∂r/∂b
-    A[:, 4] = nx * yl - ny * xl                  # ∂r/∂θ
-    ends = [*starts[1:].tolist(), len(pts)]
-    G = np.stack([A[s:e].T @ A[s:e] for s, e in zip(starts.tolist(), ends)])
-    set_ok = np.logical_and.reduceat(ok, starts)
-    return G, phi, set_ok
 
 
 def _theta_free(G: np.ndarray) -> np.ndarray:
@@ -163,16 +73,6 @@ def _per_matrix(fn, H: np.ndarray, *args: np.ndarray) -> np.ndarray:
                     out = np.full((len(H), *np.shape(r)), np.nan)
                 out[i] = r
             return out if out is not None else np.full(H.shape, np.nan)
-
-
-def _step(G: np.ndarray) -> np.ndarray:
-    """Gauss–Newton steps (k, 5) from the Gram matrices (θ kept where it is free)."""
-    H = G[:, :5, :5].copy()
-    g = G[:, :5, 5].copy()
-    free = _theta_free(G)
-    _pin_theta(H, free)
-    g[free, 4] = 0.0
-    return -_per_matrix(np.linalg.solve, H, g[:, :, None])[..., 0]
 
 
 def refine_ellipses(points: Sequence[np.ndarray], starts: Sequence[Ellipse], *,
@@ -294,84 +194,20 @@ def _complete(points: Sequence[np.ndarray], starts: Sequence[Ellipse], refine: l
 def _batch(points: list[np.ndarray], starts: list[Ellipse], refine: np.ndarray,
            methods: list[str], idx: list[int], out: list, max_iter: int,
            cfg: EllipseFitConfig) -> None:
-    """Gauss–Newton on the sets still iterating (the others drop out as they converge, and
-    those not to refine after the first evaluation); a step that raises the sum of squares
-    is halved; a set whose feet have not converged by the third evaluation, whose step is
-    not finite, or whose axes turn non-positive, is left to the fallback (``out`` None)."""
-    k = len(points)
-    counts = np.array([len(p) for p in points])
-    pts_all = np.concatenate(points)
-    seg_all = np.repeat(np.arange(k), counts)
-    phi_all = np.full(len(pts_all), np.nan)
-    q = np.array([s.params for s in starts], float)
-    state = np.zeros(k, np.int8)                 # 0 iterating, 1 converged, 2 fall back
-    G_done = np.zeros((k, 6, 6))
-    q_done = q.copy()
-    ssr_prev = np.full(k, np.inf)
-    q_prev = q.copy()
-    last = np.zeros_like(q)
-    for it in range(max(max_iter, 1)):
-        live = np.flatnonzero(state == 0)
-        if not live.size:
-            break
-        if it == 0:
-            pts, seg, sel = pts_all, seg_all, None
-            n_l = counts
-        else:
-            rank = np.full(k, -1)
-            rank[live] = np.arange(live.size)
-            sel = rank[seg_all] >= 0
-            pts, seg = pts_all[sel], rank[seg_all[sel]]
-            n_l = counts[live]
-        first = np.concatenate(([0], np.cumsum(n_l)[:-1]))
-        G, phi, feet_ok = _gram(pts, seg, first, q[live], None if sel is None else phi_all[sel])
-        if sel is None:
-            phi_all = phi
-        else:
-            phi_all[sel] = phi
-        ssr = G[:, 5, 5]
-        if it == 0:                               # the algebraic fits: done, or fall back
-            keep = ~refine & feet_ok
-            G_done[keep] = G[keep]
-            state[keep] = 1
-            state[~refine & ~feet_ok] = 2
-            go = refine
-            G, ssr, feet_ok, ok = G[go], ssr[go], feet_ok[go], live[go]
-        else:
-            worse = ~(ssr <= ssr_prev[live] * (1.0 + 1e-12) + 1e-300)
-            if worse.any():                       # overshoot: back off to half the step
-                w = live[worse]
-                last[w] *= 0.5
-                q[w] = q_prev[w] + last[w]
-                state[w[np.abs(last[w]).max(axis=1) < 1e-12]] = 2
-            ok = live[~worse]
-            G, ssr, feet_ok = G[~worse], ssr[~worse], feet_ok[~worse]
-        if not ok.size:
-            continue
-        delta = _step(G)
-        step2 = np.einsum("ki,kij,kj->k", delta, G[:, :5, :5], delta)
-        n_ok = counts[ok]
-        ssr_lin = np.maximum(ssr - step2, 0.0)     # the linear model's, after the step
-        sigma2 = ssr_lin / (n_ok - 5)
-        tol2 = np.full(len(ok), cfg.step_tol ** 2)
-        qa, qb = np.abs(q[ok, 2]), np.abs(q[ok, 3])
-        rho = np.sqrt(ssr_lin / n_ok) * np.maximum(qa, qb) / np.minimum(qa, qb) ** 2
-        fast = rho <= 0.1
-        tol2[fast] /= np.maximum(rho[fast], 1e-300) ** 2
-        now = feet_ok & (step2 <= tol2 * sigma2 + 1e-24 * n_ok)
-        conv = ok[now]
-        G_done[conv] = G[now]
-        G_done[conv, 5, 5] = ssr_lin[now]
-        q_done[conv] = q[conv] + delta[now]
-        state[conv] = 1
-        go = ~now & np.isfinite(step2) & (feet_ok | (it < 2))
-        state[ok[~now & ~go]] = 2
-        moving = ok[go]
-        q_prev[moving], ssr_prev[moving], last[moving] = q[moving], ssr[go], delta[go]
-        q[moving] = q[moving] + delta[go]
-        state[moving[~((q[moving, 2] > 0) & (q[moving, 3] > 0))]] = 2
-    done = np.flatnonzero(state == 1)
-    fits = _finish_many(q_done[done], G_done[done], counts[done],
+    """All sets through the one refinement kernel (:func:`~coinvision.geometry.
+    ellipse_refine._odr`, ``RULE_BATCH``): Gauss–Newton on the sets to refine, a step that
+    raises the sum of squares halved; the others only evaluated. A set whose residuals are
+    not finite, whose step is not finite or whose axes turn non-positive, or which has not
+    converged in `max_iter` evaluations, is left to the fallback (``out`` None)."""
+    counts = np.array([len(p) for p in points], np.int64)
+    off = np.zeros(len(points) + 1, np.int64)
+    np.cumsum(counts, out=off[1:])
+    pts = np.ascontiguousarray(np.concatenate(points), dtype=float)
+    q0 = np.array([s.params for s in starts], float)
+    q, G, status = _odr(pts, off, q0, refine.astype(np.int64), RULE_BATCH, 0.0,
+                        float(cfg.step_tol), int(max(max_iter, 1)), False)
+    done = np.flatnonzero(status == OK)
+    fits = _finish_many(q[done], G[done], counts[done],
                         [points[j] for j in done], [methods[j] for j in done], cfg)
     for j, f in zip(done.tolist(), fits):
         out[idx[j]] = f

@@ -19,8 +19,6 @@ _TWO_PI = 2.0 * math.pi
 _AMS_MAX_AXIS = 1e3     # normalised units (the points' RMS radius is 1): larger is no start
 _HALF_PI = 0.5 * math.pi
 _FOOT_TOL = 1e-8       # rad: a foot angle's last Newton step below this leaves it exact
-_FOOT_TOL_FAST = 1e-6  # rad: the same for the all-points Newton path (error ≈ K·step², see
-#                        _feet_newton)
 
 
 def _normalised(cx: float, cy: float, a: float, b: float,
@@ -284,11 +282,6 @@ class EllipseFitConfig:
         every accepted step (to 0, Gauss–Newton, below 1e-5) and grows tenfold (from at least
         1e-6) on a failed one. (0 — plain Gauss–Newton from the direct fit — can jump to
         another local minimum on thin ellipses.)
-    max_joint_evaluations : int
-        Evaluations of the refinement with the foot points iterated along (one Halley step
-        each) before it goes on with every evaluation's feet solved exactly (warm-started).
-        0 (default): exact feet from the start — as fast on this kind of machine, and it
-        reaches the same local minimum as the reference more often on short, noisy arcs.
     predict_stop : bool
         Also stop when the steps still to come are predicted below `step_tol` from the
         observed (fast, ρ ≤ 0.3) linear rate — saves an evaluation, but stops early more
@@ -310,7 +303,6 @@ class EllipseFitConfig:
     step_tol: float = 1e-2
     rtol: float = 1e-14
     lm_lambda: float = 1e-3
-    max_joint_evaluations: int = 0
     predict_stop: bool = False
     max_axis_span: float = 1e6
     degenerate_rtol: float = 1e-12
