@@ -67,7 +67,6 @@ from coinvision.geometry.ellipse_distance import (  # noqa: F401  (re-exported)
 from coinvision.geometry.ellipse_model import (  # noqa: F401  (re-exported)
     _AMS_MAX_AXIS,
     _EPS,
-    _FOOT_TOL,
     _HALF_PI,
     _TWO_PI,
     DEFAULT_CONFIG,

@@ -34,7 +34,7 @@ from coinvision.geometry.ellipse import (
     fit_ellipse,
     fit_ellipse_cv2,
 )
-from coinvision.geometry.ellipse_refine import FAILED, OK, RULE_BATCH, _odr  # noqa: F401
+from coinvision.geometry.ellipse_kernels import FAILED, OK, RULE_BATCH, _odr  # noqa: F401
 
 _HALF_PI = 0.5 * math.pi
 #: Most evaluations (Gauss–Newton steps and halvings) of a refinement before it is left to

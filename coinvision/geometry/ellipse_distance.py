@@ -1,11 +1,10 @@
-"""Orthogonal distances to an ellipse: the one foot-point kernel, Sampson distances, covariance.
+"""Orthogonal distances to an ellipse: foot points, Sampson distances, covariance.
 
-:func:`_foot` is the one foot-point (nearest point on x²/a² + y²/b² = 1) solver of the
-project, compiled (:func:`coinvision.jit.kernel`); :func:`_feet` runs it over many points,
-each with its own ellipse (one ellipse: a and b repeated), and the refinement kernel of
-:mod:`coinvision.geometry.ellipse_refine` calls it point by point. Also here: the first-order
-(Sampson) distances and their Gram matrix, and the fits' covariance. Conventions:
-``docs/conventions.md`` §1.
+The foot points come from the one compiled foot-point kernel
+(:func:`coinvision.geometry.ellipse_kernels._foot`, over many points :func:`_feet`); here:
+the nearest points in an ellipse's frame for :class:`~coinvision.geometry.ellipse.Ellipse`,
+the first-order (Sampson) distances and their Gram matrix, and the fits' covariance.
+Conventions: ``docs/conventions.md`` §1.
 """
 
 from __future__ import annotations
@@ -14,128 +13,7 @@ import math
 
 import numpy as np
 
-from coinvision.geometry.ellipse_model import (
-    _FOOT_TOL,
-    _HALF_PI,
-)
-from coinvision.jit import kernel
-
-#: Most iterations of the foot solver (Newton, bisection where Newton leaves the bracket):
-#: bisection alone halves the bracket [0, π/2] to 1e-15 rad in 51.
-_FOOT_MAX_ITER = 64
-
-
-@kernel(error_model="numpy")
-def _foot_start(X: float, Y: float, a: float, b: float) -> float:
-    """Starting foot angle in [0, π/2] for a point (X, Y) ≥ 0 on x²/a² + y²/b² = 1.
-
-    The radial guess atan2(a Y, b X) (exact on the curve); near the major vertex (guess below
-    0.8 rad, b < 0.4 a) the foot on the osculating parabola x = a − y²/(2R), R = b²/a,
-    instead: the largest root of y³ + p y − q = 0, p = 2R (X − a + R), q = 2R² Y (Cardano, or
-    the trigonometric form for three real roots inside the evolute's cusp), φ = arcsin(y/b) —
-    where the radial guess leaves Newton's basin on thin ellipses. For b > a (inside an
-    iteration) the on-axis solution near the cusp on the v axis, arcsin(b Y / (b² − a²)),
-    caps the guess.
-    """
-    phi = math.atan2(a * Y, b * X)
-    e2 = (a - b) * (a + b)
-    if b < 0.4 * a:
-        if phi < 0.8:
-            R = b * b / a
-            p = (X - (a - R)) * (2.0 * R)
-            hq = 0.5 * (Y * (2.0 * R * R))
-            p3 = p * (1.0 / 3.0)
-            disc = hq * hq + p3 * p3 * p3
-            if disc < 0.0:                      # three real roots (then p < 0)
-                rr = math.sqrt(-p3)
-                arg = min(max(hq / (rr * rr * rr), -1.0), 1.0)
-                yc = 2.0 * rr * math.cos(math.acos(arg) * (1.0 / 3.0))
-            else:
-                sd = math.sqrt(disc)
-                yc = np.cbrt(hq + sd) + np.cbrt(hq - sd)
-            phi = math.asin(min(max(yc * (1.0 / b), 0.0), 1.0))
-    elif e2 < 0.0:
-        phi = min(phi, math.asin(min(b * Y / -e2, 1.0)))
-    return phi
-
-
-@kernel(error_model="numpy")
-def _foot(X: float, Y: float, a: float, b: float, phi: float) -> tuple[float, float, float]:
-    """The foot angle of a first-quadrant point (X, Y) ≥ 0 on x²/a² + y²/b² = 1 (a, b > 0).
-
-    The nearest point (a cos φ, b sin φ) of a first-quadrant point lies in the first
-    quadrant, φ ∈ [0, π/2], where it is the only root of g(φ) = b Y cos φ − (a X − e² cos φ)
-    sin φ (e² = a² − b²; g = −D'(φ)/2 with D = ‖p − X(φ)‖²) for X, Y > 0 (Eberly), with
-    g > 0 left of it. Newton's method on g from `phi` (a warm start; NaN or outside
-    [0, π/2]: the cold start :func:`_foot_start`), safeguarded by a bracket narrowed by the
-    sign of g at every iterate: where a Newton step leaves the bracket, or the iterate is no
-    minimum of D (D'' ≤ 0), the bracket is bisected. It stops when a Newton step at a
-    minimum is at most ``_FOOT_TOL`` rad; that step is applied to cos φ and sin φ to second
-    order (error ≤ δ³/6), and Newton's quadratic convergence leaves the angle within ≈ K·δ²
-    of the root (K = |g''/2g'|): the distance (stationary in φ) is exact to rounding. On the
-    axes inside the evolute (Y = 0, a X < e²; X = 0, b Y < −e²) the foot is in closed form.
-
-    Returns
-    -------
-    phi, cos_phi, sin_phi : float
-        The first-quadrant foot angle, rad, and its cosine and sine (NaN for NaN input).
-    """
-    e2 = (a - b) * (a + b)
-    ax = a * X
-    by = b * Y
-    if Y == 0.0 and ax < e2:                    # on the major axis inside the evolute
-        c = ax / e2
-        s = math.sqrt(max(1.0 - c * c, 0.0))
-        return math.atan2(s, c), c, s
-    if X == 0.0 and by < -e2:                   # (b > a) on the v axis inside the evolute
-        s = by / -e2
-        c = math.sqrt(max(1.0 - s * s, 0.0))
-        return math.atan2(s, c), c, s
-    if not (phi >= 0.0 and phi <= _HALF_PI):
-        phi = _foot_start(X, Y, a, b)
-    lo = 0.0
-    hi = _HALF_PI
-    for _ in range(_FOOT_MAX_ITER):
-        c = math.cos(phi)
-        s = math.sin(phi)
-        m = ax - e2 * c
-        g = by * c - s * m                      # > 0 left of the root
-        h = s * (e2 * s + by) + c * m           # D''(φ)/2, > 0 at a minimum
-        new = math.nan
-        if h > 0.0:
-            st = g / h
-            if abs(st) <= _FOOT_TOL:
-                w = 1.0 - 0.5 * st * st
-                return phi + st, c * w - s * st, s * w + c * st
-            new = phi + st
-        if g < 0.0:
-            hi = phi
-        elif g > 0.0:
-            lo = phi
-        if not (new >= lo and new <= hi):
-            new = 0.5 * (lo + hi)
-        if hi - lo <= 1e-15 or math.isnan(g):    # the bracket has closed (or NaN input)
-            phi = new
-            break
-        phi = new
-    return phi, math.cos(phi), math.sin(phi)
-
-
-@kernel(error_model="numpy")
-def _feet(xl: np.ndarray, yl: np.ndarray, a: np.ndarray, b: np.ndarray
-          ) -> tuple[np.ndarray, np.ndarray]:
-    """Nearest points (a cos φ, b sin φ) on x²/aᵢ² + y²/bᵢ² = 1 to the points (xlᵢ, ylᵢ),
-    each in its ellipse's own frame (aᵢ, bᵢ > 0; one ellipse: a and b repeated): the signed
-    cosine and sine of each foot's parametric angle (:func:`_foot` on the first-quadrant
-    reflection (|xl|, |yl|), signs restored)."""
-    n = xl.shape[0]
-    c = np.empty(n)
-    s = np.empty(n)
-    for i in range(n):
-        _, ci, si = _foot(abs(xl[i]), abs(yl[i]), a[i], b[i], math.nan)
-        c[i] = math.copysign(ci, xl[i])
-        s[i] = math.copysign(si, yl[i])
-    return c, s
+from coinvision.geometry.ellipse_kernels import _feet, _foot, _foot_start  # noqa: F401
 
 
 def _foot_local(xl: np.ndarray, yl: np.ndarray, a: float,

@@ -18,7 +18,6 @@ import numpy as np
 _TWO_PI = 2.0 * math.pi
 _AMS_MAX_AXIS = 1e3     # normalised units (the points' RMS radius is 1): larger is no start
 _HALF_PI = 0.5 * math.pi
-_FOOT_TOL = 1e-8       # rad: a foot angle's last Newton step below this leaves it exact
 
 
 def _normalised(cx: float, cy: float, a: float, b: float,

@@ -1,364 +1,37 @@
-"""The orthogonal-distance (maximum-likelihood) refinement of ellipse fits: one compiled kernel.
-
-:func:`_odr` refines (or only evaluates) many point sets at once — each set a slice of one
-(N, 2) point array, given by segment offsets, with its own starting ellipse — by
-Gauss–Newton / Levenberg–Marquardt over (cx, cy, a, b, θ) on the exact orthogonal distances,
-every point's foot found by :func:`coinvision.geometry.ellipse_distance._foot` (warm-started
-from the previous evaluation's). One fit is the batch with one set. It returns per set the
-parameters, the 6×6 Gram matrix of [J | r] (JᵀJ, Jᵀr, the sum of squares) from which the
-callers take the rms and covariance, and a status.
-
-Two step-control rules, chosen per call, make it serve both callers with today's results:
-
-- ``RULE_BATCH`` (:mod:`coinvision.geometry.ellipse_batch`, the measurement's many fits from
-  AMS starts): plain Gauss–Newton; a step that raises the sum of squares is halved; the stop
-  is scaled by the observed convergence rate (see
-  :func:`~coinvision.geometry.ellipse_batch.refine_ellipses`); θ is held where it is not
-  determined (a circle); at most `max_iter` evaluations.
-- ``RULE_LM`` (:func:`coinvision.geometry.ellipse.fit_ellipse`, on normalised coordinates):
-  Levenberg–Marquardt, the damping λ (relative to diag JᵀJ) falling tenfold per accepted step
-  (to 0 below 1e-5) and growing tenfold on a rejected one; a step counts as the last once
-  λ ≤ 1e-4 and δᵀ·JᵀJ·δ ≤ tol²·σ̂²; at most `max_iter` accepted steps.
-
-Both apply the last step with the linear model's sum of squares SSR − δᵀ·JᵀJ·δ and JᵀJ of the
-last evaluation. The 5×5 solves are a Cholesky factorisation written out in the kernel (a
-LAPACK call per step from inside a compiled loop is not available without numba's SciPy
-bindings, and at 5×5 the loop is a few dozen flops).
-
-Conventions: ``docs/conventions.md`` §1.
+"""The orthogonal-distance (maximum-likelihood) refinement of one ellipse fit: the Python side
+of the compiled refinement kernel :func:`coinvision.geometry.ellipse_kernels._odr` (with its
+Levenberg–Marquardt rule, ``RULE_LM``), and the exact orthogonal distances' Gram matrix at
+given parameters (the kernel's evaluation alone). Private to
+:mod:`coinvision.geometry.ellipse`; many fits at once: :mod:`coinvision.geometry.ellipse_batch`
+(the same kernel). Conventions: ``docs/conventions.md`` §1.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from coinvision.geometry.ellipse_distance import _foot
+from coinvision.geometry.ellipse_kernels import (  # noqa: F401  (re-exported)
+    FAILED,
+    NOT_CONVERGED,
+    NOT_FINITE,
+    OK,
+    RULE_BATCH,
+    RULE_LM,
+    _odr,
+)
 from coinvision.geometry.ellipse_model import EllipseFitConfig
-from coinvision.jit import kernel
-
-#: Step-control rules of :func:`_odr`.
-RULE_BATCH = 0
-RULE_LM = 1
-
-#: Statuses of :func:`_odr` per set.
-OK = 0                   # refined (or evaluated) to the rule's stop
-NOT_FINITE = 1           # non-finite residuals at the start
-NOT_CONVERGED = 2        # no stop within max_iter (or the step vanished, RULE_BATCH)
-FAILED = 3               # a non-finite step, non-positive axes (RULE_BATCH)
 
 
-@kernel(error_model="numpy")
-def _gram(pts: np.ndarray, lo: int, hi: int, q: np.ndarray, phi: np.ndarray,
-          G: np.ndarray) -> None:
-    """G = AᵀA (6×6, in place) for A = [J | r] of points ``pts[lo:hi]`` at ellipse
-    q = (cx, cy, a, b, θ): the signed orthogonal distances r (> 0 outside) and their
-    Jacobian ∂r/∂q = −n·∂X/∂q at the (fixed) foot X, n the outward unit normal there.
-    ``phi[lo:hi]``: the first-quadrant foot angles, warm start in (NaN: cold), out."""
-    cx, cy, a, b, th = q[0], q[1], q[2], q[3], q[4]
-    c0 = math.cos(th)
-    s0 = math.sin(th)
-    acc = np.zeros(21)
-    row = np.empty(6)
-    for i in range(lo, hi):
-        du = pts[i, 0] - cx
-        dv = pts[i, 1] - cy
-        xl = c0 * du + s0 * dv
-        yl = c0 * dv - s0 * du
-        ph, cf, sf = _foot(abs(xl), abs(yl), a, b, phi[i])
-        phi[i] = ph
-        cf = math.copysign(cf, xl)
-        sf = math.copysign(sf, yl)
-        nx = b * cf                             # outward normal at the foot (unnormalised)
-        ny = a * sf
-        nn = math.hypot(nx, ny)
-        nx /= nn
-        ny /= nn
-        row[0] = s0 * ny - c0 * nx              # ∂r/∂cx
-        row[1] = -(s0 * nx + c0 * ny)           # ∂r/∂cy
-        row[2] = -nx * cf                       # ∂r/∂a
-        row[3] = -ny * sf                       # ∂r/∂b
-        row[4] = nx * yl - ny * xl              # ∂r/∂θ
-        row[5] = nx * (xl - a * cf) + ny * (yl - b * sf)
-        k = 0
-        for u in range(6):
-            ru = row[u]
-            for v in range(u, 6):
-                acc[k] += ru * row[v]
-                k += 1
-    k = 0
-    for u in range(6):
-        for v in range(u, 6):
-            G[u, v] = acc[k]
-            G[v, u] = acc[k]
-            k += 1
-
-
-@kernel(error_model="numpy")
-def _solve(G: np.ndarray, lam: float, pin: bool, out: np.ndarray) -> bool:
-    """δ = −(H + λ·D)⁻¹·g (in ``out``) for H = G[:5, :5], g = G[:5, 5], D = diag(H) floored
-    at 1e-12·trace(H) (λ > 0 only); with `pin`, θ is held (its row and column of H zero, its
-    diagonal 1, g's entry 0). Cholesky; False if H + λ·D is not (numerically) positive
-    definite or the step is not finite."""
-    A = np.empty((5, 5))
-    rhs = np.empty(5)
-    for i in range(5):
-        for j in range(5):
-            A[i, j] = G[i, j]
-        rhs[i] = -G[i, 5]
-    if pin:
-        for i in range(5):
-            A[4, i] = 0.0
-            A[i, 4] = 0.0
-        A[4, 4] = 1.0
-        rhs[4] = 0.0
-    if lam > 0.0:
-        fl = 1e-12 * (A[0, 0] + A[1, 1] + A[2, 2] + A[3, 3] + A[4, 4])
-        for i in range(5):
-            A[i, i] += lam * max(A[i, i], fl)
-    L = np.zeros((5, 5))
-    for j in range(5):
-        s = A[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if not s > 0.0:
-            return False
-        d = math.sqrt(s)
-        L[j, j] = d
-        for i in range(j + 1, 5):
-            t = A[i, j]
-            for k in range(j):
-                t -= L[i, k] * L[j, k]
-            L[i, j] = t / d
-    z = np.empty(5)
-    for i in range(5):
-        t = rhs[i]
-        for k in range(i):
-            t -= L[i, k] * z[k]
-        z[i] = t / L[i, i]
-    for i in range(4, -1, -1):
-        t = z[i]
-        for k in range(i + 1, 5):
-            t -= L[k, i] * out[k]
-        out[i] = t / L[i, i]
-    for i in range(5):
-        if not math.isfinite(out[i]):
-            return False
-    return True
-
-
-@kernel(error_model="numpy")
-def _quad(G: np.ndarray, d: np.ndarray) -> float:
-    """dᵀ·H·d for H = G[:5, :5]."""
-    t = 0.0
-    for i in range(5):
-        r = 0.0
-        for j in range(5):
-            r += G[i, j] * d[j]
-        t += d[i] * r
-    return t
-
-
-@kernel(error_model="numpy")
-def _theta_free(G: np.ndarray) -> bool:
-    """θ is not determined (JᵀJ's θθ entry negligible: a circle)."""
-    m = max(G[0, 0], G[1, 1], G[2, 2], G[3, 3], 1e-300)
-    return G[4, 4] <= 1e-14 * m
-
-
-@kernel(error_model="numpy")
-def _odr(pts: np.ndarray, off: np.ndarray, q0: np.ndarray, refine: np.ndarray, rule: int,
-         lam0: float, step_tol: float, max_iter: int, predict_stop: bool
-         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Orthogonal-distance refinement (or evaluation) of many point sets; see the module.
-
-    Parameters
-    ----------
-    pts : numpy.ndarray, (N, 2)
-        All sets' points, set j being ``pts[off[j]:off[j + 1]]``.
-    off : numpy.ndarray of int64, (k + 1,)
-        Segment offsets.
-    q0 : numpy.ndarray, (k, 5)
-        Starting ellipses (cx, cy, a, b, θ), same units as `pts`.
-    refine : numpy.ndarray of int64, (k,)
-        0: only evaluate at the start; else refine.
-    rule : int
-        ``RULE_BATCH`` or ``RULE_LM`` (the module's text).
-    lam0 : float
-        The first damping (``RULE_LM``).
-    step_tol : float
-        The stop: a step below this many standard errors (scaled, ``RULE_BATCH``).
-    max_iter : int
-        Most evaluations (``RULE_BATCH``) or accepted steps (``RULE_LM``).
-    predict_stop : bool
-        ``RULE_LM``: also stop when the steps still to come, predicted from the linear rate
-        of the last two (ρ ≤ 0.3), are below the tolerance.
-
-    Returns
-    -------
-    q, G, status : numpy.ndarray
-        (k, 5) parameters (axes possibly unordered), (k, 6, 6) Gram matrices of [J | r]
-        (G[5, 5] the linear model's SSR after the last step), (k,) statuses (``OK`` …).
-    """
-    k = q0.shape[0]
-    q_out = q0.copy()
-    G_out = np.zeros((k, 6, 6))
-    status = np.zeros(k, np.int64)
-    phi = np.full(pts.shape[0], np.nan)
-    G = np.empty((6, 6))
-    Gn = np.empty((6, 6))
-    p = np.empty(5)
-    q = np.empty(5)
-    d = np.empty(5)
-    last = np.empty(5)
-    tol2 = step_tol * step_tol
-    for j in range(k):
-        lo = off[j]
-        hi = off[j + 1]
-        n = hi - lo
-        for i in range(5):
-            p[i] = q0[j, i]
-        _gram(pts, lo, hi, p, phi, G)
-        ssr = G[5, 5]
-        st = OK
-        if refine[j] == 0 or not math.isfinite(ssr):
-            st = OK if math.isfinite(ssr) else NOT_FINITE
-        elif rule == RULE_BATCH:
-            st = _batch_rule(pts, lo, hi, n, p, G, Gn, q, d, last, phi, tol2, max_iter)
-        else:
-            st = _lm_rule(pts, lo, hi, n, p, G, Gn, q, d, phi, lam0, tol2, max_iter,
-                          predict_stop)
-        status[j] = st
-        for i in range(5):
-            q_out[j, i] = p[i]
-        for u in range(6):
-            for v in range(6):
-                G_out[j, u, v] = G[u, v]
-    return q_out, G_out, status
-
-
-@kernel(error_model="numpy")
-def _batch_rule(pts: np.ndarray, lo: int, hi: int, n: int, p: np.ndarray, G: np.ndarray,
-                Gn: np.ndarray, q: np.ndarray, d: np.ndarray, last: np.ndarray,
-                phi: np.ndarray, tol2: float, max_iter: int) -> int:
-    """``RULE_BATCH`` from p with its Gram matrix G (both updated in place to the result)."""
-    n_eval = 1
-    while True:
-        ssr = G[5, 5]
-        if not _solve(G, 0.0, _theta_free(G), d):
-            return FAILED
-        step2 = _quad(G, d)
-        ssr_lin = max(ssr - step2, 0.0)          # the linear model's, after the step
-        sigma2 = ssr_lin / (n - 5)
-        t2 = tol2
-        qa = abs(p[2])
-        qb = abs(p[3])
-        rho = math.sqrt(ssr_lin / n) * max(qa, qb) / min(qa, qb) ** 2
-        if rho <= 0.1:
-            r2 = max(rho, 1e-300) ** 2
-            t2 = math.inf if r2 == 0.0 else t2 / r2
-        if step2 <= t2 * sigma2 + 1e-24 * n:
-            for i in range(5):
-                p[i] += d[i]
-            G[5, 5] = ssr_lin
-            return OK
-        if not math.isfinite(step2):
-            return FAILED
-        for i in range(5):
-            q[i] = p[i] + d[i]
-            last[i] = d[i]
-        if not (q[2] > 0.0 and q[3] > 0.0):
-            return FAILED
-        while True:                              # evaluate; halve the step while it rises
-            if n_eval >= max_iter:
-                return NOT_CONVERGED
-            _gram(pts, lo, hi, q, phi, Gn)
-            n_eval += 1
-            if Gn[5, 5] <= ssr * (1.0 + 1e-12) + 1e-300:
-                break
-            big = 0.0
-            for i in range(5):
-                last[i] *= 0.5
-                q[i] = p[i] + last[i]
-                big = max(big, abs(last[i]))
-            if big < 1e-12:
-                return NOT_CONVERGED
-        for i in range(5):
-            p[i] = q[i]
-        for u in range(6):
-            for v in range(6):
-                G[u, v] = Gn[u, v]
-
-
-@kernel(error_model="numpy")
-def _lm_rule(pts: np.ndarray, lo: int, hi: int, n: int, p: np.ndarray, G: np.ndarray,
-             Gn: np.ndarray, q: np.ndarray, d: np.ndarray, phi: np.ndarray, lam0: float,
-             tol2: float, max_iter: int, predict_stop: bool) -> int:
-    """``RULE_LM`` from p with its Gram matrix G (both updated in place to the result)."""
-    floor = (1e-13) ** 2 * n                     # exact data: nothing left to gain
-    lam = lam0
-    prev_step2 = math.inf
-    for _ in range(max_iter):
-        ssr = G[5, 5]
-        if ssr <= floor:
-            return OK
-        sigma2 = ssr / (n - 5)
-        while True:
-            if _solve(G, lam, False, d):
-                step2 = _quad(G, d)
-                for i in range(5):
-                    q[i] = p[i] + d[i]
-                if q[2] > 0.0 and q[3] > 0.0:
-                    small = lam <= 1e-4 and (step2 <= tol2 * sigma2 or (
-                        predict_stop and _predicted_small(step2, prev_step2, tol2 * sigma2)))
-                    if small:
-                        for i in range(5):
-                            p[i] = q[i]
-                        G[5, 5] = max(ssr - step2, 0.0)
-                        return OK
-                    _gram(pts, lo, hi, q, phi, Gn)
-                    if math.isfinite(Gn[5, 5]) and Gn[5, 5] <= ssr:
-                        prev_step2 = step2
-                        lam = 0.0 if lam < 1e-5 else 0.1 * lam
-                        break
-            lam = max(10.0 * lam, 1e-6)
-            if lam > 1e8:              # no descent left: at the minimum to working precision
-                return OK
-        for i in range(5):
-            p[i] = q[i]
-        for u in range(6):
-            for v in range(6):
-                G[u, v] = Gn[u, v]
-    return NOT_CONVERGED
-
-
-@kernel(error_model="numpy")
-def _predicted_small(step2: float, prev_step2: float, tol2: float) -> bool:
-    """Whether the steps still to come are predicted below the tolerance: for linear
-    convergence at the observed rate ρ = √(step2 / prev_step2) ≤ 0.3 (fast), the distance
-    left after this step, ρ/(1 − ρ) times this step, in the same norm, is at most √tol2."""
-    if not prev_step2 < math.inf or not prev_step2 > 0.0:
-        return False
-    rho2 = step2 / prev_step2
-    if rho2 > 0.09:
-        return False
-    rho = math.sqrt(rho2)
-    return step2 * rho2 <= tol2 * (1.0 - rho) ** 2
-
-
-# ======================================================================= Python-side wrappers
 def _one_set(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(N, 2) contiguous points and the offsets of one set, from (2, n) or (n, 2) points."""
-    pts = np.ascontiguousarray(xy.T if xy.shape[0] == 2 and xy.shape[1] != 2 else xy,
-                               dtype=float)
+    """(n, 2) contiguous points and the offsets of them as one set, from (2, n) rows u, v."""
+    pts = np.ascontiguousarray(np.asarray(xy, dtype=float).reshape(2, -1).T)
     return pts, np.array([0, pts.shape[0]], np.int64)
 
 
 def _evaluate(xy: np.ndarray, p: np.ndarray) -> np.ndarray:
     """The 6×6 Gram matrix of [J | r] (exact orthogonal distances) of points ``xy`` (2, n)
     at ellipse p = (cx, cy, a, b, θ): JᵀJ = G[:5, :5], Jᵀr = G[:5, 5], SSR = G[5, 5]."""
-    pts, off = _one_set(np.asarray(xy, dtype=float).reshape(2, -1).T)
+    pts, off = _one_set(xy)
     _, G, _ = _odr(pts, off, np.asarray(p, dtype=float).reshape(1, 5), np.zeros(1, np.int64),
                    RULE_LM, 0.0, 0.0, 0, False)
     return G[0]
@@ -369,7 +42,7 @@ def _refine(xy: np.ndarray, p0: np.ndarray, cfg: EllipseFitConfig
     """Levenberg–Marquardt (``RULE_LM``) on the orthogonal distances of points ``xy``
     (2, n; normalised coordinates) from the start p0 = (cx, cy, a, b, θ): (p, SSR, JᵀJ) at
     the stop (p's axes possibly unordered), or the reason it failed."""
-    pts, off = _one_set(np.asarray(xy, dtype=float).reshape(2, -1).T)
+    pts, off = _one_set(xy)
     q, G, st = _odr(pts, off, np.asarray(p0, dtype=float).reshape(1, 5), np.ones(1, np.int64),
                     RULE_LM, float(cfg.lm_lambda), float(cfg.step_tol), int(cfg.max_iter),
                     bool(cfg.predict_stop))
