@@ -55,18 +55,36 @@ _FOOT_MAX_ITER = 64
 
 
 @kernel(error_model="numpy")
+def _atan_q(w: float, u: float) -> float:
+    """atan2(w, u) for u, w ≥ 0 (not both 0) to ~1e-5 rad: a start only (a fifth of libm's
+    atan2 cost); odd minimax polynomial on [0, 1], reflected about π/4."""
+    if w <= u:
+        z = w / u
+    else:
+        z = u / w
+    z2 = z * z
+    t = z * (0.99997726 + z2 * (-0.33262347 + z2 * (0.19354346 + z2 * (
+        -0.11643287 + z2 * (0.05265332 - 0.01172120 * z2)))))
+    return t if w <= u else _HALF_PI - t
+
+
+@kernel(error_model="numpy")
 def _foot_start(X: float, Y: float, a: float, b: float) -> float:
     """Starting foot angle in [0, π/2] for a point (X, Y) ≥ 0 on x²/a² + y²/b² = 1.
 
-    The radial guess atan2(a Y, b X) (exact on the curve); near the major vertex (guess below
-    0.8 rad, b < 0.4 a) the foot on the osculating parabola x = a − y²/(2R), R = b²/a,
-    instead: the largest root of y³ + p y − q = 0, p = 2R (X − a + R), q = 2R² Y (Cardano, or
-    the trigonometric form for three real roots inside the evolute's cusp), φ = arcsin(y/b) —
-    where the radial guess leaves Newton's basin on thin ellipses. For b > a (inside an
-    iteration) the on-axis solution near the cusp on the v axis, arcsin(b Y / (b² − a²)),
-    caps the guess.
+    The radial guess atan2(a Y, b X) (exact on the curve, here to ~1e-5 rad: a start); near
+    the major vertex (guess below 0.8 rad, b < 0.4 a) the foot on the osculating parabola
+    x = a − y²/(2R), R = b²/a, instead: the largest root of y³ + p y − q = 0,
+    p = 2R (X − a + R), q = 2R² Y (Cardano, or the trigonometric form for three real roots
+    inside the evolute's cusp), φ = arcsin(y/b) — where the radial guess leaves Newton's
+    basin on thin ellipses. For b > a (inside an iteration) the on-axis solution near the
+    cusp on the v axis, arcsin(b Y / (b² − a²)), caps the guess.
     """
-    phi = math.atan2(a * Y, b * X)
+    u = b * X
+    w = a * Y
+    if not (u > 0.0 or w > 0.0):                # the centre: a foot on the minor axis
+        return _HALF_PI
+    phi = _atan_q(w, u)
     e2 = (a - b) * (a + b)
     if b < 0.4 * a:
         if phi < 0.8:
@@ -82,9 +100,11 @@ def _foot_start(X: float, Y: float, a: float, b: float) -> float:
             else:
                 sd = math.sqrt(disc)
                 yc = np.cbrt(hq + sd) + np.cbrt(hq - sd)
-            phi = math.asin(min(max(yc * (1.0 / b), 0.0), 1.0))
+            sv = min(max(yc * (1.0 / b), 0.0), 1.0)
+            phi = _atan_q(sv, math.sqrt(1.0 - sv * sv))
     elif e2 < 0.0:
-        phi = min(phi, math.asin(min(b * Y / -e2, 1.0)))
+        sv = min(b * Y / -e2, 1.0)
+        phi = min(phi, _atan_q(sv, math.sqrt(1.0 - sv * sv)))
     return phi
 
 
@@ -96,13 +116,15 @@ def _foot(X: float, Y: float, a: float, b: float, phi: float) -> tuple[float, fl
     quadrant, φ ∈ [0, π/2], where it is the only root of g(φ) = b Y cos φ − (a X − e² cos φ)
     sin φ (e² = a² − b²; g = −D'(φ)/2 with D = ‖p − X(φ)‖²) for X, Y > 0 (Eberly), with
     g > 0 left of it. Newton's method on g from `phi` (a warm start; NaN or outside
-    [0, π/2]: the cold start :func:`_foot_start`), safeguarded by a bracket narrowed by the
-    sign of g at every iterate: where a Newton step leaves the bracket, or the iterate is no
-    minimum of D (D'' ≤ 0), the bracket is bisected. It stops when a Newton step at a
-    minimum is at most ``_FOOT_TOL`` rad; that step is applied to cos φ and sin φ to second
-    order (error ≤ δ³/6), and Newton's quadratic convergence leaves the angle within ≈ K·δ²
-    of the root (K = |g''/2g'|): the distance (stationary in φ) is exact to rounding. On the
-    axes inside the evolute (Y = 0, a X < e²; X = 0, b Y < −e²) the foot is in closed form.
+    [0, π/2]: the cold start :func:`_foot_start`), its cosine and sine carried along by
+    rotating them through each step (a Taylor series exact to rounding for steps up to
+    0.1 rad; larger steps call cos and sin), safeguarded by a bracket narrowed by the sign of
+    g at every iterate: where a Newton step leaves the bracket, or the iterate is no minimum
+    of D (D'' ≤ 0), the bracket is bisected. It stops when a Newton step at a minimum is at
+    most ``_FOOT_TOL`` rad; that step is applied to cos φ and sin φ to second order (error
+    ≤ δ³/6), and Newton's quadratic convergence leaves the angle within ≈ K·δ² of the root
+    (K = |g''/2g'|): the distance (stationary in φ) is exact to rounding. On the axes inside
+    the evolute (Y = 0, a X < e²; X = 0, b Y < −e²) the foot is in closed form.
 
     Returns
     -------
@@ -122,15 +144,16 @@ def _foot(X: float, Y: float, a: float, b: float, phi: float) -> tuple[float, fl
         return math.atan2(s, c), c, s
     if not (phi >= 0.0 and phi <= _HALF_PI):
         phi = _foot_start(X, Y, a, b)
+    c = math.cos(phi)
+    s = math.sin(phi)
     lo = 0.0
     hi = _HALF_PI
     for _ in range(_FOOT_MAX_ITER):
-        c = math.cos(phi)
-        s = math.sin(phi)
         m = ax - e2 * c
         g = by * c - s * m                      # > 0 left of the root
         h = s * (e2 * s + by) + c * m           # D''(φ)/2, > 0 at a minimum
         new = math.nan
+        st = 0.0
         if h > 0.0:
             st = g / h
             if abs(st) <= _FOOT_TOL:
@@ -141,12 +164,22 @@ def _foot(X: float, Y: float, a: float, b: float, phi: float) -> tuple[float, fl
             hi = phi
         elif g > 0.0:
             lo = phi
-        if not (new >= lo and new <= hi):
+        if not (new >= lo and new <= hi):       # bisect
             new = 0.5 * (lo + hi)
-        if hi - lo <= 1e-15 or math.isnan(g):    # the bracket has closed (or NaN input)
+            st = new - phi
+        if hi - lo <= 1e-15 or math.isnan(g):   # the bracket has closed (or NaN input)
             phi = new
             break
         phi = new
+        if abs(st) <= 0.1:                      # rotate (c, s) by st
+            t2 = st * st
+            cd = 1.0 - t2 * (0.5 - t2 * (1.0 / 24.0 - t2 * (1.0 / 720.0 - t2 * (1.0 / 40320.0))))
+            sd = st * (1.0 - t2 * (1.0 / 6.0 - t2 * (1.0 / 120.0 - t2 * (
+                1.0 / 5040.0 - t2 * (1.0 / 362880.0)))))
+            c, s = c * cd - s * sd, s * cd + c * sd
+        else:
+            c = math.cos(phi)
+            s = math.sin(phi)
     return phi, math.cos(phi), math.sin(phi)
 
 
@@ -474,3 +507,109 @@ def _predicted_small(step2: float, prev_step2: float, tol2: float) -> bool:
         return False
     rho = math.sqrt(rho2)
     return step2 * rho2 <= tol2 * (1.0 - rho) ** 2
+
+
+@kernel(error_model="numpy")
+def _finish(pts: np.ndarray, off: np.ndarray, q: np.ndarray, G: np.ndarray,
+            status: np.ndarray, max_axis_span: float
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The fits of :func:`_odr`'s results: parameters in the convention (a ≥ b, θ ∈ [0, π)),
+    rms, covariance and whether each is a fit.
+
+    The covariance is σ̂²·(JᵀJ)⁻¹, σ̂² = SSR/(n − 5), symmetrised; where θ is not determined
+    (JᵀJ's θθ entry negligible, or the axes equal to 1e-7, the same measure: θθ ∝ (a − b)²)
+    θ is held for the inverse and its variance is inf, its covariances 0. A set is no fit
+    where its status is not ``OK``, a parameter is not finite, an axis is not positive, the
+    covariance is undefined (JᵀJ not positive definite) or the major axis exceeds
+    `max_axis_span` times the points' span (bounding-box diagonal).
+
+    Returns
+    -------
+    params, rms, cov, ok : numpy.ndarray
+        (k, 5), (k,), (k, 5, 5), (k,) of int64 (1 where a fit).
+    """
+    k = q.shape[0]
+    qn = q.copy()
+    rms = np.zeros(k)
+    cov = np.zeros((k, 5, 5))
+    ok = np.zeros(k, np.int64)
+    Gi = np.zeros((6, 6))
+    col = np.empty(5)
+    for j in range(k):
+        if status[j] != OK:
+            continue
+        lo = off[j]
+        hi = off[j + 1]
+        n = hi - lo
+        ssr = max(G[j, 5, 5], 0.0)
+        sigma2 = ssr / (n - 5)
+        a = q[j, 2]
+        b = q[j, 3]
+        fin = True
+        for i in range(5):
+            fin = fin and math.isfinite(q[j, i])
+        if not (fin and a > 0.0 and b > 0.0):
+            continue
+        free = _theta_free(G[j]) or abs(a - b) <= 1e-7 * max(abs(a), abs(b))
+        good = True
+        for c in range(5):                      # column c of (JᵀJ)⁻¹: JᵀJ x = e_c
+            for u in range(5):
+                for v in range(5):
+                    Gi[u, v] = G[j, u, v]
+                Gi[u, 5] = -1.0 if u == c else 0.0
+            if free and c == 4:
+                for u in range(5):
+                    cov[j, u, 4] = 0.0
+                continue
+            if not _solve(Gi, 0.0, free, col):
+                good = False
+                break
+            for u in range(5):
+                cov[j, u, c] = col[u]
+        if not good:
+            continue
+        for u in range(5):
+            for v in range(u, 5):
+                m = 0.5 * sigma2 * (cov[j, u, v] + cov[j, v, u])
+                cov[j, u, v] = m
+                cov[j, v, u] = m
+        if free:
+            for u in range(5):
+                cov[j, 4, u] = 0.0
+                cov[j, u, 4] = 0.0
+            cov[j, 4, 4] = math.inf
+        for u in range(4):
+            for v in range(4):
+                fin = fin and math.isfinite(cov[j, u, v])
+        ulo = math.inf
+        uhi = -math.inf
+        vlo = math.inf
+        vhi = -math.inf
+        for i in range(lo, hi):
+            ulo = min(ulo, pts[i, 0])
+            uhi = max(uhi, pts[i, 0])
+            vlo = min(vlo, pts[i, 1])
+            vhi = max(vhi, pts[i, 1])
+        span = math.hypot(uhi - ulo, vhi - vlo)
+        if not (fin and max(a, b) <= max_axis_span * max(span, 1e-300)):
+            continue
+        th = q[j, 4]
+        if b > a:                               # the same ellipse with a ≥ b
+            qn[j, 2] = b
+            qn[j, 3] = a
+            th += _HALF_PI
+            for u in range(5):
+                t = cov[j, 2, u]
+                cov[j, 2, u] = cov[j, 3, u]
+                cov[j, 3, u] = t
+            for u in range(5):
+                t = cov[j, u, 2]
+                cov[j, u, 2] = cov[j, u, 3]
+                cov[j, u, 3] = t
+        th = th % math.pi
+        if th >= math.pi or th < 0.0:           # (rounding of the wrap)
+            th = 0.0
+        qn[j, 4] = th
+        rms[j] = math.sqrt(ssr / n)
+        ok[j] = 1
+    return qn, rms, cov, ok

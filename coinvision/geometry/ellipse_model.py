@@ -78,6 +78,15 @@ class Ellipse:
         cx, cy, a, b, theta = _normalised(self.cx, self.cy, self.a, self.b, self.theta)
         self.__dict__.update(cx=cx, cy=cy, a=a, b=b, theta=theta)   # frozen: not setattr
 
+    @classmethod
+    def _trusted(cls, cx: float, cy: float, a: float, b: float, theta: float) -> Ellipse:
+        """The ellipse from Python floats already in the convention (finite, a ≥ b > 0,
+        θ ∈ [0, π): the compiled fits' results, checked there), without the constructor's
+        checks (a tenth of its cost: the batched fits build one per set)."""
+        e = object.__new__(cls)
+        e.__dict__.update(cx=cx, cy=cy, a=a, b=b, theta=theta)
+        return e
+
     # ----------------------------------------------------------------------------- properties
     @property
     def axis_ratio(self) -> float:
@@ -237,6 +246,15 @@ class EllipseFit:
 
     def __bool__(self) -> bool:
         return True
+
+    @classmethod
+    def _trusted(cls, ellipse: Ellipse, rms: float, cov: np.ndarray, n_points: int,
+                 method: str) -> EllipseFit:
+        """The fit from fields already checked (the batched fits: one per set), without the
+        dataclass constructor's per-field cost."""
+        f = object.__new__(cls)
+        f.__dict__.update(ellipse=ellipse, rms=rms, cov=cov, n_points=n_points, method=method)
+        return f
 
     @property
     def se_axis_ratio(self) -> float:
