@@ -50,7 +50,7 @@ def _normalised(cx: float, cy: float, a: float, b: float,
     return cx, cy, a, b, theta
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class Ellipse:
     """An ellipse in image coordinates (docs/conventions.md §1).
 
@@ -74,9 +74,16 @@ class Ellipse:
     b: float
     theta: float
 
-    def __post_init__(self) -> None:
-        cx, cy, a, b, theta = _normalised(self.cx, self.cy, self.a, self.b, self.theta)
-        self.__dict__.update(cx=cx, cy=cy, a=a, b=b, theta=theta)   # frozen: not setattr
+    def __init__(self, cx: float, cy: float, a: float, b: float, theta: float) -> None:
+        # written out (not the dataclass's __init__ and a __post_init__): a third of the cost,
+        # and every fit builds ellipses; frozen, so the fields go into __dict__ directly
+        cx, cy, a, b, theta = _normalised(cx, cy, a, b, theta)
+        d = self.__dict__
+        d["cx"] = cx
+        d["cy"] = cy
+        d["a"] = a
+        d["b"] = b
+        d["theta"] = theta
 
     @classmethod
     def _trusted(cls, cx: float, cy: float, a: float, b: float, theta: float) -> Ellipse:
