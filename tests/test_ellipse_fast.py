@@ -158,17 +158,17 @@ def test_kernel_step_matches_lapack(rng: np.random.Generator) -> None:
         for lam in (0.0, 1e-3, 10.0):
             Hd = H + lam * np.diag(np.diag(H))
             got = np.empty(5)
-            assert K._solve(G, lam, False, got)
+            assert K._solve(G, lam, False, got, np.empty((5, 7)))
             np.testing.assert_allclose(got, -np.linalg.solve(Hd, g), rtol=1e-9, atol=1e-12)
             assert K._quad(G, got) == pytest.approx(float(got @ H @ got))
         got = np.empty(5)                      # θ held: the 4×4 system, no θ step
-        assert K._solve(G, 0.0, True, got)
+        assert K._solve(G, 0.0, True, got, np.empty((5, 7)))
         np.testing.assert_allclose(got[:4], -np.linalg.solve(H[:4, :4], g[:4]), rtol=1e-9,
                                    atol=1e-12)
         assert got[4] == 0.0
     G = np.zeros((6, 6))
     G[:5, :5] = np.diag([1.0, 1.0, -1.0, 1.0, 1.0])      # indefinite: no step
-    assert not K._solve(G, 0.0, False, np.empty(5))
+    assert not K._solve(G, 0.0, False, np.empty(5), np.empty((5, 7)))
 
 
 _SAME_SOURCE = """

@@ -57,7 +57,6 @@ from coinvision.geometry.ellipse_distance import (  # noqa: F401  (re-exported)
     _feet,
     _foot,
     _foot_local,
-    _foot_start,
     _local,
     _sampson_gram,
     _sampson_residuals_jacobian,

@@ -34,12 +34,45 @@ from coinvision.geometry.ellipse import (
     fit_ellipse,
     fit_ellipse_cv2,
 )
-from coinvision.geometry.ellipse_kernels import FAILED, RULE_BATCH, _finish, _odr  # noqa: F401
+from coinvision.geometry.ellipse_kernels import FAILED, OK, RULE_BATCH, _odr  # noqa: F401
 
 _HALF_PI = 0.5 * math.pi
 #: Most evaluations (Gauss–Newton steps and halvings) of a refinement before it is left to
 #: ``fit_ellipse``.
 _MAX_ITER = 12
+
+
+def _theta_free(G: np.ndarray) -> np.ndarray:
+    """Where θ is not determined (JᵀJ's θθ entry negligible: a circle), per Gram matrix."""
+    diag = np.einsum("kii->ki", G[:, :4, :4])
+    return G[:, 4, 4] <= 1e-14 * np.maximum(diag.max(axis=1), 1e-300)
+
+
+def _pin_theta(H: np.ndarray, free: np.ndarray) -> None:
+    """Where θ is free (a circle), make JᵀJ (k, 5, 5) regular by fixing θ: its row and column
+    zero, its diagonal 1 (in place)."""
+    H[free, 4, :] = 0.0
+    H[free, :, 4] = 0.0
+    H[free, 4, 4] = 1.0
+
+
+def _per_matrix(fn, H: np.ndarray, *args: np.ndarray) -> np.ndarray:
+    """``fn(H, *args)`` over the stack; if a matrix is singular, matrix by matrix, NaN for
+    the singular ones."""
+    with np.errstate(all="ignore"):
+        try:
+            return fn(H, *args)
+        except np.linalg.LinAlgError:
+            out = None
+            for i in range(len(H)):
+                try:
+                    r = fn(H[i], *(a[i] for a in args))
+                except np.linalg.LinAlgError:
+                    continue
+                if out is None:
+                    out = np.full((len(H), *np.shape(r)), np.nan)
+                out[i] = r
+            return out if out is not None else np.full(H.shape, np.nan)
 
 
 def refine_ellipses(points: Sequence[np.ndarray], starts: Sequence[Ellipse], *,
@@ -163,11 +196,10 @@ def _batch(points: list[np.ndarray], starts: list[Ellipse], refine: np.ndarray,
            cfg: EllipseFitConfig) -> None:
     """All sets through the one refinement kernel (:func:`~coinvision.geometry.
     ellipse_kernels._odr`, ``RULE_BATCH``): Gauss–Newton on the sets to refine, a step that
-    raises the sum of squares halved; the others only evaluated; then their fits
-    (:func:`~coinvision.geometry.ellipse_kernels._finish`). A set whose residuals are not
+    raises the sum of squares halved; the others only evaluated. A set whose residuals are not
     finite, whose step is not finite or whose axes turn non-positive, which has not
-    converged in `max_iter` evaluations, or whose fit fails a guard (undefined covariance,
-    absurd axes), is left to the fallback (``out`` None)."""
+    converged in `max_iter` evaluations, or whose fit fails a guard (:func:`_finish_many`),
+    is left to the fallback (``out`` None)."""
     counts = [len(p) for p in points]
     off = np.zeros(len(points) + 1, np.int64)
     np.cumsum(counts, out=off[1:])
@@ -175,9 +207,56 @@ def _batch(points: list[np.ndarray], starts: list[Ellipse], refine: np.ndarray,
     q0 = np.array([(s.cx, s.cy, s.a, s.b, s.theta) for s in starts], float)
     q, G, status = _odr(pts, off, q0, refine.astype(np.int64), RULE_BATCH, 0.0,
                         float(cfg.step_tol), int(max(max_iter, 1)), False)
-    qn, rms, cov, ok = _finish(pts, off, q, G, status, float(cfg.max_axis_span))
-    par = qn.tolist()
-    rl = rms.tolist()
-    for j in np.flatnonzero(ok).tolist():
-        out[idx[j]] = EllipseFit._trusted(Ellipse._trusted(*par[j]), rl[j], cov[j],
-                                          counts[j], methods[j])
+    done = np.flatnonzero(status == OK)
+    cnt = np.array(counts)
+    fits = _finish_many(q[done], G[done], cnt[done], [points[j] for j in done],
+                        [methods[j] for j in done], cfg)
+    for j, f in zip(done.tolist(), fits):
+        if f is not None:
+            out[idx[j]] = f
+
+
+def _finish_many(q: np.ndarray, G: np.ndarray, counts: np.ndarray, points: list[np.ndarray],
+                 methods: list[str], cfg: EllipseFitConfig) -> list[EllipseFit | None]:
+    """The EllipseFits at converged parameters (a ≥ b, θ ∈ [0, π)); None where a guard fails
+    (non-finite, non-positive axes, undefined covariance, absurd axes)."""
+    if not len(q):
+        return []
+    n = counts.astype(float)
+    ssr = np.maximum(G[:, 5, 5], 0.0)
+    sigma2 = ssr / (n - 5)
+    H = G[:, :5, :5].copy()
+    # θ is not determined for a circle: JᵀJ's θθ entry negligible, or (its JᵀJ taken one
+    # step before) axes equal to 1e-7, the same measure (θθ ∝ (a − b)²)
+    free = _theta_free(G) | (np.abs(q[:, 2] - q[:, 3]) <= 1e-7 * np.abs(q[:, 2:4]).max(axis=1))
+    _pin_theta(H, free)
+    cov = _per_matrix(np.linalg.inv, H)
+    cov = (0.5 * sigma2)[:, None, None] * (cov + cov.transpose(0, 2, 1))
+    cov[free, 4, :] = 0.0
+    cov[free, :, 4] = 0.0
+    cov[free, 4, 4] = math.inf
+    first = np.concatenate(([0], np.cumsum(counts)[:-1]))
+    allp = np.concatenate(points)
+    span = np.hypot(*(np.maximum.reduceat(allp, first) - np.minimum.reduceat(allp, first)).T)
+    ok = (np.isfinite(q).all(axis=1) & (q[:, 2] > 0) & (q[:, 3] > 0)
+          & np.isfinite(cov[:, :4, :4]).all(axis=(1, 2))
+          & (np.maximum(q[:, 2], q[:, 3]) <= cfg.max_axis_span * np.maximum(span, 1e-300)))
+    swap = q[:, 3] > q[:, 2]                      # the same ellipse with a ≥ b
+    if swap.any():
+        perm = [0, 1, 3, 2, 4]
+        cov[swap] = cov[swap][:, perm][:, :, perm]
+        q = q.copy()
+        q[swap, 2], q[swap, 3] = q[swap, 3], q[swap, 2].copy()
+        q[swap, 4] += _HALF_PI
+    q[:, 4] %= math.pi
+    # θ into [0, π) as Ellipse would (the rounding of the wrap to 0): then the results are in
+    # the convention, checked above, and built without the constructors' checks
+    q[q[:, 4] >= math.pi, 4] = 0.0
+    rms = np.sqrt(ssr / n).tolist()
+    par = q.tolist()
+    nl = counts.tolist()
+    out: list[EllipseFit | None] = []
+    for i, good in enumerate(ok.tolist()):
+        out.append(EllipseFit._trusted(Ellipse._trusted(*par[i]), rms[i], cov[i], nl[i],
+                                       methods[i]) if good else None)
+    return out

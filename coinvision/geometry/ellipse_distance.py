@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from coinvision.geometry.ellipse_kernels import _feet, _foot, _foot_start  # noqa: F401
+from coinvision.geometry.ellipse_kernels import _feet, _foot  # noqa: F401
 
 
 def _foot_local(xl: np.ndarray, yl: np.ndarray, a: float,

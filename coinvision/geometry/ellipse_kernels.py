@@ -55,60 +55,6 @@ _FOOT_MAX_ITER = 64
 
 
 @kernel(error_model="numpy")
-def _atan_q(w: float, u: float) -> float:
-    """atan2(w, u) for u, w ≥ 0 (not both 0) to ~1e-5 rad: a start only (a fifth of libm's
-    atan2 cost); odd minimax polynomial on [0, 1], reflected about π/4."""
-    if w <= u:
-        z = w / u
-    else:
-        z = u / w
-    z2 = z * z
-    t = z * (0.99997726 + z2 * (-0.33262347 + z2 * (0.19354346 + z2 * (
-        -0.11643287 + z2 * (0.05265332 - 0.01172120 * z2)))))
-    return t if w <= u else _HALF_PI - t
-
-
-@kernel(error_model="numpy")
-def _foot_start(X: float, Y: float, a: float, b: float) -> float:
-    """Starting foot angle in [0, π/2] for a point (X, Y) ≥ 0 on x²/a² + y²/b² = 1.
-
-    The radial guess atan2(a Y, b X) (exact on the curve, here to ~1e-5 rad: a start); near
-    the major vertex (guess below 0.8 rad, b < 0.4 a) the foot on the osculating parabola
-    x = a − y²/(2R), R = b²/a, instead: the largest root of y³ + p y − q = 0,
-    p = 2R (X − a + R), q = 2R² Y (Cardano, or the trigonometric form for three real roots
-    inside the evolute's cusp), φ = arcsin(y/b) — where the radial guess leaves Newton's
-    basin on thin ellipses. For b > a (inside an iteration) the on-axis solution near the
-    cusp on the v axis, arcsin(b Y / (b² − a²)), caps the guess.
-    """
-    u = b * X
-    w = a * Y
-    if not (u > 0.0 or w > 0.0):                # the centre: a foot on the minor axis
-        return _HALF_PI
-    phi = _atan_q(w, u)
-    e2 = (a - b) * (a + b)
-    if b < 0.4 * a:
-        if phi < 0.8:
-            R = b * b / a
-            p = (X - (a - R)) * (2.0 * R)
-            hq = 0.5 * (Y * (2.0 * R * R))
-            p3 = p * (1.0 / 3.0)
-            disc = hq * hq + p3 * p3 * p3
-            if disc < 0.0:                      # three real roots (then p < 0)
-                rr = math.sqrt(-p3)
-                arg = min(max(hq / (rr * rr * rr), -1.0), 1.0)
-                yc = 2.0 * rr * math.cos(math.acos(arg) * (1.0 / 3.0))
-            else:
-                sd = math.sqrt(disc)
-                yc = np.cbrt(hq + sd) + np.cbrt(hq - sd)
-            sv = min(max(yc * (1.0 / b), 0.0), 1.0)
-            phi = _atan_q(sv, math.sqrt(1.0 - sv * sv))
-    elif e2 < 0.0:
-        sv = min(b * Y / -e2, 1.0)
-        phi = min(phi, _atan_q(sv, math.sqrt(1.0 - sv * sv)))
-    return phi
-
-
-@kernel(error_model="numpy")
 def _foot(X: float, Y: float, a: float, b: float, phi: float) -> tuple[float, float, float]:
     """The foot angle of a first-quadrant point (X, Y) ≥ 0 on x²/a² + y²/b² = 1 (a, b > 0).
 
@@ -116,7 +62,7 @@ def _foot(X: float, Y: float, a: float, b: float, phi: float) -> tuple[float, fl
     quadrant, φ ∈ [0, π/2], where it is the only root of g(φ) = b Y cos φ − (a X − e² cos φ)
     sin φ (e² = a² − b²; g = −D'(φ)/2 with D = ‖p − X(φ)‖²) for X, Y > 0 (Eberly), with
     g > 0 left of it. Newton's method on g from `phi` (a warm start; NaN or outside
-    [0, π/2]: the cold start :func:`_foot_start`), its cosine and sine carried along by
+    [0, π/2]: the cold start below), its cosine and sine carried along by
     rotating them through each step (a Taylor series exact to rounding for steps up to
     0.1 rad; larger steps call cos and sin), safeguarded by a bracket narrowed by the sign of
     g at every iterate: where a Newton step leaves the bracket, or the iterate is no minimum
@@ -143,7 +89,48 @@ def _foot(X: float, Y: float, a: float, b: float, phi: float) -> tuple[float, fl
         c = math.sqrt(max(1.0 - s * s, 0.0))
         return math.atan2(s, c), c, s
     if not (phi >= 0.0 and phi <= _HALF_PI):
-        phi = _foot_start(X, Y, a, b)
+        # the cold start: the radial guess atan2(a Y, b X) (exact on the curve); near the
+        # major vertex (guess below 0.8 rad, tan 0.8 = 1.0296…, b < 0.4 a) the foot on the
+        # osculating parabola x = a − y²/(2R), R = b²/a, instead: the largest root of
+        # y³ + p y − q = 0, p = 2R (X − a + R), q = 2R² Y (Cardano, or the trigonometric
+        # form for three real roots inside the evolute's cusp), φ = arcsin(y/b) — where the
+        # radial guess leaves Newton's basin on thin ellipses; for b > a (inside an
+        # iteration) the on-axis solution near the cusp on the v axis, arcsin(bY/(b² − a²)),
+        # caps the guess. The angle as atan2(w, u) of a direction (u, w) ≥ 0, to ~2e-6 rad
+        # (a start: an odd minimax polynomial on [0, 1] reflected about π/4, a fifth of
+        # libm's atan2 cost)
+        u = b * X
+        w = a * Y
+        if b < 0.4 * a:
+            if w < 1.0296385570503641 * u:
+                R = b * b / a
+                p = (X - (a - R)) * (2.0 * R)
+                hq = 0.5 * (Y * (2.0 * R * R))
+                p3 = p * (1.0 / 3.0)
+                disc = hq * hq + p3 * p3 * p3
+                if disc < 0.0:                  # three real roots (then p < 0)
+                    rr = math.sqrt(-p3)
+                    arg = min(max(hq / (rr * rr * rr), -1.0), 1.0)
+                    yc = 2.0 * rr * math.cos(math.acos(arg) * (1.0 / 3.0))
+                else:
+                    sd = math.sqrt(disc)
+                    yc = np.cbrt(hq + sd) + np.cbrt(hq - sd)
+                w = min(max(yc * (1.0 / b), 0.0), 1.0)
+                u = math.sqrt(1.0 - w * w)
+        elif e2 < 0.0:
+            sv = min(by / -e2, 1.0)
+            cv = math.sqrt(1.0 - sv * sv)
+            if sv * u < w * cv:
+                w = sv
+                u = cv
+        if not (u > 0.0 or w > 0.0):            # the centre: a foot on the minor axis
+            phi = _HALF_PI
+        else:
+            z = w / u if w <= u else u / w
+            z2 = z * z
+            t = z * (0.99997726 + z2 * (-0.33262347 + z2 * (0.19354346 + z2 * (
+                -0.11643287 + z2 * (0.05265332 - 0.01172120 * z2)))))
+            phi = t if w <= u else _HALF_PI - t
     c = math.cos(phi)
     s = math.sin(phi)
     lo = 0.0
@@ -258,75 +245,56 @@ def _gram(pts: np.ndarray, lo: int, hi: int, q: np.ndarray, phi: np.ndarray,
 
 
 @kernel(error_model="numpy")
-def _solve(G: np.ndarray, lam: float, pin: bool, out: np.ndarray) -> bool:
+def _solve(G: np.ndarray, lam: float, pin: bool, out: np.ndarray, W: np.ndarray) -> bool:
     """δ = −(H + λ·D)⁻¹·g (in ``out``) for H = G[:5, :5], g = G[:5, 5], D = diag(H) floored
     at 1e-12·trace(H) (λ > 0 only); with `pin`, θ is held (its row and column of H zero, its
-    diagonal 1, g's entry 0). Cholesky; False if H + λ·D is not (numerically) positive
-    definite or the step is not finite."""
-    A = np.empty((5, 5))
-    rhs = np.empty(5)
-    for i in range(5):
-        for j in range(5):
-            A[i, j] = G[i, j]
-        rhs[i] = -G[i, 5]
+    diagonal 1, g's entry 0). Cholesky in place in the work array ``W`` (5, 7); False if
+    H + λ·D is not (numerically) positive definite or the step is not finite."""
+    m = out.shape[0]                            # (= 5; a run-time bound: no unrolling)
+    for i in range(m):
+        for j in range(m):
+            W[i, j] = G[i, j]
+        W[i, m] = -G[i, 5]
     if pin:
-        for i in range(5):
-            A[4, i] = 0.0
-            A[i, 4] = 0.0
-        A[4, 4] = 1.0
-        rhs[4] = 0.0
+        for i in range(m):
+            W[m - 1, i] = 0.0
+            W[i, m - 1] = 0.0
+        W[m - 1, m - 1] = 1.0
+        W[m - 1, m] = 0.0
     if lam > 0.0:
-        fl = 1e-12 * (A[0, 0] + A[1, 1] + A[2, 2] + A[3, 3] + A[4, 4])
-        for i in range(5):
-            A[i, i] += lam * max(A[i, i], fl)
-    L = np.zeros((5, 5))
-    for j in range(5):
-        s = A[j, j]
+        fl = 0.0
+        for i in range(m):
+            fl += W[i, i]
+        fl *= 1e-12
+        for i in range(m):
+            W[i, i] += lam * max(W[i, i], fl)
+    for j in range(m):                          # L in the lower triangle
+        s = W[j, j]
         for k in range(j):
-            s -= L[j, k] * L[j, k]
+            s -= W[j, k] * W[j, k]
         if not s > 0.0:
             return False
         d = math.sqrt(s)
-        L[j, j] = d
-        for i in range(j + 1, 5):
-            t = A[i, j]
+        W[j, j] = d
+        for i in range(j + 1, m):
+            t = W[i, j]
             for k in range(j):
-                t -= L[i, k] * L[j, k]
-            L[i, j] = t / d
-    z = np.empty(5)
-    for i in range(5):
-        t = rhs[i]
+                t -= W[i, k] * W[j, k]
+            W[i, j] = t / d
+    for i in range(m):                          # L z = rhs (z in column m + 1)
+        t = W[i, m]
         for k in range(i):
-            t -= L[i, k] * z[k]
-        z[i] = t / L[i, i]
-    for i in range(4, -1, -1):
-        t = z[i]
-        for k in range(i + 1, 5):
-            t -= L[k, i] * out[k]
-        out[i] = t / L[i, i]
-    for i in range(5):
+            t -= W[i, k] * W[k, m + 1]
+        W[i, m + 1] = t / W[i, i]
+    for i in range(m - 1, -1, -1):              # Lᵀ out = z
+        t = W[i, m + 1]
+        for k in range(i + 1, m):
+            t -= W[k, i] * out[k]
+        out[i] = t / W[i, i]
+    for i in range(m):
         if not math.isfinite(out[i]):
             return False
     return True
-
-
-@kernel(error_model="numpy")
-def _quad(G: np.ndarray, d: np.ndarray) -> float:
-    """dᵀ·H·d for H = G[:5, :5]."""
-    t = 0.0
-    for i in range(5):
-        r = 0.0
-        for j in range(5):
-            r += G[i, j] * d[j]
-        t += d[i] * r
-    return t
-
-
-@kernel(error_model="numpy")
-def _theta_free(G: np.ndarray) -> bool:
-    """θ is not determined (JᵀJ's θθ entry negligible: a circle)."""
-    m = max(G[0, 0], G[1, 1], G[2, 2], G[3, 3], 1e-300)
-    return G[4, 4] <= 1e-14 * m
 
 
 @kernel(error_model="numpy")
@@ -354,8 +322,9 @@ def _odr(pts: np.ndarray, off: np.ndarray, q0: np.ndarray, refine: np.ndarray, r
     max_iter : int
         Most evaluations (``RULE_BATCH``) or accepted steps (``RULE_LM``).
     predict_stop : bool
-        ``RULE_LM``: also stop when the steps still to come, predicted from the linear rate
-        of the last two (ρ ≤ 0.3), are below the tolerance.
+        ``RULE_LM``: also stop when the steps still to come, predicted for linear
+        convergence at the observed rate ρ = √(δᵀHδ / previous δᵀHδ) ≤ 0.3, are below the
+        tolerance: the distance left after this step, ρ/(1 − ρ) times this step.
 
     Returns
     -------
@@ -368,29 +337,143 @@ def _odr(pts: np.ndarray, off: np.ndarray, q0: np.ndarray, refine: np.ndarray, r
     G_out = np.zeros((k, 6, 6))
     status = np.zeros(k, np.int64)
     phi = np.full(pts.shape[0], np.nan)
-    G = np.empty((6, 6))
-    Gn = np.empty((6, 6))
+    G = np.empty((6, 6))                         # at the current iterate p
+    Gn = np.empty((6, 6))                        # at the candidate q
     p = np.empty(5)
     q = np.empty(5)
     d = np.empty(5)
     last = np.empty(5)
+    W = np.empty((5, 7))
     tol2 = step_tol * step_tol
+    lm = rule == RULE_LM
     for j in range(k):
         lo = off[j]
         hi = off[j + 1]
         n = hi - lo
         for i in range(5):
-            p[i] = q0[j, i]
-        _gram(pts, lo, hi, p, phi, G)
-        ssr = G[5, 5]
+            q[i] = q0[j, i]
         st = OK
-        if refine[j] == 0 or not math.isfinite(ssr):
-            st = OK if math.isfinite(ssr) else NOT_FINITE
-        elif rule == RULE_BATCH:
-            st = _batch_rule(pts, lo, hi, n, p, G, Gn, q, d, last, phi, tol2, max_iter)
-        else:
-            st = _lm_rule(pts, lo, hi, n, p, G, Gn, q, d, phi, lam0, tol2, max_iter,
-                          predict_stop)
+        lam = lam0 if lm else 0.0
+        prev_step2 = math.inf
+        step2 = 0.0
+        ssr = math.inf
+        n_eval = 0
+        n_acc = 0
+        floor = (1e-13) ** 2 * n                 # exact data: nothing left to gain
+        while True:
+            # ---- evaluate the candidate q (the start first): the one evaluation site
+            _gram(pts, lo, hi, q, phi, Gn)
+            n_eval += 1
+            take = n_eval == 1
+            if n_eval == 1:
+                if not math.isfinite(Gn[5, 5]):
+                    st = NOT_FINITE
+                if refine[j] == 0 or st != OK:
+                    for i in range(5):
+                        p[i] = q[i]
+                    for u in range(6):
+                        for v in range(6):
+                            G[u, v] = Gn[u, v]
+                    break
+            elif not lm:                         # descent, else halve the step
+                if Gn[5, 5] <= ssr * (1.0 + 1e-12) + 1e-300:
+                    take = True
+                else:
+                    big = 0.0
+                    for i in range(5):
+                        last[i] *= 0.5
+                        q[i] = p[i] + last[i]
+                        big = max(big, abs(last[i]))
+                    if big < 1e-12 or n_eval >= max_iter:
+                        st = NOT_CONVERGED
+                        break
+                    continue
+            elif math.isfinite(Gn[5, 5]) and Gn[5, 5] <= ssr:
+                prev_step2 = step2
+                lam = 0.0 if lam < 1e-5 else 0.1 * lam
+                take = True
+            else:
+                lam = max(10.0 * lam, 1e-6)
+            if take:                             # q is the new iterate
+                for i in range(5):
+                    p[i] = q[i]
+                for u in range(6):
+                    for v in range(6):
+                        G[u, v] = Gn[u, v]
+                ssr = G[5, 5]
+                if n_eval > 1:
+                    n_acc += 1
+                if lm and n_acc >= max_iter:
+                    st = NOT_CONVERGED
+                    break
+                if lm and ssr <= floor:
+                    break
+            elif lam > 1e8:            # no descent left: at the minimum to working precision
+                break
+            # ---- steps from p until a candidate to evaluate (or the stop)
+            stop = False
+            while True:
+                # θ held where not determined (RULE_BATCH): JᵀJ's θθ entry negligible
+                free = (not lm) and G[4, 4] <= 1e-14 * max(G[0, 0], G[1, 1], G[2, 2],
+                                                            G[3, 3], 1e-300)
+                solved = _solve(G, lam, free, d, W)   # the one solve site
+                step2 = 0.0                      # δᵀ·JᵀJ·δ
+                if solved:
+                    for u in range(5):
+                        r = 0.0
+                        for v in range(5):
+                            r += G[u, v] * d[v]
+                        step2 += d[u] * r
+                for i in range(5):
+                    q[i] = p[i] + d[i]
+                    last[i] = d[i]
+                positive = q[2] > 0.0 and q[3] > 0.0
+                if not lm:
+                    if not solved:
+                        st = FAILED
+                        stop = True
+                        break
+                    ssr_lin = max(ssr - step2, 0.0)   # the linear model's, after the step
+                    sigma2 = ssr_lin / (n - 5)
+                    t2 = tol2
+                    qa = abs(p[2])
+                    qb = abs(p[3])
+                    rho = math.sqrt(ssr_lin / n) * max(qa, qb) / min(qa, qb) ** 2
+                    if rho <= 0.1:
+                        r2 = max(rho, 1e-300) ** 2
+                        t2 = math.inf if r2 == 0.0 else t2 / r2
+                    if step2 <= t2 * sigma2 + 1e-24 * n:
+                        for i in range(5):
+                            p[i] = q[i]
+                        G[5, 5] = ssr_lin
+                        stop = True
+                    elif not (math.isfinite(step2) and positive) or n_eval >= max_iter:
+                        st = FAILED if n_eval < max_iter else NOT_CONVERGED
+                        if not (math.isfinite(step2) and positive):
+                            st = FAILED
+                        stop = True
+                    break
+                if solved and positive:
+                    sigma2 = ssr / (n - 5)
+                    small = step2 <= tol2 * sigma2
+                    if predict_stop and not small and prev_step2 < math.inf \
+                            and prev_step2 > 0.0:
+                        rho2 = step2 / prev_step2
+                        if rho2 <= 0.09:
+                            rho = math.sqrt(rho2)
+                            small = step2 * rho2 <= tol2 * sigma2 * (1.0 - rho) ** 2
+                    if lam <= 1e-4 and small:
+                        for i in range(5):
+                            p[i] = q[i]
+                        G[5, 5] = max(ssr - step2, 0.0)
+                        stop = True
+                    break                        # evaluate q
+                lam = max(10.0 * lam, 1e-6)
+                if lam > 1e8:
+                    stop = True
+                    break
+            if stop:
+                break
         status[j] = st
         for i in range(5):
             q_out[j, i] = p[i]
@@ -398,218 +481,3 @@ def _odr(pts: np.ndarray, off: np.ndarray, q0: np.ndarray, refine: np.ndarray, r
             for v in range(6):
                 G_out[j, u, v] = G[u, v]
     return q_out, G_out, status
-
-
-@kernel(error_model="numpy")
-def _batch_rule(pts: np.ndarray, lo: int, hi: int, n: int, p: np.ndarray, G: np.ndarray,
-                Gn: np.ndarray, q: np.ndarray, d: np.ndarray, last: np.ndarray,
-                phi: np.ndarray, tol2: float, max_iter: int) -> int:
-    """``RULE_BATCH`` from p with its Gram matrix G (both updated in place to the result)."""
-    n_eval = 1
-    while True:
-        ssr = G[5, 5]
-        if not _solve(G, 0.0, _theta_free(G), d):
-            return FAILED
-        step2 = _quad(G, d)
-        ssr_lin = max(ssr - step2, 0.0)          # the linear model's, after the step
-        sigma2 = ssr_lin / (n - 5)
-        t2 = tol2
-        qa = abs(p[2])
-        qb = abs(p[3])
-        rho = math.sqrt(ssr_lin / n) * max(qa, qb) / min(qa, qb) ** 2
-        if rho <= 0.1:
-            r2 = max(rho, 1e-300) ** 2
-            t2 = math.inf if r2 == 0.0 else t2 / r2
-        if step2 <= t2 * sigma2 + 1e-24 * n:
-            for i in range(5):
-                p[i] += d[i]
-            G[5, 5] = ssr_lin
-            return OK
-        if not math.isfinite(step2):
-            return FAILED
-        for i in range(5):
-            q[i] = p[i] + d[i]
-            last[i] = d[i]
-        if not (q[2] > 0.0 and q[3] > 0.0):
-            return FAILED
-        while True:                              # evaluate; halve the step while it rises
-            if n_eval >= max_iter:
-                return NOT_CONVERGED
-            _gram(pts, lo, hi, q, phi, Gn)
-            n_eval += 1
-            if Gn[5, 5] <= ssr * (1.0 + 1e-12) + 1e-300:
-                break
-            big = 0.0
-            for i in range(5):
-                last[i] *= 0.5
-                q[i] = p[i] + last[i]
-                big = max(big, abs(last[i]))
-            if big < 1e-12:
-                return NOT_CONVERGED
-        for i in range(5):
-            p[i] = q[i]
-        for u in range(6):
-            for v in range(6):
-                G[u, v] = Gn[u, v]
-
-
-@kernel(error_model="numpy")
-def _lm_rule(pts: np.ndarray, lo: int, hi: int, n: int, p: np.ndarray, G: np.ndarray,
-             Gn: np.ndarray, q: np.ndarray, d: np.ndarray, phi: np.ndarray, lam0: float,
-             tol2: float, max_iter: int, predict_stop: bool) -> int:
-    """``RULE_LM`` from p with its Gram matrix G (both updated in place to the result)."""
-    floor = (1e-13) ** 2 * n                     # exact data: nothing left to gain
-    lam = lam0
-    prev_step2 = math.inf
-    for _ in range(max_iter):
-        ssr = G[5, 5]
-        if ssr <= floor:
-            return OK
-        sigma2 = ssr / (n - 5)
-        while True:
-            if _solve(G, lam, False, d):
-                step2 = _quad(G, d)
-                for i in range(5):
-                    q[i] = p[i] + d[i]
-                if q[2] > 0.0 and q[3] > 0.0:
-                    small = lam <= 1e-4 and (step2 <= tol2 * sigma2 or (
-                        predict_stop and _predicted_small(step2, prev_step2, tol2 * sigma2)))
-                    if small:
-                        for i in range(5):
-                            p[i] = q[i]
-                        G[5, 5] = max(ssr - step2, 0.0)
-                        return OK
-                    _gram(pts, lo, hi, q, phi, Gn)
-                    if math.isfinite(Gn[5, 5]) and Gn[5, 5] <= ssr:
-                        prev_step2 = step2
-                        lam = 0.0 if lam < 1e-5 else 0.1 * lam
-                        break
-            lam = max(10.0 * lam, 1e-6)
-            if lam > 1e8:              # no descent left: at the minimum to working precision
-                return OK
-        for i in range(5):
-            p[i] = q[i]
-        for u in range(6):
-            for v in range(6):
-                G[u, v] = Gn[u, v]
-    return NOT_CONVERGED
-
-
-@kernel(error_model="numpy")
-def _predicted_small(step2: float, prev_step2: float, tol2: float) -> bool:
-    """Whether the steps still to come are predicted below the tolerance: for linear
-    convergence at the observed rate ρ = √(step2 / prev_step2) ≤ 0.3 (fast), the distance
-    left after this step, ρ/(1 − ρ) times this step, in the same norm, is at most √tol2."""
-    if not prev_step2 < math.inf or not prev_step2 > 0.0:
-        return False
-    rho2 = step2 / prev_step2
-    if rho2 > 0.09:
-        return False
-    rho = math.sqrt(rho2)
-    return step2 * rho2 <= tol2 * (1.0 - rho) ** 2
-
-
-@kernel(error_model="numpy")
-def _finish(pts: np.ndarray, off: np.ndarray, q: np.ndarray, G: np.ndarray,
-            status: np.ndarray, max_axis_span: float
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The fits of :func:`_odr`'s results: parameters in the convention (a ≥ b, θ ∈ [0, π)),
-    rms, covariance and whether each is a fit.
-
-    The covariance is σ̂²·(JᵀJ)⁻¹, σ̂² = SSR/(n − 5), symmetrised; where θ is not determined
-    (JᵀJ's θθ entry negligible, or the axes equal to 1e-7, the same measure: θθ ∝ (a − b)²)
-    θ is held for the inverse and its variance is inf, its covariances 0. A set is no fit
-    where its status is not ``OK``, a parameter is not finite, an axis is not positive, the
-    covariance is undefined (JᵀJ not positive definite) or the major axis exceeds
-    `max_axis_span` times the points' span (bounding-box diagonal).
-
-    Returns
-    -------
-    params, rms, cov, ok : numpy.ndarray
-        (k, 5), (k,), (k, 5, 5), (k,) of int64 (1 where a fit).
-    """
-    k = q.shape[0]
-    qn = q.copy()
-    rms = np.zeros(k)
-    cov = np.zeros((k, 5, 5))
-    ok = np.zeros(k, np.int64)
-    Gi = np.zeros((6, 6))
-    col = np.empty(5)
-    for j in range(k):
-        if status[j] != OK:
-            continue
-        lo = off[j]
-        hi = off[j + 1]
-        n = hi - lo
-        ssr = max(G[j, 5, 5], 0.0)
-        sigma2 = ssr / (n - 5)
-        a = q[j, 2]
-        b = q[j, 3]
-        fin = True
-        for i in range(5):
-            fin = fin and math.isfinite(q[j, i])
-        if not (fin and a > 0.0 and b > 0.0):
-            continue
-        free = _theta_free(G[j]) or abs(a - b) <= 1e-7 * max(abs(a), abs(b))
-        good = True
-        for c in range(5):                      # column c of (JᵀJ)⁻¹: JᵀJ x = e_c
-            for u in range(5):
-                for v in range(5):
-                    Gi[u, v] = G[j, u, v]
-                Gi[u, 5] = -1.0 if u == c else 0.0
-            if free and c == 4:
-                for u in range(5):
-                    cov[j, u, 4] = 0.0
-                continue
-            if not _solve(Gi, 0.0, free, col):
-                good = False
-                break
-            for u in range(5):
-                cov[j, u, c] = col[u]
-        if not good:
-            continue
-        for u in range(5):
-            for v in range(u, 5):
-                m = 0.5 * sigma2 * (cov[j, u, v] + cov[j, v, u])
-                cov[j, u, v] = m
-                cov[j, v, u] = m
-        if free:
-            for u in range(5):
-                cov[j, 4, u] = 0.0
-                cov[j, u, 4] = 0.0
-            cov[j, 4, 4] = math.inf
-        for u in range(4):
-            for v in range(4):
-                fin = fin and math.isfinite(cov[j, u, v])
-        ulo = math.inf
-        uhi = -math.inf
-        vlo = math.inf
-        vhi = -math.inf
-        for i in range(lo, hi):
-            ulo = min(ulo, pts[i, 0])
-            uhi = max(uhi, pts[i, 0])
-            vlo = min(vlo, pts[i, 1])
-            vhi = max(vhi, pts[i, 1])
-        span = math.hypot(uhi - ulo, vhi - vlo)
-        if not (fin and max(a, b) <= max_axis_span * max(span, 1e-300)):
-            continue
-        th = q[j, 4]
-        if b > a:                               # the same ellipse with a ≥ b
-            qn[j, 2] = b
-            qn[j, 3] = a
-            th += _HALF_PI
-            for u in range(5):
-                t = cov[j, 2, u]
-                cov[j, 2, u] = cov[j, 3, u]
-                cov[j, 3, u] = t
-            for u in range(5):
-                t = cov[j, u, 2]
-                cov[j, u, 2] = cov[j, u, 3]
-                cov[j, u, 3] = t
-        th = th % math.pi
-        if th >= math.pi or th < 0.0:           # (rounding of the wrap)
-            th = 0.0
-        qn[j, 4] = th
-        rms[j] = math.sqrt(ssr / n)
-        ok[j] = 1
-    return qn, rms, cov, ok
