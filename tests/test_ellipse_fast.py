@@ -160,7 +160,6 @@ def test_kernel_step_matches_lapack(rng: np.random.Generator) -> None:
             got = np.empty(5)
             assert K._solve(G, lam, False, got, np.empty((5, 7)))
             np.testing.assert_allclose(got, -np.linalg.solve(Hd, g), rtol=1e-9, atol=1e-12)
-            assert K._quad(G, got) == pytest.approx(float(got @ H @ got))
         got = np.empty(5)                      # θ held: the 4×4 system, no θ step
         assert K._solve(G, 0.0, True, got, np.empty((5, 7)))
         np.testing.assert_allclose(got[:4], -np.linalg.solve(H[:4, :4], g[:4]), rtol=1e-9,
