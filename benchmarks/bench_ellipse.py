@@ -12,7 +12,9 @@ no covariance) and
 the scipy maximum-likelihood reference (``fit_ellipse_ml``, nested, 3 contours once); also
 ``refined, batched``: :func:`coinvision.geometry.ellipse_batch.refine_ellipses` refining all
 30 contours in one call from their AMS fits (the measure stage's path), per fit; and the
-refined/cv2.fitEllipseDirect time ratio.
+refined/cv2.fitEllipseDirect time ratio. The refinements (one or batched) and the exact
+distances run in the compiled kernels of :mod:`coinvision.geometry.ellipse_kernels`, compiled
+(or loaded from numba's cache) by a warm-up call before any timing.
 
 Accuracy: RMS error in b/a over ``--trials`` seeded trials (ML on the first ``--ml-trials``;
 on those same trials the ratio refined/ML is printed), σ = 0.5 px, 300 points uniform in the
@@ -89,6 +91,10 @@ def _contour(rng: np.random.Generator, a: float, ratio: float, t0: float, t1: fl
 
 
 def speed(a: float, repeats: int) -> None:
+    warm = _contour(np.random.default_rng(0), a, 0.5, 0.0, 2 * math.pi)[1]
+    for fit in FITTERS.values():                # compile / load the kernels: not timed
+        fit(warm)
+    refine_ellipses([warm], [fit_ellipse_cv2(warm, method="ams").ellipse])
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
     print(f"Speed: µs per fit, {N_POINTS} points, σ = {SIGMA} px, a = {a:g} px (per contour the "
           f"fastest of {repeats} calls, mean over 30 contours; load average {load:.2f} on "
