@@ -2,9 +2,9 @@
 
 Each piece is checked against an independent computation: the one foot-point kernel against a
 derivative-free search of the boundary, the refinement kernel's Gram matrix against finite
-differences of the distances, its 5×5 solve against LAPACK, the Sampson shortcut against the
-exact distances where first order holds; the kernels' source run as plain Python
-(``NUMBA_DISABLE_JIT=1``) against the compiled run.
+differences of the distances, its 5×5 solve against LAPACK, the closed-form eigen step
+against LAPACK, the Sampson shortcut against the exact distances where first order holds;
+the kernels' source run as plain Python (``NUMBA_DISABLE_JIT=1``) against the compiled run.
 """
 
 from __future__ import annotations
@@ -262,6 +262,21 @@ def test_direct_fit_exact_and_first_order_residuals(rng: np.random.Generator) ->
     se_e = np.sqrt(np.diag(exact.cov))
     np.testing.assert_allclose(se_f, se_e, rtol=0.05)
     assert fast.se_axis_ratio == pytest.approx(exact.se_axis_ratio, rel=0.05)
+
+
+def test_largest_real_eigenpair_matches_lapack(rng: np.random.Generator) -> None:
+    C1inv = np.array([[0.0, 0.0, 0.5], [0.0, -1.0, 0.0], [0.5, 0.0, 0.0]])
+    for _ in range(200):
+        R = rng.normal(size=(3, 3))
+        M = C1inv @ (R @ R.T)           # the reduced Halir–Flusser matrix: real spectrum
+        lam, v = E._largest_real_eigenpair(M)
+        w, V = np.linalg.eig(M)
+        k = int(np.argmax(w.real))
+        assert lam == pytest.approx(w[k].real, rel=1e-9, abs=1e-12 * np.abs(M).max())
+        ref = V[:, k].real / np.linalg.norm(V[:, k].real)
+        assert min(np.linalg.norm(v - ref), np.linalg.norm(v + ref)) < 1e-8
+        # the ellipse condition singles it out (Fitzgibbon: exactly one eigenvalue ≥ 0)
+        assert 4 * v[0] * v[2] - v[1] ** 2 > 0
 
 
 @pytest.mark.parametrize(("ratio", "t1"), [(0.08, 2 * math.pi), (0.5, math.pi),

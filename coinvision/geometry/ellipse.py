@@ -48,9 +48,11 @@ from coinvision.geometry.ellipse_algebraic import (  # noqa: F401  (re-exported)
     _direct_normalised,
     _direct_start,
     _finish,
+    _largest_real_eigenpair,
     _prepare,
     _Prepared,
     _scale_inf_cov,
+    _sym3_eigvals,
 )
 from coinvision.geometry.ellipse_distance import (  # noqa: F401  (re-exported)
     _covariance,

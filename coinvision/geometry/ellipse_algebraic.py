@@ -74,12 +74,81 @@ _DESIGN_I = np.array([0, 0, 1, 0, 1, 2])
 _DESIGN_J = np.array([0, 1, 1, 2, 2, 2])
 
 
+def _largest_real_eigenpair(M: np.ndarray) -> tuple[float, np.ndarray] | None:
+    """The largest real eigenvalue of a real 3×3 matrix with real spectrum, and its eigenvector.
+
+    Closed form: the characteristic cubic solved by the trigonometric method (three real
+    roots), polished by Newton's method, the eigenvector as the largest cross product of two
+    rows of M − λI. None if the spectrum is not (numerically) real or the vector degenerates.
+    """
+    m = M.tolist()
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = m
+    tr = a00 + a11 + a22
+    c1 = (a00 * a11 - a01 * a10) + (a00 * a22 - a02 * a20) + (a11 * a22 - a12 * a21)
+    det = (a00 * (a11 * a22 - a12 * a21) - a01 * (a10 * a22 - a12 * a20)
+           + a02 * (a10 * a21 - a11 * a20))
+    # λ³ − tr λ² + c1 λ − det = 0; λ = μ + tr/3: μ³ + p μ + q = 0
+    sh = tr / 3.0
+    p = c1 - tr * sh
+    q = -det + sh * (c1 - 2.0 * sh * sh)
+    scale = max(abs(a) for row in m for a in row)
+    if not (p < 0.0 and math.isfinite(p) and math.isfinite(q)) or scale == 0.0:
+        return None
+    r = math.sqrt(-p / 3.0)
+    arg = max(-1.0, min(1.0, -q / (2.0 * r ** 3)))
+    lam = sh + 2.0 * r * math.cos(math.acos(arg) / 3.0)
+    for _ in range(3):     # Newton polish on the cubic
+        f = ((lam - tr) * lam + c1) * lam - det
+        df = (3.0 * lam - 2.0 * tr) * lam + c1
+        if df == 0.0:
+            break
+        dl = f / df
+        lam -= dl
+        if abs(dl) <= 1e-15 * scale:
+            break
+    r0 = (a00 - lam, a01, a02)
+    r1 = (a10, a11 - lam, a12)
+    r2 = (a20, a21, a22 - lam)
+
+    def cross(u: tuple, v: tuple) -> tuple[float, float, float]:
+        return (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
+
+    best, bn = None, 0.0
+    for u, v in ((r0, r1), (r0, r2), (r1, r2)):
+        w = cross(u, v)
+        wn = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
+        if wn > bn:
+            best, bn = w, wn
+    if best is None or not bn > 0.0 or not math.isfinite(bn):
+        return None
+    return lam, np.array(best) / math.sqrt(bn)
+
+
+def _sym3_eigvals(a00: float, a01: float, a02: float, a11: float, a12: float,
+                  a22: float) -> tuple[float, float, float]:
+    """Eigenvalues (ascending) of a real symmetric 3×3 matrix (trigonometric closed form)."""
+    p1 = a01 * a01 + a02 * a02 + a12 * a12
+    q = (a00 + a11 + a22) / 3.0
+    p2 = (a00 - q) ** 2 + (a11 - q) ** 2 + (a22 - q) ** 2 + 2.0 * p1
+    if p2 == 0.0:
+        return q, q, q
+    p = math.sqrt(p2 / 6.0)
+    b00, b11, b22 = (a00 - q) / p, (a11 - q) / p, (a22 - q) / p
+    b01, b02, b12 = a01 / p, a02 / p, a12 / p
+    detb = (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02)
+            + b02 * (b01 * b12 - b11 * b02))
+    phi = math.acos(max(-1.0, min(1.0, 0.5 * detb))) / 3.0
+    e_hi = q + 2.0 * p * math.cos(phi)
+    e_lo = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+    return e_lo, 3.0 * q - e_lo - e_hi, e_hi
+
+
 def _direct_normalised(pr: _Prepared, cfg: EllipseFitConfig
                        ) -> tuple[float, float, float, float, float] | FitFailure:
     """Halir–Flusser direct fit on the prepared coordinates → normalised parameters.
 
     The scatter matrix S = DᵀD of the design matrix D = (x², xy, y², x, y, 1) is one (n, 6)
-    product; the reduced problem's 3×3 eigen-problems go to LAPACK (``numpy.linalg``).
+    product; the 3×3 algebra of the reduced problem is done on Python floats.
     """
     x, y = pr.x, pr.y
     n = x.size
@@ -109,34 +178,33 @@ def _direct_normalised(pr: _Prepared, cfg: EllipseFitConfig
     t0, t1, t2 = T
     Mp = [[s1[j] + s2[0] * t0[j] + s2[1] * t1[j] + s2[2] * t2[j] for j in range(3)]
           for s1, s2 in zip(S1, S2)]
-    Msym = np.array(Mp)
-    ev = np.linalg.eigvalsh(0.5 * (Msym + Msym.T))
+    ev = _sym3_eigvals(Mp[0][0], 0.5 * (Mp[0][1] + Mp[1][0]), 0.5 * (Mp[0][2] + Mp[2][0]),
+                       Mp[1][1], 0.5 * (Mp[1][2] + Mp[2][1]), Mp[2][2])
     s_max = max(S[0][0], S[1][1], S[2][2], S[3][3], S[4][4], S[5][5])
     if ev[1] <= cfg.degenerate_rtol * s_max:
         return FitFailure("degenerate points (fewer than 5 distinct points in general position)")
     # premultiply by C1⁻¹ with C1 = [[0, 0, 2], [0, −1, 0], [2, 0, 0]]
     M = np.array([[0.5 * v for v in Mp[2]], [-v for v in Mp[1]], [0.5 * v for v in Mp[0]]])
     # the ellipse is the eigenvector with 4AC − B² > 0: the one of the largest eigenvalue
-    # (Fitzgibbon: exactly one eigenvalue ≥ 0); should that one fail the condition by
-    # rounding (exact data), the qualifying one of the smallest |eigenvalue| (the smallest
-    # algebraic residual)
-    try:
+    # (Fitzgibbon: exactly one eigenvalue ≥ 0); closed form, np.linalg.eig if that fails
+    pair = _largest_real_eigenpair(M)
+    a1 = None
+    if pair is not None:
+        v = pair[1].tolist()
+        if 4.0 * v[0] * v[2] - v[1] ** 2 > 0.0:
+            a1 = v
+    if a1 is None:
         w, V = np.linalg.eig(M)
-    except np.linalg.LinAlgError:
-        return FitFailure("direct fit found no ellipse (eigen-decomposition failed)")
-    V = np.real(V)
-    w = np.real(w)
-    cond = 4.0 * V[0] * V[2] - V[1] ** 2
-    ok = cond > 0.0
-    if not np.any(ok):
-        return FitFailure("direct fit found no ellipse (no eigenvector with 4AC − B² > 0)")
-    top = int(np.argmax(w))
-    if ok[top]:
-        idx = top
-    else:
-        cand = np.flatnonzero(ok)
-        idx = int(cand[np.argmin(np.abs(w[cand]))])
-    a1 = (V[:, idx] / np.linalg.norm(V[:, idx])).tolist()
+        V = np.real(V)
+        w = np.real(w)
+        cond = 4.0 * V[0] * V[2] - V[1] ** 2
+        ok = cond > 0.0
+        if not np.any(ok):
+            return FitFailure("direct fit found no ellipse (no eigenvector with 4AC − B² > 0)")
+        # with exact data several may qualify by rounding: take the smallest algebraic residual
+        idx = np.flatnonzero(ok)
+        idx = idx[np.argmin(np.abs(w[idx]))] if idx.size > 1 else idx[0]
+        a1 = V[:, idx].tolist()
     lin = [t[0] * a1[0] + t[1] * a1[1] + t[2] * a1[2] for t in T]
     try:
         params = _conic_to_params_floats(*a1, *lin)
