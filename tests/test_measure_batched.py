@@ -58,9 +58,9 @@ def test_a_failed_refinement_keeps_the_algebraic_fit(clip, monkeypatch):
     real = batch._odr
 
     def no_step(pts, off, q0, refine, *args):       # every refinement's step fails
-        q, G, status = real(pts, off, q0, np.zeros_like(refine), *args)
+        q, G, Hinv, status = real(pts, off, q0, np.zeros_like(refine), *args)
         status[refine != 0] = batch.FAILED
-        return q, G, status
+        return q, G, Hinv, status
 
     monkeypatch.setattr(batch, "_odr", no_step)
     monkeypatch.setattr(batch, "fit_ellipse", lambda p, **kw: FitFailure("test: no refinement"))

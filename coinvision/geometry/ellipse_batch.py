@@ -48,33 +48,6 @@ def _theta_free(G: np.ndarray) -> np.ndarray:
     return G[:, 4, 4] <= 1e-14 * np.maximum(diag.max(axis=1), 1e-300)
 
 
-def _pin_theta(H: np.ndarray, free: np.ndarray) -> None:
-    """Where θ is free (a circle), make JᵀJ (k, 5, 5) regular by fixing θ: its row and column
-    zero, its diagonal 1 (in place)."""
-    H[free, 4, :] = 0.0
-    H[free, :, 4] = 0.0
-    H[free, 4, 4] = 1.0
-
-
-def _per_matrix(fn, H: np.ndarray, *args: np.ndarray) -> np.ndarray:
-    """``fn(H, *args)`` over the stack; if a matrix is singular, matrix by matrix, NaN for
-    the singular ones."""
-    with np.errstate(all="ignore"):
-        try:
-            return fn(H, *args)
-        except np.linalg.LinAlgError:
-            out = None
-            for i in range(len(H)):
-                try:
-                    r = fn(H[i], *(a[i] for a in args))
-                except np.linalg.LinAlgError:
-                    continue
-                if out is None:
-                    out = np.full((len(H), *np.shape(r)), np.nan)
-                out[i] = r
-            return out if out is not None else np.full(H.shape, np.nan)
-
-
 def refine_ellipses(points: Sequence[np.ndarray], starts: Sequence[Ellipse], *,
                     max_iter: int = _MAX_ITER,
                     config: EllipseFitConfig | None = None) -> list[EllipseFit | FitFailure]:
@@ -205,33 +178,33 @@ def _batch(points: list[np.ndarray], starts: list[Ellipse], refine: np.ndarray,
     np.cumsum(counts, out=off[1:])
     pts = np.ascontiguousarray(np.concatenate(points), dtype=float)
     q0 = np.array([(s.cx, s.cy, s.a, s.b, s.theta) for s in starts], float)
-    q, G, status = _odr(pts, off, q0, refine.astype(np.int64), RULE_BATCH, 0.0,
-                        float(cfg.step_tol), int(max(max_iter, 1)), False)
+    q, G, Hinv, status = _odr(pts, off, q0, refine.astype(np.int64), RULE_BATCH, 0.0,
+                              float(cfg.step_tol), int(max(max_iter, 1)), False)
     done = np.flatnonzero(status == OK)
     cnt = np.array(counts)
-    fits = _finish_many(q[done], G[done], cnt[done], [points[j] for j in done],
+    fits = _finish_many(q[done], G[done], Hinv[done], cnt[done], [points[j] for j in done],
                         [methods[j] for j in done], cfg)
     for j, f in zip(done.tolist(), fits):
         if f is not None:
             out[idx[j]] = f
 
 
-def _finish_many(q: np.ndarray, G: np.ndarray, counts: np.ndarray, points: list[np.ndarray],
-                 methods: list[str], cfg: EllipseFitConfig) -> list[EllipseFit | None]:
-    """The EllipseFits at converged parameters (a ≥ b, θ ∈ [0, π)); None where a guard fails
-    (non-finite, non-positive axes, undefined covariance, absurd axes)."""
+def _finish_many(q: np.ndarray, G: np.ndarray, Hinv: np.ndarray, counts: np.ndarray,
+                 points: list[np.ndarray], methods: list[str], cfg: EllipseFitConfig
+                 ) -> list[EllipseFit | None]:
+    """The EllipseFits at converged parameters (a ≥ b, θ ∈ [0, π)), the covariance
+    σ̂²·(JᵀJ)⁻¹ from the kernel's (JᵀJ)⁻¹ (θ's variance inf where it is not determined);
+    None where a guard fails (non-finite, non-positive axes, undefined covariance, absurd
+    axes)."""
     if not len(q):
         return []
     n = counts.astype(float)
     ssr = np.maximum(G[:, 5, 5], 0.0)
     sigma2 = ssr / (n - 5)
-    H = G[:, :5, :5].copy()
     # θ is not determined for a circle: JᵀJ's θθ entry negligible, or (its JᵀJ taken one
-    # step before) axes equal to 1e-7, the same measure (θθ ∝ (a − b)²)
+    # step before) axes equal to 1e-7, the same measure (θθ ∝ (a − b)²); the kernel held it
     free = _theta_free(G) | (np.abs(q[:, 2] - q[:, 3]) <= 1e-7 * np.abs(q[:, 2:4]).max(axis=1))
-    _pin_theta(H, free)
-    cov = _per_matrix(np.linalg.inv, H)
-    cov = (0.5 * sigma2)[:, None, None] * (cov + cov.transpose(0, 2, 1))
+    cov = (0.5 * sigma2)[:, None, None] * (Hinv + Hinv.transpose(0, 2, 1))
     cov[free, 4, :] = 0.0
     cov[free, :, 4] = 0.0
     cov[free, 4, 4] = math.inf

@@ -300,7 +300,7 @@ def _solve(G: np.ndarray, lam: float, pin: bool, out: np.ndarray, W: np.ndarray)
 @kernel(error_model="numpy")
 def _odr(pts: np.ndarray, off: np.ndarray, q0: np.ndarray, refine: np.ndarray, rule: int,
          lam0: float, step_tol: float, max_iter: int, predict_stop: bool
-         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Orthogonal-distance refinement (or evaluation) of many point sets; see the module.
 
     Parameters
@@ -328,13 +328,17 @@ def _odr(pts: np.ndarray, off: np.ndarray, q0: np.ndarray, refine: np.ndarray, r
 
     Returns
     -------
-    q, G, status : numpy.ndarray
+    q, G, Hinv, status : numpy.ndarray
         (k, 5) parameters (axes possibly unordered), (k, 6, 6) Gram matrices of [J | r]
-        (G[5, 5] the linear model's SSR after the last step), (k,) statuses (``OK`` …).
+        (G[5, 5] the linear model's SSR after the last step), (k, 5, 5) (JᵀJ)⁻¹ (the
+        covariance over σ̂²; where θ is not determined — JᵀJ's θθ entry negligible, or the
+        axes equal to 1e-7, the same measure, θθ ∝ (a − b)² — θ held and its column 0; NaN
+        where JᵀJ is not positive definite or the set not ``OK``), (k,) statuses (``OK`` …).
     """
     k = q0.shape[0]
     q_out = q0.copy()
     G_out = np.zeros((k, 6, 6))
+    Hinv = np.full((k, 5, 5), np.nan)
     status = np.zeros(k, np.int64)
     phi = np.full(pts.shape[0], np.nan)
     G = np.empty((6, 6))                         # at the current iterate p
@@ -480,4 +484,26 @@ def _odr(pts: np.ndarray, off: np.ndarray, q0: np.ndarray, refine: np.ndarray, r
         for u in range(6):
             for v in range(6):
                 G_out[j, u, v] = G[u, v]
-    return q_out, G_out, status
+        if st != OK:
+            continue
+        a = abs(p[2])
+        b = abs(p[3])
+        free = (G[4, 4] <= 1e-14 * max(G[0, 0], G[1, 1], G[2, 2], G[3, 3], 1e-300)
+                or abs(p[2] - p[3]) <= 1e-7 * max(a, b))
+        for c in range(5):                       # column c of (JᵀJ)⁻¹: JᵀJ x = e_c
+            if free and c == 4:
+                for u in range(5):
+                    Hinv[j, u, 4] = 0.0
+                break
+            for u in range(5):
+                for v in range(5):
+                    Gn[u, v] = G[u, v]
+                Gn[u, 5] = -1.0 if u == c else 0.0
+            if not _solve(Gn, 0.0, free, d, W):
+                for u in range(5):
+                    for v in range(5):
+                        Hinv[j, u, v] = np.nan
+                break
+            for u in range(5):
+                Hinv[j, u, c] = d[u]
+    return q_out, G_out, Hinv, status

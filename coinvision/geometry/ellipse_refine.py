@@ -32,7 +32,7 @@ def _evaluate(xy: np.ndarray, p: np.ndarray) -> np.ndarray:
     """The 6×6 Gram matrix of [J | r] (exact orthogonal distances) of points ``xy`` (2, n)
     at ellipse p = (cx, cy, a, b, θ): JᵀJ = G[:5, :5], Jᵀr = G[:5, 5], SSR = G[5, 5]."""
     pts, off = _one_set(xy)
-    _, G, _ = _odr(pts, off, np.asarray(p, dtype=float).reshape(1, 5), np.zeros(1, np.int64),
+    _, G, _, _ = _odr(pts, off, np.asarray(p, dtype=float).reshape(1, 5), np.zeros(1, np.int64),
                    RULE_LM, 0.0, 0.0, 0, False)
     return G[0]
 
@@ -43,7 +43,7 @@ def _refine(xy: np.ndarray, p0: np.ndarray, cfg: EllipseFitConfig
     (2, n; normalised coordinates) from the start p0 = (cx, cy, a, b, θ): (p, SSR, JᵀJ) at
     the stop (p's axes possibly unordered), or the reason it failed."""
     pts, off = _one_set(xy)
-    q, G, st = _odr(pts, off, np.asarray(p0, dtype=float).reshape(1, 5), np.ones(1, np.int64),
+    q, G, _, st = _odr(pts, off, np.asarray(p0, dtype=float).reshape(1, 5), np.ones(1, np.int64),
                     RULE_LM, float(cfg.lm_lambda), float(cfg.step_tol), int(cfg.max_iter),
                     bool(cfg.predict_stop))
     if st[0] == NOT_FINITE:
