@@ -18,9 +18,6 @@ import numpy as np
 _TWO_PI = 2.0 * math.pi
 _AMS_MAX_AXIS = 1e3     # normalised units (the points' RMS radius is 1): larger is no start
 _HALF_PI = 0.5 * math.pi
-_FOOT_TOL = 1e-8       # rad: a foot angle's last Newton step below this leaves it exact
-_FOOT_TOL_FAST = 1e-6  # rad: the same for the all-points Newton path (error ≈ K·step², see
-#                        _feet_newton)
 
 
 def _normalised(cx: float, cy: float, a: float, b: float,
@@ -53,7 +50,7 @@ def _normalised(cx: float, cy: float, a: float, b: float,
     return cx, cy, a, b, theta
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class Ellipse:
     """An ellipse in image coordinates (docs/conventions.md §1).
 
@@ -77,9 +74,25 @@ class Ellipse:
     b: float
     theta: float
 
-    def __post_init__(self) -> None:
-        cx, cy, a, b, theta = _normalised(self.cx, self.cy, self.a, self.b, self.theta)
-        self.__dict__.update(cx=cx, cy=cy, a=a, b=b, theta=theta)   # frozen: not setattr
+    def __init__(self, cx: float, cy: float, a: float, b: float, theta: float) -> None:
+        # written out (not the dataclass's __init__ and a __post_init__): a third of the cost,
+        # and every fit builds ellipses; frozen, so the fields go into __dict__ directly
+        cx, cy, a, b, theta = _normalised(cx, cy, a, b, theta)
+        d = self.__dict__
+        d["cx"] = cx
+        d["cy"] = cy
+        d["a"] = a
+        d["b"] = b
+        d["theta"] = theta
+
+    @classmethod
+    def _trusted(cls, cx: float, cy: float, a: float, b: float, theta: float) -> Ellipse:
+        """The ellipse from Python floats already in the convention (finite, a ≥ b > 0,
+        θ ∈ [0, π): the compiled fits' results, checked there), without the constructor's
+        checks (a tenth of its cost: the batched fits build one per set)."""
+        e = object.__new__(cls)
+        e.__dict__.update(cx=cx, cy=cy, a=a, b=b, theta=theta)
+        return e
 
     # ----------------------------------------------------------------------------- properties
     @property
@@ -241,6 +254,15 @@ class EllipseFit:
     def __bool__(self) -> bool:
         return True
 
+    @classmethod
+    def _trusted(cls, ellipse: Ellipse, rms: float, cov: np.ndarray, n_points: int,
+                 method: str) -> EllipseFit:
+        """The fit from fields already checked (the batched fits: one per set), without the
+        dataclass constructor's per-field cost."""
+        f = object.__new__(cls)
+        f.__dict__.update(ellipse=ellipse, rms=rms, cov=cov, n_points=n_points, method=method)
+        return f
+
     @property
     def se_axis_ratio(self) -> float:
         """Standard error of b/a (delta method on the a, b block of `cov`)."""
@@ -284,11 +306,6 @@ class EllipseFitConfig:
         every accepted step (to 0, Gauss–Newton, below 1e-5) and grows tenfold (from at least
         1e-6) on a failed one. (0 — plain Gauss–Newton from the direct fit — can jump to
         another local minimum on thin ellipses.)
-    max_joint_evaluations : int
-        Evaluations of the refinement with the foot points iterated along (one Halley step
-        each) before it goes on with every evaluation's feet solved exactly (warm-started).
-        0 (default): exact feet from the start — as fast on this kind of machine, and it
-        reaches the same local minimum as the reference more often on short, noisy arcs.
     predict_stop : bool
         Also stop when the steps still to come are predicted below `step_tol` from the
         observed (fast, ρ ≤ 0.3) linear rate — saves an evaluation, but stops early more
@@ -310,7 +327,6 @@ class EllipseFitConfig:
     step_tol: float = 1e-2
     rtol: float = 1e-14
     lm_lambda: float = 1e-3
-    max_joint_evaluations: int = 0
     predict_stop: bool = False
     max_axis_span: float = 1e6
     degenerate_rtol: float = 1e-12
