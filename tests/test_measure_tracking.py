@@ -14,7 +14,9 @@ import pytest
 
 from coinvision.geometry.ellipse import Ellipse, fit_ellipse
 from coinvision.measure import MeasureConfig, measure_frame, measure_frames
-from coinvision.measure.frame import _midplane_ellipse, _otsu_hist, _predict, midplane_points
+from coinvision.measure.frame import _predict, midplane_points
+from coinvision.measure.levels import _otsu_hist
+from coinvision.measure.rim import _midplane_ellipse
 from coinvision.measure.subpixel import half_level_crossings, profile_offsets
 from coinvision.synth.camera import CameraParams
 from coinvision.synth.render import RenderParams, render_toss

@@ -201,7 +201,8 @@ def _good_outline(g8: np.ndarray, cfg: MeasureConfig, cap: int | None = None
     """(centre u, v, semi-axes a, b), px, of a solid coin outline found by Otsu's threshold
     (at most ``cap``), elliptical within 1 px RMS (under a cap, more for a thick coin seen
     large), or None."""
-    from coinvision.measure.frame import _find_coin, _levels
+    from coinvision.measure.coin import _find_coin
+    from coinvision.measure.levels import _levels
 
     thr, dark, light = _levels(g8)
     if light - dark < cfg.min_contrast:
@@ -258,7 +259,7 @@ def choose_segmentation(frames: Any, cfg: MeasureConfig) -> SegmentationChoice:
     cfg : MeasureConfig
         ``background`` ("auto", "model", "off") and ``background_frames``.
     """
-    from coinvision.measure.frame import _grey
+    from coinvision.measure.levels import _grey
 
     if cfg.background == "off":
         return SegmentationChoice("threshold", None, "background model off (pipeline)", {})

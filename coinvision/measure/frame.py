@@ -8,7 +8,7 @@ The pipeline for one grey image (all pure; no I/O):
    (the backdrop's texture, clutter and uneven light divided out) is thresholded instead,
    and the rim's edges are found in it; steps 4–5 read the frame itself. With a tracking
    hint, a crop around the coin's predicted place at the crop's own Otsu level first
-   (:func:`_find_coin_near`).
+   (:func:`coinvision.measure.coin._find_coin_near`).
 2. **Find the coin** among the dark components' outer outlines: not smaller than
    ``min_area_px``, not larger than ``max_area_fraction`` of the frame (background), not cut by
    the border (→ ``touches_border``), convex enough (solidity, → ``occluded_or_poor_fit``),
@@ -29,7 +29,13 @@ The pipeline for one grey image (all pure; no I/O):
    with ``fit_method="refined"``, the refinement of the fit that carries the normal, for many
    frames at once (:func:`_apply_refinements`, :mod:`coinvision.geometry.ellipse_batch`).
 
-Everything after step 1 works on a small region of interest around the coin. Ellipses follow
+Everything after step 1 works on a small region of interest around the coin. The steps live
+in their own modules: grey levels :mod:`~coinvision.measure.levels`, finding the coin
+:mod:`~coinvision.measure.coin`, the rim and its mid-plane :mod:`~coinvision.measure.rim`
+(on the compiled sub-pixel kernels of :mod:`~coinvision.measure.subpixel`), the inner disk
+:mod:`~coinvision.measure.inner`, the marker :mod:`~coinvision.measure.marker`; this module
+runs them for a frame (:func:`measure_frame`) and, tracking the coin, for a clip
+(:func:`measure_frames`). Ellipses follow
 docs/conventions.md §1: (u, v) px, origin at the top-left pixel's centre, a ≥ b, θ ∈ [0, π) from +u
 toward
 +v.
@@ -48,356 +54,33 @@ import numpy as np
 
 from coinvision.geometry.ellipse import Ellipse, EllipseFit, FitFailure
 from coinvision.geometry.ellipse_batch import complete_fits
-from coinvision.measure import _fit
 from coinvision.measure.background import BackgroundModel
+from coinvision.measure.coin import _disk, _find_coin, _find_coin_near
 from coinvision.measure.config import DEFAULT_CONFIG, MeasureConfig
-from coinvision.measure.subpixel import (
-    ellipse_normals,
-    ellipse_residuals,
-    half_level_crossings,
-    profile_offsets,
-    refine_edge_points,
-    sample_profiles,
+from coinvision.measure.inner import _inner_method, _measure_inner
+from coinvision.measure.levels import _grey, _levels, _mode
+from coinvision.measure.marker import _measure_marker
+from coinvision.measure.rim import (
+    _first_ellipse,
+    _inliers,
+    _midplane_ellipse,
+    _refine,
+    _refine_local_inside,
+    _residual_check_ellipse,
+    midplane_points,
 )
 from coinvision.measure.types import REJECTING_FLAGS, FrameMeasurement
 
+__all__ = ["PointMap", "measure_frame", "measure_frames", "midplane_points"]
+
 logger = logging.getLogger(__name__)
-
-_KERNELS: dict[int, np.ndarray] = {}
-
-
-def _kernel(r: int) -> np.ndarray:
-    k = _KERNELS.get(r)
-    if k is None:
-        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-        _KERNELS[r] = k
-    return k
-
-
-def _grey(image: np.ndarray, bit_depth: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(8-bit image for segmentation, image on the 8-bit scale for sampling).
-
-    A ``uint16`` image is scaled by its real range, 0 .. 2**bits − 1 → 0 .. 255 (12-bit data in
-    16-bit words is not divided by 257): ``bits`` is ``bit_depth`` (the file's, from the
-    reader) or, if not given or too small for the image, the smallest of 10, 12, 14, 16 bits
-    that holds the image's maximum. The sampled image keeps the full precision (float32)."""
-    img = np.asarray(image)
-    if img.ndim == 3:
-        if img.shape[2] == 1:
-            img = img[:, :, 0]
-        else:
-            code = cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY
-            if img.dtype not in (np.uint8, np.uint16):
-                img = img.astype(np.float32)
-            img = cv2.cvtColor(img, code)
-    if img.ndim != 2:
-        raise ValueError(f"expected a 2-D grey image, got shape {img.shape}")
-    if img.dtype == np.uint8:
-        return img, img
-    if img.dtype == np.uint16:
-        top = int(img.max()) if img.size else 0
-        bits = bit_depth if bit_depth is not None and top < (1 << bit_depth) else _bits_for(top)
-        scaled = img.astype(np.float32) * np.float32(255.0 / ((1 << bits) - 1))
-    else:
-        scaled = img.astype(np.float32)
-        if scaled.size and float(scaled.max()) <= 1.0:
-            scaled *= 255.0
-    g8 = np.clip(scaled + 0.5, 0, 255).astype(np.uint8)
-    return g8, scaled
-
-
-def _bits_for(top: int) -> int:
-    """The smallest of 10, 12, 14, 16 bits whose range holds ``top``."""
-    for b in (10, 12, 14):
-        if top < (1 << b):
-            return b
-    return 16
-
-
-_GREYS = np.arange(256, dtype=np.float64)
-
-
-def _levels(g8: np.ndarray) -> tuple[int, float, float]:
-    """Otsu's threshold of an 8-bit frame and its two class means (dark ≤ t < light)."""
-    hist = cv2.calcHist([g8], [0], None, [256], [0, 256]).ravel().astype(np.float64)
-    return _otsu_hist(hist)
-
-
-def _otsu_hist(hist: np.ndarray) -> tuple[int, float, float]:
-    """Otsu's threshold of a 256-bin grey histogram (counts) and its two class means."""
-    p = hist / max(hist.sum(), 1.0)
-    w0 = np.cumsum(p)
-    mu = np.cumsum(p * _GREYS)
-    mu_t = mu[-1]
-    w1 = 1.0 - w0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        between = (mu_t * w0 - mu) ** 2 / (w0 * w1)
-    between[~np.isfinite(between)] = -1.0
-    t = int(np.argmax(between))
-    if w0[t] <= 0 or w1[t] <= 0:
-        return t, float(mu_t), float(mu_t)
-    return t, float(mu[t] / w0[t]), float((mu_t - mu[t]) / w1[t])
-
-
-def _segment(g8: np.ndarray, cfg: MeasureConfig, thr: int) -> np.ndarray:
-    """Binary image, 255 where dark."""
-    if cfg.threshold == "otsu":
-        _, binary = cv2.threshold(g8, thr, 255, cv2.THRESH_BINARY_INV)
-        return binary
-    block = cfg.adaptive_block_px or (min(g8.shape) // 2) | 1
-    block = max(block, 3)
-    return cv2.adaptiveThreshold(g8, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV,
-                                 block, cfg.adaptive_offset)
-
-
-def _mode(hist: np.ndarray, lo: int, hi: int, half: int = 8) -> float:
-    """Grey level of the highest peak of ``hist`` in bins [lo, hi), refined by the mean of the
-    bins within ±half of it."""
-    lo, hi = max(lo, 0), min(hi, 256)
-    if hi <= lo:
-        return float("nan")
-    k = lo + int(np.argmax(hist[lo:hi]))
-    a, b = max(k - half, 0), min(k + half + 1, 256)
-    w = hist[a:b]
-    tot = float(w.sum())
-    return float((w * np.arange(a, b)).sum() / tot) if tot > 0 else float(k)
-
-
-def _pick_coin(contours: Any, shape: tuple[int, int], cfg: MeasureConfig, *,
-               window: tuple[int, int, int, int] | None = None
-               ) -> tuple[np.ndarray | None, str, str]:
-    """The coin's outline among dark components: (contour or None, flag, reason).
-
-    ``window`` (u0, v0, u1, v1): the contours were found in that crop of the frame (image
-    coordinates); a component touching the crop's edge counts as cut by the border.
-    """
-    h_img, w_img = shape
-    bu0, bv0, bu1, bv1 = window if window is not None else (0, 0, w_img, h_img)
-    max_area = cfg.max_area_fraction * h_img * w_img
-    solid: list[tuple[float, np.ndarray]] = []
-    poor: list[tuple[float, np.ndarray, float]] = []
-    border: list[float] = []
-    for c in contours:
-        if len(c) < 8:
-            continue
-        area = cv2.contourArea(c)
-        if area < cfg.min_area_px or area > max_area:
-            continue
-        x, y, w, h = cv2.boundingRect(c)
-        if x <= bu0 or y <= bv0 or x + w >= bu1 or y + h >= bv1:
-            border.append(area)
-            continue
-        hull = cv2.contourArea(cv2.convexHull(c))
-        solidity = area / hull if hull > 0 else 0.0
-        if solidity >= cfg.min_solidity:
-            solid.append((area, c))
-        else:
-            poor.append((area, c, solidity))
-    if solid:
-        return max(solid, key=lambda s: s[0])[1], "", ""
-    if poor:
-        area, c, sol = max(poor, key=lambda s: s[0])
-        return c, "occluded_or_poor_fit", f"coin outline solidity {sol:.3f} < {cfg.min_solidity}"
-    if border:
-        return None, "touches_border", (f"dark component of {max(border):.0f} px² "
-                                        "cut by the image border")
-    return None, "no_coin", "no dark component of plausible size"
-
-
-def _find_coin_near(g8: np.ndarray, cfg: MeasureConfig, hint: Ellipse, *,
-                    cap: int | None = None) -> tuple[np.ndarray, int, float, float] | None:
-    """The coin's outline found in a crop around ``hint``, with the crop's Otsu levels.
-
-    The crop of half-size a·(1 + h/ρ + hint_margin) + hint_pad_px about the hint's centre
-    holds the whole silhouette of a coin of that major axis a whatever its tilt. It is
-    thresholded at its own Otsu level (the coin and its near surround: the same two grey
-    classes as the frame's, without the cost of the whole frame's histogram), and its
-    outline kept if it is a solid component clear of the crop's edges whose extent fits the
-    hint's major axis. Returns (outline in image coordinates, threshold, dark and light
-    class means), or None (coin moved, lost, cut, occluded, too little contrast, several
-    candidates, or an adaptive threshold): then the whole frame is searched.
-    """
-    if cfg.threshold != "otsu" or not hint.a > 0:
-        return None
-    h_img, w_img = g8.shape
-    r = hint.a * (1.0 + cfg.coin_thickness_ratio + cfg.hint_margin) + cfg.hint_pad_px
-    u0, v0 = max(int(hint.cx - r), 0), max(int(hint.cy - r), 0)
-    u1, v1 = min(int(hint.cx + r) + 2, w_img), min(int(hint.cy + r) + 2, h_img)
-    if not (u1 - u0 >= 8 and v1 - v0 >= 8 and (u1 - u0) * (v1 - v0) < 0.5 * h_img * w_img):
-        return None
-    crop = g8[v0:v1, u0:u1]
-    thr, binary = cv2.threshold(crop, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
-    if cap is not None and thr > cap:
-        thr, binary = cv2.threshold(crop, cap, 255, cv2.THRESH_BINARY_INV)
-    dark_mean = cv2.mean(crop, binary)[0]
-    light_mean = cv2.mean(crop, cv2.bitwise_not(binary))[0]
-    if light_mean - dark_mean < cfg.min_contrast:
-        return None
-    contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE,
-                                   offset=(u0, v0))
-    cnt, flag, _ = _pick_coin(contours, (h_img, w_img), cfg, window=(u0, v0, u1, v1))
-    if cnt is None or flag:
-        return None
-    _, _, w, h = cv2.boundingRect(cnt)
-    if max(w, h) < cfg.hint_min_extent * 2.0 * hint.a:
-        return None
-    return cnt, int(thr), dark_mean, light_mean
-
-
-def _find_coin(g8: np.ndarray, cfg: MeasureConfig, thr: int
-               ) -> tuple[np.ndarray | None, str, str]:
-    """The coin's outline in the whole frame (image coordinates), its flag and reason (see
-    :func:`_pick_coin`)."""
-    binary = _segment(g8, cfg, thr)
-    contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    return _pick_coin(contours, g8.shape, cfg)
-
-
-def _residual_check_ellipse(e: Ellipse, pts: np.ndarray, cfg: MeasureConfig, what: str) -> str:
-    """:func:`_residual_check` for a bare ellipse: the RMS from the same first-order distances."""
-    r = ellipse_residuals(e, pts)
-    rms = math.sqrt(float(r @ r) / max(len(r), 1))
-    if rms > cfg.max_rms_px:
-        return f"{what} rms {rms:.2f} px > {cfg.max_rms_px}"
-    worst = float(np.max(np.abs(r)))
-    if worst > cfg.max_residual_px:
-        return f"{what} largest residual {worst:.2f} px > {cfg.max_residual_px}"
-    return ""
-
-
-def _inliers(e: Ellipse, pts: np.ndarray, cfg: MeasureConfig) -> np.ndarray:
-    """Which points lie within 3 robust σ (1.4826·MAD, at least ``max_rms_px``) of ``e``."""
-    r = ellipse_residuals(e, pts)
-    sig = 1.4826 * float(np.median(np.abs(r - np.median(r))))
-    return np.abs(r) <= max(3.0 * sig, cfg.max_rms_px)
-
-
-def _first_ellipse(pts: np.ndarray, method: str = "direct") -> Ellipse | None:
-    """OpenCV's direct (or AMS) fit of ≥ 6 points (u, v), px, or None where it finds none."""
-    if len(pts) < 6:
-        return None
-    fitter = cv2.fitEllipseDirect if method == "direct" else cv2.fitEllipseAMS
-    try:
-        return _fit.cv2_box_to_ellipse(fitter(pts.astype(np.float32)))
-    except cv2.error:
-        return None
-
-
-def _refine(roi: np.ndarray, pts: np.ndarray, inside: float, outside: float | None,
-            cfg: MeasureConfig) -> np.ndarray | None:
-    """Sub-pixel edge points (ROI coordinates) from pixel contour points, or None."""
-    e0 = _first_ellipse(pts)
-    if e0 is None:
-        return None
-    normals = ellipse_normals(e0, pts)
-    refined, keep = refine_edge_points(
-        roi, pts, normals, inside, outside, half_width=cfg.profile_half_width_px,
-        step=cfg.profile_step_px, min_contrast=cfg.min_contrast)
-    if keep.mean() < 0.5:
-        return None
-    return refined
-
-
-def _refine_local_inside(roi: np.ndarray, pts: np.ndarray, dark: float, cfg: MeasureConfig,
-                         *, from_pixels: bool = False) -> np.ndarray | None:
-    """Second sub-pixel pass of the rim with the grey level just inside each edge point.
-
-    Where the shaded rim band of a thick coin forms the silhouette's edge, the inside of the
-    edge is the band's grey (up to ~110), not the face's black: the half level between black
-    and the background then lies inside the true edge and shrinks the ellipse on that side.
-    The inside level is sampled ``rim_inside_offset_px`` inside each first-pass point; where
-    it exceeds black by more than ``rim_band_min_step`` of the edge's contrast it replaces
-    black, and the crossing is found again. With ``from_pixels`` the points are the pixel
-    outline's (which sits ≈ ½ px inside the edge, docs/conventions.md §6) and this is the only pass:
-    the
-    inside level is sampled ½ px less deep, the same distance from the edge.
-    """
-    e1 = _first_ellipse(pts)
-    if e1 is None:
-        return None
-    normals = ellipse_normals(e1, pts)
-    off = cfg.rim_inside_offset_px - (0.5 if from_pixels else 0.0)
-    hw = cfg.profile_half_width_px
-    offsets = profile_offsets(hw, cfg.profile_step_px)
-    n_off = len(offsets)
-    # one remap: two inside samples, the profile, three outside samples
-    samples = np.concatenate((np.float32([-off, -off - 0.5]), offsets,
-                              np.float32([hw + 1.0, hw + 1.25, hw + 1.5])))
-    pts32 = pts.astype(np.float32)
-    nrm32 = normals.astype(np.float32)
-    prof = sample_profiles(roi, pts32, nrm32, samples)
-    inside = 0.5 * (prof[:, 0] + prof[:, 1])
-    outside = 0.5 * (prof[:, -3] + prof[:, -1])
-    # only where the inside is clearly brighter than black (the band), not the blur's tail
-    band = inside - dark > cfg.rim_band_min_step * np.abs(prof[:, -2] - dark)
-    inside = np.where(band, np.maximum(inside, dark), dark)
-    pos, keep = half_level_crossings(prof[:, 2:2 + n_off], offsets, inside, outside,
-                                     min_contrast=cfg.min_contrast)
-    if keep.mean() < 0.5:
-        return None
-    return (pts32 + nrm32 * pos[:, None])[keep].astype(np.float64)
-
-
-def midplane_points(points: np.ndarray, ellipse: Ellipse, half_thickness_ratio: float
-                    ) -> np.ndarray:
-    """Un-thicken a coin's silhouette outline: map its points onto the mid-plane ellipse.
-
-    The silhouette of a cylinder (radius ρ, thickness h) seen orthographically is the
-    mid-plane ellipse ⊕ a segment of half-length L/2 = (h/2ρ)·a·sin β along the minor axis
-    m̂ (cos β = b/a). A point p of that outline maps to p − clip((p − c)·m̂, −L/2, L/2)·m̂:
-    points on the two elliptical arcs move back by L/2, points on the flat sides onto the
-    ends of the major axis.
-
-    Parameters
-    ----------
-    points : numpy.ndarray, (n, 2)
-        Outline points (u, v), px.
-    ellipse : Ellipse
-        Current estimate of the mid-plane ellipse (docs/conventions.md §1).
-    half_thickness_ratio : float
-        h/(2ρ).
-    """
-    c = ellipse.axis_ratio
-    half = half_thickness_ratio * ellipse.a * math.sqrt(max(1.0 - c * c, 0.0))
-    m = np.array([-math.sin(ellipse.theta), math.cos(ellipse.theta)])
-    t = (points - (ellipse.cx, ellipse.cy)) @ m
-    np.minimum(np.maximum(t, -half, out=t), half, out=t)
-    return points - t[:, None] * m
-
-
-def _midplane_ellipse(pts: np.ndarray, start: Ellipse, cfg: MeasureConfig) -> Ellipse | None:
-    """The mid-plane ellipse by fixed-point iteration of direct fits (ROI coordinates).
-
-    Each step un-thickens the outline with the last estimate (:func:`midplane_points`) and
-    fits it directly (``cv2.fitEllipseDirect``); the map contracts by ≈ h/ρ per step. Stops
-    when no parameter moves by more than ``midplane_tol_px`` (θ counted as a·Δθ, px), or after
-    ``midplane_iterations`` steps.
-    """
-    k2 = 0.5 * cfg.coin_thickness_ratio
-    # start: the silhouette's minor axis is the mid-plane's plus the half-length L/2 of the
-    # thickness segment (the major axis is the same), L/2 taken at the silhouette's b/a
-    c = start.axis_ratio
-    half = k2 * start.a * math.sqrt(max(1.0 - c * c, 0.0))
-    e = Ellipse(start.cx, start.cy, start.a, max(start.b - half, 0.5 * start.b), start.theta)
-    for _ in range(cfg.midplane_iterations):
-        e1 = _first_ellipse(midplane_points(pts, e, k2))
-        if e1 is None or not e1.b > 0:
-            return None
-        d_th = abs(math.remainder(e1.theta - e.theta, math.pi)) * e1.a
-        moved = max(abs(e1.cx - e.cx), abs(e1.cy - e.cy), abs(e1.a - e.a), abs(e1.b - e.b), d_th)
-        e = e1
-        if moved < cfg.midplane_tol_px:
-            break
-    return e
 
 
 def _shift_ellipse(e: Ellipse, du: float, dv: float) -> Ellipse:
     return Ellipse(e.cx + du, e.cy + dv, e.a, e.b, e.theta)
 
-
 def _shift(f: EllipseFit, du: float, dv: float) -> EllipseFit:
     return EllipseFit(_shift_ellipse(f.ellipse, du, dv), f.rms, f.cov, f.n_points, f.method)
-
 
 def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONFIG, *,
                   frame: int = 0, t: float = 0.0, hint: Ellipse | None = None,
@@ -443,7 +126,6 @@ def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONF
     m, jobs, _ = _measure(image, config, frame, t, hint, bit_depth, background)
     return _apply_refinements([(m, jobs)])[0]
 
-
 class _Job(NamedTuple):
     """A fit to finish before a frame's measurement is complete (:func:`_apply_refinements`).
 
@@ -458,7 +140,6 @@ class _Job(NamedTuple):
     refine: bool
     x0: float
     y0: float
-
 
 def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
              hint: Ellipse | None, bit_depth: int | None = None,
@@ -478,7 +159,6 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
             return again
     return out
 
-
 def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
                   hint: Ellipse | None, bit_depth: int | None = None,
                   background: BackgroundModel | None = None, cap: int | None = None
@@ -487,7 +167,12 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
     (:func:`_apply_refinements`) and the rim's algebraic ellipse in the frame (or None for a
     rejected frame, which has no jobs). With ``background`` the coin and its rim are found in
     the frame flattened against it (:meth:`BackgroundModel.flatten`); the inner disk and the
-    marker are read in the frame itself."""
+    marker are read in the frame itself.
+
+    The steps: the coin's outline (:func:`_locate`), its region of interest and grey levels
+    (:func:`_coin_region`), the rim and its mid-plane (:func:`_rim_ellipses`), the inner disk
+    (:func:`_inner_disk`), the marker, the fits to finish (:func:`_fit_jobs`).
+    """
     if image is None:
         return FrameMeasurement(frame, t, flags=frozenset({"unreadable"}),
                                 reason="no image (frame could not be read)"), [], None
@@ -495,25 +180,93 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
     face8, face_gs = g8, gs      # the coin's face is read in the frame itself
     if background is not None:   # find the coin and its rim against the static background
         g8, gs = background.flatten(gs)
+    found = _locate(g8, cfg, hint, cap, frame, t)
+    if isinstance(found, FrameMeasurement):
+        return found, [], None
+    c = _coin_region(found, g8, gs, face8, face_gs, cfg, separate_face=background is not None)
+
+    rim_fit = _rim_ellipses(c, cfg, drop_outliers=background is not None)
+    if isinstance(rim_fit, str):
+        return _rejected(frame, t, rim_fit)
+    rim, plane, flags = rim_fit.ellipse, rim_fit.plane, set(rim_fit.flags)
+
+    inner, inner_pts, white_mask, white, reasons = _inner_disk(c, rim, plane, cfg)
+    if inner is None:
+        flags.add("inner_missing")
+
+    # marker: a mid-grey blob in the black annulus
+    ref = white if inner is not None else c.light_mean
+    marker = _measure_marker(c.roi, c.eroded, white_mask, c.dark, ref, cfg, face=plane,
+                             inner=inner)
+
+    jobs = _fit_jobs(cfg, rim_fit, inner, inner_pts, c.x0, c.y0)
+    heads: bool | None
+    if inner is not None or marker is not None:
+        heads = True
+    elif "edge_on" in flags:
+        heads = None
+    else:
+        heads = False
+    marker_uv = None if marker is None else (marker[0] + c.x0, marker[1] + c.y0)
+    m = FrameMeasurement(frame, t, marker_uv=marker_uv, heads_visible=heads,
+                         flags=frozenset(flags), reason="; ".join(reasons))
+    return m, jobs, _shift_ellipse(rim, c.x0, c.y0)
+
+
+def _locate(g8: np.ndarray, cfg: MeasureConfig, hint: Ellipse | None, cap: int | None,
+            frame: int, t: float
+            ) -> tuple[np.ndarray, int, float, float] | FrameMeasurement:
+    """The coin's pixel outline (frame px) with the threshold and the dark and light classes'
+    means: near the hint first, else in the whole frame; or the frame's rejection
+    (``no_coin``, ``touches_border``, ``occluded_or_poor_fit``)."""
     near = _find_coin_near(g8, cfg, hint, cap=cap) if hint is not None else None
     if near is not None:
-        cnt, thr, dark_mean, light_mean = near
-    else:
-        if hint is not None:
-            logger.debug("coin not found whole near the hint; searching the whole frame")
-        thr, dark_mean, light_mean = _levels(g8)
-        if cap is not None and thr > cap:
-            thr = cap
-        if light_mean - dark_mean < cfg.min_contrast:
-            return FrameMeasurement(frame, t, flags=frozenset({"no_coin"}),
-                                    reason=f"no dark object: grey classes {dark_mean:.0f} and "
-                                           f"{light_mean:.0f} differ by < {cfg.min_contrast}"
-                                    ), [], None
-        cnt, flag, reason = _find_coin(g8, cfg, thr)
-        if cnt is None or flag:
-            return FrameMeasurement(frame, t, flags=frozenset({flag}), reason=reason), [], None
+        return near
+    if hint is not None:
+        logger.debug("coin not found whole near the hint; searching the whole frame")
+    thr, dark_mean, light_mean = _levels(g8)
+    if cap is not None and thr > cap:
+        thr = cap
+    if light_mean - dark_mean < cfg.min_contrast:
+        return FrameMeasurement(frame, t, flags=frozenset({"no_coin"}),
+                                reason=f"no dark object: grey classes {dark_mean:.0f} and "
+                                       f"{light_mean:.0f} differ by < {cfg.min_contrast}")
+    cnt, flag, reason = _find_coin(g8, cfg, thr)
+    if cnt is None or flag:
+        return FrameMeasurement(frame, t, flags=frozenset({flag}), reason=reason)
+    return cnt, thr, dark_mean, light_mean
 
-    # region of interest around the coin
+
+class _Coin(NamedTuple):
+    """The coin's region of interest (ROI): origin (x0, y0) in the frame, px.
+
+    ``pts``: the pixel outline (ROI px, float64); ``rim_roi``, ``rim_dark``: the grey image
+    (float32) and black level the rim is found in (the flattened frame against a
+    background); ``roi``, ``roi8``, ``dark``: the face's (the frame's own); ``eroded``: the
+    coin's mask, eroded; ``hist``: the face's grey histogram in it; ``light_mean``: the light
+    class's mean.
+    """
+
+    x0: int
+    y0: int
+    pts: np.ndarray
+    rim_roi: np.ndarray
+    rim_dark: float
+    roi: np.ndarray
+    roi8: np.ndarray
+    dark: float
+    eroded: np.ndarray
+    hist: np.ndarray
+    light_mean: float
+
+
+def _coin_region(found: tuple[np.ndarray, int, float, float], g8: np.ndarray, gs: np.ndarray,
+                 face8: np.ndarray, face_gs: np.ndarray, cfg: MeasureConfig, *,
+                 separate_face: bool) -> _Coin:
+    """The ROI around the outline (the profiles' half-width + 2 px of margin), the coin's
+    eroded mask and the black level (the mode of the dark class inside it); with
+    ``separate_face`` the face's greys are read from ``face8``/``face_gs``."""
+    cnt, thr, dark_mean, light_mean = found
     h_img, w_img = g8.shape
     x, y, w, h = cv2.boundingRect(cnt)
     m = math.ceil(cfg.profile_half_width_px) + 2
@@ -524,56 +277,70 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
     pts = cnt[:, 0, :].astype(np.float64) - (x0, y0)
     mask = np.zeros(roi8.shape, np.uint8)
     cv2.drawContours(mask, [cnt - np.array([x0, y0], np.int32)], -1, 255, -1)
-    eroded = cv2.erode(mask, _kernel(cfg.mask_erosion_px)) if cfg.mask_erosion_px else mask
+    eroded = cv2.erode(mask, _disk(cfg.mask_erosion_px)) if cfg.mask_erosion_px else mask
     if cv2.countNonZero(eroded) < 20:
         eroded = mask
     hist = cv2.calcHist([roi8], [0], eroded, [256], [0, 256]).ravel()
     dark_top = thr + 1 if cfg.threshold == "otsu" else int(0.5 * (dark_mean + light_mean))
     dark = _mode(hist, 0, dark_top)
     rim_roi, rim_dark = roi, dark
-    if background is not None:   # the face: the frame's own grey levels
+    if separate_face:   # the face: the frame's own grey levels
         roi = np.ascontiguousarray(face_gs[y0:y1, x0:x1], dtype=np.float32)
         roi8 = face8[y0:y1, x0:x1]
         hist = cv2.calcHist([roi8], [0], eroded, [256], [0, 256]).ravel()
         dark = _mode(hist, 0, dark_top)
+    return _Coin(x0, y0, pts, rim_roi, rim_dark, roi, roi8, dark, eroded, hist, light_mean)
 
-    # rim: one sub-pixel pass from the pixel outline (with the level just inside each point)
+
+class _Rim(NamedTuple):
+    """The rim's edge ``points`` and their direct fit ``ellipse``, the face's ``plane``
+    ellipse and the ``mid_points`` it fits (or None: the plane is the rim), ROI px; the
+    ``flags`` (``edge_on``/``face_on``) and the first fit's b/a ``first_ratio``, on which they
+    and the rim's refinement are decided."""
+
+    points: np.ndarray
+    ellipse: Ellipse
+    plane: Ellipse
+    mid_points: np.ndarray | None
+    flags: frozenset[str]
+    first_ratio: float
+
+
+def _rim_ellipses(c: _Coin, cfg: MeasureConfig, *, drop_outliers: bool) -> _Rim | str:
+    """The rim (:class:`_Rim`), ROI coordinates, or why the frame is rejected.
+
+    One sub-pixel pass from the pixel outline (with the level just inside each point); the
+    mid-plane ellipse where the thickness is known and the coin is not edge-on (the plane's
+    ellipse is then the mid-plane's, else the silhouette's); with ``drop_outliers`` (against
+    a textured backdrop the rim band can match the backdrop behind it, and the outline then
+    cuts into the coin) the points off the ellipse dropped, twice, each time against the
+    ellipse of the rest, if most remain; the residual test.
+    """
     if not cfg.subpixel:
-        rim_pts = pts
+        rim_pts = c.pts
     elif cfg.rim_local_inside:
-        rim_pts = _refine_local_inside(rim_roi, pts, rim_dark, cfg, from_pixels=True)
+        rim_pts = _refine_local_inside(c.rim_roi, c.pts, c.rim_dark, cfg, from_pixels=True)
     else:
-        rim_pts = _refine(rim_roi, pts, rim_dark, None, cfg)
+        rim_pts = _refine(c.rim_roi, c.pts, c.rim_dark, None, cfg)
     if rim_pts is None:
-        return _rejected(frame, t, "rim edge not found along most of the outline")
+        return "rim edge not found along most of the outline"
     # The fits here are OpenCV's algebraic ones (bare ellipses); their rms and covariance,
     # and with fit_method "refined" the refinement of the fit that carries the frame's normal
     # (and, near edge-on, of the silhouette's), follow for many frames at once
     # (_apply_refinements).
-    refine = cfg.fit_method == "refined"
+    no_fit = "rim fit failed: no ellipse through the edge points"
     rim = _first_ellipse(rim_pts)
     if rim is None:
-        return _rejected(frame, t, "rim fit failed: no ellipse through the edge points")
-    refine_rim = refine and (cfg.refine_all or rim.axis_ratio < cfg.refine_rim_below_ratio)
+        return no_fit
     flags: set[str] = set()
-    reasons: list[str] = []
     ratio = rim.axis_ratio
     if ratio < cfg.edge_on_ratio:
         flags.add("edge_on")
     elif ratio > cfg.face_on_ratio:
         flags.add("face_on")
-    # residual test: against the thick silhouette's model where the thickness is known
-    plane: Ellipse = rim
-    mid_pts: np.ndarray | None = None
-    if cfg.coin_thickness_ratio > 0 and "edge_on" not in flags:
-        e_mid = _midplane_ellipse(rim_pts, rim, cfg)
-        if e_mid is not None:
-            plane = e_mid
-            mid_pts = midplane_points(rim_pts, e_mid, 0.5 * cfg.coin_thickness_ratio)
-    if background is not None:
-        # Against a textured backdrop the rim band can match the backdrop behind it (a grey
-        # band over a dark grain): there the outline cuts into the coin. Those points are
-        # dropped (twice, each time against the ellipse of the rest) if most remain.
+    thick = cfg.coin_thickness_ratio > 0 and "edge_on" not in flags
+    plane, mid_pts = _plane(rim_pts, rim, cfg, thick)
+    if drop_outliers:
         n0 = len(rim_pts)
         for _ in range(2):
             ok = _inliers(plane, mid_pts if mid_pts is not None else rim_pts, cfg)
@@ -582,87 +349,87 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
             rim_pts = rim_pts[ok]
             e1 = _first_ellipse(rim_pts)
             if e1 is None:
-                return _rejected(frame, t, "rim fit failed: no ellipse through the edge points")
-            rim = plane = e1
-            mid_pts = None
-            if cfg.coin_thickness_ratio > 0 and "edge_on" not in flags:
-                e_mid = _midplane_ellipse(rim_pts, rim, cfg)
-                if e_mid is not None:
-                    plane = e_mid
-                    mid_pts = midplane_points(rim_pts, e_mid, 0.5 * cfg.coin_thickness_ratio)
+                return no_fit
+            rim = e1
+            plane, mid_pts = _plane(rim_pts, rim, cfg, thick)
+    # residual test: against the thick silhouette's model where the thickness is known
     why = (_residual_check_ellipse(plane, mid_pts, cfg, "rim (mid-plane)")
            if mid_pts is not None else _residual_check_ellipse(rim, rim_pts, cfg, "rim"))
     if why:
-        return _rejected(frame, t, why)
+        return why
+    return _Rim(rim_pts, rim, plane, mid_pts, frozenset(flags), ratio)
 
-    # inner disk: white inside the coin's (eroded) mask
+
+def _plane(rim_pts: np.ndarray, rim: Ellipse, cfg: MeasureConfig, thick: bool
+           ) -> tuple[Ellipse, np.ndarray | None]:
+    """The face's plane: the mid-plane ellipse and points of a thick coin's silhouette
+    (:func:`_midplane_ellipse`) where ``thick`` and it converges, else the rim itself."""
+    if thick:
+        e_mid = _midplane_ellipse(rim_pts, rim, cfg)
+        if e_mid is not None:
+            return e_mid, midplane_points(rim_pts, e_mid, 0.5 * cfg.coin_thickness_ratio)
+    return rim, None
+
+
+def _inner_disk(c: _Coin, rim: Ellipse, plane: Ellipse, cfg: MeasureConfig
+                ) -> tuple[Ellipse | None, np.ndarray | None, np.ndarray | None, float,
+                           list[str]]:
+    """The inner disk: white inside the coin's (eroded) mask (:func:`_measure_inner`).
+
+    Returns (ellipse, edge points, white mask, white level, reasons), ROI coordinates; the
+    ellipse, points and mask are None where no disk is found (the reasons say why).
+    """
+    reasons: list[str] = []
     inner: Ellipse | None = None
     inner_pts: np.ndarray | None = None
     white_mask: np.ndarray | None = None
     white = float("nan")
-    lo_white = math.ceil(dark + cfg.min_contrast)
-    n_bright = float(hist[lo_white:].sum())
+    lo_white = math.ceil(c.dark + cfg.min_contrast)
+    n_bright = float(c.hist[lo_white:].sum())
     if n_bright >= cfg.min_inner_area_fraction * rim.area:
-        white_est = _mode(hist, lo_white, 256)
-        least_white = dark + cfg.min_white_fraction * (light_mean - dark)
+        white_est = _mode(c.hist, lo_white, 256)
+        least_white = c.dark + cfg.min_white_fraction * (c.light_mean - c.dark)
         if white_est < least_white:  # e.g. the shaded rim band of a thick coin near edge-on
             reasons.append(f"brightest level inside the coin ({white_est:.0f}) is not the "
                            f"painted white (< {least_white:.0f})")
         else:
-            t_in = dark + cfg.inner_level * (white_est - dark)
+            t_in = c.dark + cfg.inner_level * (white_est - c.dark)
             white_mask = cv2.bitwise_and(
-                cv2.threshold(roi8, t_in, 255, cv2.THRESH_BINARY)[1], eroded)
-            inner, inner_pts, why, white = _measure_inner(roi, white_mask, dark, white_est,
-                                                          rim, cfg, plane=plane)
+                cv2.threshold(c.roi8, t_in, 255, cv2.THRESH_BINARY)[1], c.eroded)
+            inner, inner_pts, why, white = _measure_inner(c.roi, white_mask, c.dark,
+                                                          white_est, rim, cfg, plane=plane)
             if why:
                 reasons.append(why)
     else:
         reasons.append("no white inside the coin")
     if inner is None:
-        flags.add("inner_missing")
         white_mask = None
+    return inner, inner_pts, white_mask, white, reasons
 
-    # marker: a mid-grey blob in the black annulus
-    ref = white if inner is not None else light_mean
-    marker = _measure_marker(roi, eroded, white_mask, dark, ref, cfg, face=plane, inner=inner)
 
-    # the fits to finish; refined: the ellipse that carries the normal (the inner disk's;
-    # where there is none the mid-plane's, else the silhouette's), the near edge-on rim's
+def _fit_jobs(cfg: MeasureConfig, rim: _Rim, inner: Ellipse | None,
+              inner_pts: np.ndarray | None, x0: float, y0: float) -> list[_Job]:
+    """The fits to finish (:func:`_apply_refinements`). With ``fit_method="refined"`` the
+    ellipse that carries the normal is refined (the inner disk's; where there is none the
+    mid-plane's, else the silhouette's), and the near edge-on rim's."""
+    refine = cfg.fit_method == "refined"
+    refine_rim = refine and (cfg.refine_all or rim.first_ratio < cfg.refine_rim_below_ratio)
     carrier = refine and (inner is None or cfg.refine_all)
     jobs: list[_Job] = []
-    if mid_pts is not None:          # plane: the direct fit of the mid-plane points (to tol)
-        jobs.append(_Job("rim_mid", mid_pts, plane, "direct", carrier, x0, y0))
-    if carrier and (mid_pts is None or cfg.refine_all):
+    if rim.mid_points is not None:   # plane: the direct fit of the mid-plane points (to tol)
+        jobs.append(_Job("rim_mid", rim.mid_points, rim.plane, "direct", carrier, x0, y0))
+    if carrier and (rim.mid_points is None or cfg.refine_all):
         refine_rim = True
-    jobs.append(_Job("rim", rim_pts, rim, "direct", refine_rim, x0, y0))
+    jobs.append(_Job("rim", rim.points, rim.ellipse, "direct", refine_rim, x0, y0))
     if inner is not None and inner_pts is not None:
         jobs.append(_Job("inner", inner_pts, inner, _inner_method(cfg), refine, x0, y0))
-
-    heads: bool | None
-    if inner is not None or marker is not None:
-        heads = True
-    elif "edge_on" in flags:
-        heads = None
-    else:
-        heads = False
-    marker_uv = None if marker is None else (marker[0] + x0, marker[1] + y0)
-    m = FrameMeasurement(frame, t, marker_uv=marker_uv, heads_visible=heads,
-                         flags=frozenset(flags), reason="; ".join(reasons))
-    return m, jobs, _shift_ellipse(rim, x0, y0)
+    return jobs
 
 
 def _rejected(frame: int, t: float, reason: str
               ) -> tuple[FrameMeasurement, list[_Job], None]:
     return FrameMeasurement(frame, t, flags=frozenset({"occluded_or_poor_fit"}),
                             reason=reason), [], None
-
-
-def _inner_method(cfg: MeasureConfig) -> str:
-    """The inner disk's algebraic fit: AMS (nearest maximum likelihood, docs/conventions.md §6)
-    where it is
-    refined afterwards, else the direct fit."""
-    return "ams" if cfg.fit_method == "refined" else "direct"
-
 
 def _apply_refinements(items: list[tuple[FrameMeasurement, list[_Job]]]
                        ) -> list[FrameMeasurement]:
@@ -705,170 +472,6 @@ def _apply_refinements(items: list[tuple[FrameMeasurement, list[_Job]]]
                                        flags=flags, reason=reason, heads_visible=heads))
     return out
 
-
-def _measure_inner(roi: np.ndarray, white_mask: np.ndarray, dark: float, white: float,
-                   rim: Ellipse, cfg: MeasureConfig, *, plane: Ellipse | None = None
-                   ) -> tuple[Ellipse | None, np.ndarray | None, str, float]:
-    """The painted disk's ellipse and edge points (ROI coordinates), the reason if none, and
-    the white level. The ellipse is OpenCV's algebraic fit (:func:`_inner_method`), with the
-    residual test.
-
-    The disk lies in the face's plane: its b/a must agree with ``plane``'s (the mid-plane
-    ellipse, else the silhouette's) within ``inner_ratio_tolerance``, and so must its major
-    axis's angle within ``inner_angle_tolerance`` where the ellipses are not near face-on.
-    """
-    contours, _ = cv2.findContours(white_mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    if not contours:
-        return None, None, "no white component inside the coin", white
-    c = max(contours, key=cv2.contourArea)
-    area = cv2.contourArea(c)
-    if area < cfg.min_inner_area_fraction * rim.area or len(c) < 6:
-        return None, None, f"white component too small ({area:.0f} px²)", white
-    pts = c[:, 0, :].astype(np.float64)
-    if cfg.subpixel:
-        pts = _refine(roi, pts, white, dark, cfg)
-        if pts is None:
-            return None, None, "inner edge not found along most of the outline", white
-    e = _first_ellipse(pts, _inner_method(cfg))
-    if e is None:
-        return None, None, "inner fit failed: no ellipse through the edge points", white
-    why = _residual_check_ellipse(e, pts, cfg, "inner")
-    if why:
-        return None, None, why, white
-    r = rim
-    if math.hypot(e.cx - r.cx, e.cy - r.cy) > r.b + 2.0 or e.a >= r.a:
-        return None, None, "inner ellipse not inside the rim", white
-    if plane is not None:
-        if abs(e.axis_ratio - plane.axis_ratio) > cfg.inner_ratio_tolerance:
-            return None, None, (f"inner b/a {e.axis_ratio:.3f} disagrees with the rim's "
-                          f"{plane.axis_ratio:.3f}"), white
-        d_th = abs(math.remainder(e.theta - plane.theta, math.pi))
-        if plane.axis_ratio < 0.9 and d_th > cfg.inner_angle_tolerance:
-            return None, None, (f"inner angle {e.theta:.3f} disagrees with the rim's "
-                          f"{plane.theta:.3f}"), white
-    return e, pts, "", white
-
-
-def _marker_like(uu: np.ndarray, vv: np.ndarray, face: Ellipse, centres: list[np.ndarray],
-                 cfg: MeasureConfig) -> float:
-    """How far a blob's pixels (u, v) are from the painted marker's shape, or inf if not one.
-
-    In the face's normalised coordinates (x/a along the major axis, y/b along the minor,
-    about a candidate face centre), the marker is a disk of radius ``marker_radius_ratio``
-    centred at ``marker_offset_ratio`` from the centre: its pixels have a mean radius near
-    the offset and a spread (standard deviation per axis) of about half the radius, the same
-    along and across the radius. A piece of the rim band of a thick coin (a thin crescent
-    along the silhouette) is too thin across and too elongated. Returns the
-    smallest |radius − offset| over the candidate centres among those that pass.
-
-    The pixels' mean and (population) covariance are taken once; each centre's normalised
-    mean and the spreads along any direction follow from them linearly.
-    """
-    mu_u, mu_v = float(uu.mean()), float(vv.mean())
-    du, dv = uu - mu_u, vv - mu_v
-    cuu, cvv, cuv = float(du @ du) / len(du), float(dv @ dv) / len(dv), float(du @ dv) / len(du)
-    c, s = math.cos(face.theta), math.sin(face.theta)
-    ia, ib = 1.0 / face.a, 1.0 / face.b
-    # covariance of the normalised coordinates x = (c·u + s·v)/a, y = (−s·u + c·v)/b
-    sxx = (c * c * cuu + 2 * c * s * cuv + s * s * cvv) * ia * ia
-    syy = (s * s * cuu - 2 * c * s * cuv + c * c * cvv) * ib * ib
-    sxy = (-c * s * cuu + (c * c - s * s) * cuv + c * s * cvv) * ia * ib
-    r_m = cfg.marker_radius_ratio
-    best = math.inf
-    for cen in centres:
-        eu, ev = mu_u - float(cen[0]), mu_v - float(cen[1])
-        mx = (c * eu + s * ev) * ia
-        my = (-s * eu + c * ev) * ib
-        r = math.hypot(mx, my)
-        if abs(r - cfg.marker_offset_ratio) > cfg.marker_offset_tolerance:
-            continue
-        # spread along the radial and tangential directions
-        rr = max(r, 1e-9)
-        ex, ey = mx / rr, my / rr
-        var_r = ex * ex * sxx + 2 * ex * ey * sxy + ey * ey * syy
-        var_t = ey * ey * sxx - 2 * ex * ey * sxy + ex * ex * syy
-        sr, st = math.sqrt(max(var_r, 0.0)), math.sqrt(max(var_t, 0.0))
-        lo, hi = min(sr, st), max(sr, st)
-        if hi > cfg.marker_max_spread * r_m or lo < cfg.marker_min_spread * r_m or (
-                hi > cfg.marker_max_elongation * lo):
-            continue
-        best = min(best, abs(r - cfg.marker_offset_ratio))
-    return best
-
-
-def _measure_marker(roi: np.ndarray, mask: np.ndarray, white_mask: np.ndarray | None,
-                    dark: float, ref: float, cfg: MeasureConfig, *, face: Ellipse,
-                    inner: Ellipse | None = None) -> tuple[float, float] | None:
-    """Grey-weighted centroid (u, v) of the marker blob (ROI coordinates), or None.
-
-    Candidates are the mid-grey blobs of the black annulus (edge bands and the white disk
-    excluded). A blob is the marker only if it has the painted marker's size and shape where
-    the marker can be (:func:`_marker_like`): area within ``marker_area_range`` of
-    π·(marker_radius_ratio)²·a·b, a compact round spot at ``marker_offset_ratio`` of the face's
-    radius from the face's centre. The face's centre is the inner disk's where that was
-    fitted, else the mid-plane centre ± the thickness offset (h/2)·s·sin β along the minor
-    axis (the face seen is unknown), or the centre itself. ``face`` is the mid-plane ellipse
-    (or the silhouette's), ROI coordinates. Frames where the marker would be thinner than
-    ``marker_min_minor_px`` (near edge-on) report none.
-    """
-    r_m = cfg.marker_radius_ratio
-    if r_m * face.b < cfg.marker_min_minor_px:
-        return None
-    annulus = mask
-    if white_mask is not None:
-        grown = cv2.dilate(white_mask, _kernel(max(cfg.mask_erosion_px, 1)))
-        annulus = cv2.bitwise_and(mask, cv2.bitwise_not(grown))
-    level = dark + cfg.marker_level * (ref - dark)
-    blob = cv2.bitwise_and((roi > level).view(np.uint8), annulus)
-    # labels only (the stats' pass costs 5x the labelling); areas by counting the labels
-    n, labels = cv2.connectedComponents(blob, connectivity=8, ltype=cv2.CV_16U)
-    if n < 2:
-        return None
-    nz = cv2.findNonZero(blob)
-    if nz is None:
-        return None
-    nz = nz.reshape(-1, 2)
-    us, vs = nz[:, 0], nz[:, 1]
-    lab = labels[vs, us]
-    areas = np.bincount(lab, minlength=n)
-    if inner is not None:
-        centres = [np.array([inner.cx, inner.cy])]
-    else:
-        ratio = face.axis_ratio
-        d = 0.5 * cfg.coin_thickness_ratio * face.a * math.sqrt(max(1.0 - ratio * ratio, 0.0))
-        mu, mv = -math.sin(face.theta), math.cos(face.theta)
-        centres = [np.array([face.cx + sgn * d * mu, face.cy + sgn * d * mv])
-                   for sgn in (0.0, 1.0, -1.0)]
-    expect = math.pi * r_m * r_m * face.a * face.b
-    lo_a = max(cfg.min_marker_area_px, cfg.marker_area_range[0] * expect)
-    hi_a = cfg.marker_area_range[1] * expect
-    cand = np.flatnonzero((areas >= lo_a) & (areas <= hi_a))
-    cand = cand[cand > 0]
-    if not cand.size:
-        return None
-    best_k, best_score = -1, math.inf
-    best_uv: tuple[np.ndarray, np.ndarray] | None = None
-    for k in cand:
-        sel = lab == k
-        uu, vv = us[sel], vs[sel]
-        score = _marker_like(uu.astype(float), vv.astype(float), face, centres, cfg)
-        if score < best_score:
-            best_k, best_score, best_uv = int(k), score, (uu, vv)
-    if best_uv is None:
-        return None
-    uu, vv = best_uv
-    x0, y0 = max(int(uu.min()) - 1, 0), max(int(vv.min()) - 1, 0)
-    x1, y1 = min(int(uu.max()) + 2, roi.shape[1]), min(int(vv.max()) + 2, roi.shape[0])
-    sel = cv2.dilate((labels[y0:y1, x0:x1] == best_k).astype(np.uint8), _kernel(1)) > 0
-    sel &= annulus[y0:y1, x0:x1] > 0
-    wts = np.where(sel, np.clip(roi[y0:y1, x0:x1] - dark, 0, None), 0.0)
-    total = float(wts.sum())
-    if total <= 0:
-        return None
-    vv, uu = np.mgrid[y0:y1, x0:x1]
-    return float((wts * uu).sum() / total), float((wts * vv).sum() / total)
-
-
 def _predict(track: list[tuple[int, Ellipse]], frame: int) -> Ellipse | None:
     """Where the coin should be in ``frame``: the last rim, moved on by the last velocity."""
     if not track:
@@ -883,11 +486,9 @@ def _predict(track: list[tuple[int, Ellipse]], frame: int) -> Ellipse | None:
     return Ellipse(e1.cx + f * (e1.cx - e0.cx), e1.cy + f * (e1.cy - e0.cy), e1.a, e1.b,
                    e1.theta)
 
-
 PointMap = Callable[[np.ndarray, int, str], np.ndarray]
 """(points (n, 2) frame px, frame index, fit name ``rim``/``rim_mid``/``inner``/``marker``) →
 the points (n, 2) in the coordinates the ellipses are fitted in."""
-
 
 def _in_ideal_image(m: FrameMeasurement, jobs: list[_Job], point_map: PointMap
                     ) -> tuple[FrameMeasurement, list[_Job]]:
@@ -905,7 +506,6 @@ def _in_ideal_image(m: FrameMeasurement, jobs: list[_Job], point_map: PointMap
                                                    point_map(np.array([m.marker_uv]),
                                                              m.frame, "marker")[0]))
     return m, out
-
 
 def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG, *,
                    track: bool = True, point_map: PointMap | None = None,
@@ -955,7 +555,6 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
             pending = []
     out.extend(_apply_refinements(pending))
     return out
-
 
 #: Frames whose fits are refined together by :func:`measure_frames`.
 _REFINE_CHUNK = 128

@@ -1,0 +1,124 @@
+"""Finding the coin: the dark components' outer outlines, the one that is the coin (size,
+border, solidity, contrast), in the whole frame or in a crop around a tracking hint.
+
+Ellipses follow docs/conventions.md §1: (u, v) px, origin at the top-left pixel's centre.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+
+from coinvision.geometry.ellipse import Ellipse
+from coinvision.measure.config import MeasureConfig
+
+_DISKS: dict[int, np.ndarray] = {}
+
+
+def _disk(r: int) -> np.ndarray:
+    """The elliptical structuring element of radius ``r`` px (cached)."""
+    k = _DISKS.get(r)
+    if k is None:
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        _DISKS[r] = k
+    return k
+
+
+def _segment(g8: np.ndarray, cfg: MeasureConfig, thr: int) -> np.ndarray:
+    """Binary image, 255 where dark."""
+    if cfg.threshold == "otsu":
+        _, binary = cv2.threshold(g8, thr, 255, cv2.THRESH_BINARY_INV)
+        return binary
+    block = cfg.adaptive_block_px or (min(g8.shape) // 2) | 1
+    block = max(block, 3)
+    return cv2.adaptiveThreshold(g8, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV,
+                                 block, cfg.adaptive_offset)
+
+def _pick_coin(contours: Any, shape: tuple[int, int], cfg: MeasureConfig, *,
+               window: tuple[int, int, int, int] | None = None
+               ) -> tuple[np.ndarray | None, str, str]:
+    """The coin's outline among dark components: (contour or None, flag, reason).
+
+    ``window`` (u0, v0, u1, v1): the contours were found in that crop of the frame (image
+    coordinates); a component touching the crop's edge counts as cut by the border.
+    """
+    h_img, w_img = shape
+    bu0, bv0, bu1, bv1 = window if window is not None else (0, 0, w_img, h_img)
+    max_area = cfg.max_area_fraction * h_img * w_img
+    solid: list[tuple[float, np.ndarray]] = []
+    poor: list[tuple[float, np.ndarray, float]] = []
+    border: list[float] = []
+    for c in contours:
+        if len(c) < 8:
+            continue
+        area = cv2.contourArea(c)
+        if area < cfg.min_area_px or area > max_area:
+            continue
+        x, y, w, h = cv2.boundingRect(c)
+        if x <= bu0 or y <= bv0 or x + w >= bu1 or y + h >= bv1:
+            border.append(area)
+            continue
+        hull = cv2.contourArea(cv2.convexHull(c))
+        solidity = area / hull if hull > 0 else 0.0
+        if solidity >= cfg.min_solidity:
+            solid.append((area, c))
+        else:
+            poor.append((area, c, solidity))
+    if solid:
+        return max(solid, key=lambda s: s[0])[1], "", ""
+    if poor:
+        area, c, sol = max(poor, key=lambda s: s[0])
+        return c, "occluded_or_poor_fit", f"coin outline solidity {sol:.3f} < {cfg.min_solidity}"
+    if border:
+        return None, "touches_border", (f"dark component of {max(border):.0f} px² "
+                                        "cut by the image border")
+    return None, "no_coin", "no dark component of plausible size"
+
+def _find_coin_near(g8: np.ndarray, cfg: MeasureConfig, hint: Ellipse, *,
+                    cap: int | None = None) -> tuple[np.ndarray, int, float, float] | None:
+    """The coin's outline found in a crop around ``hint``, with the crop's Otsu levels.
+
+    The crop of half-size a·(1 + h/ρ + hint_margin) + hint_pad_px about the hint's centre
+    holds the whole silhouette of a coin of that major axis a whatever its tilt. It is
+    thresholded at its own Otsu level (the coin and its near surround: the same two grey
+    classes as the frame's, without the cost of the whole frame's histogram), and its
+    outline kept if it is a solid component clear of the crop's edges whose extent fits the
+    hint's major axis. Returns (outline in image coordinates, threshold, dark and light
+    class means), or None (coin moved, lost, cut, occluded, too little contrast, several
+    candidates, or an adaptive threshold): then the whole frame is searched.
+    """
+    if cfg.threshold != "otsu" or not hint.a > 0:
+        return None
+    h_img, w_img = g8.shape
+    r = hint.a * (1.0 + cfg.coin_thickness_ratio + cfg.hint_margin) + cfg.hint_pad_px
+    u0, v0 = max(int(hint.cx - r), 0), max(int(hint.cy - r), 0)
+    u1, v1 = min(int(hint.cx + r) + 2, w_img), min(int(hint.cy + r) + 2, h_img)
+    if not (u1 - u0 >= 8 and v1 - v0 >= 8 and (u1 - u0) * (v1 - v0) < 0.5 * h_img * w_img):
+        return None
+    crop = g8[v0:v1, u0:u1]
+    thr, binary = cv2.threshold(crop, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
+    if cap is not None and thr > cap:
+        thr, binary = cv2.threshold(crop, cap, 255, cv2.THRESH_BINARY_INV)
+    dark_mean = cv2.mean(crop, binary)[0]
+    light_mean = cv2.mean(crop, cv2.bitwise_not(binary))[0]
+    if light_mean - dark_mean < cfg.min_contrast:
+        return None
+    contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE,
+                                   offset=(u0, v0))
+    cnt, flag, _ = _pick_coin(contours, (h_img, w_img), cfg, window=(u0, v0, u1, v1))
+    if cnt is None or flag:
+        return None
+    _, _, w, h = cv2.boundingRect(cnt)
+    if max(w, h) < cfg.hint_min_extent * 2.0 * hint.a:
+        return None
+    return cnt, int(thr), dark_mean, light_mean
+
+def _find_coin(g8: np.ndarray, cfg: MeasureConfig, thr: int
+               ) -> tuple[np.ndarray | None, str, str]:
+    """The coin's outline in the whole frame (image coordinates), its flag and reason (see
+    :func:`_pick_coin`)."""
+    binary = _segment(g8, cfg, thr)
+    contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    return _pick_coin(contours, g8.shape, cfg)

@@ -1,0 +1,135 @@
+"""The painted marker: the mid-grey blob of the face's black annulus with the marker's size
+and round shape where the marker can be, and its grey-weighted centroid.
+
+Ellipses follow docs/conventions.md §1 (ROI coordinates here).
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from coinvision.geometry.ellipse import Ellipse
+from coinvision.measure.coin import _disk
+from coinvision.measure.config import MeasureConfig
+
+
+def _marker_like(uu: np.ndarray, vv: np.ndarray, face: Ellipse, centres: list[np.ndarray],
+                 cfg: MeasureConfig) -> float:
+    """How far a blob's pixels (u, v) are from the painted marker's shape, or inf if not one.
+
+    In the face's normalised coordinates (x/a along the major axis, y/b along the minor,
+    about a candidate face centre), the marker is a disk of radius ``marker_radius_ratio``
+    centred at ``marker_offset_ratio`` from the centre: its pixels have a mean radius near
+    the offset and a spread (standard deviation per axis) of about half the radius, the same
+    along and across the radius. A piece of the rim band of a thick coin (a thin crescent
+    along the silhouette) is too thin across and too elongated. Returns the
+    smallest |radius − offset| over the candidate centres among those that pass.
+
+    The pixels' mean and (population) covariance are taken once; each centre's normalised
+    mean and the spreads along any direction follow from them linearly.
+    """
+    mu_u, mu_v = float(uu.mean()), float(vv.mean())
+    du, dv = uu - mu_u, vv - mu_v
+    cuu, cvv, cuv = float(du @ du) / len(du), float(dv @ dv) / len(dv), float(du @ dv) / len(du)
+    c, s = math.cos(face.theta), math.sin(face.theta)
+    ia, ib = 1.0 / face.a, 1.0 / face.b
+    # covariance of the normalised coordinates x = (c·u + s·v)/a, y = (−s·u + c·v)/b
+    sxx = (c * c * cuu + 2 * c * s * cuv + s * s * cvv) * ia * ia
+    syy = (s * s * cuu - 2 * c * s * cuv + c * c * cvv) * ib * ib
+    sxy = (-c * s * cuu + (c * c - s * s) * cuv + c * s * cvv) * ia * ib
+    r_m = cfg.marker_radius_ratio
+    best = math.inf
+    for cen in centres:
+        eu, ev = mu_u - float(cen[0]), mu_v - float(cen[1])
+        mx = (c * eu + s * ev) * ia
+        my = (-s * eu + c * ev) * ib
+        r = math.hypot(mx, my)
+        if abs(r - cfg.marker_offset_ratio) > cfg.marker_offset_tolerance:
+            continue
+        # spread along the radial and tangential directions
+        rr = max(r, 1e-9)
+        ex, ey = mx / rr, my / rr
+        var_r = ex * ex * sxx + 2 * ex * ey * sxy + ey * ey * syy
+        var_t = ey * ey * sxx - 2 * ex * ey * sxy + ex * ex * syy
+        sr, st = math.sqrt(max(var_r, 0.0)), math.sqrt(max(var_t, 0.0))
+        lo, hi = min(sr, st), max(sr, st)
+        if hi > cfg.marker_max_spread * r_m or lo < cfg.marker_min_spread * r_m or (
+                hi > cfg.marker_max_elongation * lo):
+            continue
+        best = min(best, abs(r - cfg.marker_offset_ratio))
+    return best
+
+def _measure_marker(roi: np.ndarray, mask: np.ndarray, white_mask: np.ndarray | None,
+                    dark: float, ref: float, cfg: MeasureConfig, *, face: Ellipse,
+                    inner: Ellipse | None = None) -> tuple[float, float] | None:
+    """Grey-weighted centroid (u, v) of the marker blob (ROI coordinates), or None.
+
+    Candidates are the mid-grey blobs of the black annulus (edge bands and the white disk
+    excluded). A blob is the marker only if it has the painted marker's size and shape where
+    the marker can be (:func:`_marker_like`): area within ``marker_area_range`` of
+    π·(marker_radius_ratio)²·a·b, a compact round spot at ``marker_offset_ratio`` of the face's
+    radius from the face's centre. The face's centre is the inner disk's where that was
+    fitted, else the mid-plane centre ± the thickness offset (h/2)·s·sin β along the minor
+    axis (the face seen is unknown), or the centre itself. ``face`` is the mid-plane ellipse
+    (or the silhouette's), ROI coordinates. Frames where the marker would be thinner than
+    ``marker_min_minor_px`` (near edge-on) report none.
+    """
+    r_m = cfg.marker_radius_ratio
+    if r_m * face.b < cfg.marker_min_minor_px:
+        return None
+    annulus = mask
+    if white_mask is not None:
+        grown = cv2.dilate(white_mask, _disk(max(cfg.mask_erosion_px, 1)))
+        annulus = cv2.bitwise_and(mask, cv2.bitwise_not(grown))
+    level = dark + cfg.marker_level * (ref - dark)
+    blob = cv2.bitwise_and((roi > level).view(np.uint8), annulus)
+    # labels only (the stats' pass costs 5x the labelling); areas by counting the labels
+    n, labels = cv2.connectedComponents(blob, connectivity=8, ltype=cv2.CV_16U)
+    if n < 2:
+        return None
+    nz = cv2.findNonZero(blob)
+    if nz is None:
+        return None
+    nz = nz.reshape(-1, 2)
+    us, vs = nz[:, 0], nz[:, 1]
+    lab = labels[vs, us]
+    areas = np.bincount(lab, minlength=n)
+    if inner is not None:
+        centres = [np.array([inner.cx, inner.cy])]
+    else:
+        ratio = face.axis_ratio
+        d = 0.5 * cfg.coin_thickness_ratio * face.a * math.sqrt(max(1.0 - ratio * ratio, 0.0))
+        mu, mv = -math.sin(face.theta), math.cos(face.theta)
+        centres = [np.array([face.cx + sgn * d * mu, face.cy + sgn * d * mv])
+                   for sgn in (0.0, 1.0, -1.0)]
+    expect = math.pi * r_m * r_m * face.a * face.b
+    lo_a = max(cfg.min_marker_area_px, cfg.marker_area_range[0] * expect)
+    hi_a = cfg.marker_area_range[1] * expect
+    cand = np.flatnonzero((areas >= lo_a) & (areas <= hi_a))
+    cand = cand[cand > 0]
+    if not cand.size:
+        return None
+    best_k, best_score = -1, math.inf
+    best_uv: tuple[np.ndarray, np.ndarray] | None = None
+    for k in cand:
+        sel = lab == k
+        uu, vv = us[sel], vs[sel]
+        score = _marker_like(uu.astype(float), vv.astype(float), face, centres, cfg)
+        if score < best_score:
+            best_k, best_score, best_uv = int(k), score, (uu, vv)
+    if best_uv is None:
+        return None
+    uu, vv = best_uv
+    x0, y0 = max(int(uu.min()) - 1, 0), max(int(vv.min()) - 1, 0)
+    x1, y1 = min(int(uu.max()) + 2, roi.shape[1]), min(int(vv.max()) + 2, roi.shape[0])
+    sel = cv2.dilate((labels[y0:y1, x0:x1] == best_k).astype(np.uint8), _disk(1)) > 0
+    sel &= annulus[y0:y1, x0:x1] > 0
+    wts = np.where(sel, np.clip(roi[y0:y1, x0:x1] - dark, 0, None), 0.0)
+    total = float(wts.sum())
+    if total <= 0:
+        return None
+    vv, uu = np.mgrid[y0:y1, x0:x1]
+    return float((wts * uu).sum() / total), float((wts * vv).sum() / total)

@@ -1,0 +1,149 @@
+"""The rim: the outline's sub-pixel edge points, the algebraic fits, the thick coin's
+mid-plane ellipse, the residual tests.
+
+Ellipses follow docs/conventions.md §1: (u, v) px, origin at the top-left pixel's centre,
+a ≥ b, θ ∈ [0, π) from +u toward +v.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from coinvision.geometry.ellipse import Ellipse
+from coinvision.jit import kernel
+from coinvision.measure import _fit
+from coinvision.measure.config import MeasureConfig
+from coinvision.measure.subpixel import edge_pass, ellipse_normals, ellipse_residuals
+
+
+def _first_ellipse(pts: np.ndarray, method: str = "direct") -> Ellipse | None:
+    """OpenCV's direct (or AMS) fit of ≥ 6 points (u, v), px, or None where it finds none."""
+    if len(pts) < 6:
+        return None
+    fitter = cv2.fitEllipseDirect if method == "direct" else cv2.fitEllipseAMS
+    try:
+        return _fit.cv2_box_to_ellipse(fitter(pts.astype(np.float32)))
+    except cv2.error:
+        return None
+
+def _residual_check_ellipse(e: Ellipse, pts: np.ndarray, cfg: MeasureConfig, what: str) -> str:
+    """:func:`_residual_check` for a bare ellipse: the RMS from the same first-order distances."""
+    r = ellipse_residuals(e, pts)
+    rms = math.sqrt(float(r @ r) / max(len(r), 1))
+    if rms > cfg.max_rms_px:
+        return f"{what} rms {rms:.2f} px > {cfg.max_rms_px}"
+    worst = float(np.max(np.abs(r)))
+    if worst > cfg.max_residual_px:
+        return f"{what} largest residual {worst:.2f} px > {cfg.max_residual_px}"
+    return ""
+
+def _inliers(e: Ellipse, pts: np.ndarray, cfg: MeasureConfig) -> np.ndarray:
+    """Which points lie within 3 robust σ (1.4826·MAD, at least ``max_rms_px``) of ``e``."""
+    r = ellipse_residuals(e, pts)
+    sig = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+    return np.abs(r) <= max(3.0 * sig, cfg.max_rms_px)
+
+def _refine(roi: np.ndarray, pts: np.ndarray, inside: float, outside: float | None,
+            cfg: MeasureConfig) -> np.ndarray | None:
+    """Sub-pixel edge points (ROI coordinates) from pixel contour points, or None."""
+    e0 = _first_ellipse(pts)
+    if e0 is None:
+        return None
+    moved, keep, kept = edge_pass(roi, pts, ellipse_normals(e0, pts), inside, outside,
+                                  half_width=cfg.profile_half_width_px,
+                                  step=cfg.profile_step_px, min_contrast=cfg.min_contrast)
+    if kept < 0.5 * len(pts):
+        return None
+    return moved[keep].astype(np.float64)
+
+def _refine_local_inside(roi: np.ndarray, pts: np.ndarray, dark: float, cfg: MeasureConfig,
+                         *, from_pixels: bool = False) -> np.ndarray | None:
+    """Second sub-pixel pass of the rim with the grey level just inside each edge point.
+
+    Where the shaded rim band of a thick coin forms the silhouette's edge, the inside of the
+    edge is the band's grey (up to ~110), not the face's black: the half level between black
+    and the background then lies inside the true edge and shrinks the ellipse on that side.
+    The inside level is sampled ``rim_inside_offset_px`` inside each first-pass point; where
+    it exceeds black by more than ``rim_band_min_step`` of the edge's contrast it replaces
+    black, and the crossing is found again. With ``from_pixels`` the points are the pixel
+    outline's (which sits ≈ ½ px inside the edge, docs/conventions.md §6) and this is the only pass:
+    the
+    inside level is sampled ½ px less deep, the same distance from the edge.
+    """
+    e1 = _first_ellipse(pts)
+    if e1 is None:
+        return None
+    moved, keep, kept = edge_pass(
+        roi, pts, ellipse_normals(e1, pts), None, None, half_width=cfg.profile_half_width_px,
+        step=cfg.profile_step_px, min_contrast=cfg.min_contrast,
+        inside_offset=cfg.rim_inside_offset_px - (0.5 if from_pixels else 0.0), dark=dark,
+        band_min_step=cfg.rim_band_min_step)
+    if kept < 0.5 * len(pts):
+        return None
+    return moved[keep].astype(np.float64)
+
+def midplane_points(points: np.ndarray, ellipse: Ellipse, half_thickness_ratio: float
+                    ) -> np.ndarray:
+    """Un-thicken a coin's silhouette outline: map its points onto the mid-plane ellipse.
+
+    The silhouette of a cylinder (radius ρ, thickness h) seen orthographically is the
+    mid-plane ellipse ⊕ a segment of half-length L/2 = (h/2ρ)·a·sin β along the minor axis
+    m̂ (cos β = b/a). A point p of that outline maps to p − clip((p − c)·m̂, −L/2, L/2)·m̂:
+    points on the two elliptical arcs move back by L/2, points on the flat sides onto the
+    ends of the major axis.
+
+    Parameters
+    ----------
+    points : numpy.ndarray, (n, 2)
+        Outline points (u, v), px.
+    ellipse : Ellipse
+        Current estimate of the mid-plane ellipse (docs/conventions.md §1).
+    half_thickness_ratio : float
+        h/(2ρ).
+    """
+    c = ellipse.axis_ratio
+    half = half_thickness_ratio * ellipse.a * math.sqrt(max(1.0 - c * c, 0.0))
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    out = np.empty_like(pts)
+    _unthicken(pts, float(ellipse.cx), float(ellipse.cy), -math.sin(ellipse.theta),
+               math.cos(ellipse.theta), half, out)
+    return out
+
+
+@kernel
+def _unthicken(points: np.ndarray, cx: float, cy: float, mu: float, mv: float, half: float,
+               out: np.ndarray) -> None:
+    """out = points − clip((points − c)·m̂, −half, half)·m̂ (see :func:`midplane_points`)."""
+    for i in range(points.shape[0]):
+        t = (points[i, 0] - cx) * mu + (points[i, 1] - cy) * mv
+        t = min(max(t, -half), half)
+        out[i, 0] = points[i, 0] - t * mu
+        out[i, 1] = points[i, 1] - t * mv
+
+def _midplane_ellipse(pts: np.ndarray, start: Ellipse, cfg: MeasureConfig) -> Ellipse | None:
+    """The mid-plane ellipse by fixed-point iteration of direct fits (ROI coordinates).
+
+    Each step un-thickens the outline with the last estimate (:func:`midplane_points`) and
+    fits it directly (``cv2.fitEllipseDirect``); the map contracts by ≈ h/ρ per step. Stops
+    when no parameter moves by more than ``midplane_tol_px`` (θ counted as a·Δθ, px), or after
+    ``midplane_iterations`` steps.
+    """
+    k2 = 0.5 * cfg.coin_thickness_ratio
+    # start: the silhouette's minor axis is the mid-plane's plus the half-length L/2 of the
+    # thickness segment (the major axis is the same), L/2 taken at the silhouette's b/a
+    c = start.axis_ratio
+    half = k2 * start.a * math.sqrt(max(1.0 - c * c, 0.0))
+    e = Ellipse(start.cx, start.cy, start.a, max(start.b - half, 0.5 * start.b), start.theta)
+    for _ in range(cfg.midplane_iterations):
+        e1 = _first_ellipse(midplane_points(pts, e, k2))
+        if e1 is None or not e1.b > 0:
+            return None
+        d_th = abs(math.remainder(e1.theta - e.theta, math.pi)) * e1.a
+        moved = max(abs(e1.cx - e.cx), abs(e1.cy - e.cy), abs(e1.a - e.a), abs(e1.b - e.b), d_th)
+        e = e1
+        if moved < cfg.midplane_tol_px:
+            break
+    return e
