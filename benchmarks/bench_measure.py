@@ -1,6 +1,7 @@
 """Per-frame measurement speed: decode + measure over decode alone, in one run.
 
-Frames are rendered (orthographic, noise σ = 2, coin ≈ 1/4 of the frame's height across),
+Frames are rendered (orthographic, noise σ = 2 and σ = 0 by default, ``--noise``; coin ≈ 1/4
+of the frame's height across),
 encoded as PNG in memory, then timed on one thread (``cv2.setNumThreads(1)``, as in the batch
 workers): ``cv2.imdecode`` alone, and ``cv2.imdecode`` followed by the measurement —
 :func:`coinvision.measure.measure_frames` over the clip (the pipeline's path: each frame gets
@@ -11,7 +12,8 @@ best of several rounds. Prints the ratio per frame size (the target is ≤ 1.3) 
 are also counted in their callers); with ``--opencv``, the time spent inside OpenCV calls
 (the floor of this measurement without any Python, as a ratio to the decode).
 
-    python benchmarks/bench_measure.py [--frames N] [--rounds R] [--breakdown] [--opencv]
+    python benchmarks/bench_measure.py [--frames N] [--rounds R] [--noise S ...] [--breakdown]
+                                       [--opencv]
 """
 
 from __future__ import annotations
@@ -25,31 +27,39 @@ from types import SimpleNamespace
 import cv2
 import numpy as np
 
+import coinvision.measure.coin as coin_mod
 import coinvision.measure.frame as frame_mod
+import coinvision.measure.inner as inner_mod
+import coinvision.measure.levels as levels_mod
+import coinvision.measure.marker as marker_mod
+import coinvision.measure.rim as rim_mod
 from coinvision.measure import MeasureConfig, measure_frame, measure_frames
 from coinvision.synth.camera import CameraParams
 from coinvision.synth.render import RenderParams, render_toss
 from coinvision.synth.simulate import TossParams
 
-# stages timed by --breakdown: (module, function name, label)
+# stages timed by --breakdown: (module where it lives, function name, label); the timer
+# replaces it in every measure module that imported it
 _STAGES = (
-    (frame_mod, "_levels", "frame histogram + Otsu (untracked)"),
-    (frame_mod, "_find_coin_near", "crop Otsu + contours + pick"),
-    (frame_mod, "_find_coin", "threshold + contours (untracked)"),
-    (frame_mod, "_refine_local_inside", "rim sub-pixel pass"),
-    (frame_mod, "_refine", "inner sub-pixel pass"),
-    (frame_mod, "_midplane_ellipse", "mid-plane iteration"),
-    (frame_mod, "_measure_inner", "inner disk (incl. its pass)"),
-    (frame_mod, "_measure_marker", "marker"),
-    (frame_mod, "_first_ellipse", "OpenCV algebraic fits"),
+    (levels_mod, "_levels", "frame histogram + Otsu (untracked)"),
+    (coin_mod, "_find_coin_near", "crop Otsu + contours + pick"),
+    (coin_mod, "_find_coin", "threshold + contours (untracked)"),
+    (frame_mod, "_coin_region", "ROI, mask, black level"),
+    (rim_mod, "_refine_local_inside", "rim sub-pixel pass"),
+    (rim_mod, "_refine", "inner sub-pixel pass"),
+    (rim_mod, "_midplane_ellipse", "mid-plane iteration"),
+    (inner_mod, "_measure_inner", "inner disk (incl. its pass)"),
+    (marker_mod, "_measure_marker", "marker"),
+    (rim_mod, "_first_ellipse", "OpenCV algebraic fits"),
     (frame_mod, "_apply_refinements", "batched rms/cov + refinement"),
 )
+_MODULES = (levels_mod, coin_mod, rim_mod, inner_mod, marker_mod, frame_mod)
 
 
-def _frames(width: int, height: int, n: int) -> list[bytes]:
+def _frames(width: int, height: int, n: int, noise: float = 2.0) -> list[bytes]:
     cam = CameraParams(width=width, height=height, scale_px_per_mm=height / 4 / 30.6 * 1.0)
     frames, _ = render_toss(TossParams(n_frames=n), cam,
-                            RenderParams(noise_sigma=2.0, blur=0.1, marker=True), seed=1)
+                            RenderParams(noise_sigma=noise, blur=0.1, marker=True), seed=1)
     return [cv2.imencode(".png", f)[1].tobytes() for f in frames]
 
 
@@ -87,11 +97,8 @@ def _runners(cfg: MeasureConfig) -> dict[str, Callable[[list], object]]:
 def _breakdown(bufs: list, cfg: MeasureConfig, rounds: int) -> None:
     spent: dict[str, float] = collections.defaultdict(float)
     saved = []
-    for mod, name, label in _STAGES:
-        if not hasattr(mod, name):
-            continue
-        fn = getattr(mod, name)
-        saved.append((mod, name, fn))
+    for home, name, label in _STAGES:
+        fn = getattr(home, name)
 
         def timed(*a, _fn=fn, _label=label, **k):
             t0 = time.perf_counter()
@@ -99,7 +106,10 @@ def _breakdown(bufs: list, cfg: MeasureConfig, rounds: int) -> None:
                 return _fn(*a, **k)
             finally:
                 spent[_label] += time.perf_counter() - t0
-        setattr(mod, name, timed)
+        for mod in _MODULES:
+            if getattr(mod, name, None) is fn:
+                saved.append((mod, name, fn))
+                setattr(mod, name, timed)
     try:
         imgs = [_decode(b) for b in bufs]
         clip = [SimpleNamespace(index=i, t=i / 600.0, image=im) for i, im in enumerate(imgs)]
@@ -161,6 +171,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--noise", type=float, nargs="+", default=[2.0, 0.0],
+                    help="the renders' noise σ (grey levels), one table block each")
     ap.add_argument("--breakdown", action="store_true", help="time the stages too")
     ap.add_argument("--opencv", action="store_true",
                     help="time the OpenCV calls inside the measurement (its floor)")
@@ -168,21 +180,30 @@ def main() -> None:
     cv2.setNumThreads(1)
     configs = {"default": MeasureConfig(),
                "paper2007": MeasureConfig(subpixel=False, fit_method="direct")}
-    print(f"{'frame':>9} {'config':>10} {'mode':>10} {'decode ms':>10} {'dec+meas ms':>12} "
-          f"{'ratio':>6}")
-    for w, h in ((320, 240), (640, 480)):
-        bufs = [np.frombuffer(b, np.uint8) for b in _frames(w, h, args.frames)]
-        for name, cfg in configs.items():
-            for mode, run in _runners(cfg).items():
-                if name != "default" and mode != "tracked":
-                    continue
-                td, tb = _time_pair(run, bufs, args.rounds)
-                print(f"{w}x{h:<5} {name:>10} {mode:>10} {td * 1e3:10.3f} {tb * 1e3:12.3f} "
-                      f"{tb / td:6.2f}")
-        if args.breakdown:
-            _breakdown(bufs, configs["default"], args.rounds)
-        if args.opencv:
-            _opencv_floor(bufs, configs["default"], args.rounds)
+    print(f"{'frame':>9} {'noise':>5} {'config':>10} {'mode':>10} {'decode ms':>10} "
+          f"{'dec+meas ms':>12} {'ratio':>6}")
+    for noise in args.noise:
+        for w, h in ((320, 240), (640, 480)):
+            _table(w, h, noise, configs, args)
+
+
+def _table(w: int, h: int, noise: float, configs: dict[str, MeasureConfig],
+           args: argparse.Namespace) -> None:
+    """The rows of one frame size and noise (and its breakdown, OpenCV floor)."""
+    bufs = [np.frombuffer(b, np.uint8) for b in _frames(w, h, args.frames, noise)]
+    measure_frames([SimpleNamespace(index=0, t=0.0, image=_decode(bufs[0]))],
+                   configs["default"])   # compiled kernels loaded before timing
+    for name, cfg in configs.items():
+        for mode, run in _runners(cfg).items():
+            if name != "default" and mode != "tracked":
+                continue
+            td, tb = _time_pair(run, bufs, args.rounds)
+            print(f"{w}x{h:<5} {noise:5.1f} {name:>10} {mode:>10} {td * 1e3:10.3f} "
+                  f"{tb * 1e3:12.3f} {tb / td:6.2f}")
+    if args.breakdown:
+        _breakdown(bufs, configs["default"], args.rounds)
+    if args.opencv:
+        _opencv_floor(bufs, configs["default"], args.rounds)
 
 
 if __name__ == "__main__":

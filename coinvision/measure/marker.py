@@ -12,13 +12,17 @@ import cv2
 import numpy as np
 
 from coinvision.geometry.ellipse import Ellipse
+from coinvision.jit import kernel
 from coinvision.measure.coin import _disk
 from coinvision.measure.config import MeasureConfig
 
 
-def _marker_like(uu: np.ndarray, vv: np.ndarray, face: Ellipse, centres: list[np.ndarray],
+def _marker_like(moments: np.ndarray, face: Ellipse, centres: list[np.ndarray],
                  cfg: MeasureConfig) -> float:
-    """How far a blob's pixels (u, v) are from the painted marker's shape, or inf if not one.
+    """How far a blob is from the painted marker's shape, or inf if it is not one.
+
+    ``moments``: the blob's pixels' mean (u, v) and (population) covariance (uu, vv, uv),
+    px and px² (:func:`_blob_moments`).
 
     In the face's normalised coordinates (x/a along the major axis, y/b along the minor,
     about a candidate face centre), the marker is a disk of radius ``marker_radius_ratio``
@@ -28,12 +32,11 @@ def _marker_like(uu: np.ndarray, vv: np.ndarray, face: Ellipse, centres: list[np
     along the silhouette) is too thin across and too elongated. Returns the
     smallest |radius − offset| over the candidate centres among those that pass.
 
-    The pixels' mean and (population) covariance are taken once; each centre's normalised
-    mean and the spreads along any direction follow from them linearly.
+    Each centre's normalised mean and the spreads along any direction follow from the
+    moments linearly.
     """
-    mu_u, mu_v = float(uu.mean()), float(vv.mean())
-    du, dv = uu - mu_u, vv - mu_v
-    cuu, cvv, cuv = float(du @ du) / len(du), float(dv @ dv) / len(dv), float(du @ dv) / len(du)
+    mu_u, mu_v = float(moments[0]), float(moments[1])
+    cuu, cvv, cuv = float(moments[2]), float(moments[3]), float(moments[4])
     c, s = math.cos(face.theta), math.sin(face.theta)
     ia, ib = 1.0 / face.a, 1.0 / face.b
     # covariance of the normalised coordinates x = (c·u + s·v)/a, y = (−s·u + c·v)/b
@@ -86,17 +89,13 @@ def _measure_marker(roi: np.ndarray, mask: np.ndarray, white_mask: np.ndarray | 
         annulus = cv2.bitwise_and(mask, cv2.bitwise_not(grown))
     level = dark + cfg.marker_level * (ref - dark)
     blob = cv2.bitwise_and((roi > level).view(np.uint8), annulus)
-    # labels only (the stats' pass costs 5x the labelling); areas by counting the labels
+    # labels only (the stats' pass costs 5x the labelling); each blob's moments in one kernel
     n, labels = cv2.connectedComponents(blob, connectivity=8, ltype=cv2.CV_16U)
     if n < 2:
         return None
-    nz = cv2.findNonZero(blob)
-    if nz is None:
-        return None
-    nz = nz.reshape(-1, 2)
-    us, vs = nz[:, 0], nz[:, 1]
-    lab = labels[vs, us]
-    areas = np.bincount(lab, minlength=n)
+    moments = np.zeros((n, 10))
+    _blob_moments(labels, moments)
+    areas = moments[:, 5]
     if inner is not None:
         centres = [np.array([inner.cx, inner.cy])]
     else:
@@ -113,18 +112,15 @@ def _measure_marker(roi: np.ndarray, mask: np.ndarray, white_mask: np.ndarray | 
     if not cand.size:
         return None
     best_k, best_score = -1, math.inf
-    best_uv: tuple[np.ndarray, np.ndarray] | None = None
     for k in cand:
-        sel = lab == k
-        uu, vv = us[sel], vs[sel]
-        score = _marker_like(uu.astype(float), vv.astype(float), face, centres, cfg)
+        score = _marker_like(moments[k], face, centres, cfg)
         if score < best_score:
-            best_k, best_score, best_uv = int(k), score, (uu, vv)
-    if best_uv is None:
+            best_k, best_score = int(k), score
+    if best_k < 0:
         return None
-    uu, vv = best_uv
-    x0, y0 = max(int(uu.min()) - 1, 0), max(int(vv.min()) - 1, 0)
-    x1, y1 = min(int(uu.max()) + 2, roi.shape[1]), min(int(vv.max()) + 2, roi.shape[0])
+    u_lo, v_lo, u_hi, v_hi = (int(x) for x in moments[best_k, 6:10])
+    x0, y0 = max(u_lo - 1, 0), max(v_lo - 1, 0)
+    x1, y1 = min(u_hi + 2, roi.shape[1]), min(v_hi + 2, roi.shape[0])
     sel = cv2.dilate((labels[y0:y1, x0:x1] == best_k).astype(np.uint8), _disk(1)) > 0
     sel &= annulus[y0:y1, x0:x1] > 0
     wts = np.where(sel, np.clip(roi[y0:y1, x0:x1] - dark, 0, None), 0.0)
@@ -133,3 +129,41 @@ def _measure_marker(roi: np.ndarray, mask: np.ndarray, white_mask: np.ndarray | 
         return None
     vv, uu = np.mgrid[y0:y1, x0:x1]
     return float((wts * uu).sum() / total), float((wts * vv).sum() / total)
+
+
+@kernel
+def _blob_moments(labels: np.ndarray, out: np.ndarray) -> None:
+    """Per label k ≥ 1 of a label image: out[k] = (mean u, mean v, covariance uu, vv, uv
+    (population), pixel count, least u, least v, largest u, largest v), px; ``out`` starts
+    at zero. Two passes: the means, then the moments about them."""
+    h, w = labels.shape
+    for v in range(h):
+        for u in range(w):
+            k = labels[v, u]
+            if k > 0:
+                if out[k, 5] == 0:
+                    out[k, 6], out[k, 7], out[k, 8], out[k, 9] = u, v, u, v
+                out[k, 0] += u
+                out[k, 1] += v
+                out[k, 5] += 1.0
+                out[k, 6] = min(out[k, 6], u)
+                out[k, 7] = min(out[k, 7], v)
+                out[k, 8] = max(out[k, 8], u)
+                out[k, 9] = max(out[k, 9], v)
+    for k in range(1, out.shape[0]):
+        if out[k, 5] > 0:
+            out[k, 0] /= out[k, 5]
+            out[k, 1] /= out[k, 5]
+    for v in range(h):
+        for u in range(w):
+            k = labels[v, u]
+            if k > 0:
+                du, dv = u - out[k, 0], v - out[k, 1]
+                out[k, 2] += du * du
+                out[k, 3] += dv * dv
+                out[k, 4] += du * dv
+    for k in range(1, out.shape[0]):
+        if out[k, 5] > 0:
+            out[k, 2] /= out[k, 5]
+            out[k, 3] /= out[k, 5]
+            out[k, 4] /= out[k, 5]

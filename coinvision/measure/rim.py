@@ -25,7 +25,7 @@ def _first_ellipse(pts: np.ndarray, method: str = "direct") -> Ellipse | None:
         return None
     fitter = cv2.fitEllipseDirect if method == "direct" else cv2.fitEllipseAMS
     try:
-        return _fit.cv2_box_to_ellipse(fitter(pts.astype(np.float32)))
+        return _fit.cv2_box_to_ellipse(fitter(pts.astype(np.float32, copy=False)))
     except cv2.error:
         return None
 
@@ -104,13 +104,20 @@ def midplane_points(points: np.ndarray, ellipse: Ellipse, half_thickness_ratio: 
     half_thickness_ratio : float
         h/(2ρ).
     """
-    c = ellipse.axis_ratio
-    half = half_thickness_ratio * ellipse.a * math.sqrt(max(1.0 - c * c, 0.0))
     pts = np.ascontiguousarray(points, dtype=np.float64)
     out = np.empty_like(pts)
-    _unthicken(pts, float(ellipse.cx), float(ellipse.cy), -math.sin(ellipse.theta),
-               math.cos(ellipse.theta), half, out)
+    _unthicken_by(pts, ellipse, half_thickness_ratio, out)
     return out
+
+
+def _unthicken_by(points: np.ndarray, ellipse: Ellipse, half_thickness_ratio: float,
+                  out: np.ndarray) -> None:
+    """:func:`midplane_points` of float64 ``points`` into ``out`` (float64, or float32 for a
+    fit)."""
+    c = ellipse.axis_ratio
+    half = half_thickness_ratio * ellipse.a * math.sqrt(max(1.0 - c * c, 0.0))
+    _unthicken(points, float(ellipse.cx), float(ellipse.cy), -math.sin(ellipse.theta),
+               math.cos(ellipse.theta), half, out)
 
 
 @kernel
@@ -123,11 +130,12 @@ def _unthicken(points: np.ndarray, cx: float, cy: float, mu: float, mv: float, h
         out[i, 0] = points[i, 0] - t * mu
         out[i, 1] = points[i, 1] - t * mv
 
+
 def _midplane_ellipse(pts: np.ndarray, start: Ellipse, cfg: MeasureConfig) -> Ellipse | None:
     """The mid-plane ellipse by fixed-point iteration of direct fits (ROI coordinates).
 
     Each step un-thickens the outline with the last estimate (:func:`midplane_points`) and
-    fits it directly (``cv2.fitEllipseDirect``); the map contracts by ≈ h/ρ per step. Stops
+    fits it directly (:func:`_first_ellipse`); the map contracts by ≈ h/ρ per step. Stops
     when no parameter moves by more than ``midplane_tol_px`` (θ counted as a·Δθ, px), or after
     ``midplane_iterations`` steps.
     """
@@ -137,8 +145,11 @@ def _midplane_ellipse(pts: np.ndarray, start: Ellipse, cfg: MeasureConfig) -> El
     c = start.axis_ratio
     half = k2 * start.a * math.sqrt(max(1.0 - c * c, 0.0))
     e = Ellipse(start.cx, start.cy, start.a, max(start.b - half, 0.5 * start.b), start.theta)
+    p64 = np.ascontiguousarray(pts, dtype=np.float64)
+    moved32 = np.empty(p64.shape, np.float32)    # the un-thickened points, as fitted
     for _ in range(cfg.midplane_iterations):
-        e1 = _first_ellipse(midplane_points(pts, e, k2))
+        _unthicken_by(p64, e, k2, moved32)
+        e1 = _first_ellipse(moved32)
         if e1 is None or not e1.b > 0:
             return None
         d_th = abs(math.remainder(e1.theta - e.theta, math.pi)) * e1.a

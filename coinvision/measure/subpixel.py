@@ -20,6 +20,7 @@ so a sample at (u, v) is ``image[v, u]`` for integer u, v.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -227,6 +228,19 @@ def _levels_per_point(level: float | np.ndarray | None, n: int) -> np.ndarray:
     return np.ascontiguousarray(np.broadcast_to(np.asarray(level, np.float32), (n,)))
 
 
+@functools.lru_cache(maxsize=32)
+def _pass_samples(half_width: float, step: float, inside_offset: float | None
+                  ) -> tuple[np.ndarray, int, int, np.ndarray]:
+    """(samples, number inside, number of profile offsets, crossing weights) of a pass
+    (:func:`_edge_crossings`), cached per setting (not to be written to)."""
+    offsets = profile_offsets(half_width, step)
+    inner = (np.float32([-inside_offset, -inside_offset - 0.5]) if inside_offset is not None
+             else np.empty(0, np.float32))
+    outer = np.float32([half_width + 1.0, half_width + 1.25, half_width + 1.5])
+    samples = np.concatenate((inner, offsets, outer))
+    return samples, len(inner), len(offsets), crossing_weights(offsets)
+
+
 def edge_pass(image: np.ndarray, points: np.ndarray, normals: np.ndarray,
               inside_level: float | np.ndarray | None, outside_level: float | np.ndarray | None,
               *, half_width: float, step: float, min_contrast: float,
@@ -239,19 +253,15 @@ def edge_pass(image: np.ndarray, points: np.ndarray, normals: np.ndarray,
     point, replacing ``dark`` where it is a brighter band (:func:`_edge_crossings`); else
     ``inside_level``. ``outside_level`` None: the local level beyond the profile.
     """
-    offsets = profile_offsets(half_width, step)
-    inner = (np.float32([-inside_offset, -inside_offset - 0.5]) if inside_offset is not None
-             else np.empty(0, np.float32))
-    outer = np.float32([half_width + 1.0, half_width + 1.25, half_width + 1.5])
-    samples = np.concatenate((inner, offsets, outer))
+    samples, n_in, n_off, weights = _pass_samples(half_width, step, inside_offset)
     pts = np.ascontiguousarray(points, dtype=np.float32)
     nrm = np.ascontiguousarray(normals, dtype=np.float32)
     n = len(pts)
     pos = np.empty(n, np.float32)
     keep = np.empty(n, np.bool_)
     img = np.ascontiguousarray(image, dtype=np.float32)
-    kept = _edge_crossings(img, pts, nrm, samples, len(inner), len(offsets),
-                           crossing_weights(offsets), _levels_per_point(inside_level, n),
+    kept = _edge_crossings(img, pts, nrm, samples, n_in, n_off, weights,
+                           _levels_per_point(inside_level, n),
                            _levels_per_point(outside_level, n), outside_level is None,
                            np.float32(dark), np.float32(band_min_step),
                            np.float32(min_contrast), pos, keep)
