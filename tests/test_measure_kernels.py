@@ -70,15 +70,15 @@ def test_edge_pass_on_a_planar_ramp_is_exact(rng, angle_deg):
     pts = np.column_stack((32 - t * nv + (d + start) * nu, 32 + t * nu + (d + start) * nv))
     nrm = np.tile([nu, nv], (len(pts), 1))
     for outside in (200.0, None):
-        moved, keep, kept = edge_pass(img, pts, nrm, 30.0, outside, half_width=2.5, step=0.5,
-                                      min_contrast=20.0)
-        assert keep.all() and kept == len(pts)
+        moved, keep = edge_pass(img, pts, nrm, 30.0, outside, half_width=2.5, step=0.5,
+                                min_contrast=20.0)
+        assert keep.all() and len(moved) == len(pts)
         x = (moved[:, 0] - 32) * nu + (moved[:, 1] - 32) * nv - d
         assert np.abs(x).max() < 1e-4
     # below the contrast floor nothing is kept
-    _, keep, kept = edge_pass(img, pts, nrm, 30.0, 40.0, half_width=2.5, step=0.5,
-                              min_contrast=20.0)
-    assert kept == 0 and not keep.any()
+    moved, keep = edge_pass(img, pts, nrm, 30.0, 40.0, half_width=2.5, step=0.5,
+                            min_contrast=20.0)
+    assert len(moved) == 0 and not keep.any()
 
 
 @pytest.mark.parametrize("band", [True, False])
@@ -98,15 +98,15 @@ def test_edge_pass_local_inside_level(rng, band, normal):
     start = rng.uniform(-1.0, -0.5, len(t))
     pts = np.column_stack((32 - t * nv + start * nu, 32 + t * nu + start * nv))
     nrm = np.tile([nu, nv], (len(pts), 1))
-    moved, keep, _ = edge_pass(img, pts, nrm, None, None, half_width=2.5, step=0.5,
-                               min_contrast=20.0, inside_offset=2.0, dark=10.0,
-                               band_min_step=0.1)
+    moved, keep = edge_pass(img, pts, nrm, None, None, half_width=2.5, step=0.5,
+                            min_contrast=20.0, inside_offset=2.0, dark=10.0,
+                            band_min_step=0.1)
     assert keep.all()
     x = (moved[:, 0] - 32) * nu + (moved[:, 1] - 32) * nv
     assert np.abs(x).max() < 1e-4
     # with the black level imposed, a band moves the half level (105) into the band's side
-    moved0, _, _ = edge_pass(img, pts, nrm, 10.0, None, half_width=2.5, step=0.5,
-                             min_contrast=20.0)
+    moved0, _ = edge_pass(img, pts, nrm, 10.0, None, half_width=2.5, step=0.5,
+                          min_contrast=20.0)
     x0 = (moved0[:, 0] - 32) * nu + (moved0[:, 1] - 32) * nv
     if band:   # 105 on the ramp 80 → 200 is at x = −1.5 + 3·25/120 = −0.875 (± the kink)
         assert np.all(x0 < -0.6)

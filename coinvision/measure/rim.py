@@ -52,12 +52,10 @@ def _refine(roi: np.ndarray, pts: np.ndarray, inside: float, outside: float | No
     e0 = _first_ellipse(pts)
     if e0 is None:
         return None
-    moved, keep, kept = edge_pass(roi, pts, ellipse_normals(e0, pts), inside, outside,
-                                  half_width=cfg.profile_half_width_px,
-                                  step=cfg.profile_step_px, min_contrast=cfg.min_contrast)
-    if kept < 0.5 * len(pts):
-        return None
-    return moved[keep].astype(np.float64)
+    refined, _ = edge_pass(roi, pts, ellipse_normals(e0, pts), inside, outside,
+                           half_width=cfg.profile_half_width_px, step=cfg.profile_step_px,
+                           min_contrast=cfg.min_contrast)
+    return refined if len(refined) >= 0.5 * len(pts) else None
 
 def _refine_local_inside(roi: np.ndarray, pts: np.ndarray, dark: float, cfg: MeasureConfig,
                          *, from_pixels: bool = False) -> np.ndarray | None:
@@ -76,14 +74,12 @@ def _refine_local_inside(roi: np.ndarray, pts: np.ndarray, dark: float, cfg: Mea
     e1 = _first_ellipse(pts)
     if e1 is None:
         return None
-    moved, keep, kept = edge_pass(
+    refined, _ = edge_pass(
         roi, pts, ellipse_normals(e1, pts), None, None, half_width=cfg.profile_half_width_px,
         step=cfg.profile_step_px, min_contrast=cfg.min_contrast,
         inside_offset=cfg.rim_inside_offset_px - (0.5 if from_pixels else 0.0), dark=dark,
         band_min_step=cfg.rim_band_min_step)
-    if kept < 0.5 * len(pts):
-        return None
-    return moved[keep].astype(np.float64)
+    return refined if len(refined) >= 0.5 * len(pts) else None
 
 def midplane_points(points: np.ndarray, ellipse: Ellipse, half_thickness_ratio: float
                     ) -> np.ndarray:

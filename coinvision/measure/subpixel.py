@@ -97,16 +97,18 @@ def _edge_crossings(image: np.ndarray, points: np.ndarray, normals: np.ndarray,
                     samples: np.ndarray, n_inside: int, n_off: int, weights: np.ndarray,
                     inside: np.ndarray, outside: np.ndarray, local_outside: bool,
                     dark: np.float32, band_min_step: np.float32, min_contrast: np.float32,
-                    pos: np.ndarray, keep: np.ndarray) -> int:
+                    refined: np.ndarray, keep: np.ndarray) -> int:
     """One sub-pixel pass: every point's profile, its two sides' levels and its crossing.
 
     ``samples`` (float32, px along the normal): ``n_inside`` (0 or 2) samples inside the
     edge, the ``n_off`` profile offsets, then (with ``local_outside``) three outside at
     half-width + 1, + 1.25, + 1.5. The outside level is the mean of the first and last of
-    those (else ``outside[i]``). With two inside samples the inside level is their mean
-    where it exceeds ``dark`` by more than ``band_min_step`` of |sample(+1.25) − dark| (a
-    shaded rim band), else ``dark``; without, ``inside[i]``. Writes ``pos`` (the crossing's
-    offset) and ``keep``; returns the number kept.
+    those (else ``outside[i]``; ``inside`` and ``outside`` have n entries or one for all).
+    With two inside samples the inside level is their mean where it exceeds ``dark`` by
+    more than ``band_min_step`` of |sample(+1.25) − dark| (a shaded rim band), else
+    ``dark``; without, ``inside[i]``. Writes ``keep`` and, in its first rows, ``refined``
+    (float64 (n, 2)): each kept point moved to its crossing (in float32); returns the
+    number kept.
     """
     n = points.shape[0]
     m = samples.shape[0]
@@ -119,19 +121,20 @@ def _edge_crossings(image: np.ndarray, points: np.ndarray, normals: np.ndarray,
             u = np.float32(points[i, 0] + np.float32(normals[i, 0] * samples[j]))
             v = np.float32(points[i, 1] + np.float32(normals[i, 1] * samples[j]))
             prof[j] = _bilinear(image, u, v)
-        lo = outside[i]
+        lo = outside[min(i, outside.shape[0] - 1)]
         if local_outside:
             lo = np.float32(half * np.float32(prof[m - 3] + prof[m - 1]))
-        li = inside[i]
+        li = inside[min(i, inside.shape[0] - 1)]
         if n_inside == 2:
             li = np.float32(half * np.float32(prof[0] + prof[1]))
             band = np.float32(li - dark) > np.float32(
                 band_min_step * abs(np.float32(prof[m - 2] - dark)))
             li = max(li, dark) if band else dark
         p, ok = _crossing(prof, n_inside, offsets, weights, li, lo, min_contrast)
-        pos[i] = p
         keep[i] = ok
         if ok:
+            refined[kept, 0] = np.float32(points[i, 0] + np.float32(normals[i, 0] * p))
+            refined[kept, 1] = np.float32(points[i, 1] + np.float32(normals[i, 1] * p))
             kept += 1
     return kept
 
@@ -222,10 +225,17 @@ def crossing_weights(offsets: np.ndarray) -> np.ndarray:
             - np.abs(offsets[:-1] + 0.5 * step)).astype(np.float32)
 
 
+_NO_LEVEL = np.zeros(1, np.float32)
+
+
 def _levels_per_point(level: float | np.ndarray | None, n: int) -> np.ndarray:
+    """A level (float32): one for all points, or n; a placeholder for None."""
     if level is None:
-        return np.zeros(n, np.float32)
-    return np.ascontiguousarray(np.broadcast_to(np.asarray(level, np.float32), (n,)))
+        return _NO_LEVEL
+    lv = np.ascontiguousarray(level, dtype=np.float32).reshape(-1)
+    if len(lv) not in (1, n):
+        raise ValueError(f"expected one level or {n}, got {len(lv)}")
+    return lv
 
 
 @functools.lru_cache(maxsize=32)
@@ -245,9 +255,9 @@ def edge_pass(image: np.ndarray, points: np.ndarray, normals: np.ndarray,
               inside_level: float | np.ndarray | None, outside_level: float | np.ndarray | None,
               *, half_width: float, step: float, min_contrast: float,
               inside_offset: float | None = None, dark: float = 0.0,
-              band_min_step: float = 0.0) -> tuple[np.ndarray, np.ndarray, int]:
-    """One compiled sub-pixel pass (:func:`_edge_crossings`): (moved points (n, 2) float32,
-    keep (n,) bool, number kept).
+              band_min_step: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """One compiled sub-pixel pass (:func:`_edge_crossings`): (the kept points moved to
+    their crossings, (m, 2) float64; which points were kept, (n,) bool).
 
     ``inside_offset``: sample the inside level at that depth (and ½ px deeper) inside each
     point, replacing ``dark`` where it is a brighter band (:func:`_edge_crossings`); else
@@ -257,15 +267,14 @@ def edge_pass(image: np.ndarray, points: np.ndarray, normals: np.ndarray,
     pts = np.ascontiguousarray(points, dtype=np.float32)
     nrm = np.ascontiguousarray(normals, dtype=np.float32)
     n = len(pts)
-    pos = np.empty(n, np.float32)
+    refined = np.empty((n, 2))
     keep = np.empty(n, np.bool_)
-    img = np.ascontiguousarray(image, dtype=np.float32)
-    kept = _edge_crossings(img, pts, nrm, samples, n_in, n_off, weights,
-                           _levels_per_point(inside_level, n),
+    kept = _edge_crossings(np.ascontiguousarray(image, dtype=np.float32), pts, nrm, samples,
+                           n_in, n_off, weights, _levels_per_point(inside_level, n),
                            _levels_per_point(outside_level, n), outside_level is None,
                            np.float32(dark), np.float32(band_min_step),
-                           np.float32(min_contrast), pos, keep)
-    return pts + nrm * pos[:, None], keep, int(kept)
+                           np.float32(min_contrast), refined, keep)
+    return refined[:kept], keep
 
 
 def refine_edge_points(
@@ -307,9 +316,8 @@ def refine_edge_points(
     keep : numpy.ndarray of bool, shape (n,)
         Which input points produced a crossing.
     """
-    moved, keep, _ = edge_pass(image, points, normals, inside_level, outside_level,
-                               half_width=half_width, step=step, min_contrast=min_contrast)
-    return moved[keep].astype(np.float64), keep
+    return edge_pass(image, points, normals, inside_level, outside_level,
+                     half_width=half_width, step=step, min_contrast=min_contrast)
 
 
 def sample_profiles(image: np.ndarray, points: np.ndarray, normals: np.ndarray,
@@ -351,8 +359,8 @@ def half_level_crossings(profiles: np.ndarray, offsets: np.ndarray,
     prof = np.ascontiguousarray(profiles, dtype=np.float32)
     off = np.ascontiguousarray(offsets, dtype=np.float32)
     n = len(prof)
-    inside = _levels_per_point(inside_level, n)
-    outside = _levels_per_point(outside_level, n)
+    inside = np.broadcast_to(_levels_per_point(inside_level, n), (n,))
+    outside = np.broadcast_to(_levels_per_point(outside_level, n), (n,))
     weights = crossing_weights(off)
     pos = np.empty(n, np.float32)
     keep = np.empty(n, np.bool_)
