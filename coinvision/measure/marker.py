@@ -107,12 +107,10 @@ def _measure_marker(roi: np.ndarray, mask: np.ndarray, white_mask: np.ndarray | 
     expect = math.pi * r_m * r_m * face.a * face.b
     lo_a = max(cfg.min_marker_area_px, cfg.marker_area_range[0] * expect)
     hi_a = cfg.marker_area_range[1] * expect
-    cand = np.flatnonzero((areas >= lo_a) & (areas <= hi_a))
-    cand = cand[cand > 0]
-    if not cand.size:
-        return None
     best_k, best_score = -1, math.inf
-    for k in cand:
+    for k in range(1, n):
+        if not lo_a <= areas[k] <= hi_a:
+            continue
         score = _marker_like(moments[k], face, centres, cfg)
         if score < best_score:
             best_k, best_score = int(k), score
@@ -127,7 +125,7 @@ def _measure_marker(roi: np.ndarray, mask: np.ndarray, white_mask: np.ndarray | 
     total = float(wts.sum())
     if total <= 0:
         return None
-    vv, uu = np.mgrid[y0:y1, x0:x1]
+    uu, vv = np.arange(x0, x1)[None, :], np.arange(y0, y1)[:, None]
     return float((wts * uu).sum() / total), float((wts * vv).sum() / total)
 
 
