@@ -138,16 +138,21 @@ def _blob_moments(labels: np.ndarray, out: np.ndarray) -> None:
     for v in range(h):
         for u in range(w):
             k = labels[v, u]
-            if k > 0:
-                if out[k, 5] == 0:
-                    out[k, 6], out[k, 7], out[k, 8], out[k, 9] = u, v, u, v
-                out[k, 0] += u
-                out[k, 1] += v
-                out[k, 5] += 1.0
-                out[k, 6] = min(out[k, 6], u)
-                out[k, 7] = min(out[k, 7], v)
-                out[k, 8] = max(out[k, 8], u)
-                out[k, 9] = max(out[k, 9], v)
+            if k == 0:
+                continue
+            fu, fv = float(u), float(v)
+            if out[k, 5] == 0.0:
+                out[k, 6] = fu
+                out[k, 7] = fv
+                out[k, 8] = fu
+                out[k, 9] = fv
+            out[k, 0] += fu
+            out[k, 1] += fv
+            out[k, 5] += 1.0
+            out[k, 6] = min(out[k, 6], fu)
+            out[k, 7] = min(out[k, 7], fv)
+            out[k, 8] = max(out[k, 8], fu)
+            out[k, 9] = max(out[k, 9], fv)
     for k in range(1, out.shape[0]):
         if out[k, 5] > 0:
             out[k, 0] /= out[k, 5]
@@ -155,11 +160,12 @@ def _blob_moments(labels: np.ndarray, out: np.ndarray) -> None:
     for v in range(h):
         for u in range(w):
             k = labels[v, u]
-            if k > 0:
-                du, dv = u - out[k, 0], v - out[k, 1]
-                out[k, 2] += du * du
-                out[k, 3] += dv * dv
-                out[k, 4] += du * dv
+            if k == 0:
+                continue
+            du, dv = float(u) - out[k, 0], float(v) - out[k, 1]
+            out[k, 2] += du * du
+            out[k, 3] += dv * dv
+            out[k, 4] += du * dv
     for k in range(1, out.shape[0]):
         if out[k, 5] > 0:
             out[k, 2] /= out[k, 5]

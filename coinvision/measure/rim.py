@@ -108,8 +108,7 @@ def midplane_points(points: np.ndarray, ellipse: Ellipse, half_thickness_ratio: 
 
 def _unthicken_by(points: np.ndarray, ellipse: Ellipse, half_thickness_ratio: float,
                   out: np.ndarray) -> None:
-    """:func:`midplane_points` of float64 ``points`` into ``out`` (float64, or float32 for a
-    fit)."""
+    """:func:`midplane_points` of float64 ``points`` into ``out`` (float64)."""
     c = ellipse.axis_ratio
     half = half_thickness_ratio * ellipse.a * math.sqrt(max(1.0 - c * c, 0.0))
     _unthicken(points, float(ellipse.cx), float(ellipse.cy), -math.sin(ellipse.theta),
@@ -142,10 +141,10 @@ def _midplane_ellipse(pts: np.ndarray, start: Ellipse, cfg: MeasureConfig) -> El
     half = k2 * start.a * math.sqrt(max(1.0 - c * c, 0.0))
     e = Ellipse(start.cx, start.cy, start.a, max(start.b - half, 0.5 * start.b), start.theta)
     p64 = np.ascontiguousarray(pts, dtype=np.float64)
-    moved32 = np.empty(p64.shape, np.float32)    # the un-thickened points, as fitted
+    flat = np.empty_like(p64)          # the un-thickened outline
     for _ in range(cfg.midplane_iterations):
-        _unthicken_by(p64, e, k2, moved32)
-        e1 = _first_ellipse(moved32)
+        _unthicken_by(p64, e, k2, flat)
+        e1 = _first_ellipse(flat)
         if e1 is None or not e1.b > 0:
             return None
         d_th = abs(math.remainder(e1.theta - e.theta, math.pi)) * e1.a

@@ -139,37 +139,6 @@ def _edge_crossings(image: np.ndarray, points: np.ndarray, normals: np.ndarray,
     return kept
 
 
-@kernel
-def _normals(points: np.ndarray, cx: float, cy: float, m00: float, m01: float, m11: float,
-             out: np.ndarray) -> None:
-    """out[i] = unit vector along (points[i] − c)·M (M symmetric 2×2), or the bare product
-    where it is zero."""
-    for i in range(points.shape[0]):
-        du, dv = points[i, 0] - cx, points[i, 1] - cy
-        g0 = du * m00 + dv * m01
-        g1 = du * m01 + dv * m11
-        nrm = math.sqrt(g0 * g0 + g1 * g1)
-        if nrm == 0:
-            nrm = 1.0
-        out[i, 0] = g0 / nrm
-        out[i, 1] = g1 / nrm
-
-
-@kernel
-def _residuals(points: np.ndarray, cx: float, cy: float, a: float, b: float, theta: float,
-               out: np.ndarray) -> None:
-    """Sampson distances of ``points`` from the ellipse (see :func:`ellipse_residuals`)."""
-    c, s = math.cos(theta), math.sin(theta)
-    a2, b2 = a * a, b * b
-    for i in range(points.shape[0]):
-        du, dv = points[i, 0] - cx, points[i, 1] - cy
-        x = c * du + s * dv
-        y = -s * du + c * dv
-        f = 0.5 * (x * x / a2 + y * y / b2 - 1.0)
-        g = math.hypot(x / a2, y / b2)
-        out[i] = f / g if g != 0 else 0.0
-
-
 def ellipse_normals(ellipse: Ellipse, points: np.ndarray) -> np.ndarray:
     """Outward unit normals of the ellipse's level sets at ``points``.
 
@@ -190,26 +159,32 @@ def ellipse_normals(ellipse: Ellipse, points: np.ndarray) -> np.ndarray:
     # the gradient R·diag(1/a², 1/b²)·Rᵀ·(p − c) (R the rotation by θ), as one 2×2 product
     c, s = math.cos(ellipse.theta), math.sin(ellipse.theta)
     ia2, ib2 = 1.0 / (ellipse.a * ellipse.a), 1.0 / (ellipse.b * ellipse.b)
-    pts = np.ascontiguousarray(points, dtype=np.float64)
-    out = np.empty_like(pts)
-    _normals(pts, float(ellipse.cx), float(ellipse.cy), c * c * ia2 + s * s * ib2,
-             c * s * (ia2 - ib2), s * s * ia2 + c * c * ib2, out)
-    return out
+    m = np.array([[c * c * ia2 + s * s * ib2, c * s * (ia2 - ib2)],
+                  [c * s * (ia2 - ib2), s * s * ia2 + c * c * ib2]])
+    g = (points - (ellipse.cx, ellipse.cy)) @ m
+    norm = np.sqrt(np.einsum("ij,ij->i", g, g))
+    norm[norm == 0] = 1.0
+    g /= norm[:, None]
+    return g
 
 
 def ellipse_residuals(ellipse: Ellipse, points: np.ndarray) -> np.ndarray:
     """Approximate signed orthogonal distances (px) of ``points`` from ``ellipse``.
 
     The first-order (Sampson) distance F/|∇F| with F = ((x/a)² + (y/b)² − 1)/2, positive
-    outside (0 at the centre). Exact on the axes' ends to first order; good to a few percent
-    for points within a pixel of an ellipse with b ≥ a few px, which is what a residual test
-    needs.
+    outside. Exact on the axes' ends to first order; good to a few percent for points within a
+    pixel of an ellipse with b ≥ a few px, which is what a residual test needs.
     """
-    pts = np.ascontiguousarray(points, dtype=np.float64)
-    out = np.empty(len(pts))
-    _residuals(pts, float(ellipse.cx), float(ellipse.cy), float(ellipse.a), float(ellipse.b),
-               float(ellipse.theta), out)
-    return out
+    c, s = np.cos(ellipse.theta), np.sin(ellipse.theta)
+    du = points[:, 0] - ellipse.cx
+    dv = points[:, 1] - ellipse.cy
+    x = c * du + s * dv
+    y = -s * du + c * dv
+    a2, b2 = ellipse.a * ellipse.a, ellipse.b * ellipse.b
+    f = 0.5 * (x * x / a2 + y * y / b2 - 1.0)
+    g = np.hypot(x / a2, y / b2)
+    g[g == 0] = np.inf
+    return f / g
 
 
 def profile_offsets(half_width: float, step: float) -> np.ndarray:
