@@ -35,14 +35,21 @@ def _bilinear(image: np.ndarray, u: np.float32, v: np.float32) -> np.float32:
 
     Each lerp p0 + f·(p1 − p0) is rounded once to float32 (a fused multiply-add)."""
     h, w = image.shape
-    fu, fv = math.floor(u), math.floor(v)
-    iu, iv = int(fu), int(fv)
-    fx = np.float32(u - np.float32(fu))
-    fy = np.float32(v - np.float32(fv))
-    u0, u1 = min(max(iu, 0), w - 1), min(max(iu + 1, 0), w - 1)
-    v0, v1 = min(max(iv, 0), h - 1), min(max(iv + 1, 0), h - 1)
-    p00, p01 = image[v0, u0], image[v0, u1]
-    p10, p11 = image[v1, u0], image[v1, u1]
+    iu, iv = int(u), int(v)      # truncation; then down to the floor
+    if u < iu:
+        iu -= 1
+    if v < iv:
+        iv -= 1
+    fx = np.float32(u - np.float32(iu))
+    fy = np.float32(v - np.float32(iv))
+    if 0 <= iu < w - 1 and 0 <= iv < h - 1:
+        p00, p01 = image[iv, iu], image[iv, iu + 1]
+        p10, p11 = image[iv + 1, iu], image[iv + 1, iu + 1]
+    else:
+        u0, u1 = min(max(iu, 0), w - 1), min(max(iu + 1, 0), w - 1)
+        v0, v1 = min(max(iv, 0), h - 1), min(max(iv + 1, 0), h - 1)
+        p00, p01 = image[v0, u0], image[v0, u1]
+        p10, p11 = image[v1, u0], image[v1, u1]
     r0 = np.float32(np.float64(fx) * np.float64(np.float32(p01 - p00)) + np.float64(p00))
     r1 = np.float32(np.float64(fx) * np.float64(np.float32(p11 - p10)) + np.float64(p10))
     return np.float32(np.float64(fy) * np.float64(np.float32(r1 - r0)) + np.float64(r0))
