@@ -11,8 +11,9 @@ blur, R the radius of curvature), a few thousandths of a pixel here.
 One pass over a contour is one call of the compiled kernel :func:`_edge_crossings`
 (sampling, the two sides' levels, the crossing, the moved point), in float32 as the
 samples are. The bilinear sample (:func:`_bilinear`) is the exact bilinear interpolation
-with the border replicated, each of its three linear steps rounded once to float32 (what
-``cv2.remap`` with float maps computes in OpenCV ≥ 4.11).
+with the border replicated, each of its three linear steps rounded once to float32: the
+numbers ``cv2.remap`` with float maps gives in OpenCV 5.1 (older versions round the sample
+positions to 1/32 px first).
 
 Coordinates follow docs/conventions.md §1: (u, v) px, origin at the top-left pixel's centre,
 so a sample at (u, v) is ``image[v, u]`` for integer u, v.
