@@ -1,6 +1,7 @@
 """The measure stage's compiled kernels against independent references: bilinear sampling
 against scipy, the sub-pixel pass on planar ramps (where bilinear interpolation is exact),
-blob moments against numpy, and the compiled run against the same source run as Python."""
+blob moments against numpy, grey levels against OpenCV, and the compiled run against the
+same source run as Python."""
 
 from __future__ import annotations
 
@@ -11,10 +12,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 from scipy import ndimage
 
+from coinvision.measure.levels import _class_means, _masked_hist, _mode
 from coinvision.measure.marker import _blob_moments
 from coinvision.measure.subpixel import edge_pass, sample_profiles
 
@@ -168,3 +171,30 @@ def test_compiled_kernels_equal_their_python_run():
             assert (x is None) == (y is None)
             if x is not None:
                 np.testing.assert_allclose(x, y, rtol=0, atol=1e-9)
+
+
+def test_grey_level_kernels_against_opencv(rng):
+    """A crop's two class means are OpenCV's ``cv2.mean`` under the threshold's two masks
+    (exactly: the same integer sums times the reciprocal count); the masked histogram is
+    ``cv2.calcHist``'s; the mode is the highest bin's neighbourhood mean, by brute force."""
+    img = rng.integers(0, 256, (60, 90)).astype(np.uint8)
+    crop = img[5:50, 7:80]                              # a view, as the measurement's crops
+    for thr in (0, 17, 128, 254, 255):
+        _, dark_mask = cv2.threshold(crop, thr, 255, cv2.THRESH_BINARY_INV)
+        dark, light = _class_means(crop, float(thr))
+        assert dark == cv2.mean(crop, dark_mask)[0]
+        assert light == cv2.mean(crop, cv2.bitwise_not(dark_mask))[0]
+    mask = np.zeros(crop.shape, np.uint8)
+    cv2.circle(mask, (36, 22), 15, 255, -1)
+    hist = np.empty(256, np.float32)
+    assert _masked_hist(crop, mask, hist) == cv2.countNonZero(mask)
+    assert np.array_equal(hist, cv2.calcHist([crop], [0], mask, [256], [0, 256]).ravel())
+    for lo, hi in ((0, 256), (40, 90), (200, 256), (90, 40)):
+        got = _mode(hist, lo, hi)
+        if hi <= lo:
+            assert math.isnan(got)
+            continue
+        k = lo + int(np.argmax(hist[lo:hi]))
+        bins = range(max(k - 8, 0), min(k + 9, 256))
+        want = sum(hist[i] * i for i in bins) / sum(hist[i] for i in bins)
+        assert got == pytest.approx(want, rel=1e-12)

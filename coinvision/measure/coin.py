@@ -13,6 +13,7 @@ import numpy as np
 
 from coinvision.geometry.ellipse import Ellipse
 from coinvision.measure.config import MeasureConfig
+from coinvision.measure.levels import _class_means
 
 _DISKS: dict[int, np.ndarray] = {}
 
@@ -101,8 +102,7 @@ def _find_coin_near(g8: np.ndarray, cfg: MeasureConfig, hint: Ellipse, *,
     thr, binary = cv2.threshold(crop, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
     if cap is not None and thr > cap:
         thr, binary = cv2.threshold(crop, cap, 255, cv2.THRESH_BINARY_INV)
-    dark_mean = cv2.mean(crop, binary)[0]
-    light_mean = cv2.mean(crop, cv2.bitwise_not(binary))[0]
+    dark_mean, light_mean = _class_means(crop, float(thr))
     if light_mean - dark_mean < cfg.min_contrast:
         return None
     contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE,

@@ -58,7 +58,7 @@ from coinvision.measure.background import BackgroundModel
 from coinvision.measure.coin import _disk, _find_coin, _find_coin_near
 from coinvision.measure.config import DEFAULT_CONFIG, MeasureConfig
 from coinvision.measure.inner import _inner_method, _measure_inner
-from coinvision.measure.levels import _grey, _levels, _mode
+from coinvision.measure.levels import _grey, _levels, _masked_hist, _mode
 from coinvision.measure.marker import _measure_marker
 from coinvision.measure.rim import (
     _first_ellipse,
@@ -278,16 +278,17 @@ def _coin_region(found: tuple[np.ndarray, int, float, float], g8: np.ndarray, gs
     mask = np.zeros(roi8.shape, np.uint8)
     cv2.drawContours(mask, [cnt - np.array([x0, y0], np.int32)], -1, 255, -1)
     eroded = cv2.erode(mask, _disk(cfg.mask_erosion_px)) if cfg.mask_erosion_px else mask
-    if cv2.countNonZero(eroded) < 20:
+    hist = np.empty(256, np.float32)
+    if _masked_hist(roi8, eroded, hist) < 20:
         eroded = mask
-    hist = cv2.calcHist([roi8], [0], eroded, [256], [0, 256]).ravel()
+        _masked_hist(roi8, eroded, hist)
     dark_top = thr + 1 if cfg.threshold == "otsu" else int(0.5 * (dark_mean + light_mean))
     dark = _mode(hist, 0, dark_top)
     rim_roi, rim_dark = roi, dark
     if separate_face:   # the face: the frame's own grey levels
         roi = np.ascontiguousarray(face_gs[y0:y1, x0:x1], dtype=np.float32)
         roi8 = face8[y0:y1, x0:x1]
-        hist = cv2.calcHist([roi8], [0], eroded, [256], [0, 256]).ravel()
+        _masked_hist(roi8, eroded, hist)
         dark = _mode(hist, 0, dark_top)
     return _Coin(x0, y0, pts, rim_roi, rim_dark, roi, roi8, dark, eroded, hist, light_mean)
 

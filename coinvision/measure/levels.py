@@ -6,6 +6,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from coinvision.jit import kernel
+
 
 def _grey(image: np.ndarray, bit_depth: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(8-bit image for segmentation, image on the 8-bit scale for sampling).
@@ -71,12 +73,61 @@ def _otsu_hist(hist: np.ndarray) -> tuple[int, float, float]:
 
 def _mode(hist: np.ndarray, lo: int, hi: int, half: int = 8) -> float:
     """Grey level of the highest peak of ``hist`` in bins [lo, hi), refined by the mean of the
-    bins within ±half of it."""
+    bins within ±half of it (NaN for an empty range)."""
+    return float(_hist_mode(np.ascontiguousarray(hist, dtype=np.float32), int(lo), int(hi),
+                            int(half)))
+
+
+@kernel
+def _hist_mode(hist: np.ndarray, lo: int, hi: int, half: int) -> float:
+    """:func:`_mode` of a 256-bin float32 histogram (the first of equal peaks)."""
     lo, hi = max(lo, 0), min(hi, 256)
     if hi <= lo:
-        return float("nan")
-    k = lo + int(np.argmax(hist[lo:hi]))
+        return np.nan
+    k = lo
+    for i in range(lo + 1, hi):
+        if hist[i] > hist[k]:
+            k = i
     a, b = max(k - half, 0), min(k + half + 1, 256)
-    w = hist[a:b]
-    tot = float(w.sum())
-    return float((w * np.arange(a, b)).sum() / tot) if tot > 0 else float(k)
+    tot = 0.0
+    num = 0.0
+    for i in range(a, b):
+        tot += hist[i]
+        num += hist[i] * i
+    return num / tot if tot > 0 else float(k)
+
+
+@kernel
+def _class_means(img: np.ndarray, thr: float) -> tuple[float, float]:
+    """Mean grey of the pixels ≤ ``thr`` and of those above (0 for an empty class) of an
+    8-bit image: ``cv2.mean`` under the dark and the light masks of a binary threshold at
+    ``thr`` (the sum times the reciprocal count, as OpenCV forms it)."""
+    s0, n0, s1, n1 = 0, 0, 0, 0
+    h, w = img.shape
+    for v in range(h):
+        for u in range(w):
+            g = img[v, u]
+            if g <= thr:
+                s0 += g
+                n0 += 1
+            else:
+                s1 += g
+                n1 += 1
+    dark = s0 * (1.0 / n0) if n0 else 0.0
+    light = s1 * (1.0 / n1) if n1 else 0.0
+    return dark, light
+
+
+@kernel
+def _masked_hist(img: np.ndarray, mask: np.ndarray, hist: np.ndarray) -> int:
+    """hist (256, float32, zeroed here) = grey histogram of the 8-bit ``img`` where ``mask``
+    is non-zero (``cv2.calcHist`` with a mask); returns the number of those pixels."""
+    hist[:] = 0
+    n = 0
+    h, w = img.shape
+    for v in range(h):
+        for u in range(w):
+            if mask[v, u]:
+                hist[img[v, u]] += 1
+                n += 1
+    return n
