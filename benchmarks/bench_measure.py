@@ -13,7 +13,7 @@ are also counted in their callers); with ``--opencv``, the time spent inside Ope
 (the floor of this measurement without any Python, as a ratio to the decode).
 
     python benchmarks/bench_measure.py [--frames N] [--rounds R] [--noise S ...] [--breakdown]
-                                       [--opencv]
+                                       [--opencv] [--cpu]
 """
 
 from __future__ import annotations
@@ -37,6 +37,9 @@ from coinvision.measure import MeasureConfig, measure_frame, measure_frames
 from coinvision.synth.camera import CameraParams
 from coinvision.synth.render import RenderParams, render_toss
 from coinvision.synth.simulate import TossParams
+
+#: the timer: wall time, or with --cpu this process's CPU time (steadier on a shared machine)
+_clock = time.perf_counter
 
 # stages timed by --breakdown: (module where it lives, function name, label); the timer
 # replaces it in every measure module that imported it
@@ -71,12 +74,12 @@ def _time_pair(run: Callable[[list], object], bufs: list, rounds: int) -> tuple[
     """Best-of-rounds seconds per frame of decoding alone and of ``run``, interleaved."""
     best_d = best_r = np.inf
     for _ in range(rounds):
-        t0 = time.perf_counter()
+        t0 = _clock()
         for b in bufs:
             _decode(b)
-        t1 = time.perf_counter()
+        t1 = _clock()
         run(bufs)
-        t2 = time.perf_counter()
+        t2 = _clock()
         best_d = min(best_d, (t1 - t0) / len(bufs))
         best_r = min(best_r, (t2 - t1) / len(bufs))
     return best_d, best_r
@@ -101,11 +104,11 @@ def _breakdown(bufs: list, cfg: MeasureConfig, rounds: int) -> None:
         fn = getattr(home, name)
 
         def timed(*a, _fn=fn, _label=label, **k):
-            t0 = time.perf_counter()
+            t0 = _clock()
             try:
                 return _fn(*a, **k)
             finally:
-                spent[_label] += time.perf_counter() - t0
+                spent[_label] += _clock() - t0
         for mod in _MODULES:
             if getattr(mod, name, None) is fn:
                 saved.append((mod, name, fn))
@@ -113,10 +116,10 @@ def _breakdown(bufs: list, cfg: MeasureConfig, rounds: int) -> None:
     try:
         imgs = [_decode(b) for b in bufs]
         clip = [SimpleNamespace(index=i, t=i / 600.0, image=im) for i, im in enumerate(imgs)]
-        t0 = time.perf_counter()
+        t0 = _clock()
         for _ in range(rounds):
             measure_frames(clip, cfg)
-        total = (time.perf_counter() - t0) / (rounds * len(bufs))
+        total = (_clock() - t0) / (rounds * len(bufs))
     finally:
         for mod, name, fn in saved:
             setattr(mod, name, fn)
@@ -143,11 +146,11 @@ def _opencv_floor(bufs: list, cfg: MeasureConfig, rounds: int) -> None:
             continue
 
         def timed(*a, _fn=fn, _name=name, **k):
-            t0 = time.perf_counter()
+            t0 = _clock()
             try:
                 return _fn(*a, **k)
             finally:
-                spent[_name] += time.perf_counter() - t0
+                spent[_name] += _clock() - t0
                 calls[_name] += 1
         saved[name] = fn
         setattr(cv, name, timed)
@@ -174,9 +177,14 @@ def main() -> None:
     ap.add_argument("--noise", type=float, nargs="+", default=[2.0, 0.0],
                     help="the renders' noise σ (grey levels), one table block each")
     ap.add_argument("--breakdown", action="store_true", help="time the stages too")
+    ap.add_argument("--cpu", action="store_true",
+                    help="time this process's CPU time instead of wall time (one thread)")
     ap.add_argument("--opencv", action="store_true",
                     help="time the OpenCV calls inside the measurement (its floor)")
     args = ap.parse_args()
+    if args.cpu:
+        global _clock
+        _clock = time.process_time
     cv2.setNumThreads(1)
     configs = {"default": MeasureConfig(),
                "paper2007": MeasureConfig(subpixel=False, fit_method="direct")}
