@@ -30,6 +30,7 @@ __all__ = [
     "plane_estimate",
     "pose_misfit",
     "pose_misfit_se",
+    "spread_dof",
     "t975",
     "up_from_track",
     "welch_dof",
@@ -181,11 +182,15 @@ def pose_misfit(normals: np.ndarray, t: np.ndarray, axis: np.ndarray, psi: float
     independent looks at each pose as it has revolutions. So the term is the robust spread of
     ψ_k − ψ (1.4826 × median absolute deviation) over √(number of revolutions), with at least
     one revolution; the revolutions are counted from the normals themselves (the median
-    turning rate of N about M̂ times the time spanned), and the spread, estimated from that
-    many independent looks, has (revolutions − 1) degrees of freedom (at least 1). Frames
-    nearer the mirror cone (ψ_k closer to π − ψ than to ψ: a normal with the wrong sign
-    pattern, which the robust model fit sets aside) are left out of the spread. No constant
-    is tuned: the term is what this toss's normals say.
+    turning rate of N about M̂ times the time spanned). Frames nearer the mirror cone (ψ_k
+    closer to π − ψ than to ψ: a normal with the wrong sign pattern, which the robust model
+    fit sets aside) are left out of the spread. No constant is tuned: the term is what this
+    toss's normals say.
+
+    The degrees of freedom are those of the spread itself (:func:`spread_dof`): how many
+    independent pieces of the deviations it rests on, counted by splitting them into their
+    pose harmonics (a misfit that follows the pose concentrates in a few) and the rest
+    (docs/conventions.md §4, "Intervals").
 
     Parameters
     ----------
@@ -205,18 +210,68 @@ def pose_misfit(normals: np.ndarray, t: np.ndarray, axis: np.ndarray, psi: float
     m = np.asarray(axis, float)
     ang = np.arccos(np.clip(nv @ m, -1.0, 1.0))
     near = np.abs(ang - psi) <= np.abs(ang - (math.pi - psi))  # not on the mirror cone
-    dev = (ang[near] if np.count_nonzero(near) >= 3 else ang) - psi
+    sel = near if np.count_nonzero(near) >= 3 else np.ones(len(t), bool)
+    dev = ang[sel] - psi
     spread = 1.4826 * float(np.median(np.abs(dev - np.median(dev))))
     g1, g2 = axis_basis(m)
     order = np.argsort(t)
     ph = np.unwrap(np.arctan2(nv[order] @ g2, nv[order] @ g1))
     dt = np.diff(t[order])
     good = dt > 0
-    n_rev = 1.0
+    n_rev, per_rev = 1.0, math.inf
     if good.any():
         rate = float(np.median(np.diff(ph)[good] / dt[good]))
         n_rev = max(1.0, abs(rate) * float(np.ptp(t)) / (2 * math.pi))
-    return spread / math.sqrt(n_rev), max(n_rev - 1.0, 1.0)
+        step = abs(rate) * float(np.median(dt[good]))
+        per_rev = 2 * math.pi / step if step > 0 else math.inf
+    theta = np.arctan2(nv[sel] @ g2, nv[sel] @ g1)
+    return spread / math.sqrt(n_rev), spread_dof(dev, theta, frames_per_rev=per_rev)
+
+
+def spread_dof(dev: np.ndarray, theta: np.ndarray, *, frames_per_rev: float) -> float:
+    """Degrees of freedom of the spread of per-frame deviations that may follow the pose.
+
+    The deviations ``dev`` (rad, the frames' ψ_k − ψ) at precession phases ``theta`` (rad,
+    the normal's azimuth about M̂) are split, by an orthonormal basis of the observed frames,
+    into the three directions the fit has used up (the constant, which is ψ, and the first
+    harmonic cos θ, sin θ, which is the tilt of M̂), the pose harmonics j = 2 … H (a cos jθ,
+    sin jθ pair each), and the remainder. H = ⌊frames per revolution / 2⌋ (the harmonics the
+    frames resolve, the Nyquist limit; at most as many as leave the remainder one dimension).
+    A misfit that follows the pose puts its variance into a few harmonics; noise that does
+    not spreads evenly over every direction. Each part's sum of squares SS_b is treated as
+    λ_b χ²_{d_b} (d_b = 2 for a harmonic, n − 1 − 2H for the remainder), so the total SS =
+    Σ SS_b, whose mean square is the spread², has Satterthwaite's degrees of freedom
+    ν = (Σ SS_b)² / Σ (SS_b² / d_b): n − 3 or near it for white noise, 2 when one harmonic
+    holds all the variance.
+
+    Parameters
+    ----------
+    dev, theta : (n,) rad.
+    frames_per_rev : float
+        Frames per revolution of N about M̂ (inf: unknown, H as large as the frames allow).
+
+    Returns
+    -------
+    float
+        ν ≥ 1.
+    """
+    dev, theta = np.asarray(dev, float), np.asarray(theta, float)
+    n = len(dev)
+    h_max = (n - 4) // 2 + 1  # leaves the remainder n − 1 − 2H ≥ 1 dimension
+    h = max(1, min(int(frames_per_rev // 2) if math.isfinite(frames_per_rev) else h_max,
+                   h_max))
+    cols = [np.ones(n), np.cos(theta), np.sin(theta)]
+    for j in range(2, h + 1):
+        cols += [np.cos(j * theta), np.sin(j * theta)]
+    q, _ = np.linalg.qr(np.column_stack(cols))
+    p = q.T @ dev
+    ss = float(dev @ dev) - float(p[:3] @ p[:3])
+    blocks = p[3:3 + 2 * (h - 1)].reshape(-1, 2)
+    ss_h = np.sum(blocks * blocks, axis=1)
+    ss_r = max(ss - float(ss_h.sum()), 0.0)
+    d_r = n - 1 - 2 * h
+    den = float(np.sum(ss_h * ss_h)) / 2.0 + (ss_r * ss_r / d_r if d_r > 0 else 0.0)
+    return max(ss * ss / den, 1.0) if den > 0 else float(max(n - 3, 1))
 
 
 def pose_misfit_se(normals: np.ndarray, t: np.ndarray, axis: np.ndarray, psi: float) -> float:

@@ -4,7 +4,8 @@
 The interval: the fit's standard error (Gauss–Newton, robust χ² scale, time-correlated
 sandwich) and the toss's pose-misfit term (:func:`coinvision.estimate.methods.pose_misfit`)
 in quadrature, times Student's t₀.₉₇₅ with the Welch–Satterthwaite degrees of freedom (the
-fit's: frames − 5; the term's: revolutions − 1).
+fit's: frames − 5; the term's: those of the frames' spread,
+:func:`coinvision.estimate.methods.spread_dof`).
 """
 
 from __future__ import annotations

@@ -2,8 +2,9 @@
 
 The interval is the bootstrap over frames widened by the toss's pose-misfit term
 (:func:`coinvision.estimate.methods.pose_misfit`): each side's standard error and the term in
-quadrature, times Student's t₀.₉₇₅ with the Welch–Satterthwaite degrees of freedom (the term
-is estimated from as many independent looks as the clip has revolutions).
+quadrature, times Student's t₀.₉₇₅ with the Welch–Satterthwaite degrees of freedom (the
+bootstrap's: frames − 3; the term's: those of the frames' spread,
+:func:`coinvision.estimate.methods.spread_dof`).
 """
 
 from __future__ import annotations

@@ -2,8 +2,8 @@
 
 Usage (from the repository's root)::
 
-    python -m pipelines.studies.intervals [--n 40] [--n-persp 20] [--seed0 0] [--keep DIR]
-                                          [--csv OUT.csv] [--figure OUT.png]
+    python -m pipelines.studies.intervals [--n 40] [--n-persp 20] [--n-short 0] [--seed0 0]
+                                          [--keep DIR] [--csv OUT.csv] [--figure OUT.png]
     python -m pipelines.studies.intervals --redraw OUT.csv --figure OUT.png
 
 Two sets of renders through the whole default pipeline: ``--n`` tosses drawn exactly as the
@@ -11,7 +11,9 @@ accuracy study draws them (:func:`pipelines.studies.accuracy.random_toss`: ortho
 ψ ∈ [0.5, 1.57], 32–44 rev/s, noise σ 0.5–3, coin 60–120 px, marker or not, blur), and
 ``--n-persp`` tosses with a pinhole camera (f 900–1800 px, focal length estimated), a camera
 roll of up to ±20°, the principal point up to 15% of the field off centre and the coin's
-track off the image centre. For each toss: the reported ψ's 95% interval, whether it covers
+track off the image centre. ``--n-short`` adds short clips: the accuracy study's draw cut to
+0.06 s at 600–1000 fps (36–60 frames, 1.9–2.6 revolutions), where the pose-misfit term
+rests on few revolutions. For each toss: the reported ψ's 95% interval, whether it covers
 the truth (ψ or π − ψ, the folded angle), and the error in units of the interval's half
 width. Only this study reads truth.json, never the pipeline. The intervals themselves hold
 no constant tuned on renders (``coinvision.estimate.methods.pose_misfit``).
@@ -24,6 +26,7 @@ import json
 import math
 import sys
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -66,12 +69,21 @@ def perspective_roll_toss(seed: int) -> tuple[TossParams, CameraParams, RenderPa
     return toss, camera, render
 
 
+def short_toss(seed: int) -> tuple[TossParams, CameraParams, RenderParams]:
+    """The accuracy study's draw (:func:`random_toss`) cut to a 0.06 s clip at 600–1000 fps."""
+    toss, camera, render = random_toss(seed)
+    fps = float(np.random.default_rng(90_000 + seed).uniform(600, 1000))
+    return replace(toss, fps=fps, n_frames=round(0.06 * fps)), camera, render
+
+
 def evaluate(d: Path, kind: str) -> dict:
     """Run the default pipeline on one render and compare its interval with the truth."""
     truth = json.loads((d / "truth.json").read_text())
     psi = float(truth["toss"]["psi"])
     a = analyse_toss(open_toss(d), load_pipeline("default"))
-    row: dict = {"toss": d.name, "kind": kind, "psi_true": psi}
+    tt = truth["toss"]
+    row: dict = {"toss": d.name, "kind": kind, "psi_true": psi, "frames": int(tt["n_frames"]),
+                 "revolutions": float(tt["rev_s"]) * int(tt["n_frames"]) / float(tt["fps"])}
     est = a.estimate
     if est is None:
         row["error"] = a.error
@@ -80,6 +92,7 @@ def evaluate(d: Path, kind: str) -> dict:
     ref = psi if abs(est.psi - psi) <= abs(est.psi - (math.pi - psi)) else math.pi - psi
     half = 0.5 * (hi - lo)
     row.update(psi=est.psi, method=est.psi_method, lo=lo, hi=hi, half_width=half,
+               status=a.status, uncertain="; ".join(a.uncertain),
                err=est.psi - ref, covered=bool(lo <= ref <= hi),
                z=(est.psi - ref) / (half / 1.959963984540054) if half > 0 else math.inf,
                camera=a.camera.model if a.camera is not None else "")
@@ -93,7 +106,6 @@ def _render(d: Path, spec: tuple[TossParams, CameraParams, RenderParams], seed: 
     frames, truth = render_toss(*spec, seed=seed)
     meta = toss_meta(truth)
     if not keep_f:
-        from dataclasses import replace
         meta = replace(meta, focal_length_px=None)  # f is to be estimated
     write_toss(d, frames, truth, meta)
 
@@ -105,7 +117,7 @@ def figure(df: pd.DataFrame, out: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.6))
-    for kind, mk in (("accuracy", "o"), ("perspective", "s")):
+    for kind, mk in (("accuracy", "o"), ("perspective", "s"), ("short", "^")):
         g = df[df["kind"] == kind]
         ax1.scatter(g["half_width"], g["err"].abs(), marker=mk, s=18, label=kind,
                     c=np.where(g["covered"], "tab:blue", "tab:red"))
@@ -126,10 +138,24 @@ def figure(df: pd.DataFrame, out: Path) -> None:
     plt.close(fig)
 
 
+def _by_revolutions(ok: pd.DataFrame) -> str:
+    """How the half width scales with the revolutions in the clip: a table by bands."""
+    bands = pd.cut(ok["revolutions"], [0, 2.5, 3.5, 5, 7, np.inf],
+                   labels=["< 2.5", "2.5-3.5", "3.5-5", "5-7", ">= 7"], right=False)
+    lines = [f"{'revolutions':12s} {'tosses':>6s} {'frames':>6s} {'covered':>8s}"
+             f" {'median half':>11s} {'median|err|':>11s}"]
+    for band, g in ok.groupby(bands, observed=True):
+        lines.append(f"{band!s:12s} {len(g):6d} {g['frames'].median():6.0f}"
+                     f" {g['covered'].mean():8.1%} {g['half_width'].median():11.5f}"
+                     f" {g['err'].abs().median():11.5f}")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=40, help="renders drawn as the accuracy study's")
     ap.add_argument("--n-persp", type=int, default=20, help="perspective/roll/off-centre")
+    ap.add_argument("--n-short", type=int, default=0, help="short clips (0.06 s)")
     ap.add_argument("--seed0", type=int, default=0)
     ap.add_argument("--keep", type=Path, help="render into this folder and keep the tosses")
     ap.add_argument("--csv", type=Path)
@@ -146,9 +172,10 @@ def main(argv: list[str] | None = None) -> int:
     specs = [("accuracy", s, random_toss(s)) for s in range(args.seed0, args.seed0 + args.n)]
     specs += [("perspective", s, perspective_roll_toss(s))
               for s in range(args.seed0, args.seed0 + args.n_persp)]
+    specs += [("short", s, short_toss(s)) for s in range(args.seed0, args.seed0 + args.n_short)]
     for kind, seed, spec in specs:
         d = root / f"{kind}{seed:03d}"
-        _render(d, spec, seed, keep_f=kind == "accuracy")
+        _render(d, spec, seed, keep_f=kind != "perspective")
         rows.append(evaluate(d, kind))
         r = rows[-1]
         print(f"{d.name}: err {r.get('err', math.nan):+.5f}"
@@ -160,12 +187,15 @@ def main(argv: list[str] | None = None) -> int:
         df.to_csv(args.csv, index=False)
     ok = df[df["covered"].notna()] if "covered" in df else df.iloc[:0]
     print(f"{'set':12s} {'tosses':>6s} {'failed':>6s} {'covered':>8s} {'median half':>11s}"
-          f" {'median|err|':>11s} {'max|err|':>9s}")
+          f" {'median|err|':>11s} {'max|err|':>9s} {'ok':>4s} {'uncertain':>9s}")
     for kind, g in [*ok.groupby("kind", sort=False), ("all", ok)]:
         n_all = int((df["kind"] == kind).sum()) if kind != "all" else len(df)
         print(f"{kind:12s} {n_all:6d} {n_all - len(g):6d} {g['covered'].mean():8.1%}"
               f" {g['half_width'].median():11.5f} {g['err'].abs().median():11.5f}"
-              f" {g['err'].abs().max():9.5f}")
+              f" {g['err'].abs().max():9.5f} {int((g['status'] == 'ok').sum()):4d}"
+              f" {int((g['status'] == 'uncertain').sum()):9d}")
+    if len(ok):
+        print(_by_revolutions(ok))
     if args.figure and len(ok):
         figure(ok, args.figure)
     return 0

@@ -7,16 +7,19 @@ Each toss is rendered by ``coinvision render --catch-time T`` with T = (frames -
 the clip runs from the release (frame 0) to the catch; ψ, spin, frames and the start face
 vary; toss.json carries thrower, start_face and landed_face (the exact motion's). Then
 ``coinvision study ROOT`` runs, and the script prints how the footage's start face and p
-compare with the renders' truth.json (which the pipeline never reads).
+compare with the renders' truth.json (which the pipeline never reads), and how many tosses
+came out ``ok``, ``uncertain`` (with the reasons, counted) or ``error``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -75,6 +78,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  pooled predicted p {pp['mean']:.4f} [{pp['ci95'][0]:.4f}, {pp['ci95'][1]:.4f}]; "
           f"observed {ob['k']}/{ob['n']} = {ob['rate']:.3f} "
           f"[{ob['ci95'][0]:.3f}, {ob['ci95'][1]:.3f}]; test p = {study['test']['p_value']:.3g}")
+    status = Counter(str(r.get("status")) for r in rows.values())
+    print("  status: " + ", ".join(f"{k} {status[k]}" for k in ("ok", "uncertain", "error")))
+    why = Counter(re.split(r"[:±(\d]", reason)[0].strip()  # the reason without its figures
+                  for r in study["excluded"] if r.get("status") == "uncertain"
+                  for reason in str(r.get("reason") or "").split("; "))
+    for reason, k in why.most_common():
+        print(f"    uncertain: {k} x {reason}")
     print(f"  outputs: {', '.join(sorted(p.name for p in out.glob('study*')))} in {out}")
     return 0 if rc == 0 and match == len(truth) else 1
 
