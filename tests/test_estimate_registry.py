@@ -68,9 +68,10 @@ def _cone(psi, omega, t, axis, dev):
             * (np.cos(ph)[:, None] * g1 + np.sin(ph)[:, None] * g2))
 
 
-def test_pose_misfit_se_is_spread_over_root_revolutions(rng):
-    """Normals at angle ψ + δ_k from M̂, δ_k ~ N(0, σ²): the term is σ/√(revolutions)
-    (checked against σ and the revolutions put in, not against the function's own steps)."""
+def test_pose_misfit_se_is_the_spread_whatever_the_revolutions(rng):
+    """Normals at angle ψ + δ_k from M̂, δ_k ~ N(0, σ²): the term is σ, on 2 revolutions as
+    on 8 and on less than one (a bias the frames share averages down neither with frames
+    nor with revolutions; checked against the σ put in, not the function's own steps)."""
     axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
     sigma, psi = 0.002, 1.1
     for revs in (2.0, 8.0):
@@ -78,13 +79,12 @@ def test_pose_misfit_se_is_spread_over_root_revolutions(rng):
         omega = 2 * math.pi * revs / 0.2
         dev = rng.normal(0.0, sigma, len(t))
         nv = _cone(psi, omega, t, axis, dev)
-        se = pose_misfit_se(nv, t, axis, psi)
         # σ estimated from 400 deviations by the MAD: ~4% relative error (1σ)
-        assert se == pytest.approx(sigma / math.sqrt(revs), rel=0.15)
-    # less than a revolution counts as one
-    t = np.linspace(0.0, 0.01, 50)
+        assert pose_misfit_se(nv, t, axis, psi) == pytest.approx(sigma, rel=0.15)
+    t = np.linspace(0.0, 0.01, 50)  # a fifth of a revolution
     nv = _cone(psi, 2 * math.pi * 20.0, t, axis, rng.normal(0.0, sigma, 50))
-    assert pose_misfit_se(nv, t, axis, psi) == pytest.approx(sigma, rel=0.3)
+    # MAD of 50 draws: ~11% relative error (1σ)
+    assert pose_misfit_se(nv, t, axis, psi) == pytest.approx(sigma, rel=0.35)
 
 
 def test_pose_misfit_ignores_frames_on_the_mirror_cone(rng):

@@ -62,15 +62,16 @@ def test_pose_misfit_dof_on_two_revolutions_of_noise():
     se, dof = pose_misfit(nv, t, axis, psi)
     assert dof > 15
     assert dof <= n - 3
-    # the scale is unchanged: the spread over √revolutions (MAD of 45 draws: ~12% error)
-    assert se == pytest.approx(1e-3 / math.sqrt(38.0 * np.ptp(t)), rel=0.35)
+    # the scale: the spread itself (MAD of 45 draws: ~12% relative error, 1σ)
+    assert se == pytest.approx(1e-3, rel=0.35)
 
 
 @pytest.mark.slow
 def test_short_rendered_clip_interval_covers_and_is_not_wide(tmp_path):
     """A 0.06 s clip (2.3 revolutions, 41 frames at 680 fps; the intervals study's short draw,
-    seed 0): the interval covers the truth, is narrower than ±0.0035 rad (the largest half
-    width on the study's 30 short draws, 0.0030, plus 0.0005), and its width does not make
+    seed 0): the interval covers the truth, is narrower than ±0.005 rad (the largest half
+    width on the study's 30 short draws, 0.0042, plus 0.0008; the revolutions − 1 count gave
+    this toss ±0.0079), and its width does not make
     the toss ``uncertain`` (this render has both faces painted and no marker, so it is
     uncertain for its face cue alone)."""
     from coinvision.ingest.toss import open_toss
@@ -88,6 +89,6 @@ def test_short_rendered_clip_interval_covers_and_is_not_wide(tmp_path):
     psi = truth["motion"]["psi"]
     lo, hi = est.psi_ci95
     assert lo <= psi <= hi or lo <= math.pi - psi <= hi
-    assert 0.5 * (hi - lo) <= 0.0035
+    assert 0.5 * (hi - lo) <= 0.005
     assert not any("interval" in r for r in an.uncertain), an.uncertain
     assert any(r.startswith("heads and tails") for r in an.uncertain)

@@ -176,16 +176,17 @@ def pose_misfit(normals: np.ndarray, t: np.ndarray, axis: np.ndarray, psi: float
     degrees of freedom.
 
     Each frame's own angle to the axis, ψ_k = ∠(N_k, M̂), scatters about ψ by its
-    measurement error. Errors that depend on the coin's pose in the image (the blur's pull on
-    curved edges, the edge model's misfit at a given tilt) repeat each revolution of N about
-    M̂, and a mean over frames does not average them away: a toss holds only as many
-    independent looks at each pose as it has revolutions. So the term is the robust spread of
-    ψ_k − ψ (1.4826 × median absolute deviation) over √(number of revolutions), with at least
-    one revolution; the revolutions are counted from the normals themselves (the median
-    turning rate of N about M̂ times the time spanned). Frames nearer the mirror cone (ψ_k
-    closer to π − ψ than to ψ: a normal with the wrong sign pattern, which the robust model
-    fit sets aside) are left out of the spread. No constant is tuned: the term is what this
-    toss's normals say.
+    measurement error, and part of that error is a bias the frames share: the edge and
+    ellipse fits' bias under noise and blur, and errors that depend on the coin's pose in the
+    image (the blur's pull on curved edges, the edge model's misfit at a given tilt), which
+    repeat every revolution of N about M̂. A mean over frames does not average such errors
+    away, nor does a mean over revolutions, and the fit absorbs their common part into ψ,
+    where no residual shows it. The term bounds that part by the size of the per-frame
+    scatter: the robust spread of ψ_k − ψ (1.4826 × median absolute deviation), not divided
+    by the number of frames or of revolutions. Frames nearer the mirror cone (ψ_k closer to
+    π − ψ than to ψ: a normal with the wrong sign pattern, which the robust model fit sets
+    aside) are left out of the spread. No constant is tuned: the term is what this toss's
+    normals say.
 
     The degrees of freedom are those of the spread itself (:func:`spread_dof`): how many
     independent pieces of the deviations it rests on, counted by splitting them into their
@@ -218,14 +219,12 @@ def pose_misfit(normals: np.ndarray, t: np.ndarray, axis: np.ndarray, psi: float
     ph = np.unwrap(np.arctan2(nv[order] @ g2, nv[order] @ g1))
     dt = np.diff(t[order])
     good = dt > 0
-    n_rev, per_rev = 1.0, math.inf
+    per_rev = math.inf
     if good.any():
-        rate = float(np.median(np.diff(ph)[good] / dt[good]))
-        n_rev = max(1.0, abs(rate) * float(np.ptp(t)) / (2 * math.pi))
-        step = abs(rate) * float(np.median(dt[good]))
+        step = abs(float(np.median(np.diff(ph)[good] / dt[good]))) * float(np.median(dt[good]))
         per_rev = 2 * math.pi / step if step > 0 else math.inf
     theta = np.arctan2(nv[sel] @ g2, nv[sel] @ g1)
-    return spread / math.sqrt(n_rev), spread_dof(dev, theta, frames_per_rev=per_rev)
+    return spread, spread_dof(dev, theta, frames_per_rev=per_rev)
 
 
 def spread_dof(dev: np.ndarray, theta: np.ndarray, *, frames_per_rev: float) -> float:

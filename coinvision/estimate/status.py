@@ -12,7 +12,9 @@ reasons, joined by "; ", in ``error``) when
   alias);
 - **too few frames** back it: fewer than ``min_frames`` frames used;
 - **its interval is wide**: the reported ψ's 95% interval is wider than ±``max_halfwidth``
-  rad (the sign resolution or the fit could not pin it down);
+  rad (the sign resolution or the fit could not pin it down; the interval's parts rest on the
+  toss's own scatter and their degrees of freedom on its frames, not its revolutions, so a
+  short clip is not wide for being short: docs/conventions.md §4, "Intervals");
 - **the face cannot be read**: the painted disk was measured in fewer than
   ``min_disk_frames`` frames (glare, a disk that reads mid-grey, or the painted face never
   turned to the camera): which face is seen, and the normals' thickness-free ellipse, then

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 import tempfile
 import time
@@ -28,6 +27,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from coinvision.cli import main as cli
 from coinvision.physics.probability import p_same_side
+
+#: The kinds of reason an `uncertain` toss gives (coinvision.estimate.status), by a phrase.
+REASONS = {"psi interval": "interval wider than the limit", "disagree": "estimates disagree",
+           "spin": "spin implausible or aliased", "frames used": "too few frames",
+           "painted disk": "face cannot be read", "heads and tails": "faces not told apart"}
+
+
+def _reason_kind(error: str) -> str:
+    """The kinds of reason in an ``uncertain`` toss's error text, joined by " + "."""
+    kinds = [kind for phrase, kind in REASONS.items() if phrase in error]
+    return " + ".join(kinds) or error
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -80,9 +90,8 @@ def main(argv: list[str] | None = None) -> int:
           f"[{ob['ci95'][0]:.3f}, {ob['ci95'][1]:.3f}]; test p = {study['test']['p_value']:.3g}")
     status = Counter(str(r.get("status")) for r in rows.values())
     print("  status: " + ", ".join(f"{k} {status[k]}" for k in ("ok", "uncertain", "error")))
-    why = Counter(re.split(r"[:±(\d]", reason)[0].strip()  # the reason without its figures
-                  for r in study["excluded"] if r.get("status") == "uncertain"
-                  for reason in str(r.get("reason") or "").split("; "))
+    why = Counter(_reason_kind(str(r.get("reason") or "")) for r in study["excluded"]
+                  if r.get("status") == "uncertain")
     for reason, k in why.most_common():
         print(f"    uncertain: {k} x {reason}")
     print(f"  outputs: {', '.join(sorted(p.name for p in out.glob('study*')))} in {out}")
