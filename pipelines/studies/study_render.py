@@ -7,7 +7,8 @@ Each toss is rendered by ``coinvision render --catch-time T`` with T = (frames -
 the clip runs from the release (frame 0) to the catch; ψ, spin, frames and the start face
 vary; toss.json carries thrower, start_face and landed_face (the exact motion's). Then
 ``coinvision study ROOT`` runs, and the script prints how the footage's start face and p
-compare with the renders' truth.json (which the pipeline never reads).
+compare with the renders' truth.json (which the pipeline never reads), and how many tosses
+came out ``ok``, ``uncertain`` (with the reasons, counted) or ``error``.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import json
 import sys
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +27,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from coinvision.cli import main as cli
 from coinvision.physics.probability import p_same_side
+
+#: The kinds of reason an `uncertain` toss gives (coinvision.estimate.status), by a phrase.
+REASONS = {"psi interval": "interval wider than the limit", "disagree": "estimates disagree",
+           "spin": "spin implausible or aliased", "frames used": "too few frames",
+           "painted disk": "face cannot be read", "heads and tails": "faces not told apart"}
+
+
+def _reason_kind(error: str) -> str:
+    """The kinds of reason in an ``uncertain`` toss's error text, joined by " + "."""
+    kinds = [kind for phrase, kind in REASONS.items() if phrase in error]
+    return " + ".join(kinds) or error
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -75,6 +88,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  pooled predicted p {pp['mean']:.4f} [{pp['ci95'][0]:.4f}, {pp['ci95'][1]:.4f}]; "
           f"observed {ob['k']}/{ob['n']} = {ob['rate']:.3f} "
           f"[{ob['ci95'][0]:.3f}, {ob['ci95'][1]:.3f}]; test p = {study['test']['p_value']:.3g}")
+    status = Counter(str(r.get("status")) for r in rows.values())
+    print("  status: " + ", ".join(f"{k} {status[k]}" for k in ("ok", "uncertain", "error")))
+    why = Counter(_reason_kind(str(r.get("reason") or "")) for r in study["excluded"]
+                  if r.get("status") == "uncertain")
+    for reason, k in why.most_common():
+        print(f"    uncertain: {k} x {reason}")
     print(f"  outputs: {', '.join(sorted(p.name for p in out.glob('study*')))} in {out}")
     return 0 if rc == 0 and match == len(truth) else 1
 
