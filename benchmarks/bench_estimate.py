@@ -10,11 +10,11 @@ frames at 400–1000 fps, gaps, 2 undetected outliers, ellipse noise b/a σ 0.00
 paper2007 choices (rim only, thickness ignored, greedy signs, plane fit): |ψ̂ − ψ| folded
 (median, max), 95% interval coverage, per-frame normal error (median over tosses of the
 per-toss median; paper2007 up to the −R_z symmetry it cannot resolve), and the time per toss
-(bootstrap 1000) of each step of :func:`coinvision.estimate.estimate_toss`: normals_for_toss,
-resolve_signs, plane_estimate (fit + bootstrap), model_estimate, berry (marker angles +
-slope), the rest (up direction, τ fit, p, bookkeeping). Times are medians over tosses of the
-best of R runs, as this thread's CPU time (robust to other processes sharing the cores) and
-as wall time.
+(bootstrap 1000) of each step of :func:`coinvision.estimate.estimate_toss`: normals_for_toss
+(+ perspective_normals_for_toss), resolve_signs, and the registered estimators plane (fit +
+bootstrap), model, berry (marker angles + slope), the rest (up direction, τ fit, p,
+bookkeeping). Times are medians over tosses of the best of R runs, as this thread's CPU
+time (robust to other processes sharing the cores) and as wall time.
 
 ``--toss DIR [DIR ...]`` also measures each toss's frames once with the default pipeline
 (e.g. data/toss27, or /tmp/bb20/footage/toss*) and times its estimation the same way, and the
@@ -47,9 +47,10 @@ from coinvision.estimate import EstimateConfig, estimate_toss
 from coinvision.normals import NormalsConfig
 
 ROT_PI_Z = np.diag([-1.0, -1.0, 1.0])
-STEPS = {"normals_for_toss": "normals", "resolve_signs": "signs",
-         "plane_estimate": "plane", "model_estimate": "model",
-         "marker_angles": "berry", "berry_estimate": "berry"}
+STEPS = {"normals_for_toss": "normals", "perspective_normals_for_toss": "normals",
+         "resolve_signs": "signs"}
+#: the registered estimators (coinvision.estimate.registry) and their columns
+ESTIMATORS = {"plane": "plane", "model": "model", "berry": "berry"}
 COLUMNS = ["normals", "signs", "plane", "model", "berry", "rest", "total"]
 
 
@@ -62,6 +63,13 @@ class StepTimer:
         self._orig = {name: getattr(toss_mod, name) for name in STEPS}
         for name, col in STEPS.items():
             setattr(toss_mod, name, self._wrap(self._orig[name], col))
+        orig_estimators = toss_mod.estimators
+
+        def timed_estimators() -> dict[str, Callable[..., Any]]:
+            return {name: self._wrap(fn, ESTIMATORS.get(name, name))
+                    for name, fn in orig_estimators().items()}
+
+        toss_mod.estimators = timed_estimators
 
     def _wrap(self, fn: Callable[..., Any], col: str) -> Callable[..., Any]:
         def timed(*args: Any, **kwargs: Any) -> Any:

@@ -52,6 +52,7 @@ from typing import Any
 
 import numpy as np
 
+from coinvision.jit import kernel
 from coinvision.normals.candidates import FrameNormals
 from coinvision.normals.minimize import minimize_bounded
 from coinvision.normals.model import (
@@ -167,126 +168,80 @@ class SignResolution:
 
 # ----------------------------------------------------------------------------- helpers
 
+@kernel
 def _viterbi(unary: np.ndarray, pair: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Min-cost paths, batched over a leading axis.
+    """Min-cost paths of a batch of Viterbi problems (compiled; one problem is G = 1).
 
-    unary (G, m, S), pair (G, m−1, S, S) → (paths (G, m), costs (G,)). Ties go to the lowest
-    state index. One path (G = 1) runs on Python floats (the same additions and comparisons,
-    without numpy's per-call overhead on 4×4 arrays); more run on numpy stacks.
+    Parameters
+    ----------
+    unary : numpy.ndarray
+        (G_u, m, S) float64 state costs, with G_u = G, or 1 (shared by every problem).
+    pair : numpy.ndarray
+        (G, m − 1, S, S) float64 transition costs, ``pair[g, k, i, j]`` from state i at step
+        k to state j at step k + 1.
+
+    Returns
+    -------
+    paths : numpy.ndarray
+        (G, m) int64 min-cost state sequences.
+    costs : numpy.ndarray
+        (G,) their costs, the sums in path order (acc_i + pair, minimum over i, + unary).
+
+    Notes
+    -----
+    Ties go to the lowest state index (strict ``<``, the first minimum, as ``numpy.argmin``
+    on finite costs); +∞ is a cost like any other (a forbidden state). NaN costs never win
+    a comparison.
     """
-    g, m, s = unary.shape
-    if g == 1 and np.all(np.isfinite(unary)) and np.all(np.isfinite(pair)):
-        path, cost = _viterbi_one(unary[0].tolist(), pair[0].tolist(), s)
-        return np.array([path], dtype=np.int64), np.array([cost])
-    un = np.ascontiguousarray(unary.transpose(1, 0, 2))  # (m, G, S)
-    pr = np.ascontiguousarray(pair.transpose(1, 0, 3, 2))  # (m−1, G, S_to, S_from)
-    acc = un[0].copy()
-    back = np.zeros((m, g, s), dtype=np.int64)
-    for k in range(1, m):
-        tot = acc[:, None, :] + pr[k - 1]  # [g, j, i] = acc[g, i] + pair[g, k−1, i, j]
-        back[k] = np.argmin(tot, axis=2)
-        acc = np.min(tot, axis=2) + un[k]
-    path = np.zeros((g, m), dtype=np.int64)
-    path[:, -1] = np.argmin(acc, axis=1)
-    rows = np.arange(g)
-    for k in range(m - 1, 0, -1):
-        path[:, k - 1] = back[k, rows, path[:, k]]
-    return path, acc.min(axis=1)
-
-
-def _viterbi_one(unary: list[list[float]], pair: list[list[list[float]]],
-                 s: int) -> tuple[list[int], float]:
-    """One min-cost path on Python lists (see :func:`_viterbi`)."""
-    if s == 4:
-        return _viterbi_one4(unary, pair)
-    acc = unary[0]
-    backs: list[list[int]] = []
-    states = range(s)
-    for p_k, u_k in zip(pair, unary[1:]):
-        new_acc = []
-        back = []
-        for j in states:
-            best = acc[0] + p_k[0][j]
-            arg = 0
-            for i in range(1, s):
-                c = acc[i] + p_k[i][j]
-                if c < best:
-                    best, arg = c, i
-            new_acc.append(best + u_k[j])
-            back.append(arg)
-        acc = new_acc
-        backs.append(back)
-    return _backtrace(acc, backs)
-
-
-def _backtrace(acc: list[float], backs: list) -> tuple[list[int], float]:
-    """The cheapest final state (first minimum) and its path through the back-pointers."""
-    j = min(range(len(acc)), key=acc.__getitem__)
-    cost = acc[j]
-    path = [j]
-    for back in reversed(backs):
-        j = back[j]
-        path.append(j)
-    path.reverse()
-    return path, cost
-
-
-def _viterbi_one4(unary: list[list[float]], pair: list[list[list[float]]]
-                  ) -> tuple[list[int], float]:
-    """:func:`_viterbi_one` unrolled for four states (the same sums, the first minimum)."""
-    a0, a1, a2, a3 = unary[0]
-    backs: list[tuple[int, int, int, int]] = []
-    for (r0, r1, r2, r3), (u0, u1, u2, u3) in zip(pair, unary[1:]):
-        new = []
-        back = []
-        for j in range(4):
-            best, arg = a0 + r0[j], 0
-            c = a1 + r1[j]
-            if c < best:
-                best, arg = c, 1
-            c = a2 + r2[j]
-            if c < best:
-                best, arg = c, 2
-            c = a3 + r3[j]
-            if c < best:
-                best, arg = c, 3
-            new.append(best)
-            back.append(arg)
-        a0, a1, a2, a3 = new[0] + u0, new[1] + u1, new[2] + u2, new[3] + u3
-        backs.append((back[0], back[1], back[2], back[3]))
-    return _backtrace([a0, a1, a2, a3], backs)
-
-
-def _batch_costs(unary_one: np.ndarray, pair: np.ndarray) -> np.ndarray:
-    """(G,) min path costs of a batch sharing the unary costs (m, S): :func:`_viterbi`'s
-    forward pass with the same sums and minima (so the same floats), without back-pointers,
-    the minimum over the previous state unrolled as elementwise minima over G."""
-    g, s = pair.shape[0], unary_one.shape[1]
-    pr = np.ascontiguousarray(pair.transpose(1, 2, 0, 3))  # (m−1, S_from, G, S_to)
-    acc = np.repeat(unary_one[0][:, None], g, axis=1)  # (S_from, G)
-    buf = np.empty((g, s))
-    for k in range(1, len(unary_one)):
-        p_k = pr[k - 1]
-        np.add(acc[0][:, None], p_k[0], out=buf)
+    g, m1, s = pair.shape[0], pair.shape[1], unary.shape[2]
+    m = unary.shape[1]
+    shared = unary.shape[0] == 1
+    paths = np.zeros((g, m), dtype=np.int64)
+    costs = np.empty(g)
+    acc = np.empty(s)
+    new = np.empty(s)
+    back = np.zeros((max(m, 1), s), dtype=np.int64)
+    for q in range(g):
+        u = 0 if shared else q
+        for j in range(s):
+            acc[j] = unary[u, 0, j]
+        for k in range(1, m1 + 1):
+            for j in range(s):
+                best = acc[0] + pair[q, k - 1, 0, j]
+                arg = 0
+                for i in range(1, s):
+                    c = acc[i] + pair[q, k - 1, i, j]
+                    if c < best:
+                        best = c
+                        arg = i
+                new[j] = best + unary[u, k, j]
+                back[k, j] = arg
+            for j in range(s):
+                acc[j] = new[j]
+        j = 0
+        best = acc[0]
         for i in range(1, s):
-            np.minimum(buf, acc[i][:, None] + p_k[i], out=buf)
-        acc = (buf + unary_one[k]).T.copy()
-    return acc.min(axis=0)
+            if acc[i] < best:
+                best = acc[i]
+                j = i
+        costs[q] = best
+        paths[q, m - 1] = j
+        for k in range(m - 1, 0, -1):
+            j = back[k, j]
+            paths[q, k - 1] = j
+    return paths, costs
 
 
 def _best_of_batch(unary_one: np.ndarray, pair: np.ndarray) -> tuple[int, np.ndarray]:
     """The lowest-cost member of a batch of Viterbi problems sharing the unary costs, and its
-    path: the same as the first argmin of :func:`_viterbi`'s batched costs and its path, with
-    the paths traced for that member alone.
+    path (the first minimum of :func:`_viterbi`'s costs).
 
     unary_one (m, S), pair (G, m−1, S, S) → (g, path (m,)).
     """
-    if not (np.all(np.isfinite(unary_one)) and np.all(np.isfinite(pair))):
-        paths, costs = _viterbi(np.repeat(unary_one[None], pair.shape[0], axis=0), pair)
-        g_best = int(np.argmin(costs))
-        return g_best, paths[g_best]
-    g_best = int(np.argmin(_batch_costs(unary_one, pair)))
-    return g_best, _viterbi(unary_one[None], pair[g_best:g_best + 1])[0][0]
+    paths, costs = _viterbi(np.ascontiguousarray(unary_one, dtype=np.float64)[None],
+                            np.ascontiguousarray(pair, dtype=np.float64))
+    g_best = int(np.argmin(costs))
+    return g_best, paths[g_best]
 
 
 def _candidate_dots(cands: np.ndarray) -> np.ndarray:
@@ -581,37 +536,96 @@ def _global(cands: np.ndarray, allowed: np.ndarray, t: np.ndarray, se: np.ndarra
 
 def _paper2007(cands: np.ndarray, allowed: np.ndarray, t: np.ndarray,
                cfg: SignsConfig) -> np.ndarray:
-    m = len(t)
+    """The paper's greedy rule (module docstring): the chosen row of each frame, (m,)."""
+    return _greedy_path(np.ascontiguousarray(cands, dtype=np.float64),
+                        np.ascontiguousarray(allowed, dtype=np.bool_),
+                        float(cfg.curvature_weight))
+
+
+@kernel
+def _greedy_path(cands: np.ndarray, allowed: np.ndarray, curvature_weight: float) -> np.ndarray:
+    """The greedy rule's path (compiled): cands (m, 4, 3), allowed (m, 4) → rows (m,) int64.
+
+    Frame by frame, among the allowed candidates (all four if none is), the one whose inner
+    product with the previous choice is closest to the median of the previous inner products,
+    plus ``curvature_weight``·|Δ turning angle|/π from the third choice on (the first choice
+    after frame 0 maximises the inner product). Ties go to the lowest row.
+    """
+    m, s = cands.shape[0], cands.shape[1]
     idx = np.zeros(m, dtype=np.int64)
-    idx[0] = int(np.argmax(allowed[0]))
-    dots: list[float] = []
-    prev_turn: float | None = None
+    for i in range(s):
+        if allowed[0, i]:
+            idx[0] = i
+            break
+    sorted_dots = np.empty(max(m - 1, 1))
+    n_dots = 0
+    prev_turn = 0.0
+    have_turn = False
+    options = np.empty(s, dtype=np.int64)
+    d = np.empty(s)
+    cost = np.empty(s)
+    turns = np.zeros(s)
     for k in range(1, m):
         prev = cands[k - 1, idx[k - 1]]
-        options = np.nonzero(allowed[k])[0]
-        d = cands[k, options] @ prev
-        if not dots:
-            j = options[int(np.argmax(d))]
+        n_opt = 0
+        for i in range(s):
+            if allowed[k, i]:
+                options[n_opt] = i
+                n_opt += 1
+        if n_opt == 0:
+            for i in range(s):
+                options[i] = i
+            n_opt = s
+        for q in range(n_opt):
+            c = cands[k, options[q]]
+            d[q] = c[0] * prev[0] + c[1] * prev[1] + c[2] * prev[2]
+        if n_dots == 0:
+            best = 0
+            for q in range(1, n_opt):
+                if d[q] > d[best]:
+                    best = q
+            j = options[best]
         else:
-            const = float(np.median(dots))
-            cost = np.abs(d - const)
-            turns = np.zeros(len(options))
+            h = n_dots // 2
+            if n_dots % 2 == 1:
+                const = sorted_dots[h]
+            else:
+                const = (sorted_dots[h - 1] + sorted_dots[h]) / 2.0
+            for q in range(n_opt):
+                cost[q] = abs(d[q] - const)
+                turns[q] = 0.0
             if k >= 2:
                 pp = cands[k - 2, idx[k - 2]]
-                step0 = prev - pp
-                step0 -= (step0 @ prev) * prev
-                for q, o in enumerate(options):
-                    step1 = cands[k, o] - prev
-                    step1 -= (step1 @ prev) * prev
-                    turns[q] = math.atan2(float(np.cross(step0, step1) @ prev),
-                                          float(step0 @ step1))
-                if prev_turn is not None:
-                    cost = cost + cfg.curvature_weight * np.abs(turns - prev_turn) / math.pi
-            q = int(np.argmin(cost))
-            j = options[q]
+                a0, a1, a2 = prev[0] - pp[0], prev[1] - pp[1], prev[2] - pp[2]
+                dp = a0 * prev[0] + a1 * prev[1] + a2 * prev[2]
+                a0, a1, a2 = a0 - dp * prev[0], a1 - dp * prev[1], a2 - dp * prev[2]
+                for q in range(n_opt):
+                    c = cands[k, options[q]]
+                    b0, b1, b2 = c[0] - prev[0], c[1] - prev[1], c[2] - prev[2]
+                    dp = b0 * prev[0] + b1 * prev[1] + b2 * prev[2]
+                    b0, b1, b2 = b0 - dp * prev[0], b1 - dp * prev[1], b2 - dp * prev[2]
+                    x0, x1, x2 = a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+                    turns[q] = math.atan2(x0 * prev[0] + x1 * prev[1] + x2 * prev[2],
+                                          a0 * b0 + a1 * b1 + a2 * b2)
+                if have_turn:
+                    for q in range(n_opt):
+                        cost[q] = cost[q] + curvature_weight * abs(turns[q] - prev_turn) / math.pi
+            best = 0
+            for q in range(1, n_opt):
+                if cost[q] < cost[best]:
+                    best = q
+            j = options[best]
             if k >= 2:
-                prev_turn = float(turns[q])
-        dots.append(float(cands[k, j] @ prev))
+                prev_turn = turns[best]
+                have_turn = True
+        c = cands[k, j]
+        dot = c[0] * prev[0] + c[1] * prev[1] + c[2] * prev[2]
+        pos = n_dots                       # insert into the sorted inner products
+        while pos > 0 and sorted_dots[pos - 1] > dot:
+            sorted_dots[pos] = sorted_dots[pos - 1]
+            pos -= 1
+        sorted_dots[pos] = dot
+        n_dots += 1
         idx[k] = j
     return idx
 
