@@ -3,7 +3,7 @@ brute-force references (coinvision.camera, coinvision.normals.perspective).
 
 References: scipy's bounded scalar minimiser and a dense grid for the Gauss–Newton fit of
 1/f; the one-frame constructions (circle_poses, pencil_of_pair, pair_tilt, midplane_inner)
-for the vectorised ones.
+for the vectorised ones that are not themselves the one-frame code.
 """
 
 from __future__ import annotations
@@ -144,39 +144,7 @@ def test_rim_bias_names_a_bad_frame_among_good_ones(rng):
 
 
 # ------------------------------------------------------------- batched poses and pairs
-@pytest.mark.parametrize("f", [400.0, 1300.0, 2.0e4])
-def test_batch_place_equals_circle_poses(rng, f):
-    from coinvision.camera.batched import (
-        _batch_circle_image_centres,
-        _batch_cone_normals,
-        _batch_place,
-    )
-
-    cam = PinholeCamera.centred(f, W, H)
-    ells = []
-    for _ in range(20):
-        c, n = random_pose(rng, cam, dist=(0.2 * f, 0.5 * f))
-        ells.append(cam.ellipse_of_circle(c, n, RADIUS))
-    q = np.array([cam.cone(e) for e in ells])
-    normals, centres, valid = _batch_place(q, _batch_cone_normals(q)[0], RADIUS)
-    assert np.all(valid)
-    for j, e in enumerate(ells):
-        poses = circle_poses(e, cam, RADIUS)
-        # the same two poses, in some order
-        d = [[np.linalg.norm(normals[j, a] - p.normal)
-              + np.linalg.norm(centres[j, a] - p.centre) / np.linalg.norm(p.centre)
-              for p in poses] for a in range(2)]
-        assert min(d[0][0] + d[1][1], d[0][1] + d[1][0]) < 1e-9
-    # and their images: the centres of ellipse_of_circle
-    uv, ok = _batch_circle_image_centres(cam, centres[:, 0], normals[:, 0], 0.5 * RADIUS)
-    ref = [cam.ellipse_of_circle(c, n, 0.5 * RADIUS) for c, n in zip(centres[:, 0],
-                                                                    normals[:, 0])]
-    assert np.all(ok)
-    np.testing.assert_allclose(uv, [(e.cx, e.cy) for e in ref], rtol=0, atol=1e-8)
-    # a circle behind the camera is flagged, as ellipse_of_circle refuses it
-    _, ok = _batch_circle_image_centres(cam, np.array([[0.0, 0.0, 50.0]]),
-                                        np.array([[0.0, 0.0, 1.0]]), RADIUS)
-    assert not ok[0]
+# (the batched poses themselves: tests/test_camera_kernels.py, against the true circles)
 
 
 @pytest.mark.parametrize("f", [None, 900.0, 1300.0, 3.0e4])

@@ -1,7 +1,10 @@
-"""Batched (many frames at once) versions of the conic and pose constructions.
+"""The conic and pose constructions, batched over frames (one frame is the batch of one).
 
-Used by the focal-length estimate and the concentric pairs; each mirrors a one-frame
-function of :mod:`coinvision.camera.poses` or :mod:`coinvision.camera.conics`.
+The one implementation of each: the focal-length estimate, the concentric pairs and the
+bias run them on all frames at once; the one-frame functions of
+:mod:`coinvision.camera.poses` call them with n = 1. The per-frame loops of the camera
+decision (the cone normals, the predicted centre images) are compiled kernels
+(:func:`coinvision.jit.kernel`).
 
 Conventions: those of :mod:`coinvision.camera.conics` (image, camera frame, conics,
 ellipses; docs/conventions.md §1). Units: px, mm, rad.
@@ -14,10 +17,11 @@ import math
 
 import numpy as np
 
-from coinvision.camera.conics import _FLIP, ConicLike, conic_matrix, ellipse_from_conic
+from coinvision.camera.conics import ConicLike, _plane_basis, conic_matrix, ellipse_from_conic
 from coinvision.camera.pinhole import PinholeCamera
 from coinvision.camera.settings import FocalLengthConfig
 from coinvision.geometry.ellipse import Ellipse
+from coinvision.jit import kernel
 
 log = logging.getLogger(__name__)
 
@@ -106,63 +110,183 @@ def _batch_centres(c_out: np.ndarray, c_in: np.ndarray,
     return pc[:, :2] / w[:, None], valid, measured
 
 
+@kernel
+def _sym3_eigh(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues (3,), ascending, and unit eigenvectors (columns of a 3×3) of a symmetric
+    3×3 matrix, by cyclic Jacobi rotations (compiled; converged to rounding: the off-diagonal
+    part below 1e-34 of the squared norm, at most 30 sweeps).
+
+    Written out rather than ``numpy.linalg.eigh`` because numba's linear algebra imports
+    scipy.linalg at its first call (0.27–0.49 s measured per process,
+    ``python -X importtime -c "import scipy.linalg.cython_lapack"``), which the single-toss
+    run does not otherwise import. Tested against ``numpy.linalg.eigh``.
+    """
+    b = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            b[i, j] = 0.5 * (a[i, j] + a[j, i])
+    v = np.zeros((3, 3))
+    for i in range(3):
+        v[i, i] = 1.0
+    total = 0.0
+    for i in range(3):
+        for j in range(3):
+            total += b[i, j] * b[i, j]
+    for _ in range(30):
+        off = b[0, 1] * b[0, 1] + b[0, 2] * b[0, 2] + b[1, 2] * b[1, 2]
+        if not off > 1e-34 * total:
+            break
+        for p, q in ((0, 1), (0, 2), (1, 2)):
+            bpq = b[p, q]
+            if bpq == 0.0:
+                continue
+            theta = (b[q, q] - b[p, p]) / (2.0 * bpq)
+            if abs(theta) > 1e150:
+                t = 0.5 / theta
+            else:
+                t = 1.0 / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                if theta < 0.0:
+                    t = -t
+            c = 1.0 / math.sqrt(t * t + 1.0)
+            s = t * c
+            for k in range(3):                     # b ← b·J
+                bkp, bkq = b[k, p], b[k, q]
+                b[k, p] = c * bkp - s * bkq
+                b[k, q] = s * bkp + c * bkq
+            for k in range(3):                     # b ← Jᵀ·b
+                bpk, bqk = b[p, k], b[q, k]
+                b[p, k] = c * bpk - s * bqk
+                b[q, k] = s * bpk + c * bqk
+            b[p, q] = b[q, p] = 0.0
+            for k in range(3):                     # v ← v·J
+                vkp, vkq = v[k, p], v[k, q]
+                v[k, p] = c * vkp - s * vkq
+                v[k, q] = s * vkp + c * vkq
+    lam = np.array([b[0, 0], b[1, 1], b[2, 2]])
+    order = np.argsort(lam)
+    vec = np.empty((3, 3))
+    out = np.empty(3)
+    for i in range(3):
+        out[i] = lam[order[i]]
+        for k in range(3):
+            vec[k, i] = v[k, order[i]]
+    return out, vec
+
+
+@kernel
 def _batch_cone_normals(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """As :func:`_cone_normals` for cones (m, 3, 3): the two circle-plane normals (m, 2, 3),
-    unnormalised (∝ ±√(λ1 − λ2)·e1 + √(λ2 − λ3)·e3), and a validity mask (m,)."""
-    lam, vec = np.linalg.eigh(q)
-    flip = lam[:, 1] < 0
-    lam = np.where(flip[:, None], -lam[:, ::-1], lam)
-    vec = np.where(flip[:, None, None], vec[:, :, ::-1], vec)
-    l3, l2, l1 = lam[:, 0], lam[:, 1], lam[:, 2]
-    valid = (l2 > 0) & (l3 < 0)
-    s1 = np.sqrt(np.maximum(l1 - l2, 0.0))
-    s3 = np.sqrt(np.maximum(l2 - l3, 0.0))
-    e1, e3 = vec[:, :, 2], vec[:, :, 0]
-    normals = np.stack((s1[:, None] * e1 + s3[:, None] * e3,
-                        -s1[:, None] * e1 + s3[:, None] * e3), axis=1)
+    """The two circle-plane normals of cones Xᵀ·q·X = 0 (m, 3, 3) (compiled): (m, 2, 3),
+    unnormalised, ∝ ±√(λ1 − λ2)·e1 + √(λ2 − λ3)·e3 with eigenvalues λ1 ≥ λ2 > 0 > λ3 of q
+    or −q (eigenvectors e1, e2, e3; :mod:`coinvision.camera.poses`), and a validity mask
+    (m,) (False where the cone is degenerate: the conic is not an ellipse).
+
+    The two normals coincide when λ1 = λ2 (the circle squarely faces the camera); their
+    order and signs are those of the eigenvectors (callers do not depend on either).
+    """
+    m = q.shape[0]
+    normals = np.zeros((m, 2, 3))
+    valid = np.zeros(m, dtype=np.bool_)
+    for j in range(m):
+        lam, vec = _sym3_eigh(q[j])            # ascending
+        if lam[1] < 0.0:                       # signature (+, −, −): flip to (+, +, −)
+            l3, l2, l1 = -lam[2], -lam[1], -lam[0]
+            i3, i1 = 2, 0
+        else:
+            l3, l2, l1 = lam[0], lam[1], lam[2]
+            i3, i1 = 0, 2
+        valid[j] = l2 > 0.0 and l3 < 0.0
+        s1 = math.sqrt(max(l1 - l2, 0.0))
+        s3 = math.sqrt(max(l2 - l3, 0.0))
+        for k in range(3):
+            normals[j, 0, k] = s1 * vec[k, i1] + s3 * vec[k, i3]
+            normals[j, 1, k] = -s1 * vec[k, i1] + s3 * vec[k, i3]
     return normals, valid
-
-
-def _batch_plane_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """As :func:`_plane_basis` for unit normals (k, 3): e1, e2 (k, 3), e1 × e2 = n."""
-    helper = np.where((np.abs(n[:, 0]) < 0.9)[:, None], np.array([1.0, 0.0, 0.0]),
-                      np.array([0.0, 1.0, 0.0]))
-    e1 = np.cross(helper, n)
-    e1 = e1 / np.linalg.norm(e1, axis=1, keepdims=True)
-    return e1, np.cross(n, e1)
 
 
 def _batch_place(q: np.ndarray, normals: np.ndarray,
                  radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """As :func:`_place` (``heads_visible=True``) for cones q (m, 3, 3) and their two circle
-    normals (m, 2, 3) (:func:`_batch_cone_normals`): unit normals toward the camera
-    (m, 2, 3), centres (m, 2, 3), mm, and a validity mask (m, 2) (False where the one-pose
-    construction would raise)."""
-    m = q.shape[0]
-    norm = np.linalg.norm(normals, axis=2, keepdims=True)
-    valid = (norm[..., 0] > 0) & np.all(np.isfinite(normals), axis=2)
-    n = (normals / np.where(norm > 0, norm, 1.0)).reshape(-1, 3)
-    n = np.where(valid.reshape(-1, 1), n, np.array([0.0, 0.0, 1.0]))
-    e1, e2 = _batch_plane_basis(n)
-    b = np.stack((e1, e2, n), axis=2)                                    # columns
-    g = np.einsum("kji,kjl,kln->kin", b, np.repeat(q, 2, axis=0), b)      # bᵀ·q·b
-    sign = np.where(g[:, 0, 0] + g[:, 1, 1] < 0, -1.0, 1.0)
-    a2, g1, g0 = (sign[:, None, None] * g[:, :2, :2], sign[:, None] * g[:, :2, 2],
-                  sign * g[:, 2, 2])
-    lam = np.linalg.eigvalsh(a2)
-    ok = lam[:, 0] > 1e-14 * lam[:, 1]
-    a2s = np.where(ok[:, None, None], a2, np.eye(2))
-    p0 = -np.linalg.solve(a2s, g1[..., None])[..., 0]
-    k = np.einsum("ki,kij,kj->k", p0, a2s, p0) - g0
-    ok &= k > 0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r1 = np.sqrt(np.where(ok, k, 1.0) / np.sqrt(np.where(ok, lam[:, 0] * lam[:, 1], 1.0)))
-    c1 = p0[:, :1] * e1 + p0[:, 1:] * e2 + n
-    centre = (radius / r1)[:, None] * c1
-    centre = np.where(centre[:, 2:] > 0, -centre, centre)
-    n = np.where(np.einsum("ki,ki->k", n, centre)[:, None] > 0, -n, n)
-    valid &= ok.reshape(m, 2)
-    return n.reshape(m, 2, 3), centre.reshape(m, 2, 3), valid
+    """Place circles of the given radius on cones q (m, 3, 3), with their planes ⊥ the
+    normals (m, k, 3) (any k; e.g. the two of :func:`_batch_cone_normals`), in front of the
+    camera: unit normals of the face toward the camera (m, k, 3), centres (m, k, 3), mm, and
+    a validity mask (m, k) (False where the plane does not cut the cone in an ellipse, or
+    the normal is zero or not finite).
+
+    Each plane n·X = 1 cuts the cone in an ellipse (in the basis e1, e2 of the plane,
+    :func:`coinvision.camera.conics._plane_basis`; the section's quadratic form
+    G = Bᵀ·q·B, B = [e1 e2 n], sign with positive 2×2 trace) whose geometric-mean radius
+    r1 = √(κ/√det A) (A the 2×2 block, κ = p0ᵀ·A·p0 − G₂₂ at its centre p0) is scaled to
+    ``radius``; the centre is then put at Z < 0 and the normal turned toward the camera
+    (n·centre < 0). Compiled (:func:`_place_kernel`).
+    """
+    return _place_kernel(np.ascontiguousarray(q, dtype=np.float64),
+                         np.ascontiguousarray(normals, dtype=np.float64), float(radius))
+
+
+@kernel
+def _place_kernel(q: np.ndarray, normals: np.ndarray, radius: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_batch_place` (compiled)."""
+    m, kk = normals.shape[0], normals.shape[1]
+    out_n = np.zeros((m, kk, 3))
+    out_c = np.zeros((m, kk, 3))
+    valid = np.zeros((m, kk), dtype=np.bool_)
+    n = np.empty((m * kk, 3))
+    for j in range(m):
+        for i in range(kk):
+            x0, x1, x2 = normals[j, i, 0], normals[j, i, 1], normals[j, i, 2]
+            s = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+            ok = s > 0.0 and math.isfinite(s)
+            valid[j, i] = ok
+            r = j * kk + i
+            if ok:
+                n[r, 0], n[r, 1], n[r, 2] = x0 / s, x1 / s, x2 / s
+            else:
+                n[r, 0], n[r, 1], n[r, 2] = 0.0, 0.0, 1.0
+    e1, e2 = _plane_basis(n)
+    b = np.empty((3, 3))
+    g = np.empty((3, 3))
+    for j in range(m):
+        for i in range(kk):
+            r = j * kk + i
+            for a in range(3):
+                b[a, 0], b[a, 1], b[a, 2] = e1[r, a], e2[r, a], n[r, a]
+            for a in range(3):                     # g = bᵀ·q·b
+                for c in range(3):
+                    acc = 0.0
+                    for u in range(3):
+                        t = 0.0
+                        for v in range(3):
+                            t += q[j, u, v] * b[v, c]
+                        acc += b[u, a] * t
+                    g[a, c] = acc
+            sg = -1.0 if g[0, 0] + g[1, 1] < 0.0 else 1.0
+            a00, a01, a11 = sg * g[0, 0], sg * 0.5 * (g[0, 1] + g[1, 0]), sg * g[1, 1]
+            g1x, g1y, g0 = sg * g[0, 2], sg * g[1, 2], sg * g[2, 2]
+            det = a00 * a11 - a01 * a01
+            half_tr = 0.5 * (a00 + a11)
+            lam_max = half_tr + math.sqrt(max(half_tr * half_tr - det, 0.0))
+            lam_min = det / lam_max if lam_max > 0.0 else -math.inf
+            if not lam_min > 1e-14 * lam_max:      # not an ellipse section
+                valid[j, i] = False
+                continue
+            p0x = -(a11 * g1x - a01 * g1y) / det   # p0 = −A⁻¹·g1
+            p0y = -(a00 * g1y - a01 * g1x) / det
+            kap = (p0x * (a00 * p0x + a01 * p0y) + p0y * (a01 * p0x + a11 * p0y)) - g0
+            if not kap > 0.0:                      # the section is empty
+                valid[j, i] = False
+                continue
+            r1 = math.sqrt(kap / math.sqrt(det))
+            sc = radius / r1
+            c0 = sc * (p0x * e1[r, 0] + p0y * e2[r, 0] + n[r, 0])
+            c1 = sc * (p0x * e1[r, 1] + p0y * e2[r, 1] + n[r, 1])
+            c2 = sc * (p0x * e1[r, 2] + p0y * e2[r, 2] + n[r, 2])
+            if c2 > 0.0:
+                c0, c1, c2 = -c0, -c1, -c2
+            sn = -1.0 if n[r, 0] * c0 + n[r, 1] * c1 + n[r, 2] * c2 > 0.0 else 1.0
+            out_c[j, i, 0], out_c[j, i, 1], out_c[j, i, 2] = c0, c1, c2
+            out_n[j, i, 0], out_n[j, i, 1], out_n[j, i, 2] = (sn * n[r, 0], sn * n[r, 1],
+                                                              sn * n[r, 2])
+    return out_n, out_c, valid
 
 
 def _batch_conic_centres(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -199,7 +323,7 @@ def _batch_circle_image_centres(camera: PinholeCamera, centres: np.ndarray,
     zmax = centres[:, 2] + radius * np.sqrt(np.maximum(0.0, 1.0 - normals[:, 2] ** 2))
     valid = (zmax < 0.0) & (np.abs(np.einsum("ki,ki->k", normals, centres))
                             > 1e-12 * np.linalg.norm(centres, axis=1))
-    e1, e2 = _batch_plane_basis(normals)
+    e1, e2 = _plane_basis(np.ascontiguousarray(normals, dtype=np.float64))
     h = np.einsum("ij,kjl->kil", camera.P, np.stack((radius * e1, radius * e2, centres),
                                                      axis=2))
     det = np.linalg.det(h)
@@ -226,26 +350,106 @@ def _batch_centre_on(c_px: np.ndarray, u0: float, v0: float) -> np.ndarray:
     return t.T @ c_px @ t
 
 
-_FLIP_SIGNS = np.outer(np.diag(_FLIP), np.diag(_FLIP))   # F·X·F = X ∘ this (F diagonal)
-
-
 def _batch_predicted_poles_centred(c_t: np.ndarray, g: float | np.ndarray, u0: float,
                                    v0: float) -> tuple[np.ndarray, np.ndarray]:
     """:func:`_batch_predicted_poles` of conics already centred on the principal point
-    (:func:`_batch_centre_on`): the g-dependent scaling S = diag(1/g, 1/g, 1) is applied
-    elementwise (Sᵀ·C_t·S = C_t ∘ w·wᵀ), as are the flips F·X·F."""
-    m = c_t.shape[0]
-    k = 1.0 / np.broadcast_to(np.asarray(g, dtype=float), (m,))
-    w = np.stack((k, k, np.ones(m)), axis=1)
-    c_n = _batch_normalise(c_t * w[:, :, None] * w[:, None, :])
-    normals, valid = _batch_cone_normals(c_n * _FLIP_SIGNS)                # (m, 2, 3)
-    lines = normals * np.diag(_FLIP)                                        # F·n
-    poles = np.linalg.solve(c_n[:, None, :, :], lines[..., None])[..., 0]   # (m, 2, 3)
-    z = poles[..., 2]
-    valid &= np.all(np.abs(z) > 1e-300, axis=1)
-    poles = poles / np.where(np.abs(z) > 1e-300, z, 1.0)[..., None]
-    out = poles[..., :2] * k[:, None, None] + np.array([u0, v0])
+    (:func:`_batch_centre_on`): poles (m, 2, 2), px, and a validity mask (m,)."""
+    out, valid, _ = _batch_poles_and_normals(c_t, g, u0, v0)
     return out, valid
+
+
+def _batch_poles_and_normals(c_t: np.ndarray, g: float | np.ndarray, u0: float, v0: float
+                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For the camera f = 1/g and outer conics c_t (m, 3, 3) centred on the principal point
+    (:func:`_batch_centre_on`): the images (m, 2, 2), px, of the centres of the two circles
+    whose image each conic is (the poles of their vanishing lines), a validity mask (m,)
+    and the two normals (m, 2, 3), camera frame, unnormalised (:func:`_batch_cone_normals`).
+
+    ``g`` = 1/f, 1/px: one value, or one per conic (m,).
+    """
+    c_t = np.ascontiguousarray(c_t, dtype=np.float64)
+    k = np.ascontiguousarray(1.0 / np.broadcast_to(np.asarray(g, dtype=np.float64),
+                                                   (c_t.shape[0],)))
+    return _poles_kernel(c_t, k, float(u0), float(v0))
+
+
+@kernel
+def _poles_kernel(c_t: np.ndarray, k: np.ndarray, u0: float, v0: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_batch_poles_and_normals` (compiled), k = f per conic (m,).
+
+    In the coordinates x = (u − u0)/f, y = (v − v0)/f (well conditioned as f grows): the
+    conic C_n = Sᵀ·C_t·S, S = diag(f, f, 1), unit norm, positive 2×2 trace; the cone
+    F·C_n·F (F = diag(1, −1, −1), camera frame → computer-vision axes) gives the normals n;
+    each vanishing line F·n has the pole C_n⁻¹·F·n (solved by Gaussian elimination with
+    partial pivoting; a singular C_n is invalid).
+    """
+    m = c_t.shape[0]
+    flip = np.array([1.0, -1.0, -1.0])
+    c_n = np.empty((m, 3, 3))
+    q = np.empty((m, 3, 3))
+    for j in range(m):
+        w0, w1 = k[j], k[j]
+        nrm = 0.0
+        for a in range(3):
+            wa = w0 if a == 0 else (w1 if a == 1 else 1.0)
+            for b in range(3):
+                wb = w0 if b == 0 else (w1 if b == 1 else 1.0)
+                x = c_t[j, a, b] * wa * wb
+                c_n[j, a, b] = x
+                nrm += x * x
+        nrm = math.sqrt(nrm)
+        sgn = -1.0 if c_n[j, 0, 0] / nrm + c_n[j, 1, 1] / nrm < 0.0 else 1.0
+        for a in range(3):
+            for b in range(3):
+                c_n[j, a, b] = sgn * (c_n[j, a, b] / nrm)
+                q[j, a, b] = c_n[j, a, b] * flip[a] * flip[b]
+    normals, valid = _batch_cone_normals(q)
+    out = np.zeros((m, 2, 2))
+    rhs = np.empty(3)
+    for j in range(m):
+        for i in range(2):
+            for a in range(3):
+                rhs[a] = normals[j, i, a] * flip[a]
+            pole, ok = _solve3(c_n[j], rhs)
+            if not ok or not abs(pole[2]) > 1e-300:
+                valid[j] = False
+                continue
+            out[j, i, 0] = pole[0] / pole[2] * k[j] + u0
+            out[j, i, 1] = pole[1] / pole[2] * k[j] + v0
+    return out, valid, normals
+
+
+@kernel
+def _solve3(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, bool]:
+    """x with a·x = b for a 3×3 ``a`` (Gaussian elimination, partial pivoting, as LAPACK's
+    getrf/getrs) and whether ``a`` was regular (a zero pivot: False, x undefined)."""
+    m = np.empty((3, 4))
+    for i in range(3):
+        for j in range(3):
+            m[i, j] = a[i, j]
+        m[i, 3] = b[i]
+    for c in range(3):
+        p = c
+        for r in range(c + 1, 3):
+            if abs(m[r, c]) > abs(m[p, c]):
+                p = r
+        if m[p, c] == 0.0 or not math.isfinite(m[p, c]):
+            return np.zeros(3), False
+        if p != c:
+            for j in range(4):
+                m[c, j], m[p, j] = m[p, j], m[c, j]
+        for r in range(c + 1, 3):
+            f = m[r, c] / m[c, c]
+            for j in range(c, 4):
+                m[r, j] -= f * m[c, j]
+    x = np.empty(3)
+    for i in range(2, -1, -1):
+        acc = m[i, 3]
+        for j in range(i + 1, 3):
+            acc -= m[i, j] * x[j]
+        x[i] = acc / m[i, i]
+    return x, True
 
 
 def _batch_local_conics(q: np.ndarray, ref: np.ndarray,

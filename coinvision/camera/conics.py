@@ -20,14 +20,11 @@ from collections.abc import Sequence
 import numpy as np
 
 from coinvision.geometry.ellipse import Ellipse
+from coinvision.jit import kernel
 
 log = logging.getLogger(__name__)
 
 __all__ = ["ConicLike", "conic_matrix", "ellipse_from_conic"]
-
-
-
-log = logging.getLogger(__name__)
 
 
 ConicLike = Ellipse | np.ndarray | Sequence[float]
@@ -121,11 +118,24 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / n
 
 
+@kernel
 def _plane_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """An orthonormal basis (e1, e2) of the plane ⊥ unit n, with e1 × e2 = n."""
-    helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = _unit(np.cross(helper, n))
-    e2 = np.cross(n, e1)
+    """Orthonormal bases (e1, e2) (k, 3) of the planes ⊥ unit normals n (k, 3), with
+    e1 × e2 = n: e1 ∝ h × n with h = x̂, or ŷ where |n_x| ≥ 0.9 (compiled; one normal:
+    k = 1)."""
+    k = n.shape[0]
+    e1 = np.empty((k, 3))
+    e2 = np.empty((k, 3))
+    for i in range(k):
+        n0, n1, n2 = n[i, 0], n[i, 1], n[i, 2]
+        if abs(n0) < 0.9:                  # x̂ × n
+            a0, a1, a2 = 0.0, -n2, n1
+        else:                              # ŷ × n
+            a0, a1, a2 = n2, 0.0, -n0
+        s = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        a0, a1, a2 = a0 / s, a1 / s, a2 / s
+        e1[i, 0], e1[i, 1], e1[i, 2] = a0, a1, a2
+        e2[i, 0] = n1 * a2 - n2 * a1
+        e2[i, 1] = n2 * a0 - n0 * a2
+        e2[i, 2] = n0 * a1 - n1 * a0
     return e1, e2
-
-

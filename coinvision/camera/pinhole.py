@@ -142,7 +142,7 @@ class PinholeCamera:
         if abs(float(n @ c)) <= 1e-12 * float(np.linalg.norm(c)):
             raise ValueError("the circle's plane passes through the camera centre "
                              "(exactly edge-on): its image is a segment")
-        e1, e2 = _plane_basis(n)
+        e1, e2 = (e[0] for e in _plane_basis(n[None]))
         h = self.P @ np.column_stack((radius * e1, radius * e2, c))
         hinv = np.linalg.inv(h)
         return conic_matrix(hinv.T @ np.diag([1.0, 1.0, -1.0]) @ hinv)

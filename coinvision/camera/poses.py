@@ -59,15 +59,17 @@ import numpy as np
 
 from coinvision.camera.batched import (
     _as_ellipse_and_cov,
+    _batch_centre_on,
+    _batch_cone_normals,
     _batch_measure,
+    _batch_place,
+    _batch_poles_and_normals,
     _central_jacobian,
     _perturbations,
 )
 from coinvision.camera.conics import (
-    _FLIP,
     ConicLike,
     _is_ellipse,
-    _plane_basis,
     _unit,
     conic_matrix,
     ellipse_from_conic,
@@ -102,89 +104,38 @@ class CirclePose:
         return iter((self.normal, self.centre))
 
 
-def _section(q: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, float, float]:
-    """Cut the cone Xᵀ·q·X = 0 by the plane n·X = 1 (n unit).
-
-    Returns the section's centre (3,), its radius (geometric mean of the semi-axes) and its
-    circularity (ratio of the semi-axes, ≤ 1; 1 for a circle).
-
-    Raises
-    ------
-    ValueError
-        If the section is not an ellipse (the plane is parallel to a ruling, or worse).
-    """
-    e1, e2 = _plane_basis(n)
-    b = np.column_stack((e1, e2, n))
-    g = b.T @ q @ b
-    a2, g1, g0 = g[:2, :2], g[:2, 2], g[2, 2]
-    if np.trace(a2) < 0:
-        a2, g1, g0 = -a2, -g1, -g0
-    lam = np.linalg.eigvalsh(a2)
-    if not lam[0] > 1e-14 * lam[1]:
-        raise ValueError("the plane does not cut the cone in an ellipse")
-    p0 = -np.linalg.solve(a2, g1)
-    k = float(p0 @ a2 @ p0 - g0)
-    if not k > 0:
-        raise ValueError("the plane's section of the cone is empty")
-    radius = math.sqrt(k / math.sqrt(lam[0] * lam[1]))
-    return p0[0] * e1 + p0[1] * e2 + n, radius, math.sqrt(lam[0] / lam[1])
-
-
 def _place(q: np.ndarray, n: np.ndarray, radius: float,
            heads_visible: bool) -> CirclePose:
-    """Place the circle of the given radius, normal ∥ n, on the cone q, in front of the camera."""
-    n = _unit(n)
-    c1, r1, _ = _section(q, n)
-    centre = (radius / r1) * c1
-    if centre[2] > 0:
-        centre = -centre
-    if n @ centre > 0:
-        n = -n
-    if not heads_visible:
-        n = -n
-    return CirclePose(normal=n, centre=centre)
+    """Place the circle of the given radius, normal ∥ n, on the cone q, in front of the camera
+    (:func:`coinvision.camera.batched._batch_place` with one cone and one normal)."""
+    normals, centres, valid = _batch_place(q[None], _unit(n)[None, None], radius)
+    if not valid[0, 0]:
+        raise ValueError("the plane does not cut the cone in an ellipse")
+    normal = normals[0, 0] if heads_visible else -normals[0, 0]
+    return CirclePose(normal=normal, centre=centres[0, 0])
 
 
 def _cone_normals(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The two (unoriented) unit normals of the planes cutting the cone Xᵀ·q·X = 0 in circles.
-
-    With eigenvalues λ1 ≥ λ2 > 0 > λ3 (eigenvectors e1, e2, e3; q or −q):
-    n ∝ ±√(λ1 − λ2)·e1 + √(λ2 − λ3)·e3 (module docstring).
+    """The two (unoriented) unit normals of the planes cutting the cone Xᵀ·q·X = 0 in circles
+    (:func:`coinvision.camera.batched._batch_cone_normals` with one cone; module docstring).
     """
-    lam, vec = np.linalg.eigh(q)          # ascending
-    if lam[1] < 0:                        # signature (+, −, −): flip to (+, +, −)
-        lam, vec = -lam[::-1], vec[:, ::-1]
-    l3, l2, l1 = lam                      # l1 ≥ l2 > 0 > l3
-    if not (l2 > 0 > l3):
+    normals, valid = _batch_cone_normals(np.ascontiguousarray(q, dtype=np.float64)[None])
+    if not valid[0]:
         raise ValueError("the back-projected cone is degenerate (conic not an ellipse)")
-    e3, e1 = vec[:, 0], vec[:, 2]
-    s1, s3 = math.sqrt(max(l1 - l2, 0.0)), math.sqrt(l2 - l3)
-    n_plus, n_minus = s1 * e1 + s3 * e3, -s1 * e1 + s3 * e3
-    return n_plus / np.linalg.norm(n_plus), n_minus / np.linalg.norm(n_minus)
+    return _unit(normals[0, 0]), _unit(normals[0, 1])
 
 
 def _predicted_poles(c_px: np.ndarray, g: float, u0: float, v0: float
                      ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
     """For the camera f = 1/g: the images (2, 2) of the centres of the two circles whose
-    image is c_px (the poles of their vanishing lines), and the two normals (camera frame).
-
-    Computed in the coordinates x = (u − u0)·g, y = (v − v0)·g (the cone is then diag(1, −1,
-    −1)ᵀ·C'·diag(1, −1, −1) with C' the conic in those coordinates), which stay well
-    conditioned as f grows.
-    """
-    s = np.array([[1.0 / g, 0.0, u0], [0.0, 1.0 / g, v0], [0.0, 0.0, 1.0]])
-    c_n = s.T @ c_px @ s
-    c_n = c_n / np.linalg.norm(c_n)
-    q = _FLIP @ c_n @ _FLIP
-    normals = _cone_normals(q)
-    poles = np.empty((2, 2))
-    for i, n in enumerate(normals):
-        line = _FLIP @ n                  # l ∝ P⁻ᵀ·n in normalised coordinates
-        pole = np.linalg.solve(c_n, line)
-        if abs(pole[2]) < 1e-300:
-            raise ValueError("the centre's image is at infinity")
-        poles[i] = (s @ (pole / pole[2]))[:2]
-    return poles, normals
+    image is c_px (the poles of their vanishing lines), and the two unit normals (camera
+    frame) (:func:`coinvision.camera.batched._batch_poles_and_normals` with one conic)."""
+    poles, valid, normals = _batch_poles_and_normals(_batch_centre_on(c_px[None], u0, v0),
+                                                     g, u0, v0)
+    if not valid[0]:
+        raise ValueError("the conic's cone is degenerate or the centre's image is at "
+                         "infinity")
+    return poles[0], (_unit(normals[0, 0]), _unit(normals[0, 1]))
 
 
 def circle_poses(conic: ConicLike, camera: PinholeCamera, radius: float, *,
@@ -221,11 +172,14 @@ def circle_poses(conic: ConicLike, camera: PinholeCamera, radius: float, *,
     if not _is_ellipse(m):
         raise ValueError("the conic is not a real ellipse")
     q = camera.cone(m)
-    poses = [_place(q, n, radius, heads_visible) for n in _cone_normals(q)]
+    normals, centres, valid = _batch_place(q[None], np.stack(_cone_normals(q))[None], radius)
+    if not np.all(valid):
+        raise ValueError("the plane does not cut the cone in an ellipse")
+    sign = 1.0 if heads_visible else -1.0
+    poses = [CirclePose(normal=sign * normals[0, i], centre=centres[0, i]) for i in range(2)]
     # order like the orthographic candidates (σ₁ = +1 first)
     ell = ellipse_from_conic(m)
     cands = normal_candidates_array(ell.b / ell.a, ell.theta)[0][:2]
-    sign = 1.0 if heads_visible else -1.0
     d0 = [float(sign * p.normal @ cands[0]) for p in poses]
     if d0[1] > d0[0]:
         poses.reverse()

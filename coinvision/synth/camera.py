@@ -22,6 +22,7 @@ from typing import Literal
 
 import numpy as np
 
+from coinvision.camera.conics import _plane_basis
 from coinvision.camera.lens import Intrinsics
 from coinvision.geometry.ellipse import Ellipse
 
@@ -239,7 +240,8 @@ class CameraParams:
         distortion, the ellipse of the ideal image (class docstring).
         """
         centre = np.asarray(centre, dtype=float)
-        e1, e2 = _plane_basis(np.asarray(normal, dtype=float))
+        n = np.asarray(normal, dtype=float).reshape(3)
+        e1, e2 = (e[0] for e in _plane_basis((n / np.linalg.norm(n))[None]))
         if self.perspective:
             h = self._homography(centre, e1, e2, radius)
             ell = _conic_to_ellipse(_circle_conic(h))
@@ -271,15 +273,6 @@ class CameraParams:
         f, k = self.focal, self.pixel_aspect
         pm = np.array([[f, 0.0, -u0], [0.0, -f * k, -v0], [0.0, 0.0, -1.0]])
         return pm @ np.column_stack([radius * e1, radius * e2, centre])
-
-
-def _plane_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Orthonormal e1, e2 spanning the plane ⊥ n."""
-    n = n / np.linalg.norm(n)
-    ref = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = ref - np.dot(ref, n) * n
-    e1 /= np.linalg.norm(e1)
-    return e1, np.cross(n, e1)
 
 
 def _normalise(cx: float, cy: float, a: float, b: float,
