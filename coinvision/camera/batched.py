@@ -136,7 +136,9 @@ def _sym3_eigh(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         off = b[0, 1] * b[0, 1] + b[0, 2] * b[0, 2] + b[1, 2] * b[1, 2]
         if not off > 1e-34 * total:
             break
-        for p, q in ((0, 1), (0, 2), (1, 2)):
+        for r in range(3):                         # the pairs (0, 1), (0, 2), (1, 2)
+            p = 0 if r < 2 else 1
+            q = 1 if r == 0 else 2
             bpq = b[p, q]
             if bpq == 0.0:
                 continue
@@ -157,17 +159,24 @@ def _sym3_eigh(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
                 bpk, bqk = b[p, k], b[q, k]
                 b[p, k] = c * bpk - s * bqk
                 b[q, k] = s * bpk + c * bqk
-            b[p, q] = b[q, p] = 0.0
+            b[p, q] = 0.0
+            b[q, p] = 0.0
             for k in range(3):                     # v ← v·J
                 vkp, vkq = v[k, p], v[k, q]
                 v[k, p] = c * vkp - s * vkq
                 v[k, q] = s * vkp + c * vkq
-    lam = np.array([b[0, 0], b[1, 1], b[2, 2]])
-    order = np.argsort(lam)
+    order = np.empty(3, dtype=np.int64)            # ascending eigenvalues (stable)
+    for i in range(3):
+        order[i] = i
+    for i in range(1, 3):
+        j = i
+        while j > 0 and b[order[j - 1], order[j - 1]] > b[order[j], order[j]]:
+            order[j - 1], order[j] = order[j], order[j - 1]
+            j -= 1
     vec = np.empty((3, 3))
     out = np.empty(3)
     for i in range(3):
-        out[i] = lam[order[i]]
+        out[i] = b[order[i], order[i]]
         for k in range(3):
             vec[k, i] = v[k, order[i]]
     return out, vec
