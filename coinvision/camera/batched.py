@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from coinvision.camera.conics import ConicLike, _plane_basis, conic_matrix, ellipse_from_conic
-from coinvision.camera.pinhole import PinholeCamera
+from coinvision.camera.pinhole import PinholeCamera, _circle_conics
 from coinvision.camera.settings import FocalLengthConfig
 from coinvision.geometry.ellipse import Ellipse
 from coinvision.jit import kernel
@@ -326,21 +326,15 @@ def _batch_conic_centres(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _batch_circle_image_centres(camera: PinholeCamera, centres: np.ndarray,
                                 normals: np.ndarray,
                                 radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """As ``camera.ellipse_of_circle(c, n, radius)``'s centre for circles (k, 3), (k, 3)
-    (unit normals): image centres (k, 2), px, and a mask (k,) of the circles that method
-    images without raising."""
+    """The centres (k, 2), px, of the image ellipses of circles (k, 3), (k, 3) (unit
+    normals) (:func:`coinvision.camera.pinhole._circle_conics`), and a mask (k,) of the
+    circles that ``camera.ellipse_of_circle`` images without raising."""
     zmax = centres[:, 2] + radius * np.sqrt(np.maximum(0.0, 1.0 - normals[:, 2] ** 2))
     valid = (zmax < 0.0) & (np.abs(np.einsum("ki,ki->k", normals, centres))
                             > 1e-12 * np.linalg.norm(centres, axis=1))
-    e1, e2 = _plane_basis(np.ascontiguousarray(normals, dtype=np.float64))
-    h = np.einsum("ij,kjl->kil", camera.P, np.stack((radius * e1, radius * e2, centres),
-                                                     axis=2))
-    det = np.linalg.det(h)
-    valid &= np.isfinite(det) & (det != 0)
-    hinv = np.linalg.inv(np.where(valid[:, None, None], h, np.eye(3)))
-    conic = np.einsum("kji,j,kjl->kil", hinv, np.array([1.0, 1.0, -1.0]), hinv)
+    conic, regular = _circle_conics(camera.P, centres, normals, radius)
     uv, ok = _batch_conic_centres(conic)
-    return uv, valid & ok
+    return uv, valid & regular & ok
 
 
 def _batch_predicted_poles(c_px: np.ndarray, g: float | np.ndarray, u0: float,

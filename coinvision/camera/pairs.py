@@ -177,10 +177,12 @@ def pair_tilt(rim: EllipseFit | Ellipse, inner: EllipseFit | Ellipse, camera: Pi
     """
     poses = circle_poses(_ellipse(rim), camera, radius_mm)
     half = 0.5 * thickness_mm
-    pred = np.empty((2, 2))
-    for i, p in enumerate(poses):
-        e = camera.ellipse_of_circle(p.centre + half * p.normal, p.normal, ratio * radius_mm)
-        pred[i] = (e.cx, e.cy)
+    normals = np.array([p.normal for p in poses])
+    pred, ok = _batch_circle_image_centres(
+        camera, np.array([p.centre for p in poses]) + half * normals, normals,
+        ratio * radius_mm)
+    if not np.all(ok):
+        raise ValueError("a pose's painted disk cannot be imaged")
     ie = _ellipse(inner)
     meas = np.array([ie.cx, ie.cy])
     dist = np.linalg.norm(pred - meas, axis=1)

@@ -142,10 +142,10 @@ class PinholeCamera:
         if abs(float(n @ c)) <= 1e-12 * float(np.linalg.norm(c)):
             raise ValueError("the circle's plane passes through the camera centre "
                              "(exactly edge-on): its image is a segment")
-        e1, e2 = (e[0] for e in _plane_basis(n[None]))
-        h = self.P @ np.column_stack((radius * e1, radius * e2, c))
-        hinv = np.linalg.inv(h)
-        return conic_matrix(hinv.T @ np.diag([1.0, 1.0, -1.0]) @ hinv)
+        conic, valid = _circle_conics(self.P, c[None], n[None], radius)
+        if not valid[0]:
+            raise ValueError("the circle's image is degenerate (its homography is singular)")
+        return conic_matrix(conic[0])
 
     def ellipse_of_circle(self, centre: np.ndarray, normal: np.ndarray,
                           radius: float) -> Ellipse:
@@ -159,3 +159,16 @@ class PinholeCamera:
         return q / np.linalg.norm(q)
 
 
+def _circle_conics(p: np.ndarray, centres: np.ndarray, normals: np.ndarray,
+                   radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Image conics (k, 3, 3), unnormalised, of circles of the given radius (centres (k, 3),
+    mm, unit normals (k, 3), camera frame) under the 3×4 projection ``p``:
+    C = H⁻ᵀ·diag(1, 1, −1)·H⁻¹ with H = p·[R·e1, R·e2, c] (e1, e2 the plane basis of
+    :func:`coinvision.camera.conics._plane_basis`), and a mask (k,) of the regular H (the
+    one-circle call, :meth:`PinholeCamera.image_of_circle`, is k = 1)."""
+    e1, e2 = _plane_basis(np.ascontiguousarray(normals, dtype=np.float64))
+    h = np.einsum("ij,kjl->kil", p, np.stack((radius * e1, radius * e2, centres), axis=2))
+    det = np.linalg.det(h)
+    valid = np.isfinite(det) & (det != 0)
+    hinv = np.linalg.inv(np.where(valid[:, None, None], h, np.eye(3)))
+    return np.einsum("kji,j,kjl->kil", hinv, np.array([1.0, 1.0, -1.0]), hinv), valid

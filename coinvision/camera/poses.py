@@ -77,6 +77,7 @@ from coinvision.camera.conics import (
 from coinvision.camera.pinhole import PinholeCamera
 from coinvision.camera.settings import DEFAULT_FOCAL_CONFIG, FocalLengthConfig
 from coinvision.geometry.disk_normals import normal_candidates_array
+from coinvision.geometry.ellipse import Ellipse
 
 log = logging.getLogger(__name__)
 
@@ -178,7 +179,8 @@ def circle_poses(conic: ConicLike, camera: PinholeCamera, radius: float, *,
     sign = 1.0 if heads_visible else -1.0
     poses = [CirclePose(normal=sign * normals[0, i], centre=centres[0, i]) for i in range(2)]
     # order like the orthographic candidates (σ₁ = +1 first)
-    ell = ellipse_from_conic(m)
+    given = conic.ellipse if hasattr(conic, "ellipse") else conic
+    ell = given if isinstance(given, Ellipse) else ellipse_from_conic(m)
     cands = normal_candidates_array(ell.b / ell.a, ell.theta)[0][:2]
     d0 = [float(sign * p.normal @ cands[0]) for p in poses]
     if d0[1] > d0[0]:
