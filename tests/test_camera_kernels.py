@@ -1,6 +1,5 @@
-"""The batched conic and pose constructions of coinvision.camera.batched (compiled kernels and
-numpy) against independent references: numpy.linalg.eigh for the 3×3 eigen-solver, and for
-the poses the circle itself: a random true pose, its image conic fitted exactly through
+"""The batched conic and pose constructions of coinvision.camera.batched against independent
+references: the circle itself: a random true pose, its image conic fitted exactly through
 projected points of the circle (an SVD null vector; no code of coinvision.camera), and the
 facts each construction must reproduce (the true normal is one of the two cone normals, the
 true pose one of the two placed poses, the true centre's image one of the two poles).
@@ -17,7 +16,6 @@ from coinvision.camera.batched import (
     _batch_cone_normals,
     _batch_place,
     _batch_poles_and_normals,
-    _sym3_eigh,
 )
 from coinvision.camera.conics import _plane_basis
 from coinvision.camera.pinhole import PinholeCamera
@@ -55,24 +53,6 @@ def _true_circles(rng, cam, k):
 def _cone(cam, conic):
     q = cam.P.T @ conic @ cam.P
     return q / np.linalg.norm(q)
-
-
-# --------------------------------------------------------------------- the 3×3 eigen-solver
-def test_sym3_eigh_matches_lapack(rng):
-    """Eigenvalues to 1e-14 of the norm; eigenvectors orthonormal with A·v = λ·v to the same
-    (Jacobi and LAPACK both converge to rounding), including repeated and zero eigenvalues."""
-    mats = [x + x.T for x in rng.normal(size=(200, 3, 3))]
-    q = np.linalg.qr(rng.normal(size=(3, 3)))[0]
-    mats += [q @ np.diag(d) @ q.T for d in ([1.0, 1.0, -2.0], [3.0, 0.0, 0.0],
-                                            [1e-9, 1.0, 1.0], [2.0, 2.0, 2.0])]
-    mats += [np.zeros((3, 3)), np.diag([3.0, -1.0, 2.0])]
-    for a in mats:
-        lam, vec = _sym3_eigh(a)
-        scale = max(np.linalg.norm(a), 1e-300)
-        np.testing.assert_allclose(lam, np.linalg.eigvalsh(a), rtol=0, atol=1e-14 * scale)
-        assert np.all(np.diff(lam) >= 0)
-        np.testing.assert_allclose(vec.T @ vec, np.eye(3), rtol=0, atol=1e-14)
-        np.testing.assert_allclose(a @ vec, vec * lam, rtol=0, atol=1e-14 * scale)
 
 
 # ------------------------------------------------------------------------- plane basis

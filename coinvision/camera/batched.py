@@ -2,9 +2,9 @@
 
 The one implementation of each: the focal-length estimate, the concentric pairs and the
 bias run them on all frames at once; the one-frame functions of
-:mod:`coinvision.camera.poses` call them with n = 1. The per-frame loops of the camera
-decision (the cone normals, the predicted centre images) are compiled kernels
-(:func:`coinvision.jit.kernel`).
+:mod:`coinvision.camera.poses` call them with n = 1. They are numpy over the batch: compiled
+kernels of them compiled in about 10 s on a fresh install for a few ms per toss, so they
+were not kept (README, "Compiled kernels").
 
 Conventions: those of :mod:`coinvision.camera.conics` (image, camera frame, conics,
 ellipses; docs/conventions.md §1). Units: px, mm, rad.
@@ -21,7 +21,6 @@ from coinvision.camera.conics import ConicLike, _plane_basis, conic_matrix, elli
 from coinvision.camera.pinhole import PinholeCamera, _circle_conics
 from coinvision.camera.settings import FocalLengthConfig
 from coinvision.geometry.ellipse import Ellipse
-from coinvision.jit import kernel
 
 log = logging.getLogger(__name__)
 
@@ -110,105 +109,26 @@ def _batch_centres(c_out: np.ndarray, c_in: np.ndarray,
     return pc[:, :2] / w[:, None], valid, measured
 
 
-@kernel
-def _sym3_eigh(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Eigenvalues (3,), ascending, and unit eigenvectors (columns of a 3×3) of a symmetric
-    3×3 matrix, by cyclic Jacobi rotations (compiled; converged to rounding: the off-diagonal
-    part below 1e-34 of the squared norm, at most 30 sweeps).
-
-    Written out rather than ``numpy.linalg.eigh`` because numba's linear algebra imports
-    scipy.linalg at its first call (0.27–0.49 s measured per process,
-    ``python -X importtime -c "import scipy.linalg.cython_lapack"``), which the single-toss
-    run does not otherwise import. Tested against ``numpy.linalg.eigh``.
-    """
-    b = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            b[i, j] = 0.5 * (a[i, j] + a[j, i])
-    v = np.zeros((3, 3))
-    for i in range(3):
-        v[i, i] = 1.0
-    total = 0.0
-    for i in range(3):
-        for j in range(3):
-            total += b[i, j] * b[i, j]
-    for _ in range(30):
-        off = b[0, 1] * b[0, 1] + b[0, 2] * b[0, 2] + b[1, 2] * b[1, 2]
-        if not off > 1e-34 * total:
-            break
-        for r in range(3):                         # the pairs (0, 1), (0, 2), (1, 2)
-            p = 0 if r < 2 else 1
-            q = 1 if r == 0 else 2
-            bpq = b[p, q]
-            if bpq == 0.0:
-                continue
-            theta = (b[q, q] - b[p, p]) / (2.0 * bpq)
-            if abs(theta) > 1e150:
-                t = 0.5 / theta
-            else:
-                t = 1.0 / (abs(theta) + math.sqrt(theta * theta + 1.0))
-                if theta < 0.0:
-                    t = -t
-            c = 1.0 / math.sqrt(t * t + 1.0)
-            s = t * c
-            for k in range(3):                     # b ← b·J
-                bkp, bkq = b[k, p], b[k, q]
-                b[k, p] = c * bkp - s * bkq
-                b[k, q] = s * bkp + c * bkq
-            for k in range(3):                     # b ← Jᵀ·b
-                bpk, bqk = b[p, k], b[q, k]
-                b[p, k] = c * bpk - s * bqk
-                b[q, k] = s * bpk + c * bqk
-            b[p, q] = 0.0
-            b[q, p] = 0.0
-            for k in range(3):                     # v ← v·J
-                vkp, vkq = v[k, p], v[k, q]
-                v[k, p] = c * vkp - s * vkq
-                v[k, q] = s * vkp + c * vkq
-    order = np.empty(3, dtype=np.int64)            # ascending eigenvalues (stable)
-    for i in range(3):
-        order[i] = i
-    for i in range(1, 3):
-        j = i
-        while j > 0 and b[order[j - 1], order[j - 1]] > b[order[j], order[j]]:
-            order[j - 1], order[j] = order[j], order[j - 1]
-            j -= 1
-    vec = np.empty((3, 3))
-    out = np.empty(3)
-    for i in range(3):
-        out[i] = b[order[i], order[i]]
-        for k in range(3):
-            vec[k, i] = v[k, order[i]]
-    return out, vec
-
-
-@kernel
 def _batch_cone_normals(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The two circle-plane normals of cones Xᵀ·q·X = 0 (m, 3, 3) (compiled): (m, 2, 3),
-    unnormalised, ∝ ±√(λ1 − λ2)·e1 + √(λ2 − λ3)·e3 with eigenvalues λ1 ≥ λ2 > 0 > λ3 of q
-    or −q (eigenvectors e1, e2, e3; :mod:`coinvision.camera.poses`), and a validity mask
-    (m,) (False where the cone is degenerate: the conic is not an ellipse).
+    """The two circle-plane normals of cones Xᵀ·q·X = 0 (m, 3, 3): (m, 2, 3), unnormalised,
+    ∝ ±√(λ1 − λ2)·e1 + √(λ2 − λ3)·e3 with eigenvalues λ1 ≥ λ2 > 0 > λ3 of q or −q
+    (eigenvectors e1, e2, e3; :mod:`coinvision.camera.poses`), and a validity mask (m,)
+    (False where the cone is degenerate: the conic is not an ellipse).
 
     The two normals coincide when λ1 = λ2 (the circle squarely faces the camera); their
     order and signs are those of the eigenvectors (callers do not depend on either).
     """
-    m = q.shape[0]
-    normals = np.zeros((m, 2, 3))
-    valid = np.zeros(m, dtype=np.bool_)
-    for j in range(m):
-        lam, vec = _sym3_eigh(q[j])            # ascending
-        if lam[1] < 0.0:                       # signature (+, −, −): flip to (+, +, −)
-            l3, l2, l1 = -lam[2], -lam[1], -lam[0]
-            i3, i1 = 2, 0
-        else:
-            l3, l2, l1 = lam[0], lam[1], lam[2]
-            i3, i1 = 0, 2
-        valid[j] = l2 > 0.0 and l3 < 0.0
-        s1 = math.sqrt(max(l1 - l2, 0.0))
-        s3 = math.sqrt(max(l2 - l3, 0.0))
-        for k in range(3):
-            normals[j, 0, k] = s1 * vec[k, i1] + s3 * vec[k, i3]
-            normals[j, 1, k] = -s1 * vec[k, i1] + s3 * vec[k, i3]
+    lam, vec = np.linalg.eigh(q)
+    flip = lam[:, 1] < 0
+    lam = np.where(flip[:, None], -lam[:, ::-1], lam)
+    vec = np.where(flip[:, None, None], vec[:, :, ::-1], vec)
+    l3, l2, l1 = lam[:, 0], lam[:, 1], lam[:, 2]
+    valid = (l2 > 0) & (l3 < 0)
+    s1 = np.sqrt(np.maximum(l1 - l2, 0.0))
+    s3 = np.sqrt(np.maximum(l2 - l3, 0.0))
+    e1, e3 = vec[:, :, 2], vec[:, :, 0]
+    normals = np.stack((s1[:, None] * e1 + s3[:, None] * e3,
+                        -s1[:, None] * e1 + s3[:, None] * e3), axis=1)
     return normals, valid
 
 
@@ -225,77 +145,33 @@ def _batch_place(q: np.ndarray, normals: np.ndarray,
     G = Bᵀ·q·B, B = [e1 e2 n], sign with positive 2×2 trace) whose geometric-mean radius
     r1 = √(κ/√det A) (A the 2×2 block, κ = p0ᵀ·A·p0 − G₂₂ at its centre p0) is scaled to
     ``radius``; the centre is then put at Z < 0 and the normal turned toward the camera
-    (n·centre < 0). Compiled (:func:`_place_kernel`).
+    (n·centre < 0).
     """
-    return _place_kernel(np.ascontiguousarray(q, dtype=np.float64),
-                         np.ascontiguousarray(normals, dtype=np.float64), float(radius))
-
-
-@kernel
-def _place_kernel(q: np.ndarray, normals: np.ndarray, radius: float
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`_batch_place` (compiled)."""
     m, kk = normals.shape[0], normals.shape[1]
-    out_n = np.zeros((m, kk, 3))
-    out_c = np.zeros((m, kk, 3))
-    valid = np.zeros((m, kk), dtype=np.bool_)
-    n = np.empty((m * kk, 3))
-    for j in range(m):
-        for i in range(kk):
-            x0, x1, x2 = normals[j, i, 0], normals[j, i, 1], normals[j, i, 2]
-            s = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
-            ok = s > 0.0 and math.isfinite(s)
-            valid[j, i] = ok
-            r = j * kk + i
-            if ok:
-                n[r, 0], n[r, 1], n[r, 2] = x0 / s, x1 / s, x2 / s
-            else:
-                n[r, 0], n[r, 1], n[r, 2] = 0.0, 0.0, 1.0
+    norm = np.linalg.norm(normals, axis=2, keepdims=True)
+    valid = (norm[..., 0] > 0) & np.all(np.isfinite(normals), axis=2)
+    n = (normals / np.where(norm > 0, norm, 1.0)).reshape(-1, 3)
+    n = np.where(valid.reshape(-1, 1), n, np.array([0.0, 0.0, 1.0]))
     e1, e2 = _plane_basis(n)
-    b = np.empty((3, 3))
-    g = np.empty((3, 3))
-    for j in range(m):
-        for i in range(kk):
-            r = j * kk + i
-            for a in range(3):
-                b[a, 0], b[a, 1], b[a, 2] = e1[r, a], e2[r, a], n[r, a]
-            for a in range(3):                     # g = bᵀ·q·b
-                for c in range(3):
-                    acc = 0.0
-                    for u in range(3):
-                        t = 0.0
-                        for v in range(3):
-                            t += q[j, u, v] * b[v, c]
-                        acc += b[u, a] * t
-                    g[a, c] = acc
-            sg = -1.0 if g[0, 0] + g[1, 1] < 0.0 else 1.0
-            a00, a01, a11 = sg * g[0, 0], sg * 0.5 * (g[0, 1] + g[1, 0]), sg * g[1, 1]
-            g1x, g1y, g0 = sg * g[0, 2], sg * g[1, 2], sg * g[2, 2]
-            det = a00 * a11 - a01 * a01
-            half_tr = 0.5 * (a00 + a11)
-            lam_max = half_tr + math.sqrt(max(half_tr * half_tr - det, 0.0))
-            lam_min = det / lam_max if lam_max > 0.0 else -math.inf
-            if not lam_min > 1e-14 * lam_max:      # not an ellipse section
-                valid[j, i] = False
-                continue
-            p0x = -(a11 * g1x - a01 * g1y) / det   # p0 = −A⁻¹·g1
-            p0y = -(a00 * g1y - a01 * g1x) / det
-            kap = (p0x * (a00 * p0x + a01 * p0y) + p0y * (a01 * p0x + a11 * p0y)) - g0
-            if not kap > 0.0:                      # the section is empty
-                valid[j, i] = False
-                continue
-            r1 = math.sqrt(kap / math.sqrt(det))
-            sc = radius / r1
-            c0 = sc * (p0x * e1[r, 0] + p0y * e2[r, 0] + n[r, 0])
-            c1 = sc * (p0x * e1[r, 1] + p0y * e2[r, 1] + n[r, 1])
-            c2 = sc * (p0x * e1[r, 2] + p0y * e2[r, 2] + n[r, 2])
-            if c2 > 0.0:
-                c0, c1, c2 = -c0, -c1, -c2
-            sn = -1.0 if n[r, 0] * c0 + n[r, 1] * c1 + n[r, 2] * c2 > 0.0 else 1.0
-            out_c[j, i, 0], out_c[j, i, 1], out_c[j, i, 2] = c0, c1, c2
-            out_n[j, i, 0], out_n[j, i, 1], out_n[j, i, 2] = (sn * n[r, 0], sn * n[r, 1],
-                                                              sn * n[r, 2])
-    return out_n, out_c, valid
+    b = np.stack((e1, e2, n), axis=2)                                    # columns
+    g = np.einsum("kji,kjl,kln->kin", b, np.repeat(q, kk, axis=0), b)     # bᵀ·q·b
+    sign = np.where(g[:, 0, 0] + g[:, 1, 1] < 0, -1.0, 1.0)
+    a2, g1, g0 = (sign[:, None, None] * g[:, :2, :2], sign[:, None] * g[:, :2, 2],
+                  sign * g[:, 2, 2])
+    lam = np.linalg.eigvalsh(a2)
+    ok = lam[:, 0] > 1e-14 * lam[:, 1]                                   # an ellipse section
+    a2s = np.where(ok[:, None, None], a2, np.eye(2))
+    p0 = -np.linalg.solve(a2s, g1[..., None])[..., 0]                    # its centre
+    k = np.einsum("ki,kij,kj->k", p0, a2s, p0) - g0
+    ok &= k > 0                                                          # not empty
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r1 = np.sqrt(np.where(ok, k, 1.0) / np.sqrt(np.where(ok, lam[:, 0] * lam[:, 1], 1.0)))
+    c1 = p0[:, :1] * e1 + p0[:, 1:] * e2 + n
+    centre = (radius / r1)[:, None] * c1
+    centre = np.where(centre[:, 2:] > 0, -centre, centre)
+    n = np.where(np.einsum("ki,ki->k", n, centre)[:, None] > 0, -n, n)
+    valid &= ok.reshape(m, kk)
+    return n.reshape(m, kk, 3), centre.reshape(m, kk, 3), valid
 
 
 def _batch_conic_centres(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -370,89 +246,26 @@ def _batch_poles_and_normals(c_t: np.ndarray, g: float | np.ndarray, u0: float, 
 
     ``g`` = 1/f, 1/px: one value, or one per conic (m,).
     """
-    c_t = np.ascontiguousarray(c_t, dtype=np.float64)
-    k = np.ascontiguousarray(1.0 / np.broadcast_to(np.asarray(g, dtype=np.float64),
-                                                   (c_t.shape[0],)))
-    return _poles_kernel(c_t, k, float(u0), float(v0))
-
-
-@kernel
-def _poles_kernel(c_t: np.ndarray, k: np.ndarray, u0: float, v0: float
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`_batch_poles_and_normals` (compiled), k = f per conic (m,).
-
-    In the coordinates x = (u − u0)/f, y = (v − v0)/f (well conditioned as f grows): the
-    conic C_n = Sᵀ·C_t·S, S = diag(f, f, 1), unit norm, positive 2×2 trace; the cone
-    F·C_n·F (F = diag(1, −1, −1), camera frame → computer-vision axes) gives the normals n;
-    each vanishing line F·n has the pole C_n⁻¹·F·n (solved by Gaussian elimination with
-    partial pivoting; a singular C_n is invalid).
-    """
     m = c_t.shape[0]
-    flip = np.array([1.0, -1.0, -1.0])
-    c_n = np.empty((m, 3, 3))
-    q = np.empty((m, 3, 3))
-    for j in range(m):
-        w0, w1 = k[j], k[j]
-        nrm = 0.0
-        for a in range(3):
-            wa = w0 if a == 0 else (w1 if a == 1 else 1.0)
-            for b in range(3):
-                wb = w0 if b == 0 else (w1 if b == 1 else 1.0)
-                x = c_t[j, a, b] * wa * wb
-                c_n[j, a, b] = x
-                nrm += x * x
-        nrm = math.sqrt(nrm)
-        sgn = -1.0 if c_n[j, 0, 0] / nrm + c_n[j, 1, 1] / nrm < 0.0 else 1.0
-        for a in range(3):
-            for b in range(3):
-                c_n[j, a, b] = sgn * (c_n[j, a, b] / nrm)
-                q[j, a, b] = c_n[j, a, b] * flip[a] * flip[b]
-    normals, valid = _batch_cone_normals(q)
-    out = np.zeros((m, 2, 2))
-    rhs = np.empty(3)
-    for j in range(m):
-        for i in range(2):
-            for a in range(3):
-                rhs[a] = normals[j, i, a] * flip[a]
-            pole, ok = _solve3(c_n[j], rhs)
-            if not ok or not abs(pole[2]) > 1e-300:
-                valid[j] = False
-                continue
-            out[j, i, 0] = pole[0] / pole[2] * k[j] + u0
-            out[j, i, 1] = pole[1] / pole[2] * k[j] + v0
+    k = 1.0 / np.broadcast_to(np.asarray(g, dtype=float), (m,))
+    w = np.stack((k, k, np.ones(m)), axis=1)
+    c_n = _batch_normalise(c_t * w[:, :, None] * w[:, None, :])          # Sᵀ·C_t·S
+    normals, valid = _batch_cone_normals(c_n * _FLIP_SIGNS)               # F·C_n·F
+    lines = normals * _FLIP_DIAG                                          # F·n
+    det = np.linalg.det(c_n)
+    regular = np.isfinite(det) & (det != 0.0)
+    c_s = np.where(regular[:, None, None], c_n, np.eye(3))
+    poles = np.linalg.solve(c_s[:, None, :, :], lines[..., None])[..., 0]  # (m, 2, 3)
+    z = poles[..., 2]
+    valid &= regular & np.all(np.abs(z) > 1e-300, axis=1)
+    poles = poles / np.where(np.abs(z) > 1e-300, z, 1.0)[..., None]
+    out = np.where(valid[:, None, None],
+                   poles[..., :2] * k[:, None, None] + np.array([u0, v0]), 0.0)
     return out, valid, normals
 
 
-@kernel
-def _solve3(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, bool]:
-    """x with a·x = b for a 3×3 ``a`` (Gaussian elimination, partial pivoting, as LAPACK's
-    getrf/getrs) and whether ``a`` was regular (a zero pivot: False, x undefined)."""
-    m = np.empty((3, 4))
-    for i in range(3):
-        for j in range(3):
-            m[i, j] = a[i, j]
-        m[i, 3] = b[i]
-    for c in range(3):
-        p = c
-        for r in range(c + 1, 3):
-            if abs(m[r, c]) > abs(m[p, c]):
-                p = r
-        if m[p, c] == 0.0 or not math.isfinite(m[p, c]):
-            return np.zeros(3), False
-        if p != c:
-            for j in range(4):
-                m[c, j], m[p, j] = m[p, j], m[c, j]
-        for r in range(c + 1, 3):
-            f = m[r, c] / m[c, c]
-            for j in range(c, 4):
-                m[r, j] -= f * m[c, j]
-    x = np.empty(3)
-    for i in range(2, -1, -1):
-        acc = m[i, 3]
-        for j in range(i + 1, 3):
-            acc -= m[i, j] * x[j]
-        x[i] = acc / m[i, i]
-    return x, True
+_FLIP_DIAG = np.array([1.0, -1.0, -1.0])                 # F = diag(1, −1, −1)
+_FLIP_SIGNS = np.outer(_FLIP_DIAG, _FLIP_DIAG)           # F·X·F = X ∘ this
 
 
 def _batch_local_conics(q: np.ndarray, ref: np.ndarray,
