@@ -319,7 +319,10 @@ def _render_layer(pose: _Pose, box: tuple[int, int, int, int], coin: Coin,
     h, w = y1 - y0, x1 - x0
     premult = np.zeros((h, w))
     alpha = np.zeros((h, w))
-    sub = _pixel_box(_silhouette_bounds(pose), camera.width, camera.height)
+    # under a rolling shutter the rows see the coin at other times: the whole box (which
+    # covers the readout) is cast, not only the frame-time pose's silhouette
+    sub = box if rows_pose is not None else \
+        _pixel_box(_silhouette_bounds(pose), camera.width, camera.height)
     sx0, sy0 = max(sub[0], x0), max(sub[1], y0)
     sx1, sy1 = min(sub[2], x1), min(sub[3], y1)
     if sx1 <= sx0 or sy1 <= sy0:
