@@ -30,6 +30,7 @@ from coinvision.camera.shutter import (
     centre_track,
     fit_rotation,
     midplane_outline,
+    resolve_mirror,
 )
 from coinvision.errors import AnalysisError
 from coinvision.estimate.status import toss_status
@@ -196,6 +197,10 @@ def _measure_rolling(toss: Toss, cfg: MeasureConfig, point_map: PointMap | None,
         axis, omega, normals = fit_rotation(pts, frame_t, poly, planes, float(est.omega_n),
                                             shutter=shutter, scale_px_per_mm=scale,
                                             half_thickness_mm=half_h)
+        axis, normals, _ = resolve_mirror(
+            axis, omega, normals, {k: v["inner"] for k, v in seen.items() if "inner" in v},
+            {k: v["rim"] for k, v in seen.items() if "rim" in v}, frame_t, poly,
+            shutter=shutter, scale_px_per_mm=scale, half_thickness_mm=half_h)
     except (AnalysisError, ValueError) as exc:
         warnings.append(f"rolling shutter: outlines not corrected ({exc})")
         return first

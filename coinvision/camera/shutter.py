@@ -39,7 +39,8 @@ from coinvision.geometry.ellipse import Ellipse
 from coinvision.measure.types import FrameMeasurement
 
 __all__ = ["ShutterCorrection", "centre_row_times", "centre_track", "fit_rotation",
-           "midplane_outline", "shutter_correction"]
+           "midplane_outline", "refine_plane", "resolve_mirror",
+           "shutter_correction"]
 
 
 def _rotations(axis: np.ndarray, angles: np.ndarray) -> np.ndarray:
@@ -136,10 +137,18 @@ class ShutterCorrection:
         return c_ref + s * x @ (jmat @ e_mat).T + s * off * (jmat @ n_ref)
 
 
-def centre_track(measurements: Sequence[FrameMeasurement], radius_mm: float
+def centre_track(measurements: Sequence[FrameMeasurement], radius_mm: float, *,
+                 reject_sigma: float = 4.0, floor_px: float = 1.0
                  ) -> tuple[np.ndarray, float]:
     """Quadratic fits (2, 3) of the rim centre's (u, v), px, against ``t`` (s), and the
     median orthographic scale (rim semi-major axis over the radius), px/mm.
+
+    The fit is robust: frames whose centre is more than ``reject_sigma`` robust standard
+    deviations (1.4826·MAD of the distances from the track, at least ``floor_px``) from the
+    track are left out and the track refitted, until none is. A rolling shutter's first pass
+    (residual tests widened) can take another object for the coin in a frame, and one such
+    centre, 150 px away, moves an unweighted quadratic by 10 px; the sheared outlines' own
+    centres scatter by 1–4 px about the track.
 
     Raises
     ------
@@ -150,9 +159,20 @@ def centre_track(measurements: Sequence[FrameMeasurement], radius_mm: float
     if len(rims) < 3:
         raise ValueError("fewer than 3 frames with a rim")
     tt = np.array([r[0] for r in rims])
-    poly = np.array([np.polyfit(tt, [r[1].cx for r in rims], 2),
-                     np.polyfit(tt, [r[1].cy for r in rims], 2)])
-    return poly, float(np.median([r[1].a for r in rims])) / radius_mm
+    uv = np.array([(r[1].cx, r[1].cy) for r in rims])
+    keep = np.ones(len(tt), bool)
+    for _ in range(len(tt)):
+        poly = np.array([np.polyfit(tt[keep], uv[keep, 0], 2),
+                         np.polyfit(tt[keep], uv[keep, 1], 2)])
+        dist = np.hypot(uv[:, 0] - np.polyval(poly[0], tt), uv[:, 1] - np.polyval(poly[1], tt))
+        sigma = max(1.4826 * float(np.median(np.abs(dist[keep] - np.median(dist[keep])))),
+                    floor_px)
+        new = dist <= reject_sigma * sigma + float(np.median(dist[keep]))
+        if np.array_equal(new, keep) or new.sum() < 3:
+            break
+        keep = new
+    a = np.array([r[1].a for r in rims])
+    return poly, float(np.median(a[keep])) / radius_mm
 
 
 def shutter_correction(measurements: Sequence[FrameMeasurement], frame_t: dict[int, float],
@@ -180,14 +200,7 @@ def shutter_correction(measurements: Sequence[FrameMeasurement], frame_t: dict[i
     ValueError
         Fewer than 3 frames with a rim, or no resolved normal.
     """
-    rims = [(m.t, m.rim.ellipse) for m in measurements if m.usable]
-    if len(rims) < 3:
-        raise ValueError("fewer than 3 frames with a rim")
-    tt = np.array([r[0] for r in rims])
-    cu = np.array([r[1].cx for r in rims])
-    cv = np.array([r[1].cy for r in rims])
-    poly = np.array([np.polyfit(tt, cu, 2), np.polyfit(tt, cv, 2)])
-    scale = float(np.median([r[1].a for r in rims])) / radius_mm
+    poly, scale = centre_track(measurements, radius_mm)
     m_hat = np.asarray(axis, float) / np.linalg.norm(axis)
     ok = np.asarray(used, bool) & np.all(np.isfinite(normals), axis=1)
     if not ok.any():
@@ -231,74 +244,208 @@ def _fibonacci_sphere(n: int) -> np.ndarray:
     return np.column_stack((r * np.cos(phi), r * np.sin(phi), z))
 
 
+def _mapped(points: np.ndarray, name: str, k: int, t_k: float, plane: np.ndarray,
+            axis: np.ndarray, omega: float, centre_poly: np.ndarray, shutter: RollingShutter,
+            scale_px_per_mm: float, half_thickness_mm: float) -> np.ndarray:
+    """Frame k's points mapped by the correction of rotation ``omega``·``axis`` with the
+    coin's plane ``plane`` (normal toward the camera) at the reference time."""
+    corr = ShutterCorrection(shutter, axis, omega, {k: t_k}, centre_poly, {k: plane},
+                             scale_px_per_mm, half_thickness_mm, min_cos=0.0)
+    return corr(points, k, name)
+
+
+def refine_plane(points: np.ndarray, name: str, k: int, t_k: float, plane: np.ndarray,
+                 axis: np.ndarray, omega: float, centre_poly: np.ndarray, *,
+                 shutter: RollingShutter, scale_px_per_mm: float, half_thickness_mm: float,
+                 iterations: int = 4) -> tuple[np.ndarray, float]:
+    """The coin's plane at frame k's reference time, made consistent with its un-sheared
+    outline, and that outline's RMS distance from its conic, px.
+
+    The correction needs the plane (it carries each point within the plane), and the plane
+    read off the sheared outline is off by degrees; an error δ of the plane moves the
+    carried points by about δ·r·|R(t_v) − I| (r the radius in px: ≈ 0.5 px per degree for
+    a 55 px coin turned 27° between rows), which is the error the normals then show. The
+    true plane is a fixed point of map → fit the ellipse → its candidate normal nearest the
+    plane, and the iteration contracts by about |R(t_v) − I| < 1 per step.
+    """
+    from coinvision.geometry.disk_normals import normal_candidates_array
+
+    n = np.asarray(plane, float)
+    for _ in range(iterations):
+        try:
+            e = _fit_ellipse(_mapped(points, name, k, t_k, n, axis, omega, centre_poly, shutter,
+                                     scale_px_per_mm, half_thickness_mm))
+        except np.linalg.LinAlgError:
+            break
+        if e is None or not e.a > 0:
+            break
+        cand = normal_candidates_array(min(e.b / e.a, 1.0), e.theta)[0][:2]
+        nxt = cand[int(np.argmax(np.abs(cand @ n)))]
+        nxt = nxt if nxt[2] >= 0 else -nxt
+        done = float(np.linalg.norm(nxt - n)) < 1e-7
+        n = nxt
+        if done:
+            break
+    try:
+        rms = _conic_rms(_mapped(points, name, k, t_k, n, axis, omega, centre_poly, shutter,
+                                 scale_px_per_mm, half_thickness_mm))
+    except np.linalg.LinAlgError:
+        rms = math.inf
+    return n, rms
+
+
 def fit_rotation(points: dict[int, tuple[np.ndarray, str]], frame_t: dict[int, float],
                  centre_poly: np.ndarray, plane_candidates: dict[int, np.ndarray],
                  omega0: float, *, shutter: RollingShutter, scale_px_per_mm: float,
-                 half_thickness_mm: float, max_frames: int = 24, n_directions: int = 96
-                 ) -> tuple[np.ndarray, float, dict[int, np.ndarray]]:
+                 half_thickness_mm: float, max_frames: int = 24, n_directions: int = 96,
+                 plane_iterations: int = 2) -> tuple[np.ndarray, float, dict[int, np.ndarray]]:
     """The coin's rotation vector Ω = ω_N·M̂ (rad/s) that un-shears the outlines best.
 
     Each frame's edge points (its painted disk's, else its rim's mid-plane points, as seen)
     are mapped by the correction of Ω (module docstring) with each of the frame's two
     candidate planes (the tilt ambiguity; ``plane_candidates`` (2, 3) normals toward the
     camera); the cost is the sum over frames of the smaller RMS distance, px, of the mapped
-    points from their least-squares conic. Ω's direction is searched on a grid of the sphere
-    at |Ω| = ``omega0`` and refined (Nelder–Mead). Needs no sign resolution, no face cue and
-    no tilt cue, which sheared outlines corrupt.
+    points from their least-squares conic (capped at 5 px a frame). Ω's direction is searched
+    on a grid of the sphere at |Ω| = ``omega0``; then each frame's plane is made consistent
+    with its un-sheared outline (:func:`refine_plane`; the sheared outline's planes are off
+    by degrees, and so would the map and the axis be) and the direction refined
+    (Nelder–Mead) with the planes so refined (``plane_iterations`` steps from the grid's,
+    at every Ω tried). Needs no sign resolution, no face cue and no tilt cue, which sheared
+    outlines corrupt.
 
     Returns
     -------
     axis, omega, normals
-        M̂ (unit), ω_N (rad/s, > 0) and each frame's chosen plane normal (toward the
-        camera).
+        M̂ (unit), ω_N (rad/s, > 0) and each frame's plane normal at its reference time
+        (toward the camera), refined at the fitted Ω.
     """
     from scipy.optimize import minimize
 
-    keys = sorted(k for k in points if k in plane_candidates and k in frame_t)
+    every = sorted(k for k in points if k in plane_candidates and k in frame_t)
+    keys = every
     if len(keys) > max_frames:
         keys = [keys[i] for i in np.linspace(0, len(keys) - 1, max_frames).round().astype(int)]
     if len(keys) < 3:
         raise ValueError("fewer than 3 frames to fit the rotation")
+    kw = {"shutter": shutter, "scale_px_per_mm": scale_px_per_mm,
+          "half_thickness_mm": half_thickness_mm}
+
+    def unit(omega_vec: np.ndarray) -> tuple[np.ndarray, float]:
+        w = float(np.linalg.norm(omega_vec))
+        return (omega_vec / w if w > 0 else np.array([0.0, 0.0, 1.0])), w
 
     def frame_costs(omega_vec: np.ndarray, ks: list[int] = keys) -> list[tuple[float, int]]:
-        w = float(np.linalg.norm(omega_vec))
-        axis = omega_vec / w if w > 0 else np.array([0.0, 0.0, 1.0])
+        axis, w = unit(omega_vec)
         out = []
         for k in ks:
             pts, name = points[k]
             best = (math.inf, 0)
             for j, n in enumerate(plane_candidates[k]):
-                corr = ShutterCorrection(shutter, axis, w, {k: frame_t[k]}, centre_poly,
-                                         {k: n}, scale_px_per_mm, half_thickness_mm,
-                                         min_cos=0.0)
                 try:
-                    rms = _conic_rms(corr(pts, k, name))
+                    rms = _conic_rms(_mapped(pts, name, k, frame_t[k], n, axis, w,
+                                             centre_poly, shutter, scale_px_per_mm,
+                                             half_thickness_mm))
                 except np.linalg.LinAlgError:
                     rms = math.inf
                 best = min(best, (rms, j))
             out.append(best)
         return out
 
-    def cost(omega_vec: np.ndarray) -> float:
-        return float(sum(min(c, 5.0) for c, _ in frame_costs(np.asarray(omega_vec))))
-
     def direction(x: np.ndarray) -> np.ndarray:
         st, ct = math.sin(x[0]), math.cos(x[0])
         return np.array([st * math.cos(x[1]), st * math.sin(x[1]), ct])
 
     grid = _fibonacci_sphere(n_directions)
-    costs = [cost(omega0 * g) for g in grid]
+    costs = [float(sum(min(c, 5.0) for c, _ in frame_costs(omega0 * g))) for g in grid]
     g0 = grid[int(np.argmin(costs))]
+    axis0, w0 = unit(omega0 * g0)
+    start = {k: refine_plane(points[k][0], points[k][1], k, frame_t[k], plane_candidates[k][j],
+                             axis0, w0, centre_poly, iterations=2 * plane_iterations, **kw)[0]
+             for k, (_, j) in zip(every, frame_costs(omega0 * g0, every))}
+
+    def cost(x: np.ndarray) -> float:
+        axis, w = unit(omega0 * direction(x))
+        return float(sum(min(refine_plane(points[k][0], points[k][1], k, frame_t[k], start[k],
+                                          axis, w, centre_poly, iterations=plane_iterations,
+                                          **kw)[1], 5.0) for k in keys))
+
     x0 = np.array([math.acos(float(np.clip(g0[2], -1, 1))), math.atan2(g0[1], g0[0])])
-    res = minimize(lambda x: cost(omega0 * direction(x)), x0, method="Nelder-Mead",
+    res = minimize(cost, x0, method="Nelder-Mead",
                    options={"xatol": 1e-4, "fatol": 1e-5, "maxiter": 300,
                             "initial_simplex": x0 + 0.15 * np.vstack((np.zeros(2), np.eye(2)))})
-    omega_vec = omega0 * direction(np.asarray(res.x, float))
-    w = float(np.linalg.norm(omega_vec))
-    every = sorted(k for k in points if k in plane_candidates and k in frame_t)
-    chosen = {k: plane_candidates[k][j]
-              for k, (_, j) in zip(every, frame_costs(omega_vec, every))}
-    return omega_vec / w, w, chosen
+    axis, w = direction(np.asarray(res.x, float)), float(omega0)
+    chosen = {k: refine_plane(points[k][0], points[k][1], k, frame_t[k], start[k], axis, w,
+                              centre_poly, iterations=4 * plane_iterations, **kw)[0]
+              for k in every}
+    return axis, w, chosen
+
+
+def resolve_mirror(axis: np.ndarray, omega: float, normals: dict[int, np.ndarray],
+                   inner: dict[int, np.ndarray], silhouette: dict[int, np.ndarray],
+                   frame_t: dict[int, float], centre_poly: np.ndarray, *,
+                   shutter: RollingShutter, scale_px_per_mm: float, half_thickness_mm: float,
+                   min_tilt_sin: float = 0.3) -> tuple[np.ndarray, dict[int, np.ndarray], float]:
+    """Choose between the fitted rotation and its orthographic mirror by the tilt cue.
+
+    Under orthographic projection Ω and its mirror (−Ω_X, −Ω_Y, Ω_Z), with each frame's
+    plane mirrored likewise, make the same images of the rim's mid-plane, so the outlines'
+    conic fit (:func:`fit_rotation`) cannot tell them apart; but the mirror puts the painted
+    disk on the far face, and the map carrying the near face's disk is then wrong (on a
+    55 px coin turned ≈ 12° across its rows: normals 1.5° off, worse than no correction).
+    The painted disk on the face toward the camera is displaced from the silhouette's centre
+    by s·(h/2)·J·N: each hypothesis carries the frames' disk and silhouette points and
+    scores Σ (c_disk − c_silhouette)·(J·N) over the frames tilted by more than
+    ``min_tilt_sin`` (|N_XY|); the right one scores ≈ +s·(h/2)·Σ|N_XY|², the mirror the
+    opposite.
+
+    Parameters
+    ----------
+    axis, omega, normals : the fitted rotation (:func:`fit_rotation`).
+    inner, silhouette : dict of int to numpy.ndarray
+        Each frame's painted-disk and silhouette edge points (n, 2) px, as seen.
+    frame_t, centre_poly : as for :func:`fit_rotation`.
+
+    Returns
+    -------
+    axis, normals, score
+        The chosen hypothesis's M̂ and planes, and its score (px; 0 when no frame has both
+        outlines, in which case the fitted one is kept).
+    """
+    kw = {"shutter": shutter, "scale_px_per_mm": scale_px_per_mm,
+          "half_thickness_mm": half_thickness_mm}
+    flip = np.array([-1.0, -1.0, 1.0])
+    keys = [k for k in normals if k in inner and k in silhouette and k in frame_t]
+
+    def score(ax: np.ndarray, planes: dict[int, np.ndarray]) -> float:
+        total = 0.0
+        for k in keys:
+            n = planes[k]
+            if math.hypot(n[0], n[1]) < min_tilt_sin:
+                continue
+            try:
+                ei = _fit_ellipse(_mapped(inner[k], "inner", k, frame_t[k], n, ax, omega,
+                                          centre_poly, shutter, scale_px_per_mm,
+                                          half_thickness_mm))
+                es = _fit_ellipse(_mapped(silhouette[k], "rim", k, frame_t[k], n, ax, omega,
+                                          centre_poly, shutter, scale_px_per_mm,
+                                          half_thickness_mm))
+            except np.linalg.LinAlgError:
+                continue
+            if ei is None or es is None:
+                continue
+            total += (ei.cx - es.cx) * n[0] - (ei.cy - es.cy) * n[1]
+        return total
+
+    axis = np.asarray(axis, float)
+    s_fit = score(axis, normals)
+    m_axis = axis * flip
+    m_normals = {k: refine_plane(inner[k], "inner", k, frame_t[k], normals[k] * flip, m_axis,
+                                 omega, centre_poly, iterations=8, **kw)[0]
+                 if k in inner else normals[k] * flip for k in normals}
+    s_mirror = score(m_axis, m_normals)
+    if s_mirror > s_fit:
+        return m_axis, m_normals, s_mirror
+    return axis, dict(normals), s_fit
 
 
 def _fit_ellipse(p: np.ndarray) -> Ellipse | None:

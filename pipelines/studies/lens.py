@@ -158,11 +158,29 @@ def _metas(case: str, meta: TossMeta) -> dict[str, TossMeta]:
                                  dist_coeffs=None)}
 
 
-def _angles(analysis: Any, truth_normals: dict[int, np.ndarray]) -> np.ndarray:
+def _num(x: float | None) -> float:
+    """NaN for a missing number (an orthographic camera has no focal length)."""
+    return math.nan if x is None else float(x)
+
+
+def _angles(analysis: Any, truth: dict[str, Any]) -> np.ndarray:
+    """Angles, deg, of the used per-frame normals from the truth's heads normals at the
+    frames' times: truth.json's (the first row's) for a global shutter; under a rolling
+    shutter the pipeline dates each frame at its reference time (when the coin's centre row
+    was read, up to 4 ms later: 55° of turn at 38 rev/s), so the truth's motion is evaluated
+    there."""
+    from coinvision.synth.render import camera_motion, params_from_truth
+
     est = analysis.estimate
-    nv, fr = est.normals[est.used], est.frames[est.used]
-    return np.array([math.degrees(math.acos(float(np.clip(nv[i] @ truth_normals[int(f)],
-                                                          -1, 1)))) for i, f in enumerate(fr)])
+    nv, fr, tt = est.normals[est.used], est.frames[est.used], est.t[est.used]
+    if truth["camera"].get("rolling_shutter_readout_s"):
+        toss, cam, _, _ = params_from_truth(truth)
+        motion = camera_motion(toss, cam)
+        tn = motion.normal(motion.clip_flight_times(tt))
+    else:
+        by_frame = {int(f["frame"]): np.asarray(f["normal"], float) for f in truth["frames"]}
+        tn = np.array([by_frame[int(f)] for f in fr]).reshape(-1, 3)
+    return np.degrees(np.arccos(np.clip(np.sum(nv * tn, axis=1), -1, 1)))
 
 
 def run_toss(root: Path, case: str, seed: int, pipeline: str = "default",
@@ -173,7 +191,6 @@ def run_toss(root: Path, case: str, seed: int, pipeline: str = "default",
         base = toss_meta(truth)
         psi = float(truth["toss"]["psi"])
         fold = min(psi, math.pi - psi)
-        tn = {int(f["frame"]): np.asarray(f["normal"], float) for f in truth["frames"]}
         metas = _metas(case, base) if not variant else {variant: base}
         for label, meta in metas.items():
             d = root / f"{case}{seed:03d}_{label}"
@@ -181,12 +198,12 @@ def run_toss(root: Path, case: str, seed: int, pipeline: str = "default",
                 write_toss(d, frames, truth, meta)
             a = analyse_toss(open_toss(d), load_pipeline(pipeline), camera_config=camera_config)
             row: dict[str, Any] = {"case": case, "seed": seed, "run": label, "psi_true": psi,
-                                   "f_true": truth["camera"]["focal_px"]}
+                                   "f_true": _num(truth["camera"]["focal_px"])}
             if a.estimate is None:
                 row["error"] = a.error
                 rows.append(row)
                 continue
-            ang = _angles(a, tn)
+            ang = _angles(a, truth)
             cam = a.camera
             heads_seen = sum(f.get("visible_face") == "heads" for f in truth["frames"])
             row.update(dpsi=abs(a.estimate.psi_folded - fold), psi=a.estimate.psi,
@@ -194,9 +211,9 @@ def run_toss(root: Path, case: str, seed: int, pipeline: str = "default",
                        normal_med_deg=float(np.median(ang)), used=len(ang),
                        swaps=int(np.count_nonzero(ang > 90.0)),
                        model=cam.model if cam else None,
-                       f_hat=cam.f_px if cam else math.nan,
-                       f_se=cam.se_f_px if cam else math.nan)
-            if row["f_true"]:
+                       f_hat=_num(cam.f_px if cam else None),
+                       f_se=_num(cam.se_f_px if cam else None))
+            if math.isfinite(row["f_true"]):
                 row["f_rel_err"] = row["f_hat"] / row["f_true"] - 1
                 row["f_covered"] = bool(abs(row["f_hat"] - row["f_true"])
                                         <= 1.96 * row["f_se"])
