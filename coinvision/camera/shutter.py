@@ -121,20 +121,35 @@ class ShutterCorrection:
         t_k = self.frame_t[int(frame)]
         t_ref = self.ref_time(frame)
         t_v = t_k + self.shutter.row_time(p[:, 1])
-        rot = _rotations(self.axis, self.omega * (t_v - t_ref))            # (n, 3, 3)
+        ang = self.omega * (t_v - t_ref)
+        c, sn = np.cos(ang)[:, None], np.sin(ang)[:, None]
+        k = np.asarray(self.axis, float)
+
+        def turned(e: np.ndarray) -> np.ndarray:     # R(t_v)·e (Rodrigues), (n, 3)
+            return e * c + np.cross(k, e) * sn + k * (float(k @ e) * (1.0 - c))
+
         helper = np.array([1.0, 0.0, 0.0]) if abs(n_ref[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
         e1 = np.cross(helper, n_ref)
         e1 /= np.linalg.norm(e1)
-        e_mat = np.column_stack((e1, np.cross(n_ref, e1)))                 # (3, 2)
-        jmat = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+        e2 = np.cross(n_ref, e1)
         s = self.scale_px_per_mm
         off = self.half_thickness_mm if name == "inner" else 0.0
-        a_v = s * np.einsum("ij,njk,kl->nil", jmat, rot, e_mat)             # (n, 2, 2)
-        shift_v = s * off * np.einsum("ij,njk,k->ni", jmat, rot, n_ref)
-        rhs = p - self.centre(t_v) - shift_v
-        x = np.linalg.solve(a_v, rhs[:, :, None])[:, :, 0]
+        r1, r2 = turned(e1), turned(e2)
+        # A_v = s·J·R(t_v)·E, J = rows (1, 0, 0), (0, −1, 0): solved by Cramer's rule
+        a11, a12, a21, a22 = s * r1[:, 0], s * r2[:, 0], -s * r1[:, 1], -s * r2[:, 1]
+        rhs = p - self.centre(t_v)
+        if off:
+            rn = turned(np.asarray(n_ref, float))
+            rhs = rhs - s * off * np.column_stack((rn[:, 0], -rn[:, 1]))
+        det = a11 * a22 - a12 * a21
+        if np.any(np.abs(det) < 1e-12 * s * s):
+            raise np.linalg.LinAlgError("the coin's plane is edge-on at a row's time")
+        x1 = (a22 * rhs[:, 0] - a12 * rhs[:, 1]) / det
+        x2 = (a11 * rhs[:, 1] - a21 * rhs[:, 0]) / det
         c_ref = self.centre(np.array([t_ref]))[0]
-        return c_ref + s * x @ (jmat @ e_mat).T + s * off * (jmat @ n_ref)
+        je = np.array([[e1[0], e2[0]], [-e1[1], -e2[1]]])
+        return (c_ref + s * np.column_stack((x1, x2)) @ je.T
+                + s * off * np.array([n_ref[0], -n_ref[1]]))
 
 
 def centre_track(measurements: Sequence[FrameMeasurement], radius_mm: float, *,
