@@ -15,10 +15,10 @@ from coinvision.camera.shutter import (
     fit_rotation,
     resolve_mirror,
 )
+from coinvision.geometry.disk_normals import normal_candidates_array
 from coinvision.geometry.ellipse import Ellipse
 from coinvision.geometry.ellipse_model import EllipseFit
 from coinvision.measure.types import FrameMeasurement
-from coinvision.geometry.disk_normals import normal_candidates_array
 
 H, READOUT, S = 480, 0.004, 3.6          # rows, s, px/mm
 AXIS = np.array([0.9, 0.35, -0.2]) / np.linalg.norm([0.9, 0.35, -0.2])
