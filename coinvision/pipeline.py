@@ -223,6 +223,9 @@ def _held_to(m: FrameMeasurement, cfg: MeasureConfig, corr: ShutterCorrection
     """A corrected frame at its reference time, rejected if the fit carrying its normal (the
     painted disk's, else the rim's mid-plane: the silhouette of a thick coin is no plane
     figure, its map is approximate) is still poor."""
+    if m.usable and not corr.corrects(int(m.frame)):
+        return FrameMeasurement(m.frame, m.t, flags=frozenset({"occluded_or_poor_fit"}),
+                                reason="near edge-on: not corrected for the rolling shutter")
     fit = m.inner if m.inner is not None and m.inner else \
         m.rim_mid if m.rim_mid is not None and m.rim_mid else m.rim
     if fit is not None and fit and fit.rms > cfg.max_rms_px:

@@ -113,11 +113,18 @@ class ShutterCorrection:
             t = t_k + float(self.shutter.row_time(self.centre(np.array([t]))[0, 1]))
         return t
 
+    def corrects(self, frame: int) -> bool:
+        """Whether frame's points are carried (False: left as seen, near edge-on or no
+        plane)."""
+        n_ref = self.normals.get(int(frame))
+        return n_ref is not None and abs(n_ref[2]) >= self.min_cos and \
+            int(frame) in self.frame_t
+
     def __call__(self, points: np.ndarray, frame: int, name: str) -> np.ndarray:
         p = np.asarray(points, float).reshape(-1, 2)
-        n_ref = self.normals.get(int(frame))
-        if n_ref is None or abs(n_ref[2]) < self.min_cos or int(frame) not in self.frame_t:
+        if not self.corrects(frame):
             return p.copy()
+        n_ref = self.normals[int(frame)]
         t_k = self.frame_t[int(frame)]
         t_ref = self.ref_time(frame)
         t_v = t_k + self.shutter.row_time(p[:, 1])
