@@ -152,9 +152,10 @@ def _measure_rolling(toss: Toss, cfg: MeasureConfig, point_map: PointMap | None,
     A first pass measures the outlines as seen (residual tests widened; each frame at its
     centre row's time) and keeps their edge points; the coin's rotation vector ω_N·M̂ is
     fitted so that the un-sheared outlines are conics (:func:`~coinvision.camera.shutter.
-    fit_rotation`, at the first pass's ω_N); the second pass measures each edge point moved
-    to its frame's reference time. Falls back to the first pass, with a warning, if the
-    correction cannot be made."""
+    fit_rotation`, at the first pass's ω_N) and told from its orthographic mirror by the
+    painted disk's offset (:func:`~coinvision.camera.shutter.resolve_mirror`); the second
+    pass measures each edge point moved to its frame's reference time. Falls back to the
+    first pass, with a warning, if the correction cannot be made."""
     from coinvision.geometry.disk_normals import normal_candidates_array
 
     height = int(toss.frames.shape[0])

@@ -20,10 +20,12 @@ for the rim's mid-plane). Solving for x at t_v and re-imaging at t_ref:
     x  = (s·J·R(t_v)·E)⁻¹ · (p − c(t_v) − s·o·J·R(t_v)·N_ref).
 
 M̂, ω_N, each frame's normal and the centre's track come from a first pass over the toss
-(:func:`shutter_correction`); the pipeline then measures again with the correction
-(``coinvision.pipeline``). Frames nearer edge-on than ``min_cos`` are left as seen (the map
-is singular there). The pinhole case uses the same map with the local scale at the coin
-(a first-order approximation).
+(:func:`centre_track`, :func:`fit_rotation` with each frame's plane carried to its fixed
+point by :func:`refine_plane`, and :func:`resolve_mirror`, which tells Ω from its
+orthographic mirror by the painted disk's offset); the pipeline then measures again with the
+correction (``coinvision.pipeline``). Frames nearer edge-on than ``min_cos`` are left as
+seen (the map is singular there; the pipeline rejects them). The pinhole case uses the same
+map with the local scale at the coin (a first-order approximation).
 """
 
 from __future__ import annotations
