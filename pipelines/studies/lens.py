@@ -184,14 +184,20 @@ def _angles(analysis: Any, truth: dict[str, Any]) -> np.ndarray:
 
 
 def run_toss(root: Path, case: str, seed: int, pipeline: str = "default",
-             camera_config: CameraConfig | None = None) -> list[dict]:
+             camera_config: CameraConfig | None = None,
+             runs: frozenset[str] | None = None) -> list[dict]:
     rows = []
     for variant, spec in CASES[case](seed).items():
+        if variant and runs is not None and variant not in runs:
+            continue
         frames, truth = render_toss(*spec, seed=seed)
         base = toss_meta(truth)
         psi = float(truth["toss"]["psi"])
         fold = min(psi, math.pi - psi)
         metas = _metas(case, base) if not variant else {variant: base}
+        metas = {k: v for k, v in metas.items() if runs is None or k in runs}
+        if not metas:
+            continue
         for label, meta in metas.items():
             d = root / f"{case}{seed:03d}_{label}"
             if not (d / "truth.json").exists():
@@ -235,6 +241,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--refine-blocks", type=int, default=None,
                     help="CameraConfig.refine_blocks (0: the focal length's curvature error "
                          "only)")
+    ap.add_argument("--runs", help="comma-separated runs to make (e.g. given,none; "
+                    "default: all of the case's)")
     ap.add_argument("--keep", type=Path, help="render into this folder and keep the tosses")
     ap.add_argument("--csv", type=Path, help="write the per-run rows here")
     args = ap.parse_args(argv)
@@ -252,7 +260,8 @@ def main(argv: list[str] | None = None) -> int:
     cam_cfg = (None if args.refine_blocks is None
                else CameraConfig(refine_blocks=args.refine_blocks))
     rows = [r for s in range(args.seed0, args.seed0 + args.n)
-            for r in run_toss(root, args.case, s, args.pipeline, cam_cfg)]
+            for r in run_toss(root, args.case, s, args.pipeline, cam_cfg,
+                              None if not args.runs else frozenset(args.runs.split(",")))]
     df = pd.DataFrame(rows)
     if args.csv:
         df.to_csv(args.csv, index=False)
