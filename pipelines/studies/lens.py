@@ -183,11 +183,26 @@ def _angles(analysis: Any, truth: dict[str, Any]) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(np.sum(nv * tn, axis=1), -1, 1)))
 
 
+def _scaled(spec: Spec, factor: float) -> Spec:
+    """The same toss through a camera ``factor`` × finer: image and focal length scaled, the
+    field, distance and lens (normalised coordinates) kept; the coin ``factor`` × larger."""
+    toss, cam, rp = spec
+    if factor == 1:
+        return spec
+    cam = replace(cam, width=round(cam.width * factor), height=round(cam.height * factor),
+                  focal_px=None if cam.focal_px is None else cam.focal_px * factor,
+                  scale_px_per_mm=cam.scale_px_per_mm * factor,
+                  principal_point=None if cam.principal_point is None else
+                  tuple(factor * (c + 0.5) - 0.5 for c in cam.principal_point))
+    return toss, cam, rp
+
+
 def run_toss(root: Path, case: str, seed: int, pipeline: str = "default",
              camera_config: CameraConfig | None = None,
-             runs: frozenset[str] | None = None) -> list[dict]:
+             runs: frozenset[str] | None = None, pixel_scale: float = 1.0) -> list[dict]:
     rows = []
     for variant, spec in CASES[case](seed).items():
+        spec = _scaled(spec, pixel_scale)
         if variant and runs is not None and variant not in runs:
             continue
         frames, truth = render_toss(*spec, seed=seed)
@@ -243,6 +258,9 @@ def main(argv: list[str] | None = None) -> int:
                          "only)")
     ap.add_argument("--runs", help="comma-separated runs to make (e.g. given,none; "
                     "default: all of the case's)")
+    ap.add_argument("--pixel-scale", type=float, default=1.0,
+                    help="render each toss through a camera this many times finer (image and "
+                         "f scaled, field and lens kept): the coin this many times larger")
     ap.add_argument("--keep", type=Path, help="render into this folder and keep the tosses")
     ap.add_argument("--csv", type=Path, help="write the per-run rows here")
     args = ap.parse_args(argv)
@@ -261,7 +279,8 @@ def main(argv: list[str] | None = None) -> int:
                else CameraConfig(refine_blocks=args.refine_blocks))
     rows = [r for s in range(args.seed0, args.seed0 + args.n)
             for r in run_toss(root, args.case, s, args.pipeline, cam_cfg,
-                              None if not args.runs else frozenset(args.runs.split(",")))]
+                              None if not args.runs else frozenset(args.runs.split(",")),
+                              args.pixel_scale)]
     df = pd.DataFrame(rows)
     if args.csv:
         df.to_csv(args.csv, index=False)
