@@ -30,6 +30,7 @@ from coinvision.camera.shutter import (
     centre_track,
     fit_rotation,
     midplane_outline,
+    resolve_mirror,
 )
 from coinvision.errors import AnalysisError
 from coinvision.estimate.status import toss_status
@@ -151,9 +152,10 @@ def _measure_rolling(toss: Toss, cfg: MeasureConfig, point_map: PointMap | None,
     A first pass measures the outlines as seen (residual tests widened; each frame at its
     centre row's time) and keeps their edge points; the coin's rotation vector ω_N·M̂ is
     fitted so that the un-sheared outlines are conics (:func:`~coinvision.camera.shutter.
-    fit_rotation`, at the first pass's ω_N); the second pass measures each edge point moved
-    to its frame's reference time. Falls back to the first pass, with a warning, if the
-    correction cannot be made."""
+    fit_rotation`, at the first pass's ω_N) and told from its orthographic mirror by the
+    painted disk's offset (:func:`~coinvision.camera.shutter.resolve_mirror`); the second
+    pass measures each edge point moved to its frame's reference time. Falls back to the
+    first pass, with a warning, if the correction cannot be made."""
     from coinvision.geometry.disk_normals import normal_candidates_array
 
     height = int(toss.frames.shape[0])
@@ -196,6 +198,10 @@ def _measure_rolling(toss: Toss, cfg: MeasureConfig, point_map: PointMap | None,
         axis, omega, normals = fit_rotation(pts, frame_t, poly, planes, float(est.omega_n),
                                             shutter=shutter, scale_px_per_mm=scale,
                                             half_thickness_mm=half_h)
+        axis, normals, _ = resolve_mirror(
+            axis, omega, normals, {k: v["inner"] for k, v in seen.items() if "inner" in v},
+            {k: v["rim"] for k, v in seen.items() if "rim" in v}, frame_t, poly,
+            shutter=shutter, scale_px_per_mm=scale, half_thickness_mm=half_h)
     except (AnalysisError, ValueError) as exc:
         warnings.append(f"rolling shutter: outlines not corrected ({exc})")
         return first
@@ -218,6 +224,9 @@ def _held_to(m: FrameMeasurement, cfg: MeasureConfig, corr: ShutterCorrection
     """A corrected frame at its reference time, rejected if the fit carrying its normal (the
     painted disk's, else the rim's mid-plane: the silhouette of a thick coin is no plane
     figure, its map is approximate) is still poor."""
+    if m.usable and not corr.corrects(int(m.frame)):
+        return FrameMeasurement(m.frame, m.t, flags=frozenset({"occluded_or_poor_fit"}),
+                                reason="near edge-on: not corrected for the rolling shutter")
     fit = m.inner if m.inner is not None and m.inner else \
         m.rim_mid if m.rim_mid is not None and m.rim_mid else m.rim
     if fit is not None and fit and fit.rms > cfg.max_rms_px:

@@ -158,35 +158,73 @@ def _metas(case: str, meta: TossMeta) -> dict[str, TossMeta]:
                                  dist_coeffs=None)}
 
 
-def _angles(analysis: Any, truth_normals: dict[int, np.ndarray]) -> np.ndarray:
+def _num(x: float | None) -> float:
+    """NaN for a missing number (an orthographic camera has no focal length)."""
+    return math.nan if x is None else float(x)
+
+
+def _angles(analysis: Any, truth: dict[str, Any]) -> np.ndarray:
+    """Angles, deg, of the used per-frame normals from the truth's heads normals at the
+    frames' times: truth.json's (the first row's) for a global shutter; under a rolling
+    shutter the pipeline dates each frame at its reference time (when the coin's centre row
+    was read, up to 4 ms later: 55° of turn at 38 rev/s), so the truth's motion is evaluated
+    there."""
+    from coinvision.synth.render import camera_motion, params_from_truth
+
     est = analysis.estimate
-    nv, fr = est.normals[est.used], est.frames[est.used]
-    return np.array([math.degrees(math.acos(float(np.clip(nv[i] @ truth_normals[int(f)],
-                                                          -1, 1)))) for i, f in enumerate(fr)])
+    nv, fr, tt = est.normals[est.used], est.frames[est.used], est.t[est.used]
+    if truth["camera"].get("rolling_shutter_readout_s"):
+        toss, cam, _, _ = params_from_truth(truth)
+        motion = camera_motion(toss, cam)
+        tn = motion.normal(motion.clip_flight_times(tt))
+    else:
+        by_frame = {int(f["frame"]): np.asarray(f["normal"], float) for f in truth["frames"]}
+        tn = np.array([by_frame[int(f)] for f in fr]).reshape(-1, 3)
+    return np.degrees(np.arccos(np.clip(np.sum(nv * tn, axis=1), -1, 1)))
+
+
+def _scaled(spec: Spec, factor: float) -> Spec:
+    """The same toss through a camera ``factor`` × finer: image and focal length scaled, the
+    field, distance and lens (normalised coordinates) kept; the coin ``factor`` × larger."""
+    toss, cam, rp = spec
+    if factor == 1:
+        return spec
+    cam = replace(cam, width=round(cam.width * factor), height=round(cam.height * factor),
+                  focal_px=None if cam.focal_px is None else cam.focal_px * factor,
+                  scale_px_per_mm=cam.scale_px_per_mm * factor,
+                  principal_point=None if cam.principal_point is None else
+                  tuple(factor * (c + 0.5) - 0.5 for c in cam.principal_point))
+    return toss, cam, rp
 
 
 def run_toss(root: Path, case: str, seed: int, pipeline: str = "default",
-             camera_config: CameraConfig | None = None) -> list[dict]:
+             camera_config: CameraConfig | None = None,
+             runs: frozenset[str] | None = None, pixel_scale: float = 1.0) -> list[dict]:
     rows = []
     for variant, spec in CASES[case](seed).items():
+        spec = _scaled(spec, pixel_scale)
+        if variant and runs is not None and variant not in runs:
+            continue
         frames, truth = render_toss(*spec, seed=seed)
         base = toss_meta(truth)
         psi = float(truth["toss"]["psi"])
         fold = min(psi, math.pi - psi)
-        tn = {int(f["frame"]): np.asarray(f["normal"], float) for f in truth["frames"]}
         metas = _metas(case, base) if not variant else {variant: base}
+        metas = {k: v for k, v in metas.items() if runs is None or k in runs}
+        if not metas:
+            continue
         for label, meta in metas.items():
             d = root / f"{case}{seed:03d}_{label}"
             if not (d / "truth.json").exists():
                 write_toss(d, frames, truth, meta)
             a = analyse_toss(open_toss(d), load_pipeline(pipeline), camera_config=camera_config)
             row: dict[str, Any] = {"case": case, "seed": seed, "run": label, "psi_true": psi,
-                                   "f_true": truth["camera"]["focal_px"]}
+                                   "f_true": _num(truth["camera"]["focal_px"])}
             if a.estimate is None:
                 row["error"] = a.error
                 rows.append(row)
                 continue
-            ang = _angles(a, tn)
+            ang = _angles(a, truth)
             cam = a.camera
             heads_seen = sum(f.get("visible_face") == "heads" for f in truth["frames"])
             row.update(dpsi=abs(a.estimate.psi_folded - fold), psi=a.estimate.psi,
@@ -194,9 +232,9 @@ def run_toss(root: Path, case: str, seed: int, pipeline: str = "default",
                        normal_med_deg=float(np.median(ang)), used=len(ang),
                        swaps=int(np.count_nonzero(ang > 90.0)),
                        model=cam.model if cam else None,
-                       f_hat=cam.f_px if cam else math.nan,
-                       f_se=cam.se_f_px if cam else math.nan)
-            if row["f_true"]:
+                       f_hat=_num(cam.f_px if cam else None),
+                       f_se=_num(cam.se_f_px if cam else None))
+            if math.isfinite(row["f_true"]):
                 row["f_rel_err"] = row["f_hat"] / row["f_true"] - 1
                 row["f_covered"] = bool(abs(row["f_hat"] - row["f_true"])
                                         <= 1.96 * row["f_se"])
@@ -218,6 +256,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--refine-blocks", type=int, default=None,
                     help="CameraConfig.refine_blocks (0: the focal length's curvature error "
                          "only)")
+    ap.add_argument("--runs", help="comma-separated runs to make (e.g. given,none; "
+                    "default: all of the case's)")
+    ap.add_argument("--pixel-scale", type=float, default=1.0,
+                    help="render each toss through a camera this many times finer (image and "
+                         "f scaled, field and lens kept): the coin this many times larger")
     ap.add_argument("--keep", type=Path, help="render into this folder and keep the tosses")
     ap.add_argument("--csv", type=Path, help="write the per-run rows here")
     args = ap.parse_args(argv)
@@ -235,7 +278,9 @@ def main(argv: list[str] | None = None) -> int:
     cam_cfg = (None if args.refine_blocks is None
                else CameraConfig(refine_blocks=args.refine_blocks))
     rows = [r for s in range(args.seed0, args.seed0 + args.n)
-            for r in run_toss(root, args.case, s, args.pipeline, cam_cfg)]
+            for r in run_toss(root, args.case, s, args.pipeline, cam_cfg,
+                              None if not args.runs else frozenset(args.runs.split(",")),
+                              args.pixel_scale)]
     df = pd.DataFrame(rows)
     if args.csv:
         df.to_csv(args.csv, index=False)
