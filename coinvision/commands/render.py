@@ -38,6 +38,7 @@ def _floats(*counts: int) -> Any:
     return parse
 
 
+# Long by design (about 110 lines): one flat list of the render options, in --help's order.
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The render command's options."""
     parser.add_argument("out_dir", metavar="OUT_DIR", help="toss folder to write")

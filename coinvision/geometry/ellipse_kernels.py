@@ -54,6 +54,8 @@ _FOOT_TOL = 1e-8
 _FOOT_MAX_ITER = 64
 
 
+# Long by design (about 110 lines): the bracketed Newton, its start and the rotation of
+# (cos, sin) through the steps stay inline in one compiled function (see _odr).
 @kernel(error_model="numpy")
 def _foot(X: float, Y: float, a: float, b: float, phi: float) -> tuple[float, float, float]:
     """The foot angle of a first-quadrant point (X, Y) ≥ 0 on x²/a² + y²/b² = 1 (a, b > 0).
@@ -297,6 +299,9 @@ def _solve(G: np.ndarray, lam: float, pin: bool, out: np.ndarray, W: np.ndarray)
     return True
 
 
+# Long by design (about 200 lines): one loop holds both step rules with one evaluation and
+# one solve site, because each extra compiled function costs compilation on a fresh install
+# and numba's cache is keyed by file (docs/architecture.md, "Compiled kernels").
 @kernel(error_model="numpy")
 def _odr(pts: np.ndarray, off: np.ndarray, q0: np.ndarray, refine: np.ndarray, rule: int,
          lam0: float, step_tol: float, max_iter: int, predict_stop: bool
