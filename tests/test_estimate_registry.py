@@ -79,12 +79,13 @@ def test_pose_misfit_se_is_the_spread_whatever_the_revolutions(rng):
         omega = 2 * math.pi * revs / 0.2
         dev = rng.normal(0.0, sigma, len(t))
         nv = _cone(psi, omega, t, axis, dev)
-        # σ estimated from 400 deviations by the MAD: ~4% relative error (1σ)
-        assert pose_misfit_se(nv, t, axis, psi) == pytest.approx(sigma, rel=0.15)
+        # σ from 400 deviations by the MAD: relative sd 1.17/√n = 0.058 (measured 0.058 over
+        # 1000 draws), so 4 sd; σ/√revolutions (0.71σ, 0.35σ) lies ≥ 5 sd outside
+        assert pose_misfit_se(nv, t, axis, psi) == pytest.approx(sigma, rel=0.23)
     t = np.linspace(0.0, 0.01, 50)  # a fifth of a revolution
     nv = _cone(psi, 2 * math.pi * 20.0, t, axis, rng.normal(0.0, sigma, 50))
-    # MAD of 50 draws: ~11% relative error (1σ)
-    assert pose_misfit_se(nv, t, axis, psi) == pytest.approx(sigma, rel=0.35)
+    # MAD of 50 draws: relative sd 1.17/√50 = 0.165 (measured 0.164 over 1000 draws), 4 sd
+    assert pose_misfit_se(nv, t, axis, psi) == pytest.approx(sigma, rel=0.66)
 
 
 def test_pose_misfit_ignores_frames_on_the_mirror_cone(rng):

@@ -21,8 +21,10 @@ def test_spread_dof_of_white_noise_counts_the_frames():
 
     Reference (independent of the code's steps): for white noise each harmonic's SS is
     σ²χ²₂ (E[SS²]/2 = 4σ⁴) and the remainder's σ²χ²_d (E[SS²]/d = (d + 2)σ⁴), so
-    ν ≈ (n − 3)² / (4(H − 1) + d + 2); the median of 100 draws is within 20% of it (a ratio
-    of expectations, not the expectation of the ratio). ν never exceeds n − 3 (Cauchy–Schwarz).
+    ν ≈ (n − 3)² / (4(H − 1) + d + 2), a ratio of expectations, not the expectation of the
+    ratio: the median of 100 draws lies above it by 12% (n = 45) and 7% (n = 100), with a
+    spread of 2.3% and 0.9% (measured over 20 sets of 100 draws); the bound is that bias plus
+    4 sd. ν never exceeds n − 3 (Cauchy–Schwarz).
     """
     for n, revs in ((45, 2.2), (100, 5.0)):
         h = int((n / revs) // 2)
@@ -31,7 +33,7 @@ def test_spread_dof_of_white_noise_counts_the_frames():
         nus = [spread_dof(np.random.default_rng(s).normal(0.0, 1e-3, n), _phases(n, revs),
                           frames_per_rev=n / revs) for s in range(100)]
         assert max(nus) <= n - 3 + 1e-9
-        assert np.median(nus) == pytest.approx(ref, rel=0.2)
+        assert np.median(nus) == pytest.approx(ref, rel=0.22)
         assert np.median(nus) > 10 * (revs - 1)  # the revolutions-1 count it replaces
 
 
@@ -62,8 +64,10 @@ def test_pose_misfit_dof_on_two_revolutions_of_noise():
     se, dof = pose_misfit(nv, t, axis, psi)
     assert dof > 15
     assert dof <= n - 3
-    # the scale: the spread itself (MAD of 45 draws: ~12% relative error, 1σ)
-    assert se == pytest.approx(1e-3, rel=0.35)
+    # the scale: the spread itself, to 4 sd of a MAD of 45 draws (relative sd 0.18, measured
+    # over 1000 draws); how the scale goes with revolutions is tested on 400 frames in
+    # test_estimate_registry, where the precision tells σ from σ/√revolutions
+    assert se == pytest.approx(1e-3, rel=0.7)
 
 
 @pytest.mark.slow
