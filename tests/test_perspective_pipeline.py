@@ -226,14 +226,9 @@ def test_calibration_with_camera_answers_perspective_warning():
 
 # ------------------------------------------------------------------ the pipeline on renders
 def _study():
-    import importlib.util
-    from pathlib import Path
+    import importlib
 
-    path = Path(__file__).resolve().parents[1] / "pipelines" / "studies" / "perspective.py"
-    spec = importlib.util.spec_from_file_location("perspective_study", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return importlib.import_module("pipelines.studies.perspective")
 
 
 @pytest.fixture(scope="module")

@@ -7,8 +7,7 @@ at several grey levels and directions (``edge_evidence``) and from a constant-si
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
+import importlib
 
 import numpy as np
 import pytest
@@ -18,11 +17,7 @@ TOP = 4095.0
 
 
 def _study():
-    path = Path(__file__).resolve().parents[1] / "pipelines" / "studies" / "camera_ball.py"
-    spec = importlib.util.spec_from_file_location("camera_ball_study", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return importlib.import_module("pipelines.studies.camera_ball")
 
 
 def _balls(growth: float, n: int = 15) -> list[np.ndarray]:
