@@ -45,8 +45,8 @@ from coinvision.geometry.ellipse import Ellipse, EllipseFit
 from coinvision.ingest.metadata import TossMeta
 from coinvision.measure.types import FrameMeasurement
 
-__all__ = ["DEFAULT_PERSPECTIVE", "PairTilt", "PerspectiveConfig", "concentric_pairs",
-           "midplane_inner", "pair_tilt", "rim_fit"]
+__all__ = ["DEFAULT_PERSPECTIVE", "FLOOR_SE_MAX", "PairTilt", "PerspectiveConfig",
+           "concentric_pairs", "midplane_inner", "pair_tilt", "rim_fit", "rim_floor"]
 
 log = logging.getLogger(__name__)
 
@@ -72,12 +72,24 @@ class PerspectiveConfig:
         of the measured one; otherwise the pair is inconsistent and the tilt is left open.
     use_inner : bool
         Take the normal from the disk's perspective poses where the disk is trusted.
+    rim_floor_px : float
+        Model error of the rim's mid-plane ellipse (``FrameMeasurement.rim_mid``), px: a
+        displacement of its outline of this size that does not average out over its points
+        (the shading of the rim band; a lit band narrower than the depth the edge's inside
+        level is read at, which pulls the edge up to ≈ ½ px inside the silhouette near
+        face-on; the thickness model). It enters each such normal's errors through the
+        ellipse's geometry (:func:`rim_floor`): tilt (δ/a)/sin β, azimuth
+        (δ/a)·sin β/(1 − cos β), added in quadrature to ``se_tilt`` and ``se_azimuth``. The
+        default, 0.25 px, is ``rim_se_floor`` at edge-on on a coin 90 px across
+        (δ/a = 0.25/45 = 0.3°); near face-on, where a − b is a pixel or two, the floor grows
+        as the normal's sensitivity to the outline does.
     rim_se_floor, inner_se_floor : float
-        Angular standard-error floors, rad, added in quadrature to the frame's ``se_tilt`` and
-        ``se_azimuth`` for normals from the rim and from the disk: the model error of the
-        poses (the silhouette's fit is biased by a few tenths of a px, i.e. ≈ 0.3° for a coin
-        90 px across; the disk's by a few hundredths). Without them the sign resolution's
-        whitened costs saturate and cannot tell the candidates apart.
+        Flat angular standard-error floors, rad, added in quadrature to the frame's
+        ``se_tilt`` and ``se_azimuth`` for normals from the silhouette itself (no mid-plane
+        ellipse: near edge-on, where its b/a is not cos β; the silhouette's fit is biased by
+        a few tenths of a px, ≈ 0.3° for a coin 90 px across) and from the disk (biased by a
+        few hundredths). Without the floors the sign resolution's whitened costs saturate
+        and cannot tell the candidates apart.
     """
 
     tilt_fix: bool = True
@@ -85,12 +97,48 @@ class PerspectiveConfig:
     centre_floor_px: float = 0.25
     max_residual_px: float = 1.5
     use_inner: bool = True
+    rim_floor_px: float = 0.25
     rim_se_floor: float = math.radians(0.3)
     inner_se_floor: float = math.radians(0.05)
 
     def __post_init__(self) -> None:
-        if not (self.tilt_z > 0 and self.centre_floor_px >= 0 and self.max_residual_px > 0):
+        if not (self.tilt_z > 0 and self.centre_floor_px >= 0 and self.max_residual_px > 0
+                and self.rim_floor_px >= 0 and self.rim_se_floor >= 0
+                and self.inner_se_floor >= 0):
             raise ValueError(f"invalid PerspectiveConfig: {self}")
+
+
+#: The largest angular standard error a floor gives, rad (as ``NormalsConfig.se_max``): a
+#: normal known no better than this carries no direction.
+FLOOR_SE_MAX = 1.0
+
+
+def rim_floor(pose: CirclePose, a_px: float, floor_px: float) -> tuple[float, float]:
+    """The angular errors (tilt, azimuth), rad, of a rim normal from a model error of
+    ``floor_px`` in its ellipse's outline (``PerspectiveConfig.rim_floor_px``).
+
+    β is the angle between the pose's normal and the line of sight to its centre
+    (cos β = |n·ĉ|, ĉ the unit vector from the circle's centre to the camera); a the
+    ellipse's semi-major axis, px. Locally the camera sees the circle as an orthographic
+    ellipse with b/a = cos β (docs/conventions.md §2):
+
+    - a displacement δ of the outline at the minor axis changes b/a by δ/a, hence the tilt
+      by (δ/a)/sin β;
+    - rotating the ellipse by dθ moves its outline by (a − b)·dθ at most, so δ turns θ by
+      δ/(a − b) = (δ/a)/(1 − cos β), which moves the normal by sin β times that.
+
+    Both are capped at :data:`FLOOR_SE_MAX` (exactly face-on the azimuth is undefined).
+    """
+    if floor_px <= 0:
+        return 0.0, 0.0
+    c = np.asarray(pose.centre, float)
+    sight = -c / float(np.linalg.norm(c))
+    cos_b = min(abs(float(np.asarray(pose.normal, float) @ sight)), 1.0)
+    sin_b = math.sqrt(max(1.0 - cos_b * cos_b, 0.0))
+    r = floor_px / a_px
+    tilt = r / sin_b if r < FLOOR_SE_MAX * sin_b else FLOOR_SE_MAX
+    az = r * sin_b / (1.0 - cos_b) if r * sin_b < FLOOR_SE_MAX * (1.0 - cos_b) else FLOOR_SE_MAX
+    return tilt, az
 
 
 DEFAULT_PERSPECTIVE = PerspectiveConfig()
