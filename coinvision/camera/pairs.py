@@ -86,10 +86,11 @@ class PerspectiveConfig:
     rim_se_floor, inner_se_floor : float
         Flat angular standard-error floors, rad, added in quadrature to the frame's
         ``se_tilt`` and ``se_azimuth`` for normals from the silhouette itself (no mid-plane
-        ellipse: near edge-on, where its b/a is not cos β; the silhouette's fit is biased by
-        a few tenths of a px, ≈ 0.3° for a coin 90 px across) and from the disk (biased by a
-        few hundredths). Without the floors the sign resolution's whitened costs saturate
-        and cannot tell the candidates apart.
+        ellipse: near edge-on; the silhouette's fit is biased by a few tenths of a px,
+        ≈ 0.3° for a coin 90 px across; its tilt's floor is also raised by atan(h/2ρ), since
+        its b/a exceeds cos β by up to h/2ρ, ``coinvision.normals.perspective``) and from the
+        disk (biased by a few hundredths). Without the floors the sign resolution's whitened
+        costs saturate and cannot tell the candidates apart.
     """
 
     tilt_fix: bool = True
