@@ -18,7 +18,8 @@ Which ellipse
 Cues
     Face (σ₂), by a *face rule* (:func:`decide_face_rule` chooses one per toss):
     ``heads`` (one face painted): disk or marker seen ⇒ N_Z > 0; neither seen although the
-    view is open enough that the disk would be (b/a ≥ ``face_cue_min_ratio``) ⇒ N_Z < 0.
+    view is open enough that the disk would be (b/a ≥ ``face_cue_min_ratio``) ⇒ N_Z < 0; a
+    marker without the disk in such a view contradicts itself: no cue.
     ``marker`` (both faces painted, or the disk not decisive): marker seen ⇒ N_Z > 0 only.
     ``none``: no face cue. A painted tails face shows a white disk too, so the disk alone is
     a face cue only when frames without it show that the other face is unpainted.
@@ -116,6 +117,15 @@ class NormalsConfig:
         Angular standard error floor, rad, added in quadrature (model error of the ellipse).
     se_max : float
         Cap on the angular standard errors, rad (face-on frames have ill-defined tilt).
+    rim_track_frames : int
+        A frame whose normal comes from the rim silhouette alone (no trusted painted disk, no
+        mid-plane fit: mostly near edge-on) takes its semi-major axis ρ·s from the track: the
+        median of this many nearest frames (in time) whose disk or mid-plane ellipse gives
+        ρ·s directly (0: the silhouette's own a). Near edge-on the silhouette is a
+        rounded bar, and an ellipse fitted to it overshoots a by 20–150 %: β then errs by
+        1–2°, where the fit's covariance claims 0.05°. The silhouette's b is corrected by its
+        median offset from the mid-plane's prediction on the frames that have both, and that
+        offset's spread is added to its error (:func:`_silhouette_calibration`).
     """
 
     source: str = "auto"
@@ -138,6 +148,7 @@ class NormalsConfig:
     default_se_theta: float = math.radians(0.5)
     se_floor: float = math.radians(0.02)
     se_max: float = 1.0
+    rim_track_frames: int = 6
 
     def __post_init__(self) -> None:
         if self.source not in SOURCES:
@@ -145,7 +156,8 @@ class NormalsConfig:
         if self.face_rule not in FACE_RULES:
             raise ValueError(f"NormalsConfig.face_rule must be one of {FACE_RULES}, "
                              f"got {self.face_rule!r}")
-        if not (self.se_floor >= 0 and self.se_max > 0 and self.tilt_cue_z > 0):
+        if not (self.se_floor >= 0 and self.se_max > 0 and self.tilt_cue_z > 0
+                and self.rim_track_frames >= 0):
             raise ValueError(f"invalid NormalsConfig: {self}")
 
 
@@ -357,9 +369,16 @@ def _centre_cov_array(cov: np.ndarray) -> np.ndarray:
 
 def _face_signs(rule: str, marker_seen: np.ndarray, disk_seen: np.ndarray) -> np.ndarray:
     """Raw face sign (+1, −1, 0) per frame under ``rule``; ``disk_seen`` coded 1 / 0 / −1
-    (True / False / None)."""
+    (True / False / None).
+
+    Under ``heads`` the marker lies on the painted face, beside its disk: a marker found where
+    the view is open and yet no disk is seen contradicts itself (on textured footage the grey
+    band of the rim, seen beside a black unpainted face, passes for a marker), so that frame
+    has no face cue."""
     if rule == "heads":
-        return np.where(marker_seen | (disk_seen == 1), 1, np.where(disk_seen == 0, -1, 0))
+        return np.where(disk_seen == 1, 1,
+                        np.where(disk_seen == 0, np.where(marker_seen, 0, -1),
+                                 np.where(marker_seen, 1, 0)))
     if rule == "marker":
         return np.where(marker_seen, 1, 0)
     return np.zeros(len(marker_seen), dtype=int)
@@ -465,6 +484,7 @@ class _Gathered:
     hv_false: np.ndarray
     marker: np.ndarray
     odd: list[tuple[int, int, object]]  # fits that are not EllipseFit (duck-typed)
+    t: np.ndarray
 
 
 def _gather(ms: list[FrameMeasurement]) -> _Gathered:
@@ -496,7 +516,8 @@ def _gather(ms: list[FrameMeasurement]) -> _Gathered:
     b = np.array(bits, dtype=bool).reshape(n, 7)
     return _Gathered(rim=v[:, 0], inner=v[:, 1], mid=v[:, 2], covs=covs, rim_p=b[:, 0],
                      inner_p=b[:, 1], mid_p=b[:, 2], usable=b[:, 3], inner_none=b[:, 4],
-                     hv_false=b[:, 5], marker=b[:, 6], odd=odd)
+                     hv_false=b[:, 5], marker=b[:, 6], odd=odd,
+                     t=np.array([float(m.t) for m in ms], dtype=float))
 
 
 @dataclass(frozen=True)
@@ -546,6 +567,51 @@ def _choose_ellipse(g: _Gathered, cfg: NormalsConfig, meta: TossMeta) -> _Chosen
                    i_ok=i_ok, r_ok=rim_ok[idx], use_mid=use_mid, use_rim=~i_ok & ~use_mid)
 
 
+def _track_semi_major(g: _Gathered, ch: _Chosen, meta: TossMeta, k: int
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """On the frames with candidates (``ch.idx``): ρ·s (px) from the track, and its standard
+    error, NaN where fewer than 3 frames give it.
+
+    ρ·s is the mid-plane ellipse's a, or the trusted painted disk's a / inner_disk_ratio; each
+    frame takes the median over the ``k`` nearest such frames in time (the scale changes
+    slowly with the coin's distance) and 1.4826·MAD/√k as its standard error."""
+    idx = ch.idx
+    ref = np.where(ch.mid_ok, g.mid[:, 2],
+                   np.where(ch.inner_ok, g.inner[:, 2] / meta.inner_disk_ratio, math.nan))
+    have = np.flatnonzero(np.isfinite(ref) & (ref > 0))
+    out = np.full(len(idx), math.nan)
+    se = np.full(len(idx), math.nan)
+    if len(have) < 3:
+        return out, se
+    k = min(k, len(have))
+    t_ref, v_ref = g.t[have], ref[have]
+    near = np.argsort(np.abs(g.t[idx][:, None] - t_ref[None, :]), axis=1, kind="stable")[:, :k]
+    vals = v_ref[near]                          # (len(idx), k)
+    out = np.median(vals, axis=1)
+    se = 1.4826 * np.median(np.abs(vals - out[:, None]), axis=1) / math.sqrt(k)
+    return out, se
+
+
+def _silhouette_calibration(g: _Gathered, meta: TossMeta) -> tuple[float, float]:
+    """The rim silhouette's b against the mid-plane ellipse's prediction, px: (median offset,
+    1.4826·MAD), over the frames that have both fits (0, 0 with fewer than 5).
+
+    A cylinder of radius ρ and thickness h seen at tilt β has the silhouette's minor semi-axis
+    ρ·s·cos β + (h/2)·s·sin β (module docstring), i.e. b_mid + (h/2)·s·sin β with
+    s = a_mid/ρ; the measured silhouette sits a fraction of a pixel off that (its outline is no
+    ellipse, and the edge is found at the half level of a blurred step)."""
+    both = g.usable & g.rim_p & g.mid_p & (g.mid[:, 2] > 0)
+    if np.count_nonzero(both) < 5:
+        return 0.0, 0.0
+    a_m, b_m = g.mid[both, 2], g.mid[both, 3]
+    cos_b = np.clip(b_m / a_m, 0.0, 1.0)
+    pred = b_m + 0.5 * meta.coin_thickness_mm * (a_m / (meta.coin_diameter_mm / 2.0)) \
+        * np.sqrt(1.0 - cos_b * cos_b)
+    r = g.rim[both, 3] - pred
+    med = float(np.median(r))
+    return med, 1.4826 * float(np.median(np.abs(r - med)))
+
+
 @dataclass(frozen=True)
 class _Tilts:
     """On the frames with candidates (k,): the tilt β, θ, sin β, cos β, the angular standard
@@ -579,6 +645,15 @@ def _tilts_and_errors(g: _Gathered, ch: _Chosen, cfg: NormalsConfig, meta: TossM
     cov_f = np.where(i_ok[:, None, None], cov_i,
                      np.where(use_mid[:, None, None], np.array(g.covs[2], dtype=float)[idx],
                               cov_r))
+    track = np.zeros(k_n, dtype=bool)
+    if cfg.model_thickness and cfg.rim_track_frames > 0 and np.any(use_rim):
+        a_ref, se_ref = _track_semi_major(g, ch, meta, cfg.rim_track_frames)
+        track = use_rim & np.isfinite(a_ref)
+        if np.any(track):
+            bias, sd_b = _silhouette_calibration(g, meta)
+            fits = fits.copy()
+            fits[track, 2] = a_ref[track]
+            fits[track, 3] -= bias
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         c = np.clip(fits[:, 3] / fits[:, 2], 0.0, 1.0)
         beta = _elementwise(math.acos, c)  # the disk (or mid-plane): b/a = cos β
@@ -596,6 +671,12 @@ def _tilts_and_errors(g: _Gathered, ch: _Chosen, cfg: NormalsConfig, meta: TossM
                 ses = ratio_se_from_fit(fit)  # type: ignore[arg-type]
                 se_c[pos], se_th[pos] = (ses if ses is not None
                                          else (cfg.default_se_ratio, cfg.default_se_theta))
+        if np.any(track):  # b/a_ref: b's own variance, the calibration's spread, a_ref's
+            var_b = cov_r[track, 3, 3]
+            var_b = np.where(np.isfinite(var_b) & (var_b >= 0), var_b,
+                             (cfg.default_se_ratio * fits[track, 2]) ** 2)
+            se_c[track] = np.sqrt(var_b + sd_b ** 2 + (c[track] * se_ref[track]) ** 2) \
+                / fits[track, 2]
         sin_b, cos_b = _elementwise(math.sin, beta), _elementwise(math.cos, beta)
         dbeta = np.where(use_rim, dbeta_r, np.where(sin_b > 0, -1.0 / sin_b, -math.inf))
         se_tilt = np.where(np.isfinite(dbeta), np.abs(dbeta) * se_c, math.inf)

@@ -85,7 +85,11 @@ class SignsConfig:
     pair_weight : float
         Weight of the pairwise term once a model is available.
     cue_penalty : float
-        Cost of choosing a candidate that the face/tilt cues exclude.
+        Cost of choosing a candidate that the face/tilt cues exclude (σ² units). Below the
+        cost of a break in continuity (``pair_cap``·``pair_weight``): a candidate on the far
+        side of a few frames' wrong cues (a grey rim band read as the marker) breaks
+        continuity twice, so those frames cannot flip their stretch of the sequence to −N or
+        its mirror, while the cues of many frames together still break the symmetries.
     outlier_z : float
         Frames with a whitened residual beyond this (×√scale²) are not kept.
     max_iter : int
@@ -108,7 +112,7 @@ class SignsConfig:
     pair_cap: float = 25.0
     unary_cap: float = 25.0
     pair_weight: float = 0.5
-    cue_penalty: float = 1.0e3
+    cue_penalty: float = 10.0
     outlier_z: float = 5.0
     max_iter: int = 8
     n_piece_starts: int = 3
@@ -388,6 +392,16 @@ def _omega_search(grid: np.ndarray, tc: np.ndarray, feats: np.ndarray, w: np.nda
             refined.append((x, fx))
         else:
             refined.append((float(grid[i]), float(r[i])))
+    # and each one's sub-harmonic: at ψ ≈ π/2 the invariants move at 2ω alone, and the true
+    # ω's minimum, whose 2ω term turns twice as fast, is four times as sharp as the one at
+    # 2ω; between grid points it can read 100× its depth and fall outside the 3× above
+    step = float(grid[1] - grid[0]) if len(grid) > 1 else 0.0
+    for i in cand_idx:
+        half = 0.5 * float(grid[i])
+        if step > 0 and half - step >= float(grid[0]):
+            x, fx, _ = minimize_bounded(lambda o: float(rss(np.array([o]))[0]), half - step,
+                                        half + step, xatol=float(1e-4 * half))
+            refined.append((x, fx))
     least = min(v for _, v in refined)
     return min(o for o, v in refined if v <= least * 1.05 + 1e-12)
 

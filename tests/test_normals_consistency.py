@@ -1,0 +1,150 @@
+"""Issue 13's misleading frames: the edge-on silhouette's size from the track, the marker that
+contradicts the missing disk, and a few frames' wrong face cues against continuity."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from test_normals_synth import make_toss
+
+from coinvision.geometry.disk_normals import project_disk
+from coinvision.geometry.ellipse import Ellipse, EllipseFit
+from coinvision.ingest.metadata import TossMeta
+from coinvision.measure.types import FrameMeasurement
+from coinvision.normals.candidates import NormalsConfig, frame_normals, normals_for_toss
+from coinvision.normals.signs import SignsConfig, resolve_signs
+
+META = TossMeta()
+
+
+def _angle_deg(cands: np.ndarray, n: np.ndarray) -> float:
+    return math.degrees(float(np.min(np.arccos(np.clip(cands @ n, -1.0, 1.0)))))
+
+
+def _thick_toss(rng: np.random.Generator, overshoot: float):
+    """Noise-free synthetic toss whose open frames carry the mid-plane ellipse (a = ρ·s) and
+    whose near-edge-on frames (|N_Z| < 0.12) have the silhouette only, its a too long by
+    ``overshoot`` (as an ellipse fitted to the rounded bar of an edge-on coin is)."""
+    meas, truth = make_toss(rng, noise=False, gaps=False, n_outliers=0, psi=1.2,
+                            radius_px=40.0)
+    out, edge = [], []
+    for m in meas:
+        n = truth.normals[m.frame]
+        e = m.rim.ellipse
+        if abs(n[2]) < 0.12:
+            rim = EllipseFit(Ellipse(e.cx, e.cy, e.a * (1 + overshoot), e.b, e.theta),
+                             rms=0.2, cov=m.rim.cov, n_points=200, method="synthetic")
+            out.append(replace(m, rim=rim, inner=None, marker_uv=None, heads_visible=None,
+                               flags=frozenset({"inner_missing"})))
+            edge.append(m.frame)
+        else:
+            mid = EllipseFit(project_disk(n, 40.0, (e.cx, e.cy)), rms=0.2, cov=m.rim.cov,
+                             n_points=200, method="synthetic")
+            out.append(replace(m, rim_mid=mid))
+    return out, truth, edge
+
+
+def test_edge_on_silhouette_takes_its_size_from_the_track(rng):
+    """Near edge-on, β from b/a with a overshooting by 40% errs by degrees; with a = ρ·s from
+    the neighbouring frames' mid-plane ellipses it is exact (noise-free: ≤ 0.01°, the
+    rounding of the thick-rim relation's inverse)."""
+    meas, truth, edge = _thick_toss(rng, overshoot=0.4)
+    assert len(edge) >= 3
+    for cfg, ok in ((NormalsConfig(), True), (NormalsConfig(rim_track_frames=0), False)):
+        by = {f.frame: f for f in normals_for_toss(meas, META, config=cfg)}
+        errs = [_angle_deg(by[k].candidates, truth.normals[k]) for k in edge
+                if by[k].has_candidates]
+        assert len(errs) >= 3
+        if ok:
+            assert max(errs) <= 0.01
+        else:  # the silhouette's own a: the fix is what makes the difference
+            assert max(errs) > 0.5
+
+
+def test_silhouette_b_offset_is_calibrated_on_frames_with_both_fits(rng):
+    """A silhouette whose b sits 0.3 px outside the thick-coin relation on every frame (the
+    half-level edge of a blurred step): the offset, measured on the frames with a mid-plane
+    fit, is taken off the edge-on frames' b (their error ≤ 0.02° against > 0.2° without)."""
+    meas, truth, edge = _thick_toss(rng, overshoot=0.3)
+    shifted = []
+    for m in meas:
+        e = m.rim.ellipse
+        rim = EllipseFit(Ellipse(e.cx, e.cy, e.a, e.b + 0.3, e.theta), rms=0.2, cov=m.rim.cov,
+                         n_points=200, method="synthetic")
+        shifted.append(replace(m, rim=rim))
+    by = {f.frame: f for f in normals_for_toss(shifted, META)}
+    errs = [_angle_deg(by[k].candidates, truth.normals[k]) for k in edge
+            if by[k].has_candidates]
+    assert errs and max(errs) <= 0.02
+    # the same b read with ρ·s but without the offset: 0.3 px of 40 px is ≈ 0.43° of β
+    beta_err = math.degrees(0.3 / 40.0)
+    assert beta_err > 0.2
+
+
+def _open_frame(*, marker: bool, inner: bool) -> FrameMeasurement:
+    n = np.array([math.sin(1.0) * 0.6, math.sin(1.0) * 0.8, math.cos(1.0)])  # b/a ≈ 0.54
+    rad = 50.0
+    s = rad / (META.coin_diameter_mm / 2)
+    k = 0.5 * META.coin_thickness_mm / (META.coin_diameter_mm / 2)
+    e = project_disk(n, rad, (100.0, 100.0))
+    rim = EllipseFit(Ellipse(e.cx, e.cy, rad, rad * (n[2] + k * math.sin(1.0)), e.theta),
+                     rms=0.2, cov=np.diag([1e-4] * 5), n_points=100, method="test")
+    inn = None
+    if inner:
+        off = 0.5 * META.coin_thickness_mm * s * np.array([n[0], -n[1]])
+        inn = EllipseFit(project_disk(n, rad * META.inner_disk_ratio,
+                                      (100 + off[0], 100 + off[1])),
+                         rms=0.2, cov=np.diag([1e-4] * 5), n_points=100, method="test")
+    return FrameMeasurement(frame=0, t=0.0, rim=rim, inner=inn,
+                            marker_uv=(110.0, 95.0) if marker else None,
+                            heads_visible=True if (marker or inner) else False,
+                            flags=frozenset() if inner else frozenset({"inner_missing"}))
+
+
+@pytest.mark.parametrize(("marker", "inner", "sign"),
+                         [(True, True, 1), (False, True, 1), (False, False, -1),
+                          (True, False, 0)])
+def test_marker_without_the_disk_in_an_open_view_is_no_face_cue(marker, inner, sign):
+    """Under the one-face-painted rule: disk ⇒ heads, neither ⇒ tails, and a 'marker' where
+    the disk should be seen but is not (the rim's grey band beside a black face) ⇒ no cue."""
+    fn = frame_normals(_open_frame(marker=marker, inner=inner), META, face_rule="heads")
+    assert fn.face_sign == sign
+    if sign == 0:
+        assert "face_cue" not in fn.flags and fn.allowed.all()
+
+
+def _corrupt_face_cues(fns, frames: set[int]):
+    """The frames' allowed candidates replaced by their antipodes (row i ↔ 3 − i): a face
+    cue read the wrong way round."""
+    return [replace(f, allowed=f.allowed[::-1].copy()) if f.frame in frames else f
+            for f in fns]
+
+
+def test_isolated_wrong_face_cues_are_overruled_by_continuity(rng):
+    """One frame in ten of the face-cued ones has its cue the wrong way round (it leaves only
+    the antipodes), as where a textured backdrop's grey rim band passes for the marker next
+    to a thin view of the disk: the default cue penalty lets continuity overrule each, so
+    every such frame is chosen right and kept, no kept normal is off by more than 5° and ψ is
+    right to 0.01 rad. The former near-hard penalty (10³) can only break continuity there:
+    those frames are lost (not kept) or their neighbours flipped."""
+    meas, truth = make_toss(rng, psi=1.0, n_outliers=0, gaps=False, n_frames=90,
+                            axis=np.array([0.9, 0.3, 0.2]))  # both faces well in view
+    fns = normals_for_toss(meas, truth.meta)
+    cued = [f.frame for f in fns if "face_cue" in f.flags and "edge_on" not in f.flags]
+    bad = set(cued[5::10])
+    assert len(bad) >= 4
+    fns_bad = _corrupt_face_cues(fns, bad)
+    outcomes = {}
+    for label, cfg in (("default", SignsConfig()), ("hard", SignsConfig(cue_penalty=1e3))):
+        sr = resolve_signs(fns_bad, config=cfg)
+        err = {int(f): math.degrees(math.acos(min(1.0, float(n @ truth.normals[int(f)]))))
+               for f, n, k in zip(sr.frames, sr.normals, sr.kept) if k}
+        outcomes[label] = (max(err.values()), sum(f in err for f in bad),
+                           abs(sr.model.psi - truth.psi) if sr.model else math.inf)
+    worst, n_bad_kept, dpsi = outcomes["default"]
+    assert worst <= 5.0 and dpsi <= 0.01 and n_bad_kept == len(bad)
+    # the test can fail: with the old penalty the frames are lost or the stretch flipped
+    assert outcomes["hard"][0] > 90.0 or outcomes["hard"][1] < len(bad)
