@@ -64,10 +64,13 @@ def test_edge_on_silhouette_takes_its_size_from_the_track(rng):
             assert max(errs) > 0.5
 
 
-def test_silhouette_b_offset_is_calibrated_on_frames_with_both_fits(rng):
+def test_silhouette_b_offset_is_calibrated_on_frames_with_both_fits(rng, monkeypatch):
     """A silhouette whose b sits 0.3 px outside the thick-coin relation on every frame (the
     half-level edge of a blurred step): the offset, measured on the frames with a mid-plane
-    fit, is taken off the edge-on frames' b (their error ≤ 0.02° against > 0.2° without)."""
+    fit, is taken off the edge-on frames' b (their error ≤ 0.02°); without the calibration
+    0.3 px of a 40 px radius is ≈ 0.4° of β."""
+    from coinvision.normals import candidates
+
     meas, truth, edge = _thick_toss(rng, overshoot=0.3)
     shifted = []
     for m in meas:
@@ -75,13 +78,17 @@ def test_silhouette_b_offset_is_calibrated_on_frames_with_both_fits(rng):
         rim = EllipseFit(Ellipse(e.cx, e.cy, e.a, e.b + 0.3, e.theta), rms=0.2, cov=m.rim.cov,
                          n_points=200, method="synthetic")
         shifted.append(replace(m, rim=rim))
-    by = {f.frame: f for f in normals_for_toss(shifted, META)}
-    errs = [_angle_deg(by[k].candidates, truth.normals[k]) for k in edge
-            if by[k].has_candidates]
-    assert errs and max(errs) <= 0.02
-    # the same b read with ρ·s but without the offset: 0.3 px of 40 px is ≈ 0.43° of β
-    beta_err = math.degrees(0.3 / 40.0)
-    assert beta_err > 0.2
+
+    def worst() -> float:
+        by = {f.frame: f for f in normals_for_toss(shifted, META)}
+        errs = [_angle_deg(by[k].candidates, truth.normals[k]) for k in edge
+                if by[k].has_candidates]
+        assert len(errs) >= 3
+        return max(errs)
+
+    assert worst() <= 0.02
+    monkeypatch.setattr(candidates, "_silhouette_calibration", lambda g, meta: (0.0, 0.0))
+    assert worst() > 0.2
 
 
 def _open_frame(*, marker: bool, inner: bool) -> FrameMeasurement:
@@ -148,3 +155,32 @@ def test_isolated_wrong_face_cues_are_overruled_by_continuity(rng):
     assert worst <= 5.0 and dpsi <= 0.01 and n_bad_kept == len(bad)
     # the test can fail: with the old penalty the frames are lost or the stretch flipped
     assert outcomes["hard"][0] > 90.0 or outcomes["hard"][1] < len(bad)
+
+
+@pytest.mark.parametrize("psi", [1.533, 1.571])
+def test_omega_at_psi_near_half_pi_is_not_its_double(psi):
+    """ψ ≈ π/2, no face cue: the sign-free invariants move at 2ω only, so ω and 2ω both fit;
+    the true ω's minimum is four times as sharp and the search grid (a tenth of the
+    Rayleigh step) can miss its depth. Issue 13's wood seed 19 (42.7 rev/s, 70 frames at
+    953 fps, σ ≈ 0.06°): ω came out at 85.4 rev/s, and sign resolution on that model mixed
+    N and −N between the edge-on passages. The lowest ω that fits must be found (0.1 %)."""
+    from coinvision.geometry.disk_normals import normal_candidates_array
+    from coinvision.normals.signs import estimate_omega
+    from coinvision.physics.precession import precession_normals
+
+    rng = np.random.default_rng(19)
+    omega = 2 * math.pi * 42.7
+    t = np.arange(70) / 953.0
+    axis = np.array([0.05, 0.99, 0.1])
+    axis /= np.linalg.norm(axis)
+    normals = precession_normals(t, axis=axis, psi=psi, omega_n=omega, phase=0.3)
+    se = np.full(len(t), math.radians(0.06))
+    noisy = normals + rng.normal(size=normals.shape) * se[:, None] / math.sqrt(2)
+    noisy /= np.linalg.norm(noisy, axis=1)[:, None]
+    cos_b = np.abs(noisy[:, 2])
+    theta = np.arctan2(-noisy[:, 0], -noisy[:, 1]) % math.pi  # m̂ = (sin θ, cos θ) ⊥ (N_X, N_Y)
+    cands = normal_candidates_array(cos_b, theta)
+    best = np.max(np.einsum("kij,kj->ki", cands, noisy), axis=1)
+    assert np.all(best > math.cos(math.radians(0.01)))  # the truth is among the candidates
+    om = estimate_omega(cands, t, se, np.ones((len(t), 4), bool))
+    assert om == pytest.approx(omega, rel=1e-3)
