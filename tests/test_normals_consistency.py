@@ -87,7 +87,7 @@ def test_silhouette_b_offset_is_calibrated_on_frames_with_both_fits(rng, monkeyp
         return max(errs)
 
     assert worst() <= 0.02
-    monkeypatch.setattr(candidates, "_silhouette_calibration", lambda g, meta: (0.0, 0.0))
+    monkeypatch.setattr(candidates, "_silhouette_calibration", lambda g, ch, meta: (0.0, 0.0))
     assert worst() > 0.2
 
 
@@ -184,3 +184,38 @@ def test_omega_at_psi_near_half_pi_is_not_its_double(psi):
     assert np.all(best > math.cos(math.radians(0.01)))  # the truth is among the candidates
     om = estimate_omega(cands, t, se, np.ones((len(t), 4), bool))
     assert om == pytest.approx(omega, rel=1e-3)
+
+
+def test_silhouette_error_beyond_its_fit_is_measured_against_the_disk(rng):
+    """A cast shadow turns every silhouette (and the mid-plane ellipse under it) by 2° while
+    the painted disk stays right: the excess, measured on the frames that show both, is
+    added to the errors of the frames whose normal comes from the silhouette alone, so their
+    claimed standard errors cover their actual errors (median ratio ≤ 2, as for a normal
+    variable: 0.67 sd); without it the fits' own errors claim ~0.05° for 1–2° (ratio > 5)."""
+    meas, truth = make_toss(rng, noise=False, gaps=False, n_outliers=0, psi=1.0,
+                            radius_px=40.0, axis=np.array([0.9, 0.3, 0.2]))
+    turn = math.radians(2.0)
+    out = []
+    for m in meas:
+        n = truth.normals[m.frame]
+        e = m.rim.ellipse
+        mid_e = project_disk(n, 40.0, (e.cx, e.cy))
+        mid = EllipseFit(Ellipse(mid_e.cx, mid_e.cy, mid_e.a, mid_e.b,
+                                 (mid_e.theta + turn) % math.pi),
+                         rms=0.2, cov=np.diag([1e-4, 1e-4, 1e-4, 1e-4, 1e-6]), n_points=200,
+                         method="synthetic")
+        rim = EllipseFit(Ellipse(e.cx, e.cy, e.a, e.b, (e.theta + turn) % math.pi), rms=0.2,
+                         cov=m.rim.cov, n_points=200, method="synthetic")
+        out.append(replace(m, rim=rim, rim_mid=mid))
+    for cfg, honest in ((NormalsConfig(), True),
+                        (NormalsConfig(silhouette_excess_min=math.inf), False)):
+        ratios = []
+        for f in normals_for_toss(out, META, config=cfg):
+            n = truth.normals[f.frame]
+            if f.has_candidates and f.source == "rim" and math.acos(abs(n[2])) > 0.3:
+                ratios.append(math.radians(_angle_deg(f.candidates, n)) / f.se)
+        assert len(ratios) >= 5
+        if honest:
+            assert np.median(ratios) <= 2.0
+        else:
+            assert np.median(ratios) > 5.0

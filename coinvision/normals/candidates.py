@@ -125,7 +125,16 @@ class NormalsConfig:
         rounded bar, and an ellipse fitted to it overshoots a by 20–150 %: β then errs by
         1–2°, where the fit's covariance claims 0.05°. The silhouette's b is corrected by its
         median offset from the mid-plane's prediction on the frames that have both, and that
-        offset's spread is added to its error (:func:`_silhouette_calibration`).
+        offset's spread is added to its error (:func:`_silhouette_calibration`; the painted
+        disk stands in for the mid-plane where that was not fitted).
+    silhouette_excess_min : float
+        Where the normals from the silhouette's mid-plane ellipse differ from the painted
+        disk's by more than both fits' errors, frame by frame, that excess (rad, per
+        direction, :func:`_silhouette_spread`) is added in quadrature to the errors of every
+        frame whose normal comes from the silhouette, if it exceeds this. The disk's own
+        fits err by up to ~0.1° beyond their covariance on plain renders (the excess there:
+        0.05–0.09°), so only twice that is taken as the silhouette's (a cast shadow or a
+        glossy, defocused rim: 0.4–1.8° in issue 13's combined scenes).
     """
 
     source: str = "auto"
@@ -149,6 +158,7 @@ class NormalsConfig:
     se_floor: float = math.radians(0.02)
     se_max: float = 1.0
     rim_track_frames: int = 6
+    silhouette_excess_min: float = math.radians(0.2)
 
     def __post_init__(self) -> None:
         if self.source not in SOURCES:
@@ -157,7 +167,7 @@ class NormalsConfig:
             raise ValueError(f"NormalsConfig.face_rule must be one of {FACE_RULES}, "
                              f"got {self.face_rule!r}")
         if not (self.se_floor >= 0 and self.se_max > 0 and self.tilt_cue_z > 0
-                and self.rim_track_frames >= 0):
+                and self.rim_track_frames >= 0 and self.silhouette_excess_min >= 0):
             raise ValueError(f"invalid NormalsConfig: {self}")
 
 
@@ -592,24 +602,61 @@ def _track_semi_major(g: _Gathered, ch: _Chosen, meta: TossMeta, k: int
     return out, se
 
 
-def _silhouette_calibration(g: _Gathered, meta: TossMeta) -> tuple[float, float]:
-    """The rim silhouette's b against the mid-plane ellipse's prediction, px: (median offset,
-    1.4826·MAD), over the frames that have both fits (0, 0 with fewer than 5).
+def _silhouette_calibration(g: _Gathered, ch: _Chosen, meta: TossMeta) -> tuple[float, float]:
+    """The rim silhouette's b against the prediction from the plane ellipse of the same frame,
+    px: (median offset, 1.4826·MAD), over the frames that have both (0, 0 with fewer than 5).
 
     A cylinder of radius ρ and thickness h seen at tilt β has the silhouette's minor semi-axis
-    ρ·s·cos β + (h/2)·s·sin β (module docstring), i.e. b_mid + (h/2)·s·sin β with
-    s = a_mid/ρ; the measured silhouette sits a fraction of a pixel off that (its outline is no
-    ellipse, and the edge is found at the half level of a blurred step)."""
-    both = g.usable & g.rim_p & g.mid_p & (g.mid[:, 2] > 0)
+    ρ·s·cos β + (h/2)·s·sin β (module docstring). The plane ellipse gives ρ·s and cos β: the
+    mid-plane fit (a, b/a), else the trusted painted disk (a / inner_disk_ratio, b/a). The
+    measured silhouette sits a fraction of a pixel off that prediction, the same on every
+    frame of a toss (its outline is no ellipse; its edge is found at the half level of a
+    blurred step, which a defocus, a shadow or a glossy rim shifts), where the face's own
+    ellipse is not."""
+    mid = ch.mid_ok & (g.mid[:, 2] > 0)
+    disk = ch.inner_ok & ~mid
+    both = g.usable & g.rim_p & (mid | disk)
     if np.count_nonzero(both) < 5:
         return 0.0, 0.0
-    a_m, b_m = g.mid[both, 2], g.mid[both, 3]
-    cos_b = np.clip(b_m / a_m, 0.0, 1.0)
-    pred = b_m + 0.5 * meta.coin_thickness_mm * (a_m / (meta.coin_diameter_mm / 2.0)) \
+    rho_s = np.where(mid, g.mid[:, 2], g.inner[:, 2] / meta.inner_disk_ratio)[both]
+    cos_b = np.clip(np.where(mid, g.mid[:, 3] / g.mid[:, 2],
+                             g.inner[:, 3] / g.inner[:, 2])[both], 0.0, 1.0)
+    pred = rho_s * cos_b + 0.5 * meta.coin_thickness_mm * (rho_s / (meta.coin_diameter_mm / 2.0)) \
         * np.sqrt(1.0 - cos_b * cos_b)
     r = g.rim[both, 3] - pred
     med = float(np.median(r))
     return med, 1.4826 * float(np.median(np.abs(r - med)))
+
+
+def _silhouette_spread(g: _Gathered, ch: _Chosen, cfg: NormalsConfig) -> float:
+    """The angular error (rad, per direction) of a normal from the silhouette's mid-plane
+    ellipse beyond what its fit claims, from the frames where the trusted painted disk is
+    seen too (0 with fewer than 5 such frames, or none in excess).
+
+    The disk lies on the face and its edge is a painted step; the silhouette's edge is where
+    a cast shadow, a glossy or defocused rim shift it, which its own fit's covariance does not
+    see (a shadow beside the coin turned the silhouettes of issue 13's combined scenes by
+    1–3°, where the disk was right to 0.2°). Per frame the two normals' difference
+    d² = Δβ² + (sin β·Δθ)² is χ² with 2 degrees of freedom times the variance per direction:
+    its median / (2 ln 2), less the two fits' own variances, is the excess."""
+    both = ch.inner_ok & ch.mid_ok & g.usable & (g.mid[:, 2] > 0)
+    if np.count_nonzero(both) < 5:
+        return 0.0
+    fi, fm = g.inner[both], g.mid[both]
+    ci = np.clip(fi[:, 3] / fi[:, 2], 0.0, 1.0)
+    cm = np.clip(fm[:, 3] / fm[:, 2], 0.0, 1.0)
+    bi, bm = np.arccos(ci), np.arccos(cm)
+    dth = (fm[:, 4] - fi[:, 4] + math.pi / 2) % math.pi - math.pi / 2
+    d2 = (bm - bi) ** 2 + (np.sin(bi) * dth) ** 2
+    cov_i = np.array(g.covs[1], dtype=float)[both]
+    cov_m = np.array(g.covs[2], dtype=float)[both]
+    own = []
+    for fit, cov, c in ((fi, cov_i, ci), (fm, cov_m, cm)):
+        se_c, se_t = _ratio_se_array(fit, cov, cfg.default_se_ratio, cfg.default_se_theta)
+        sin_b = np.sqrt(np.maximum(1.0 - c * c, 1e-12))
+        own.append(np.minimum(se_c / sin_b, cfg.se_max) ** 2 + (sin_b * se_t) ** 2)
+    excess = float(np.median(d2)) / (2.0 * math.log(2.0)) - 0.5 * float(np.median(own[0] + own[1]))
+    return math.sqrt(excess) if excess > 0 else 0.0
 
 
 @dataclass(frozen=True)
@@ -650,7 +697,7 @@ def _tilts_and_errors(g: _Gathered, ch: _Chosen, cfg: NormalsConfig, meta: TossM
         a_ref, se_ref = _track_semi_major(g, ch, meta, cfg.rim_track_frames)
         track = use_rim & np.isfinite(a_ref)
         if np.any(track):
-            bias, sd_b = _silhouette_calibration(g, meta)
+            bias, sd_b = _silhouette_calibration(g, ch, meta)
             fits = fits.copy()
             fits[track, 2] = a_ref[track]
             fits[track, 3] -= bias
@@ -691,6 +738,11 @@ def _tilts_and_errors(g: _Gathered, ch: _Chosen, cfg: NormalsConfig, meta: TossM
             spread = np.minimum(beta / math.sqrt(3.0), cfg.se_max)
             se_tilt = np.where(fold, np.maximum(se_tilt, spread), se_tilt)
             se_az = np.where(fold, np.maximum(se_az, spread), se_az)
+        if np.any(~i_ok):  # the silhouette's error beyond its fit's, seen against the disk
+            sd = _silhouette_spread(g, ch, cfg)
+            if sd > cfg.silhouette_excess_min:
+                se_tilt = np.where(i_ok, se_tilt, np.minimum(np.hypot(se_tilt, sd), cfg.se_max))
+                se_az = np.where(i_ok, se_az, np.minimum(np.hypot(se_az, sd), cfg.se_max))
         se = _elementwise(math.hypot, se_tilt, se_az)
         cands = (normal_candidates_array(cos_b, theta) if k_n
                  else np.empty((0, 4, 3)))
