@@ -188,8 +188,9 @@ def test_omega_at_psi_near_half_pi_is_not_its_double(psi):
 
 def test_silhouette_error_beyond_its_fit_is_measured_against_the_disk(rng):
     """A cast shadow turns every silhouette (and the mid-plane ellipse under it) by 2° while
-    the painted disk stays right: the excess, measured on the frames that show both, is
-    added to the errors of the frames whose normal comes from the silhouette alone, so their
+    the painted disk stays right: with ``silhouette_excess_min`` set (0.2°; off by default)
+    the excess, measured on the frames that show both, is added to the errors of the frames
+    whose normal comes from the silhouette alone, so their
     claimed standard errors cover their actual errors (median ratio ≤ 2, as for a normal
     variable: 0.67 sd); without it the fits' own errors claim ~0.05° for 1–2° (ratio > 5)."""
     meas, truth = make_toss(rng, noise=False, gaps=False, n_outliers=0, psi=1.0,
@@ -207,8 +208,8 @@ def test_silhouette_error_beyond_its_fit_is_measured_against_the_disk(rng):
         rim = EllipseFit(Ellipse(e.cx, e.cy, e.a, e.b, (e.theta + turn) % math.pi), rms=0.2,
                          cov=m.rim.cov, n_points=200, method="synthetic")
         out.append(replace(m, rim=rim, rim_mid=mid))
-    for cfg, honest in ((NormalsConfig(), True),
-                        (NormalsConfig(silhouette_excess_min=math.inf), False)):
+    for cfg, honest in ((NormalsConfig(silhouette_excess_min=math.radians(0.2)), True),
+                        (NormalsConfig(), False)):
         ratios = []
         for f in normals_for_toss(out, META, config=cfg):
             n = truth.normals[f.frame]

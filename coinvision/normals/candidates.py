@@ -131,10 +131,13 @@ class NormalsConfig:
         Where the normals from the silhouette's mid-plane ellipse differ from the painted
         disk's by more than both fits' errors, frame by frame, that excess (rad, per
         direction, :func:`_silhouette_spread`) is added in quadrature to the errors of every
-        frame whose normal comes from the silhouette, if it exceeds this. The disk's own
-        fits err by up to ~0.1° beyond their covariance on plain renders (the excess there:
-        0.05–0.09°), so only twice that is taken as the silhouette's (a cast shadow or a
-        glossy, defocused rim: 0.4–1.8° in issue 13's combined scenes).
+        frame whose normal comes from the silhouette, if it exceeds this. Off by default
+        (∞). The disk's own fits err by up to ~0.1° beyond their covariance on plain renders
+        (the excess there: 0.05–0.09°), so 0.2° is the least worth trying; at 0.2°, on issue
+        13's combined scenes (a cast shadow turns the silhouettes by 1–3°) it brought 5 of 20
+        tosses closer (seed 14: 0.0079 → 0.0009 rad) and 3 farther (seed 6: 0.0005 → 0.0059,
+        not covered: with the silhouettes weighed down ψ rests on a few arcs of disk frames
+        that share their own error), and on seeds 100–109 it made 3 farther, 2 closer.
     """
 
     source: str = "auto"
@@ -158,7 +161,7 @@ class NormalsConfig:
     se_floor: float = math.radians(0.02)
     se_max: float = 1.0
     rim_track_frames: int = 6
-    silhouette_excess_min: float = math.radians(0.2)
+    silhouette_excess_min: float = math.inf
 
     def __post_init__(self) -> None:
         if self.source not in SOURCES:
