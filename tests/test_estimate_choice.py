@@ -15,10 +15,15 @@ from coinvision.synth.render import RenderParams, render_toss
 from coinvision.synth.simulate import TossParams
 
 
-def test_model_backed_by_berry_wins_over_an_outlying_plane_fit(tmp_path):
-    # The paper's Table 2 value no. 23 as rendered by pipelines/studies/paper_tables.py: near
-    # ψ = π/2 a few wrong-sign normals pull the (non-robust) plane fit 0.09 rad away, while
-    # the robust model fit and the independent Berry phase agree with the truth.
+def test_near_half_pi_no_wrong_sign_normals_pull_the_plane_fit(tmp_path):
+    # The paper's Table 2 value no. 23 as rendered by pipelines/studies/paper_tables.py. Near
+    # ψ = π/2 a few wrong-sign normals used to pull the (non-robust) plane fit 0.09 rad away
+    # (0.029 once the global sign resolution compared its starts on one scale), while the
+    # robust model fit and the independent Berry phase agreed with the truth. Since the
+    # edge-on silhouettes take their size from the track and ω's sub-harmonic is searched
+    # (issue 13) those normals are right: all three estimates agree with the truth (0.002
+    # rad: the per-frame spread over ~90 frames), the model is reported and its interval
+    # covers. The rule for estimates that disagree is tested below on its own.
     psi, seed = 1.5176, 2007 + 23
     rng = np.random.default_rng(seed)
     toss = TossParams(psi=psi, rev_s=float(rng.uniform(35, 41)),
@@ -33,13 +38,8 @@ def test_model_backed_by_berry_wins_over_an_outlying_plane_fit(tmp_path):
     pipe = replace(base, measure={**base.measure, "background": "off"})
     est = analyse_toss(open_toss(tmp_path / "toss23"), pipe).estimate
     assert est is not None and est.psi_berry is not None
-    # the situation this test is about (fixed by the seed): the plane fit is far off the
-    # truth, the model fit and the Berry phase are not
-    assert abs(est.psi_plane - psi) > 0.02
-    assert abs(est.psi_model - psi) < 0.002 and abs(est.psi_berry - psi) < 0.002
-    # (since the global sign resolution compares its starts on one scale, the plane fit is
-    # 0.029 off here, not 0.093: within its own wide bootstrap interval, so the estimates are
-    # not flagged as disagreeing; the rule for a flagged disagreement is tested below)
+    for value in (est.psi_plane, est.psi_model, est.psi_berry):
+        assert abs(value - psi) < 0.002
     assert est.psi_method == "model"
     # the reported interval covers the render's truth and stays informative
     lo, hi = est.psi_ci95
