@@ -18,7 +18,8 @@ Which ellipse
 Cues
     Face (σ₂), by a *face rule* (:func:`decide_face_rule` chooses one per toss):
     ``heads`` (one face painted): disk or marker seen ⇒ N_Z > 0; neither seen although the
-    view is open enough that the disk would be (b/a ≥ ``face_cue_min_ratio``) ⇒ N_Z < 0.
+    view is open enough that the disk would be (b/a ≥ ``face_cue_min_ratio``) ⇒ N_Z < 0; a
+    marker without the disk in such a view contradicts itself: no cue.
     ``marker`` (both faces painted, or the disk not decisive): marker seen ⇒ N_Z > 0 only.
     ``none``: no face cue. A painted tails face shows a white disk too, so the disk alone is
     a face cue only when frames without it show that the other face is unpainted.
@@ -116,6 +117,27 @@ class NormalsConfig:
         Angular standard error floor, rad, added in quadrature (model error of the ellipse).
     se_max : float
         Cap on the angular standard errors, rad (face-on frames have ill-defined tilt).
+    rim_track_frames : int
+        A frame whose normal comes from the rim silhouette alone (no trusted painted disk, no
+        mid-plane fit: mostly near edge-on) takes its semi-major axis ρ·s from the track: the
+        median of this many nearest frames (in time) whose disk or mid-plane ellipse gives
+        ρ·s directly (0: the silhouette's own a). Near edge-on the silhouette is a
+        rounded bar, and an ellipse fitted to it overshoots a by 20–150 %: β then errs by
+        1–2°, where the fit's covariance claims 0.05°. The silhouette's b is corrected by its
+        median offset from the mid-plane's prediction on the frames that have both, and that
+        offset's spread is added to its error (:func:`_silhouette_calibration`; the painted
+        disk stands in for the mid-plane where that was not fitted).
+    silhouette_excess_min : float
+        Where the normals from the silhouette's mid-plane ellipse differ from the painted
+        disk's by more than both fits' errors, frame by frame, that excess (rad, per
+        direction, :func:`_silhouette_spread`) is added in quadrature to the errors of every
+        frame whose normal comes from the silhouette, if it exceeds this. Off by default
+        (∞). The disk's own fits err by up to ~0.1° beyond their covariance on plain renders
+        (the excess there: 0.05–0.09°), so 0.2° is the least worth trying; at 0.2°, on issue
+        13's combined scenes (a cast shadow turns the silhouettes by 1–3°) it brought 5 of 20
+        tosses closer (seed 14: 0.0079 → 0.0009 rad) and 3 farther (seed 6: 0.0005 → 0.0059,
+        not covered: with the silhouettes weighed down ψ rests on a few arcs of disk frames
+        that share their own error), and on seeds 100–109 it made 3 farther, 2 closer.
     """
 
     source: str = "auto"
@@ -138,6 +160,8 @@ class NormalsConfig:
     default_se_theta: float = math.radians(0.5)
     se_floor: float = math.radians(0.02)
     se_max: float = 1.0
+    rim_track_frames: int = 6
+    silhouette_excess_min: float = math.inf
 
     def __post_init__(self) -> None:
         if self.source not in SOURCES:
@@ -145,7 +169,8 @@ class NormalsConfig:
         if self.face_rule not in FACE_RULES:
             raise ValueError(f"NormalsConfig.face_rule must be one of {FACE_RULES}, "
                              f"got {self.face_rule!r}")
-        if not (self.se_floor >= 0 and self.se_max > 0 and self.tilt_cue_z > 0):
+        if not (self.se_floor >= 0 and self.se_max > 0 and self.tilt_cue_z > 0
+                and self.rim_track_frames >= 0 and self.silhouette_excess_min >= 0):
             raise ValueError(f"invalid NormalsConfig: {self}")
 
 
@@ -357,9 +382,16 @@ def _centre_cov_array(cov: np.ndarray) -> np.ndarray:
 
 def _face_signs(rule: str, marker_seen: np.ndarray, disk_seen: np.ndarray) -> np.ndarray:
     """Raw face sign (+1, −1, 0) per frame under ``rule``; ``disk_seen`` coded 1 / 0 / −1
-    (True / False / None)."""
+    (True / False / None).
+
+    Under ``heads`` the marker lies on the painted face, beside its disk: a marker found where
+    the view is open and yet no disk is seen contradicts itself (on textured footage the grey
+    band of the rim, seen beside a black unpainted face, passes for a marker), so that frame
+    has no face cue."""
     if rule == "heads":
-        return np.where(marker_seen | (disk_seen == 1), 1, np.where(disk_seen == 0, -1, 0))
+        return np.where(disk_seen == 1, 1,
+                        np.where(disk_seen == 0, np.where(marker_seen, 0, -1),
+                                 np.where(marker_seen, 1, 0)))
     if rule == "marker":
         return np.where(marker_seen, 1, 0)
     return np.zeros(len(marker_seen), dtype=int)
@@ -465,6 +497,7 @@ class _Gathered:
     hv_false: np.ndarray
     marker: np.ndarray
     odd: list[tuple[int, int, object]]  # fits that are not EllipseFit (duck-typed)
+    t: np.ndarray
 
 
 def _gather(ms: list[FrameMeasurement]) -> _Gathered:
@@ -496,7 +529,8 @@ def _gather(ms: list[FrameMeasurement]) -> _Gathered:
     b = np.array(bits, dtype=bool).reshape(n, 7)
     return _Gathered(rim=v[:, 0], inner=v[:, 1], mid=v[:, 2], covs=covs, rim_p=b[:, 0],
                      inner_p=b[:, 1], mid_p=b[:, 2], usable=b[:, 3], inner_none=b[:, 4],
-                     hv_false=b[:, 5], marker=b[:, 6], odd=odd)
+                     hv_false=b[:, 5], marker=b[:, 6], odd=odd,
+                     t=np.array([float(m.t) for m in ms], dtype=float))
 
 
 @dataclass(frozen=True)
@@ -546,6 +580,88 @@ def _choose_ellipse(g: _Gathered, cfg: NormalsConfig, meta: TossMeta) -> _Chosen
                    i_ok=i_ok, r_ok=rim_ok[idx], use_mid=use_mid, use_rim=~i_ok & ~use_mid)
 
 
+def _track_semi_major(g: _Gathered, ch: _Chosen, meta: TossMeta, k: int
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """On the frames with candidates (``ch.idx``): ρ·s (px) from the track, and its standard
+    error, NaN where fewer than 3 frames give it.
+
+    ρ·s is the mid-plane ellipse's a, or the trusted painted disk's a / inner_disk_ratio; each
+    frame takes the median over the ``k`` nearest such frames in time (the scale changes
+    slowly with the coin's distance) and 1.4826·MAD/√k as its standard error."""
+    idx = ch.idx
+    ref = np.where(ch.mid_ok, g.mid[:, 2],
+                   np.where(ch.inner_ok, g.inner[:, 2] / meta.inner_disk_ratio, math.nan))
+    have = np.flatnonzero(np.isfinite(ref) & (ref > 0))
+    out = np.full(len(idx), math.nan)
+    se = np.full(len(idx), math.nan)
+    if len(have) < 3:
+        return out, se
+    k = min(k, len(have))
+    t_ref, v_ref = g.t[have], ref[have]
+    near = np.argsort(np.abs(g.t[idx][:, None] - t_ref[None, :]), axis=1, kind="stable")[:, :k]
+    vals = v_ref[near]                          # (len(idx), k)
+    out = np.median(vals, axis=1)
+    se = 1.4826 * np.median(np.abs(vals - out[:, None]), axis=1) / math.sqrt(k)
+    return out, se
+
+
+def _silhouette_calibration(g: _Gathered, ch: _Chosen, meta: TossMeta) -> tuple[float, float]:
+    """The rim silhouette's b against the prediction from the plane ellipse of the same frame,
+    px: (median offset, 1.4826·MAD), over the frames that have both (0, 0 with fewer than 5).
+
+    A cylinder of radius ρ and thickness h seen at tilt β has the silhouette's minor semi-axis
+    ρ·s·cos β + (h/2)·s·sin β (module docstring). The plane ellipse gives ρ·s and cos β: the
+    mid-plane fit (a, b/a), else the trusted painted disk (a / inner_disk_ratio, b/a). The
+    measured silhouette sits a fraction of a pixel off that prediction, the same on every
+    frame of a toss (its outline is no ellipse; its edge is found at the half level of a
+    blurred step, which a defocus, a shadow or a glossy rim shifts), where the face's own
+    ellipse is not."""
+    mid = ch.mid_ok & (g.mid[:, 2] > 0)
+    disk = ch.inner_ok & ~mid
+    both = g.usable & g.rim_p & (mid | disk)
+    if np.count_nonzero(both) < 5:
+        return 0.0, 0.0
+    rho_s = np.where(mid, g.mid[:, 2], g.inner[:, 2] / meta.inner_disk_ratio)[both]
+    cos_b = np.clip(np.where(mid, g.mid[:, 3] / g.mid[:, 2],
+                             g.inner[:, 3] / g.inner[:, 2])[both], 0.0, 1.0)
+    pred = rho_s * cos_b + 0.5 * meta.coin_thickness_mm * (rho_s / (meta.coin_diameter_mm / 2.0)) \
+        * np.sqrt(1.0 - cos_b * cos_b)
+    r = g.rim[both, 3] - pred
+    med = float(np.median(r))
+    return med, 1.4826 * float(np.median(np.abs(r - med)))
+
+
+def _silhouette_spread(g: _Gathered, ch: _Chosen, cfg: NormalsConfig) -> float:
+    """The angular error (rad, per direction) of a normal from the silhouette's mid-plane
+    ellipse beyond what its fit claims, from the frames where the trusted painted disk is
+    seen too (0 with fewer than 5 such frames, or none in excess).
+
+    The disk lies on the face and its edge is a painted step; the silhouette's edge is where
+    a cast shadow, a glossy or defocused rim shift it, which its own fit's covariance does not
+    see (a shadow beside the coin turned the silhouettes of issue 13's combined scenes by
+    1–3°, where the disk was right to 0.2°). Per frame the two normals' difference
+    d² = Δβ² + (sin β·Δθ)² is χ² with 2 degrees of freedom times the variance per direction:
+    its median / (2 ln 2), less the two fits' own variances, is the excess."""
+    both = ch.inner_ok & ch.mid_ok & g.usable & (g.mid[:, 2] > 0)
+    if np.count_nonzero(both) < 5:
+        return 0.0
+    fi, fm = g.inner[both], g.mid[both]
+    ci = np.clip(fi[:, 3] / fi[:, 2], 0.0, 1.0)
+    cm = np.clip(fm[:, 3] / fm[:, 2], 0.0, 1.0)
+    bi, bm = np.arccos(ci), np.arccos(cm)
+    dth = (fm[:, 4] - fi[:, 4] + math.pi / 2) % math.pi - math.pi / 2
+    d2 = (bm - bi) ** 2 + (np.sin(bi) * dth) ** 2
+    cov_i = np.array(g.covs[1], dtype=float)[both]
+    cov_m = np.array(g.covs[2], dtype=float)[both]
+    own = []
+    for fit, cov, c in ((fi, cov_i, ci), (fm, cov_m, cm)):
+        se_c, se_t = _ratio_se_array(fit, cov, cfg.default_se_ratio, cfg.default_se_theta)
+        sin_b = np.sqrt(np.maximum(1.0 - c * c, 1e-12))
+        own.append(np.minimum(se_c / sin_b, cfg.se_max) ** 2 + (sin_b * se_t) ** 2)
+    excess = float(np.median(d2)) / (2.0 * math.log(2.0)) - 0.5 * float(np.median(own[0] + own[1]))
+    return math.sqrt(excess) if excess > 0 else 0.0
+
+
 @dataclass(frozen=True)
 class _Tilts:
     """On the frames with candidates (k,): the tilt β, θ, sin β, cos β, the angular standard
@@ -579,6 +695,15 @@ def _tilts_and_errors(g: _Gathered, ch: _Chosen, cfg: NormalsConfig, meta: TossM
     cov_f = np.where(i_ok[:, None, None], cov_i,
                      np.where(use_mid[:, None, None], np.array(g.covs[2], dtype=float)[idx],
                               cov_r))
+    track = np.zeros(k_n, dtype=bool)
+    if cfg.model_thickness and cfg.rim_track_frames > 0 and np.any(use_rim):
+        a_ref, se_ref = _track_semi_major(g, ch, meta, cfg.rim_track_frames)
+        track = use_rim & np.isfinite(a_ref)
+        if np.any(track):
+            bias, sd_b = _silhouette_calibration(g, ch, meta)
+            fits = fits.copy()
+            fits[track, 2] = a_ref[track]
+            fits[track, 3] -= bias
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         c = np.clip(fits[:, 3] / fits[:, 2], 0.0, 1.0)
         beta = _elementwise(math.acos, c)  # the disk (or mid-plane): b/a = cos β
@@ -596,6 +721,12 @@ def _tilts_and_errors(g: _Gathered, ch: _Chosen, cfg: NormalsConfig, meta: TossM
                 ses = ratio_se_from_fit(fit)  # type: ignore[arg-type]
                 se_c[pos], se_th[pos] = (ses if ses is not None
                                          else (cfg.default_se_ratio, cfg.default_se_theta))
+        if np.any(track):  # b/a_ref: b's own variance, the calibration's spread, a_ref's
+            var_b = cov_r[track, 3, 3]
+            var_b = np.where(np.isfinite(var_b) & (var_b >= 0), var_b,
+                             (cfg.default_se_ratio * fits[track, 2]) ** 2)
+            se_c[track] = np.sqrt(var_b + sd_b ** 2 + (c[track] * se_ref[track]) ** 2) \
+                / fits[track, 2]
         sin_b, cos_b = _elementwise(math.sin, beta), _elementwise(math.cos, beta)
         dbeta = np.where(use_rim, dbeta_r, np.where(sin_b > 0, -1.0 / sin_b, -math.inf))
         se_tilt = np.where(np.isfinite(dbeta), np.abs(dbeta) * se_c, math.inf)
@@ -610,6 +741,11 @@ def _tilts_and_errors(g: _Gathered, ch: _Chosen, cfg: NormalsConfig, meta: TossM
             spread = np.minimum(beta / math.sqrt(3.0), cfg.se_max)
             se_tilt = np.where(fold, np.maximum(se_tilt, spread), se_tilt)
             se_az = np.where(fold, np.maximum(se_az, spread), se_az)
+        if np.any(~i_ok):  # the silhouette's error beyond its fit's, seen against the disk
+            sd = _silhouette_spread(g, ch, cfg)
+            if sd > cfg.silhouette_excess_min:
+                se_tilt = np.where(i_ok, se_tilt, np.minimum(np.hypot(se_tilt, sd), cfg.se_max))
+                se_az = np.where(i_ok, se_az, np.minimum(np.hypot(se_az, sd), cfg.se_max))
         se = _elementwise(math.hypot, se_tilt, se_az)
         cands = (normal_candidates_array(cos_b, theta) if k_n
                  else np.empty((0, 4, 3)))
