@@ -189,6 +189,8 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
     if isinstance(rim_fit, str):
         return _rejected(frame, t, rim_fit)
     rim, plane, flags = rim_fit.ellipse, rim_fit.plane, set(rim_fit.flags)
+    if background is not None:
+        c = _face_from_ellipse(c, rim, cfg)
 
     inner, inner_pts, white_mask, white, reasons = _inner_disk(c, rim, plane, cfg)
     if inner is None:
@@ -291,6 +293,29 @@ def _coin_region(found: tuple[np.ndarray, int, float, float], g8: np.ndarray, gs
         _masked_hist(roi8, eroded, hist)
         dark = _mode(hist, 0, dark_top)
     return _Coin(x0, y0, pts, rim_roi, rim_dark, roi, roi8, dark, eroded, hist, light_mean)
+
+
+def _face_from_ellipse(c: _Coin, rim: Ellipse, cfg: MeasureConfig) -> _Coin:
+    """The coin's face region taken from its fitted silhouette ``rim`` (ROI px) instead of
+    the pixel outline: the filled ellipse, its edge band of ``mask_erosion_px`` left out,
+    with its grey histogram and black level in the frame itself.
+
+    Against a textured backdrop the outline found in the flattened frame can cut into the
+    coin where the rim band's grey matches the backdrop behind it (a dark wood grain line):
+    the band is then split into short pieces inside the outline's mask, which look like the
+    marker (a compact mid-grey spot) on a black tails face. The fitted ellipse keeps the
+    whole band in the mask, as on a plain wall, where its crescent is told from the marker
+    by its shape. Where the ellipse's mask holds too few pixels the outline's is kept."""
+    e = max(cfg.mask_erosion_px, 0)
+    a, b = rim.a - e, rim.b - e
+    if not (a > 1.0 and b > 1.0):
+        return c
+    mask = np.zeros(c.roi8.shape, np.uint8)
+    cv2.ellipse(mask, ((rim.cx, rim.cy), (2.0 * a, 2.0 * b), math.degrees(rim.theta)), 255, -1)
+    hist = np.empty(256, np.float32)
+    if _masked_hist(c.roi8, mask, hist) < 20:
+        return c
+    return c._replace(eroded=mask, hist=hist)
 
 
 class _Rim(NamedTuple):

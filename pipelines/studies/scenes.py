@@ -5,6 +5,7 @@ Usage::
     python pipelines/studies/scenes.py [--n 20] [--seed0 0] [--conditions all]
                                        [--size W H] [--coin-px MIN MAX]
                                        [--keep DIR] [--csv OUT.csv]
+                                       [--frames-csv FRAMES.csv]
 
 Each condition is rendered alone (and all of them combined) on ``--n`` seeded tosses with
 :func:`coinvision.synth.scene.render_scene`: orthographic, by default 240×180 with the coin
@@ -23,6 +24,12 @@ truth.json (only the study reads it) and prints per condition:
   fraction measured (rim fitted);
 - the flight window's error (frames, first and last) and whether ``end`` is right;
 - the status (ok / uncertain / error) and the confusion table of |Δψ| > 0.01 rad against it.
+
+``--frames-csv`` writes one row per target frame (in flight, in the image, not edge-on) with
+its truth (``face``: heads / tails seen, ``hand``) against the pipeline's frames.csv
+(``measured``, ``used``, ``heads_visible``, ``flags``, ``reason`` and ``why``, the reason in
+a word: see :func:`reason_class`), and prints the rejected frames per condition and reason,
+and the measured but unused ones per condition and face seen.
 """
 
 from __future__ import annotations
@@ -117,8 +124,30 @@ def condition_params(cond: str, seed: int, *, size: tuple[int, int] = (240, 180)
     return toss, camera, render, scene
 
 
-def evaluate(toss_dir: Path, cond: str, seed: int) -> dict:
-    """Run the default pipeline on one rendered toss and compare with its truth.json."""
+#: frames.csv reasons in a word (:func:`reason_class`), first match wins.
+_REASONS = (("solidity", "solidity"), ("rms", " rms "), ("largest", "largest"),
+            ("no rim edge", "rim edge not found"), ("fit failed", "fit failed"),
+            ("no coin", "no dark"), ("border", "border"), ("not in flight", "outside the flight"))
+
+
+def reason_class(reason: str, flags: str) -> str:
+    """A frames.csv row's rejection in a word: ``solidity`` (the outline's solidity), ``rms``
+    and ``largest`` (the rim's residual test), ``no rim edge``, ``fit failed``, ``no coin``,
+    ``border``, ``not in flight``; ``ok`` for a measured frame; else the reason's start."""
+    for word, pat in _REASONS:
+        if pat in f" {reason} ":
+            return word
+    rejecting = {"no_coin", "touches_border", "occluded_or_poor_fit", "unreadable",
+                 "not_in_flight"}
+    if not rejecting & set(flags.split(";")):
+        return "ok"
+    return reason[:40]
+
+
+def evaluate(toss_dir: Path, cond: str, seed: int,
+             frame_rows: list[dict] | None = None) -> dict:
+    """Run the default pipeline on one rendered toss and compare with its truth.json; with
+    ``frame_rows``, append to it one row per target frame (``--frames-csv``)."""
     truth = read_truth(toss_dir / "truth.json")
     psi_true = float(truth["toss"]["psi"])
     t0 = time.perf_counter()
@@ -132,6 +161,16 @@ def evaluate(toss_dir: Path, cond: str, seed: int) -> dict:
     target = [f["frame"] for f in truth["frames"]
               if f["in_flight"] and f["in_frame"] and f["visible_face"] != "edge"]
     row["frames_target"] = len(target)
+    if frame_rows is not None:
+        face = {f["frame"]: f for f in truth["frames"]}
+        for k in target:
+            r = frames[k]
+            frame_rows.append({
+                "condition": cond, "seed": seed, "frame": k, "face": face[k]["visible_face"],
+                "hand": bool(face[k].get("hand", False)), "measured": bool(r["measured"]),
+                "used": bool(r["used"]), "heads_visible": r["heads_visible"],
+                "flags": r["flags"], "reason": r["reason"],
+                "why": reason_class(str(r["reason"] or ""), str(r["flags"] or ""))})
     row["frac_used"] = float(np.mean([bool(frames[k]["used"]) for k in target])) if target \
         else math.nan
     row["frac_measured"] = float(np.mean([bool(frames[k]["measured"]) for k in target])) \
@@ -180,6 +219,26 @@ def summarise(df: pd.DataFrame) -> str:
     return "\n".join(out)
 
 
+def summarise_frames(fr: pd.DataFrame) -> str:
+    """The target frames not measured, per condition and reason (``why``), and those
+    measured but not used, per condition and the face seen (truth) with the face the
+    measurement read (``heads_visible``), as text."""
+    out = ["target frames not measured (per condition and reason):"]
+    lost = fr[~fr["measured"]]
+    tab = lost.groupby(["condition", "why"], sort=False).size()
+    out += [f"  {c:19s} {w:22s} {n:5d}" for (c, w), n in tab.items()]
+    out.append("measured, not used (per condition, face seen, face read):")
+    unused = fr[fr["measured"] & ~fr["used"]]
+    read = unused["heads_visible"].map({True: "heads", False: "tails"}).fillna("unknown")
+    tab = unused.assign(read=read).groupby(["condition", "face", "read"], sort=False).size()
+    out += [f"  {c:19s} {f:6s} read {r:8s} {n:5d}" for (c, f, r), n in tab.items()]
+    tot = fr.groupby("condition", sort=False).agg(frames=("frame", "size"),
+                                                   measured=("measured", "mean"),
+                                                   used=("used", "mean"))
+    out.append(tot.to_string(float_format=lambda x: f"{x:.3f}"))
+    return "\n".join(out)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=20, help="tosses per condition")
@@ -192,10 +251,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="coin diameter range, px (accuracy.py draws 60 120)")
     ap.add_argument("--keep", type=Path, help="render into this folder and keep the tosses")
     ap.add_argument("--csv", type=Path, help="write the per-toss rows here")
+    ap.add_argument("--frames-csv", type=Path,
+                    help="write the target frames' rows here (truth against frames.csv)")
     args = ap.parse_args(argv)
     conds = CONDITIONS if args.conditions == ["all"] else tuple(args.conditions)
     root = args.keep or Path(tempfile.mkdtemp(prefix="coinvision-scenes-"))
     rows = []
+    frame_rows: list[dict] | None = [] if args.frames_csv else None
     for cond in conds:
         for seed in range(args.seed0, args.seed0 + args.n):
             d = root / cond / f"toss{seed:03d}"
@@ -204,7 +266,7 @@ def main(argv: list[str] | None = None) -> int:
                     cond, seed, size=tuple(args.size), coin_px=tuple(args.coin_px))
                 frames, truth = render_scene(toss, camera, render, scene, seed=seed)
                 write_toss(d, frames, truth, toss_meta(truth))
-            r = evaluate(d, cond, seed)
+            r = evaluate(d, cond, seed, frame_rows)
             rows.append(r)
             print(f"{cond}/{d.name}: {r['status']} err {r.get('err', math.nan):.5f} "
                   f"used {r['frac_used']:.2f} window {r.get('d_first')},{r.get('d_last')} "
@@ -215,6 +277,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.csv:
         df.to_csv(args.csv, index=False)
     print(summarise(df))
+    if frame_rows is not None:
+        fr = pd.DataFrame(frame_rows)
+        fr.to_csv(args.frames_csv, index=False)
+        print()
+        print(summarise_frames(fr))
     return 0
 
 
