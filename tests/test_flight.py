@@ -91,3 +91,57 @@ def test_cli_no_flight_found_is_exit_1(tmp_path, capsys):
     assert main([str(tmp_path / "still"), "--no-plots", "--out", str(tmp_path / "o")]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no flight found" in err[0]
+
+
+def _poor(k: int, u: float, v: float, area: float, flag: str = "occluded_or_poor_fit"):
+    """A frame rejected as a poor fit whose dark outline is at (u, v) with this area."""
+    return FrameMeasurement(k, k / FPS, flags=frozenset({flag}), outline=(u, v, area))
+
+
+def test_clip_starting_and_ending_near_edge_on_is_flight():
+    # scenes study, plain seed 8: a thick coin near edge-on fails the residual test for the
+    # clip's first 13 and last 11 frames (more than max_gap): its outline, moving 2 px a
+    # frame, says they are still the flight (before: the window was 13-53 of 0-64)
+    ms = [_poor(k, 100.0 + 2.0 * (k - 13), 120.0, 900.0 + 40 * (k % 3)) for k in range(13)]
+    ms += [_flying(k, 13, u0=100.0) for k in range(13, 54)]
+    ms += [_poor(k, 100.0 + 2.0 * (k - 13), 120.0, 900.0 + 40 * (k % 3)) for k in range(54, 65)]
+    fl = find_flight(ms, image_size=SIZE)
+    assert (fl.first_frame, fl.last_frame, fl.end) == (0, 64, "clip_end")
+    # without outlines (as before) the window stays on the measured frames
+    bare = [_rejected(m.frame) if m.outline else m for m in ms]
+    fl = find_flight(bare, image_size=SIZE)
+    assert (fl.first_frame, fl.last_frame) == (13, 53)
+
+
+def test_poorly_fitted_coin_at_rest_is_not_flight():
+    # a coin held still inside the image (the hand's blob spoils the fit: no rim) before the
+    # release, and lying still after the catch: its outline does not move, so those frames
+    # stay outside the window, however many
+    ms = [_poor(k, 100.0 + 0.05 * (k % 2), 150.0, 5000.0) for k in range(20)]
+    ms += [_flying(k, 20) for k in range(20, 50)]
+    ms += [_poor(k, 162.0, 150.0, 5000.0 + 2.0 * (k % 2)) for k in range(50, 70)]
+    fl = find_flight(ms, image_size=SIZE)
+    assert fl.first_frame in (20, 21) and fl.last_frame in (49, 50)
+    assert fl.end == "catch"
+
+
+def test_coin_lost_on_a_dark_object_for_a_few_frames_is_still_flight():
+    # scenes study, desk seed 2: after frame 36 the coin crosses a dark object as dark as
+    # itself: poor fits, two frames with no coin at all, then poor fits and one measured
+    # frame up to the clip's end; the outline moves throughout: the flight ends at the clip's
+    # end (before: a catch at frame 36 of 70)
+    ms = [_flying(k, 0) for k in range(37)]
+    for k in range(37, 71):
+        u = 100.0 + 2.0 * k
+        if k in (50, 51):
+            ms.append(_rejected(k, "no_coin"))
+        elif k == 60:
+            ms.append(_flying(k, 0))
+        else:
+            ms.append(_poor(k, u, 120.0, 2000.0 + 30.0 * (k % 4)))
+    fl = find_flight(ms, image_size=SIZE)
+    assert (fl.first_frame, fl.last_frame, fl.end) == (0, 70, "clip_end")
+    # the coin lost for more than max_gap frames up to the end: not followed, a catch
+    cut = ms[:50] + [_rejected(k, "no_coin") for k in range(50, 71)]
+    fl = find_flight(cut, image_size=SIZE)
+    assert fl.last_frame == 49 and fl.end == "catch"

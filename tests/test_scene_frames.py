@@ -53,3 +53,27 @@ def test_black_tails_on_wood_is_not_read_as_heads():
     heads = [m for m, f in zip(ms, truth["frames"]) if f["visible_face"] == "heads"
              and m.usable]
     assert len(heads) >= 7 and all(m.heads_visible for m in heads)
+
+
+def test_poor_fit_frame_reports_its_outline():
+    # a dark coin 40 px across with a dark bar 10 px wide reaching 60 px below its centre
+    # (a held coin: solidity < 0.8): rejected, with the outline's centroid and area (the
+    # flight window follows a coin through such frames), here computed from the union
+    import numpy as np
+
+    from coinvision.measure.frame import measure_frame
+
+    img = np.full((120, 160), 200, np.uint8)
+    vv, uu = np.mgrid[0:120, 0:160]
+    dark = (np.hypot(uu - 80, vv - 40) < 20) | ((np.abs(uu - 80) < 5) & (vv > 40) & (vv < 100))
+    img[dark] = 30
+    m = measure_frame(img)
+    assert "occluded_or_poor_fit" in m.flags and m.rim is None
+    u, v, area = m.outline
+    cu, cv = float(uu[dark].mean()), float(vv[dark].mean())
+    # the pixel outline runs through the boundary pixels' centres: about half a pixel
+    # inside the drawn edge, so the area is short by ≈ ½·perimeter (≈ 120 px² here)
+    assert abs(u - cu) < 0.5 and abs(v - cv) < 1.0
+    assert 0.85 * dark.sum() < area < dark.sum()
+    clean = measure_frame(np.where(np.hypot(uu - 80, vv - 40) < 20, 30, 200).astype(np.uint8))
+    assert clean.usable and clean.outline is None

@@ -14,9 +14,11 @@ the per-frame measurements alone:
 3. runs parted only by rejected frames (none cut by the border or empty) are joined (the
    coin crossing a backdrop as dark as itself); the flight is the run of moving frames with
    the most usable frames (at least ``min_frames``); its first and last usable frames are
-   the window, stretched to the clip's first (last) frame over at most ``max_gap``
-   rejected frames none of which is cut by the border or empty (a clip that starts or
-   ends in flight);
+   the window, stretched to the clip's first (last) frame over the rejected frames before
+   (after) it where they are at most ``max_gap``, none of them cut by the border or empty
+   (a clip that starts or ends in flight), else over those through which the coin's outline
+   (a frame rejected as a poor fit) moves or turns (a thick coin near edge-on, a coin
+   crossing a backdrop as dark as itself; :func:`_flight_extent`);
 4. how it ended: ``clip_end`` when the window reaches the clip's last frame (or only
    unreadable frames follow), ``left_frame`` when the next frame's coin is cut by the image
    border or gone while the rim's track, extrapolated one frame, comes within one semi-major
@@ -94,6 +96,64 @@ def _runs(frames: list[int], max_gap: int) -> list[list[int]]:
     return runs
 
 
+def _flight_extent(seq: list[FrameMeasurement], edge: FrameMeasurement,
+                  cfg: FlightConfig) -> int:
+    """How many of the frames ``seq``, in order away from the usable frame ``edge`` that
+    ends the flight's run (toward the clip's first or last frame), still belong to the
+    flight.
+
+    All of them where they are at most ``max_gap``, none usable, cut by the border or empty
+    (a clip that starts or ends in flight). Else those up to the last frame, before any
+    border-cut one, through which the coin's outline (``FrameMeasurement.outline`` of a
+    frame rejected as a poor fit, or a usable frame's rim) is seen moving or turning (its
+    centroid or area, with
+    the thresholds of a coin at rest, :func:`find_flight`), with at most ``max_gap`` frames
+    in a row without an outline (the coin lost against a backdrop as dark as itself): a
+    thick coin seen near edge-on over many frames fails the residual test, as does a coin
+    crossing a dark object; a coin held or lying still neither moves nor turns, and a hand
+    reaching in from the image's edge cuts the outline by the border."""
+    if len(seq) <= cfg.max_gap and not any(
+            m.usable or m.flags & {"touches_border", "no_coin"} for m in seq):
+        return len(seq)
+    e = edge.rim.ellipse  # type: ignore[union-attr]
+    disk = np.pi * e.a * e.a
+
+    def seen(m: FrameMeasurement) -> tuple[float, float, float, int] | None:
+        if "touches_border" in m.flags:
+            return None
+        if m.usable:      # the coin measured again (a run too short, or parted by a gap)
+            r = m.rim.ellipse  # type: ignore[union-attr]
+            return (r.cx, r.cy, np.pi * r.a * r.b, m.frame)
+        return None if m.outline is None else (*m.outline, m.frame)
+
+    def moved(p: tuple[float, float, float, int], q: tuple[float, float, float, int]) -> bool:
+        dk = max(abs(q[3] - p[3]), 1)
+        return bool(np.hypot(q[0] - p[0], q[1] - p[1]) / dk >= cfg.static_fraction * e.a
+                    or abs(q[2] - p[2]) / disk / dk >= cfg.static_ratio)
+
+    obs = [seen(m) for m in seq]
+    prev = (e.cx, e.cy, np.pi * e.a * e.b, edge.frame)
+    n, lost = 0, 0
+    for i, m in enumerate(seq):
+        if "touches_border" in m.flags:
+            break
+        o = obs[i]
+        if o is None:
+            lost += 1
+            if lost > cfg.max_gap:
+                break
+            continue
+        lost = 0
+        # moving since the frame toward the run and, where the next frame outward shows the
+        # coin, until that one (the held pose just before the release moved only once)
+        nxt = obs[i + 1] if i + 1 < len(obs) else None
+        if not moved(prev, o) or (nxt is not None and not moved(o, nxt)):
+            break
+        prev = o
+        n = i + 1
+    return n
+
+
 def measurements_between(measurements: list[FrameMeasurement], k0: int, k1: int
                          ) -> list[FrameMeasurement]:
     """The measurements of frames strictly between frames ``k0`` and ``k1``."""
@@ -146,16 +206,17 @@ def find_flight(measurements: list[FrameMeasurement], *, image_size: tuple[int, 
     if best is None:
         return None
     first, last = use[best[0]], use[best[-1]]
-    # a clip that starts (ends) in flight: a few rejected frames before (after) the run,
-    # none of them cut by the border (a hand reaching in, the coin leaving), belong to it
-    before = [m for m in measurements if m.frame < first.frame]
-    if before and len(before) <= cfg.max_gap and not any(
-            m.usable or m.flags & {"touches_border", "no_coin"} for m in before):
-        first = before[0]
+    # a clip that starts (ends) in flight: the rejected frames before (after) the run, none
+    # of them cut by the border (a hand reaching in, the coin leaving), belong to it if they
+    # are a few, or if the coin's outline is seen moving or turning through them
+    before = [m for m in measurements if m.frame < first.frame][::-1]
+    k = _flight_extent(before, first, cfg)
+    if k:
+        first = before[k - 1]
     tail_after = [m for m in measurements if m.frame > last.frame]
-    if tail_after and len(tail_after) <= cfg.max_gap and not any(
-            m.usable or m.flags & {"touches_border", "no_coin"} for m in tail_after):
-        last = tail_after[-1]
+    k = _flight_extent(tail_after, last, cfg)
+    if k:
+        last = tail_after[k - 1]
     after = [m for m in measurements if m.frame > last.frame]
     if not after or all("unreadable" in m.flags for m in after):
         end = "clip_end"

@@ -187,7 +187,7 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
 
     rim_fit = _rim_ellipses(c, cfg, drop_outliers=background is not None)
     if isinstance(rim_fit, str):
-        return _rejected(frame, t, rim_fit)
+        return _rejected(frame, t, rim_fit, _outline_moments(found[0]))
     rim, plane, flags = rim_fit.ellipse, rim_fit.plane, set(rim_fit.flags)
     if background is not None:
         c = _face_from_ellipse(c, rim, cfg)
@@ -235,8 +235,17 @@ def _locate(g8: np.ndarray, cfg: MeasureConfig, hint: Ellipse | None, cap: int |
                                        f"{light_mean:.0f} differ by < {cfg.min_contrast}")
     cnt, flag, reason = _find_coin(g8, cfg, thr)
     if cnt is None or flag:
-        return FrameMeasurement(frame, t, flags=frozenset({flag}), reason=reason)
+        return FrameMeasurement(frame, t, flags=frozenset({flag}), reason=reason,
+                                outline=_outline_moments(cnt) if cnt is not None else None)
     return cnt, thr, dark_mean, light_mean
+
+
+def _outline_moments(cnt: np.ndarray) -> tuple[float, float, float] | None:
+    """(centroid u, v, px; area, px²) of a pixel outline (FrameMeasurement ``outline``)."""
+    mo = cv2.moments(cnt)
+    if not mo["m00"] > 0:
+        return None
+    return (float(mo["m10"] / mo["m00"]), float(mo["m01"] / mo["m00"]), float(mo["m00"]))
 
 
 class _Coin(NamedTuple):
@@ -452,10 +461,11 @@ def _fit_jobs(cfg: MeasureConfig, rim: _Rim, inner: Ellipse | None,
     return jobs
 
 
-def _rejected(frame: int, t: float, reason: str
+def _rejected(frame: int, t: float, reason: str,
+              outline: tuple[float, float, float] | None = None
               ) -> tuple[FrameMeasurement, list[_Job], None]:
     return FrameMeasurement(frame, t, flags=frozenset({"occluded_or_poor_fit"}),
-                            reason=reason), [], None
+                            reason=reason, outline=outline), [], None
 
 def _apply_refinements(items: list[tuple[FrameMeasurement, list[_Job]]]
                        ) -> list[FrameMeasurement]:

@@ -53,6 +53,10 @@ class FrameMeasurement:
     reason : str
         Why a flag was set or a fit dropped, in words (e.g. ``"rim rms 0.9 px > 0.5"``);
         empty when there is nothing to say.
+    outline : tuple of float or None
+        Of a frame rejected as ``occluded_or_poor_fit``: the dark outline taken for the coin,
+        its centroid (u, v), px, and area, px² (the flight window follows a coin that moves
+        or turns through such frames, :mod:`coinvision.measure.flight`); None otherwise.
     """
 
     frame: int
@@ -64,6 +68,7 @@ class FrameMeasurement:
     flags: frozenset[str] = field(default_factory=frozenset)
     reason: str = ""
     rim_mid: EllipseFit | None = None
+    outline: tuple[float, float, float] | None = None
 
     @property
     def usable(self) -> bool:
