@@ -77,3 +77,23 @@ def test_poor_fit_frame_reports_its_outline():
     assert 0.85 * dark.sum() < area < dark.sum()
     clean = measure_frame(np.where(np.hypot(uu - 80, vv - 40) < 20, 30, 200).astype(np.uint8))
     assert clean.usable and clean.outline is None
+
+
+def test_rim_band_against_light_bricks_is_kept_in_the_outline():
+    # scenes study, brick seed 1, frames 14-19: against the flattened frame the rim band in
+    # front of a light brick fell above the threshold and in front of a darker one below,
+    # so the outline jumped between the face's edge and the band's (rim rms 0.5-1.4 px,
+    # rejected). Grown over the band, the outline fits: every frame is measured, and its
+    # mid-plane ellipse is the truth's as closely as on a plain wall (the same toss's fits
+    # there are within 0.04 px of it; 0.15 px allows 4x that for the noise)
+    frames, truth = _scene("brick", 1)
+    cfg = MeasureConfig()
+    choice = choose_segmentation(frames, cfg)
+    assert choice.method == "background"
+    ms = measure_frames((frames[i] for i in range(14, 20)), cfg, background=choice.model)
+    assert all(m.usable for m in ms), [m.reason for m in ms if not m.usable]
+    for m in ms:
+        t = truth["frames"][m.frame]["rim"]
+        e = (m.rim_mid or m.rim).ellipse
+        assert abs(e.cx - t["cx"]) < 0.15 and abs(e.cy - t["cy"]) < 0.15, m.frame
+        assert abs(e.a - t["a"]) < 0.15 and abs(e.b - t["b"]) < 0.15, m.frame

@@ -77,20 +77,51 @@ class BackgroundModel:
         """A frame's global gain against the background: the median of frame / background
         over a grid of pixels every 8 px (the coin covers too few of them to move it)."""
         g = grey[_GAIN_STEP // 2::_GAIN_STEP, _GAIN_STEP // 2::_GAIN_STEP]
-        r = g.astype(np.float32) * self._grid_inv
-        return max(float(np.median(r)), 1e-3)
+        r = (g.astype(np.float32) * self._grid_inv).ravel()
+        return max(_median(r), 1e-3)
 
-    def flatten(self, grey: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def flatten(self, grey: np.ndarray, *, window: tuple[int, int, int, int] | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
         """The frame flattened against the background: (8-bit image, float32 image).
 
         level · frame / (gain · background): the background maps to ``level``, the coin to
-        its own grey in proportion to the light behind it.
+        its own grey in proportion to the light behind it. With ``window`` (u0, v0, u1, v1),
+        px, only that part of the images is computed (the rest is left undefined: the
+        caller reads only inside it); the gain is still the whole frame's.
         """
-        g = self.gain(grey)
-        src = grey if grey.dtype == np.float32 else grey.astype(np.float32)
-        flat = cv2.multiply(src, self._inv, scale=1.0 / g)
-        g8 = cv2.convertScaleAbs(flat)
+        scale = 1.0 / self.gain(grey)
+        if window is None:
+            flat = self._divide(grey, self._inv, scale)
+            return cv2.convertScaleAbs(flat), flat
+        u0, v0, u1, v1 = window
+        flat = np.empty(grey.shape, np.float32)
+        g8 = np.empty(grey.shape, np.uint8)
+        part = self._divide(grey[v0:v1, u0:u1], self._inv[v0:v1, u0:u1], scale)
+        flat[v0:v1, u0:u1] = part
+        g8[v0:v1, u0:u1] = cv2.convertScaleAbs(part)
         return g8, flat
+
+    @staticmethod
+    def _divide(grey: np.ndarray, inv: np.ndarray, scale: float) -> np.ndarray:
+        """grey · inv · scale as float32 (an 8-bit frame converted on the fly)."""
+        if grey.dtype == np.float32:
+            return cv2.multiply(grey, inv, scale=scale)
+        if grey.dtype == np.uint8:
+            return cv2.multiply(grey, inv, scale=scale, dtype=cv2.CV_32F)
+        return cv2.multiply(grey.astype(np.float32), inv, scale=scale)
+
+
+def _median(r: np.ndarray) -> float:
+    """The median of a 1-D float array (numpy's, without its wrapper's cost: the mean of the
+    two middle values for an even count)."""
+    n = r.size
+    if n == 0:
+        return float("nan")
+    h = n // 2
+    if n % 2:
+        return float(np.partition(r, h)[h])
+    p = np.partition(r, (h - 1, h))
+    return 0.5 * (float(p[h - 1]) + float(p[h]))
 
 
 #: The background must be seen at a pixel in at least this fraction of the sample frames

@@ -157,11 +157,48 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
                               cap=int(0.5 * background.level))
         if not again[0].flags & REJECTING_FLAGS:
             return again
+        if out[0].outline is not None:
+            grown = _measure_once(image, cfg, frame, t, hint, bit_depth, background,
+                                  grow=_GROW_LEVEL * background.level)
+            if not grown[0].flags & REJECTING_FLAGS:
+                return grown
     return out
+
+
+#: Against a background model, the coin's grey rim band is looked for (:func:`_grow`) where
+#: the flattened frame is below this fraction of the flattened backdrop's level.
+_GROW_LEVEL = 0.8
+
+
+def _grow(cnt: np.ndarray, g8: np.ndarray, level: float, cfg: MeasureConfig) -> np.ndarray:
+    """The coin's outline grown over its rim band, frame px.
+
+    The flattened frame divides the band's grey by the backdrop behind it: in front of a
+    light part of a brick wall it falls above Otsu's level and is left out of the outline,
+    in front of a darker part it is kept, and the outline then jumps between the face's
+    edge and the band's (up to the band's width, (h/ρ)·a, px), which no ellipse fits. Here
+    the outline's region is grown, by at most that width, into the pixels darker than
+    ``level`` (the band darkens any backdrop to well under it; a cast shadow further away
+    is not reached), and the largest outer outline of the result returned."""
+    (_, _), (d1, d2), _ = cv2.minAreaRect(cnt)
+    k = math.ceil(0.5 * max(d1, d2) * cfg.coin_thickness_ratio) + 1
+    h_img, w_img = g8.shape
+    x, y, w, h = cv2.boundingRect(cnt)
+    x0, y0 = max(x - k - 1, 0), max(y - k - 1, 0)
+    x1, y1 = min(x + w + k + 1, w_img), min(y + h + k + 1, h_img)
+    mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    cv2.drawContours(mask, [cnt - np.array([x0, y0], np.int32)], -1, 255, -1)
+    reach = cv2.dilate(mask, _disk(k))
+    dark = cv2.threshold(g8[y0:y1, x0:x1], int(level), 255, cv2.THRESH_BINARY_INV)[1]
+    mask = cv2.bitwise_or(mask, cv2.bitwise_and(reach, dark))
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE,
+                                   offset=(x0, y0))
+    return max(contours, key=cv2.contourArea) if contours else cnt
 
 def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
                   hint: Ellipse | None, bit_depth: int | None = None,
-                  background: BackgroundModel | None = None, cap: int | None = None
+                  background: BackgroundModel | None = None, cap: int | None = None,
+                  grow: float | None = None
                   ) -> tuple[FrameMeasurement, list[_Job], Ellipse | None]:
     """:func:`measure_frame` up to its fits: the measurement without them, the fits to make
     (:func:`_apply_refinements`) and the rim's algebraic ellipse in the frame (or None for a
@@ -178,11 +215,23 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
                                 reason="no image (frame could not be read)"), [], None
     g8, gs = _grey(image, bit_depth)
     face8, face_gs = g8, gs      # the coin's face is read in the frame itself
+    found: tuple[np.ndarray, int, float, float] | FrameMeasurement | None = None
     if background is not None:   # find the coin and its rim against the static background
-        g8, gs = background.flatten(gs)
-    found = _locate(g8, cfg, hint, cap, frame, t)
+        win = _near_window(hint, g8.shape, cfg) if hint is not None else None
+        if win is not None:      # flattened only around the hint, where it is found there
+            fg8, fgs = background.flatten(gs, window=win)
+            found = _find_coin_near(fg8, cfg, hint, cap=cap)  # type: ignore[arg-type]
+            if found is not None:
+                g8, gs = fg8, fgs
+        if found is None:
+            g8, gs = background.flatten(gs)
+            found = _locate(g8, cfg, None if win is not None else hint, cap, frame, t)
+    else:
+        found = _locate(g8, cfg, hint, cap, frame, t)
     if isinstance(found, FrameMeasurement):
         return found, [], None
+    if grow is not None:        # the outline grown over the rim band (_grow)
+        found = (_grow(found[0], g8, grow, cfg), *found[1:])
     c = _coin_region(found, g8, gs, face8, face_gs, cfg, separate_face=background is not None)
 
     rim_fit = _rim_ellipses(c, cfg, drop_outliers=background is not None)
@@ -213,6 +262,23 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
     m = FrameMeasurement(frame, t, marker_uv=marker_uv, heads_visible=heads,
                          flags=frozenset(flags), reason="; ".join(reasons))
     return m, jobs, _shift_ellipse(rim, c.x0, c.y0)
+
+
+def _near_window(hint: Ellipse, shape: tuple[int, int], cfg: MeasureConfig
+                 ) -> tuple[int, int, int, int] | None:
+    """(u0, v0, u1, v1), px: the part of the frame that :func:`_find_coin_near`'s crop about
+    ``hint`` and the region of interest around an outline found in it read (the crop and
+    the profiles' margin, :func:`_coin_region`), or None where there is no such crop."""
+    if cfg.threshold != "otsu" or not hint.a > 0:
+        return None
+    h_img, w_img = shape
+    r = hint.a * (1.0 + cfg.coin_thickness_ratio + cfg.hint_margin) + cfg.hint_pad_px
+    m = math.ceil(cfg.profile_half_width_px) + 3
+    u0, v0 = max(int(hint.cx - r) - m, 0), max(int(hint.cy - r) - m, 0)
+    u1, v1 = min(int(hint.cx + r) + 2 + m, w_img), min(int(hint.cy + r) + 2 + m, h_img)
+    if u1 - u0 < 8 or v1 - v0 < 8:
+        return None
+    return u0, v0, u1, v1
 
 
 def _locate(g8: np.ndarray, cfg: MeasureConfig, hint: Ellipse | None, cap: int | None,
@@ -386,7 +452,8 @@ def _rim_ellipses(c: _Coin, cfg: MeasureConfig, *, drop_outliers: bool) -> _Rim 
             if e1 is None:
                 return no_fit
             rim = e1
-            plane, mid_pts = _plane(rim_pts, rim, cfg, thick)
+            plane, mid_pts = _plane(rim_pts, rim, cfg, thick,
+                                    init=plane if mid_pts is not None else None)
     # residual test: against the thick silhouette's model where the thickness is known
     why = (_residual_check_ellipse(plane, mid_pts, cfg, "rim (mid-plane)")
            if mid_pts is not None else _residual_check_ellipse(rim, rim_pts, cfg, "rim"))
@@ -395,12 +462,13 @@ def _rim_ellipses(c: _Coin, cfg: MeasureConfig, *, drop_outliers: bool) -> _Rim 
     return _Rim(rim_pts, rim, plane, mid_pts, frozenset(flags), ratio)
 
 
-def _plane(rim_pts: np.ndarray, rim: Ellipse, cfg: MeasureConfig, thick: bool
-           ) -> tuple[Ellipse, np.ndarray | None]:
+def _plane(rim_pts: np.ndarray, rim: Ellipse, cfg: MeasureConfig, thick: bool, *,
+           init: Ellipse | None = None) -> tuple[Ellipse, np.ndarray | None]:
     """The face's plane: the mid-plane ellipse and points of a thick coin's silhouette
-    (:func:`_midplane_ellipse`) where ``thick`` and it converges, else the rim itself."""
+    (:func:`_midplane_ellipse`, from ``init`` if given) where ``thick`` and it converges,
+    else the rim itself."""
     if thick:
-        e_mid = _midplane_ellipse(rim_pts, rim, cfg)
+        e_mid = _midplane_ellipse(rim_pts, rim, cfg, init)
         if e_mid is not None:
             return e_mid, midplane_points(rim_pts, e_mid, 0.5 * cfg.coin_thickness_ratio)
     return rim, None

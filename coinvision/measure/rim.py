@@ -43,8 +43,19 @@ def _residual_check_ellipse(e: Ellipse, pts: np.ndarray, cfg: MeasureConfig, wha
 def _inliers(e: Ellipse, pts: np.ndarray, cfg: MeasureConfig) -> np.ndarray:
     """Which points lie within 3 robust σ (1.4826·MAD, at least ``max_rms_px``) of ``e``."""
     r = ellipse_residuals(e, pts)
-    sig = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+    if not len(r) or float(np.max(np.abs(r))) <= cfg.max_rms_px:
+        return np.ones(len(r), dtype=bool)      # the bound is at least max_rms_px
+    sig = 1.4826 * _median(np.abs(r - _median(r)))
     return np.abs(r) <= max(3.0 * sig, cfg.max_rms_px)
+
+def _median(x: np.ndarray) -> float:
+    """numpy's median of a 1-D float array, without its wrapper's cost."""
+    n = x.size
+    h = n // 2
+    if n % 2:
+        return float(np.partition(x, h)[h])
+    p = np.partition(x, (h - 1, h))
+    return 0.5 * (float(p[h - 1]) + float(p[h]))
 
 def _refine(roi: np.ndarray, pts: np.ndarray, inside: float, outside: float | None,
             cfg: MeasureConfig) -> np.ndarray | None:
@@ -126,20 +137,23 @@ def _unthicken(points: np.ndarray, cx: float, cy: float, mu: float, mv: float, h
         out[i, 1] = points[i, 1] - t * mv
 
 
-def _midplane_ellipse(pts: np.ndarray, start: Ellipse, cfg: MeasureConfig) -> Ellipse | None:
+def _midplane_ellipse(pts: np.ndarray, start: Ellipse, cfg: MeasureConfig,
+                      init: Ellipse | None = None) -> Ellipse | None:
     """The mid-plane ellipse by fixed-point iteration of direct fits (ROI coordinates).
 
     Each step un-thickens the outline with the last estimate (:func:`midplane_points`) and
     fits it directly (:func:`_first_ellipse`); the map contracts by ≈ h/ρ per step. Stops
     when no parameter moves by more than ``midplane_tol_px`` (θ counted as a·Δθ, px), or after
-    ``midplane_iterations`` steps.
+    ``midplane_iterations`` steps. ``init``: a mid-plane estimate to start from instead of
+    the silhouette ``start`` (that of nearly the same points: fewer steps).
     """
     k2 = 0.5 * cfg.coin_thickness_ratio
     # start: the silhouette's minor axis is the mid-plane's plus the half-length L/2 of the
     # thickness segment (the major axis is the same), L/2 taken at the silhouette's b/a
     c = start.axis_ratio
     half = k2 * start.a * math.sqrt(max(1.0 - c * c, 0.0))
-    e = Ellipse(start.cx, start.cy, start.a, max(start.b - half, 0.5 * start.b), start.theta)
+    e = init if init is not None else Ellipse(start.cx, start.cy, start.a,
+                                              max(start.b - half, 0.5 * start.b), start.theta)
     p64 = np.ascontiguousarray(pts, dtype=np.float64)
     flat = np.empty_like(p64)          # the un-thickened outline
     for _ in range(cfg.midplane_iterations):
