@@ -145,3 +145,16 @@ def test_coin_lost_on_a_dark_object_for_a_few_frames_is_still_flight():
     cut = ms[:50] + [_rejected(k, "no_coin") for k in range(50, 71)]
     fl = find_flight(cut, image_size=SIZE)
     assert fl.last_frame == 49 and fl.end == "catch"
+
+
+def test_coin_grazing_the_catching_hand_for_a_frame_is_still_flight():
+    # scenes study, combined seed 12: in frame 73 the coin's outline joins the hand about to
+    # catch it (cut by the border), in 74-75 it is free again (poor fits, moving), from 76
+    # it is held: the flight ends at 75 (before: at 72)
+    ms = [_flying(k, 0) for k in range(69)]
+    ms += [_poor(k, 100.0 + 2.0 * k, 120.0, 2000.0 + 30.0 * (k % 4)) for k in range(69, 73)]
+    ms += [_rejected(73, "touches_border")]
+    ms += [_poor(k, 100.0 + 2.0 * k, 120.0, 2000.0 + 30.0 * (k % 4)) for k in (74, 75)]
+    ms += [_rejected(k, "touches_border") for k in range(76, 92)]
+    fl = find_flight(ms, image_size=SIZE)
+    assert (fl.first_frame, fl.last_frame, fl.end) == (0, 75, "catch")

@@ -103,13 +103,13 @@ def _flight_extent(seq: list[FrameMeasurement], edge: FrameMeasurement,
     flight.
 
     All of them where they are at most ``max_gap``, none usable, cut by the border or empty
-    (a clip that starts or ends in flight). Else those up to the last frame, before any
-    border-cut one, through which the coin's outline (``FrameMeasurement.outline`` of a
-    frame rejected as a poor fit, or a usable frame's rim) is seen moving or turning (its
-    centroid or area, with
-    the thresholds of a coin at rest, :func:`find_flight`), with at most ``max_gap`` frames
-    in a row without an outline (the coin lost against a backdrop as dark as itself): a
-    thick coin seen near edge-on over many frames fails the residual test, as does a coin
+    (a clip that starts or ends in flight). Else those up to the last frame through which
+    the coin's outline (``FrameMeasurement.outline`` of a frame rejected as a poor fit, or a
+    usable frame's rim) is seen moving or turning (its centroid or area, with the thresholds
+    of a coin at rest, :func:`find_flight`), with at most ``max_gap`` frames in a row without
+    one (the coin lost against a backdrop as dark as itself, or joined for a frame or two to
+    the hand that is about to catch it, cut by the border): a thick coin seen near edge-on
+    over many frames fails the residual test, as does a coin
     crossing a dark object; a coin held or lying still neither moves nor turns, and a hand
     reaching in from the image's edge cuts the outline by the border."""
     if len(seq) <= cfg.max_gap and not any(
@@ -134,11 +134,8 @@ def _flight_extent(seq: list[FrameMeasurement], edge: FrameMeasurement,
     obs = [seen(m) for m in seq]
     prev = (e.cx, e.cy, np.pi * e.a * e.b, edge.frame)
     n, lost = 0, 0
-    for i, m in enumerate(seq):
-        if "touches_border" in m.flags:
-            break
-        o = obs[i]
-        if o is None:
+    for i, o in enumerate(obs):
+        if o is None:       # lost, or cut by the border (the coin grazing the hand)
             lost += 1
             if lost > cfg.max_gap:
                 break
