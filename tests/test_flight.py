@@ -158,3 +158,16 @@ def test_coin_grazing_the_catching_hand_for_a_frame_is_still_flight():
     ms += [_rejected(k, "touches_border") for k in range(76, 92)]
     fl = find_flight(ms, image_size=SIZE)
     assert (fl.first_frame, fl.last_frame, fl.end) == (0, 75, "catch")
+
+
+def test_catch_near_the_border_by_what_the_border_cuts():
+    # the coin (a = 30 px) flies to the right border; next the border cuts a dark component:
+    # the coin itself leaving (at most its own silhouette, <= pi a^2 = 2827 px^2) is
+    # left_frame; a hand holding it (5000 px^2, more than the coin could be) is a catch
+    # (scenes study, combined seeds 11 and 13: catches near the border were left_frame)
+    fly = [_flying(k, 0, u0=200.0) for k in range(50)]      # reaches u = 298 (+ a = 30)
+    for area, end in ((1800.0, "left_frame"), (5000.0, "catch")):
+        cut = [FrameMeasurement(k, k / FPS, flags=frozenset({"touches_border"}),
+                                outline=(305.0, 120.0, area)) for k in range(50, 60)]
+        fl = find_flight(fly + cut, image_size=SIZE)
+        assert (fl.last_frame, fl.end) == (49, end)

@@ -42,6 +42,9 @@ def _pick_coin(contours: Any, shape: tuple[int, int], cfg: MeasureConfig, *,
                ) -> tuple[np.ndarray | None, str, str]:
     """The coin's outline among dark components: (contour or None, flag, reason).
 
+    With the flag ``occluded_or_poor_fit`` the contour is the largest poorly solid one, with
+    ``touches_border`` the largest one cut by the border; None for ``no_coin``.
+
     ``window`` (u0, v0, u1, v1): the contours were found in that crop of the frame (image
     coordinates); a component touching the crop's edge counts as cut by the border.
     """
@@ -50,7 +53,7 @@ def _pick_coin(contours: Any, shape: tuple[int, int], cfg: MeasureConfig, *,
     max_area = cfg.max_area_fraction * h_img * w_img
     solid: list[tuple[float, np.ndarray]] = []
     poor: list[tuple[float, np.ndarray, float]] = []
-    border: list[float] = []
+    border: list[tuple[float, np.ndarray]] = []
     for c in contours:
         if len(c) < 8:
             continue
@@ -59,7 +62,7 @@ def _pick_coin(contours: Any, shape: tuple[int, int], cfg: MeasureConfig, *,
             continue
         x, y, w, h = cv2.boundingRect(c)
         if x <= bu0 or y <= bv0 or x + w >= bu1 or y + h >= bv1:
-            border.append(area)
+            border.append((area, c))
             continue
         hull = cv2.contourArea(cv2.convexHull(c))
         solidity = area / hull if hull > 0 else 0.0
@@ -73,8 +76,8 @@ def _pick_coin(contours: Any, shape: tuple[int, int], cfg: MeasureConfig, *,
         area, c, sol = max(poor, key=lambda s: s[0])
         return c, "occluded_or_poor_fit", f"coin outline solidity {sol:.3f} < {cfg.min_solidity}"
     if border:
-        return None, "touches_border", (f"dark component of {max(border):.0f} px² "
-                                        "cut by the image border")
+        area, c = max(border, key=lambda b: b[0])
+        return c, "touches_border", f"dark component of {area:.0f} px² cut by the image border"
     return None, "no_coin", "no dark component of plausible size"
 
 def _find_coin_near(g8: np.ndarray, cfg: MeasureConfig, hint: Ellipse, *,

@@ -22,7 +22,8 @@ the per-frame measurements alone:
 4. how it ended: ``clip_end`` when the window reaches the clip's last frame (or only
    unreadable frames follow), ``left_frame`` when the next frame's coin is cut by the image
    border or gone while the rim's track, extrapolated one frame, comes within one semi-major
-   axis (+ 2 px) of the border, else ``catch``.
+   axis (+ 2 px) of the border and what the border cuts there is not larger than the coin
+   can be (a hand holding it), else ``catch``.
 
 Frames outside the window are flagged ``not_in_flight`` (:func:`mark_outside`) and not used.
 """
@@ -36,6 +37,12 @@ from typing import Any
 import numpy as np
 
 from coinvision.measure.types import FrameMeasurement
+
+#: A dark component cut by the border right after the flight, larger than this times π·a²
+#: (a: the median semi-major axis of the flight's last frames; the coin's silhouette, band
+#: included, is at most ≈ 1.15·π·a² for the thickest coins, h/ρ ≤ 0.15), is a hand with the
+#: coin: a catch.
+_HAND_AREA = 1.25
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -235,7 +242,11 @@ def find_flight(measurements: list[FrameMeasurement], *, image_size: tuple[int, 
         r = e.a + 2.0      # the coin's reach, px (its silhouette is within a of the centre)
         near_border = cu - r < 0 or cv - r < 0 or cu + r > width - 1 or cv + r > height - 1
         gone = bool(nxt.flags & {"touches_border", "no_coin"})
-        end = "left_frame" if gone and near_border else "catch"
+        # what the border cuts next is larger than the whole coin could be: the hand with it
+        a_ref = float(np.median([m.rim.ellipse.a for m in tail]))  # type: ignore[union-attr]
+        hand = ("touches_border" in nxt.flags and nxt.outline is not None
+                and nxt.outline[2] > _HAND_AREA * np.pi * a_ref * a_ref)
+        end = "left_frame" if gone and near_border and not hand else "catch"
     return Flight(first.frame, last.frame, float(first.t), float(last.t), end)
 
 

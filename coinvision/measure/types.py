@@ -55,8 +55,11 @@ class FrameMeasurement:
         empty when there is nothing to say.
     outline : tuple of float or None
         Of a frame rejected as ``occluded_or_poor_fit``: the dark outline taken for the coin,
-        its centroid (u, v), px, and area, px² (the flight window follows a coin that moves
-        or turns through such frames, :mod:`coinvision.measure.flight`); None otherwise.
+        as ``touches_border``: the largest dark component cut by the border; its centroid
+        (u, v), px, and area, px² (the flight window follows a coin that moves or turns
+        through poorly fitted frames, and tells a catching hand from the coin leaving the
+        image by the size of what the border cuts, :mod:`coinvision.measure.flight`); None
+        otherwise.
     """
 
     frame: int
