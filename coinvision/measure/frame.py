@@ -150,7 +150,9 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
     (a cast shadow darkens the backdrop by up to about half, and at Otsu's level it can join
     the coin's outline). Only where that second pass is not rejected does it replace the
     first (it sits the pixel outline deeper inside the edge, which the sub-pixel pass
-    mostly but not wholly undoes: ~0.05 px)."""
+    mostly but not wholly undoes: ~0.05 px). Where that is rejected too, a third pass grows
+    the first outline over the coin's rim band (:func:`_grow`), kept where it is neither
+    rejected nor edge-on."""
     out = _measure_once(image, cfg, frame, t, hint, bit_depth, background)
     if background is not None and "occluded_or_poor_fit" in out[0].flags:
         again = _measure_once(image, cfg, frame, t, hint, bit_depth, background,
@@ -160,7 +162,8 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
         if out[0].outline is not None:
             grown = _measure_once(image, cfg, frame, t, hint, bit_depth, background,
                                   grow=_GROW_LEVEL * background.level)
-            if not grown[0].flags & REJECTING_FLAGS:
+            # near edge-on the band is most of the silhouette: grown, it fits too loosely
+            if not grown[0].flags & (REJECTING_FLAGS | {"edge_on"}):
                 return grown
     return out
 
@@ -238,16 +241,14 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
     if isinstance(rim_fit, str):
         return _rejected(frame, t, rim_fit, _outline_moments(found[0]))
     rim, plane, flags = rim_fit.ellipse, rim_fit.plane, set(rim_fit.flags)
-    if background is not None:
-        c = _face_from_ellipse(c, rim, cfg)
-
     inner, inner_pts, white_mask, white, reasons = _inner_disk(c, rim, plane, cfg)
     if inner is None:
         flags.add("inner_missing")
 
     # marker: a mid-grey blob in the black annulus
     ref = white if inner is not None else c.light_mean
-    marker = _measure_marker(c.roi, c.eroded, white_mask, c.dark, ref, cfg, face=plane,
+    face_mask = _face_mask(c, rim, cfg) if background is not None else c.eroded
+    marker = _measure_marker(c.roi, face_mask, white_mask, c.dark, ref, cfg, face=plane,
                              inner=inner)
 
     jobs = _fit_jobs(cfg, rim_fit, inner, inner_pts, c.x0, c.y0)
@@ -370,27 +371,25 @@ def _coin_region(found: tuple[np.ndarray, int, float, float], g8: np.ndarray, gs
     return _Coin(x0, y0, pts, rim_roi, rim_dark, roi, roi8, dark, eroded, hist, light_mean)
 
 
-def _face_from_ellipse(c: _Coin, rim: Ellipse, cfg: MeasureConfig) -> _Coin:
-    """The coin's face region taken from its fitted silhouette ``rim`` (ROI px) instead of
-    the pixel outline: the filled ellipse, its edge band of ``mask_erosion_px`` left out,
-    with its grey histogram and black level in the frame itself.
+def _face_mask(c: _Coin, rim: Ellipse, cfg: MeasureConfig) -> np.ndarray:
+    """The coin's region for the marker search from its fitted silhouette ``rim`` (ROI px)
+    instead of the pixel outline: the filled ellipse, its edge band of ``mask_erosion_px``
+    left out (the outline's own mask where that leaves too few pixels).
 
     Against a textured backdrop the outline found in the flattened frame can cut into the
     coin where the rim band's grey matches the backdrop behind it (a dark wood grain line):
     the band is then split into short pieces inside the outline's mask, which look like the
     marker (a compact mid-grey spot) on a black tails face. The fitted ellipse keeps the
     whole band in the mask, as on a plain wall, where its crescent is told from the marker
-    by its shape. Where the ellipse's mask holds too few pixels the outline's is kept."""
+    by its shape. (The painted disk, well inside the rim, is still looked for in the
+    outline's mask.)"""
     e = max(cfg.mask_erosion_px, 0)
     a, b = rim.a - e, rim.b - e
     if not (a > 1.0 and b > 1.0):
-        return c
+        return c.eroded
     mask = np.zeros(c.roi8.shape, np.uint8)
     cv2.ellipse(mask, ((rim.cx, rim.cy), (2.0 * a, 2.0 * b), math.degrees(rim.theta)), 255, -1)
-    hist = np.empty(256, np.float32)
-    if _masked_hist(c.roi8, mask, hist) < 20:
-        return c
-    return c._replace(eroded=mask, hist=hist)
+    return mask if cv2.countNonZero(mask) >= 20 else c.eroded
 
 
 class _Rim(NamedTuple):
@@ -441,12 +440,14 @@ def _rim_ellipses(c: _Coin, cfg: MeasureConfig, *, drop_outliers: bool) -> _Rim 
         flags.add("face_on")
     thick = cfg.coin_thickness_ratio > 0 and "edge_on" not in flags
     plane, mid_pts = _plane(rim_pts, rim, cfg, thick)
+    r: np.ndarray | None = None    # the residuals of the last plane's points, where known
     if drop_outliers:
         n0 = len(rim_pts)
         for _ in range(2):
-            ok = _inliers(plane, mid_pts if mid_pts is not None else rim_pts, cfg)
+            ok, r = _inliers(plane, mid_pts if mid_pts is not None else rim_pts, cfg)
             if ok.all() or ok.sum() < 0.6 * n0:
                 break
+            r = None
             rim_pts = rim_pts[ok]
             e1 = _first_ellipse(rim_pts)
             if e1 is None:
@@ -455,8 +456,8 @@ def _rim_ellipses(c: _Coin, cfg: MeasureConfig, *, drop_outliers: bool) -> _Rim 
             plane, mid_pts = _plane(rim_pts, rim, cfg, thick,
                                     init=plane if mid_pts is not None else None)
     # residual test: against the thick silhouette's model where the thickness is known
-    why = (_residual_check_ellipse(plane, mid_pts, cfg, "rim (mid-plane)")
-           if mid_pts is not None else _residual_check_ellipse(rim, rim_pts, cfg, "rim"))
+    why = (_residual_check_ellipse(plane, mid_pts, cfg, "rim (mid-plane)", r)
+           if mid_pts is not None else _residual_check_ellipse(rim, rim_pts, cfg, "rim", r))
     if why:
         return why
     return _Rim(rim_pts, rim, plane, mid_pts, frozenset(flags), ratio)

@@ -29,9 +29,12 @@ def _first_ellipse(pts: np.ndarray, method: str = "direct") -> Ellipse | None:
     except cv2.error:
         return None
 
-def _residual_check_ellipse(e: Ellipse, pts: np.ndarray, cfg: MeasureConfig, what: str) -> str:
-    """:func:`_residual_check` for a bare ellipse: the RMS from the same first-order distances."""
-    r = ellipse_residuals(e, pts)
+def _residual_check_ellipse(e: Ellipse, pts: np.ndarray, cfg: MeasureConfig, what: str,
+                            r: np.ndarray | None = None) -> str:
+    """:func:`_residual_check` for a bare ellipse: the RMS from the same first-order
+    distances (``r``: those of ``pts`` from ``e``, if already computed)."""
+    if r is None:
+        r = ellipse_residuals(e, pts)
     rms = math.sqrt(float(r @ r) / max(len(r), 1))
     if rms > cfg.max_rms_px:
         return f"{what} rms {rms:.2f} px > {cfg.max_rms_px}"
@@ -40,13 +43,21 @@ def _residual_check_ellipse(e: Ellipse, pts: np.ndarray, cfg: MeasureConfig, wha
         return f"{what} largest residual {worst:.2f} px > {cfg.max_residual_px}"
     return ""
 
-def _inliers(e: Ellipse, pts: np.ndarray, cfg: MeasureConfig) -> np.ndarray:
-    """Which points lie within 3 robust σ (1.4826·MAD, at least ``max_rms_px``) of ``e``."""
+#: Outline points farther than this many robust σ from the ellipse are outliers
+#: (:func:`_inliers`).
+_OUTLIER_Z = 3.0
+
+
+def _inliers(e: Ellipse, pts: np.ndarray, cfg: MeasureConfig
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Which points lie within ``_OUTLIER_Z`` robust σ (1.4826·MAD, at least
+    ``max_rms_px``) of ``e``, and the points' residuals (:func:`ellipse_residuals`)."""
     r = ellipse_residuals(e, pts)
-    if not len(r) or float(np.max(np.abs(r))) <= cfg.max_rms_px:
-        return np.ones(len(r), dtype=bool)      # the bound is at least max_rms_px
+    a = np.abs(r)
+    if not len(r) or float(a.max()) <= cfg.max_rms_px:
+        return np.ones(len(r), dtype=bool), r      # the bound is at least max_rms_px
     sig = 1.4826 * _median(np.abs(r - _median(r)))
-    return np.abs(r) <= max(3.0 * sig, cfg.max_rms_px)
+    return a <= max(_OUTLIER_Z * sig, cfg.max_rms_px), r
 
 def _median(x: np.ndarray) -> float:
     """numpy's median of a 1-D float array, without its wrapper's cost."""
