@@ -30,7 +30,9 @@ def test_bright_stack_is_the_kth_brightest(k):
     r = bright_rank(k)
     assert r == math.ceil(k / 3)
     expect = np.sort(np.stack(stack), axis=0)[k - r]      # numpy's sort, independent
+    before = [s.copy() for s in stack]
     assert np.array_equal(_bright_stack(stack), expect)
+    assert all(np.array_equal(s, b) for s, b in zip(stack, before))   # inputs kept
 
 
 def test_background_of_a_large_coin_that_moves_little():

@@ -129,20 +129,6 @@ def _median(r: np.ndarray) -> float:
 _BRIGHT_FRACTION = 1.0 / 3.0
 
 
-def _sorted_stack(stack: list[np.ndarray]) -> list[np.ndarray]:
-    """Per-pixel sort of equally shaped uint8 images, darkest first (an odd-even
-    transposition sort with OpenCV's min/max: K² cheap passes instead of numpy's per-pixel
-    partition)."""
-    a = [s.copy() for s in stack]
-    k = len(a)
-    for rnd in range(k):
-        for i in range(rnd % 2, k - 1, 2):
-            lo = cv2.min(a[i], a[i + 1])
-            a[i + 1] = cv2.max(a[i], a[i + 1])
-            a[i] = lo
-    return a
-
-
 def bright_rank(k: int) -> int:
     """How many of ``k`` samples are at least as bright as the background's (the
     ``bright_rank(k)``-th brightest is taken): ⌈k/3⌉, at least 1."""
@@ -150,9 +136,20 @@ def bright_rank(k: int) -> int:
 
 
 def _bright_stack(stack: list[np.ndarray]) -> np.ndarray:
-    """Per-pixel ``bright_rank(K)``-th brightest of K equally shaped uint8 images."""
-    a = _sorted_stack(stack)
-    return a[len(a) - bright_rank(len(a))].astype(np.float32)
+    """Per-pixel ``bright_rank(K)``-th brightest of K equally shaped uint8 images: r = ⌈K/3⌉
+    bubble passes with OpenCV's min/max, each carrying the brightest of the rest to the
+    top (K·r − r(r+1)/2 compare-exchanges instead of a full sort's K(K−1)/2; the last pass
+    keeps only its maxima)."""
+    a = list(stack)            # cv2.min/max return new images: the inputs are kept
+    k, r = len(a), bright_rank(len(a))
+    for p in range(r):
+        top = k - 1 - p          # this pass's brightest ends here
+        for i in range(top):
+            hi = cv2.max(a[i], a[i + 1])
+            if p < r - 1:
+                a[i] = cv2.min(a[i], a[i + 1])
+            a[i + 1] = hi
+    return a[k - r].astype(np.float32)
 
 
 def sample_indices(n: int, k: int) -> list[int]:
