@@ -220,8 +220,11 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
     face8, face_gs = g8, gs      # the coin's face is read in the frame itself
     found: tuple[np.ndarray, int, float, float] | FrameMeasurement | None = None
     if background is not None:   # find the coin and its rim against the static background
-        win = _near_window(hint, g8.shape, cfg) if hint is not None else None
-        if win is not None:      # flattened only around the hint, where it is found there
+        # flattened only around the hint where the coin is found there (not for a grown
+        # outline, which may reach past that part)
+        win = _near_window(hint, g8.shape, cfg) if hint is not None and grow is None \
+            else None
+        if win is not None:
             fg8, fgs = background.flatten(gs, window=win)
             found = _find_coin_near(fg8, cfg, hint, cap=cap)  # type: ignore[arg-type]
             if found is not None:
