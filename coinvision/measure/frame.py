@@ -250,9 +250,13 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
 
     # marker: a mid-grey blob in the black annulus
     ref = white if inner is not None else c.light_mean
-    face_mask = _face_mask(c, rim, cfg) if background is not None else c.eroded
-    marker = _measure_marker(c.roi, face_mask, white_mask, c.dark, ref, cfg, face=plane,
+    marker = _measure_marker(c.roi, c.eroded, white_mask, c.dark, ref, cfg, face=plane,
                              inner=inner)
+    if marker is not None and background is not None:   # confirmed within the silhouette
+        again = _measure_marker(c.roi, _face_mask(c, rim, cfg), white_mask, c.dark, ref, cfg,
+                                face=plane, inner=inner)
+        if again is None or math.hypot(again[0] - marker[0], again[1] - marker[1]) > 1.0:
+            marker = None
 
     jobs = _fit_jobs(cfg, rim_fit, inner, inner_pts, c.x0, c.y0)
     heads: bool | None
@@ -375,9 +379,11 @@ def _coin_region(found: tuple[np.ndarray, int, float, float], g8: np.ndarray, gs
 
 
 def _face_mask(c: _Coin, rim: Ellipse, cfg: MeasureConfig) -> np.ndarray:
-    """The coin's region for the marker search from its fitted silhouette ``rim`` (ROI px)
-    instead of the pixel outline: the filled ellipse, its edge band of ``mask_erosion_px``
-    left out (the outline's own mask where that leaves too few pixels).
+    """The coin's region from its fitted silhouette ``rim`` (ROI px) instead of the pixel
+    outline, to confirm a marker found in the outline's: the filled ellipse, its edge band
+    of ``mask_erosion_px`` left out (the outline's own mask where that leaves too few
+    pixels). A marker is kept only where it is found there too, within 1 px (the
+    outline's marker and its centroid then stand).
 
     Against a textured backdrop the outline found in the flattened frame can cut into the
     coin where the rim band's grey matches the backdrop behind it (a dark wood grain line):
