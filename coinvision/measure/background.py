@@ -112,8 +112,8 @@ class BackgroundModel:
 
 
 def _median(r: np.ndarray) -> float:
-    """The median of a 1-D float array (numpy's, without its wrapper's cost: the mean of the
-    two middle values for an even count)."""
+    """``numpy.median`` of a 1-D float array, to the bit (the mean of the two middle values
+    in the array's own precision for an even count), without its wrapper's cost."""
     n = r.size
     if n == 0:
         return float("nan")
@@ -121,7 +121,7 @@ def _median(r: np.ndarray) -> float:
     if n % 2:
         return float(np.partition(r, h)[h])
     p = np.partition(r, (h - 1, h))
-    return 0.5 * (float(p[h - 1]) + float(p[h]))
+    return float((p[h - 1] + p[h]) / p.dtype.type(2))
 
 
 #: The background must be seen at a pixel in at least this fraction of the sample frames

@@ -462,8 +462,7 @@ def _rim_ellipses(c: _Coin, cfg: MeasureConfig, *, drop_outliers: bool) -> _Rim 
             if e1 is None:
                 return no_fit
             rim = e1
-            plane, mid_pts = _plane(rim_pts, rim, cfg, thick,
-                                    init=plane if mid_pts is not None else None)
+            plane, mid_pts = _plane(rim_pts, rim, cfg, thick)
     # residual test: against the thick silhouette's model where the thickness is known
     why = (_residual_check_ellipse(plane, mid_pts, cfg, "rim (mid-plane)", r)
            if mid_pts is not None else _residual_check_ellipse(rim, rim_pts, cfg, "rim", r))
@@ -472,13 +471,12 @@ def _rim_ellipses(c: _Coin, cfg: MeasureConfig, *, drop_outliers: bool) -> _Rim 
     return _Rim(rim_pts, rim, plane, mid_pts, frozenset(flags), ratio)
 
 
-def _plane(rim_pts: np.ndarray, rim: Ellipse, cfg: MeasureConfig, thick: bool, *,
-           init: Ellipse | None = None) -> tuple[Ellipse, np.ndarray | None]:
+def _plane(rim_pts: np.ndarray, rim: Ellipse, cfg: MeasureConfig, thick: bool
+           ) -> tuple[Ellipse, np.ndarray | None]:
     """The face's plane: the mid-plane ellipse and points of a thick coin's silhouette
-    (:func:`_midplane_ellipse`, from ``init`` if given) where ``thick`` and it converges,
-    else the rim itself."""
+    (:func:`_midplane_ellipse`) where ``thick`` and it converges, else the rim itself."""
     if thick:
-        e_mid = _midplane_ellipse(rim_pts, rim, cfg, init)
+        e_mid = _midplane_ellipse(rim_pts, rim, cfg)
         if e_mid is not None:
             return e_mid, midplane_points(rim_pts, e_mid, 0.5 * cfg.coin_thickness_ratio)
     return rim, None

@@ -60,13 +60,13 @@ def _inliers(e: Ellipse, pts: np.ndarray, cfg: MeasureConfig
     return a <= max(_OUTLIER_Z * sig, cfg.max_rms_px), r
 
 def _median(x: np.ndarray) -> float:
-    """numpy's median of a 1-D float array, without its wrapper's cost."""
+    """``numpy.median`` of a 1-D float array, to the bit, without its wrapper's cost."""
     n = x.size
     h = n // 2
     if n % 2:
         return float(np.partition(x, h)[h])
     p = np.partition(x, (h - 1, h))
-    return 0.5 * (float(p[h - 1]) + float(p[h]))
+    return float((p[h - 1] + p[h]) / p.dtype.type(2))
 
 def _refine(roi: np.ndarray, pts: np.ndarray, inside: float, outside: float | None,
             cfg: MeasureConfig) -> np.ndarray | None:
@@ -148,23 +148,20 @@ def _unthicken(points: np.ndarray, cx: float, cy: float, mu: float, mv: float, h
         out[i, 1] = points[i, 1] - t * mv
 
 
-def _midplane_ellipse(pts: np.ndarray, start: Ellipse, cfg: MeasureConfig,
-                      init: Ellipse | None = None) -> Ellipse | None:
+def _midplane_ellipse(pts: np.ndarray, start: Ellipse, cfg: MeasureConfig) -> Ellipse | None:
     """The mid-plane ellipse by fixed-point iteration of direct fits (ROI coordinates).
 
     Each step un-thickens the outline with the last estimate (:func:`midplane_points`) and
     fits it directly (:func:`_first_ellipse`); the map contracts by ≈ h/ρ per step. Stops
     when no parameter moves by more than ``midplane_tol_px`` (θ counted as a·Δθ, px), or after
-    ``midplane_iterations`` steps. ``init``: a mid-plane estimate to start from instead of
-    the silhouette ``start`` (that of nearly the same points: fewer steps).
+    ``midplane_iterations`` steps.
     """
     k2 = 0.5 * cfg.coin_thickness_ratio
     # start: the silhouette's minor axis is the mid-plane's plus the half-length L/2 of the
     # thickness segment (the major axis is the same), L/2 taken at the silhouette's b/a
     c = start.axis_ratio
     half = k2 * start.a * math.sqrt(max(1.0 - c * c, 0.0))
-    e = init if init is not None else Ellipse(start.cx, start.cy, start.a,
-                                              max(start.b - half, 0.5 * start.b), start.theta)
+    e = Ellipse(start.cx, start.cy, start.a, max(start.b - half, 0.5 * start.b), start.theta)
     p64 = np.ascontiguousarray(pts, dtype=np.float64)
     flat = np.empty_like(p64)          # the un-thickened outline
     for _ in range(cfg.midplane_iterations):
