@@ -171,3 +171,21 @@ def test_catch_near_the_border_by_what_the_border_cuts():
                                 outline=(305.0, 120.0, area)) for k in range(50, 60)]
         fl = find_flight(fly + cut, image_size=SIZE)
         assert (fl.last_frame, fl.end) == (49, end)
+
+
+def test_release_into_edge_on_frames_with_a_poor_fit():
+    # scenes study, combined seed 8 and hand seed 102: after the release the coin is near
+    # edge-on; the run's first frame has a wild edge-on fit (a = 374 px for a 30 px coin),
+    # and the two poorly fitted frames before it move 2 px a frame: the window starts at the
+    # release (frame 15), the coin's size taken from the run (before: 0.03 a = 11 px a frame
+    # counted as at rest, the window started 3 frames late)
+    ms = [_rejected(k, "touches_border") for k in range(15)]
+    ms += [_poor(k, 100.0 + 2.0 * (k - 18), 120.0, 900.0) for k in (15, 16, 17)]
+    wild = Ellipse(100.0, 120.0, 374.0, 5.0, 0.3)
+    ms.append(FrameMeasurement(18, 18 / FPS, rim=EllipseFit(wild, 0.1, np.eye(5) * 1e-6, 100,
+                                                            "direct"),
+                               flags=frozenset({"edge_on"})))
+    ms += [_flying(k, 18) for k in range(19, 60)]
+    ms += [_rejected(k, "touches_border") for k in range(60, 70)]
+    fl = find_flight(ms, image_size=SIZE)
+    assert (fl.first_frame, fl.last_frame, fl.end) == (15, 59, "catch")

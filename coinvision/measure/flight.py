@@ -104,7 +104,7 @@ def _runs(frames: list[int], max_gap: int) -> list[list[int]]:
 
 
 def _flight_extent(seq: list[FrameMeasurement], edge: FrameMeasurement,
-                  cfg: FlightConfig) -> int:
+                  cfg: FlightConfig, a_ref: float) -> int:
     """How many of the frames ``seq``, in order away from the usable frame ``edge`` that
     ends the flight's run (toward the clip's first or last frame), still belong to the
     flight.
@@ -113,7 +113,8 @@ def _flight_extent(seq: list[FrameMeasurement], edge: FrameMeasurement,
     (a clip that starts or ends in flight). Else those up to the last frame through which
     the coin's outline (``FrameMeasurement.outline`` of a frame rejected as a poor fit, or a
     usable frame's rim) is seen moving or turning (its centroid or area, with the thresholds
-    of a coin at rest, :func:`find_flight`), with at most ``max_gap`` frames in a row without
+    of a coin at rest, :func:`find_flight`, for a coin of semi-major axis ``a_ref``, px),
+    with at most ``max_gap`` frames in a row without
     one (the coin lost against a backdrop as dark as itself, or joined for a frame or two to
     the hand that is about to catch it, cut by the border): a thick coin seen near edge-on
     over many frames fails the residual test, as does a coin
@@ -123,7 +124,7 @@ def _flight_extent(seq: list[FrameMeasurement], edge: FrameMeasurement,
             m.usable or m.flags & {"touches_border", "no_coin"} for m in seq):
         return len(seq)
     e = edge.rim.ellipse  # type: ignore[union-attr]
-    disk = np.pi * e.a * e.a
+    disk = np.pi * a_ref * a_ref
 
     def seen(m: FrameMeasurement) -> tuple[float, float, float, int] | None:
         if "touches_border" in m.flags:
@@ -135,7 +136,7 @@ def _flight_extent(seq: list[FrameMeasurement], edge: FrameMeasurement,
 
     def moved(p: tuple[float, float, float, int], q: tuple[float, float, float, int]) -> bool:
         dk = max(abs(q[3] - p[3]), 1)
-        return bool(np.hypot(q[0] - p[0], q[1] - p[1]) / dk >= cfg.static_fraction * e.a
+        return bool(np.hypot(q[0] - p[0], q[1] - p[1]) / dk >= cfg.static_fraction * a_ref
                     or abs(q[2] - p[2]) / disk / dk >= cfg.static_ratio)
 
     obs = [seen(m) for m in seq]
@@ -213,12 +214,16 @@ def find_flight(measurements: list[FrameMeasurement], *, image_size: tuple[int, 
     # a clip that starts (ends) in flight: the rejected frames before (after) the run, none
     # of them cut by the border (a hand reaching in, the coin leaving), belong to it if they
     # are a few, or if the coin's outline is seen moving or turning through them
+    # the coin's size for the thresholds: the run's median semi-major axis (an edge-on
+    # frame's fit at either end can be far off)
+    clear_a = [major[i] for i in best if "edge_on" not in use[i].flags]
+    a_ref = float(np.median(clear_a if clear_a else [major[i] for i in best]))
     before = [m for m in measurements if m.frame < first.frame][::-1]
-    k = _flight_extent(before, first, cfg)
+    k = _flight_extent(before, first, cfg, a_ref)
     if k:
         first = before[k - 1]
     tail_after = [m for m in measurements if m.frame > last.frame]
-    k = _flight_extent(tail_after, last, cfg)
+    k = _flight_extent(tail_after, last, cfg, a_ref)
     if k:
         last = tail_after[k - 1]
     after = [m for m in measurements if m.frame > last.frame]
