@@ -189,3 +189,15 @@ def test_release_into_edge_on_frames_with_a_poor_fit():
     ms += [_rejected(k, "touches_border") for k in range(60, 70)]
     fl = find_flight(ms, image_size=SIZE)
     assert (fl.first_frame, fl.last_frame, fl.end) == (15, 59, "catch")
+
+
+def test_outline_stalling_for_one_step_is_still_flight():
+    # scenes study, desk seed 2: the coin's outline, half merged with a dark object, barely
+    # moves between frames 68 and 69 (0.8 px, 17 px² for a 46 px coin) and moves on to the
+    # clip's end at 70: one still step is not a coin at rest (before: the window ended at 67)
+    ms = [_flying(k, 0) for k in range(61)]
+    for k in range(61, 71):
+        j = 68 if k == 69 else k          # frame 69 repeats frame 68's outline
+        ms.append(_poor(k, 100.0 + 2.0 * j, 120.0, 2000.0 + 40.0 * j))
+    fl = find_flight(ms, image_size=SIZE)
+    assert (fl.first_frame, fl.last_frame, fl.end) == (0, 70, "clip_end")

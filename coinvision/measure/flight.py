@@ -149,11 +149,18 @@ def _flight_extent(seq: list[FrameMeasurement], edge: FrameMeasurement,
                 break
             continue
         lost = 0
-        # moving since the frame toward the run and, where the next frame outward shows the
-        # coin, until that one (the held pose just before the release moved only once)
-        nxt = obs[i + 1] if i + 1 < len(obs) else None
-        if not moved(prev, o) or (nxt is not None and not moved(o, nxt)):
-            break
+        # at rest from here on: still over the next two steps outward (the held pose just
+        # before the release moved only once, into the flight; a flying coin's outline can
+        # stall for one step); the clip's last frame: moved since the frame toward the run
+        if i + 1 == len(obs):
+            if not moved(prev, o):
+                break
+        else:
+            nxt = obs[i + 1]
+            nxt2 = obs[i + 2] if i + 2 < len(obs) else None
+            if nxt is not None and not moved(o, nxt) and (
+                    nxt2 is None or not moved(nxt, nxt2)):
+                break
         prev = o
         n = i + 1
     return n
