@@ -195,8 +195,8 @@ def test_outline_stalling_for_one_step_is_still_flight():
     # scenes study, desk seed 2: the coin's outline, half merged with a dark object, barely
     # moves between frames 68 and 69 (0.8 px, 17 px² for a 46 px coin) and moves on to the
     # clip's end at 70: one still step is not a coin at rest (before: the window ended at 67)
-    ms = [_flying(k, 0) for k in range(61)]
-    for k in range(61, 71):
+    ms = [_flying(k, 0) for k in range(56)]
+    for k in range(56, 71):               # more than max_gap poorly fitted frames
         j = 68 if k == 69 else k          # frame 69 repeats frame 68's outline
         ms.append(_poor(k, 100.0 + 2.0 * j, 120.0, 2000.0 + 40.0 * j))
     fl = find_flight(ms, image_size=SIZE)
