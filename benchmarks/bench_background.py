@@ -17,6 +17,10 @@ frames (the choice's fixed cost is spread over the clip: longer clips pay less p
 Interleaved, best of rounds.
 
     python benchmarks/bench_background.py [--frames 100 400] [--rounds 3] [--size 320x240]
+                                          [--clock wall|cpu]
+
+``--clock cpu`` times with the process's CPU time instead of the wall clock (on a machine
+shared with other work the wall clock's ratios vary by ±15% from run to run).
 """
 
 from __future__ import annotations
@@ -67,7 +71,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, nargs="+", default=[100, 400])
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--size", default="320x240")
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall")
     args = ap.parse_args(argv)
+    clock = time.perf_counter if args.clock == "wall" else time.process_time
     cv2.setNumThreads(1)
     w, h = (int(x) for x in args.size.lower().split("x"))
     cfg_off, cfg = MeasureConfig(background="off"), MeasureConfig()
@@ -80,23 +86,23 @@ def main(argv: list[str] | None = None) -> int:
                 "plain_model": np.inf}
         forced = MeasureConfig(background="model")
         for _ in range(args.rounds):
-            t0 = time.perf_counter()
+            t0 = clock()
             measure_frames(iter(plain), cfg_off)
-            best["plain"] = min(best["plain"], time.perf_counter() - t0)
-            t0 = time.perf_counter()
+            best["plain"] = min(best["plain"], clock() - t0)
+            t0 = clock()
             measure_frames(iter(wood), cfg_off)
-            best["wood"] = min(best["wood"], time.perf_counter() - t0)
-            t0 = time.perf_counter()
+            best["wood"] = min(best["wood"], clock() - t0)
+            t0 = clock()
             ch = choose_segmentation(wood, cfg)
-            t1 = time.perf_counter()
+            t1 = clock()
             measure_frames(iter(wood), cfg, background=ch.model)
-            best["model"] = min(best["model"], time.perf_counter() - t0)
+            best["model"] = min(best["model"], clock() - t0)
             best["choice"] = min(best["choice"], t1 - t0)
             assert ch.method == "background", ch.reason
-            t0 = time.perf_counter()
+            t0 = clock()
             chp = choose_segmentation(plain, forced)
             measure_frames(iter(plain), forced, background=chp.model)
-            best["plain_model"] = min(best["plain_model"], time.perf_counter() - t0)
+            best["plain_model"] = min(best["plain_model"], clock() - t0)
         ms = {k: 1e3 * v / n for k, v in best.items()}
         print(f"{n:6d} {ms['plain']:14.3f} {ms['plain_model']:11.3f} {ms['wood']:8.3f} "
               f"{ms['model']:10.3f} {1e3 * best['choice']:11.1f} "
