@@ -91,3 +91,113 @@ def test_cli_no_flight_found_is_exit_1(tmp_path, capsys):
     assert main([str(tmp_path / "still"), "--no-plots", "--out", str(tmp_path / "o")]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no flight found" in err[0]
+
+
+def _poor(k: int, u: float, v: float, area: float, flag: str = "occluded_or_poor_fit"):
+    """A frame rejected as a poor fit whose dark outline is at (u, v) with this area."""
+    return FrameMeasurement(k, k / FPS, flags=frozenset({flag}), outline=(u, v, area))
+
+
+def test_clip_starting_and_ending_near_edge_on_is_flight():
+    # scenes study, plain seed 8: a thick coin near edge-on fails the residual test for the
+    # clip's first 13 and last 11 frames (more than max_gap): its outline, moving 2 px a
+    # frame, says they are still the flight (before: the window was 13-53 of 0-64)
+    ms = [_poor(k, 100.0 + 2.0 * (k - 13), 120.0, 900.0 + 40 * (k % 3)) for k in range(13)]
+    ms += [_flying(k, 13, u0=100.0) for k in range(13, 54)]
+    ms += [_poor(k, 100.0 + 2.0 * (k - 13), 120.0, 900.0 + 40 * (k % 3)) for k in range(54, 65)]
+    fl = find_flight(ms, image_size=SIZE)
+    assert (fl.first_frame, fl.last_frame, fl.end) == (0, 64, "clip_end")
+    # without outlines (as before) the window stays on the measured frames
+    bare = [_rejected(m.frame) if m.outline else m for m in ms]
+    fl = find_flight(bare, image_size=SIZE)
+    assert (fl.first_frame, fl.last_frame) == (13, 53)
+
+
+def test_poorly_fitted_coin_at_rest_is_not_flight():
+    # a coin held still inside the image (the hand's blob spoils the fit: no rim) before the
+    # release, and lying still after the catch: its outline does not move, so those frames
+    # stay outside the window, however many
+    ms = [_poor(k, 100.0 + 0.05 * (k % 2), 150.0, 5000.0) for k in range(20)]
+    ms += [_flying(k, 20) for k in range(20, 50)]
+    ms += [_poor(k, 162.0, 150.0, 5000.0 + 2.0 * (k % 2)) for k in range(50, 70)]
+    fl = find_flight(ms, image_size=SIZE)
+    assert fl.first_frame in (20, 21) and fl.last_frame in (49, 50)
+    assert fl.end == "catch"
+
+
+def test_coin_lost_on_a_dark_object_for_a_few_frames_is_still_flight():
+    # scenes study, desk seed 2: after frame 36 the coin crosses a dark object as dark as
+    # itself: poor fits, two frames with no coin at all, then poor fits and one measured
+    # frame up to the clip's end; the outline moves throughout: the flight ends at the clip's
+    # end (before: a catch at frame 36 of 70)
+    ms = [_flying(k, 0) for k in range(37)]
+    for k in range(37, 71):
+        u = 100.0 + 2.0 * k
+        if k in (50, 51):
+            ms.append(_rejected(k, "no_coin"))
+        elif k == 60:
+            ms.append(_flying(k, 0))
+        else:
+            ms.append(_poor(k, u, 120.0, 2000.0 + 30.0 * (k % 4)))
+    fl = find_flight(ms, image_size=SIZE)
+    assert (fl.first_frame, fl.last_frame, fl.end) == (0, 70, "clip_end")
+    # the coin lost for more than max_gap frames up to the end: not followed, a catch
+    cut = ms[:50] + [_rejected(k, "no_coin") for k in range(50, 71)]
+    fl = find_flight(cut, image_size=SIZE)
+    assert fl.last_frame == 49 and fl.end == "catch"
+
+
+def test_coin_grazing_the_catching_hand_for_a_frame_is_still_flight():
+    # scenes study, combined seed 12: in frame 73 the coin's outline joins the hand about to
+    # catch it (cut by the border), in 74-75 it is free again (poor fits, moving), from 76
+    # it is held: the flight ends at 75 (before: at 72)
+    ms = [_flying(k, 0) for k in range(69)]
+    ms += [_poor(k, 100.0 + 2.0 * k, 120.0, 2000.0 + 30.0 * (k % 4)) for k in range(69, 73)]
+    ms += [_rejected(73, "touches_border")]
+    ms += [_poor(k, 100.0 + 2.0 * k, 120.0, 2000.0 + 30.0 * (k % 4)) for k in (74, 75)]
+    ms += [_rejected(k, "touches_border") for k in range(76, 92)]
+    fl = find_flight(ms, image_size=SIZE)
+    assert (fl.first_frame, fl.last_frame, fl.end) == (0, 75, "catch")
+
+
+def test_catch_near_the_border_by_what_the_border_cuts():
+    # the coin (a = 30 px) flies to the right border; next the border cuts a dark component:
+    # the coin itself leaving (at most its own silhouette, <= pi a^2 = 2827 px^2) is
+    # left_frame; a hand holding it (5000 px^2, more than the coin could be) is a catch
+    # (scenes study, combined seeds 11 and 13: catches near the border were left_frame)
+    fly = [_flying(k, 0, u0=200.0) for k in range(50)]      # reaches u = 298 (+ a = 30)
+    for area, end in ((1800.0, "left_frame"), (5000.0, "catch")):
+        cut = [FrameMeasurement(k, k / FPS, flags=frozenset({"touches_border"}),
+                                outline=(305.0, 120.0, area)) for k in range(50, 60)]
+        fl = find_flight(fly + cut, image_size=SIZE)
+        assert (fl.last_frame, fl.end) == (49, end)
+
+
+def test_release_into_edge_on_frames_with_a_poor_fit():
+    # scenes study, combined seed 8 and hand seed 102: after the release the coin is near
+    # edge-on; the run's first frame has a wild edge-on fit (a = 374 px for a 30 px coin),
+    # and the two poorly fitted frames before it move 2 px a frame: the window starts at the
+    # release (frame 15), the coin's size taken from the run (before: 0.03 a = 11 px a frame
+    # counted as at rest, the window started 3 frames late)
+    ms = [_rejected(k, "touches_border") for k in range(15)]
+    ms += [_poor(k, 100.0 + 2.0 * (k - 18), 120.0, 900.0) for k in (15, 16, 17)]
+    wild = Ellipse(100.0, 120.0, 374.0, 5.0, 0.3)
+    ms.append(FrameMeasurement(18, 18 / FPS, rim=EllipseFit(wild, 0.1, np.eye(5) * 1e-6, 100,
+                                                            "direct"),
+                               flags=frozenset({"edge_on"})))
+    ms += [_flying(k, 18) for k in range(19, 60)]
+    ms += [_rejected(k, "touches_border") for k in range(60, 70)]
+    fl = find_flight(ms, image_size=SIZE)
+    assert (fl.first_frame, fl.last_frame, fl.end) == (15, 59, "catch")
+
+
+def test_outline_stalling_for_one_step_is_still_flight():
+    # scenes study, desk seed 2: the coin's outline, half merged with a dark object, barely
+    # moves between frames 68 and 69 (0.8 px, 17 px² for a 46 px coin) and moves on to the
+    # clip's end at 70: one still step is not a coin at rest (before: the window ended at 67)
+    ms = [_flying(k, 0) for k in range(56)]
+    for k in range(56, 71):               # more than max_gap poorly fitted frames
+        j = 68 if k == 69 else k          # frame 69 repeats frame 68's outline
+        ms.append(_poor(k, 100.0 + 2.0 * j, 120.0, 2000.0 + 40.0 * j))
+    fl = find_flight(ms, image_size=SIZE)
+    assert (fl.first_frame, fl.last_frame, fl.end) == (0, 70, "clip_end")

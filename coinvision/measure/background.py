@@ -77,39 +77,56 @@ class BackgroundModel:
         """A frame's global gain against the background: the median of frame / background
         over a grid of pixels every 8 px (the coin covers too few of them to move it)."""
         g = grey[_GAIN_STEP // 2::_GAIN_STEP, _GAIN_STEP // 2::_GAIN_STEP]
-        r = g.astype(np.float32) * self._grid_inv
-        return max(float(np.median(r)), 1e-3)
+        r = (g.astype(np.float32) * self._grid_inv).ravel()
+        return max(_median(r), 1e-3)
 
-    def flatten(self, grey: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def flatten(self, grey: np.ndarray, *, window: tuple[int, int, int, int] | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
         """The frame flattened against the background: (8-bit image, float32 image).
 
         level · frame / (gain · background): the background maps to ``level``, the coin to
-        its own grey in proportion to the light behind it.
+        its own grey in proportion to the light behind it. With ``window`` (u0, v0, u1, v1),
+        px, only that part of the images is computed (the rest is left undefined: the
+        caller reads only inside it); the gain is still the whole frame's.
         """
-        g = self.gain(grey)
-        src = grey if grey.dtype == np.float32 else grey.astype(np.float32)
-        flat = cv2.multiply(src, self._inv, scale=1.0 / g)
-        g8 = cv2.convertScaleAbs(flat)
+        scale = 1.0 / self.gain(grey)
+        if window is None:
+            flat = self._divide(grey, self._inv, scale)
+            return cv2.convertScaleAbs(flat), flat
+        u0, v0, u1, v1 = window
+        flat = np.empty(grey.shape, np.float32)
+        g8 = np.empty(grey.shape, np.uint8)
+        part = self._divide(grey[v0:v1, u0:u1], self._inv[v0:v1, u0:u1], scale)
+        flat[v0:v1, u0:u1] = part
+        g8[v0:v1, u0:u1] = cv2.convertScaleAbs(part)
         return g8, flat
+
+    @staticmethod
+    def _divide(grey: np.ndarray, inv: np.ndarray, scale: float) -> np.ndarray:
+        """grey · inv · scale as float32 (an 8-bit frame converted on the fly)."""
+        if grey.dtype == np.float32:
+            return cv2.multiply(grey, inv, scale=scale)
+        if grey.dtype == np.uint8:
+            return cv2.multiply(grey, inv, scale=scale, dtype=cv2.CV_32F)
+        return cv2.multiply(grey.astype(np.float32), inv, scale=scale)
+
+
+def _median(r: np.ndarray) -> float:
+    """``numpy.median`` of a 1-D float array, to the bit (the mean of the two middle values
+    in the array's own precision for an even count), without its wrapper's cost."""
+    n = r.size
+    if n == 0:
+        return float("nan")
+    h = n // 2
+    if n % 2:
+        return float(np.partition(r, h)[h])
+    p = np.partition(r, (h - 1, h))
+    return float((p[h - 1] + p[h]) / p.dtype.type(2))
 
 
 #: The background must be seen at a pixel in at least this fraction of the sample frames
 #: (:func:`estimate_background`): the dark coin may cover it in all the others.
 _BRIGHT_FRACTION = 1.0 / 3.0
-
-
-def _sorted_stack(stack: list[np.ndarray]) -> list[np.ndarray]:
-    """Per-pixel sort of equally shaped uint8 images, darkest first (an odd-even
-    transposition sort with OpenCV's min/max: K² cheap passes instead of numpy's per-pixel
-    partition)."""
-    a = [s.copy() for s in stack]
-    k = len(a)
-    for rnd in range(k):
-        for i in range(rnd % 2, k - 1, 2):
-            lo = cv2.min(a[i], a[i + 1])
-            a[i + 1] = cv2.max(a[i], a[i + 1])
-            a[i] = lo
-    return a
 
 
 def bright_rank(k: int) -> int:
@@ -119,9 +136,20 @@ def bright_rank(k: int) -> int:
 
 
 def _bright_stack(stack: list[np.ndarray]) -> np.ndarray:
-    """Per-pixel ``bright_rank(K)``-th brightest of K equally shaped uint8 images."""
-    a = _sorted_stack(stack)
-    return a[len(a) - bright_rank(len(a))].astype(np.float32)
+    """Per-pixel ``bright_rank(K)``-th brightest of K equally shaped uint8 images: r = ⌈K/3⌉
+    bubble passes with OpenCV's min/max, each carrying the brightest of the rest to the
+    top (K·r − r(r+1)/2 compare-exchanges instead of a full sort's K(K−1)/2; the last pass
+    keeps only its maxima)."""
+    a = list(stack)            # cv2.min/max return new images: the inputs are kept
+    k, r = len(a), bright_rank(len(a))
+    for p in range(r):
+        top = k - 1 - p          # this pass's brightest ends here
+        for i in range(top):
+            hi = cv2.max(a[i], a[i + 1])
+            if p < r - 1:
+                a[i] = cv2.min(a[i], a[i + 1])
+            a[i + 1] = hi
+    return a[k - r].astype(np.float32)
 
 
 def sample_indices(n: int, k: int) -> list[int]:

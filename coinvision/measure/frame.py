@@ -150,18 +150,58 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
     (a cast shadow darkens the backdrop by up to about half, and at Otsu's level it can join
     the coin's outline). Only where that second pass is not rejected does it replace the
     first (it sits the pixel outline deeper inside the edge, which the sub-pixel pass
-    mostly but not wholly undoes: ~0.05 px)."""
+    mostly but not wholly undoes: ~0.05 px). Where that is rejected too, a third pass grows
+    the first outline over the coin's rim band (:func:`_grow`), kept where it is neither
+    rejected nor edge-on."""
     out = _measure_once(image, cfg, frame, t, hint, bit_depth, background)
     if background is not None and "occluded_or_poor_fit" in out[0].flags:
         again = _measure_once(image, cfg, frame, t, hint, bit_depth, background,
                               cap=int(0.5 * background.level))
         if not again[0].flags & REJECTING_FLAGS:
             return again
+        if out[0].outline is not None:
+            grown = _measure_once(image, cfg, frame, t, hint, bit_depth, background,
+                                  grow=_GROW_LEVEL * background.level)
+            # near edge-on the band is most of the silhouette: grown, it fits too loosely
+            if not grown[0].flags & (REJECTING_FLAGS | {"edge_on"}):
+                return grown
     return out
+
+
+#: Against a background model, the coin's grey rim band is looked for (:func:`_grow`) where
+#: the flattened frame is below this fraction of the flattened backdrop's level.
+_GROW_LEVEL = 0.8
+
+
+def _grow(cnt: np.ndarray, g8: np.ndarray, level: float, cfg: MeasureConfig) -> np.ndarray:
+    """The coin's outline grown over its rim band, frame px.
+
+    The flattened frame divides the band's grey by the backdrop behind it: in front of a
+    light part of a brick wall it falls above Otsu's level and is left out of the outline,
+    in front of a darker part it is kept, and the outline then jumps between the face's
+    edge and the band's (up to the band's width, (h/ρ)·a, px), which no ellipse fits. Here
+    the outline's region is grown, by at most that width, into the pixels darker than
+    ``level`` (the band darkens any backdrop to well under it; a cast shadow further away
+    is not reached), and the largest outer outline of the result returned."""
+    (_, _), (d1, d2), _ = cv2.minAreaRect(cnt)
+    k = math.ceil(0.5 * max(d1, d2) * cfg.coin_thickness_ratio) + 1
+    h_img, w_img = g8.shape
+    x, y, w, h = cv2.boundingRect(cnt)
+    x0, y0 = max(x - k - 1, 0), max(y - k - 1, 0)
+    x1, y1 = min(x + w + k + 1, w_img), min(y + h + k + 1, h_img)
+    mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    cv2.drawContours(mask, [cnt - np.array([x0, y0], np.int32)], -1, 255, -1)
+    reach = cv2.dilate(mask, _disk(k))
+    dark = cv2.threshold(g8[y0:y1, x0:x1], int(level), 255, cv2.THRESH_BINARY_INV)[1]
+    mask = cv2.bitwise_or(mask, cv2.bitwise_and(reach, dark))
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE,
+                                   offset=(x0, y0))
+    return max(contours, key=cv2.contourArea) if contours else cnt
 
 def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
                   hint: Ellipse | None, bit_depth: int | None = None,
-                  background: BackgroundModel | None = None, cap: int | None = None
+                  background: BackgroundModel | None = None, cap: int | None = None,
+                  grow: float | None = None
                   ) -> tuple[FrameMeasurement, list[_Job], Ellipse | None]:
     """:func:`measure_frame` up to its fits: the measurement without them, the fits to make
     (:func:`_apply_refinements`) and the rim's algebraic ellipse in the frame (or None for a
@@ -178,18 +218,32 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
                                 reason="no image (frame could not be read)"), [], None
     g8, gs = _grey(image, bit_depth)
     face8, face_gs = g8, gs      # the coin's face is read in the frame itself
+    found: tuple[np.ndarray, int, float, float] | FrameMeasurement | None = None
     if background is not None:   # find the coin and its rim against the static background
-        g8, gs = background.flatten(gs)
-    found = _locate(g8, cfg, hint, cap, frame, t)
+        # flattened only around the hint where the coin is found there (not for a grown
+        # outline, which may reach past that part)
+        win = _near_window(hint, g8.shape, cfg) if hint is not None and grow is None \
+            else None
+        if win is not None:
+            fg8, fgs = background.flatten(gs, window=win)
+            found = _find_coin_near(fg8, cfg, hint, cap=cap)  # type: ignore[arg-type]
+            if found is not None:
+                g8, gs = fg8, fgs
+        if found is None:
+            g8, gs = background.flatten(gs)
+            found = _locate(g8, cfg, None if win is not None else hint, cap, frame, t)
+    else:
+        found = _locate(g8, cfg, hint, cap, frame, t)
     if isinstance(found, FrameMeasurement):
         return found, [], None
+    if grow is not None:        # the outline grown over the rim band (_grow)
+        found = (_grow(found[0], g8, grow, cfg), *found[1:])
     c = _coin_region(found, g8, gs, face8, face_gs, cfg, separate_face=background is not None)
 
     rim_fit = _rim_ellipses(c, cfg, drop_outliers=background is not None)
     if isinstance(rim_fit, str):
-        return _rejected(frame, t, rim_fit)
+        return _rejected(frame, t, rim_fit, _outline_moments(found[0]))
     rim, plane, flags = rim_fit.ellipse, rim_fit.plane, set(rim_fit.flags)
-
     inner, inner_pts, white_mask, white, reasons = _inner_disk(c, rim, plane, cfg)
     if inner is None:
         flags.add("inner_missing")
@@ -198,6 +252,11 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
     ref = white if inner is not None else c.light_mean
     marker = _measure_marker(c.roi, c.eroded, white_mask, c.dark, ref, cfg, face=plane,
                              inner=inner)
+    if marker is not None and background is not None:   # confirmed within the silhouette
+        again = _measure_marker(c.roi, _face_mask(c, rim, cfg), white_mask, c.dark, ref, cfg,
+                                face=plane, inner=inner)
+        if again is None or math.hypot(again[0] - marker[0], again[1] - marker[1]) > 1.0:
+            marker = None
 
     jobs = _fit_jobs(cfg, rim_fit, inner, inner_pts, c.x0, c.y0)
     heads: bool | None
@@ -211,6 +270,23 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
     m = FrameMeasurement(frame, t, marker_uv=marker_uv, heads_visible=heads,
                          flags=frozenset(flags), reason="; ".join(reasons))
     return m, jobs, _shift_ellipse(rim, c.x0, c.y0)
+
+
+def _near_window(hint: Ellipse, shape: tuple[int, int], cfg: MeasureConfig
+                 ) -> tuple[int, int, int, int] | None:
+    """(u0, v0, u1, v1), px: the part of the frame that :func:`_find_coin_near`'s crop about
+    ``hint`` and the region of interest around an outline found in it read (the crop and
+    the profiles' margin, :func:`_coin_region`), or None where there is no such crop."""
+    if cfg.threshold != "otsu" or not hint.a > 0:
+        return None
+    h_img, w_img = shape
+    r = hint.a * (1.0 + cfg.coin_thickness_ratio + cfg.hint_margin) + cfg.hint_pad_px
+    m = math.ceil(cfg.profile_half_width_px) + 3
+    u0, v0 = max(int(hint.cx - r) - m, 0), max(int(hint.cy - r) - m, 0)
+    u1, v1 = min(int(hint.cx + r) + 2 + m, w_img), min(int(hint.cy + r) + 2 + m, h_img)
+    if u1 - u0 < 8 or v1 - v0 < 8:
+        return None
+    return u0, v0, u1, v1
 
 
 def _locate(g8: np.ndarray, cfg: MeasureConfig, hint: Ellipse | None, cap: int | None,
@@ -233,8 +309,17 @@ def _locate(g8: np.ndarray, cfg: MeasureConfig, hint: Ellipse | None, cap: int |
                                        f"{light_mean:.0f} differ by < {cfg.min_contrast}")
     cnt, flag, reason = _find_coin(g8, cfg, thr)
     if cnt is None or flag:
-        return FrameMeasurement(frame, t, flags=frozenset({flag}), reason=reason)
+        return FrameMeasurement(frame, t, flags=frozenset({flag}), reason=reason,
+                                outline=_outline_moments(cnt) if cnt is not None else None)
     return cnt, thr, dark_mean, light_mean
+
+
+def _outline_moments(cnt: np.ndarray) -> tuple[float, float, float] | None:
+    """(centroid u, v, px; area, px²) of a pixel outline (FrameMeasurement ``outline``)."""
+    mo = cv2.moments(cnt)
+    if not mo["m00"] > 0:
+        return None
+    return (float(mo["m10"] / mo["m00"]), float(mo["m01"] / mo["m00"]), float(mo["m00"]))
 
 
 class _Coin(NamedTuple):
@@ -293,6 +378,29 @@ def _coin_region(found: tuple[np.ndarray, int, float, float], g8: np.ndarray, gs
     return _Coin(x0, y0, pts, rim_roi, rim_dark, roi, roi8, dark, eroded, hist, light_mean)
 
 
+def _face_mask(c: _Coin, rim: Ellipse, cfg: MeasureConfig) -> np.ndarray:
+    """The coin's region from its fitted silhouette ``rim`` (ROI px) instead of the pixel
+    outline, to confirm a marker found in the outline's: the filled ellipse, its edge band
+    of ``mask_erosion_px`` left out (the outline's own mask where that leaves too few
+    pixels). A marker is kept only where it is found there too, within 1 px (the
+    outline's marker and its centroid then stand).
+
+    Against a textured backdrop the outline found in the flattened frame can cut into the
+    coin where the rim band's grey matches the backdrop behind it (a dark wood grain line):
+    the band is then split into short pieces inside the outline's mask, which look like the
+    marker (a compact mid-grey spot) on a black tails face. The fitted ellipse keeps the
+    whole band in the mask, as on a plain wall, where its crescent is told from the marker
+    by its shape. (The painted disk, well inside the rim, is still looked for in the
+    outline's mask.)"""
+    e = max(cfg.mask_erosion_px, 0)
+    a, b = rim.a - e, rim.b - e
+    if not (a > 1.0 and b > 1.0):
+        return c.eroded
+    mask = np.zeros(c.roi8.shape, np.uint8)
+    cv2.ellipse(mask, ((rim.cx, rim.cy), (2.0 * a, 2.0 * b), math.degrees(rim.theta)), 255, -1)
+    return mask if cv2.countNonZero(mask) >= 20 else c.eroded
+
+
 class _Rim(NamedTuple):
     """The rim's edge ``points`` and their direct fit ``ellipse``, the face's ``plane``
     ellipse and the ``mid_points`` it fits (or None: the plane is the rim), ROI px; the
@@ -341,12 +449,14 @@ def _rim_ellipses(c: _Coin, cfg: MeasureConfig, *, drop_outliers: bool) -> _Rim 
         flags.add("face_on")
     thick = cfg.coin_thickness_ratio > 0 and "edge_on" not in flags
     plane, mid_pts = _plane(rim_pts, rim, cfg, thick)
+    r: np.ndarray | None = None    # the residuals of the last plane's points, where known
     if drop_outliers:
         n0 = len(rim_pts)
         for _ in range(2):
-            ok = _inliers(plane, mid_pts if mid_pts is not None else rim_pts, cfg)
+            ok, r = _inliers(plane, mid_pts if mid_pts is not None else rim_pts, cfg)
             if ok.all() or ok.sum() < 0.6 * n0:
                 break
+            r = None
             rim_pts = rim_pts[ok]
             e1 = _first_ellipse(rim_pts)
             if e1 is None:
@@ -354,8 +464,8 @@ def _rim_ellipses(c: _Coin, cfg: MeasureConfig, *, drop_outliers: bool) -> _Rim 
             rim = e1
             plane, mid_pts = _plane(rim_pts, rim, cfg, thick)
     # residual test: against the thick silhouette's model where the thickness is known
-    why = (_residual_check_ellipse(plane, mid_pts, cfg, "rim (mid-plane)")
-           if mid_pts is not None else _residual_check_ellipse(rim, rim_pts, cfg, "rim"))
+    why = (_residual_check_ellipse(plane, mid_pts, cfg, "rim (mid-plane)", r)
+           if mid_pts is not None else _residual_check_ellipse(rim, rim_pts, cfg, "rim", r))
     if why:
         return why
     return _Rim(rim_pts, rim, plane, mid_pts, frozenset(flags), ratio)
@@ -427,10 +537,11 @@ def _fit_jobs(cfg: MeasureConfig, rim: _Rim, inner: Ellipse | None,
     return jobs
 
 
-def _rejected(frame: int, t: float, reason: str
+def _rejected(frame: int, t: float, reason: str,
+              outline: tuple[float, float, float] | None = None
               ) -> tuple[FrameMeasurement, list[_Job], None]:
     return FrameMeasurement(frame, t, flags=frozenset({"occluded_or_poor_fit"}),
-                            reason=reason), [], None
+                            reason=reason, outline=outline), [], None
 
 def _apply_refinements(items: list[tuple[FrameMeasurement, list[_Job]]]
                        ) -> list[FrameMeasurement]:
