@@ -14,7 +14,16 @@ temporary directory, and, failing that, compiles without a cache (each run then 
 the kernels it calls; a warning says so once): a run never fails because the cache cannot be
 written.
 
-Start-up. Loading the first cached kernel into a process costs more than the others
+Start-up. numba is imported when a kernel is first called (or its dispatcher's attributes
+are first read), not when a module defines one: a process that calls no kernel (``--help``,
+an input error, the tables) never pays numba's import (≈ 0.4 s). At that first call, every
+kernel of the same module becomes its numba dispatcher at once, and the module's own names
+are rebound to the dispatchers: a kernel calling another kernel of its module (its global
+name) is then compiled against the callee's dispatcher, as with a plain ``numba.njit``, and
+the module's calls go straight to numba. A kernel calls only kernels of its own module (the
+disk cache is keyed by the kernel's own file).
+
+Loading the first cached kernel into a process costs more than the others
 (numba sets up its compiler: its typing registries, LLVM, and the BLAS check that imports
 ``scipy.linalg``); :func:`warm_up` pays that, and loads the kernels that declared an example
 call (``kernel(warm=...)``), so that the batch's workers, forked after it, start with all of
@@ -30,11 +39,10 @@ import logging
 import os
 import stat
 import tempfile
+import threading
 import time
 from collections.abc import Callable
 from typing import Any, TypeVar
-
-import numba
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -55,7 +63,7 @@ _uncached_warned = False
 
 def kernel(fn: F | None = None, /, *, warm: Callable[[Any], Any] | None = None,
            **options: Any) -> Any:
-    """Compile ``fn`` with numba's ``njit`` and the project's options.
+    """Compile ``fn`` with numba's ``njit`` and the project's options, at its first call.
 
     Parameters
     ----------
@@ -72,24 +80,91 @@ def kernel(fn: F | None = None, /, *, warm: Callable[[Any], Any] | None = None,
 
     Returns
     -------
-    The compiled dispatcher (or a decorator, when ``fn`` is not given).
+    Kernel
+        The kernel (a :class:`Kernel`, calling its numba dispatcher; a decorator when ``fn``
+        is not given).
     """
     opts = {**KERNEL_OPTIONS, **options}
 
-    def make(f: Callable[..., Any]) -> Any:
+    def make(f: Callable[..., Any]) -> Kernel:
         global made
-        dispatcher = _njit(f, opts)
+        k = Kernel(f, opts)
         made += 1
         if warm is not None:
-            WARM_CALLS.append(lambda: warm(dispatcher))
-        return dispatcher
+            WARM_CALLS.append(lambda: warm(k))
+        return k
 
     if fn is None:
         return make
     return make(fn)
 
 
+_make_lock = threading.RLock()
+
+
+class Kernel:
+    """A kernel whose numba dispatcher is made at its first use (module docstring).
+
+    Calling it calls the dispatcher; any other attribute (``signatures``,
+    ``targetoptions``, ...) is the dispatcher's. ``py_func`` is the plain function.
+    """
+
+    def __init__(self, fn: Callable[..., Any], options: dict[str, Any]) -> None:
+        self._dispatcher: Any = None
+        self.py_func = fn
+        self.options = options
+        self.__name__ = fn.__name__
+        self.__qualname__ = fn.__qualname__
+        self.__module__ = fn.__module__
+        self.__doc__ = fn.__doc__
+        self.__wrapped__ = fn
+
+    @property
+    def dispatcher(self) -> Any:
+        """The numba dispatcher (``fn`` itself under ``NUMBA_DISABLE_JIT=1``), made now if
+        not yet, with every other kernel of ``fn``'s module."""
+        d = self._dispatcher
+        return d if d is not None else self._make()
+
+    def _make(self) -> Any:
+        with _make_lock:
+            if self._dispatcher is None:
+                namespace = getattr(self.py_func, "__globals__", None)
+                if namespace is None:  # pragma: no cover - a callable without globals
+                    self._dispatcher = _njit(self.py_func, self.options)
+                else:
+                    # the module's kernels together, each module name rebound to its
+                    # dispatcher, before any is compiled (kernels calling kernels)
+                    mine = [(name, k) for name, k in list(namespace.items())
+                            if isinstance(k, Kernel) and k._dispatcher is None
+                            and getattr(k.py_func, "__globals__", None) is namespace]
+                    if not any(k is self for _, k in mine):
+                        mine.append(("", self))
+                    for name, k in mine:
+                        k._dispatcher = _njit(k.py_func, k.options)
+                        if name:
+                            namespace[name] = k._dispatcher
+        return self._dispatcher
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        d = self._dispatcher
+        if d is None:
+            d = self._make()
+        return d(*args, **kwargs)
+
+    def __getattr__(self, name: str) -> Any:  # only for names not found on the Kernel
+        if name.startswith("_"):  # (and never before __init__ ran: copy, pickle)
+            raise AttributeError(name)
+        return getattr(self.dispatcher, name)
+
+    def __repr__(self) -> str:
+        state = "made" if self._dispatcher is not None else "not made yet"
+        return f"<coinvision.jit.Kernel {self.__qualname__} ({state})>"
+
+
 def _compile(fn: Callable[..., Any], opts: dict[str, Any]) -> Any:
+    import numba
+
     return numba.njit(**opts)(fn)
 
 
@@ -97,6 +172,8 @@ def _njit(fn: Callable[..., Any], opts: dict[str, Any]) -> Any:
     """``numba.njit(**opts)(fn)``; where ``cache`` is asked for but numba finds no writable
     cache directory (it raises RuntimeError when the kernel is made), a private temporary
     one, else no cache."""
+    import numba
+
     try:
         return _compile(fn, opts)
     except RuntimeError:
@@ -150,7 +227,7 @@ def _first_py(x: Any) -> float:  # pragma: no cover - compiled
     return s
 
 
-_first = _njit(_first_py, KERNEL_OPTIONS)
+_first = Kernel(_first_py, KERNEL_OPTIONS)
 
 
 def warm_up() -> float:

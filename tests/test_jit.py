@@ -149,3 +149,42 @@ def test_the_batch_imports_no_numba_when_no_pipeline_module_makes_a_kernel():
 def test_kernel_options_are_the_projects():
     assert jit.KERNEL_OPTIONS == {"cache": True, "nogil": True, "fastmath": False}
     assert jit._first.targetoptions.get("nogil") is True
+
+
+def test_importing_the_pipeline_imports_no_numba_until_a_kernel_is_called():
+    """numba is imported at a kernel's first call, not when a module defines one."""
+    script = textwrap.dedent("""
+        import json, sys
+        import numpy as np
+        import coinvision.pipeline, coinvision.measure.levels as levels
+        before = "numba" in sys.modules
+        # the pipeline's argument types (a crop, a mask, a float32 histogram)
+        img = np.full((3, 8), 7, np.uint8)[:, ::2]
+        counts = levels._masked_hist(img, np.ones((3, 4), np.uint8), np.zeros(256, np.float32))
+        print(json.dumps([before, "numba" in sys.modules, int(counts)]))
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    before, after, count = json.loads(proc.stdout)
+    assert before is False
+    assert count == 12  # the kernel ran (compiled, or as Python under NUMBA_DISABLE_JIT=1)
+    if os.environ.get("NUMBA_DISABLE_JIT") != "1":
+        assert after is True
+
+
+@needs_jit
+def test_a_kernel_calling_a_kernel_of_its_module_compiles_against_its_dispatcher():
+    namespace = {"__name__": "fake_module"}
+    exec("def outer(x):\n    return 2.0 * inner(x)\n\ndef inner(x):\n    return x + 1.0\n",
+         namespace)
+    outer = jit.Kernel(namespace["outer"], {**jit.KERNEL_OPTIONS, "cache": False})
+    inner = jit.Kernel(namespace["inner"], {**jit.KERNEL_OPTIONS, "cache": False})
+    namespace["outer"], namespace["inner"] = outer, inner
+    assert repr(outer).endswith("(not made yet)>")
+    assert outer(1.5) == 5.0  # compiled: numba could not type a call of a Kernel object
+    # both made at the first call, the module's names rebound to the dispatchers
+    assert isinstance(namespace["inner"], numba.core.registry.CPUDispatcher)
+    assert namespace["outer"] is outer.dispatcher and namespace["inner"] is inner.dispatcher
+    assert inner(1.0) == 2.0 and len(outer.signatures) == 1
+    assert outer.py_func is outer.__wrapped__ and outer.__name__ == "outer"
