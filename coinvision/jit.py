@@ -23,11 +23,17 @@ name) is then compiled against the callee's dispatcher, as with a plain ``numba.
 the module's calls go straight to numba. A kernel calls only kernels of its own module (the
 disk cache is keyed by the kernel's own file).
 
-Loading the first cached kernel into a process costs more than the others
-(numba sets up its compiler: its typing registries, LLVM, and the BLAS check that imports
-``scipy.linalg``); :func:`warm_up` pays that, and loads the kernels that declared an example
-call (``kernel(warm=...)``), so that the batch's workers, forked after it, start with all of
-it in place.
+Loading the first cached kernel into a process costs more than the others: numba sets up
+its compiler (its typing registries, LLVM). The first kernel made in a process does that at
+once, by loading the smallest kernel (:func:`set_up`). numba's set-up also checks for a
+BLAS, importing ``scipy.linalg`` (≈ 0.3 s a process, which a single toss does not otherwise
+import); the check only decides whether numba's ``np.correlate``/``np.convolve`` inside a
+kernel call BLAS, which no kernel here uses, so :func:`set_up` makes that one import fail
+while numba sets up (a ``None`` entry in ``sys.modules``, removed right after; a kernel
+that calls ``np.dot`` or ``np.linalg`` still finds scipy's BLAS when it is compiled).
+:func:`warm_up` runs the set-up, and loads the kernels that declared an example call
+(``kernel(warm=...)``), so that the batch's workers, forked after it, start with all of it
+in place.
 
 Conventions and where each kernel lives: ``docs/architecture.md`` (section "Compiled
 kernels").
@@ -38,6 +44,7 @@ from __future__ import annotations
 import logging
 import os
 import stat
+import sys
 import tempfile
 import threading
 import time
@@ -128,6 +135,8 @@ class Kernel:
 
     def _make(self) -> Any:
         with _make_lock:
+            if self._dispatcher is None and self is not _first:
+                set_up()
             if self._dispatcher is None:
                 namespace = getattr(self.py_func, "__globals__", None)
                 if namespace is None:  # pragma: no cover - a callable without globals
@@ -229,6 +238,32 @@ def _first_py(x: Any) -> float:  # pragma: no cover - compiled
 
 _first = Kernel(_first_py, KERNEL_OPTIONS)
 
+#: The module whose import numba's BLAS check is kept from making (module docstring).
+_BLAS_CHECK = "scipy.linalg.cython_blas"
+
+_set_up_done = False
+
+
+def set_up() -> None:
+    """Import numba and set its compiler up in this process (once), by loading the
+    smallest kernel, without the ``scipy.linalg`` import of numba's BLAS check (module
+    docstring). Under ``NUMBA_DISABLE_JIT=1`` only numba's import."""
+    global _set_up_done
+    with _make_lock:
+        if _set_up_done:
+            return
+        import numpy as np
+
+        blocked = _BLAS_CHECK not in sys.modules
+        if blocked:
+            sys.modules[_BLAS_CHECK] = None  # type: ignore[assignment]  # import -> ImportError
+        try:
+            _first.dispatcher(np.zeros(1))
+        finally:
+            if blocked and sys.modules.get(_BLAS_CHECK, False) is None:
+                del sys.modules[_BLAS_CHECK]
+        _set_up_done = True
+
 
 def warm_up() -> float:
     """Set numba's compiler up in this process and load every kernel that declared an
@@ -241,12 +276,10 @@ def warm_up() -> float:
     float
         The time it took, s.
     """
-    import numpy as np
-
     t0 = time.perf_counter()
     if not made:
         return 0.0
-    _first(np.zeros(1))
+    set_up()
     for call in WARM_CALLS:
         call()
     return time.perf_counter() - t0

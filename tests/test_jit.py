@@ -188,3 +188,29 @@ def test_a_kernel_calling_a_kernel_of_its_module_compiles_against_its_dispatcher
     assert namespace["outer"] is outer.dispatcher and namespace["inner"] is inner.dispatcher
     assert inner(1.0) == 2.0 and len(outer.signatures) == 1
     assert outer.py_func is outer.__wrapped__ and outer.__name__ == "outer"
+
+
+@needs_jit
+def test_numba_sets_up_without_importing_scipy_linalg_and_blas_still_works():
+    """set_up keeps numba's BLAS check from importing scipy.linalg (≈ 0.3 s a process);
+    a kernel calling np.dot compiled afterwards still finds scipy's BLAS."""
+    script = textwrap.dedent("""
+        import json, sys
+        import numpy as np
+        from coinvision import jit
+        k = jit.kernel(lambda x: x.sum() * 2.0, cache=False)
+        value = k(np.ones(3))
+        before = "scipy.linalg" in sys.modules
+        blocked = sys.modules.get("scipy.linalg.cython_blas", "absent")
+        dot = jit.kernel(lambda a, b: np.dot(a, b), cache=False)
+        a = np.arange(6.0).reshape(2, 3)
+        print(json.dumps([value, before, blocked is None, dot(a, a.T).tolist(),
+                          (a @ a.T).tolist()]))
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    value, linalg_before, still_blocked, dot, ref = json.loads(proc.stdout)
+    assert value == 6.0
+    assert linalg_before is False and still_blocked is False
+    assert dot == ref  # exact: small integers in float64
