@@ -202,16 +202,17 @@ FAILED = 3               # a non-finite step, non-positive axes (RULE_BATCH)
 
 @kernel(error_model="numpy")
 def _gram(pts: np.ndarray, lo: int, hi: int, q: np.ndarray, phi: np.ndarray,
-          G: np.ndarray) -> None:
+          G: np.ndarray, acc: np.ndarray, row: np.ndarray) -> None:
     """G = AᵀA (6×6, in place) for A = [J | r] of points ``pts[lo:hi]`` at ellipse
     q = (cx, cy, a, b, θ): the signed orthogonal distances r (> 0 outside) and their
     Jacobian ∂r/∂q = −n·∂X/∂q at the (fixed) foot X, n the outward unit normal there.
-    ``phi[lo:hi]``: the first-quadrant foot angles, warm start in (NaN: cold), out."""
+    ``phi[lo:hi]``: the first-quadrant foot angles, warm start in (NaN: cold), out.
+    ``acc`` (21,) and ``row`` (6,): work arrays."""
     cx, cy, a, b, th = q[0], q[1], q[2], q[3], q[4]
     c0 = math.cos(th)
     s0 = math.sin(th)
-    acc = np.zeros(21)
-    row = np.empty(6)
+    for i in range(21):
+        acc[i] = 0.0
     for i in range(lo, hi):
         du = pts[i, 0] - cx
         dv = pts[i, 1] - cy
@@ -299,14 +300,14 @@ def _solve(G: np.ndarray, lam: float, pin: bool, out: np.ndarray, W: np.ndarray)
     return True
 
 
-# Long by design (about 200 lines): one loop holds both step rules with one evaluation and
-# one solve site, because each extra compiled function costs compilation on a fresh install
-# and numba's cache is keyed by file (docs/architecture.md, "Compiled kernels").
-@kernel(error_model="numpy")
 def _odr(pts: np.ndarray, off: np.ndarray, q0: np.ndarray, refine: np.ndarray, rule: int,
          lam0: float, step_tol: float, max_iter: int, predict_stop: bool
          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Orthogonal-distance refinement (or evaluation) of many point sets; see the module.
+
+    The outputs and the work arrays are allocated here, in numpy, and filled by the kernel
+    :func:`_odr_into`: a kernel that allocates no array compiles markedly faster (numba
+    compiles each array constructor it calls, and the kernel's own code around them).
 
     Parameters
     ----------
@@ -340,19 +341,40 @@ def _odr(pts: np.ndarray, off: np.ndarray, q0: np.ndarray, refine: np.ndarray, r
         axes equal to 1e-7, the same measure, θθ ∝ (a − b)² — θ held and its column 0; NaN
         where JᵀJ is not positive definite or the set not ``OK``), (k,) statuses (``OK`` …).
     """
+    # one specialisation: float64 / int64, C-contiguous (no copy where they are already)
+    pts = np.ascontiguousarray(pts, dtype=np.float64)
+    off = np.ascontiguousarray(off, dtype=np.int64)
+    q0 = np.ascontiguousarray(q0, dtype=np.float64)
+    refine = np.ascontiguousarray(refine, dtype=np.int64)
     k = q0.shape[0]
     q_out = q0.copy()
     G_out = np.zeros((k, 6, 6))
     Hinv = np.full((k, 5, 5), np.nan)
     status = np.zeros(k, np.int64)
     phi = np.full(pts.shape[0], np.nan)
-    G = np.empty((6, 6))                         # at the current iterate p
-    Gn = np.empty((6, 6))                        # at the candidate q
-    p = np.empty(5)
-    q = np.empty(5)
-    d = np.empty(5)
-    last = np.empty(5)
-    W = np.empty((5, 7))
+    work = np.empty((2, 6, 6))                   # G at the current iterate, at the candidate
+    vec = np.empty((4, 5))                       # p, q, d, the last step
+    _odr_into(pts, off, q0, refine, rule, lam0, step_tol, max_iter, predict_stop,
+              q_out, G_out, Hinv, status, phi, work[0], work[1], vec[0], vec[1], vec[2],
+              vec[3], np.empty((5, 7)), np.empty(21), np.empty(6))
+    return q_out, G_out, Hinv, status
+
+
+# Long by design (about 200 lines): one loop holds both step rules with one evaluation and
+# one solve site, because each extra compiled function costs compilation on a fresh install
+# and numba's cache is keyed by file (docs/architecture.md, "Compiled kernels"). It
+# allocates nothing (its caller does: faster to compile).
+@kernel(error_model="numpy")
+def _odr_into(pts: np.ndarray, off: np.ndarray, q0: np.ndarray, refine: np.ndarray,
+              rule: int, lam0: float, step_tol: float, max_iter: int, predict_stop: bool,
+              q_out: np.ndarray, G_out: np.ndarray, Hinv: np.ndarray, status: np.ndarray,
+              phi: np.ndarray, G: np.ndarray, Gn: np.ndarray, p: np.ndarray, q: np.ndarray,
+              d: np.ndarray, last: np.ndarray, W: np.ndarray, acc: np.ndarray,
+              row: np.ndarray) -> None:
+    """:func:`_odr` into its outputs (``q_out`` = q0, ``G_out`` = 0, ``Hinv`` = NaN,
+    ``status``, ``phi`` = NaN as given) with the work arrays G, Gn (6, 6), p, q, d, last
+    (5,), W (5, 7), acc (21,), row (6,)."""
+    k = q0.shape[0]
     tol2 = step_tol * step_tol
     lm = rule == RULE_LM
     for j in range(k):
@@ -371,7 +393,7 @@ def _odr(pts: np.ndarray, off: np.ndarray, q0: np.ndarray, refine: np.ndarray, r
         floor = (1e-13) ** 2 * n                 # exact data: nothing left to gain
         while True:
             # ---- evaluate the candidate q (the start first): the one evaluation site
-            _gram(pts, lo, hi, q, phi, Gn)
+            _gram(pts, lo, hi, q, phi, Gn, acc, row)
             n_eval += 1
             take = n_eval == 1
             if n_eval == 1:
@@ -511,4 +533,3 @@ def _odr(pts: np.ndarray, off: np.ndarray, q0: np.ndarray, refine: np.ndarray, r
                 break
             for u in range(5):
                 Hinv[j, u, c] = d[u]
-    return q_out, G_out, Hinv, status
