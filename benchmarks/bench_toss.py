@@ -41,14 +41,16 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-#: Times, in a fresh process, the pipeline's imports, numba's import and coinvision.jit.warm_up
-#: (run as if a module had made a kernel, so that numba's own start-up is measured even before
-#: any module makes one): wall and CPU s of each.
+#: Times, in a fresh process, the pipeline's imports, numba's import (which the pipeline
+#: defers to its first kernel call) and coinvision.jit.warm_up (run as if a module had made a
+#: kernel, so that numba's own start-up is measured even before any module makes one): wall
+#: and CPU s of each.
 PROBE = """
 import time
 t0, c0 = time.perf_counter(), time.process_time()
 import coinvision.report.run
 t1, c1 = time.perf_counter(), time.process_time()
+import numba  # (the pipeline imports it at its first kernel call)
 import coinvision.jit as jit
 t2, c2 = time.perf_counter(), time.process_time()
 jit.made = max(jit.made, 1)
@@ -159,7 +161,7 @@ def main() -> None:
         # the first probe may compile jit's own kernel: the best of the others, per column
         warm = [f"{min(col):.3f}" for col in zip(*probes[1:] or probes)]
         print(f"in a fresh process, wall (CPU) s: importing the pipeline {warm[0]} "
-              f"({warm[1]}); then numba, if the pipeline did not import it, {warm[2]} "
+              f"({warm[1]}); then numba's import {warm[2]} "
               f"({warm[3]}); numba's set-up and the kernels with an example call "
               f"(coinvision.jit.warm_up) {warm[4]} ({warm[5]})")
         if args.read_only:
