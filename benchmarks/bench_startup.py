@@ -62,6 +62,7 @@ _PHASES = textwrap.dedent("""
     from coinvision import jit
     jit.set_up()
     mark("numba set-up (first kernel)")
+    loads.clear()
     from coinvision.cli import main
     def run(out):
         try:
@@ -146,7 +147,7 @@ def main() -> None:
         print(f"2. its phases in one process, CPU s (best of {args.repeat} each):")
         for k, v in best.items():
             print(f"   {k:42s} {v:6.3f}")
-        print(f"   of the run, the cache loads of {len(loads)} kernels: "
+        print(f"   of the run, the cache loads of its {len(loads)} kernels: "
               f"{sum(loads.values()):.3f} s")
         for name, v in sorted(loads.items(), key=lambda kv: -kv[1]):
             print(f"     {1e3 * v:6.1f} ms  {name}")
