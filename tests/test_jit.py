@@ -59,7 +59,8 @@ def test_kernel_compiles_uncached_with_one_warning_when_nothing_is_writable(monk
     with caplog.at_level(logging.WARNING, logger="coinvision.jit"):
         k1 = jit.kernel(_add)
         k2 = jit.kernel(lambda x: x * 2.0)
-    assert k1(1.0, 2.0) == 3.0 and k2(2.0) == 4.0
+        # numba's njit runs at a kernel's first call (coinvision.jit's module docstring)
+        assert k1(1.0, 2.0) == 3.0 and k2(2.0) == 4.0
     warnings = [r for r in caplog.records if "NUMBA_CACHE_DIR" in r.getMessage()]
     assert len(warnings) == 1
 
