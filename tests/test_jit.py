@@ -59,7 +59,8 @@ def test_kernel_compiles_uncached_with_one_warning_when_nothing_is_writable(monk
     with caplog.at_level(logging.WARNING, logger="coinvision.jit"):
         k1 = jit.kernel(_add)
         k2 = jit.kernel(lambda x: x * 2.0)
-    assert k1(1.0, 2.0) == 3.0 and k2(2.0) == 4.0
+        # numba's njit runs at a kernel's first call (coinvision.jit's module docstring)
+        assert k1(1.0, 2.0) == 3.0 and k2(2.0) == 4.0
     warnings = [r for r in caplog.records if "NUMBA_CACHE_DIR" in r.getMessage()]
     assert len(warnings) == 1
 
@@ -149,3 +150,68 @@ def test_the_batch_imports_no_numba_when_no_pipeline_module_makes_a_kernel():
 def test_kernel_options_are_the_projects():
     assert jit.KERNEL_OPTIONS == {"cache": True, "nogil": True, "fastmath": False}
     assert jit._first.targetoptions.get("nogil") is True
+
+
+def test_importing_the_pipeline_imports_no_numba_until_a_kernel_is_called():
+    """numba is imported at a kernel's first call, not when a module defines one."""
+    script = textwrap.dedent("""
+        import json, sys
+        import numpy as np
+        import coinvision.pipeline, coinvision.measure.levels as levels
+        before = "numba" in sys.modules
+        # the pipeline's argument types (a crop, a mask, a float32 histogram)
+        img = np.full((3, 8), 7, np.uint8)[:, ::2]
+        counts = levels._masked_hist(img, np.ones((3, 4), np.uint8), np.zeros(256, np.float32))
+        print(json.dumps([before, "numba" in sys.modules, int(counts)]))
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    before, after, count = json.loads(proc.stdout)
+    assert before is False
+    assert count == 12  # the kernel ran (compiled, or as Python under NUMBA_DISABLE_JIT=1)
+    if os.environ.get("NUMBA_DISABLE_JIT") != "1":
+        assert after is True
+
+
+@needs_jit
+def test_a_kernel_calling_a_kernel_of_its_module_compiles_against_its_dispatcher():
+    namespace = {"__name__": "fake_module"}
+    exec("def outer(x):\n    return 2.0 * inner(x)\n\ndef inner(x):\n    return x + 1.0\n",
+         namespace)
+    outer = jit.Kernel(namespace["outer"], {**jit.KERNEL_OPTIONS, "cache": False})
+    inner = jit.Kernel(namespace["inner"], {**jit.KERNEL_OPTIONS, "cache": False})
+    namespace["outer"], namespace["inner"] = outer, inner
+    assert repr(outer).endswith("(not made yet)>")
+    assert outer(1.5) == 5.0  # compiled: numba could not type a call of a Kernel object
+    # both made at the first call, the module's names rebound to the dispatchers
+    assert isinstance(namespace["inner"], numba.core.registry.CPUDispatcher)
+    assert namespace["outer"] is outer.dispatcher and namespace["inner"] is inner.dispatcher
+    assert inner(1.0) == 2.0 and len(outer.signatures) == 1
+    assert outer.py_func is outer.__wrapped__ and outer.__name__ == "outer"
+
+
+@needs_jit
+def test_numba_sets_up_without_importing_scipy_linalg_and_blas_still_works():
+    """set_up keeps numba's BLAS check from importing scipy.linalg (≈ 0.3 s a process);
+    a kernel calling np.dot compiled afterwards still finds scipy's BLAS."""
+    script = textwrap.dedent("""
+        import json, sys
+        import numpy as np
+        from coinvision import jit
+        k = jit.kernel(lambda x: x.sum() * 2.0, cache=False)
+        value = k(np.ones(3))
+        before = "scipy.linalg" in sys.modules
+        blocked = sys.modules.get("scipy.linalg.cython_blas", "absent")
+        dot = jit.kernel(lambda a, b: np.dot(a, b), cache=False)
+        a = np.arange(6.0).reshape(2, 3)
+        print(json.dumps([value, before, blocked is None, dot(a, a.T).tolist(),
+                          (a @ a.T).tolist()]))
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    value, linalg_before, still_blocked, dot, ref = json.loads(proc.stdout)
+    assert value == 6.0
+    assert linalg_before is False and still_blocked is False
+    assert dot == ref  # exact: small integers in float64
