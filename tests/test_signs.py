@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -121,3 +122,32 @@ def test_face_cue_breaks_the_global_sign_flip(rng):
 def test_bad_method_raises():
     with pytest.raises(ValueError, match="method"):
         resolve_signs([], method="nope")
+
+
+def test_outlier_test_drops_a_frame_by_its_true_error(rng):
+    """Issue 13 (frames measured but not used): the outlier test's residual is the frame's
+    true error in its stated standard errors, so one frame's rim tilted by 1.5 σ_tilt is
+    kept and the same frame tilted by 30 σ_tilt is dropped, every other frame unchanged.
+    (On textured-background renders the dropped tails frames are off by 5–265 σ, truth.)"""
+    meas, truth = make_toss(rng, psi=1.0, n_outliers=0, gaps=False, n_frames=90, fps=800.0)
+    fns = normals_for_toss(meas, truth.meta)
+    base = resolve_signs(fns)
+    assert base.kept.all()
+    # a frame tilted well away from face-on and edge-on, away from the ends
+    nz = np.array([abs(truth.normals[m.frame][2]) for m in meas])
+    i = int(np.argmin(np.abs(nz[10:-10] - 0.6))) + 10
+    f = next(x for x in fns if x.frame == meas[i].frame)
+    ee = meas[i].rim.ellipse
+    beta = math.acos(nz[i])
+    for k, keep in ((1.5, True), (30.0, False)):
+        # cos β ≈ b/a: a tilt of k·σ_tilt moves b by k·σ_tilt·a·sin β (to first order)
+        bent = replace(ee, b=ee.b - k * f.se_tilt * ee.a * math.sin(beta))
+        m2 = list(meas)
+        m2[i] = replace(meas[i], rim=replace(meas[i].rim, ellipse=bent))
+        sr = resolve_signs(normals_for_toss(m2, truth.meta))
+        j = int(np.nonzero(sr.frames == meas[i].frame)[0][0])
+        assert bool(sr.kept[j]) is keep
+        # the residual is the shift, to the frame's own noise (≈ 1–2 σ) and first order in k
+        assert abs(sr.residuals[j] - k) <= 3.0 + 0.1 * k
+        others = np.arange(len(sr.frames)) != j
+        assert sr.kept[others].all()
