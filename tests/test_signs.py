@@ -151,3 +151,29 @@ def test_outlier_test_drops_a_frame_by_its_true_error(rng):
         assert abs(sr.residuals[j] - k) <= 3.0 + 0.1 * k
         others = np.arange(len(sr.frames)) != j
         assert sr.kept[others].all()
+
+
+def test_frame_with_a_misread_face_is_kept_with_the_models_sign(rng):
+    """Issue 13: a heads frame read as tails (its painted disk not found on a textured
+    backdrop) has only the wrong-side candidates allowed; the model, fitted under every
+    frame's face cue, puts it on the other side. It is kept, with its antipode, within 5 of
+    its standard errors of the truth (a wrong sign moves it by ≥ 2β, hundreds of them)."""
+    meas, truth = make_toss(rng, psi=1.0, n_outliers=0, gaps=False, n_frames=90, fps=800.0)
+    heads = [i for i, m in enumerate(meas) if m.heads_visible and m.inner is not None
+             and 0.3 < truth.normals[m.frame][2] < 0.8][:3]
+    assert len(heads) == 3
+    m2 = list(meas)
+    for i in heads:
+        m2[i] = replace(meas[i], inner=None, marker_uv=None, heads_visible=False,
+                        flags=meas[i].flags | {"inner_missing"})
+    fns = normals_for_toss(m2, truth.meta)
+    for i in heads:
+        f = next(x for x in fns if x.frame == meas[i].frame)
+        assert f.face_sign == -1 and not any(f.allowed & (f.candidates[:, 2] > 0))
+    sr = resolve_signs(fns)
+    assert sr.kept.all()
+    for i in heads:
+        j = int(np.nonzero(sr.frames == meas[i].frame)[0][0])
+        f = next(x for x in fns if x.frame == meas[i].frame)
+        err = math.acos(min(1.0, float(sr.normals[j] @ truth.normals[meas[i].frame])))
+        assert err <= 5 * f.se

@@ -22,9 +22,9 @@ Two methods:
        (Each assign/refit step depends on the assignment alone, so starts that meet share
        their steps, memoised.)
     4. A chosen normal on the far side of the model (N·N_model < 0: the tangent-plane
-       distance cannot tell a candidate from its antipode) takes its antipode where the cues
-       allow it, else it is not kept; nor are frames whose chosen normal is farther than
-       ``outlier_z`` σ (scaled by the fit's robust χ²) from the model.
+       distance cannot tell a candidate from its antipode) takes its antipode, even where the
+       frame's (misread) face cue excludes it; frames whose chosen normal is farther than
+       ``outlier_z`` σ (scaled by the fit's robust χ²) from the model are not kept.
 
 Symmetries (what continuity cannot see). All inner products N_j·N_k, hence every continuity
 cost, are unchanged by four global maps of the whole sequence: the identity, N → −N,
@@ -422,19 +422,24 @@ def _whitened_d2(cands: np.ndarray, pred: np.ndarray, se_t: np.ndarray,
     return zt * zt + za * za
 
 
-def _unmix(cands: np.ndarray, allowed: np.ndarray, idx: np.ndarray,
-           pred: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _unmix(cands: np.ndarray, idx: np.ndarray, pred: np.ndarray) -> np.ndarray:
     """Chosen candidates on the far hemisphere from the model (N·N_model < 0) → antipodes.
 
     Neither the model fit's residuals nor the assignment's costs can tell a candidate from its
     antipode (row 3 − i), so without a face cue a sequence can mix N and −N segments (joined
-    at capped pair costs) while fitting the model as well as the unmixed one. Returns (idx,
-    ok): each such frame takes its antipode where the cues allow it, else it is not kept.
+    at capped pair costs) while fitting the model as well as the unmixed one. Returns idx,
+    where each such frame takes its antipode, also where its cues exclude it (the outlier
+    test, blind to N → −N, then judges it as any other frame).
+
+    Only a face cue can exclude the antipode (the tilt cue fixes σ₁σ₂, which N → −N keeps),
+    and the model was fitted under every frame's face cue, so a frame on its far side is one
+    whose face was misread (on textured backdrops, a heads frame whose painted disk was not
+    found, read as tails): its ellipse, hence its normal up to sign, is as good as any, and
+    the model outvotes its one cue. Dropping such frames lost up to ~15 % of a toss's frames.
     """
     rows = np.arange(len(idx))
     anti = np.einsum("ij,ij->i", cands[rows, idx], pred) < 0
-    can = anti & allowed[rows, 3 - idx]
-    return np.where(can, 3 - idx, idx), ~(anti & ~can)
+    return np.where(anti, 3 - idx, idx)
 
 
 def _fit_chosen(cands: np.ndarray, t: np.ndarray, idx: np.ndarray, se_t: np.ndarray,
@@ -688,11 +693,11 @@ def resolve_signs(frame_normals: Sequence[FrameNormals], *, method: str = "globa
             idx, model = _global(cands, allowed, t, se, se_t, se_a, cfg)
             if model is not None:
                 pred = model.predict(t)
-                idx, same_side = _unmix(cands, allowed, idx, pred)
+                idx = _unmix(cands, idx, pred)
                 d2 = _whitened_d2(cands, pred, se_t, se_a)[np.arange(len(vi)), idx]
                 r = np.sqrt(d2)
                 resid[vi] = r
-                ok = (r <= cfg.outlier_z * math.sqrt(model.scale2)) & same_side
+                ok = r <= cfg.outlier_z * math.sqrt(model.scale2)
             else:
                 ok = np.ones(len(vi), bool)
         face_any = any("face_cue" in fns[i].flags for i in vi)
