@@ -135,8 +135,10 @@ def test_isolated_wrong_face_cues_are_overruled_by_continuity(rng):
     the antipodes), as where a textured backdrop's grey rim band passes for the marker next
     to a thin view of the disk: the default cue penalty lets continuity overrule each, so
     every such frame is chosen right and kept, no kept normal is off by more than 5° and ψ is
-    right to 0.01 rad. The former near-hard penalty (10³) can only break continuity there:
-    those frames are lost (not kept) or their neighbours flipped."""
+    right to 0.01 rad. The former near-hard penalty (10³) can only break continuity there
+    (the Viterbi path takes the antipodes); since issue 13's far-side step, a frame left on
+    the model's far side takes its antipode even against its cue, so those frames are kept
+    and right under that penalty too."""
     meas, truth = make_toss(rng, psi=1.0, n_outliers=0, gaps=False, n_frames=90,
                             axis=np.array([0.9, 0.3, 0.2]))  # both faces well in view
     fns = normals_for_toss(meas, truth.meta)
@@ -153,8 +155,8 @@ def test_isolated_wrong_face_cues_are_overruled_by_continuity(rng):
                            abs(sr.model.psi - truth.psi) if sr.model else math.inf)
     worst, n_bad_kept, dpsi = outcomes["default"]
     assert worst <= 5.0 and dpsi <= 0.01 and n_bad_kept == len(bad)
-    # the test can fail: with the old penalty the frames are lost or the stretch flipped
-    assert outcomes["hard"][0] > 90.0 or outcomes["hard"][1] < len(bad)
+    # before the far-side step took antipodes against the cue, the hard penalty lost them
+    assert outcomes["hard"][0] <= 5.0 and outcomes["hard"][1] == len(bad)
 
 
 @pytest.mark.parametrize("psi", [1.533, 1.571])
