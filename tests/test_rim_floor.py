@@ -108,6 +108,9 @@ def test_face_on_rim_frames_weigh_less():
         want = rim_floor(pose, m.rim_mid.ellipse.a, PerspectiveConfig().rim_floor_px)
         assert fn.se_tilt >= want[0] and fn.se_azimuth >= want[1]
     ratio = se[15.0][0] / se[75.0][0]
+    # the flat floor gives 1, the geometric one 3.73: 10 % tells them apart by far; what else
+    # enters (the fits' 0.01 px covariance in quadrature, the two views' a under perspective)
+    # moves the ratio by < 0.1 % here
     assert ratio == pytest.approx(math.sin(math.radians(75)) / math.sin(math.radians(15)),
                                   rel=0.1)
     assert se[15.0][1] / se[75.0][1] > 5.0   # cot(7.5°)/cot(37.5°) ≈ 5.8

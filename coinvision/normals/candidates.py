@@ -741,7 +741,8 @@ def _tilts_and_errors(g: _Gathered, ch: _Chosen, cfg: NormalsConfig, meta: TossM
             spread = np.minimum(beta / math.sqrt(3.0), cfg.se_max)
             se_tilt = np.where(fold, np.maximum(se_tilt, spread), se_tilt)
             se_az = np.where(fold, np.maximum(se_az, spread), se_az)
-        if np.any(~i_ok):  # the silhouette's error beyond its fit's, seen against the disk
+        # the silhouette's error beyond its fit's, seen against the disk (off by default: ∞)
+        if math.isfinite(cfg.silhouette_excess_min) and np.any(~i_ok):
             sd = _silhouette_spread(g, ch, cfg)
             if sd > cfg.silhouette_excess_min:
                 se_tilt = np.where(i_ok, se_tilt, np.minimum(np.hypot(se_tilt, sd), cfg.se_max))
