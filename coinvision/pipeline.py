@@ -319,7 +319,7 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
     try:
         estimate = run(camera)
         if camera.model == "pinhole" and camera.source == "estimated" and cam_cfg.refine:
-            fns = normals_for_toss(measurements, toss.meta, config=normals_cfg)
+            fns = normals_for_toss(measurements, toss.meta, config=normals_cfg.under_pinhole())
             refined = refine_focal_length(
                 measurements, fns, estimate.frames, estimate.chosen_index, estimate.used,
                 estimate.normals, camera, toss.meta,

@@ -147,7 +147,9 @@ def test_se_matches_monte_carlo(rng, source, beta_deg):
     e = fit.ellipse
     sd = np.array([0.05, 0.05, 0.05, 0.002 * e.a, math.radians(0.3)])
     cov = np.diag(sd**2)
-    cfg = NormalsConfig(se_floor=0.0)
+    # the delta method alone: no floor, no systematic term of the outline (which the
+    # perturbed fits' noise does not model; tests/test_face_on_errors.py checks it)
+    cfg = NormalsConfig(se_floor=0.0, silhouette_systematic_px=0.0)
     ref = frame_normals(FrameMeasurement(0, 0.0, rim=_fit(base.rim.ellipse, cov),
                                          inner=None if base.inner is None
                                          else _fit(base.inner.ellipse, cov)), META, config=cfg)

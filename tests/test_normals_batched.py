@@ -159,7 +159,7 @@ def test_default_covariance_where_missing():
     """No usable covariance: the configured default standard errors (independent formula)."""
     e = Ellipse(50.0, 50.0, 40.0, 20.0, 0.3)
     bad = EllipseFit(e, 0.2, np.full((5, 5), np.inf), 100, "test")
-    cfg = NormalsConfig(model_thickness=False)
+    cfg = NormalsConfig(model_thickness=False, silhouette_systematic_px=0.0)  # defaults only
     fn = frame_normals(FrameMeasurement(frame=0, t=0.0, rim=bad), META, config=cfg)
     beta = math.acos(0.5)
     assert fn.tilt == pytest.approx(beta, abs=1e-15)

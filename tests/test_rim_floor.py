@@ -23,7 +23,7 @@ from coinvision.camera.poses import circle_poses
 from coinvision.geometry.ellipse import Ellipse, EllipseFit
 from coinvision.ingest.metadata import TossMeta
 from coinvision.measure.types import FrameMeasurement
-from coinvision.normals.candidates import frame_normals
+from coinvision.normals.candidates import NormalsConfig, frame_normals
 from coinvision.normals.perspective import perspective_frame_normals
 
 RHO = 15.3
@@ -102,7 +102,10 @@ def test_face_on_rim_frames_weigh_less():
     se = {}
     for tilt in (15.0, 75.0):
         m = _rim_measurement(_view_normal(CENTRE, tilt, 30.0))
-        fn = perspective_frame_normals(frame_normals(m, meta), m, CAM, meta)
+        # as the pipeline does under a pinhole camera: the orthographic outline term off
+        # (the rim floor carries it; coinvision.estimate.toss._candidates)
+        ortho = frame_normals(m, meta, config=NormalsConfig(silhouette_systematic_px=0.0))
+        fn = perspective_frame_normals(ortho, m, CAM, meta)
         se[tilt] = (fn.se_tilt, fn.se_azimuth)
         pose = _nearest_pose(m.rim_mid.ellipse, _view_normal(CENTRE, tilt, 30.0))
         want = rim_floor(pose, m.rim_mid.ellipse.a, PerspectiveConfig().rim_floor_px)

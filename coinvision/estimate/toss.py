@@ -233,7 +233,13 @@ def estimate_toss(measurements: Sequence[FrameMeasurement], meta: TossMeta | Non
 def _candidates(measurements: Sequence[FrameMeasurement], meta: TossMeta,
                 normals_config: NormalsConfig | None, camera: PinholeCamera | None,
                 perspective_config: PerspectiveConfig | None) -> list[FrameNormals]:
-    """Step 1: each frame's candidate normals (orthographic, or the camera's poses)."""
+    """Step 1: each frame's candidate normals (orthographic, or the camera's poses).
+
+    Under a pinhole camera the outline's systematic error is the perspective stage's
+    ``rim_floor_px``, carried through the pose's geometry, so the orthographic stage's own
+    term for it (``NormalsConfig.silhouette_systematic_px``) is left out there."""
+    if camera is not None:
+        normals_config = (normals_config or NormalsConfig()).under_pinhole()
     fns = normals_for_toss(measurements, meta, config=normals_config)
     if camera is not None:
         fns = perspective_normals_for_toss(fns, measurements, camera, meta,

@@ -138,6 +138,20 @@ class NormalsConfig:
         tosses closer (seed 14: 0.0079 → 0.0009 rad) and 3 farther (seed 6: 0.0005 → 0.0059,
         not covered: with the silhouettes weighed down ψ rests on a few arcs of disk frames
         that share their own error), and on seeds 100–109 it made 3 farther, 2 closer.
+    silhouette_systematic_px : float
+        A displacement δ of the silhouette's outline, px, that its fit's point noise does
+        not see (the coin's side band lit or shaded, the edge profile's response). Near
+        face-on the mid-plane ellipse's axes differ by a − b = a·(1 − cos β), a fraction of
+        a pixel, and such a displacement turns the ellipse fitted to the un-thickened
+        outline, and the normal with it, by about δ/(a − b); its part beyond the
+        well-conditioned view's, δ·cos β/(a·(1 − cos β)), is added in quadrature to the
+        tilt and azimuth errors of every normal from a mid-plane or silhouette ellipse (0
+        edge-on, dominant within ~30° of face-on). The 0.02 px default is measured: on the
+        scenes study's 20 plain renders (60–120 px coins) it makes the root mean square
+        of these frames' errors over their stated errors 0.9–1.2 in tilt and 0.8–1.5 in
+        azimuth in every 5–15° band of tilt from 5° to 90° (without it: 1.2 edge-on rising to
+        14–17 within 10° of face-on, where such frames were dropped as outliers). 0 turns
+        it off.
     """
 
     source: str = "auto"
@@ -162,6 +176,7 @@ class NormalsConfig:
     se_max: float = 1.0
     rim_track_frames: int = 6
     silhouette_excess_min: float = math.inf
+    silhouette_systematic_px: float = 0.02
 
     def __post_init__(self) -> None:
         if self.source not in SOURCES:
@@ -170,8 +185,15 @@ class NormalsConfig:
             raise ValueError(f"NormalsConfig.face_rule must be one of {FACE_RULES}, "
                              f"got {self.face_rule!r}")
         if not (self.se_floor >= 0 and self.se_max > 0 and self.tilt_cue_z > 0
-                and self.rim_track_frames >= 0 and self.silhouette_excess_min >= 0):
+                and self.rim_track_frames >= 0 and self.silhouette_excess_min >= 0
+                and self.silhouette_systematic_px >= 0):
             raise ValueError(f"invalid NormalsConfig: {self}")
+
+    def under_pinhole(self) -> NormalsConfig:
+        """This configuration for normals that a pinhole camera's poses replace: the
+        outline's systematic term off, since the perspective stage's ``rim_floor_px``
+        carries that error through the pose's geometry."""
+        return replace(self, silhouette_systematic_px=0.0)
 
 
 @dataclass(frozen=True)
@@ -732,13 +754,31 @@ def _tilts_and_errors(g: _Gathered, ch: _Chosen, cfg: NormalsConfig, meta: TossM
         se_tilt = np.where(np.isfinite(dbeta), np.abs(dbeta) * se_c, math.inf)
         se_tilt = np.minimum(_elementwise(math.hypot, se_tilt, cfg.se_floor), cfg.se_max)
         se_az = np.minimum(_elementwise(math.hypot, sin_b * se_th, cfg.se_floor), cfg.se_max)
-        if np.any(use_rim) and k_half > 0:
+        if cfg.silhouette_systematic_px > 0 and np.any(~i_ok):
+            # the silhouette's outline displaced by δ beyond its point noise turns the normal
+            # by δ/(a − b); the part beyond the edge-on view's: δ·cos β/(a − b)
+            a_b = fits[:, 2] * (1.0 - cos_b)
+            sys_ = np.where(a_b > 0, cfg.silhouette_systematic_px * cos_b / a_b, math.inf)
+            se_tilt = np.where(i_ok, se_tilt, np.minimum(np.hypot(se_tilt, sys_), cfg.se_max))
+            se_az = np.where(i_ok, se_az, np.minimum(np.hypot(se_az, sys_), cfg.se_max))
+        k_fold = half_h / radius_mm if cfg.model_thickness else 0.0
+        if np.any(~i_ok) and k_fold > 0:
             # the fold of b/a = cos β + k·sin β: every β in [0, 2·atan k] images with b/a ≥ 1
             # (the silhouette's axes swap, θ turns by 90°), so a silhouette within noise of
             # b/a = 1/√(1 + k²) leaves the normal anywhere within ≈ β of the line of sight
-            # (up to 2·atan k ≈ 8° for the half dollar): not the delta method's ~1°
-            fold = use_rim & (c >= 1.0 / math.hypot(1.0, k_half) - 3.0 * se_c)
-            spread = np.minimum(beta / math.sqrt(3.0), cfg.se_max)
+            # (up to 2·atan k ≈ 8° for the half dollar): not the delta method's ~1°. The
+            # mid-plane ellipse is un-thickened from that same silhouette: it is in the fold
+            # with it, anywhere up to 2·atan k
+            sil = g.rim[idx]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                c_sil = np.clip(sil[:, 3] / sil[:, 2], 0.0, 1.0)
+                se_sil = np.hypot(_ratio_se_array(sil, cov_r, cfg.default_se_ratio,
+                                                  cfg.default_se_theta)[0],
+                                  cfg.silhouette_systematic_px / sil[:, 2])
+            edge = 1.0 / math.hypot(1.0, k_fold)
+            fold = (use_rim & (c >= edge - 3.0 * se_c)) | (use_mid & (c_sil >= edge - 3.0 * se_sil))
+            reach = np.where(use_mid, np.maximum(beta, 2.0 * math.atan(k_fold)), beta)
+            spread = np.minimum(reach / math.sqrt(3.0), cfg.se_max)
             se_tilt = np.where(fold, np.maximum(se_tilt, spread), se_tilt)
             se_az = np.where(fold, np.maximum(se_az, spread), se_az)
         # the silhouette's error beyond its fit's, seen against the disk (off by default: ∞)
