@@ -163,3 +163,79 @@ def test_rim_on_wood_with_the_model_as_on_a_plain_wall():
     # (measured: median 0.05 px; the rejected-frame retry below half the level adds ~0.05)
     assert len(diffs) >= 4
     assert float(np.median(diffs)) < 0.1
+
+
+def _coin_over_dark_object():
+    """A coin (64 px across) crossing a dark round object (grey 35, r = 22 px: nearly the
+    coin's black) on a 190 desk, with its truth. The renderer is linear in the backdrop, so
+    two noise-free renders on flat greys 200 and 100 give each pixel's coverage by the coin
+    (1 − α) = (A − B)/100, and A − 200·(1 − α) + (1 − α)·desk is the coin on the desk."""
+    import cv2
+
+    toss = TossParams(n_frames=30, fps=500.0, velocity_mm_s=(1500.0, 0.0, 0.0), psi=1.0,
+                      rev_s=38.0)
+    camera = CameraParams(width=240, height=160, scale_px_per_mm=64.0 / 30.6)
+    a, truth = render_scene(toss, camera, RenderParams(supersample=2, noise_sigma=0.0,
+                                                       background_grey=200.0), seed=3)
+    b, _ = render_scene(toss, camera, RenderParams(supersample=2, noise_sigma=0.0,
+                                                   background_grey=100.0), seed=3)
+    vv, uu = np.mgrid[0:160, 0:240]
+    desk = cv2.GaussianBlur(np.where(np.hypot(uu - 118, vv - 74) < 22, 35.0, 190.0), (0, 0), 0.7)
+    rng = np.random.default_rng(0)
+    frames = []
+    for fa, fb in zip(a, b):
+        fa, fb = fa.astype(float), fb.astype(float)
+        behind = (fa - fb) / 100.0
+        img = fa - 200.0 * behind + behind * desk + rng.normal(0.0, 1.0, desk.shape)
+        frames.append(np.clip(np.rint(img), 0, 255).astype(np.uint8))
+    return frames, truth
+
+
+def test_coin_crossing_a_dark_object_is_measured_from_its_seen_edge():
+    from types import SimpleNamespace
+
+    from coinvision.measure.frame import measure_frames
+
+    frames, truth = _coin_over_dark_object()
+    idx = sample_indices(len(frames), 12)
+    model = estimate_background([frames[i] for i in idx], idx)
+    clip = [SimpleNamespace(index=k, t=k / 500.0, image=f) for k, f in enumerate(frames)]
+    got = measure_frames(clip, MeasureConfig(), background=model)
+    off = measure_frames(clip, MeasureConfig(unseen_level=0.0), background=model)
+    partial = [m for m in got if m.reason.startswith("rim seen over")]
+    # the coin's rim crosses the object in frames 9-19 (truth); in front of it the coin's
+    # black over the object's flattens to near the backdrop's level: the outline has a bite
+    # (solidity 0.4-0.76) or follows the object, and without the pass every one of them
+    # is rejected
+    assert len(partial) >= 7
+    for m in partial:
+        assert off[m.frame].rim is None and "occluded_or_poor_fit" in off[m.frame].flags
+        t, e = truth["frames"][m.frame]["rim"], m.rim_mid.ellipse
+        # from 2/3-3/4 of the outline, as from a whole one to a few tenths of a pixel
+        # (measured: centre ≤ 0.37 px, a ≤ 0.22 px, b/a ≤ 0.0031 off; a whole outline on
+        # this render: ≤ 0.17 px, 0.28 px, 0.0039)
+        assert math.hypot(e.cx - t["cx"], e.cy - t["cy"]) < 0.6
+        assert abs(e.a - t["a"]) < 0.5
+        assert abs(e.b / e.a - t["b"] / t["a"]) < 0.006
+    # without a track the coin's size is unknown, and a part of an outline fits a smaller
+    # ellipse as well as the right one: a single frame stays rejected
+    k = partial[0].frame
+    assert measure_frame(frames[k], background=model).rim is None
+
+
+def test_arc_fraction_counts_the_covered_bins():
+    from coinvision.geometry.ellipse import Ellipse
+    from coinvision.measure.frame import _arc_fraction
+
+    e = Ellipse(50.0, 40.0, 30.0, 12.0, 0.4)
+    c, s = math.cos(e.theta), math.sin(e.theta)
+
+    def on(t):   # points of the ellipse at eccentric anomalies t, image px
+        x, y = e.a * np.cos(t), e.b * np.sin(t)
+        return np.column_stack([e.cx + c * x - s * y, e.cy + s * x + c * y])
+
+    bin_w = 2 * math.pi / 36
+    assert _arc_fraction(e, on(np.linspace(-math.pi, math.pi, 400))) == 1.0
+    # half the ellipse (18 whole bins, the points at the bins' centres), then 2/3 (24)
+    assert _arc_fraction(e, on(-math.pi + bin_w * (np.arange(18) + 0.5))) == 0.5
+    assert _arc_fraction(e, on(-math.pi + bin_w * (np.arange(24) + 0.5))) == pytest.approx(2 / 3)

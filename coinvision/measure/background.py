@@ -68,6 +68,18 @@ class BackgroundModel:
         grid = b[_GAIN_STEP // 2::_GAIN_STEP, _GAIN_STEP // 2::_GAIN_STEP]
         object.__setattr__(self, "_grid_inv", (1.0 / grid).astype(np.float32))
 
+    def unseen(self, fraction: float) -> np.ndarray:
+        """uint8 mask (the frames' shape), 255 where the background is darker than
+        ``fraction`` of its level: backdrop as dark as the coin's black (a dark object on a
+        desk), in front of which the coin's edge cannot be seen (computed once per
+        fraction)."""
+        cache: dict[float, np.ndarray] = self.__dict__.setdefault("_unseen", {})
+        m = cache.get(fraction)
+        if m is None:
+            m = np.where(self.image < fraction * self.level, 255, 0).astype(np.uint8)
+            cache[fraction] = m
+        return m
+
     @property
     def shape(self) -> tuple[int, int]:
         """(height, width) of the frames it models."""

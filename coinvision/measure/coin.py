@@ -6,6 +6,7 @@ Ellipses follow docs/conventions.md §1: (u, v) px, origin at the top-left pixel
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import cv2
@@ -13,7 +14,7 @@ import numpy as np
 
 from coinvision.geometry.ellipse import Ellipse
 from coinvision.measure.config import MeasureConfig
-from coinvision.measure.levels import _class_means
+from coinvision.measure.levels import _class_means, _otsu_hist
 
 _DISKS: dict[int, np.ndarray] = {}
 
@@ -125,3 +126,85 @@ def _find_coin(g8: np.ndarray, cfg: MeasureConfig, thr: int
     binary = _segment(g8, cfg, thr)
     contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     return _pick_coin(contours, g8.shape, cfg)
+
+
+def _find_coin_unseen(g8: np.ndarray, unseen: np.ndarray, cfg: MeasureConfig,
+                      hint: Ellipse | None, *, cap: int | None = None
+                      ) -> tuple[np.ndarray, np.ndarray, int, float, float] | None:
+    """The coin's outline in a flattened frame where part of the backdrop is too dark to see
+    the coin's edge in front of it, and which of its points are on a seen edge.
+
+    ``unseen`` (uint8, the frame's shape, 255 where the background model is darker than
+    ``unseen_level`` of its level: a dark object of the backdrop, as dark as the coin's
+    black): there the flattened frame shows the coin at about the backdrop's level (its
+    black divided by the object's), so the coin's outline found in the flattened frame has
+    a bite, or follows the object's edge, where it crosses the object. Here the unseen
+    pixels join the dark ones (the coin is taken as possibly there), the component with the
+    most seen dark pixels is the coin (in the crop about ``hint``, as
+    :func:`_find_coin_near`, else in the whole frame), and its outline's points within
+    ``profile_half_width_px`` + 1 px of an unseen pixel are marked not seen: their edge, if
+    any, is the object's or invisible. The threshold is Otsu's over the seen pixels only
+    (at most ``cap``).
+
+    Returns (outline (n, 1, 2) int32 in frame px, seen (n,) bool, threshold, dark and light
+    class means), or None: no unseen pixel near the coin, no plausible component, its seen
+    part cut by the crop's or the frame's edge, or fewer than 20 of its points seen (how
+    much of the coin's edge they cover is judged on the fitted ellipse: ``unseen_min_arc``).
+    """
+    h_img, w_img = g8.shape
+    if hint is not None and hint.a > 0:
+        r = hint.a * (1.0 + cfg.coin_thickness_ratio + cfg.hint_margin) + cfg.hint_pad_px
+        u0, v0 = max(int(hint.cx - r), 0), max(int(hint.cy - r), 0)
+        u1, v1 = min(int(hint.cx + r) + 2, w_img), min(int(hint.cy + r) + 2, h_img)
+    else:
+        u0, v0, u1, v1 = 0, 0, w_img, h_img
+    if u1 - u0 < 8 or v1 - v0 < 8:
+        return None
+    crop, hid = g8[v0:v1, u0:u1], unseen[v0:v1, u0:u1]
+    if not cv2.countNonZero(hid):
+        return None
+    seen = cv2.bitwise_not(hid)
+    hist = cv2.calcHist([crop], [0], seen, [256], [0, 256]).ravel().astype(np.float64)
+    thr, dark_mean, light_mean = _otsu_hist(hist)
+    if cap is not None and thr > cap:
+        thr = cap
+        dark_mean, light_mean = _hist_means(hist, thr)
+    if light_mean - dark_mean < cfg.min_contrast:
+        return None
+    dark = cv2.bitwise_and(cv2.threshold(crop, thr, 255, cv2.THRESH_BINARY_INV)[1], seen)
+    n_lab, labels = cv2.connectedComponents(cv2.bitwise_or(dark, hid), connectivity=8)
+    if n_lab < 2:
+        return None
+    counts = np.bincount(labels[dark > 0], minlength=n_lab)
+    counts[0] = 0
+    lab = int(np.argmax(counts))
+    n_seen = int(counts[lab])
+    if n_seen < cfg.min_area_px or n_seen > cfg.max_area_fraction * h_img * w_img:
+        return None
+    part = (labels == lab).astype(np.uint8) * 255
+    ys, xs = np.nonzero(cv2.bitwise_and(part, dark))
+    # the coin's seen part cut by the crop's or the frame's edge: not whole
+    if xs.min() <= 0 or ys.min() <= 0 or xs.max() >= crop.shape[1] - 1 \
+            or ys.max() >= crop.shape[0] - 1:
+        return None
+    contours, _ = cv2.findContours(part, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE,
+                                   offset=(u0, v0))
+    if not contours:
+        return None
+    cnt = max(contours, key=cv2.contourArea)
+    k = math.ceil(cfg.profile_half_width_px) + 1
+    near = cv2.dilate(hid, _disk(k))
+    p = cnt[:, 0, :] - (u0, v0)
+    ok = near[p[:, 1], p[:, 0]] == 0
+    if int(ok.sum()) < 20:
+        return None
+    return cnt, ok, int(thr), dark_mean, light_mean
+
+
+def _hist_means(hist: np.ndarray, thr: int) -> tuple[float, float]:
+    """Mean grey of a 256-bin histogram's bins ≤ ``thr`` and of those above (0 if empty)."""
+    g = np.arange(256, dtype=np.float64)
+    lo, hi = hist[:thr + 1], hist[thr + 1:]
+    n0, n1 = float(lo.sum()), float(hi.sum())
+    return (float(lo @ g[:thr + 1]) / n0 if n0 else 0.0,
+            float(hi @ g[thr + 1:]) / n1 if n1 else 0.0)

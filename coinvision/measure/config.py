@@ -121,6 +121,24 @@ class MeasureConfig:
     background_max_changed : float
         Above this median fraction of the image differing from the background, the camera is
         taken as moving and the threshold is used (with a warning).
+    unseen_level : float
+        Against a background model, backdrop darker than this fraction of the model's
+        median level (a dark object on a desk: nearly the coin's black) is where the coin's
+        edge cannot be seen. A frame rejected otherwise is measured once more with the
+        coin's outline taken through such backdrop and only the edge points clear of it
+        fitted (:func:`coinvision.measure.coin._find_coin_unseen`); 0: never. The default
+        0.4 keeps the coin's black (≈ 0.16 of a 185 backdrop) in front of such backdrop
+        under ~0.4 of the flattened level, below Otsu's threshold.
+    unseen_min_arc : float
+        Such a frame is kept only where its edge points are seen over at least this
+        fraction of the fitted silhouette's perimeter (in 36 equal bins of its eccentric
+        anomaly), and where its face-plane ellipse's semi-major axis (the coin's radius in
+        the image) is within ``unseen_max_size_change`` (relative) of the tracked coin's
+        (the median of the last whole frames', :func:`coinvision.measure.frame.measure_frames`);
+        else it stays rejected (a short arc fits a wrong, smaller ellipse as well as the
+        right one; without a track the pass is not kept).
+    unseen_max_size_change : float
+        See ``unseen_min_arc``.
     """
 
     threshold: Literal["otsu", "adaptive"] = "otsu"
@@ -168,6 +186,9 @@ class MeasureConfig:
     background: Literal["auto", "model", "off"] = "auto"
     background_frames: int = 12
     background_max_changed: float = 0.15
+    unseen_level: float = 0.4
+    unseen_min_arc: float = 0.6
+    unseen_max_size_change: float = 0.03
 
     def __post_init__(self) -> None:
         if self.threshold not in ("otsu", "adaptive"):
@@ -194,6 +215,10 @@ class MeasureConfig:
                              f"got {self.background!r}")
         if self.background_frames < 5:
             raise ValueError("background_frames must be >= 5")
+        if not 0 <= self.unseen_level < 1:
+            raise ValueError("unseen_level must be in [0, 1)")
+        if not 0 < self.unseen_min_arc <= 1:
+            raise ValueError("unseen_min_arc must be in (0, 1]")
         if self.mask_erosion_px < 0:
             raise ValueError("mask_erosion_px must be >= 0")
 

@@ -55,7 +55,7 @@ import numpy as np
 from coinvision.geometry.ellipse import Ellipse, EllipseFit, FitFailure
 from coinvision.geometry.ellipse_batch import complete_fits
 from coinvision.measure.background import BackgroundModel
-from coinvision.measure.coin import _disk, _find_coin, _find_coin_near
+from coinvision.measure.coin import _disk, _find_coin, _find_coin_near, _find_coin_unseen
 from coinvision.measure.config import DEFAULT_CONFIG, MeasureConfig
 from coinvision.measure.inner import _inner_method, _measure_inner
 from coinvision.measure.levels import _grey, _levels, _masked_hist, _mode
@@ -63,6 +63,7 @@ from coinvision.measure.marker import _measure_marker
 from coinvision.measure.rim import (
     _first_ellipse,
     _inliers,
+    _median,
     _midplane_ellipse,
     _refine,
     _refine_local_inside,
@@ -143,7 +144,7 @@ class _Job(NamedTuple):
 
 def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
              hint: Ellipse | None, bit_depth: int | None = None,
-             background: BackgroundModel | None = None
+             background: BackgroundModel | None = None, size: float | None = None
              ) -> tuple[FrameMeasurement, list[_Job], Ellipse | None]:
     """:func:`_measure_once`; against a background model, a frame rejected as a poor fit is
     measured again with the coin's black looked for below half the flattened backdrop's level
@@ -152,7 +153,13 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
     first (it sits the pixel outline deeper inside the edge, which the sub-pixel pass
     mostly but not wholly undoes: ~0.05 px). Where that is rejected too, a third pass grows
     the first outline over the coin's rim band (:func:`_grow`), kept where it is neither
-    rejected nor edge-on."""
+    rejected nor edge-on; and a fourth takes the coin's outline through the backdrop too
+    dark to see its edge in front of (``unseen_level``,
+    :func:`~coinvision.measure.coin._find_coin_unseen`) and fits only the edge points clear
+    of it, kept where they cover ``unseen_min_arc`` of the silhouette, its semi-major axis
+    is within ``unseen_max_size_change`` of ``size`` (px: the tracked coin's face radius
+    in the image; None: unknown, the pass is not kept) and it is neither rejected nor
+    edge-on."""
     out = _measure_once(image, cfg, frame, t, hint, bit_depth, background)
     if background is not None and "occluded_or_poor_fit" in out[0].flags:
         again = _measure_once(image, cfg, frame, t, hint, bit_depth, background,
@@ -165,6 +172,11 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
             # near edge-on the band is most of the silhouette: grown, it fits too loosely
             if not grown[0].flags & (REJECTING_FLAGS | {"edge_on"}):
                 return grown
+        if cfg.unseen_level > 0:
+            hidden = _measure_once(image, cfg, frame, t, hint, bit_depth, background,
+                                   unseen=True, size=size)
+            if not hidden[0].flags & (REJECTING_FLAGS | {"edge_on"}):
+                return hidden
     return out
 
 
@@ -201,7 +213,8 @@ def _grow(cnt: np.ndarray, g8: np.ndarray, level: float, cfg: MeasureConfig) -> 
 def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
                   hint: Ellipse | None, bit_depth: int | None = None,
                   background: BackgroundModel | None = None, cap: int | None = None,
-                  grow: float | None = None
+                  grow: float | None = None, unseen: bool = False,
+                  size: float | None = None
                   ) -> tuple[FrameMeasurement, list[_Job], Ellipse | None]:
     """:func:`measure_frame` up to its fits: the measurement without them, the fits to make
     (:func:`_apply_refinements`) and the rim's algebraic ellipse in the frame (or None for a
@@ -219,7 +232,17 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
     g8, gs = _grey(image, bit_depth)
     face8, face_gs = g8, gs      # the coin's face is read in the frame itself
     found: tuple[np.ndarray, int, float, float] | FrameMeasurement | None = None
-    if background is not None:   # find the coin and its rim against the static background
+    seen: np.ndarray | None = None
+    if background is not None and unseen:   # through the backdrop too dark to see it on
+        g8, gs = background.flatten(gs)
+        hidden = background.unseen(cfg.unseen_level)
+        got = _find_coin_unseen(g8, hidden, cfg, hint)
+        if got is None and hint is not None:
+            got = _find_coin_unseen(g8, hidden, cfg, None)
+        if got is None:
+            return _rejected(frame, t, "coin not found through the dark backdrop")
+        found, seen = (got[0], *got[2:]), got[1]
+    elif background is not None:   # find the coin and its rim against the static background
         # flattened only around the hint where the coin is found there (not for a grown
         # outline, which may reach past that part)
         win = _near_window(hint, g8.shape, cfg) if hint is not None and grow is None \
@@ -238,13 +261,31 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
         return found, [], None
     if grow is not None:        # the outline grown over the rim band (_grow)
         found = (_grow(found[0], g8, grow, cfg), *found[1:])
-    c = _coin_region(found, g8, gs, face8, face_gs, cfg, separate_face=background is not None)
+    c = _coin_region(found, g8, gs, face8, face_gs, cfg, separate_face=background is not None,
+                     seen=seen)
 
     rim_fit = _rim_ellipses(c, cfg, drop_outliers=background is not None)
     if isinstance(rim_fit, str):
         return _rejected(frame, t, rim_fit, _outline_moments(found[0]))
     rim, plane, flags = rim_fit.ellipse, rim_fit.plane, set(rim_fit.flags)
+    seen_note = ""
+    if seen is not None:
+        arc = _arc_fraction(rim, rim_fit.points)
+        why = ""
+        if arc < cfg.unseen_min_arc:
+            why = (f"{_PARTIAL} {100 * arc:.0f}% of its outline (< "
+                   f"{100 * cfg.unseen_min_arc:.0f}%; the rest in front of dark backdrop)")
+        elif size is None or not abs(plane.a / size - 1.0) <= cfg.unseen_max_size_change:
+            why = (f"{_PARTIAL} {100 * arc:.0f}% of its outline, its size "
+                   + ("unknown (no track)" if size is None else
+                      f"{plane.a:.1f} px off the track's {size:.1f} px"))
+        if why:
+            return _rejected(frame, t, why, _outline_moments(found[0]))
+        seen_note = f"{_PARTIAL} {100 * arc:.0f}% of its outline (the rest in front of dark " \
+                    "backdrop)"
     inner, inner_pts, white_mask, white, reasons = _inner_disk(c, rim, plane, cfg)
+    if seen_note:
+        reasons.insert(0, seen_note)
     if inner is None:
         flags.add("inner_missing")
 
@@ -270,6 +311,28 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
     m = FrameMeasurement(frame, t, marker_uv=marker_uv, heads_visible=heads,
                          flags=frozenset(flags), reason="; ".join(reasons))
     return m, jobs, _shift_ellipse(rim, c.x0, c.y0)
+
+
+#: How the reason of a frame measured through dark backdrop starts (``unseen_level``).
+_PARTIAL = "rim seen over"
+
+#: Most recent rims whose median semi-major axis is the tracked coin's size
+#: (:func:`measure_frames`).
+_SIZE_FRAMES = 9
+
+#: Bins of the eccentric anomaly in which :func:`_arc_fraction` counts the edge points.
+_ARC_BINS = 36
+
+
+def _arc_fraction(e: Ellipse, pts: np.ndarray) -> float:
+    """Fraction of ``_ARC_BINS`` equal bins of the eccentric anomaly about ``e`` (the
+    points' angle in the ellipse's own axes, each scaled by its semi-axis) that hold at
+    least one of ``pts`` (n, 2), the same px as ``e``."""
+    c, s = math.cos(e.theta), math.sin(e.theta)
+    du, dv = pts[:, 0] - e.cx, pts[:, 1] - e.cy
+    ang = np.arctan2((-s * du + c * dv) / e.b, (c * du + s * dv) / e.a)
+    k = np.floor((ang + math.pi) * (_ARC_BINS / (2.0 * math.pi))).astype(np.int64)
+    return float(np.unique(np.clip(k, 0, _ARC_BINS - 1)).size) / _ARC_BINS
 
 
 def _near_window(hint: Ellipse, shape: tuple[int, int], cfg: MeasureConfig
@@ -347,10 +410,11 @@ class _Coin(NamedTuple):
 
 def _coin_region(found: tuple[np.ndarray, int, float, float], g8: np.ndarray, gs: np.ndarray,
                  face8: np.ndarray, face_gs: np.ndarray, cfg: MeasureConfig, *,
-                 separate_face: bool) -> _Coin:
+                 separate_face: bool, seen: np.ndarray | None = None) -> _Coin:
     """The ROI around the outline (the profiles' half-width + 2 px of margin), the coin's
     eroded mask and the black level (the mode of the dark class inside it); with
-    ``separate_face`` the face's greys are read from ``face8``/``face_gs``."""
+    ``separate_face`` the face's greys are read from ``face8``/``face_gs``; with ``seen``
+    (bool per outline point) only those points are the rim's (``pts``)."""
     cnt, thr, dark_mean, light_mean = found
     h_img, w_img = g8.shape
     x, y, w, h = cv2.boundingRect(cnt)
@@ -360,6 +424,8 @@ def _coin_region(found: tuple[np.ndarray, int, float, float], g8: np.ndarray, gs
     roi = np.ascontiguousarray(gs[y0:y1, x0:x1], dtype=np.float32)
     roi8 = g8[y0:y1, x0:x1]
     pts = cnt[:, 0, :].astype(np.float64) - (x0, y0)
+    if seen is not None:
+        pts = pts[seen]
     mask = np.zeros(roi8.shape, np.uint8)
     cv2.drawContours(mask, [cnt - np.array([x0, y0], np.int32)], -1, 255, -1)
     eroded = cv2.erode(mask, _disk(cfg.mask_erosion_px)) if cfg.mask_erosion_px else mask
@@ -632,7 +698,10 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
     config : MeasureConfig
     track : bool
         Pass each frame the coin's predicted place as ``hint`` (the last two usable frames'
-        rims, extrapolated), so that the coin is looked for in a small crop first.
+        rims, extrapolated), so that the coin is looked for in a small crop first, and the
+        coin's size (the median semi-major axis of the last 9 face-plane ellipses neither
+        edge-on nor partly unseen), which a rim fitted to the part of it seen in front of
+        dark backdrop must match (``unseen_max_size_change``).
     background : BackgroundModel, optional
         See :func:`measure_frame` (:func:`coinvision.measure.background.choose_segmentation`
         decides whether a clip has one).
@@ -646,11 +715,13 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
     out: list[FrameMeasurement] = []
     pending: list[tuple[FrameMeasurement, list[_Job]]] = []
     seen: list[tuple[int, Ellipse]] = []
+    sizes: list[float] = []   # the last whole rims' semi-major axes, px
     for fr in frames:
         k = int(fr.index)
         hint = _predict(seen, k) if track else None
+        size = _median(np.array(sizes)) if track and sizes else None
         m, jobs, rim = _measure(fr.image, config, k, float(fr.t), hint,
-                                getattr(fr, "bit_depth", None), background)
+                                getattr(fr, "bit_depth", None), background, size)
         if point_map is not None and jobs:
             m, jobs = _in_ideal_image(m, jobs, point_map)
         if fr.image is None:
@@ -660,6 +731,9 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
                                  reason=f"{src}: {err}" if err else m.reason)
         elif rim is not None:
             seen = [*seen[-1:], (k, rim)]
+            if "edge_on" not in m.flags and not m.reason.startswith(_PARTIAL):
+                plane_a = next((j.ellipse.a for j in jobs if j.name == "rim_mid"), rim.a)
+                sizes = [*sizes[-(_SIZE_FRAMES - 1):], plane_a]
         logger.debug("frame %d: flags %s %s", m.frame, sorted(m.flags), m.reason)
         pending.append((m, jobs))
         if len(pending) >= _REFINE_CHUNK:
