@@ -239,3 +239,22 @@ def test_arc_fraction_counts_the_covered_bins():
     # half the ellipse (18 whole bins, the points at the bins' centres), then 2/3 (24)
     assert _arc_fraction(e, on(-math.pi + bin_w * (np.arange(18) + 0.5))) == 0.5
     assert _arc_fraction(e, on(-math.pi + bin_w * (np.arange(24) + 0.5))) == pytest.approx(2 / 3)
+
+
+def test_first_frames_over_a_dark_object_are_measured_once_the_size_is_known():
+    from types import SimpleNamespace
+
+    from coinvision.measure.frame import measure_frames
+
+    frames, truth = _coin_over_dark_object()
+    idx = sample_indices(len(frames), 12)
+    model = estimate_background([frames[i] for i in idx], idx)
+    # the clip starts with the coin over the object (frames 9-12): no size is known there
+    clip = [SimpleNamespace(index=k, t=k / 500.0, image=frames[k]) for k in range(9, 30)]
+    got = measure_frames(clip, MeasureConfig(), background=model)
+    start = [m for m in got[:4] if m.reason.startswith("rim seen over")]
+    assert len(start) >= 3
+    for m in start:
+        t, e = truth["frames"][m.frame]["rim"], m.rim_mid.ellipse
+        assert math.hypot(e.cx - t["cx"], e.cy - t["cy"]) < 0.6     # as in the test above
+        assert abs(e.b / e.a - t["b"] / t["a"]) < 0.006

@@ -701,7 +701,9 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
         rims, extrapolated), so that the coin is looked for in a small crop first, and the
         coin's size (the median semi-major axis of the last 9 face-plane ellipses neither
         edge-on nor partly unseen), which a rim fitted to the part of it seen in front of
-        dark backdrop must match (``unseen_max_size_change``).
+        dark backdrop must match (``unseen_max_size_change``; the last 32 frames rejected
+        before that size is known are measured so again once it is, with the first frames'
+        size).
     background : BackgroundModel, optional
         See :func:`measure_frame` (:func:`coinvision.measure.background.choose_segmentation`
         decides whether a clip has one).
@@ -716,12 +718,18 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
     pending: list[tuple[FrameMeasurement, list[_Job]]] = []
     seen: list[tuple[int, Ellipse]] = []
     sizes: list[float] = []   # the last whole rims' semi-major axes, px
+    first: list[float] = []   # the first ones
+    first_seen: list[tuple[int, Ellipse]] = []
+    early: list[tuple[int, Any]] = []   # (position, frame) rejected before the size was known
+    retry = track and background is not None and config.unseen_level > 0
     for fr in frames:
         k = int(fr.index)
         hint = _predict(seen, k) if track else None
         size = _median(np.array(sizes)) if track and sizes else None
         m, jobs, rim = _measure(fr.image, config, k, float(fr.t), hint,
                                 getattr(fr, "bit_depth", None), background, size)
+        if retry and size is None and "occluded_or_poor_fit" in m.flags:
+            early = [*early[-(_EARLY_FRAMES - 1):], (len(out) + len(pending), fr)]
         if point_map is not None and jobs:
             m, jobs = _in_ideal_image(m, jobs, point_map)
         if fr.image is None:
@@ -731,16 +739,46 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
                                  reason=f"{src}: {err}" if err else m.reason)
         elif rim is not None:
             seen = [*seen[-1:], (k, rim)]
+            if len(first_seen) < 2:
+                first_seen.append((k, rim))
             if "edge_on" not in m.flags and not m.reason.startswith(_PARTIAL):
                 plane_a = next((j.ellipse.a for j in jobs if j.name == "rim_mid"), rim.a)
                 sizes = [*sizes[-(_SIZE_FRAMES - 1):], plane_a]
+                if len(first) < _SIZE_FRAMES:
+                    first.append(plane_a)
         logger.debug("frame %d: flags %s %s", m.frame, sorted(m.flags), m.reason)
         pending.append((m, jobs))
         if len(pending) >= _REFINE_CHUNK:
             out.extend(_apply_refinements(pending))
             pending = []
     out.extend(_apply_refinements(pending))
+    if early and first:
+        _retry_early(out, early, config, first_seen, _median(np.array(first)), point_map,
+                     background)
     return out
+
+
+def _retry_early(out: list[FrameMeasurement], early: list[tuple[int, Any]],
+                 cfg: MeasureConfig, first_seen: list[tuple[int, Ellipse]], size: float,
+                 point_map: PointMap | None, background: BackgroundModel | None) -> None:
+    """The frames rejected before the coin's size was known (the clip's first frames),
+    measured again through the dark backdrop (``unseen_level``) with the size of the first
+    whole frames and the coin's place extrapolated back from the first two rims; ``out``
+    is updated in place where that is kept (:func:`_measure`)."""
+    for pos, fr in early:
+        k = int(fr.index)
+        m, jobs, _ = _measure_once(fr.image, cfg, k, float(fr.t), _predict(first_seen, k),
+                                   getattr(fr, "bit_depth", None), background, unseen=True,
+                                   size=size)
+        if m.flags & (REJECTING_FLAGS | {"edge_on"}):
+            continue
+        if point_map is not None and jobs:
+            m, jobs = _in_ideal_image(m, jobs, point_map)
+        out[pos] = _apply_refinements([(m, jobs)])[0]
+
 
 #: Frames whose fits are refined together by :func:`measure_frames`.
 _REFINE_CHUNK = 128
+#: Most frames :func:`measure_frames` keeps to measure again once the coin's size is known
+#: (the last ones rejected before it).
+_EARLY_FRAMES = 32
