@@ -97,3 +97,21 @@ def test_rim_band_against_light_bricks_is_kept_in_the_outline():
         e = (m.rim_mid or m.rim).ellipse
         assert abs(e.cx - t["cx"]) < 0.15 and abs(e.cy - t["cy"]) < 0.15, m.frame
         assert abs(e.a - t["a"]) < 0.15 and abs(e.b - t["b"]) < 0.15, m.frame
+
+
+def test_rim_band_against_bricks_is_kept_in_the_thresholds_outline():
+    # scenes study, brick seed 12 (the threshold chosen: it finds the coin in every sample
+    # frame), frames 25-27: as against the flattened frame above, the band in front of the
+    # light and the darker bricks fell on either side of Otsu's level (rim rms 1.2-1.8 px,
+    # rejected). Grown over the band below 0.8 of the light class, every frame is
+    # measured, its mid-plane ellipse as close to the truth as above (0.15 px)
+    frames, truth = _scene("brick", 12)
+    cfg = MeasureConfig()
+    assert choose_segmentation(frames, cfg).method == "threshold"
+    ms = measure_frames((frames[i] for i in range(25, 28)), cfg)
+    assert all(m.usable for m in ms), [m.reason for m in ms if not m.usable]
+    for m in ms:
+        t = truth["frames"][m.frame]["rim"]
+        e = (m.rim_mid or m.rim).ellipse
+        assert abs(e.cx - t["cx"]) < 0.15 and abs(e.cy - t["cy"]) < 0.15, m.frame
+        assert abs(e.a - t["a"]) < 0.15 and abs(e.b - t["b"]) < 0.15, m.frame

@@ -153,14 +153,24 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
     first (it sits the pixel outline deeper inside the edge, which the sub-pixel pass
     mostly but not wholly undoes: ~0.05 px). Where that is rejected too, a third pass grows
     the first outline over the coin's rim band (:func:`_grow`), kept where it is neither
-    rejected nor edge-on; and a fourth takes the coin's outline through the backdrop too
-    dark to see its edge in front of (``unseen_level``,
+    rejected nor edge-on (without a background model, where the threshold's outline is
+    rejected, only this pass is made, into the pixels below ``_GROW_LEVEL`` of the crop's
+    or frame's light class: a brick wall's bricks differ by up to a third, so the band in
+    front of them falls on either side of Otsu's level there too); and a fourth takes the
+    coin's outline through the backdrop too dark to see its edge in front of (``unseen_level``,
     :func:`~coinvision.measure.coin._find_coin_unseen`) and fits only the edge points clear
     of it, kept where they cover ``unseen_min_arc`` of the silhouette, its semi-major axis
     is within ``unseen_max_size_change`` of ``size`` (px: the tracked coin's face radius
     in the image; None: unknown, the pass is not kept) and it is neither rejected nor
     edge-on."""
     out = _measure_once(image, cfg, frame, t, hint, bit_depth, background)
+    if background is None and "occluded_or_poor_fit" in out[0].flags \
+            and out[0].outline is not None:
+        # the threshold's outline on a textured wall: grown over the band as below
+        grown = _measure_once(image, cfg, frame, t, hint, bit_depth, None, grow=0.0)
+        if not grown[0].flags & (REJECTING_FLAGS | {"edge_on"}):
+            return grown
+        return out
     if background is not None and "occluded_or_poor_fit" in out[0].flags:
         again = _measure_once(image, cfg, frame, t, hint, bit_depth, background,
                               cap=int(0.5 * background.level))
@@ -260,7 +270,8 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
     if isinstance(found, FrameMeasurement):
         return found, [], None
     if grow is not None:        # the outline grown over the rim band (_grow)
-        found = (_grow(found[0], g8, grow, cfg), *found[1:])
+        level = grow if grow > 0 else _GROW_LEVEL * found[3]   # 0: of the light class
+        found = (_grow(found[0], g8, level, cfg), *found[1:])
     c = _coin_region(found, g8, gs, face8, face_gs, cfg, separate_face=background is not None,
                      seen=seen)
 
