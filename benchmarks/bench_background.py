@@ -6,9 +6,11 @@ included, as the pipeline runs, it times per frame:
 
 - the threshold path: :func:`coinvision.measure.measure_frames` without a background (on the
   same frames, most of them then rejected, so the same toss is also timed on a plain wall);
-- the background path: :func:`coinvision.measure.background.choose_segmentation` (decoding
-  and scoring its sample of frames, the median) plus ``measure_frames`` with the model, on
-  the wood clip and (forced, ``background="model"``) on the plain one;
+- the background path as the pipeline runs it: the clip wrapped so that the model's sample
+  frames are decoded once (:func:`coinvision.measure.sample_frames.hold_sample`),
+  :func:`coinvision.measure.background.choose_segmentation` (decoding and scoring its
+  sample of frames, the model) plus ``measure_frames`` with the model, on the wood clip and
+  (forced, ``background="model"``) on the plain one;
 
 and prints the background path's time per frame over the threshold path's on the plain wall
 (the measurement as it is today): on the same plain frames (what the model itself adds) and
@@ -34,6 +36,7 @@ import numpy as np
 
 from coinvision.measure import MeasureConfig, measure_frames
 from coinvision.measure.background import choose_segmentation
+from coinvision.measure.sample_frames import hold_sample
 from coinvision.synth.camera import CameraParams
 from coinvision.synth.render import RenderParams
 from coinvision.synth.scene import SceneParams, render_scene
@@ -93,15 +96,17 @@ def main(argv: list[str] | None = None) -> int:
             measure_frames(iter(wood), cfg_off)
             best["wood"] = min(best["wood"], clock() - t0)
             t0 = clock()
-            ch = choose_segmentation(wood, cfg)
+            frames = hold_sample(wood, cfg)
+            ch = choose_segmentation(frames, cfg)
             t1 = clock()
-            measure_frames(iter(wood), cfg, background=ch.model)
+            measure_frames(iter(frames), cfg, background=ch.model)
             best["model"] = min(best["model"], clock() - t0)
             best["choice"] = min(best["choice"], t1 - t0)
             assert ch.method == "background", ch.reason
             t0 = clock()
-            chp = choose_segmentation(plain, forced)
-            measure_frames(iter(plain), forced, background=chp.model)
+            frames = hold_sample(plain, forced)
+            chp = choose_segmentation(frames, forced)
+            measure_frames(iter(frames), forced, background=chp.model)
             best["plain_model"] = min(best["plain_model"], clock() - t0)
         ms = {k: 1e3 * v / n for k, v in best.items()}
         print(f"{n:6d} {ms['plain']:14.3f} {ms['plain_model']:11.3f} {ms['wood']:8.3f} "

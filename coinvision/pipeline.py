@@ -41,6 +41,7 @@ from coinvision.measure.calibration import CalibrationReport, check_calibration
 from coinvision.measure.config import MeasureConfig
 from coinvision.measure.flight import Flight, FlightConfig, find_flight, mark_outside
 from coinvision.measure.frame import PointMap, measure_frames
+from coinvision.measure.sample_frames import hold_sample
 from coinvision.measure.table import COLUMNS as MEASURE_COLUMNS
 from coinvision.measure.table import format_csv, measurement_rows
 from coinvision.measure.types import FrameMeasurement
@@ -146,7 +147,8 @@ ROLLING_SHUTTER_SE_FLOOR = math.radians(2.0)
 def _measure_rolling(toss: Toss, cfg: MeasureConfig, point_map: PointMap | None,
                      estimate_cfg: EstimateConfig, normals_cfg: NormalsConfig, signs_method: str,
                      signs_cfg: SignsConfig, warnings: list[str], *,
-                     background: BackgroundModel | None = None) -> list[FrameMeasurement]:
+                     background: BackgroundModel | None = None,
+                     frames: Any = None) -> list[FrameMeasurement]:
     """The measurements of a rolling-shutter toss (``coinvision.camera.shutter``).
 
     A first pass measures the outlines as seen (residual tests widened; each frame at its
@@ -155,7 +157,9 @@ def _measure_rolling(toss: Toss, cfg: MeasureConfig, point_map: PointMap | None,
     fit_rotation`, at the first pass's ω_N) and told from its orthographic mirror by the
     painted disk's offset (:func:`~coinvision.camera.shutter.resolve_mirror`); the second
     pass measures each edge point moved to its frame's reference time. Falls back to the
-    first pass, with a warning, if the correction cannot be made."""
+    first pass, with a warning, if the correction cannot be made. ``frames``: the toss's
+    frames as the first pass reads them (:func:`~coinvision.measure.sample_frames.
+    hold_sample`; default ``toss.frames``)."""
     from coinvision.geometry.disk_normals import normal_candidates_array
 
     height = int(toss.frames.shape[0])
@@ -169,8 +173,9 @@ def _measure_rolling(toss: Toss, cfg: MeasureConfig, point_map: PointMap | None,
         seen.setdefault(int(k), {})[name] = q
         return q
 
-    first = centre_row_times(measure_frames(toss.frames, relaxed, point_map=keep,
-                                               background=background), shutter)
+    first = centre_row_times(measure_frames(toss.frames if frames is None else frames,
+                                            relaxed, point_map=keep, background=background),
+                             shutter)
     frame_t = {int(fr.index): float(fr.t) for fr in toss.frames}
     # the sheared outlines' normals are off by a degree or two and their inner/rim centre
     # offsets (the tilt cue) by far more: the first pass trusts neither
@@ -255,7 +260,10 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
     measure_cfg, normals_cfg, signs_method, signs_cfg, estimate_cfg = stage_configs(
         pipeline, toss)
     warnings = list(toss.warnings)
-    segmentation = choose_segmentation(toss.frames, measure_cfg)
+    # the background model's sample frames are decoded once, for the choice and the
+    # measurement (the rest of the clip stays lazy)
+    frames = hold_sample(toss.frames, measure_cfg)
+    segmentation = choose_segmentation(frames, measure_cfg)
     if segmentation.warning:
         warnings.append(segmentation.warning)
     lens = None   # the lens to undistort the edge points with (camera_matrix, dist_coeffs)
@@ -267,12 +275,12 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
     if toss.meta.rolling_shutter_readout_s > 0:
         measurements = _measure_rolling(toss, measure_cfg, point_map, estimate_cfg,
                                         normals_cfg, signs_method, signs_cfg, warnings,
-                                        background=segmentation.model)
+                                        background=segmentation.model, frames=frames)
         # the un-sheared outlines' normals keep errors of about a degree
         normals_cfg = replace(normals_cfg,
                               se_floor=max(normals_cfg.se_floor, ROLLING_SHUTTER_SE_FLOOR))
     else:
-        measurements = measure_frames(toss.frames, measure_cfg, point_map=point_map,
+        measurements = measure_frames(frames, measure_cfg, point_map=point_map,
                                       background=segmentation.model)
     flight: Flight | None = None
     if any(m.usable for m in measurements):

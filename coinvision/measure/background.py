@@ -37,6 +37,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from coinvision.jit import kernel
 from coinvision.measure.config import MeasureConfig
 
 #: Spacing of the grid of pixels that measures a frame's global gain, px.
@@ -66,7 +67,8 @@ class BackgroundModel:
         b = np.maximum(self.image, 1.0).astype(np.float32)
         object.__setattr__(self, "_inv", (np.float32(self.level) / b).astype(np.float32))
         grid = b[_GAIN_STEP // 2::_GAIN_STEP, _GAIN_STEP // 2::_GAIN_STEP]
-        object.__setattr__(self, "_grid_inv", (1.0 / grid).astype(np.float32))
+        object.__setattr__(self, "_grid_inv",
+                           np.ascontiguousarray((1.0 / grid).astype(np.float32)))
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -75,10 +77,11 @@ class BackgroundModel:
 
     def gain(self, grey: np.ndarray) -> float:
         """A frame's global gain against the background: the median of frame / background
-        over a grid of pixels every 8 px (the coin covers too few of them to move it)."""
-        g = grey[_GAIN_STEP // 2::_GAIN_STEP, _GAIN_STEP // 2::_GAIN_STEP]
-        r = (g.astype(np.float32) * self._grid_inv).ravel()
-        return max(_median(r), 1e-3)
+        over a grid of pixels every 8 px (the coin covers too few of them to move it), at
+        least 10⁻³ (:func:`_grid_gain`)."""
+        grey = self._checked(grey)
+        work = np.empty(self._grid_inv.size, np.float32)
+        return float(_grid_gain(grey, self._grid_inv, _GAIN_STEP, work))
 
     def flatten(self, grey: np.ndarray, *, window: tuple[int, int, int, int] | None = None
                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -87,41 +90,110 @@ class BackgroundModel:
         level · frame / (gain · background): the background maps to ``level``, the coin to
         its own grey in proportion to the light behind it. With ``window`` (u0, v0, u1, v1),
         px, only that part of the images is computed (the rest is left undefined: the
-        caller reads only inside it); the gain is still the whole frame's.
+        caller reads only inside it); the gain is still the whole frame's. One compiled
+        pass (:func:`_flatten_into`): the gain, then per pixel the float32 image
+        (s·frame)·(level/background) with s = 1/gain in float32 (OpenCV's
+        ``multiply(frame, level/background, scale=1/gain)`` on frames up to ≈ 10⁵ px) and
+        the 8-bit image, its absolute value rounded half to even and saturated at 255
+        (OpenCV's ``convertScaleAbs``).
         """
-        scale = 1.0 / self.gain(grey)
-        if window is None:
-            flat = self._divide(grey, self._inv, scale)
-            return cv2.convertScaleAbs(flat), flat
-        u0, v0, u1, v1 = window
-        flat = np.empty(grey.shape, np.float32)
-        g8 = np.empty(grey.shape, np.uint8)
-        part = self._divide(grey[v0:v1, u0:u1], self._inv[v0:v1, u0:u1], scale)
-        flat[v0:v1, u0:u1] = part
-        g8[v0:v1, u0:u1] = cv2.convertScaleAbs(part)
+        grey = self._checked(grey)
+        h, w = grey.shape
+        u0, v0, u1, v1 = window if window is not None else (0, 0, w, h)
+        g8 = np.empty((h, w), np.uint8)
+        flat = np.empty((h, w), np.float32)
+        work = np.empty(self._grid_inv.size, np.float32)
+        _flatten_into(grey, self._inv, self._grid_inv, _GAIN_STEP, max(u0, 0), max(v0, 0),
+                      min(u1, w), min(v1, h), g8, flat, work)
         return g8, flat
 
-    @staticmethod
-    def _divide(grey: np.ndarray, inv: np.ndarray, scale: float) -> np.ndarray:
-        """grey · inv · scale as float32 (an 8-bit frame converted on the fly)."""
-        if grey.dtype == np.float32:
-            return cv2.multiply(grey, inv, scale=scale)
+    def _checked(self, grey: np.ndarray) -> np.ndarray:
+        """``grey`` as a C-contiguous uint8 or float32 image of the model's shape."""
+        grey = np.asarray(grey)
+        if grey.shape != self.image.shape:
+            raise ValueError(f"frame of shape {grey.shape} against a background of shape "
+                             f"{self.image.shape}")
         if grey.dtype == np.uint8:
-            return cv2.multiply(grey, inv, scale=scale, dtype=cv2.CV_32F)
-        return cv2.multiply(grey.astype(np.float32), inv, scale=scale)
+            return np.ascontiguousarray(grey)
+        return np.ascontiguousarray(grey, dtype=np.float32)
 
 
-def _median(r: np.ndarray) -> float:
-    """``numpy.median`` of a 1-D float array, to the bit (the mean of the two middle values
-    in the array's own precision for an even count), without its wrapper's cost."""
-    n = r.size
+@kernel
+def _grid_gain(grey: np.ndarray, grid_inv: np.ndarray, step: int, work: np.ndarray) -> float:
+    """The median of frame · (1/background) over the grid grey[step//2::step,
+    step//2::step] (``grid_inv``: the background's reciprocal there, float32), at least
+    10⁻³; ``work`` (float32, grid_inv.size) is scratch. Each ratio is one float32 product
+    and the median is exact (:func:`numpy.median`'s, to the bit: the middle order statistic,
+    or for an even count the float32 mean of the two middle ones); NaN for an empty grid."""
+    gh, gw = grid_inv.shape
+    n = gh * gw
     if n == 0:
-        return float("nan")
+        return np.nan
+    o = step // 2
+    k = 0
+    for i in range(gh):
+        for j in range(gw):
+            work[k] = np.float32(grey[o + i * step, o + j * step]) * grid_inv[i, j]
+            k += 1
+    # quickselect of the h-th smallest (Hoare's partition about a median of three): after
+    # it work[:h] <= work[h] <= work[h + 1:]
     h = n // 2
-    if n % 2:
-        return float(np.partition(r, h)[h])
-    p = np.partition(r, (h - 1, h))
-    return float((p[h - 1] + p[h]) / p.dtype.type(2))
+    lo, hi = 0, n - 1
+    while lo < hi:
+        a, b, c = work[lo], work[(lo + hi) // 2], work[hi]
+        if a > b:
+            a, b = b, a
+        if b > c:
+            b = c
+            if a > b:
+                b = a
+        i, j = lo, hi
+        while i <= j:
+            while work[i] < b:
+                i += 1
+            while work[j] > b:
+                j -= 1
+            if i <= j:
+                t = work[i]
+                work[i] = work[j]
+                work[j] = t
+                i += 1
+                j -= 1
+        if h <= j:
+            hi = j
+        elif h >= i:
+            lo = i
+        else:
+            break
+    med = work[h]
+    if n % 2 == 0:
+        m = work[0]
+        for q in range(1, h):
+            if work[q] > m:
+                m = work[q]
+        med = (m + med) / np.float32(2.0)
+    g = np.float64(med)
+    return 1e-3 if 1e-3 > g else g
+
+
+@kernel
+def _flatten_into(grey: np.ndarray, inv: np.ndarray, grid_inv: np.ndarray, step: int,
+                  u0: int, v0: int, u1: int, v1: int, out8: np.ndarray, outf: np.ndarray,
+                  work: np.ndarray) -> float:
+    """:meth:`BackgroundModel.flatten` of rows v0..v1−1, columns u0..u1−1 into ``outf``
+    (float32) and ``out8`` (uint8); returns the gain (:func:`_grid_gain`)."""
+    gain = _grid_gain(grey, grid_inv, step, work)
+    s = np.float32(1.0 / gain)
+    for v in range(v0, v1):
+        # the row's part as 1-D views, indexed from 0 (the loop then vectorises)
+        g, iv, f, b = grey[v, u0:u1], inv[v, u0:u1], outf[v, u0:u1], out8[v, u0:u1]
+        for u in range(g.size):
+            x = (s * np.float32(g[u])) * iv[u]
+            f[u] = x
+            y = min(abs(x), np.float32(255.0))
+            # round half to even: adding and subtracting 1.5·2²³ leaves the nearest integer
+            b[u] = np.int32((y + np.float32(12582912.0)) - np.float32(12582912.0))
+    return gain
 
 
 #: The background must be seen at a pixel in at least this fraction of the sample frames
@@ -152,6 +224,23 @@ def _bright_stack(stack: list[np.ndarray]) -> np.ndarray:
     return a[k - r].astype(np.float32)
 
 
+def _grey_median(bg: np.ndarray) -> float:
+    """``numpy.median`` of an image of whole grey levels 0..255 (a float32 background from
+    :func:`_bright_stack`), to the bit, from its histogram: the middle one, or the mean of
+    the two middle ones (whole numbers: their mean is exact)."""
+    g8 = bg.astype(np.uint8)
+    if bg.size == 0 or not np.array_equal(g8, bg):    # not whole grey levels 0..255
+        return float(np.median(bg))
+    counts = np.cumsum(cv2.calcHist([g8], [0], None, [256], [0, 256]).ravel().astype(np.int64))
+    n = int(counts[-1])
+    h = n // 2
+    hi = int(np.searchsorted(counts, h, side="right"))     # the h-th smallest (from 0)
+    if n % 2:
+        return float(hi)
+    lo = int(np.searchsorted(counts, h - 1, side="right"))
+    return 0.5 * (lo + hi)
+
+
 def sample_indices(n: int, k: int) -> list[int]:
     """``k`` frame indices spread evenly over a clip of ``n`` frames (all if n ≤ k)."""
     if n <= k:
@@ -172,12 +261,12 @@ def estimate_background(images: Sequence[np.ndarray], frames: Sequence[int]
     frame's gain against their background, then the frames divided by their gains.
     """
     bg = _bright_stack(list(images))
-    model = BackgroundModel(bg, float(np.median(bg)), tuple(frames))
+    model = BackgroundModel(bg, _grey_median(bg), tuple(frames))
     gains = [model.gain(im) for im in images]
     if max(gains) - min(gains) > 0.01:
         scaled = [cv2.convertScaleAbs(im, alpha=1.0 / g) for im, g in zip(images, gains)]
         bg = _bright_stack(scaled)
-        model = BackgroundModel(bg, float(np.median(bg)), tuple(frames))
+        model = BackgroundModel(bg, _grey_median(bg), tuple(frames))
     return model
 
 
@@ -185,11 +274,23 @@ def changed_fraction(model: BackgroundModel, g8: np.ndarray, *, rel: float = 0.1
                      abs_min: float = 10.0) -> float:
     """Fraction of the gain grid's pixels where the frame differs from the background by more
     than ``rel`` of it and ``abs_min`` grey levels (a coin covers a few percent)."""
+    return changed_fractions(model, [g8], rel=rel, abs_min=abs_min)[0]
+
+
+def changed_fractions(model: BackgroundModel, images: Sequence[np.ndarray], *,
+                      rel: float = 0.12, abs_min: float = 10.0) -> list[float]:
+    """:func:`changed_fraction` of each of the 8-bit ``images``, in one pass over their
+    gain grids (each against the background times its own gain, in float32)."""
     s = _GAIN_STEP
-    g = g8[s // 2::s, s // 2::s].astype(np.float32)
-    b = model.image[s // 2::s, s // 2::s] * model.gain(g8)
+    if not images:
+        return []
+    g = np.stack([im[s // 2::s, s // 2::s] for im in images]).astype(np.float32)
+    gains = np.array([model.gain(im) for im in images], np.float32)
+    b = model.image[s // 2::s, s // 2::s][None, :, :] * gains[:, None, None]
     d = np.abs(g - b)
-    return float(np.mean((d > rel * b) & (d > abs_min)))
+    hit = (d > np.float32(rel) * b) & (d > np.float32(abs_min))
+    n = hit.shape[1] * hit.shape[2]
+    return [float(k) / n for k in np.count_nonzero(hit, axis=(1, 2)).tolist()]
 
 
 @dataclass(frozen=True)
@@ -312,7 +413,7 @@ def choose_segmentation(frames: Any, cfg: MeasureConfig) -> SegmentationChoice:
         return SegmentationChoice("threshold", None,
                                   f"too few frames ({len(images)}) for a background model", {})
     model = estimate_background(images, used)
-    changed = float(np.median([changed_fraction(model, g) for g in images]))
+    changed = float(np.median(changed_fractions(model, images)))
     scores: dict[str, Any] = {"frames": len(images), "changed": round(changed, 4)}
     if changed > cfg.background_max_changed:
         w = (f"the background changes over {100 * changed:.0f}% of the image between frames "
