@@ -181,8 +181,14 @@ def _flatten_into(grey: np.ndarray, inv: np.ndarray, grid_inv: np.ndarray, step:
                   u0: int, v0: int, u1: int, v1: int, out8: np.ndarray, outf: np.ndarray,
                   work: np.ndarray) -> float:
     """:meth:`BackgroundModel.flatten` of rows v0..v1−1, columns u0..u1−1 into ``outf``
-    (float32) and ``out8`` (uint8); returns the gain (:func:`_grid_gain`)."""
+    (float32) and ``out8`` (uint8); returns the gain (:func:`_grid_gain`; NaN for a frame
+    too small for the grid: the images are then NaN and 0)."""
     gain = _grid_gain(grey, grid_inv, step, work)
+    if not gain == gain:        # no grid (a frame under step/2 + 1 px): nothing to divide by
+        for v in range(v0, v1):
+            outf[v, u0:u1] = np.nan
+            out8[v, u0:u1] = 0
+        return gain
     s = np.float32(1.0 / gain)
     for v in range(v0, v1):
         # the row's part as 1-D views, indexed from 0 (the loop then vectorises)
