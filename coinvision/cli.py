@@ -10,6 +10,7 @@ exit statuses: 0 success, 1 could not be analysed, 2 usage or input error.
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import logging
 import sys
@@ -108,5 +109,13 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def main_entry() -> NoReturn:
-    """Console-script entry point: ``sys.exit(main())``."""
-    sys.exit(main())
+    """Console-script entry point: ``sys.exit(main())``.
+
+    Before the process exits, everything still alive is moved out of the garbage
+    collector's generations (``gc.freeze``): the interpreter's collection at exit would
+    otherwise scan it all, numba's ≈ 10⁵ objects included (≈ 0.1–0.2 s of a single toss's
+    run), to free memory that the process's end frees anyway.
+    """
+    status = main()
+    gc.freeze()
+    sys.exit(status)

@@ -33,7 +33,11 @@ while numba sets up (a ``None`` entry in ``sys.modules``, removed right after; a
 that calls ``np.dot`` or ``np.linalg`` still finds scipy's BLAS when it is compiled).
 :func:`warm_up` runs the set-up, and loads the kernels that declared an example call
 (``kernel(warm=...)``), so that the batch's workers, forked after it, start with all of it
-in place.
+in place. A single toss's analysis starts the set-up in a thread instead
+(:func:`set_up_in_background`), beside the decoding of its frames; the first kernel call
+waits for it. The garbage collector is paused while numba sets up, and numba's objects
+(≈ 10⁵, alive for the process) are then moved out of its generations (``gc.freeze``), so
+that no later collection scans them.
 
 Conventions and where each kernel lives: ``docs/architecture.md`` (section "Compiled
 kernels").
@@ -41,6 +45,7 @@ kernels").
 
 from __future__ import annotations
 
+import gc
 import logging
 import os
 import stat
@@ -134,6 +139,7 @@ class Kernel:
         return d if d is not None else self._make()
 
     def _make(self) -> Any:
+        _join_background()  # outside the lock, which the set-up's thread holds
         with _make_lock:
             if self._dispatcher is None and self is not _first:
                 set_up()
@@ -243,17 +249,39 @@ _BLAS_CHECK = "scipy.linalg.cython_blas"
 
 _set_up_done = False
 
+#: The thread :func:`set_up_in_background` started (None: none started) and what it raised.
+_background: threading.Thread | None = None
+_background_error: BaseException | None = None
+_background_lock = threading.Lock()
+
 
 def set_up() -> None:
     """Import numba and set its compiler up in this process (once), by loading the
     smallest kernel, without the ``scipy.linalg`` import of numba's BLAS check (module
-    docstring). Under ``NUMBA_DISABLE_JIT=1`` only numba's import."""
-    global _set_up_done
+    docstring). Under ``NUMBA_DISABLE_JIT=1`` only numba's import.
+
+    Where :func:`set_up_in_background` started the set-up, this waits for it, and raises
+    what it raised (once; a later call tries again here).
+
+    The garbage collector is paused meanwhile (the objects numba makes, ≈ 10⁵, live for
+    the process: collecting while they are made finds nothing), and they, with everything
+    else alive at that moment, are then moved out of the collected generations
+    (``gc.freeze``): no later collection scans them again, nor the one at the process's
+    exit. (A collector the caller had disabled is left alone.)
+    """
+    global _set_up_done, _background_error
+    _join_background()
     with _make_lock:
         if _set_up_done:
             return
+        if _background_error is not None and _background is not threading.current_thread():
+            error, _background_error = _background_error, None
+            raise error
         import numpy as np
 
+        paused = gc.isenabled()
+        if paused:
+            gc.disable()
         blocked = _BLAS_CHECK not in sys.modules
         if blocked:
             sys.modules[_BLAS_CHECK] = None  # type: ignore[assignment]  # import -> ImportError
@@ -262,7 +290,52 @@ def set_up() -> None:
         finally:
             if blocked and sys.modules.get(_BLAS_CHECK, False) is None:
                 del sys.modules[_BLAS_CHECK]
+            if paused:
+                gc.freeze()
+                gc.enable()
         _set_up_done = True
+
+
+def set_up_in_background() -> bool:
+    """Start :func:`set_up` in a thread, if not done or started yet (a toss's analysis calls
+    this first, and reads its frames meanwhile).
+
+    numba's import and set-up are Python, holding the interpreter's lock most of the
+    time; what the caller's thread does meanwhile that releases it (decoding frames,
+    OpenCV calls) runs beside them. The first kernel call waits for the thread
+    (:meth:`Kernel.__call__` → :func:`set_up`) and raises what the thread raised. The
+    thread is not a daemon: a process that ends before using a kernel waits for it at its
+    exit. While it runs, ``scipy.linalg`` cannot be imported (the BLAS check kept from
+    importing it, :func:`set_up`): nothing the pipeline does before its first kernel call
+    imports it.
+
+    Returns
+    -------
+    bool
+        True if this call started the thread.
+    """
+    global _background
+    with _background_lock:
+        if _set_up_done or _background is not None:
+            return False
+        _background = threading.Thread(target=_set_up_thread, name="coinvision-numba-set-up")
+        _background.start()
+        return True
+
+
+def _set_up_thread() -> None:
+    global _background_error
+    try:
+        set_up()
+    except BaseException as exc:  # raised again at the first kernel call
+        _background_error = exc
+
+
+def _join_background() -> None:
+    """Wait for the thread :func:`set_up_in_background` started, unless called from it."""
+    thread = _background
+    if thread is not None and thread is not threading.current_thread():
+        thread.join()
 
 
 def warm_up() -> float:

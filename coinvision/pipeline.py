@@ -35,7 +35,9 @@ from coinvision.camera.shutter import (
 from coinvision.errors import AnalysisError
 from coinvision.estimate.status import toss_status
 from coinvision.estimate.toss import EstimateConfig, TossEstimate, estimate_toss
+from coinvision.ingest.readahead import ReadAhead
 from coinvision.ingest.toss import Toss
+from coinvision.jit import set_up_in_background
 from coinvision.measure.background import BackgroundModel, SegmentationChoice, choose_segmentation
 from coinvision.measure.calibration import CalibrationReport, check_calibration
 from coinvision.measure.config import MeasureConfig
@@ -240,6 +242,23 @@ def _held_to(m: FrameMeasurement, cfg: MeasureConfig, corr: ShutterCorrection
 
 def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None = None,
                  camera_config: CameraConfig | None = None) -> TossAnalysis:
+    """Run ``pipeline`` on ``toss``: measure every frame, check calibration, estimate ψ
+    (:func:`_analyse_toss`).
+
+    Start-up (issue 15): numba's import and set-up begin in a thread
+    (:func:`coinvision.jit.set_up_in_background`) and the frames are decoded ahead in
+    another (:class:`coinvision.ingest.readahead.ReadAhead`), both beside the analysis's
+    first steps; the results are those of reading and measuring in one thread.
+    """
+    set_up_in_background()
+    with ReadAhead(toss.frames) as frames:
+        analysis = _analyse_toss(replace(toss, frames=frames), pipeline, focal_px=focal_px,
+                                 camera_config=camera_config)
+    return replace(analysis, toss=toss)
+
+
+def _analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None = None,
+                  camera_config: CameraConfig | None = None) -> TossAnalysis:
     """Run ``pipeline`` on ``toss``: measure every frame, check calibration, estimate ψ.
 
     The camera model (:func:`coinvision.camera.decide.decide_camera`): orthographic, or

@@ -215,3 +215,74 @@ def test_numba_sets_up_without_importing_scipy_linalg_and_blas_still_works():
     assert value == 6.0
     assert linalg_before is False and still_blocked is False
     assert dot == ref  # exact: small integers in float64
+
+
+def _run(script: str, env: dict[str, str] | None = None) -> list:
+    proc = subprocess.run([sys.executable, "-c", textwrap.dedent(script)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=300,
+                          env={**os.environ, **(env or {})})
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout)
+
+
+_BACKGROUND = """
+    import gc, json, sys, threading
+    import numpy as np
+    from coinvision import jit
+    k = jit.kernel(lambda x: x.sum() * 2.0, cache=False)
+    started = jit.set_up_in_background()
+    again = jit.set_up_in_background()  # once a process
+    value = k(np.ones(3))  # waits for the thread
+    threads = [t.name for t in threading.enumerate() if t.name == "coinvision-numba-set-up"]
+    print(json.dumps([started, again, value, "numba" in sys.modules, jit._set_up_done,
+                      threads, gc.isenabled(), gc.get_freeze_count() > 1000,
+                      jit.set_up_in_background()]))
+"""
+
+
+@pytest.mark.parametrize("disable_jit", ["0", "1"])
+def test_numba_sets_up_in_a_background_thread_and_the_first_kernel_waits_for_it(
+        disable_jit):
+    """Also under NUMBA_DISABLE_JIT=1 (the thread then only imports numba)."""
+    started, again, value, imported, done, threads, gc_on, frozen, later = _run(
+        _BACKGROUND, {"NUMBA_DISABLE_JIT": disable_jit})
+    assert started is True and again is False and later is False
+    assert value == 6.0 and imported and done
+    assert threads == []  # finished (joined by the first kernel call)
+    assert gc_on is True  # the collector, paused during the set-up, runs again
+    assert frozen is True  # numba's objects out of the collected generations
+
+
+def test_an_error_in_the_background_set_up_is_raised_at_the_first_kernel_call():
+    script = """
+        import json, sys
+        import numpy as np
+        sys.modules["numba"] = None  # numba's import fails (ImportError) in the thread
+        from coinvision import jit
+        k = jit.kernel(lambda x: x.sum(), cache=False)
+        assert jit.set_up_in_background()
+        out = []
+        for _ in range(2):  # the thread's error, then the same error made again here
+            try:
+                k(np.ones(2))
+            except ImportError as exc:
+                out.append([type(exc).__name__, "numba" in str(exc),
+                            any(f.name == "_set_up_thread" for f in
+                                __import__("traceback").extract_tb(exc.__traceback__))])
+        print(json.dumps(out))
+    """
+    first, second = _run(script)
+    assert first == ["ModuleNotFoundError", True, True]  # the thread's own exception
+    assert second == ["ModuleNotFoundError", True, False]  # raised in this thread's own set-up
+
+
+def test_a_collector_the_caller_disabled_is_left_disabled():
+    script = """
+        import gc, json
+        import numpy as np
+        from coinvision import jit
+        gc.disable()
+        jit.set_up()
+        print(json.dumps([gc.isenabled(), gc.get_freeze_count()]))
+    """
+    assert _run(script) == [False, 0]
