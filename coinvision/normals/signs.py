@@ -556,36 +556,46 @@ def _global(cands: np.ndarray, allowed: np.ndarray, t: np.ndarray, se: np.ndarra
 def _paper2007(cands: np.ndarray, allowed: np.ndarray, t: np.ndarray,
                cfg: SignsConfig) -> np.ndarray:
     """The paper's greedy rule (module docstring): the chosen row of each frame, (m,)."""
-    return _greedy_path(np.ascontiguousarray(cands, dtype=np.float64),
-                        np.ascontiguousarray(allowed, dtype=np.bool_),
-                        float(cfg.curvature_weight))
+    cands = np.ascontiguousarray(cands, dtype=np.float64)
+    m, s = cands.shape[0], cands.shape[1]
+    # the kernel's arrays made here: a kernel that allocates none compiles faster
+    idx = np.zeros(m, dtype=np.int64)
+    options = np.zeros(s, dtype=np.int64)
+    work = np.zeros((3, s))
+    sorted_dots = np.zeros(max(m - 1, 1))
+    _greedy_path(cands, np.ascontiguousarray(allowed, dtype=np.bool_),
+                 float(cfg.curvature_weight), idx, options, work, sorted_dots)
+    return idx
 
 
 @kernel
-def _greedy_path(cands: np.ndarray, allowed: np.ndarray, curvature_weight: float) -> np.ndarray:
-    """The greedy rule's path (compiled): cands (m, 4, 3), allowed (m, 4) → rows (m,) int64.
+def _greedy_path(cands: np.ndarray, allowed: np.ndarray, curvature_weight: float,
+                 idx: np.ndarray, options: np.ndarray, work: np.ndarray,
+                 sorted_dots: np.ndarray) -> None:
+    """The greedy rule's path (compiled): cands (m, 4, 3), allowed (m, 4) → rows ``idx``
+    (m,) int64, written in place.
 
     Frame by frame, among the allowed candidates (all four if none is), the one whose inner
     product with the previous choice is closest to the median of the previous inner products,
     plus ``curvature_weight``·|Δ turning angle|/π from the third choice on (the first choice
     after frame 0 maximises the inner product). Ties go to the lowest row.
+
+    The caller passes the work arrays (none is allocated here, which makes the kernel
+    quicker to compile): ``idx`` (m,) int64 zeros, ``options`` (4,) int64, ``work`` (3, 4)
+    float64 (per option: the inner product, the cost, the turning angle) and
+    ``sorted_dots`` (max(m − 1, 1),) float64.
     """
     m, s = cands.shape[0], cands.shape[1]
-    idx = np.zeros(m, dtype=np.int64)
     for i in range(s):
         if allowed[0, i]:
             idx[0] = i
             break
-    sorted_dots = np.empty(max(m - 1, 1))
     n_dots = 0
     prev_turn = 0.0
     have_turn = False
-    options = np.empty(s, dtype=np.int64)
-    d = np.empty(s)
-    cost = np.empty(s)
-    turns = np.zeros(s)
     for k in range(1, m):
-        prev = cands[k - 1, idx[k - 1]]
+        r = idx[k - 1]
+        p0, p1, p2 = cands[k - 1, r, 0], cands[k - 1, r, 1], cands[k - 1, r, 2]
         n_opt = 0
         for i in range(s):
             if allowed[k, i]:
@@ -596,12 +606,12 @@ def _greedy_path(cands: np.ndarray, allowed: np.ndarray, curvature_weight: float
                 options[i] = i
             n_opt = s
         for q in range(n_opt):
-            c = cands[k, options[q]]
-            d[q] = c[0] * prev[0] + c[1] * prev[1] + c[2] * prev[2]
+            o = options[q]
+            work[0, q] = cands[k, o, 0] * p0 + cands[k, o, 1] * p1 + cands[k, o, 2] * p2
         if n_dots == 0:
             best = 0
             for q in range(1, n_opt):
-                if d[q] > d[best]:
+                if work[0, q] > work[0, best]:
                     best = q
             j = options[best]
         else:
@@ -611,34 +621,36 @@ def _greedy_path(cands: np.ndarray, allowed: np.ndarray, curvature_weight: float
             else:
                 const = (sorted_dots[h - 1] + sorted_dots[h]) / 2.0
             for q in range(n_opt):
-                cost[q] = abs(d[q] - const)
-                turns[q] = 0.0
+                work[1, q] = abs(work[0, q] - const)
+                work[2, q] = 0.0
             if k >= 2:
-                pp = cands[k - 2, idx[k - 2]]
-                a0, a1, a2 = prev[0] - pp[0], prev[1] - pp[1], prev[2] - pp[2]
-                dp = a0 * prev[0] + a1 * prev[1] + a2 * prev[2]
-                a0, a1, a2 = a0 - dp * prev[0], a1 - dp * prev[1], a2 - dp * prev[2]
+                rr = idx[k - 2]
+                a0 = p0 - cands[k - 2, rr, 0]
+                a1 = p1 - cands[k - 2, rr, 1]
+                a2 = p2 - cands[k - 2, rr, 2]
+                dp = a0 * p0 + a1 * p1 + a2 * p2
+                a0, a1, a2 = a0 - dp * p0, a1 - dp * p1, a2 - dp * p2
                 for q in range(n_opt):
-                    c = cands[k, options[q]]
-                    b0, b1, b2 = c[0] - prev[0], c[1] - prev[1], c[2] - prev[2]
-                    dp = b0 * prev[0] + b1 * prev[1] + b2 * prev[2]
-                    b0, b1, b2 = b0 - dp * prev[0], b1 - dp * prev[1], b2 - dp * prev[2]
+                    o = options[q]
+                    b0, b1, b2 = cands[k, o, 0] - p0, cands[k, o, 1] - p1, cands[k, o, 2] - p2
+                    dp = b0 * p0 + b1 * p1 + b2 * p2
+                    b0, b1, b2 = b0 - dp * p0, b1 - dp * p1, b2 - dp * p2
                     x0, x1, x2 = a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
-                    turns[q] = math.atan2(x0 * prev[0] + x1 * prev[1] + x2 * prev[2],
-                                          a0 * b0 + a1 * b1 + a2 * b2)
+                    work[2, q] = math.atan2(x0 * p0 + x1 * p1 + x2 * p2,
+                                            a0 * b0 + a1 * b1 + a2 * b2)
                 if have_turn:
                     for q in range(n_opt):
-                        cost[q] = cost[q] + curvature_weight * abs(turns[q] - prev_turn) / math.pi
+                        work[1, q] = work[1, q] + curvature_weight * abs(
+                            work[2, q] - prev_turn) / math.pi
             best = 0
             for q in range(1, n_opt):
-                if cost[q] < cost[best]:
+                if work[1, q] < work[1, best]:
                     best = q
             j = options[best]
             if k >= 2:
-                prev_turn = turns[best]
+                prev_turn = work[2, best]
                 have_turn = True
-        c = cands[k, j]
-        dot = c[0] * prev[0] + c[1] * prev[1] + c[2] * prev[2]
+        dot = cands[k, j, 0] * p0 + cands[k, j, 1] * p1 + cands[k, j, 2] * p2
         pos = n_dots                       # insert into the sorted inner products
         while pos > 0 and sorted_dots[pos - 1] > dot:
             sorted_dots[pos] = sorted_dots[pos - 1]
@@ -646,7 +658,6 @@ def _greedy_path(cands: np.ndarray, allowed: np.ndarray, curvature_weight: float
         sorted_dots[pos] = dot
         n_dots += 1
         idx[k] = j
-    return idx
 
 
 def resolve_signs(frame_normals: Sequence[FrameNormals], *, method: str = "global",
