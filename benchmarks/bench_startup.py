@@ -7,7 +7,13 @@ Usage::
 Prints, each the best of R runs (CPU time of the process, s, and wall time; the machine may
 be shared, and CPU time is the steadier figure):
 
-1. **The whole run**: ``python -m coinvision TOSS --no-plots`` (default data/toss27), warm.
+1. **The whole run**: ``python -m coinvision TOSS --no-plots`` (default data/toss27), warm:
+   the kernels cached and the modules' bytecode too (the first, untimed run writes it, as
+   ``pip install`` does, even where ``PYTHONDONTWRITEBYTECODE`` is set: without it every run
+   compiles coinvision's sources, ≈ 0.2 s); then the same with the start-up's two threads
+   off (numba's set-up in the background, the frames read ahead: patched out in the child)
+   for comparison. The load average is printed first: on a shared machine the wall times
+   need a free core, CPU times do not.
 2. **Its phases**, in one process: numpy and cv2 imported; numba imported
    (:func:`coinvision.jit.set_up` imports it at the first kernel call); numba's compiler
    set up (``set_up``: the smallest kernel loaded); the run itself (the other kernels
@@ -27,6 +33,7 @@ import argparse
 import json
 import math
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -77,6 +84,12 @@ _PHASES = textwrap.dedent("""
     print(json.dumps({{"marks": marks, "loads": loads[:n_loads]}}))
 """)
 
+#: Prefixed to a run: numba set up when the first kernel is called and the frames read when
+#: measured (the start-up's two threads off; coinvision.pipeline.analyse_toss).
+_NO_THREADS = (f"import sys; sys.path.insert(0, {str(ROOT)!r}); "
+               "import coinvision.pipeline as p; p.set_up_in_background = lambda: False; "
+               "p.ReadAhead.start = lambda self: self; ")
+
 _FRESH = textwrap.dedent("""
     import json, sys, time, collections
     sys.path.insert(0, {root!r})
@@ -104,12 +117,17 @@ _FRESH = textwrap.dedent("""
 """)
 
 
-def _python(code: str, env: dict[str, str] | None = None) -> tuple[str, float, float]:
-    """Run ``code`` in a fresh interpreter: (stdout, wall s, CPU s of the child)."""
+def _python(code: str, env: dict[str, str] | None = None, *,
+            write_bytecode: bool = False) -> tuple[str, float, float]:
+    """Run ``code`` in a fresh interpreter: (stdout, wall s, CPU s of the child); with
+    ``write_bytecode``, without ``PYTHONDONTWRITEBYTECODE`` (the modules' bytecode cached)."""
+    child = {**os.environ, **(env or {})}
+    if write_bytecode:
+        child.pop("PYTHONDONTWRITEBYTECODE", None)
     before = os.times()
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
-                          text=True, env={**os.environ, **(env or {})}, check=False)
+                          text=True, env=child, check=False)
     wall = time.perf_counter() - t0
     after = os.times()
     if proc.returncode != 0:
@@ -130,10 +148,19 @@ def main() -> None:
         whole = (f"import sys, runpy; sys.path.insert(0, {str(ROOT)!r}); "
                  f"sys.argv = ['coinvision', {args.toss!r}, '--no-plots', '-q', '--out', "
                  f"{tmp + '/w'!r}]; runpy.run_module('coinvision', run_name='__main__')")
-        _python(whole)  # the kernels cached, the files in the page cache
-        runs = [_python(whole)[1:] for _ in range(args.repeat)]
+        # the kernels and the bytecode cached, the files in the page cache
+        _python(whole, write_bytecode=True)
+        print("load average (1, 5, 15 min): " + ", ".join(f"{x:.1f}" for x in os.getloadavg()))
+        runs, plain = [], []
+        for _ in range(args.repeat):  # interleaved: both see the same load
+            runs.append(_python(whole)[1:])
+            plain.append(_python(_NO_THREADS + whole)[1:])
         print(f"1. python -m coinvision {args.toss} --no-plots, warm (best of {args.repeat}): "
-              f"{min(r[1] for r in runs):.2f} s CPU, {min(r[0] for r in runs):.2f} s wall")
+              f"{min(r[1] for r in runs):.2f} s CPU, {min(r[0] for r in runs):.2f} s wall "
+              f"(median {statistics.median(r[0] for r in runs):.2f} s); without the "
+              f"start-up's threads {min(r[1] for r in plain):.2f} s CPU, "
+              f"{min(r[0] for r in plain):.2f} s wall "
+              f"(median {statistics.median(r[0] for r in plain):.2f} s)")
 
         best: dict[str, float] = {}
         loads: dict[str, float] = {}

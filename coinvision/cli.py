@@ -38,9 +38,9 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
-def _available() -> dict[str, object]:
+def _available(only: str | None = None) -> dict[str, object]:
     modules = {}
-    for name in COMMANDS:
+    for name in COMMANDS if only is None else (only,):
         try:
             modules[name] = importlib.import_module(f"coinvision.commands.{name}")
         except ModuleNotFoundError as exc:
@@ -49,8 +49,9 @@ def _available() -> dict[str, object]:
     return modules
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The full argument parser, one subparser per available command."""
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The full argument parser, one subparser per available command (with ``only``, that
+    command's alone: what parsing its arguments needs, without importing the others)."""
     parser = _Parser(
         prog="coinvision",
         description="Measure the precession angle psi of tossed coins from high-speed footage "
@@ -63,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
     verbosity.add_argument("-q", "--quiet", action="store_true", help="only errors")
     verbosity.add_argument("-v", "--verbose", action="store_true", help="debug messages")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for name, module in _available().items():
+    for name, module in _available(only).items():
         p = sub.add_parser(name, help=COMMANDS[name], description=COMMANDS[name],
                            parents=[common])
         module.add_arguments(p)  # type: ignore[attr-defined]
@@ -87,7 +88,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args_list = list(sys.argv[1:] if argv is None else argv)
     if args_list and args_list[0] not in COMMANDS and not args_list[0].startswith("-"):
         args_list.insert(0, "report")
-    parser = build_parser()
+    # a command named first is parsed by its own subparser alone (its help, usage and
+    # errors are the same; the others' modules are not imported)
+    parser = build_parser(args_list[0] if args_list and args_list[0] in COMMANDS else None)
     try:
         args = parser.parse_args(args_list)
     except SystemExit as exc:
