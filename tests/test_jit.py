@@ -3,6 +3,7 @@ warm-up that the batch runs before forking its workers."""
 
 from __future__ import annotations
 
+import gc
 import json
 import logging
 import os
@@ -286,3 +287,23 @@ def test_a_collector_the_caller_disabled_is_left_disabled():
         print(json.dumps([gc.isenabled(), gc.get_freeze_count()]))
     """
     assert _run(script) == [False, 0]
+
+
+def test_the_collector_paused_for_imports_runs_again_after_them():
+    from coinvision.cli import collector_paused
+
+    assert gc.isenabled()
+    before = gc.get_freeze_count()
+    with collector_paused():
+        assert not gc.isenabled()
+        made = [[] for _ in range(100)]
+    assert gc.isenabled()
+    assert gc.get_freeze_count() >= before + len(made)  # what was alive, frozen
+    gc.unfreeze()  # (this test process goes on)
+    gc.disable()
+    try:
+        with collector_paused():
+            pass
+        assert not gc.isenabled()  # the caller's choice kept
+    finally:
+        gc.enable()

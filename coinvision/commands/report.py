@@ -28,9 +28,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Analyse the toss, write the report, print the summary; 1 if it could not be analysed."""
+    from coinvision.cli import collector_paused
     from coinvision.errors import InputError
-    from coinvision.report.run import write_toss_report
-    from coinvision.report.summary import format_summary
+
+    with collector_paused():  # the pipeline's modules: objects that live for the process
+        from coinvision.report.run import write_toss_report
+        from coinvision.report.summary import format_summary
 
     focal = getattr(args, "focal_px", None)
     if focal is not None and not (focal > 0 and focal < float("inf")):
