@@ -25,8 +25,9 @@ from typing import Any
 
 from coinvision.ingest.frames import Frame, FrameSequence, ImageFiles
 
-#: Decoded frames that may wait for the first pass, bytes (toss27's clip: 7.7 MB).
-MAX_BYTES = 64 * 2**20
+#: Decoded frames that may wait for the first pass, bytes (toss27's whole clip: 7.7 MB; a
+#: batch worker holds this much more at most).
+MAX_BYTES = 32 * 2**20
 
 
 def reads_ahead(frames: Any) -> bool:
