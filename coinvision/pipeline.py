@@ -249,6 +249,11 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
     (:func:`coinvision.jit.set_up_in_background`) and the frames are decoded ahead in
     another (:class:`coinvision.ingest.readahead.ReadAhead`), both beside the analysis's
     first steps; the results are those of reading and measuring in one thread.
+
+    Raises
+    ------
+    InputError
+        The pipeline's settings are invalid, or a frame has a different size (from ingest).
     """
     set_up_in_background()
     with ReadAhead(toss.frames) as frames:
