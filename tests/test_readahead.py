@@ -170,3 +170,19 @@ def test_analyse_toss_returns_the_toss_it_was_given(tmp_path):
     analysis = analyse_toss(toss, load_pipeline("default"))
     assert analysis.toss is toss
     assert not [t for t in threading.enumerate() if t.name == "coinvision-read-ahead"]
+
+
+def test_a_pass_abandoned_without_close_does_not_keep_the_process_alive(tmp_path, rng):
+    import subprocess
+    import sys
+
+    folder = _folder(tmp_path, rng, n=20)
+    script = (f"import sys; sys.path.insert(0, {str(Path(__file__).parents[1])!r})\n"
+              "from coinvision.ingest.frames import ImageFolder\n"
+              "from coinvision.ingest.readahead import ReadAhead\n"
+              f"frames = ReadAhead(ImageFolder({str(folder)!r}), max_bytes=1).start()\n"
+              "print(next(iter(frames)).index)\n")
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "0"

@@ -46,7 +46,8 @@ class ReadAhead:
     Everything else is the reader's: ``len``, ``shape``, ``fps``, ``get_frame`` and
     ``frames[i]`` (random reads, serialised with the thread's by a lock), and a second pass.
     Use it as a context manager (:meth:`start` on entry, :meth:`close` on exit: the thread
-    is stopped and joined whatever happens), or call those two.
+    is stopped and joined whatever happens), or call those two. (A thread left waiting by
+    a pass abandoned without :meth:`close` ends when the interpreter does.)
 
     Parameters
     ----------
@@ -98,7 +99,10 @@ class ReadAhead:
             for i in range(len(self.frames)):
                 with self._cond:
                     while self._queue and self._bytes >= self.max_bytes and not self._stop:
-                        self._cond.wait()
+                        # a pass abandoned without close(): end with the interpreter
+                        if (not self._cond.wait(timeout=0.25)
+                                and not threading.main_thread().is_alive()):
+                            return
                     if self._stop:
                         return
                 try:
