@@ -10,10 +10,12 @@ exit statuses: 0 success, 1 could not be analysed, 2 usage or input error.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import gc
 import importlib
 import logging
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import NoReturn
 
 from coinvision import __version__
@@ -37,9 +39,9 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
-def _available() -> dict[str, object]:
+def _available(only: str | None = None) -> dict[str, object]:
     modules = {}
-    for name in COMMANDS:
+    for name in COMMANDS if only is None else (only,):
         try:
             modules[name] = importlib.import_module(f"coinvision.commands.{name}")
         except ModuleNotFoundError as exc:
@@ -48,8 +50,9 @@ def _available() -> dict[str, object]:
     return modules
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The full argument parser, one subparser per available command."""
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The full argument parser, one subparser per available command (with ``only``, that
+    command's alone: what parsing its arguments needs, without importing the others)."""
     parser = _Parser(
         prog="coinvision",
         description="Measure the precession angle psi of tossed coins from high-speed footage "
@@ -62,7 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
     verbosity.add_argument("-q", "--quiet", action="store_true", help="only errors")
     verbosity.add_argument("-v", "--verbose", action="store_true", help="debug messages")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for name, module in _available().items():
+    for name, module in _available(only).items():
         p = sub.add_parser(name, help=COMMANDS[name], description=COMMANDS[name],
                            parents=[common])
         module.add_arguments(p)  # type: ignore[attr-defined]
@@ -81,12 +84,33 @@ def _configure_logging(args: argparse.Namespace) -> None:
     logging.captureWarnings(True)
 
 
+@contextlib.contextmanager
+def collector_paused() -> Iterator[None]:
+    """The garbage collector paused for the block, and what is alive after it frozen
+    (``gc.freeze``: left out of later collections); a collector the caller had disabled is
+    left alone. For imports, whose objects live for the process: collecting while they are
+    made finds nothing, and scanning them later neither (a single toss's imports: ≈ 10–20 ms
+    of collections).
+    """
+    paused = gc.isenabled()
+    if paused:
+        gc.disable()
+    try:
+        yield
+    finally:
+        if paused:
+            gc.freeze()
+            gc.enable()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line and return its exit status (never raises for user errors)."""
     args_list = list(sys.argv[1:] if argv is None else argv)
     if args_list and args_list[0] not in COMMANDS and not args_list[0].startswith("-"):
         args_list.insert(0, "report")
-    parser = build_parser()
+    # a command named first is parsed by its own subparser alone (its help, usage and
+    # errors are the same; the others' modules are not imported)
+    parser = build_parser(args_list[0] if args_list and args_list[0] in COMMANDS else None)
     try:
         args = parser.parse_args(args_list)
     except SystemExit as exc:
@@ -108,5 +132,13 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def main_entry() -> NoReturn:
-    """Console-script entry point: ``sys.exit(main())``."""
-    sys.exit(main())
+    """Console-script entry point: ``sys.exit(main())``.
+
+    Before the process exits, everything still alive is moved out of the garbage
+    collector's generations (``gc.freeze``): the interpreter's collection at exit would
+    otherwise scan it all, numba's ≈ 10⁵ objects included (≈ 0.1–0.2 s of a single toss's
+    run), to free memory that the process's end frees anyway.
+    """
+    status = main()
+    gc.freeze()
+    sys.exit(status)
