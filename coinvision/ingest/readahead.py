@@ -18,6 +18,7 @@ in memory whole.
 from __future__ import annotations
 
 import collections
+import operator
 import threading
 from collections.abc import Iterator
 from types import TracebackType
@@ -28,6 +29,9 @@ from coinvision.ingest.frames import Frame, FrameSequence, ImageFiles
 #: Decoded frames that may wait for the first pass, bytes (toss27's whole clip: 7.7 MB; a
 #: batch worker holds this much more at most).
 MAX_BYTES = 32 * 2**20
+#: Frames read at random ahead of the thread that are kept for it (the segmentation's sample
+#: is 12).
+_EARLY = 64
 
 
 def reads_ahead(frames: Any) -> bool:
@@ -68,6 +72,11 @@ class ReadAhead:
         self._done = False
         self._first_pass_taken = False
         self._thread: threading.Thread | None = None
+        self._next = 0   # the next frame the thread decodes
+        self._busy = -1  # the frame it is decoding now
+        # frames decoded by random reads ahead of the thread (the segmentation's sample),
+        # which the thread then hands on instead of decoding them again (at most _EARLY)
+        self._early: dict[int, Frame] = {}
 
     # -- the thread ---------------------------------------------------------------------
     def start(self) -> ReadAhead:
@@ -105,12 +114,18 @@ class ReadAhead:
                             return
                     if self._stop:
                         return
+                    early = self._early.pop(i, None)
+                    self._next = i + 1
+                    self._busy = i
                 try:
-                    item: Frame | BaseException = self.get_frame(i)
+                    item: Frame | BaseException = (early if early is not None
+                                                   else self._decode(i))
                 except BaseException as exc:  # raised at that frame
                     item = exc
                 with self._cond:
+                    self._busy = -1
                     if self._stop:
+                        self._cond.notify_all()
                         return
                     self._queue.append(item)
                     self._bytes += _nbytes(item)
@@ -120,16 +135,39 @@ class ReadAhead:
         finally:
             with self._cond:
                 self._done = True
+                self._busy = -1
                 self._cond.notify_all()
 
     # -- the sequence -------------------------------------------------------------------
     def __len__(self) -> int:
         return len(self.frames)
 
-    def get_frame(self, i: int) -> Frame:
-        """The reader's ``get_frame(i)`` (decoded now, not taken from the read-ahead)."""
+    def _decode(self, i: int) -> Frame:
         with self._lock:
             return self.frames.get_frame(i)
+
+    def get_frame(self, i: int) -> Frame:
+        """The reader's ``get_frame(i)``: a frame the thread has decoded and not yet handed
+        out is that frame; otherwise it is decoded now, and, if the thread has yet to reach
+        it, kept for the thread to hand on (a frame is decoded once either way)."""
+        i = operator.index(i)
+        if i < 0:
+            i += len(self.frames)
+        with self._cond:
+            while self._busy == i and not self._stop:   # the thread is decoding it
+                self._cond.wait()
+            early = self._early.get(i)
+            if early is not None:
+                return early
+            for item in self._queue:
+                if isinstance(item, Frame) and item.index == i:
+                    return item
+        frame = self._decode(i)
+        with self._cond:
+            if (self._thread is not None and not self._done and not self._stop
+                    and i >= self._next and len(self._early) < _EARLY):
+                self._early[i] = frame
+        return frame
 
     def __getitem__(self, i: int) -> Frame:
         return self.get_frame(i)
