@@ -152,6 +152,18 @@ class NormalsConfig:
         azimuth in every 5–15° band of tilt from 5° to 90° (without it: 1.2 edge-on rising to
         14–17 within 10° of face-on, where such frames were dropped as outliers). 0 turns
         it off.
+    size_track_frames, outline_size_tolerance : int, float
+        The coin's size in the image, ρ·s (px), tracked frame by frame: the median over the
+        ``size_track_frames`` nearest frames (in time) of the painted disks' a /
+        inner_disk_ratio and the mid-plane ellipses' a. A mid-plane ellipse whose a differs
+        from it by more than ``outline_size_tolerance`` (relative) was fitted to an outline
+        that is not the coin's alone (a cast shadow or the hand joined to it, motion blur):
+        its normal is not used (flag ``outline_size``). The painted disk is checked against
+        the tracked size, where there is one, rather than against the frame's own outline
+        (a shadow that enlarged the outline made the disk look too small). On issue 13's
+        scenes the mid-plane a of whole frames stays within 2 % of the disks' (1 % larger on
+        average), and outlines joined by the shadow were 6–48 % larger (shadow seed 19:
+        their normals 1–4° off, and ψ 0.11 off when they were kept). 0 frames: no check.
     """
 
     source: str = "auto"
@@ -177,6 +189,8 @@ class NormalsConfig:
     rim_track_frames: int = 6
     silhouette_excess_min: float = math.inf
     silhouette_systematic_px: float = 0.02
+    size_track_frames: int = 9
+    outline_size_tolerance: float = 0.04
 
     def __post_init__(self) -> None:
         if self.source not in SOURCES:
@@ -186,7 +200,8 @@ class NormalsConfig:
                              f"got {self.face_rule!r}")
         if not (self.se_floor >= 0 and self.se_max > 0 and self.tilt_cue_z > 0
                 and self.rim_track_frames >= 0 and self.silhouette_excess_min >= 0
-                and self.silhouette_systematic_px >= 0):
+                and self.silhouette_systematic_px >= 0 and self.size_track_frames >= 0
+                and self.outline_size_tolerance > 0):
             raise ValueError(f"invalid NormalsConfig: {self}")
 
     def under_pinhole(self) -> NormalsConfig:
@@ -355,7 +370,7 @@ _DEFAULT_CENTRE_VAR = 0.05 ** 2
 _S12 = SIGN_PATTERNS[:, 0] * SIGN_PATTERNS[:, 1]  # σ₁σ₂ of each candidate row
 # extra flags of a frame, as bits of one code per frame
 _BITS = (("inner_rejected", 1), ("face_on", 2), ("edge_on", 4), ("tilt_cue", 8),
-         ("face_cue", 16))
+         ("face_cue", 16), ("outline_size", 64))
 _HAS_BIT = 32  # the frame has candidates: a measurement's own "face_cue" flag is dropped
 
 
@@ -570,6 +585,23 @@ class _Chosen:
     r_ok: np.ndarray
     use_mid: np.ndarray
     use_rim: np.ndarray
+    oversize: np.ndarray
+
+
+def _tracked_size(g: _Gathered, inner_fit: np.ndarray, mid_ok: np.ndarray, meta: TossMeta,
+                  k: int) -> np.ndarray:
+    """ρ·s per frame (n,), px: the median of the ``k`` nearest frames' (in time) sizes from
+    the painted disk (a / inner_disk_ratio, where ``inner_fit``) and the mid-plane ellipse
+    (a, where ``mid_ok``); NaN where fewer than 3 frames give one, or ``k`` = 0."""
+    n = len(g.t)
+    out = np.full(n, math.nan)
+    t_ref = np.concatenate((g.t[inner_fit], g.t[mid_ok]))
+    v_ref = np.concatenate((g.inner[inner_fit, 2] / meta.inner_disk_ratio, g.mid[mid_ok, 2]))
+    if k == 0 or len(v_ref) < 3 or n == 0:
+        return out
+    k = min(k, len(v_ref))
+    near = np.argsort(np.abs(g.t[:, None] - t_ref[None, :]), axis=1, kind="stable")[:, :k]
+    return np.median(v_ref[near], axis=1)
 
 
 def _choose_ellipse(g: _Gathered, cfg: NormalsConfig, meta: TossMeta) -> _Chosen:
@@ -586,20 +618,30 @@ def _choose_ellipse(g: _Gathered, cfg: NormalsConfig, meta: TossMeta) -> _Chosen
             ia = inner[:, 2]
             inner_ok = (g.inner_p & (ia >= cfg.inner_min_a_px) & (inner[:, 3] > 0)
                         & (inner[:, 5] <= cfg.inner_max_rms_px))
-            expect_a = meta.inner_disk_ratio * rim[:, 2]
+            size = _tracked_size(g, inner_ok, mid_ok, meta, cfg.size_track_frames)
+            # the disk against the tracked size where there is one, else the frame's outline
+            expect_a = meta.inner_disk_ratio * np.where(np.isfinite(size), size, rim[:, 2])
             max_off = half_h * (rim[:, 2] / radius_mm) + 3.0 + 0.1 * rim[:, 2]
             off_c = np.hypot(inner[:, 0] - rim[:, 0], inner[:, 1] - rim[:, 1])
             inner_ok &= ~(g.rim_p & ((np.abs(ia - expect_a) > cfg.inner_size_tolerance
                                       * expect_a) | (off_c > max_off)))
         else:
             inner_ok = np.zeros(n, dtype=bool)
+            size = _tracked_size(g, inner_ok, mid_ok, meta, cfg.size_track_frames)
+        # a mid-plane ellipse off the tracked size: its outline is not the coin's alone, and
+        # neither the mid-plane nor the silhouette gives the frame's normal
+        off_size = mid_ok & cfg.model_thickness & (
+            np.abs(g.mid[:, 2] / size - 1.0) > cfg.outline_size_tolerance)
+        mid_ok &= ~off_size
+        oversize = off_size & ~inner_ok
     rejected = g.inner_p & ~inner_ok if cfg.source != "rim" else np.zeros(n, dtype=bool)
-    has = inner_ok if cfg.source == "inner" else inner_ok | rim_ok
+    has = inner_ok if cfg.source == "inner" else inner_ok | (rim_ok & ~oversize)
     idx = np.flatnonzero(has)
     i_ok, m_ok = inner_ok[idx], mid_ok[idx]
     use_mid = ~i_ok & m_ok & cfg.model_thickness
     return _Chosen(inner_ok=inner_ok, rim_ok=rim_ok, mid_ok=mid_ok, rejected=rejected, idx=idx,
-                   i_ok=i_ok, r_ok=rim_ok[idx], use_mid=use_mid, use_rim=~i_ok & ~use_mid)
+                   i_ok=i_ok, r_ok=rim_ok[idx], use_mid=use_mid, use_rim=~i_ok & ~use_mid,
+                   oversize=oversize)
 
 
 def _track_semi_major(g: _Gathered, ch: _Chosen, meta: TossMeta, k: int
@@ -858,6 +900,7 @@ def _frame_results(ms: list[FrameMeasurement], g: _Gathered, ch: _Chosen, te: _T
     k_n = len(idx)
     code = np.zeros(n, dtype=np.int64)
     code[ch.rejected] |= 1
+    code[ch.oversize] |= 64
     code[idx] |= (_HAS_BIT | 2 * cue.face_on + 4 * cue.edge_on + 8 * cue.tilt_cue
                   + 16 * (face_sign != 0))
     cand_all = np.full((n, 4, 3), math.nan)
