@@ -222,3 +222,29 @@ def test_silhouette_error_beyond_its_fit_is_measured_against_the_disk(rng):
             assert np.median(ratios) <= 2.0
         else:
             assert np.median(ratios) > 5.0
+
+
+def test_mid_plane_off_the_tracked_size_gives_no_normal(rng):
+    # a cast shadow joined to the outline in every 5th frame: its mid-plane ellipse 10 %
+    # too long and 30 % too wide (shadow seed 19 of the scenes study: 6-48 % too long, the
+    # normals 1-4° off); whole frames are exact. Those frames give no normal (flag
+    # outline_size); with the check off (size_track_frames = 0) they do
+    meas, truth = make_toss(rng, noise=False, gaps=False, n_outliers=0, psi=1.2,
+                            radius_px=40.0)
+    out, bad = [], set()
+    for m in meas:
+        e = m.rim.ellipse
+        mid = project_disk(truth.normals[m.frame], 40.0, (e.cx, e.cy))
+        if m.frame % 5 == 0:
+            mid = Ellipse(mid.cx, mid.cy, 1.10 * mid.a, 1.3 * mid.b, mid.theta)
+            bad.add(m.frame)
+        fit = EllipseFit(mid, rms=0.2, cov=m.rim.cov, n_points=200, method="synthetic")
+        out.append(replace(m, rim_mid=fit, inner=None, marker_uv=None, heads_visible=None,
+                           flags=frozenset({"inner_missing"})))
+    fns = normals_for_toss(out, META)
+    assert {f.frame for f in fns if "outline_size" in f.flags} == bad
+    assert all(f.source == "none" for f in fns if f.frame in bad)
+    assert all(f.source == "rim" for f in fns if f.frame not in bad)
+    off = normals_for_toss(out, META, config=NormalsConfig(size_track_frames=0))
+    assert not any("outline_size" in f.flags for f in off)
+    assert all(f.source == "rim" for f in off)
