@@ -77,6 +77,7 @@ class ReadAhead:
         # frames decoded by random reads ahead of the thread (the segmentation's sample),
         # which the thread then hands on instead of decoding them again (at most _EARLY)
         self._early: dict[int, Frame] = {}
+        self._reading: set[int] = set()  # random reads being decoded, for the thread to wait
 
     # -- the thread ---------------------------------------------------------------------
     def start(self) -> ReadAhead:
@@ -112,6 +113,10 @@ class ReadAhead:
                         if (not self._cond.wait(timeout=0.25)
                                 and not threading.main_thread().is_alive()):
                             return
+                    if self._stop:
+                        return
+                    while i in self._reading and not self._stop:  # read at random now
+                        self._cond.wait()
                     if self._stop:
                         return
                     early = self._early.pop(i, None)
@@ -162,11 +167,25 @@ class ReadAhead:
             for item in self._queue:
                 if isinstance(item, Frame) and item.index == i:
                     return item
-        frame = self._decode(i)
-        with self._cond:
-            if (self._thread is not None and not self._done and not self._stop
-                    and i >= self._next and len(self._early) < _EARLY):
-                self._early[i] = frame
+            keep = (self._thread is not None and not self._done and not self._stop
+                    and i >= self._next and len(self._early) < _EARLY
+                    and i not in self._reading)
+            if keep:
+                self._reading.add(i)
+        try:
+            frame = self._decode(i)
+        except BaseException:
+            if keep:
+                with self._cond:
+                    self._reading.discard(i)
+                    self._cond.notify_all()
+            raise
+        if keep:  # kept before the thread, which waits at i meanwhile, is woken
+            with self._cond:
+                self._reading.discard(i)
+                if not self._stop:
+                    self._early[i] = frame
+                self._cond.notify_all()
         return frame
 
     def __getitem__(self, i: int) -> Frame:
