@@ -34,6 +34,17 @@ def _scene(cond: str, seed: int):
     frames, truth = render_scene(toss, camera, render, scene, seed=seed)
     return _Frames(frames, toss.fps), truth
 
+def _all_measured_as_truth(ms, truth, tol_px: float = 0.15) -> None:
+    """Every frame measured, its mid-plane ellipse (else the rim) within ``tol_px`` of the
+    truth's in centre and axes."""
+    assert all(m.usable for m in ms), [m.reason for m in ms if not m.usable]
+    for m in ms:
+        t = truth["frames"][m.frame]["rim"]
+        e = (m.rim_mid or m.rim).ellipse
+        assert abs(e.cx - t["cx"]) < tol_px and abs(e.cy - t["cy"]) < tol_px, m.frame
+        assert abs(e.a - t["a"]) < tol_px and abs(e.b - t["b"]) < tol_px, m.frame
+
+
 
 def test_black_tails_on_wood_is_not_read_as_heads():
     # scenes study, wood seed 2 (marker painted on heads, black tails): where the wood's dark
@@ -91,12 +102,7 @@ def test_rim_band_against_light_bricks_is_kept_in_the_outline():
     choice = choose_segmentation(frames, cfg)
     assert choice.method == "background"
     ms = measure_frames((frames[i] for i in range(14, 20)), cfg, background=choice.model)
-    assert all(m.usable for m in ms), [m.reason for m in ms if not m.usable]
-    for m in ms:
-        t = truth["frames"][m.frame]["rim"]
-        e = (m.rim_mid or m.rim).ellipse
-        assert abs(e.cx - t["cx"]) < 0.15 and abs(e.cy - t["cy"]) < 0.15, m.frame
-        assert abs(e.a - t["a"]) < 0.15 and abs(e.b - t["b"]) < 0.15, m.frame
+    _all_measured_as_truth(ms, truth)
 
 
 def test_rim_band_against_bricks_is_kept_in_the_thresholds_outline():
@@ -109,9 +115,4 @@ def test_rim_band_against_bricks_is_kept_in_the_thresholds_outline():
     cfg = MeasureConfig()
     assert choose_segmentation(frames, cfg).method == "threshold"
     ms = measure_frames((frames[i] for i in range(25, 28)), cfg)
-    assert all(m.usable for m in ms), [m.reason for m in ms if not m.usable]
-    for m in ms:
-        t = truth["frames"][m.frame]["rim"]
-        e = (m.rim_mid or m.rim).ellipse
-        assert abs(e.cx - t["cx"]) < 0.15 and abs(e.cy - t["cy"]) < 0.15, m.frame
-        assert abs(e.a - t["a"]) < 0.15 and abs(e.b - t["b"]) < 0.15, m.frame
+    _all_measured_as_truth(ms, truth)
