@@ -235,7 +235,8 @@ class FrameNormals:
         ``"inner"``, ``"rim"`` or ``"none"``.
     flags : frozenset of str
         The measurement's flags plus ``face_on`` / ``edge_on`` from this ratio, ``face_cue``,
-        ``tilt_cue`` (which cues fixed signs), ``inner_rejected`` (inner fit not trusted).
+        ``tilt_cue`` (which cues fixed signs), ``inner_rejected`` (inner fit not trusted),
+        ``outline_size`` (the mid-plane ellipse off the coin's tracked size: no candidates).
     centre_uv : tuple of float or None
         Image of the coin's mid-plane centre (the rim's centre), px.
     face_centre_uv : tuple of float or None
