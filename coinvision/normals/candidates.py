@@ -589,20 +589,28 @@ class _Chosen:
     oversize: np.ndarray
 
 
+def _median_of_nearest(t: np.ndarray, t_ref: np.ndarray, v_ref: np.ndarray, k: int
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """At each time ``t``: the median of ``v_ref`` over the ``k`` nearest ``t_ref``, and
+    1.4826·MAD/√k as its standard error; NaN where fewer than 3 values or ``k`` = 0."""
+    out = np.full(len(t), math.nan)
+    if k == 0 or len(v_ref) < 3 or len(t) == 0:
+        return out, out.copy()
+    k = min(k, len(v_ref))
+    near = np.argsort(np.abs(t[:, None] - t_ref[None, :]), axis=1, kind="stable")[:, :k]
+    vals = v_ref[near]                          # (len(t), k)
+    med = np.median(vals, axis=1)
+    return med, 1.4826 * np.median(np.abs(vals - med[:, None]), axis=1) / math.sqrt(k)
+
+
 def _tracked_size(g: _Gathered, inner_fit: np.ndarray, mid_ok: np.ndarray, meta: TossMeta,
                   k: int) -> np.ndarray:
     """ρ·s per frame (n,), px: the median of the ``k`` nearest frames' (in time) sizes from
     the painted disk (a / inner_disk_ratio, where ``inner_fit``) and the mid-plane ellipse
     (a, where ``mid_ok``); NaN where fewer than 3 frames give one, or ``k`` = 0."""
-    n = len(g.t)
-    out = np.full(n, math.nan)
     t_ref = np.concatenate((g.t[inner_fit], g.t[mid_ok]))
     v_ref = np.concatenate((g.inner[inner_fit, 2] / meta.inner_disk_ratio, g.mid[mid_ok, 2]))
-    if k == 0 or len(v_ref) < 3 or n == 0:
-        return out
-    k = min(k, len(v_ref))
-    near = np.argsort(np.abs(g.t[:, None] - t_ref[None, :]), axis=1, kind="stable")[:, :k]
-    return np.median(v_ref[near], axis=1)
+    return _median_of_nearest(g.t, t_ref, v_ref, k)[0]
 
 
 def _choose_ellipse(g: _Gathered, cfg: NormalsConfig, meta: TossMeta) -> _Chosen:
@@ -653,21 +661,10 @@ def _track_semi_major(g: _Gathered, ch: _Chosen, meta: TossMeta, k: int
     ρ·s is the mid-plane ellipse's a, or the trusted painted disk's a / inner_disk_ratio; each
     frame takes the median over the ``k`` nearest such frames in time (the scale changes
     slowly with the coin's distance) and 1.4826·MAD/√k as its standard error."""
-    idx = ch.idx
     ref = np.where(ch.mid_ok, g.mid[:, 2],
                    np.where(ch.inner_ok, g.inner[:, 2] / meta.inner_disk_ratio, math.nan))
     have = np.flatnonzero(np.isfinite(ref) & (ref > 0))
-    out = np.full(len(idx), math.nan)
-    se = np.full(len(idx), math.nan)
-    if len(have) < 3:
-        return out, se
-    k = min(k, len(have))
-    t_ref, v_ref = g.t[have], ref[have]
-    near = np.argsort(np.abs(g.t[idx][:, None] - t_ref[None, :]), axis=1, kind="stable")[:, :k]
-    vals = v_ref[near]                          # (len(idx), k)
-    out = np.median(vals, axis=1)
-    se = 1.4826 * np.median(np.abs(vals - out[:, None]), axis=1) / math.sqrt(k)
-    return out, se
+    return _median_of_nearest(g.t[ch.idx], g.t[have], ref[have], k)
 
 
 def _silhouette_calibration(g: _Gathered, ch: _Chosen, meta: TossMeta) -> tuple[float, float]:
@@ -725,6 +722,13 @@ def _silhouette_spread(g: _Gathered, ch: _Chosen, cfg: NormalsConfig) -> float:
         own.append(np.minimum(se_c / sin_b, cfg.se_max) ** 2 + (sin_b * se_t) ** 2)
     excess = float(np.median(d2)) / (2.0 * math.log(2.0)) - 0.5 * float(np.median(own[0] + own[1]))
     return math.sqrt(excess) if excess > 0 else 0.0
+
+
+def _widen(se_tilt: np.ndarray, se_az: np.ndarray, extra: np.ndarray | float,
+           where: np.ndarray, cap: float) -> tuple[np.ndarray, np.ndarray]:
+    """Both errors with ``extra`` (rad) added in quadrature ``where`` (capped at ``cap``)."""
+    return (np.where(where, np.minimum(np.hypot(se_tilt, extra), cap), se_tilt),
+            np.where(where, np.minimum(np.hypot(se_az, extra), cap), se_az))
 
 
 @dataclass(frozen=True)
@@ -802,8 +806,7 @@ def _tilts_and_errors(g: _Gathered, ch: _Chosen, cfg: NormalsConfig, meta: TossM
             # by δ/(a − b); the part beyond the edge-on view's: δ·cos β/(a − b)
             a_b = fits[:, 2] * (1.0 - cos_b)
             sys_ = np.where(a_b > 0, cfg.silhouette_systematic_px * cos_b / a_b, math.inf)
-            se_tilt = np.where(i_ok, se_tilt, np.minimum(np.hypot(se_tilt, sys_), cfg.se_max))
-            se_az = np.where(i_ok, se_az, np.minimum(np.hypot(se_az, sys_), cfg.se_max))
+            se_tilt, se_az = _widen(se_tilt, se_az, sys_, ~i_ok, cfg.se_max)
         k_fold = half_h / radius_mm if cfg.model_thickness else 0.0
         if np.any(~i_ok) and k_fold > 0:
             # the fold of b/a = cos β + k·sin β: every β in [0, 2·atan k] images with b/a ≥ 1
@@ -828,8 +831,7 @@ def _tilts_and_errors(g: _Gathered, ch: _Chosen, cfg: NormalsConfig, meta: TossM
         if math.isfinite(cfg.silhouette_excess_min) and np.any(~i_ok):
             sd = _silhouette_spread(g, ch, cfg)
             if sd > cfg.silhouette_excess_min:
-                se_tilt = np.where(i_ok, se_tilt, np.minimum(np.hypot(se_tilt, sd), cfg.se_max))
-                se_az = np.where(i_ok, se_az, np.minimum(np.hypot(se_az, sd), cfg.se_max))
+                se_tilt, se_az = _widen(se_tilt, se_az, sd, ~i_ok, cfg.se_max)
         se = _elementwise(math.hypot, se_tilt, se_az)
         cands = (normal_candidates_array(cos_b, theta) if k_n
                  else np.empty((0, 4, 3)))
