@@ -46,15 +46,19 @@ def test_face_on_silhouette_errors_cover_their_scatter(tails_near_face_on):
     ms, truth = tails_near_face_on
     z = _z_near_face_on(ms, truth, NormalsConfig())
     assert len(z) >= 8
-    # honest errors: rms z about 1 (2 allows the 8-14 frames' own scatter and the ~1.3 of
-    # the well-conditioned frames' errors); none beyond the outlier test's 5 sigma
+    # honest errors: z² has mean 1 and variance 1 per frame (angle² over se², se the
+    # quadrature of two equal directions), so over n ≥ 8 frames mean(z²) < 1 + 3/√8 ≈ 2.1
+    # (rms < 1.45) at 3 sigma; the painted disk's well-conditioned errors are themselves
+    # understated by ~1.3 on these renders (rms z 1.2-1.7), 1.45 x 1.3 ≈ 1.9 < 2. None may
+    # lie beyond the outlier test's 5 sigma (SignsConfig.outlier_z), which would drop it
     assert math.sqrt(np.mean(z ** 2)) < 2.0
     assert z.max() < 5.0
 
 
 def test_without_the_systematic_term_face_on_errors_are_understated(tails_near_face_on):
     # the failure the term fixes: with it off, the fit's noise alone claims 0.1° where the
-    # normals err by degrees (these frames were dropped as 5-65 sigma outliers)
+    # normals err by degrees, beyond the outlier test's 5 sigma (SignsConfig.outlier_z), so
+    # these frames were dropped (as 5-65 sigma outliers)
     ms, truth = tails_near_face_on
     z = _z_near_face_on(ms, truth, NormalsConfig(silhouette_systematic_px=0.0))
     assert math.sqrt(np.mean(z ** 2)) > 5.0
