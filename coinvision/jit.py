@@ -139,7 +139,7 @@ class Kernel:
         return d if d is not None else self._make()
 
     def _make(self) -> Any:
-        _join_background()  # outside the lock, which the set-up's thread holds
+        join_background()  # outside the lock, which the set-up's thread holds
         with _make_lock:
             if self._dispatcher is None and self is not _first:
                 set_up()
@@ -270,7 +270,7 @@ def set_up() -> None:
     exit. (A collector the caller had disabled is left alone.)
     """
     global _set_up_done, _background_error
-    _join_background()
+    join_background()
     with _make_lock:
         if _set_up_done:
             return
@@ -331,7 +331,7 @@ def _set_up_thread() -> None:
         _background_error = exc
 
 
-def _join_background() -> None:
+def join_background() -> None:
     """Wait for the thread :func:`set_up_in_background` started, unless called from it."""
     thread = _background
     if thread is not None and thread is not threading.current_thread():

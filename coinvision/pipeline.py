@@ -37,7 +37,7 @@ from coinvision.estimate.status import toss_status
 from coinvision.estimate.toss import EstimateConfig, TossEstimate, estimate_toss
 from coinvision.ingest.readahead import ReadAhead
 from coinvision.ingest.toss import Toss
-from coinvision.jit import set_up_in_background
+from coinvision.jit import join_background, set_up_in_background
 from coinvision.measure.background import BackgroundModel, SegmentationChoice, choose_segmentation
 from coinvision.measure.calibration import CalibrationReport, check_calibration
 from coinvision.measure.config import MeasureConfig
@@ -178,7 +178,7 @@ def _measure_rolling(toss: Toss, cfg: MeasureConfig, point_map: PointMap | None,
     first = centre_row_times(measure_frames(toss.frames if frames is None else frames,
                                             relaxed, point_map=keep, background=background),
                              shutter)
-    frame_t = {int(fr.index): float(fr.t) for fr in toss.frames}
+    frame_t = {i: toss.frames.time_of(i) for i in range(len(toss.frames))}  # no decoding
     # the sheared outlines' normals are off by a degree or two and their inner/rim centre
     # offsets (the tilt cue) by far more: the first pass trusts neither
     rough = replace(normals_cfg, tilt_cue=False,
@@ -261,9 +261,14 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
         The pipeline's settings are invalid, or a frame has a different size (from ingest).
     """
     set_up_in_background()
-    with ReadAhead(toss.frames) as frames:
-        analysis = _analyse_toss(replace(toss, frames=frames), pipeline, focal_px=focal_px,
-                                 camera_config=camera_config)
+    try:
+        with ReadAhead(toss.frames) as frames:
+            analysis = _analyse_toss(replace(toss, frames=frames), pipeline,
+                                     focal_px=focal_px, camera_config=camera_config)
+    finally:
+        # an analysis that stopped before its first kernel leaves no set-up running behind
+        # it (while it runs, scipy.linalg cannot be imported: coinvision.jit.set_up)
+        join_background()
     return replace(analysis, toss=toss)
 
 
@@ -285,8 +290,10 @@ def _analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | Non
         pipeline, toss)
     warnings = list(toss.warnings)
     # the background model's sample frames are decoded once, for the choice and the
-    # measurement (the rest of the clip stays lazy)
-    frames = hold_sample(toss.frames, measure_cfg)
+    # measurement (the rest of the clip stays lazy): by the read-ahead where it reads
+    # ahead (it hands frames read at random on to its pass), else held by hold_sample
+    read_ahead = isinstance(toss.frames, ReadAhead) and toss.frames.reading_ahead
+    frames = toss.frames if read_ahead else hold_sample(toss.frames, measure_cfg)
     segmentation = choose_segmentation(frames, measure_cfg)
     if segmentation.warning:
         warnings.append(segmentation.warning)

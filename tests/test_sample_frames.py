@@ -101,16 +101,20 @@ def test_sample_frames_stay_lazy_and_bounded():
     assert hold_sample(reader, MeasureConfig(background="off")) is reader
 
 
-def test_pipeline_decodes_each_frame_once(tmp_path):
+def _short_wood_toss(tmp_path):
+    """A short clip on wood (the reads are what is counted, not the estimate), opened."""
     from coinvision.synth.footage import toss_meta, write_toss
 
-    # a short clip (the reads are what is counted, not the estimate)
     toss = TossParams(n_frames=16, fps=600.0, velocity_mm_s=(3000.0, 0.0, 0.0))
     camera = CameraParams(width=200, height=150, scale_px_per_mm=48.0 / 30.6)
     frames, truth = render_scene(toss, camera, RenderParams(supersample=2, noise_sigma=1.0),
                                  SceneParams(backdrop="wood"), seed=3)
     write_toss(tmp_path / "t", frames, truth, toss_meta(truth))
-    t = open_toss(tmp_path / "t")
+    return open_toss(tmp_path / "t")
+
+
+def test_pipeline_decodes_each_frame_once(tmp_path):
+    t = _short_wood_toss(tmp_path)
     reads: Counter[int] = Counter()
     read = t.frames._read
 
@@ -123,3 +127,35 @@ def test_pipeline_decodes_each_frame_once(tmp_path):
     assert analysis.segmentation is not None and analysis.segmentation.method == "background"
     assert reads == Counter(range(16))
     assert json.dumps(analysis.segmentation.to_dict())
+
+
+def test_the_read_ahead_decodes_the_pass(tmp_path, monkeypatch):
+    # the measurement's pass takes the frames the read-ahead's thread decoded (its queue),
+    # not a decode of each on the analysis's thread: only the background model's sample,
+    # read at random before the thread reaches it, may be decoded on the analysis's thread.
+    # The queue is kept to 2 frames, as a long clip's is by its byte limit (a pass that
+    # read the frames by index left the queue full and the thread stalled)
+    import threading
+
+    from coinvision import pipeline
+    from coinvision.ingest.readahead import ReadAhead
+
+    t = _short_wood_toss(tmp_path)
+    frame_bytes = 200 * 150 * np.dtype(np.uint8).itemsize
+
+    class SmallQueue(ReadAhead):
+        def __init__(self, frames):
+            super().__init__(frames, max_bytes=2 * frame_bytes)
+
+    monkeypatch.setattr(pipeline, "ReadAhead", SmallQueue)
+    where: Counter[str] = Counter()
+    read = t.frames._read
+
+    def counted(i: int):
+        where[threading.current_thread().name] += 1
+        return read(i)
+
+    t.frames._read = counted          # the reader's decoder, counted (test instrumentation)
+    analyse_toss(t, load_pipeline("default"))
+    assert sum(where.values()) == 16
+    assert where["coinvision-read-ahead"] >= 16 - MeasureConfig().background_frames

@@ -143,6 +143,13 @@ class ReadAhead:
                 self._busy = -1
                 self._cond.notify_all()
 
+    @property
+    def reading_ahead(self) -> bool:
+        """Whether a thread decodes the first pass ahead (started, for a reader that reads
+        ahead): random reads before it are then decoded once too, so no other cache of them
+        is needed."""
+        return self._thread is not None
+
     # -- the sequence -------------------------------------------------------------------
     def __len__(self) -> int:
         return len(self.frames)
