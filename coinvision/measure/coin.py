@@ -81,6 +81,18 @@ def _pick_coin(contours: Any, shape: tuple[int, int], cfg: MeasureConfig, *,
         return c, "touches_border", f"dark component of {area:.0f} px² cut by the image border"
     return None, "no_coin", "no dark component of plausible size"
 
+def hint_crop(hint: Ellipse, shape: tuple[int, int], cfg: MeasureConfig, margin: int = 0
+              ) -> tuple[int, int, int, int]:
+    """(u0, v0, u1, v1), px: the crop about a tracking ``hint`` that the coin is looked for in
+    (its semi-major axis grown by the thickness, ``hint_margin`` and ``hint_pad_px``), widened
+    by ``margin`` px on every side, clipped to the frame of ``shape`` (h, w)."""
+    h_img, w_img = shape
+    r = hint.a * (1.0 + cfg.coin_thickness_ratio + cfg.hint_margin) + cfg.hint_pad_px
+    u0, v0 = max(int(hint.cx - r) - margin, 0), max(int(hint.cy - r) - margin, 0)
+    u1 = min(int(hint.cx + r) + 2 + margin, w_img)
+    v1 = min(int(hint.cy + r) + 2 + margin, h_img)
+    return u0, v0, u1, v1
+
 def _find_coin_near(g8: np.ndarray, cfg: MeasureConfig, hint: Ellipse, *,
                     cap: int | None = None) -> tuple[np.ndarray, int, float, float] | None:
     """The coin's outline found in a crop around ``hint``, with the crop's Otsu levels.
@@ -97,9 +109,7 @@ def _find_coin_near(g8: np.ndarray, cfg: MeasureConfig, hint: Ellipse, *,
     if cfg.threshold != "otsu" or not hint.a > 0:
         return None
     h_img, w_img = g8.shape
-    r = hint.a * (1.0 + cfg.coin_thickness_ratio + cfg.hint_margin) + cfg.hint_pad_px
-    u0, v0 = max(int(hint.cx - r), 0), max(int(hint.cy - r), 0)
-    u1, v1 = min(int(hint.cx + r) + 2, w_img), min(int(hint.cy + r) + 2, h_img)
+    u0, v0, u1, v1 = hint_crop(hint, g8.shape, cfg)
     if not (u1 - u0 >= 8 and v1 - v0 >= 8 and (u1 - u0) * (v1 - v0) < 0.5 * h_img * w_img):
         return None
     crop = g8[v0:v1, u0:u1]
@@ -129,7 +139,7 @@ def _find_coin(g8: np.ndarray, cfg: MeasureConfig, thr: int
 
 
 def _find_coin_unseen(g8: np.ndarray, unseen: np.ndarray, cfg: MeasureConfig,
-                      hint: Ellipse | None, *, cap: int | None = None
+                      hint: Ellipse | None
                       ) -> tuple[np.ndarray, np.ndarray, int, float, float] | None:
     """The coin's outline in a flattened frame where part of the backdrop is too dark to see
     the coin's edge in front of it, and which of its points are on a seen edge.
@@ -143,8 +153,7 @@ def _find_coin_unseen(g8: np.ndarray, unseen: np.ndarray, cfg: MeasureConfig,
     most seen dark pixels is the coin (in the crop about ``hint``, as
     :func:`_find_coin_near`, else in the whole frame), and its outline's points within
     ``profile_half_width_px`` + 1 px of an unseen pixel are marked not seen: their edge, if
-    any, is the object's or invisible. The threshold is Otsu's over the seen pixels only
-    (at most ``cap``).
+    any, is the object's or invisible. The threshold is Otsu's over the seen pixels only.
 
     Returns (outline (n, 1, 2) int32 in frame px, seen (n,) bool, threshold, dark and light
     class means), or None: no unseen pixel near the coin, no plausible component, its seen
@@ -152,12 +161,8 @@ def _find_coin_unseen(g8: np.ndarray, unseen: np.ndarray, cfg: MeasureConfig,
     much of the coin's edge they cover is judged on the fitted ellipse: ``unseen_min_arc``).
     """
     h_img, w_img = g8.shape
-    if hint is not None and hint.a > 0:
-        r = hint.a * (1.0 + cfg.coin_thickness_ratio + cfg.hint_margin) + cfg.hint_pad_px
-        u0, v0 = max(int(hint.cx - r), 0), max(int(hint.cy - r), 0)
-        u1, v1 = min(int(hint.cx + r) + 2, w_img), min(int(hint.cy + r) + 2, h_img)
-    else:
-        u0, v0, u1, v1 = 0, 0, w_img, h_img
+    u0, v0, u1, v1 = (hint_crop(hint, g8.shape, cfg) if hint is not None and hint.a > 0
+                      else (0, 0, w_img, h_img))
     if u1 - u0 < 8 or v1 - v0 < 8:
         return None
     crop, hid = g8[v0:v1, u0:u1], unseen[v0:v1, u0:u1]
@@ -166,9 +171,6 @@ def _find_coin_unseen(g8: np.ndarray, unseen: np.ndarray, cfg: MeasureConfig,
     seen = cv2.bitwise_not(hid)
     hist = cv2.calcHist([crop], [0], seen, [256], [0, 256]).ravel().astype(np.float64)
     thr, dark_mean, light_mean = _otsu_hist(hist)
-    if cap is not None and thr > cap:
-        thr = cap
-        dark_mean, light_mean = _hist_means(hist, thr)
     if light_mean - dark_mean < cfg.min_contrast:
         return None
     dark = cv2.bitwise_and(cv2.threshold(crop, thr, 255, cv2.THRESH_BINARY_INV)[1], seen)
@@ -200,11 +202,3 @@ def _find_coin_unseen(g8: np.ndarray, unseen: np.ndarray, cfg: MeasureConfig,
         return None
     return cnt, ok, int(thr), dark_mean, light_mean
 
-
-def _hist_means(hist: np.ndarray, thr: int) -> tuple[float, float]:
-    """Mean grey of a 256-bin histogram's bins ≤ ``thr`` and of those above (0 if empty)."""
-    g = np.arange(256, dtype=np.float64)
-    lo, hi = hist[:thr + 1], hist[thr + 1:]
-    n0, n1 = float(lo.sum()), float(hi.sum())
-    return (float(lo @ g[:thr + 1]) / n0 if n0 else 0.0,
-            float(hi @ g[thr + 1:]) / n1 if n1 else 0.0)

@@ -55,7 +55,13 @@ import numpy as np
 from coinvision.geometry.ellipse import Ellipse, EllipseFit, FitFailure
 from coinvision.geometry.ellipse_batch import complete_fits
 from coinvision.measure.background import BackgroundModel
-from coinvision.measure.coin import _disk, _find_coin, _find_coin_near, _find_coin_unseen
+from coinvision.measure.coin import (
+    _disk,
+    _find_coin,
+    _find_coin_near,
+    _find_coin_unseen,
+    hint_crop,
+)
 from coinvision.measure.config import DEFAULT_CONFIG, MeasureConfig
 from coinvision.measure.inner import _inner_method, _measure_inner
 from coinvision.measure.levels import _grey, _levels, _masked_hist, _mode
@@ -353,11 +359,7 @@ def _near_window(hint: Ellipse, shape: tuple[int, int], cfg: MeasureConfig
     the profiles' margin, :func:`_coin_region`), or None where there is no such crop."""
     if cfg.threshold != "otsu" or not hint.a > 0:
         return None
-    h_img, w_img = shape
-    r = hint.a * (1.0 + cfg.coin_thickness_ratio + cfg.hint_margin) + cfg.hint_pad_px
-    m = math.ceil(cfg.profile_half_width_px) + 3
-    u0, v0 = max(int(hint.cx - r) - m, 0), max(int(hint.cy - r) - m, 0)
-    u1, v1 = min(int(hint.cx + r) + 2 + m, w_img), min(int(hint.cy + r) + 2 + m, h_img)
+    u0, v0, u1, v1 = hint_crop(hint, shape, cfg, margin=math.ceil(cfg.profile_half_width_px) + 3)
     if u1 - u0 < 8 or v1 - v0 < 8:
         return None
     return u0, v0, u1, v1
@@ -741,6 +743,10 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
                                 getattr(fr, "bit_depth", None), background, size)
         if retry and size is None and "occluded_or_poor_fit" in m.flags:
             early = [*early[-(_EARLY_FRAMES - 1):], (len(out) + len(pending), fr)]
+        # the coin's size in frame px, as the tracked size it is compared with (before the
+        # jobs are mapped into the ideal image)
+        plane_a = (next((j.ellipse.a for j in jobs if j.name == "rim_mid"), rim.a)
+                   if rim is not None else None)
         if point_map is not None and jobs:
             m, jobs = _in_ideal_image(m, jobs, point_map)
         if fr.image is None:
@@ -753,7 +759,6 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
             if len(first_seen) < 2:
                 first_seen.append((k, rim))
             if "edge_on" not in m.flags and not m.reason.startswith(_PARTIAL):
-                plane_a = next((j.ellipse.a for j in jobs if j.name == "rim_mid"), rim.a)
                 sizes = [*sizes[-(_SIZE_FRAMES - 1):], plane_a]
                 if len(first) < _SIZE_FRAMES:
                     first.append(plane_a)
