@@ -10,12 +10,11 @@ exit statuses: 0 success, 1 could not be analysed, 2 usage or input error.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import gc
 import importlib
 import logging
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from typing import NoReturn
 
 from coinvision import __version__
@@ -82,25 +81,6 @@ def _configure_logging(args: argparse.Namespace) -> None:
     logging.basicConfig(level=level, format="coinvision: %(levelname)s: %(message)s",
                         stream=sys.stderr, force=True)
     logging.captureWarnings(True)
-
-
-@contextlib.contextmanager
-def collector_paused() -> Iterator[None]:
-    """The garbage collector paused for the block, and what is alive after it frozen
-    (``gc.freeze``: left out of later collections); a collector the caller had disabled is
-    left alone. For imports, whose objects live for the process: collecting while they are
-    made finds nothing, and scanning them later neither (a single toss's imports: ≈ 10–20 ms
-    of collections).
-    """
-    paused = gc.isenabled()
-    if paused:
-        gc.disable()
-    try:
-        yield
-    finally:
-        if paused:
-            gc.freeze()
-            gc.enable()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -45,6 +45,7 @@ kernels").
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import logging
 import os
@@ -53,7 +54,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any, TypeVar
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -255,6 +256,25 @@ _background_error: BaseException | None = None
 _background_lock = threading.Lock()
 
 
+@contextlib.contextmanager
+def collector_paused() -> Iterator[None]:
+    """The garbage collector paused for the block, and what is alive after it frozen
+    (``gc.freeze``: left out of later collections); a collector the caller had disabled is
+    left alone. For imports, whose objects live for the process: collecting while they are
+    made finds nothing, and scanning them later neither (a single toss's imports: ≈ 10–20 ms
+    of collections).
+    """
+    paused = gc.isenabled()
+    if paused:
+        gc.disable()
+    try:
+        yield
+    finally:
+        if paused:
+            gc.freeze()
+            gc.enable()
+
+
 def set_up() -> None:
     """Import numba and set its compiler up in this process (once), by loading the
     smallest kernel, without the ``scipy.linalg`` import of numba's BLAS check (module
@@ -279,20 +299,15 @@ def set_up() -> None:
             raise error
         import numpy as np
 
-        paused = gc.isenabled()
-        if paused:
-            gc.disable()
         blocked = _BLAS_CHECK not in sys.modules
         if blocked:
             sys.modules[_BLAS_CHECK] = None  # type: ignore[assignment]  # import -> ImportError
         try:
-            _first.dispatcher(np.zeros(1))
+            with collector_paused():
+                _first.dispatcher(np.zeros(1))
         finally:
             if blocked and sys.modules.get(_BLAS_CHECK, False) is None:
                 del sys.modules[_BLAS_CHECK]
-            if paused:
-                gc.freeze()
-                gc.enable()
         _set_up_done = True
 
 

@@ -290,7 +290,7 @@ def test_a_collector_the_caller_disabled_is_left_disabled():
 
 
 def test_the_collector_paused_for_imports_runs_again_after_them():
-    from coinvision.cli import collector_paused
+    from coinvision.jit import collector_paused
 
     assert gc.isenabled()
     before = gc.get_freeze_count()

@@ -28,8 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Analyse the toss, write the report, print the summary; 1 if it could not be analysed."""
-    from coinvision.cli import collector_paused
     from coinvision.errors import InputError
+    from coinvision.jit import collector_paused
 
     with collector_paused():  # the pipeline's modules: objects that live for the process
         from coinvision.report.run import write_toss_report
