@@ -22,7 +22,11 @@ reasons, joined by "; ", in ``error``) when
 - **the faces cannot be told apart**: the sign resolution found no face cue (both faces
   painted and the heads-only marker seen in too few frames, or no marker at all): which face
   is heads was assumed, so ψ may be π − ψ (``face_unresolved``; the sign resolution's
-  ``unresolved`` entry starting ``face:``).
+  ``unresolved`` entry starting ``face:``);
+- **the sign path is ambiguous**: the sign resolution found another labelling (a stretch of
+  the flight mirrored Z → −Z) that the motion model cannot rank below the chosen one and
+  that moves ψ by at least ``agree_tol`` (its ``alternatives``; the reported interval then
+  includes that ψ).
 
 Pure: reads a :class:`~coinvision.estimate.toss.TossEstimate`, no I/O.
 """
@@ -121,6 +125,13 @@ def toss_status(est: Any, fps: float, config: StatusConfig | None = None, *,
         reasons.append("heads and tails cannot be told apart (no face cue: both faces look "
                        "alike and the marker was seen in too few frames); the labelling may "
                        "be swapped (psi -> pi - psi)")
+    alts = (getattr(est, "sign_resolution", None) or {}).get("alternatives", ())
+    shifts = [float(a["delta_psi"]) for a in alts
+              if abs(float(a["delta_psi"])) >= cfg.agree_tol]
+    if shifts:
+        worst = max(shifts, key=abs)
+        reasons.append(f"the sign path is ambiguous: another labelling fits as well and "
+                       f"moves psi by {worst:+.4f} rad")
     if est.frames_used < cfg.min_frames:
         reasons.append(f"only {est.frames_used} frames used (fewer than {cfg.min_frames})")
     return TossStatus("uncertain" if reasons else "ok", tuple(reasons))

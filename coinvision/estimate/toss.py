@@ -14,6 +14,11 @@ Gauss–Newton with the time-correlated sandwich) and the pose-misfit term
 (:func:`coinvision.estimate.methods.pose_misfit`, with Student t multipliers); no constant
 is tuned on renders.
 
+Where the sign resolution found competing labellings (``SignResolution.alternatives``:
+a stretch of the flight mirrored, which the motion model cannot rank below the chosen path),
+the reported ``psi_ci95`` is widened by the ψ shift each would make (the sign path's
+uncertainty carried into the interval; the per-method intervals are left as fitted).
+
 Choice of ``psi`` (``psi_method = "auto"``): the model fit when it converged and agrees with
 the plane fit (|Δψ| ≤ ``agree_z``·√(se_model² + se_plane²) + ``agree_tol``) or, failing that,
 with the independent Berry-phase estimate (the same test); else the plane fit (with a
@@ -223,7 +228,7 @@ def estimate_toss(measurements: Sequence[FrameMeasurement], meta: TossMeta | Non
     agreement, agree, berry_backs_model = _agreement(results, cfg, warnings)
     method = _choose(results, cfg, agree, berry_backs_model, warnings)
     chosen = results[method]
-    psi, psi_ci = chosen.psi, chosen.ci95
+    psi, psi_ci = chosen.psi, _with_alternatives(chosen.ci95, sr, warnings)
     axis = chosen.axis if chosen.axis is not None else results["plane"].axis
     up, phi, tau = _up_phi_tau(inputs, results, psi, axis, cfg, warnings)
     return _assemble(inputs, fns, sr, results, method, psi, psi_ci, axis, up, phi, tau,
@@ -348,6 +353,27 @@ def _choose(results: dict[str, PsiEstimate], cfg: EstimateConfig, agree: bool,
         warnings.append(f"{what} unavailable: reporting the plane fit")
         method = "plane"
     return method
+
+
+def _with_alternatives(ci: tuple[float, float] | None, sr: SignResolution,
+                       warnings: list[str]) -> tuple[float, float] | None:
+    """The reported interval widened by the competing labellings (Step 6b).
+
+    Each of the sign resolution's ``alternatives`` (labellings the motion model cannot rank
+    below the chosen one) would have moved ψ by its ``delta_psi``; the truth may lie under
+    either, so the interval is the union of the chosen one and its copies shifted by each
+    ``delta_psi`` (the uncertainty of the sign path carried into ψ's interval).
+    """
+    alts = [a for a in sr.alternatives if math.isfinite(a.delta_psi)]
+    if ci is None or not alts:
+        return ci
+    d_lo = min(0.0, *(a.delta_psi for a in alts))
+    d_hi = max(0.0, *(a.delta_psi for a in alts))
+    for a in alts:
+        warnings.append(f"sign resolution: another labelling ({a.frames} frames mirrored) "
+                        f"fits as well and moves psi by {a.delta_psi:+.4f} rad: the interval "
+                        "includes it")
+    return (float(ci[0]) + d_lo, float(ci[1]) + d_hi)
 
 
 def _up_phi_tau(inputs: EstimatorInputs, results: dict[str, PsiEstimate], psi: float,

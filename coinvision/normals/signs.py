@@ -46,8 +46,8 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -63,7 +63,8 @@ from coinvision.normals.model import (
     tangent_frames,
 )
 
-__all__ = ["METHODS", "SignResolution", "SignsConfig", "estimate_omega", "resolve_signs"]
+__all__ = ["METHODS", "AlternativePath", "SignResolution", "SignsConfig", "estimate_omega",
+           "resolve_signs"]
 
 log = logging.getLogger(__name__)
 
@@ -97,6 +98,9 @@ class SignsConfig:
     n_piece_starts : int
         The longest pieces of the model-free path (between capped pair costs) also start the
         model fit on their own, at most this many.
+    n_mirror_starts : int
+        Stretches of the chosen path (between edge-on passages) whose mirror image Z → −Z is
+        tried as a competing labelling, at most (0: none; :func:`_mirror_alternatives`).
     omega_tolerance : float
         The model fits inside sign resolution keep ω_N within this relative tolerance of the
         model-free estimate (step 1).
@@ -116,10 +120,45 @@ class SignsConfig:
     outlier_z: float = 5.0
     max_iter: int = 8
     n_piece_starts: int = 3
+    n_mirror_starts: int = 8
     omega_tolerance: float = 0.05
     loss: str = "soft_l1"
     f_scale: float = 3.0
     curvature_weight: float = 0.5
+
+
+@dataclass(frozen=True)
+class AlternativePath:
+    """A labelling that the motion model cannot rank below the chosen one (see
+    :func:`_mirror_alternatives`).
+
+    Parameters
+    ----------
+    psi : float
+        ψ of its precession-model fit, rad, oriented as the chosen fit's (ψ or π − ψ,
+        whichever is nearer).
+    delta_psi : float
+        ``psi`` minus the chosen fit's ψ, rad: how far this labelling moves ψ.
+    frames : int
+        Frames whose chosen candidate differs from the chosen path's.
+    scale2 : float
+        Its fit's robust reduced χ².
+    cost_margin : float
+        Its robust cost minus the chosen path's, at the reference scale that favours it the
+        most (σ² units, ≤ 0).
+    """
+
+    psi: float
+    delta_psi: float
+    frames: int
+    scale2: float
+    cost_margin: float
+
+    def to_dict(self) -> dict[str, float | int]:
+        """JSON-able fields."""
+        return {"psi": float(self.psi), "delta_psi": float(self.delta_psi),
+                "frames": int(self.frames), "scale2": float(self.scale2),
+                "cost_margin": float(self.cost_margin)}
 
 
 @dataclass(frozen=True)
@@ -148,6 +187,10 @@ class SignResolution:
         The global method's last model fit (None for paper2007).
     residuals : numpy.ndarray
         (n,) whitened distance of the chosen normal from the model, σ (NaN where none).
+    alternatives : tuple of AlternativePath
+        The global method's competing labellings (mirror Z → −Z of one stretch between
+        edge-on passages, refitted), empty if none competes: the labelling, hence ψ, is
+        then not decided by the data, and the estimate's interval carries their ψ.
     """
 
     method: str
@@ -160,11 +203,14 @@ class SignResolution:
     unresolved: tuple[str, ...] = ()
     model: PrecessionFit | None = field(default=None, repr=False)
     residuals: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+    alternatives: tuple[AlternativePath, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-able summary: method, counts, unresolved, chosen index per frame."""
+        """JSON-able summary: method, counts, unresolved, alternatives, chosen index per
+        frame."""
         return {"method": self.method, "counts": dict(self.counts),
                 "unresolved": list(self.unresolved),
+                "alternatives": [a.to_dict() for a in self.alternatives],
                 "frames": [int(f) for f in self.frames],
                 "chosen": [int(c) for c in self.chosen],
                 "kept": [bool(k) for k in self.kept]}
@@ -465,9 +511,73 @@ def _robust_cost(d2: np.ndarray, cap: float) -> float:
     return float(np.sum(np.minimum(d2, cap)))
 
 
+#: A descent from a start (assignment, selection) to a stable (assignment, fit, d²).
+_Result = tuple[np.ndarray, PrecessionFit | None, np.ndarray | None]
+
+
+def _mirror_alternatives(cands: np.ndarray, t: np.ndarray, se_t: np.ndarray, best: _Result,
+                         descend: Callable[[np.ndarray, np.ndarray | None], _Result],
+                         cost_at: Callable[[_Result, float], float], cfg: SignsConfig
+                         ) -> tuple[AlternativePath, ...]:
+    """Labellings that differ from ``best`` by the mirror Z → −Z of one stretch and that the
+    motion model cannot rank below it.
+
+    Between two edge-on passages (where N_Z changes sign) a stretch's mirror image costs
+    little continuity: its normals and their mirrors (the other σ₂, rows 0 ↔ 2, 1 ↔ 3) are
+    2|N_Z| apart, which near ψ = π/2 with M̂ near the line of sight is a few degrees all
+    flight long. Only the precession model over the whole flight tells them apart, and where
+    the normals carry a bias larger than their errors (a misjudged camera, a blurred
+    outline) it may not. Each stretch of the chosen path (a run of one sign of N_Z with a
+    frame whose mirror lies more than 2 ``se_tilt`` away) is mirrored, then descended
+    (Viterbi/refit) as any start. A result competes when its robust cost is at most the
+    chosen one's at either fit's own scale (the robust χ²'s of the two fits): which
+    labelling wins then depends on which fit's noise level is taken as the truth's, i.e. the
+    data do not decide. At most ``cfg.n_mirror_starts`` stretches are tried (those with the
+    most such frames).
+    """
+    idx0, fit0, _ = best
+    m = len(t)
+    if fit0 is None or cfg.n_mirror_starts <= 0 or m < 2:
+        return ()
+    rows = np.arange(m)
+    nz = cands[rows, idx0, 2]
+    mirror = cands[rows, idx0 ^ 2]
+    apart = np.arccos(np.clip(np.einsum("ij,ij->i", cands[rows, idx0], mirror), -1.0, 1.0))
+    telling = apart > 2.0 * se_t
+    sign = np.where(nz >= 0, 1, -1)
+    edges = np.r_[0, np.nonzero(np.diff(sign))[0] + 1, m]
+    runs = [(int(edges[i]), int(edges[i + 1])) for i in range(len(edges) - 1)]
+    runs = [r for r in runs if telling[r[0]:r[1]].any()]
+    if len(runs) < 2:  # mirroring the only stretch is the global mirror, which costs nothing
+        return ()
+    runs.sort(key=lambda r: -int(telling[r[0]:r[1]].sum()))
+    out: list[AlternativePath] = []
+    seen = {idx0.tobytes(), (3 - idx0).tobytes()}
+    for a, b in runs[:cfg.n_mirror_starts]:
+        start = idx0.copy()
+        start[a:b] ^= 2
+        res = descend(start, None)
+        idx, fit, _ = res
+        if fit is None or idx.tobytes() in seen:
+            continue
+        seen.add(idx.tobytes())
+        margin = min(cost_at(res, s) - cost_at(best, s) for s in (fit0.scale2, fit.scale2))
+        if margin > 0:
+            continue
+        psi = fit.psi if abs(fit.psi - fit0.psi) <= abs(math.pi - fit.psi - fit0.psi) \
+            else math.pi - fit.psi
+        same = np.minimum(np.count_nonzero(idx != idx0), np.count_nonzero(idx != 3 - idx0))
+        out.append(AlternativePath(psi=float(psi), delta_psi=float(psi - fit0.psi),
+                                   frames=int(same), scale2=float(fit.scale2),
+                                   cost_margin=float(margin)))
+        log.debug("mirror of frames %d-%d: psi %.4f (chosen %.4f), margin %.1f", a, b - 1,
+                  psi, fit0.psi, margin)
+    return tuple(out)
+
+
 def _global(cands: np.ndarray, allowed: np.ndarray, t: np.ndarray, se: np.ndarray,
             se_t: np.ndarray, se_a: np.ndarray, cfg: SignsConfig
-            ) -> tuple[np.ndarray, PrecessionFit | None]:
+            ) -> tuple[np.ndarray, PrecessionFit | None, tuple[AlternativePath, ...]]:
     m = len(t)
     penalty = np.where(allowed, 0.0, cfg.cue_penalty)
     weights = 1.0 / np.maximum(se, 1e-6) ** 2
@@ -513,9 +623,9 @@ def _global(cands: np.ndarray, allowed: np.ndarray, t: np.ndarray, se: np.ndarra
             memo[key] = (fit, d2)
         return fit, d2
 
-    results: list[tuple[np.ndarray, PrecessionFit | None, np.ndarray | None]] = []
-    for start, sel in starts:
-        idx = start
+    def descend(idx: np.ndarray, sel: np.ndarray | None
+                ) -> tuple[np.ndarray, PrecessionFit | None, np.ndarray | None]:
+        """Alternate Viterbi and refit from ``idx`` until the assignment is stable."""
         fit, d2 = fit_d2(idx, sel)
         for _ in range(cfg.max_iter):
             if fit is None:
@@ -534,23 +644,27 @@ def _global(cands: np.ndarray, allowed: np.ndarray, t: np.ndarray, se: np.ndarra
                 break
             idx, sel = new_idx, None
             fit, d2 = fit_d2(idx, None)
-        results.append((idx, fit, d2))
+        return idx, fit, d2
+
+    def cost_at(res: tuple[np.ndarray, PrecessionFit | None, np.ndarray | None],
+                s_ref: float) -> float:
+        idx, fit, d2 = res
+        if fit is None or d2 is None:
+            return math.inf
+        return _robust_cost(d2[np.arange(m), idx] / s_ref, cfg.unary_cap) + float(
+            penalty[np.arange(m), idx].sum())
+
+    results = [descend(start, sel) for start, sel in starts]
     # the starts' results compete on one scale: each fit's own robust χ² (scale2) would make
     # a worse fit cheaper (its residuals divided by a larger scale)
     scales = [fit.scale2 for _, fit, _ in results if fit is not None]
     s_ref = min(scales) if scales else 1.0
-    best: tuple[float, np.ndarray, PrecessionFit | None] | None = None
-    for s_i, (idx, fit, d2) in enumerate(results):
-        if fit is None:
-            cost = math.inf
-        else:
-            cost = _robust_cost(d2[np.arange(m), idx] / s_ref, cfg.unary_cap) + float(
-                penalty[np.arange(m), idx].sum())
+    costs = [cost_at(r, s_ref) for r in results]
+    for s_i, cost in enumerate(costs):
         log.debug("global start %d: cost %.1f", s_i, cost)
-        if best is None or cost < best[0]:
-            best = (cost, idx, fit)
-    assert best is not None
-    return best[1], best[2]
+    best = results[int(np.argmin(costs))]
+    alternatives = _mirror_alternatives(cands, t, se_t, best, descend, cost_at, cfg)
+    return best[0], best[1], alternatives
 
 
 def _paper2007(cands: np.ndarray, allowed: np.ndarray, t: np.ndarray,
@@ -690,6 +804,7 @@ def resolve_signs(frame_normals: Sequence[FrameNormals], *, method: str = "globa
     vi = np.nonzero(valid)[0]
     counts = {"frames_in": n, "with_candidates": len(vi), "kept": 0}
     model = None
+    alternatives: tuple[AlternativePath, ...] = ()
     if len(vi) >= 3:
         cands = np.stack([fns[i].candidates for i in vi])
         allowed = np.stack([fns[i].allowed for i in vi])
@@ -701,7 +816,7 @@ def resolve_signs(frame_normals: Sequence[FrameNormals], *, method: str = "globa
             idx = _paper2007(cands, allowed, t, cfg)
             ok = np.ones(len(vi), bool)
         else:
-            idx, model = _global(cands, allowed, t, se, se_t, se_a, cfg)
+            idx, model, alternatives = _global(cands, allowed, t, se, se_t, se_a, cfg)
             if model is not None:
                 pred = model.predict(t)
                 idx = _unmix(cands, idx, pred)
@@ -722,6 +837,8 @@ def resolve_signs(frame_normals: Sequence[FrameNormals], *, method: str = "globa
                 idx = 3 - idx  # (σ₁, σ₂) → (−σ₁, −σ₂): N → −N, the tilt cue's σ₁σ₂ kept
                 if model is not None:
                     model = flip_model(model)
+                alternatives = tuple(replace(a, psi=math.pi - a.psi, delta_psi=-a.delta_psi)
+                                     for a in alternatives)
         chosen[vi] = idx
         normals[vi] = cands[np.arange(len(vi)), idx]
         kept[vi] = ok
@@ -741,4 +858,5 @@ def resolve_signs(frame_normals: Sequence[FrameNormals], *, method: str = "globa
                           "(phi -> pi - phi, p(psi, phi) -> 1 - p(psi, phi))")
     return SignResolution(method=method, frames=frames, t=t_all, chosen=chosen,
                           normals=normals, kept=kept, counts=counts,
-                          unresolved=tuple(unresolved), model=model, residuals=resid)
+                          unresolved=tuple(unresolved), model=model, residuals=resid,
+                          alternatives=alternatives)
