@@ -25,6 +25,14 @@ Two methods:
        distance cannot tell a candidate from its antipode) takes its antipode, even where the
        frame's (misread) face cue excludes it; frames whose chosen normal is farther than
        ``outlier_z`` σ (scaled by the fit's robust χ²) from the model are not kept.
+    5. Competing labellings: each stretch of the chosen path between edge-on passages (a run
+       of one sign of N_Z) is mirrored Z → −Z and descended as in step 3; a result whose
+       robust cost is at most the chosen one's at either fit's own noise scale is reported
+       in ``alternatives`` with the ψ shift it would make (the chosen path is kept: the data
+       do not decide between them, and the estimate stage widens ψ's interval by the shift).
+       Near ψ = π/2 with M̂ near the line of sight the coin is edge-on most of the flight and
+       a mirrored stretch costs little continuity; a bias in the normals larger than their
+       errors (a misjudged camera, a blurred outline) can then make the wrong one fit as well.
 
 Symmetries (what continuity cannot see). All inner products N_j·N_k, hence every continuity
 cost, are unchanged by four global maps of the whole sequence: the identity, N → −N,
