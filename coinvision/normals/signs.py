@@ -523,7 +523,8 @@ def _robust_cost(d2: np.ndarray, cap: float) -> float:
 _Result = tuple[np.ndarray, PrecessionFit | None, np.ndarray | None]
 
 
-def _mirror_alternatives(cands: np.ndarray, t: np.ndarray, se_t: np.ndarray, best: _Result,
+def _mirror_alternatives(cands: np.ndarray, allowed: np.ndarray, t: np.ndarray,
+                         se_t: np.ndarray, best: _Result,
                          descend: Callable[[np.ndarray, np.ndarray | None], _Result],
                          cost_at: Callable[[_Result, float], float], cfg: SignsConfig
                          ) -> tuple[AlternativePath, ...]:
@@ -536,7 +537,8 @@ def _mirror_alternatives(cands: np.ndarray, t: np.ndarray, se_t: np.ndarray, bes
     flight long. Only the precession model over the whole flight tells them apart, and where
     the normals carry a bias larger than their errors (a misjudged camera, a blurred
     outline) it may not. Each stretch of the chosen path (a run of one sign of N_Z with a
-    frame whose mirror lies more than 2 ``se_tilt`` away) is mirrored, then descended
+    frame whose mirror lies more than 2 ``se_tilt`` away, and no frame whose face cue fixes
+    the sign of N_Z: such a frame breaks the mirror by itself) is mirrored, then descended
     (Viterbi/refit) as any start. A result competes when its robust cost is at most the
     chosen one's at either fit's own scale (the robust χ²'s of the two fits): which
     labelling wins then depends on which fit's noise level is taken as the truth's, i.e. the
@@ -555,9 +557,12 @@ def _mirror_alternatives(cands: np.ndarray, t: np.ndarray, se_t: np.ndarray, bes
     sign = np.where(nz >= 0, 1, -1)
     edges = np.r_[0, np.nonzero(np.diff(sign))[0] + 1, m]
     runs = [(int(edges[i]), int(edges[i + 1])) for i in range(len(edges) - 1)]
+    # a face cue allows one sign of N_Z only: rows (0, 1) have σ₂ = +, rows (2, 3) σ₂ = −
+    face = ~(allowed[:, :2].any(axis=1) & allowed[:, 2:].any(axis=1))
     runs = [r for r in runs if telling[r[0]:r[1]].any()]
     if len(runs) < 2:  # mirroring the only stretch is the global mirror, which costs nothing
         return ()
+    runs = [r for r in runs if not face[r[0]:r[1]].any()]
     runs.sort(key=lambda r: -int(telling[r[0]:r[1]].sum()))
     out: list[AlternativePath] = []
     seen = {idx0.tobytes(), (3 - idx0).tobytes()}
@@ -671,7 +676,7 @@ def _global(cands: np.ndarray, allowed: np.ndarray, t: np.ndarray, se: np.ndarra
     for s_i, cost in enumerate(costs):
         log.debug("global start %d: cost %.1f", s_i, cost)
     best = results[int(np.argmin(costs))]
-    alternatives = _mirror_alternatives(cands, t, se_t, best, descend, cost_at, cfg)
+    alternatives = _mirror_alternatives(cands, allowed, t, se_t, best, descend, cost_at, cfg)
     return best[0], best[1], alternatives
 
 
