@@ -369,6 +369,26 @@ def test_focal_length_noiseless(rng, f):
     assert all(bool(r) != bool(u) for r, u in zip(est.reasons, est.used))
 
 
+def test_focal_residuals_memo_is_bit_equal(rng):
+    """The memoised residuals (per trial g) are the batched computation's, to the bit, in
+    any order and grouping of the trial values; the estimate is that of a fresh fit."""
+    from coinvision.camera.focal import _measure_pairs, _usable_pairs
+    from coinvision.camera.settings import DEFAULT_FOCAL_CONFIG
+
+    cam, pairs = toss_pairs(rng, 1300.0, 30, noise=True)
+    p, cov, _, _ = _usable_pairs(pairs, RATIO, DEFAULT_FOCAL_CONFIG)
+    pr = _measure_pairs(p, cov, cam.u0, cam.v0, RATIO, DEFAULT_FOCAL_CONFIG)
+    gs = np.geomspace(1e-4, 2e-3, 9)
+    want_r, want_v = pr.residuals(gs, pr.pole0, pr.ct0, pr.centre0, 1)   # not memoised
+    pr.residuals0(gs[[4, 1]])                                           # fill part of it
+    for sel in ([0, 1, 2], [8, 4, 4, 0], list(range(9))):
+        r, v = pr.residuals0(gs[sel])
+        assert r.tobytes() == want_r[sel].tobytes() and v.tobytes() == want_v[sel].tobytes()
+    a = estimate_focal_length(pairs, principal_point=(cam.u0, cam.v0), ratio=RATIO)
+    b = estimate_focal_length(pairs, principal_point=(cam.u0, cam.v0), ratio=RATIO)
+    assert a.f_px == b.f_px and a.se_f_px == b.se_f_px
+
+
 def test_focal_length_noisy_within_5_percent(rng):
     for f in (950.0, 1250.0, 1500.0, 1750.0):
         cam, pairs = toss_pairs(rng, f, 80, noise=True)

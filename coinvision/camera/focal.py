@@ -334,6 +334,9 @@ class _MeasuredPairs:
     z_tilt: np.ndarray
     sign: np.ndarray
     confident: np.ndarray
+    #: :meth:`residuals0` per trial value g (1/px): (residuals (m, 2), validity (m,)).
+    _memo0: dict[float, tuple[np.ndarray, np.ndarray]] = field(
+        default_factory=dict, init=False, repr=False, compare=False)
 
     def residuals(self, gs: np.ndarray, pole: np.ndarray, c_t: np.ndarray, centre: np.ndarray,
                   rep: int) -> tuple[np.ndarray, np.ndarray]:
@@ -356,8 +359,24 @@ class _MeasuredPairs:
         return np.take_along_axis(d, pick[..., None, None], axis=2)[:, :, 0], valid
 
     def residuals0(self, gs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`residuals` of the measured (unperturbed) pairs, (G, m, 2) px and (G, m)."""
-        return self.residuals(gs, self.pole0, self.ct0, self.centre0, 1)
+        """:meth:`residuals` of the measured (unperturbed) pairs, (G, m, 2) px and (G, m).
+
+        Memoised per trial value: the fit asks for the same g (and g ± δ) several times
+        (each Gauss–Newton run starts at a grid point, the outlier pass and the
+        linearisation return to ĝ). The values not seen yet are computed in one batched
+        call; each trial value's rows do not depend on the others in the batch, so this
+        gives the same numbers, to the bit, as computing them all again."""
+        gs = np.atleast_1d(np.asarray(gs, dtype=float))
+        if not np.all(np.isfinite(gs)):      # (NaN is no dictionary key)
+            return self.residuals(gs, self.pole0, self.ct0, self.centre0, 1)
+        memo = self._memo0
+        todo = [g for g in dict.fromkeys(gs.tolist()) if g not in memo]
+        if todo:
+            r, valid = self.residuals(np.array(todo), self.pole0, self.ct0, self.centre0, 1)
+            for j, g in enumerate(todo):
+                memo[g] = (r[j], valid[j])
+        got = [memo[g] for g in gs.tolist()]
+        return np.stack([x[0] for x in got]), np.stack([x[1] for x in got])
 
 
 def _measure_pairs(p: np.ndarray, cov: np.ndarray, u0: float, v0: float, ratio: float,
