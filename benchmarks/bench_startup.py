@@ -14,11 +14,12 @@ be shared, and CPU time is the steadier figure):
    off (numba's set-up in the background, the frames read ahead: patched out in the child)
    for comparison. The load average is printed first: on a shared machine the wall times
    need a free core, CPU times do not.
-2. **Its phases**, in one process: numpy and cv2 imported; numba imported
-   (:func:`coinvision.jit.set_up` imports it at the first kernel call); numba's compiler
-   set up (``set_up``: the smallest kernel loaded); the run itself (the other kernels
-   loaded from the disk cache, the analysis, the report); and the same run again in the
-   same process (the analysis alone: every import and kernel in place). Each kernel's
+2. **Its phases**, in one process: numpy and cv2 imported; numba imported as the pipeline
+   imports it (:func:`coinvision.jit.import_numba`, which :func:`coinvision.jit.set_up`
+   calls at the first kernel call; ``coinvision.jit``'s own import counted here too);
+   numba's compiler set up (``set_up``: the smallest kernel loaded); the run itself (the
+   other kernels loaded from the disk cache, the analysis, the report); and the same run
+   again in the same process (the analysis alone: every import and kernel in place). Each kernel's
    cache load is timed (numba's ``Dispatcher.compile``, which loads a cached kernel, wrapped
    for the measurement), with its number of cached signatures.
 3. With ``--fresh``: the first run after a fresh install (an empty ``NUMBA_CACHE_DIR``:
@@ -54,7 +55,8 @@ _PHASES = textwrap.dedent("""
         c[0] = now
     import numpy as np, cv2
     mark("numpy, cv2")
-    import numba
+    from coinvision import jit
+    jit.import_numba()  # as the pipeline imports it (jit.set_up)
     mark("numba import")
     from numba.core.dispatcher import Dispatcher
     loads = []
@@ -66,7 +68,6 @@ _PHASES = textwrap.dedent("""
                       time.process_time() - t])
         return out
     Dispatcher.compile = timed
-    from coinvision import jit
     jit.set_up()
     mark("numba set-up (first kernel)")
     loads.clear()

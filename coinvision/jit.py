@@ -25,12 +25,16 @@ disk cache is keyed by the kernel's own file).
 
 Loading the first cached kernel into a process costs more than the others: numba sets up
 its compiler (its typing registries, LLVM). The first kernel made in a process does that at
-once, by loading the smallest kernel (:func:`set_up`). numba's set-up also checks for a
-BLAS, importing ``scipy.linalg`` (≈ 0.3 s a process, which a single toss does not otherwise
-import); the check only decides whether numba's ``np.correlate``/``np.convolve`` inside a
-kernel call BLAS, which no kernel here uses, so :func:`set_up` makes that one import fail
-while numba sets up (a ``None`` entry in ``sys.modules``, removed right after; a kernel
-that calls ``np.dot`` or ``np.linalg`` still finds scipy's BLAS when it is compiled).
+once, by loading the smallest kernel (:func:`set_up`). Three imports numba makes on the way
+are of no use to a run, and :func:`set_up` makes them fail in the thread that sets numba up
+while it does (:func:`declined`; other threads import as usual): numba's BLAS check imports
+``scipy.linalg`` (≈ 0.3 s a process, which a single toss does not otherwise import) only to
+decide whether its ``np.correlate``/``np.convolve`` inside a kernel call BLAS, which no
+kernel here uses (a kernel that calls ``np.dot`` or ``np.linalg`` still finds scipy's BLAS
+when it is compiled); numba's import imports ``scipy`` only to check its version
+(≈ 15 ms of CPU; a process that needs scipy imports it later as usual), and ``yaml`` only
+to read a ``.numba_config.yaml`` in the working directory (≈ 18 ms; declined only where
+there is no such file when numba is imported).
 :func:`warm_up` runs the set-up, and loads the kernels that declared an example call
 (``kernel(warm=...)``), so that the batch's workers, forked after it, start with all of it
 in place. A single toss's analysis starts the set-up in a thread instead
@@ -247,6 +251,60 @@ _first = Kernel(_first_py, KERNEL_OPTIONS)
 
 #: The module whose import numba's BLAS check is kept from making (module docstring).
 _BLAS_CHECK = "scipy.linalg.cython_blas"
+#: The modules numba's import imports only for a version check and for a config file it
+#: reads from the working directory (module docstring), and that file's name.
+_VERSION_CHECK = "scipy"
+_CONFIG_READER = "yaml"
+_NUMBA_CONFIG_FILE = ".numba_config.yaml"
+
+
+class _Declined:
+    """A finder for ``sys.meta_path`` (the protocol of ``importlib.abc.MetaPathFinder``,
+    not imported for it) that fails the imports of ``names`` made in one thread
+    (``thread``, an identifier from :func:`threading.get_ident`) and leaves every other
+    import to the finders after it."""
+
+    def __init__(self, names: frozenset[str], thread: int) -> None:
+        self.names = names
+        self.thread = thread
+
+    def find_spec(self, fullname: str, path: Any = None, target: Any = None) -> None:
+        """Raise ModuleNotFoundError for a declined name in the thread; else None."""
+        if fullname in self.names and threading.get_ident() == self.thread:
+            raise ModuleNotFoundError(f"{fullname} is not imported while numba sets up "
+                                      "(coinvision.jit.declined)", name=fullname)
+        return None
+
+
+def _first_missing(name: str) -> str | None:
+    """The first of ``name``'s packages (``a``, ``a.b``, ``a.b.c``) not imported yet, or
+    None: where that one fails, the import of ``name`` fails before any package of it is
+    imported."""
+    parts = name.split(".")
+    for i in range(1, len(parts) + 1):
+        head = ".".join(parts[:i])
+        if head not in sys.modules:
+            return head
+    return None
+
+
+@contextlib.contextmanager
+def declined(*names: str) -> Iterator[None]:
+    """The imports of the dotted module ``names`` fail in this thread during the block
+    (ModuleNotFoundError, which an optional import catches; other threads import as usual);
+    a module already imported stays usable, and one whose package is imported but not the
+    module itself fails at the first missing part. Nothing is left behind: after the block
+    every import works as before."""
+    heads = frozenset(h for h in map(_first_missing, names) if h is not None)
+    if not heads:
+        yield
+        return
+    finder = _Declined(heads, threading.get_ident())
+    sys.meta_path.insert(0, finder)
+    try:
+        yield
+    finally:
+        sys.meta_path.remove(finder)
 
 _set_up_done = False
 
@@ -281,7 +339,9 @@ def set_up() -> None:
     docstring). Under ``NUMBA_DISABLE_JIT=1`` only numba's import.
 
     Where :func:`set_up_in_background` started the set-up, this waits for it, and raises
-    what it raised (once; a later call tries again here).
+    what it raised (once; a later call tries again here). numba's own imports of ``scipy``
+    and ``yaml`` (where it is imported here) are declined in this thread too (module
+    docstring).
 
     The garbage collector is paused meanwhile (the objects numba makes, ≈ 10⁵, live for
     the process: collecting while they are made finds nothing), and they, with everything
@@ -299,16 +359,27 @@ def set_up() -> None:
             raise error
         import numpy as np
 
-        blocked = _BLAS_CHECK not in sys.modules
-        if blocked:
-            sys.modules[_BLAS_CHECK] = None  # type: ignore[assignment]  # import -> ImportError
-        try:
-            with collector_paused():
+        with collector_paused():
+            import_numba()
+            with declined(_BLAS_CHECK):
                 _first.dispatcher(np.zeros(1))
-        finally:
-            if blocked and sys.modules.get(_BLAS_CHECK, False) is None:
-                del sys.modules[_BLAS_CHECK]
         _set_up_done = True
+
+
+def import_numba() -> Any:
+    """``import numba``, without the two imports its own import makes that a run has no
+    use for (module docstring): ``scipy`` (a version check) and, where the working directory
+    has no ``.numba_config.yaml`` for numba to read, ``yaml`` (both declined in this thread
+    only, :func:`declined`). Returns the module (the one already imported, if it is)."""
+    numba = sys.modules.get("numba")
+    if numba is not None:
+        return numba
+    names = [_VERSION_CHECK]
+    if not os.path.isfile(_NUMBA_CONFIG_FILE):
+        names.append(_CONFIG_READER)
+    with declined(*names):
+        import numba
+    return numba
 
 
 def set_up_in_background() -> bool:
@@ -320,9 +391,8 @@ def set_up_in_background() -> bool:
     OpenCV calls) runs beside them. The first kernel call waits for the thread
     (:meth:`Kernel.__call__` → :func:`set_up`) and raises what the thread raised. The
     thread is not a daemon: a process that ends before using a kernel waits for it at its
-    exit. While it runs, ``scipy.linalg`` cannot be imported (the BLAS check kept from
-    importing it, :func:`set_up`): nothing the pipeline does before its first kernel call
-    imports it.
+    exit. The imports :func:`set_up` declines fail only in that thread: the caller's thread
+    imports scipy meanwhile as usual.
 
     Returns
     -------

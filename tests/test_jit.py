@@ -218,6 +218,68 @@ def test_numba_sets_up_without_importing_scipy_linalg_and_blas_still_works():
     assert dot == ref  # exact: small integers in float64
 
 
+def test_declined_fails_imports_in_its_thread_only():
+    """``declined``: the thread's import fails (the first missing package of a dotted name),
+    another thread's works, and after the block the thread's works too."""
+    script = textwrap.dedent("""
+        import json, sys, threading
+        import xml
+        from coinvision import jit
+        assert "colorsys" not in sys.modules and "xml.dom" not in sys.modules
+        got = []
+        with jit.declined("colorsys", "xml.dom.minidom", "json"):
+            for name in ("colorsys", "xml.dom.minidom"):
+                try:
+                    __import__(name)
+                    got.append("imported")
+                except ModuleNotFoundError as exc:
+                    got.append(exc.name)
+            import json as again              # already imported: usable
+            other = []
+            t = threading.Thread(target=lambda: other.append(__import__("colorsys").__name__))
+            t.start(); t.join()
+            inside = [n for n in ("colorsys", "xml.dom") if n in sys.modules]
+        import xml.dom.minidom
+        left = [type(f).__name__ for f in sys.meta_path if type(f).__name__ == "_Declined"]
+        print(json.dumps([got, again is json, other, inside, left]))
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    got, usable, other, inside, left = json.loads(proc.stdout)
+    assert got == ["colorsys", "xml.dom"] and usable
+    assert other == ["colorsys"] and inside == ["colorsys"] and left == []
+
+
+@needs_jit
+@pytest.mark.parametrize("config_file", [False, True])
+def test_numba_imported_without_scipy_and_yaml_unless_its_config_file(tmp_path, config_file):
+    """numba's import checks scipy's version and imports yaml for a .numba_config.yaml in the
+    working directory: set_up declines both (scipy still imports afterwards, in any
+    thread); where that file exists yaml is imported and numba reads it."""
+    if config_file:
+        (tmp_path / ".numba_config.yaml").write_text("disable_performance_warnings: 1\n")
+    script = textwrap.dedent("""
+        import json, sys
+        import numpy as np
+        from coinvision import jit
+        jit.set_up()
+        import numba
+        state = ["scipy" in sys.modules, "yaml" in sys.modules,
+                 numba.config.DISABLE_PERFORMANCE_WARNINGS]
+        import scipy.special
+        print(json.dumps(state + [float(scipy.special.gamma(5.0))]))
+    """)
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_DISABLE_PERFORMANCE_WARNINGS"}
+    env["PYTHONPATH"] = str(ROOT)
+    proc = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=300, env=env)
+    assert proc.returncode == 0, proc.stderr
+    scipy_before, yaml_imported, perf_off, gamma5 = json.loads(proc.stdout)
+    assert scipy_before is False and gamma5 == 24.0
+    assert yaml_imported is config_file and perf_off == (1 if config_file else 0)
+
+
 def _run(script: str, env: dict[str, str] | None = None) -> list:
     proc = subprocess.run([sys.executable, "-c", textwrap.dedent(script)], cwd=ROOT,
                           capture_output=True, text=True, timeout=300,
