@@ -25,16 +25,17 @@ disk cache is keyed by the kernel's own file).
 
 Loading the first cached kernel into a process costs more than the others: numba sets up
 its compiler (its typing registries, LLVM). The first kernel made in a process does that at
-once, by loading the smallest kernel (:func:`set_up`). Three imports numba makes on the way
-are of no use to a run, and :func:`set_up` makes them fail in the thread that sets numba up
-while it does (:func:`declined`; other threads import as usual): numba's BLAS check imports
-``scipy.linalg`` (≈ 0.3 s a process, which a single toss does not otherwise import) only to
-decide whether its ``np.correlate``/``np.convolve`` inside a kernel call BLAS, which no
-kernel here uses (a kernel that calls ``np.dot`` or ``np.linalg`` still finds scipy's BLAS
-when it is compiled); numba's import imports ``scipy`` only to check its version
-(≈ 15 ms of CPU; a process that needs scipy imports it later as usual), and ``yaml`` only
-to read a ``.numba_config.yaml`` in the working directory (≈ 18 ms; declined only where
-there is no such file when numba is imported).
+once, by loading the smallest kernel (:func:`set_up`). numba's set-up also checks for a
+BLAS, importing ``scipy.linalg`` (≈ 0.3 s a process, which a single toss does not otherwise
+import); the check only decides whether numba's ``np.correlate``/``np.convolve`` inside a
+kernel call BLAS, which no kernel here uses, so :func:`set_up` makes that one import fail
+while numba sets up (a ``None`` entry in ``sys.modules``, removed right after; a kernel
+that calls ``np.dot`` or ``np.linalg`` still finds scipy's BLAS when it is compiled).
+numba's import itself imports ``scipy`` only to check its version (≈ 15 ms of CPU) and
+``yaml`` only to read a ``.numba_config.yaml`` in the working directory (≈ 18 ms):
+:func:`import_numba` makes those two fail in the importing thread while numba is imported
+(:func:`declined`; other threads import as usual, and a process that needs scipy imports
+it later as usual; ``yaml`` is declined only where there is no such file).
 :func:`warm_up` runs the set-up, and loads the kernels that declared an example call
 (``kernel(warm=...)``), so that the batch's workers, forked after it, start with all of it
 in place. A single toss's analysis starts the set-up in a thread instead
@@ -339,9 +340,9 @@ def set_up() -> None:
     docstring). Under ``NUMBA_DISABLE_JIT=1`` only numba's import.
 
     Where :func:`set_up_in_background` started the set-up, this waits for it, and raises
-    what it raised (once; a later call tries again here). numba's own imports of ``scipy``
-    and ``yaml`` (where it is imported here) are declined in this thread too (module
-    docstring).
+    what it raised (once; a later call tries again here). numba is imported by
+    :func:`import_numba` (its own imports of ``scipy`` and ``yaml`` declined in this
+    thread).
 
     The garbage collector is paused meanwhile (the objects numba makes, ≈ 10⁵, live for
     the process: collecting while they are made finds nothing), and they, with everything
@@ -361,8 +362,14 @@ def set_up() -> None:
 
         with collector_paused():
             import_numba()
-            with declined(_BLAS_CHECK):
+            blocked = _BLAS_CHECK not in sys.modules
+            if blocked:  # import -> ImportError, without importing scipy or scipy.linalg
+                sys.modules[_BLAS_CHECK] = None  # type: ignore[assignment]
+            try:
                 _first.dispatcher(np.zeros(1))
+            finally:
+                if blocked and sys.modules.get(_BLAS_CHECK, False) is None:
+                    del sys.modules[_BLAS_CHECK]
         _set_up_done = True
 
 
@@ -371,14 +378,14 @@ def import_numba() -> Any:
     use for (module docstring): ``scipy`` (a version check) and, where the working directory
     has no ``.numba_config.yaml`` for numba to read, ``yaml`` (both declined in this thread
     only, :func:`declined`). Returns the module (the one already imported, if it is)."""
-    numba = sys.modules.get("numba")
-    if numba is not None:
-        return numba
-    names = [_VERSION_CHECK]
-    if not os.path.isfile(_NUMBA_CONFIG_FILE):
-        names.append(_CONFIG_READER)
-    with declined(*names):
-        import numba
+    if "numba" not in sys.modules:
+        names = [_VERSION_CHECK]
+        if not os.path.isfile(_NUMBA_CONFIG_FILE):
+            names.append(_CONFIG_READER)
+        with declined(*names):
+            import numba
+    import numba  # (waits for another thread's import of it, if one is under way)
+
     return numba
 
 
@@ -391,8 +398,9 @@ def set_up_in_background() -> bool:
     OpenCV calls) runs beside them. The first kernel call waits for the thread
     (:meth:`Kernel.__call__` → :func:`set_up`) and raises what the thread raised. The
     thread is not a daemon: a process that ends before using a kernel waits for it at its
-    exit. The imports :func:`set_up` declines fail only in that thread: the caller's thread
-    imports scipy meanwhile as usual.
+    exit. While it runs, ``scipy.linalg`` cannot be imported (the BLAS check kept from
+    importing it, :func:`set_up`): nothing the pipeline does before its first kernel call
+    imports it. The imports :func:`import_numba` declines fail only in that thread.
 
     Returns
     -------
