@@ -258,3 +258,33 @@ def test_first_frames_over_a_dark_object_are_measured_once_the_size_is_known():
         t, e = truth["frames"][m.frame]["rim"], m.rim_mid.ellipse
         assert math.hypot(e.cx - t["cx"], e.cy - t["cy"]) < 0.6     # as in the test above
         assert abs(e.b / e.a - t["b"] / t["a"]) < 0.006
+
+
+def test_short_seen_arc_widens_the_fits_errors():
+    """A frame whose rim is seen over less than ``unseen_widen_below`` of its outline keeps
+    its ellipses and has every fit's covariance times ``unseen_se_factor``² (the errors of
+    its normal times the factor); the other frames are untouched."""
+    from types import SimpleNamespace
+
+    from coinvision.measure.frame import measure_frames
+
+    frames, _ = _coin_over_dark_object()
+    idx = sample_indices(len(frames), 12)
+    model = estimate_background([frames[i] for i in idx], idx)
+    clip = [SimpleNamespace(index=k, t=k / 500.0, image=f) for k, f in enumerate(frames)]
+    plain = measure_frames(clip, MeasureConfig(unseen_se_factor=1.0), background=model)
+    wide = measure_frames(clip, MeasureConfig(unseen_widen_below=1.0, unseen_se_factor=3.0),
+                          background=model)
+    n_partial = 0
+    for p, w in zip(plain, wide):
+        assert (p.rim is None) == (w.rim is None)
+        if p.rim is None:
+            continue
+        assert p.rim.ellipse == w.rim.ellipse
+        k = 9.0 if p.reason.startswith("rim seen over") else 1.0
+        n_partial += k > 1
+        for name in ("rim", "rim_mid", "inner"):
+            fp, fw = getattr(p, name), getattr(w, name)
+            if fp is not None:
+                np.testing.assert_allclose(fw.cov, k * fp.cov, rtol=1e-12)
+    assert n_partial >= 7

@@ -139,6 +139,14 @@ class MeasureConfig:
         right one; without a track the pass is not kept).
     unseen_max_size_change : float
         See ``unseen_min_arc``.
+    unseen_widen_below, unseen_se_factor : float
+        The fits of a frame whose rim is seen over less than ``unseen_widen_below`` of its
+        outline (and at least ``unseen_min_arc``) have their covariances multiplied by
+        ``unseen_se_factor``² (the frame's normal's errors by the factor): where the edge
+        points cover 40–60 % of the outline (desk scenes) the normals erred by 3–4 times the
+        fit's errors (root mean square), where they cover 60–100 % by 1.2–1.6 times, as the
+        whole frames of the same tosses do (README, real scenes); with the factor 3.5 the
+        short arcs' tilt errors are 1.0–1.35 times their stated errors.
     """
 
     threshold: Literal["otsu", "adaptive"] = "otsu"
@@ -187,8 +195,10 @@ class MeasureConfig:
     background_frames: int = 12
     background_max_changed: float = 0.15
     unseen_level: float = 0.4
-    unseen_min_arc: float = 0.6
+    unseen_min_arc: float = 0.4
     unseen_max_size_change: float = 0.03
+    unseen_widen_below: float = 0.6
+    unseen_se_factor: float = 3.5
 
     def __post_init__(self) -> None:
         if self.threshold not in ("otsu", "adaptive"):
@@ -219,6 +229,8 @@ class MeasureConfig:
             raise ValueError("unseen_level must be in [0, 1)")
         if not 0 < self.unseen_min_arc <= 1:
             raise ValueError("unseen_min_arc must be in (0, 1]")
+        if not (self.unseen_se_factor >= 1 and 0 <= self.unseen_widen_below <= 1):
+            raise ValueError("need unseen_se_factor >= 1 and unseen_widen_below in [0, 1]")
         if self.mask_erosion_px < 0:
             raise ValueError("mask_erosion_px must be >= 0")
 

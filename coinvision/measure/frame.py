@@ -86,8 +86,9 @@ logger = logging.getLogger(__name__)
 def _shift_ellipse(e: Ellipse, du: float, dv: float) -> Ellipse:
     return Ellipse(e.cx + du, e.cy + dv, e.a, e.b, e.theta)
 
-def _shift(f: EllipseFit, du: float, dv: float) -> EllipseFit:
-    return EllipseFit(_shift_ellipse(f.ellipse, du, dv), f.rms, f.cov, f.n_points, f.method)
+def _shift(f: EllipseFit, du: float, dv: float, cov_scale: float = 1.0) -> EllipseFit:
+    cov = f.cov if cov_scale == 1.0 else f.cov * (cov_scale * cov_scale)
+    return EllipseFit(_shift_ellipse(f.ellipse, du, dv), f.rms, cov, f.n_points, f.method)
 
 def measure_frame(image: np.ndarray | None, config: MeasureConfig = DEFAULT_CONFIG, *,
                   frame: int = 0, t: float = 0.0, hint: Ellipse | None = None,
@@ -137,7 +138,9 @@ class _Job(NamedTuple):
     """A fit to finish before a frame's measurement is complete (:func:`_apply_refinements`).
 
     ``name`` is the FrameMeasurement field; ``points`` and ``ellipse`` (OpenCV's ``method``
-    fit of them) are in ROI coordinates, whose origin is (x0, y0) in the frame.
+    fit of them) are in ROI coordinates, whose origin is (x0, y0) in the frame. The fit's
+    covariance is multiplied by ``cov_scale``² (a rim seen over a short arc,
+    ``MeasureConfig.unseen_se_factor``).
     """
 
     name: str
@@ -147,6 +150,7 @@ class _Job(NamedTuple):
     refine: bool
     x0: float
     y0: float
+    cov_scale: float = 1.0
 
 def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
              hint: Ellipse | None, bit_depth: int | None = None,
@@ -286,6 +290,7 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
         return _rejected(frame, t, rim_fit, _outline_moments(found[0]))
     rim, plane, flags = rim_fit.ellipse, rim_fit.plane, set(rim_fit.flags)
     seen_note = ""
+    cov_scale = 1.0
     if seen is not None:
         arc = _arc_fraction(rim, rim_fit.points)
         why = ""
@@ -300,6 +305,8 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
             return _rejected(frame, t, why, _outline_moments(found[0]))
         seen_note = f"{_PARTIAL} {100 * arc:.0f}% of its outline (the rest in front of dark " \
                     "backdrop)"
+        if arc < cfg.unseen_widen_below:
+            cov_scale = cfg.unseen_se_factor
     inner, inner_pts, white_mask, white, reasons = _inner_disk(c, rim, plane, cfg)
     if seen_note:
         reasons.insert(0, seen_note)
@@ -317,6 +324,8 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
             marker = None
 
     jobs = _fit_jobs(cfg, rim_fit, inner, inner_pts, c.x0, c.y0)
+    if cov_scale != 1.0:
+        jobs = [j._replace(cov_scale=cov_scale) for j in jobs]
     heads: bool | None
     if inner is not None or marker is not None:
         heads = True
@@ -644,7 +653,7 @@ def _apply_refinements(items: list[tuple[FrameMeasurement, list[_Job]]]
         if not jobs:
             out.append(m)
             continue
-        done = {j.name: _shift(f, j.x0, j.y0) if f else f
+        done = {j.name: _shift(f, j.x0, j.y0, j.cov_scale) if f else f
                 for j in jobs for f in [fits[i, j.name]]}
         rim = done.get("rim")
         if not rim:
