@@ -142,11 +142,13 @@ class MeasureConfig:
     unseen_widen_below, unseen_se_factor : float
         The fits of a frame whose rim is seen over less than ``unseen_widen_below`` of its
         outline (and at least ``unseen_min_arc``) have their covariances multiplied by
-        ``unseen_se_factor``² (the frame's normal's errors by the factor): where the edge
-        points cover 40–60 % of the outline (desk scenes) the normals erred by 3–4 times the
-        fit's errors (root mean square), where they cover 60–100 % by 1.2–1.6 times, as the
-        whole frames of the same tosses do (README, real scenes); with the factor 3.5 the
-        short arcs' tilt errors are 1.0–1.35 times their stated errors.
+        ``unseen_se_factor``² (the frame's normal's errors by the factor): on the scenes
+        study's desk renders, where the edge points covered 40–60 % of the outline the
+        normals erred by 3–4 times the fits' errors (root mean square, tilt), where they
+        covered 60–100 % by 1.2–1.6 times, as the whole frames of the same tosses do; with
+        the factor 3.5 the tilt errors of arcs of 30–40, 40–50 and 50–60 % are 1.04, 1.12
+        and 1.13 times their stated errors (9, 18 and 21 frames of desk seeds 2, 12, 18, 19;
+        the azimuth's 0.35–0.6).
     """
 
     threshold: Literal["otsu", "adaptive"] = "otsu"
@@ -195,7 +197,7 @@ class MeasureConfig:
     background_frames: int = 12
     background_max_changed: float = 0.15
     unseen_level: float = 0.4
-    unseen_min_arc: float = 0.4
+    unseen_min_arc: float = 0.3
     unseen_max_size_change: float = 0.03
     unseen_widen_below: float = 0.6
     unseen_se_factor: float = 3.5
