@@ -145,7 +145,7 @@ class MeasureConfig:
         ``unseen_se_factor``² (the frame's normal's errors by the factor): on the scenes
         study's desk renders, where the edge points covered 40–60 % of the outline the
         normals erred by 3–4 times the fits' errors (root mean square, tilt), where they
-        covered 60–100 % by 1.2–1.6 times, as the whole frames of the same tosses do; with
+        covered 60–100 % by 1.1–1.5 times, as the whole frames of the same tosses do; with
         the factor 3.5 the tilt errors of arcs of 30–40, 40–50 and 50–60 % are 1.04, 1.12
         and 1.13 times their stated errors (9, 18 and 21 frames of desk seeds 2, 12, 18, 19;
         the azimuth's 0.35–0.6).
