@@ -166,8 +166,10 @@ def _measure_rolling(toss: Toss, cfg: MeasureConfig, point_map: PointMap | None,
 
     height = int(toss.frames.shape[0])
     shutter = RollingShutter(toss.meta.rolling_shutter_readout_s, height)
+    # (no edge model: a sheared outline is not the ellipse or silhouette the model draws)
     relaxed = replace(cfg, max_rms_px=ROLLING_SHUTTER_RELAX * cfg.max_rms_px,
-                      max_residual_px=ROLLING_SHUTTER_RELAX * cfg.max_residual_px)
+                      max_residual_px=ROLLING_SHUTTER_RELAX * cfg.max_residual_px,
+                      edge_model_passes=0)
     seen: dict[int, dict[str, np.ndarray]] = {}
 
     def keep(p: np.ndarray, k: int, name: str) -> np.ndarray:

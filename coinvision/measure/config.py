@@ -69,6 +69,14 @@ class MeasureConfig:
         edge's contrast (the band), not where it is the blur's tail or noise.
     inner_level : float
         The inner disk is segmented at black + inner_level·(white − black) inside the coin.
+    edge_model_passes : int
+        Passes of the painted disk's edge-model correction (with ``subpixel``): the edge
+        measurement is run on an ideal sensor's image of the fitted ellipse and its error
+        at each point taken out (:func:`coinvision.measure.inner._edge_model_correction`;
+        thin ellipses near edge-on: b/a up to 0.004 high without); 0: off.
+    edge_model_rim : bool
+        Apply the edge model to the rim's silhouette too (the thick coin's silhouette,
+        :func:`coinvision.measure.rim._rim_edge_model`), not only to the painted disk.
     min_inner_area_fraction : float
         Smallest white component, as a fraction of the rim ellipse's area, taken for the
         painted disk (0.25 for a ratio-0.5 disk; the marker dot is 0.01).
@@ -165,6 +173,8 @@ class MeasureConfig:
     rim_inside_offset_px: float = 1.5
     rim_band_min_step: float = 0.1
     inner_level: float = 0.65
+    edge_model_passes: int = 1
+    edge_model_rim: bool = True
     min_inner_area_fraction: float = 0.06
     min_white_fraction: float = 0.6
     inner_ratio_tolerance: float = 0.1
@@ -221,6 +231,8 @@ class MeasureConfig:
             raise ValueError("unseen_min_arc must be in (0, 1]")
         if self.mask_erosion_px < 0:
             raise ValueError("mask_erosion_px must be >= 0")
+        if int(self.edge_model_passes) != self.edge_model_passes or self.edge_model_passes < 0:
+            raise ValueError("edge_model_passes must be an integer >= 0")
 
 
 DEFAULT_CONFIG = MeasureConfig()

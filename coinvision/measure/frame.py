@@ -281,7 +281,8 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
     c = _coin_region(found, g8, gs, face8, face_gs, cfg, separate_face=background is not None,
                      seen=seen)
 
-    rim_fit = _rim_ellipses(c, cfg, drop_outliers=background is not None)
+    rim_fit = _rim_ellipses(c, cfg, drop_outliers=background is not None,
+                            edge_model=cap is None and grow is None and seen is None)
     if isinstance(rim_fit, str):
         return _rejected(frame, t, rim_fit, _outline_moments(found[0]))
     rim, plane, flags = rim_fit.ellipse, rim_fit.plane, set(rim_fit.flags)
@@ -494,7 +495,8 @@ class _Rim(NamedTuple):
     first_ratio: float
 
 
-def _rim_ellipses(c: _Coin, cfg: MeasureConfig, *, drop_outliers: bool) -> _Rim | str:
+def _rim_ellipses(c: _Coin, cfg: MeasureConfig, *, drop_outliers: bool,
+                  edge_model: bool = True) -> _Rim | str:
     """The rim (:class:`_Rim`), ROI coordinates, or why the frame is rejected.
 
     One sub-pixel pass from the pixel outline (with the level just inside each point); the
@@ -507,7 +509,10 @@ def _rim_ellipses(c: _Coin, cfg: MeasureConfig, *, drop_outliers: bool) -> _Rim 
     if not cfg.subpixel:
         rim_pts = c.pts
     elif cfg.rim_local_inside:
-        rim_pts = _refine_local_inside(c.rim_roi, c.pts, c.rim_dark, cfg, from_pixels=True)
+        # the rim's edge model (the outline as the segmentation finds it) not on an outline
+        # found below a capped threshold or grown over the rim band (_measure)
+        rim_pts = _refine_local_inside(c.rim_roi, c.pts, c.rim_dark, cfg, from_pixels=True,
+                                       model=edge_model)
     else:
         rim_pts = _refine(c.rim_roi, c.pts, c.rim_dark, None, cfg)
     if rim_pts is None:

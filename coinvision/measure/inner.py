@@ -14,6 +14,13 @@ import numpy as np
 from coinvision.geometry.ellipse import Ellipse
 from coinvision.measure.config import MeasureConfig
 from coinvision.measure.rim import _first_ellipse, _refine, _residual_check_ellipse
+from coinvision.measure.subpixel import (
+    ellipse_coverage,
+    ellipse_normals,
+    model_image,
+    model_shifts,
+    signed_distances,
+)
 
 
 def _inner_method(cfg: MeasureConfig) -> str:
@@ -48,6 +55,14 @@ def _measure_inner(roi: np.ndarray, white_mask: np.ndarray, dark: float, white: 
     e = _first_ellipse(pts, _inner_method(cfg))
     if e is None:
         return None, None, "inner fit failed: no ellipse through the edge points", white
+    if cfg.subpixel:        # the edge measurement's own bias (the edge model), taken out
+        base = pts
+        for _ in range(cfg.edge_model_passes):
+            moved = _edge_model_correction(base, e, roi.shape, white, dark, cfg)
+            e1 = _first_ellipse(moved, _inner_method(cfg)) if moved is not None else None
+            if e1 is None:
+                break
+            pts, e = moved, e1
     why = _residual_check_ellipse(e, pts, cfg, "inner")
     if why:
         return None, None, why, white
@@ -63,3 +78,39 @@ def _measure_inner(roi: np.ndarray, white_mask: np.ndarray, dark: float, white: 
             return None, None, (f"inner angle {e.theta:.3f} disagrees with the rim's "
                           f"{plane.theta:.3f}"), white
     return e, pts, "", white
+
+
+def _inner_edge_points(image: np.ndarray, mask: np.ndarray, white: float, dark: float,
+                       cfg: MeasureConfig) -> np.ndarray | None:
+    """The sub-pixel edge points (ROI px) of the largest component of ``mask``."""
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return None
+    c = max(contours, key=cv2.contourArea)
+    if len(c) < 6:
+        return None
+    return _refine(image, c[:, 0, :].astype(np.float64), white, dark, cfg)
+
+
+def _edge_model_correction(pts: np.ndarray, e: Ellipse, shape: tuple[int, int],
+                           white: float, dark: float, cfg: MeasureConfig
+                           ) -> np.ndarray | None:
+    """The painted disk's edge points with the edge measurement's own bias taken out.
+
+    The measurement (segmentation, pixel outline, half-level crossings) is run on the image
+    an ideal sensor takes of the ellipse ``e`` itself (:func:`ellipse_coverage`, white on
+    black), and each of its points' signed distance from ``e`` is its error: on a thin
+    ellipse the half-level contour is pulled in at the highly curved ends of the major axis
+    (by about s²κ/2 for an edge blur s, κ up to a/b²) and the outline's pixels bias the
+    crossings on its sides. Each of ``pts`` is moved back along ``e``'s normal by the error
+    of the nearest model point (none farther than 1 px: no move). None where the model's
+    edge is not found.
+    """
+    sim = model_image(ellipse_coverage(e, shape), white, dark)
+    t_in = dark + cfg.inner_level * (white - dark)
+    mask = np.where(sim > t_in, np.uint8(255), np.uint8(0))
+    model = _inner_edge_points(sim, mask, white, dark, cfg)
+    if model is None or len(model) < 6:
+        return None
+    err = signed_distances(e, model)
+    return pts - model_shifts(pts, model, err)[:, None] * ellipse_normals(e, pts)

@@ -16,7 +16,15 @@ from coinvision.geometry.ellipse import Ellipse
 from coinvision.jit import kernel
 from coinvision.measure import _fit
 from coinvision.measure.config import MeasureConfig
-from coinvision.measure.subpixel import edge_pass, ellipse_normals, ellipse_residuals
+from coinvision.measure.subpixel import (
+    edge_pass,
+    ellipse_normals,
+    ellipse_residuals,
+    model_image,
+    model_shifts,
+    signed_distances,
+    silhouette_coverage,
+)
 
 
 def _first_ellipse(pts: np.ndarray, method: str = "direct") -> Ellipse | None:
@@ -80,7 +88,8 @@ def _refine(roi: np.ndarray, pts: np.ndarray, inside: float, outside: float | No
     return refined if len(refined) >= 0.5 * len(pts) else None
 
 def _refine_local_inside(roi: np.ndarray, pts: np.ndarray, dark: float, cfg: MeasureConfig,
-                         *, from_pixels: bool = False) -> np.ndarray | None:
+                         *, from_pixels: bool = False, model: bool = True
+                         ) -> np.ndarray | None:
     """Second sub-pixel pass of the rim with the grey level just inside each edge point.
 
     Where the shaded rim band of a thick coin forms the silhouette's edge, the inside of the
@@ -91,7 +100,9 @@ def _refine_local_inside(roi: np.ndarray, pts: np.ndarray, dark: float, cfg: Mea
     black, and the crossing is found again. With ``from_pixels`` the points are the pixel
     outline's (which sits ≈ ½ px inside the edge, docs/conventions.md §6) and this is the only pass:
     the
-    inside level is sampled ½ px less deep, the same distance from the edge.
+    inside level is sampled ½ px less deep, the same distance from the edge. Then, with
+    ``model`` and ``from_pixels``, the edge measurement's own bias is taken out
+    (:func:`_rim_edge_model`, ``edge_model_passes`` times).
     """
     e1 = _first_ellipse(pts)
     if e1 is None:
@@ -101,7 +112,66 @@ def _refine_local_inside(roi: np.ndarray, pts: np.ndarray, dark: float, cfg: Mea
         step=cfg.profile_step_px, min_contrast=cfg.min_contrast,
         inside_offset=cfg.rim_inside_offset_px - (0.5 if from_pixels else 0.0), dark=dark,
         band_min_step=cfg.rim_band_min_step)
-    return refined if len(refined) >= 0.5 * len(pts) else None
+    if len(refined) < 0.5 * len(pts):
+        return None
+    if model and from_pixels and cfg.edge_model_rim:
+        base = refined
+        for _ in range(cfg.edge_model_passes):
+            moved = _rim_edge_model(roi, base, refined, dark, cfg)
+            if moved is None:
+                break
+            refined = moved
+    return refined
+
+
+def _rim_edge_model(roi: np.ndarray, base: np.ndarray, current: np.ndarray, dark: float,
+                    cfg: MeasureConfig) -> np.ndarray | None:
+    """The silhouette's sub-pixel edge points ``base`` with the edge measurement's own bias
+    taken out, the model's ellipses fitted to ``current`` (``base`` or a previous pass's).
+
+    The model is the thick coin's silhouette as :func:`midplane_points` has it (the
+    mid-plane ellipse swept ±L/2 along its minor axis), dark on the ROI's median outside
+    level, as an ideal sensor takes it (:func:`silhouette_coverage`); its pixel outline (at
+    the half level) and its sub-pixel points are found as the frame's are
+    (:func:`_refine_local_inside`), and each model point's signed distance from the model
+    (after :func:`midplane_points`, the distance the mid-plane fit minimises) is its error.
+    Each of ``base`` is moved back along the silhouette's normal by the error of the
+    nearest model point (none within 1 px: no move). Near edge-on (no mid-plane fitted)
+    and where the model's edge is not found: None. The model's outline is the half-level one:
+    the measure stage does not use it on an outline found below a capped threshold or grown
+    over the rim band (:func:`coinvision.measure.frame._measure`), whose pixels the model's
+    do not match.
+    """
+    e = _first_ellipse(current)
+    if e is None or e.axis_ratio < cfg.edge_on_ratio:
+        return None
+    k2 = 0.5 * cfg.coin_thickness_ratio
+    mid = _midplane_ellipse(current, e, cfg) if k2 > 0 else e
+    if mid is None or not mid.b > 0.5:
+        return None
+    c = mid.axis_ratio
+    half = k2 * mid.a * math.sqrt(max(1.0 - c * c, 0.0))
+    cov = silhouette_coverage(mid, half, roi.shape)
+    bg = roi[cov == 0.0]
+    if bg.size < 10:
+        return None
+    out = float(_median(bg.astype(np.float64)))
+    if abs(out - dark) < cfg.min_contrast:
+        return None
+    sim = model_image(cov, dark, out)
+    level = 0.5 * (out + dark)
+    mask = np.where(sim < level if out > dark else sim > level, np.uint8(255), np.uint8(0))
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return None
+    pix = max(contours, key=cv2.contourArea)[:, 0, :].astype(np.float64)
+    if len(pix) < 6:
+        return None
+    model = _refine_local_inside(sim, pix, dark, cfg, from_pixels=True, model=False)
+    if model is None:
+        return None
+    err = signed_distances(mid, midplane_points(model, mid, k2) if k2 > 0 else model)
+    return base - model_shifts(base, model, err)[:, None] * ellipse_normals(e, base)
 
 def midplane_points(points: np.ndarray, ellipse: Ellipse, half_thickness_ratio: float
                     ) -> np.ndarray:

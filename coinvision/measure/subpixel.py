@@ -6,7 +6,17 @@ biases b/a. Here every contour point is moved along the outward normal of a firs
 to where the grey profile crosses the half level between the two sides' grey levels (linear
 interpolation between bilinear samples). For a symmetric blur the half-level crossing of a
 straight step edge is the edge itself; on a curved edge the bias is of order σ²/(2R) (σ the
-blur, R the radius of curvature), a few thousandths of a pixel here.
+blur, R the radius of curvature): a few thousandths of a pixel on a round outline, but near
+edge-on the ends of the major axis have R = b²/a (0.6 px for a = 14, b = 3 px), where the
+crossings fall 0.05–0.2 px inside, and the pixel outline's points bias the crossings on the
+sides by ~0.01–0.03 px, depending on the axes' angle to the rows: b/a up to 0.004 high on a
+56 px coin's painted disk (0.1–0.3° of tilt). The **edge model** takes that out: the same
+measurement is run on the image an ideal sensor takes of the fitted outline
+(:func:`silhouette_coverage`: exact pixel areas), and each point is moved back by the error
+of its nearest model point (:func:`model_shifts`; ``MeasureConfig.edge_model_passes``,
+:func:`coinvision.measure.inner._edge_model_correction`,
+:func:`coinvision.measure.rim._rim_edge_model`). The model is the sensor's pixel area
+only: a lens's blur or motion blur beyond it is not modelled.
 
 One pass over a contour is one call of the compiled kernel :func:`_edge_crossings`
 (sampling, the two sides' levels, the crossing, the moved point), in float32 as the
@@ -351,3 +361,175 @@ def half_level_crossings(profiles: np.ndarray, offsets: np.ndarray,
     for i in range(n):   # the kernel's own crossing, row by row (a test and study helper)
         pos[i], keep[i] = _crossing(prof[i], 0, off, weights, inside[i], outside[i], mc)
     return pos, keep
+
+
+# -- the edge model: a sensor's image of an ideal ellipse, and the measurement's own bias --
+
+@kernel
+def _segment_in_circle(ax: float, ay: float, bx: float, by: float) -> float:
+    """Signed area of the unit circle ∩ the triangle (origin, A, B): the triangle's where the
+    piece of AB lies inside the circle, the circular sector's where it lies outside."""
+    dx, dy = bx - ax, by - ay
+    q2 = dx * dx + dy * dy
+    ts = np.empty(4)
+    nt = 1
+    ts[0] = 0.0
+    if q2 > 0.0:
+        hb = ax * dx + ay * dy
+        disc = hb * hb - q2 * (ax * ax + ay * ay - 1.0)
+        if disc > 0.0:
+            sq = math.sqrt(disc)
+            for t in ((-hb - sq) / q2, (-hb + sq) / q2):
+                if 0.0 < t < 1.0:
+                    ts[nt] = t
+                    nt += 1
+    ts[nt] = 1.0
+    nt += 1
+    area = 0.0
+    for k in range(nt - 1):
+        px, py = ax + ts[k] * dx, ay + ts[k] * dy
+        qx, qy = ax + ts[k + 1] * dx, ay + ts[k + 1] * dy
+        mx, my = 0.5 * (px + qx), 0.5 * (py + qy)
+        cr = px * qy - py * qx
+        if mx * mx + my * my < 1.0:
+            area += 0.5 * cr
+        else:
+            area += 0.5 * math.atan2(cr, px * qx + py * qy)
+    return area
+
+
+@kernel
+def _clip(xs: np.ndarray, ys: np.ndarray, n: int, nx: float, ny: float, c: float,
+          ox: np.ndarray, oy: np.ndarray) -> int:
+    """The convex polygon (xs, ys)[:n] cut to the half-plane nx·x + ny·y ≤ c, into (ox, oy);
+    returns its number of vertices (Sutherland–Hodgman)."""
+    m = 0
+    for k in range(n):
+        x0, y0 = xs[k], ys[k]
+        x1, y1 = xs[(k + 1) % n], ys[(k + 1) % n]
+        d0, d1 = nx * x0 + ny * y0 - c, nx * x1 + ny * y1 - c
+        if d0 <= 0.0:
+            ox[m], oy[m] = x0, y0
+            m += 1
+        if (d0 < 0.0 < d1) or (d1 < 0.0 < d0):
+            t = d0 / (d0 - d1)
+            ox[m], oy[m] = x0 + t * (x1 - x0), y0 + t * (y1 - y0)
+            m += 1
+    return m
+
+
+@kernel
+def _in_half_ellipse(xs: np.ndarray, ys: np.ndarray, n: int, a: float, b: float,
+                     y0: float) -> float:
+    """Area of the polygon (xs, ys)[:n] ∩ the ellipse x²/a² + (y − y0)²/b² ≤ 1."""
+    area = 0.0
+    for k in range(n):
+        k1 = (k + 1) % n
+        area += _segment_in_circle(xs[k] / a, (ys[k] - y0) / b, xs[k1] / a, (ys[k1] - y0) / b)
+    return abs(area) * a * b
+
+
+@kernel
+def _silhouette_coverage(cx: float, cy: float, a: float, b: float, theta: float,
+                         half: float, out: np.ndarray) -> None:
+    """out[v, u] = the fraction of pixel (u, v) (the unit square about its centre) inside
+    the region x²/a² + ((|y| − half)₊)²/b² ≤ 1 (x along the major axis θ, y along the minor,
+    about (cx, cy)): the ellipse swept ±half along its minor axis (``half`` = 0: the
+    ellipse). Exactly: the pixel, a square in that frame, is cut into its parts with
+    y ≥ half, |y| ≤ half and y ≤ −half; the middle part's area inside |x| ≤ a is a polygon's,
+    the others' inside the two half-ellipses are summed edge by edge in the frame that maps
+    the ellipse to the unit circle (:func:`_segment_in_circle`)."""
+    c, s = math.cos(theta), math.sin(theta)
+    reach = 0.7072 / b          # the region's level function is 1/b-Lipschitz
+    cu = np.array([-0.5, 0.5, 0.5, -0.5])
+    cv = np.array([-0.5, -0.5, 0.5, 0.5])
+    px, py = np.empty(4), np.empty(4)
+    qx, qy = np.empty(8), np.empty(8)
+    rx, ry = np.empty(8), np.empty(8)
+    h, w = out.shape
+    for v in range(h):
+        for u in range(w):
+            du, dv = u - cx, v - cy
+            x, y = c * du + s * dv, -s * du + c * dv
+            yy = max(abs(y) - half, 0.0)
+            r = math.sqrt((x / a) ** 2 + (yy / b) ** 2)
+            if r + reach <= 1.0:
+                out[v, u] = 1.0
+                continue
+            if r - reach >= 1.0:
+                out[v, u] = 0.0
+                continue
+            for k in range(4):
+                du, dv = u + cu[k] - cx, v + cv[k] - cy
+                px[k], py[k] = c * du + s * dv, -s * du + c * dv
+            area = 0.0
+            m = _clip(px, py, 4, 0.0, -1.0, -half, qx, qy)          # y ≥ half
+            if m >= 3:
+                area += _in_half_ellipse(qx, qy, m, a, b, half)
+            m = _clip(px, py, 4, 0.0, 1.0, -half, qx, qy)           # y ≤ −half
+            if m >= 3:
+                area += _in_half_ellipse(qx, qy, m, a, b, -half)
+            if half > 0.0:                                          # |y| < half, |x| ≤ a
+                m = _clip(px, py, 4, 0.0, 1.0, half, qx, qy)
+                m = _clip(qx, qy, m, 0.0, -1.0, half, rx, ry)
+                m = _clip(rx, ry, m, 1.0, 0.0, a, qx, qy)
+                m = _clip(qx, qy, m, -1.0, 0.0, a, rx, ry)
+                poly = 0.0
+                for k in range(m):
+                    k1 = (k + 1) % m
+                    poly += rx[k] * ry[k1] - rx[k1] * ry[k]
+                area += 0.5 * abs(poly)
+            out[v, u] = min(max(area, 0.0), 1.0)
+
+
+def silhouette_coverage(ellipse: Ellipse, half: float, shape: tuple[int, int]) -> np.ndarray:
+    """The fraction of each pixel inside ``ellipse`` swept ±``half`` px along its minor axis
+    (float64 array of ``shape``, rows v): the image an ideal sensor (each pixel integrating
+    its own square, docs/conventions.md §1) takes of a uniformly dark (or bright) region on
+    a uniform background; ``half`` = 0: the ellipse itself, else the orthographic silhouette
+    of a thick coin whose mid-plane ellipse is ``ellipse`` (:func:`midplane_points`'s
+    model, ``half`` = L/2)."""
+    out = np.empty(shape)
+    _silhouette_coverage(float(ellipse.cx), float(ellipse.cy), float(ellipse.a),
+                         max(float(ellipse.b), 1e-6), float(ellipse.theta),
+                         max(float(half), 0.0), out)
+    return out
+
+
+def ellipse_coverage(ellipse: Ellipse, shape: tuple[int, int]) -> np.ndarray:
+    """:func:`silhouette_coverage` of the ellipse itself (no sweep)."""
+    return silhouette_coverage(ellipse, 0.0, shape)
+
+
+def signed_distances(ellipse: Ellipse, points: np.ndarray) -> np.ndarray:
+    """Exact signed orthogonal distances (px, positive outside) of ``points`` (n, 2) from
+    ``ellipse``."""
+    from coinvision.geometry.ellipse_distance import _foot_local
+
+    c, s = math.cos(ellipse.theta), math.sin(ellipse.theta)
+    du = points[:, 0] - ellipse.cx
+    dv = points[:, 1] - ellipse.cy
+    xl, yl = c * du + s * dv, -s * du + c * dv
+    fx, fy = _foot_local(np.abs(xl), np.abs(yl), ellipse.a, ellipse.b)
+    d = np.hypot(np.abs(xl) - fx, np.abs(yl) - fy)
+    q = (xl / ellipse.a) ** 2 + (yl / ellipse.b) ** 2
+    return np.where(q < 1.0, -d, d)
+
+
+def model_shifts(points: np.ndarray, model_points: np.ndarray, model_errors: np.ndarray, *,
+                 reach: float = 1.0) -> np.ndarray:
+    """Each of ``points`` (n, 2) takes the error (px) of its nearest model point (m, 2),
+    0 where none is within ``reach`` px (an edge-model correction's per-point shift)."""
+    from scipy.spatial import cKDTree
+
+    d, near = cKDTree(model_points).query(points, k=1)
+    return np.where(d <= reach, model_errors[np.minimum(near, len(model_errors) - 1)], 0.0)
+
+
+def model_image(coverage: np.ndarray, inside: float, outside: float) -> np.ndarray:
+    """The grey image (float32) of a region of pixel ``coverage`` at level ``inside`` on
+    ``outside``, rounded to 1/4096 of a grey level: exactly representable in float32, so
+    that the compiled coverage and its plain-Python run (which may differ in the last bit
+    of a transcendental function) give the same image."""
+    g = outside + (inside - outside) * coverage
+    return (np.round(g * 4096.0) / 4096.0).astype(np.float32)

@@ -1,0 +1,101 @@
+"""The painted disk's edge-model correction (``MeasureConfig.edge_model_passes``).
+
+The exact pixel coverage of an ellipse (:func:`ellipse_coverage`) against a fine
+supersampling of it, and the correction on the renderer's (independent, ray-cast) footage of
+a small coin near edge-on: the painted disk's b/a against truth.json's exact ellipse, with the
+correction and without (issue 14: the barrel study's 56 px coin, whose thin disks came out
+≈ 0.25° short in tilt).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from coinvision.geometry.ellipse import Ellipse
+from coinvision.measure import MeasureConfig, measure_frame
+from coinvision.measure.subpixel import ellipse_coverage, signed_distances, silhouette_coverage
+from coinvision.synth.camera import CameraParams
+from coinvision.synth.render import RenderParams, render_toss
+from coinvision.synth.simulate import TossParams
+
+
+def test_coverage_is_exact():
+    e = Ellipse(20.3, 15.7, 14.0, 1.7, 0.4)
+    cov = ellipse_coverage(e, (32, 40))
+    # the whole ellipse: the areas sum to π·a·b (to rounding)
+    assert cov.sum() == pytest.approx(math.pi * e.a * e.b, rel=1e-12)
+    # each pixel against 64 × 64 samples of it (whose own error is ≲ 1/64 of a pixel's area)
+    o = (np.arange(64) + 0.5) / 64 - 0.5
+    u = np.arange(40)[None, :, None, None] + o[None, None, None, :]
+    v = np.arange(32)[:, None, None, None] + o[None, None, :, None]
+    c, s = math.cos(e.theta), math.sin(e.theta)
+    x, y = c * (u - e.cx) + s * (v - e.cy), -s * (u - e.cx) + c * (v - e.cy)
+    fine = ((x / e.a) ** 2 + (y / e.b) ** 2 <= 1).mean(axis=(2, 3))
+    assert np.abs(cov - fine).max() < 1 / 64
+
+
+def test_silhouette_coverage_is_exact():
+    # the ellipse swept ±h along its minor axis: area π·a·b + 2h·2a; pixels against 64²
+    # samples of the region x²/a² + ((|y| − h)₊/b)² ≤ 1
+    e, h = Ellipse(24.6, 18.2, 14.0, 3.1, 2.2), 1.7
+    cov = silhouette_coverage(e, h, (40, 48))
+    assert cov.sum() == pytest.approx(math.pi * e.a * e.b + 4 * h * e.a, rel=1e-12)
+    o = (np.arange(64) + 0.5) / 64 - 0.5
+    u = np.arange(48)[None, :, None, None] + o[None, None, None, :]
+    v = np.arange(40)[:, None, None, None] + o[None, None, :, None]
+    c, s = math.cos(e.theta), math.sin(e.theta)
+    x, y = c * (u - e.cx) + s * (v - e.cy), -s * (u - e.cx) + c * (v - e.cy)
+    yy = np.maximum(np.abs(y) - h, 0)
+    fine = ((x / e.a) ** 2 + (yy / e.b) ** 2 <= 1).mean(axis=(2, 3))
+    assert np.abs(cov - fine).max() < 1 / 64
+
+
+def test_signed_distances():
+    e = Ellipse(5.0, 3.0, 4.0, 1.0, 0.5)
+    c, s = math.cos(0.5), math.sin(0.5)
+    # points on the axes' ends moved along the normal by ±0.3
+    pts = np.array([[5 + 4.3 * c, 3 + 4.3 * s], [5 - 0.7 * s, 3 + 0.7 * c]])
+    np.testing.assert_allclose(signed_distances(e, pts), [0.3, -0.3], atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def steep_small_coin():
+    # a 56 px coin (the barrel study's), turning slowly about an axis nearly in the image
+    # plane: its heads frames show the painted disk 53-83° from face-on, its major axis 32°
+    # from the rows (the bias of the uncorrected edge depends on that angle: largest near
+    # 45°, small near 0° and 90°)
+    cam = CameraParams(width=128, height=96, scale_px_per_mm=56 / 30.6)
+    toss = TossParams(psi=1.52, n_frames=30, fps=600.0, rev_s=4.0,
+                      m_azimuth=0.3 + math.pi / 4)
+    return render_toss(toss, cam, RenderParams(noise_sigma=1.0, marker=True), seed=5)
+
+
+def _disk_ratio_errors(frames, truth, cfg):
+    err = []
+    for img, tf in zip(frames, truth["frames"]):
+        t = tf["inner"]
+        if t is None or tf["visible_face"] != "heads" or not 60 <= math.degrees(
+                math.acos(t["b"] / t["a"])) <= 85:
+            continue
+        m = measure_frame(img, cfg)
+        if m.inner is None:
+            continue
+        e = m.inner.ellipse
+        err.append(e.b / e.a - t["b"] / t["a"])
+    return np.array(err)
+
+
+def test_thin_disks_unbiased(steep_small_coin):
+    frames, truth = steep_small_coin
+    before = _disk_ratio_errors(frames, truth, MeasureConfig(edge_model_passes=0))
+    after = _disk_ratio_errors(frames, truth, MeasureConfig())
+    assert len(after) >= 8 and len(before) >= 8
+    # without the correction the thin disks' b/a is high by ≈ 0.002 (≈ 0.1-0.3° short in
+    # tilt), in every frame; the mean's noise is ≈ 3e-4 (the renderer's 36-sample pixels
+    # and σ = 1, over 9 frames), and with the correction the mean is within ~2 of it of 0
+    assert before.mean() > 0.0012 and (before > 0).all()
+    assert abs(after.mean()) < 0.0008
+    assert np.abs(after).mean() < 0.6 * np.abs(before).mean()
