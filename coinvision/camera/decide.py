@@ -31,7 +31,7 @@ import numpy as np
 from coinvision.camera.bias import orthographic_bias_deg
 from coinvision.camera.focal import FocalLengthEstimate, estimate_focal_length
 from coinvision.camera.lens import Intrinsics
-from coinvision.camera.pairs import PerspectiveConfig, concentric_pairs
+from coinvision.camera.pairs import PerspectiveConfig, concentric_pairs, rim_floor
 from coinvision.camera.pinhole import PinholeCamera
 from coinvision.camera.poses import circle_poses
 from coinvision.camera.settings import FocalLengthConfig
@@ -435,7 +435,7 @@ def refine_focal_length(measurements: Sequence[FrameMeasurement], fns: Sequence[
     cfg = config or CameraConfig()
     if camera.model != "pinhole" or not math.isfinite(camera.f_px):
         return camera
-    rows = _refine_rows(measurements, fns, frames, chosen, used, normals, meta, cfg)
+    rows = _refine_rows(measurements, fns, frames, chosen, used, normals, meta, cfg, camera)
     if rows is None:
         return camera
     cost_on = _RefineCost(rows, camera.u0, camera.v0, motion_residuals, cfg.refine_cap)
@@ -479,12 +479,13 @@ _RefineRow = tuple[bool, Any, float, float, np.ndarray, float, float, float]
 
 def _refine_rows(measurements: Sequence[FrameMeasurement], fns: Sequence[Any],
                  frames: np.ndarray, chosen: np.ndarray, used: np.ndarray, normals: np.ndarray,
-                 meta: TossMeta, cfg: CameraConfig) -> list[_RefineRow] | None:
+                 meta: TossMeta, cfg: CameraConfig, camera: CameraModel
+                 ) -> list[_RefineRow] | None:
     """The kept frames :func:`refine_focal_length` recomputes, in time order (None: too few).
 
     Each frame's painted-disk conic where its normal came from the disk, else the rim's
     (mid-plane where measured); only the disk's frames if there are ``refine_min_frames``
-    of them.
+    of them. Their errors are the perspective normals' (:func:`_refine_floors`).
     """
     radius = 0.5 * meta.coin_diameter_mm
     by_m = {int(m.frame): m for m in measurements}
@@ -501,8 +502,11 @@ def _refine_rows(measurements: Sequence[FrameMeasurement], fns: Sequence[Any],
         if fit is None or not fit:
             continue
         rad = meta.inner_disk_ratio * radius if inner else radius
+        floor_t, floor_a = _refine_floors(inner, fit is m.rim_mid, fit.ellipse, rad, camera,
+                                          meta, cfg.perspective)
         rows.append((inner, fit.ellipse, rad, 1.0 if chosen[k] < 2 else -1.0, normals[k],
-                     float(m.t), fn.se_tilt, fn.se_azimuth))
+                     float(m.t), math.hypot(fn.se_tilt, floor_t),
+                     math.hypot(fn.se_azimuth, floor_a)))
     n_inner = sum(r[0] for r in rows)
     if n_inner >= cfg.refine_min_frames:
         rows = [r for r in rows if r[0]]
@@ -511,6 +515,27 @@ def _refine_rows(measurements: Sequence[FrameMeasurement], fns: Sequence[Any],
     t = np.array([r[5] for r in rows])
     order = np.argsort(t, kind="stable")
     return [rows[j] for j in order]
+
+
+def _refine_floors(inner: bool, mid: bool, ellipse: Any, radius_mm: float,
+                   camera: CameraModel, meta: TossMeta, pcfg: PerspectiveConfig
+                   ) -> tuple[float, float]:
+    """The (tilt, azimuth) error floors, rad, that the perspective normals
+    (:func:`coinvision.normals.perspective.perspective_frame_normals`) add to a frame's
+    orthographic errors, for a refinement row's conic at the first f: the disk's flat floor;
+    the mid-plane ellipse's model error through its geometry (:func:`rim_floor`); the
+    silhouette taken as the circle's image (near edge-on), whose b/a exceeds cos β by up to
+    h/(2ρ): its tilt open by atan(h/2ρ) (≈ 4° for the half dollar). The orthographic errors
+    model the thick coin's outline, these poses do not: without the floors the silhouette's
+    frames (≈ 2.5° off at the true f with ≈ 0.06° errors) saturate the capped cost."""
+    if inner:
+        return pcfg.inner_se_floor, pcfg.inner_se_floor
+    if mid:
+        pin = PinholeCamera(camera.f_px, camera.u0, camera.v0)
+        return rim_floor(circle_poses(ellipse, pin, radius_mm)[0], ellipse.a,
+                         pcfg.rim_floor_px)
+    half = 0.5 * meta.coin_thickness_mm / (0.5 * meta.coin_diameter_mm)
+    return math.hypot(pcfg.rim_se_floor, math.atan(half)), pcfg.rim_se_floor
 
 
 class _RefineCost:
