@@ -516,14 +516,32 @@ def signed_distances(ellipse: Ellipse, points: np.ndarray) -> np.ndarray:
     return np.where(q < 1.0, -d, d)
 
 
+@kernel
+def _nearest_errors(points: np.ndarray, model_points: np.ndarray, model_errors: np.ndarray,
+                    reach: float, out: np.ndarray) -> None:
+    """out[i] = model_errors[j] of the model point j nearest points[i] (the first of equals),
+    0 where it is farther than ``reach`` px: all pairs (a few hundred points each side)."""
+    r2 = reach * reach
+    for i in range(points.shape[0]):
+        best, near = math.inf, -1
+        for j in range(model_points.shape[0]):
+            du = points[i, 0] - model_points[j, 0]
+            dv = points[i, 1] - model_points[j, 1]
+            d2 = du * du + dv * dv
+            if d2 < best:
+                best, near = d2, j
+        out[i] = model_errors[near] if near >= 0 and best <= r2 else 0.0
+
+
 def model_shifts(points: np.ndarray, model_points: np.ndarray, model_errors: np.ndarray, *,
                  reach: float = 1.0) -> np.ndarray:
     """Each of ``points`` (n, 2) takes the error (px) of its nearest model point (m, 2),
     0 where none is within ``reach`` px (an edge-model correction's per-point shift)."""
-    from scipy.spatial import cKDTree
-
-    d, near = cKDTree(model_points).query(points, k=1)
-    return np.where(d <= reach, model_errors[np.minimum(near, len(model_errors) - 1)], 0.0)
+    out = np.empty(len(points))
+    _nearest_errors(np.ascontiguousarray(points, dtype=np.float64),
+                    np.ascontiguousarray(model_points, dtype=np.float64),
+                    np.ascontiguousarray(model_errors, dtype=np.float64), float(reach), out)
+    return out
 
 
 def model_image(coverage: np.ndarray, inside: float, outside: float) -> np.ndarray:
