@@ -77,6 +77,12 @@ class MeasureConfig:
     edge_model_rim : bool
         Apply the edge model to the rim's silhouette too (the thick coin's silhouette,
         :func:`coinvision.measure.rim._rim_edge_model`), not only to the painted disk.
+    edge_model_rim_max_px : float
+        The rim's edge model only on silhouettes whose semi-major axis (the pixel outline's
+        ellipse) is below this, px. Its effect on the silhouette's b/a falls about as 1/a:
+        on an ideal sensor's images of thick coins, 0.0009–0.0013 at a = 28 px (0.05–0.08°
+        of tilt), 0.0003–0.0008 at 40 px, 0.0001–0.0005 at 55 px (docs/camera.md, "The
+        edge model"), against ≈ 1 ms of CPU a frame; ``inf``: at every size.
     min_inner_area_fraction : float
         Smallest white component, as a fraction of the rim ellipse's area, taken for the
         painted disk (0.25 for a ratio-0.5 disk; the marker dot is 0.01).
@@ -175,6 +181,7 @@ class MeasureConfig:
     inner_level: float = 0.65
     edge_model_passes: int = 1
     edge_model_rim: bool = True
+    edge_model_rim_max_px: float = 36.0
     min_inner_area_fraction: float = 0.06
     min_white_fraction: float = 0.6
     inner_ratio_tolerance: float = 0.1
@@ -233,6 +240,8 @@ class MeasureConfig:
             raise ValueError("mask_erosion_px must be >= 0")
         if int(self.edge_model_passes) != self.edge_model_passes or self.edge_model_passes < 0:
             raise ValueError("edge_model_passes must be an integer >= 0")
+        if not self.edge_model_rim_max_px > 0:
+            raise ValueError("edge_model_rim_max_px must be > 0")
 
 
 DEFAULT_CONFIG = MeasureConfig()

@@ -102,7 +102,8 @@ def _refine_local_inside(roi: np.ndarray, pts: np.ndarray, dark: float, cfg: Mea
     the
     inside level is sampled ½ px less deep, the same distance from the edge. Then, with
     ``model`` and ``from_pixels``, the edge measurement's own bias is taken out
-    (:func:`_rim_edge_model`, ``edge_model_passes`` times).
+    (:func:`_rim_edge_model`, ``edge_model_passes`` times) on silhouettes smaller than
+    ``edge_model_rim_max_px``.
     """
     e1 = _first_ellipse(pts)
     if e1 is None:
@@ -114,7 +115,7 @@ def _refine_local_inside(roi: np.ndarray, pts: np.ndarray, dark: float, cfg: Mea
         band_min_step=cfg.rim_band_min_step)
     if len(refined) < 0.5 * len(pts):
         return None
-    if model and from_pixels and cfg.edge_model_rim:
+    if model and from_pixels and cfg.edge_model_rim and e1.a < cfg.edge_model_rim_max_px:
         base = refined
         for _ in range(cfg.edge_model_passes):
             moved = _rim_edge_model(roi, base, refined, dark, cfg)
