@@ -99,3 +99,27 @@ def test_thin_disks_unbiased(steep_small_coin):
     assert before.mean() > 0.0012 and (before > 0).all()
     assert abs(after.mean()) < 0.0008
     assert np.abs(after).mean() < 0.6 * np.abs(before).mean()
+
+
+def test_rim_model_below_its_size_limit():
+    # the silhouette's model runs on outlines whose ellipse is below edge_model_rim_max_px
+    # (its effect falls as ~1/a, its cost does not): an ideal thick-coin silhouette (dark on
+    # light) at a = 20 px is moved by it, one at a = 45 px is measured as without it
+    import cv2
+
+    from coinvision.measure.rim import _refine_local_inside
+    from coinvision.measure.subpixel import model_image
+
+    cfg = MeasureConfig()
+    for a, moved in ((20.0, True), (45.0, False)):
+        e = Ellipse(a + 12.3, 0.4 * a + 12.6, a, 0.4 * a, 0.3)
+        shape = (int(0.8 * a) + 26, int(2 * a) + 26)
+        img = model_image(silhouette_coverage(e, 0.035 * a * math.sqrt(1 - 0.16), shape),
+                          20.0, 200.0)
+        mask = np.where(img < 110, np.uint8(255), np.uint8(0))
+        cs, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        pix = max(cs, key=cv2.contourArea)[:, 0, :].astype(np.float64)
+        with_model = _refine_local_inside(img, pix, 20.0, cfg, from_pixels=True)
+        without = _refine_local_inside(img, pix, 20.0, cfg, from_pixels=True, model=False)
+        assert with_model is not None and without is not None
+        assert (np.abs(with_model - without).max() > 1e-3) == moved
