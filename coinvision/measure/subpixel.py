@@ -371,9 +371,8 @@ def _segment_in_circle(ax: float, ay: float, bx: float, by: float) -> float:
     piece of AB lies inside the circle, the circular sector's where it lies outside."""
     dx, dy = bx - ax, by - ay
     q2 = dx * dx + dy * dy
-    ts = np.empty(4)
-    nt = 1
-    ts[0] = 0.0
+    t1, t2 = 1.0, 1.0           # the cut points 0 < t1 ≤ t2 < 1 (1: none), in no array:
+    nt = 2                      # the break points 0, [t1, [t2,]] 1
     if q2 > 0.0:
         hb = ax * dx + ay * dy
         disc = hb * hb - q2 * (ax * ax + ay * ay - 1.0)
@@ -381,14 +380,17 @@ def _segment_in_circle(ax: float, ay: float, bx: float, by: float) -> float:
             sq = math.sqrt(disc)
             for t in ((-hb - sq) / q2, (-hb + sq) / q2):
                 if 0.0 < t < 1.0:
-                    ts[nt] = t
+                    if nt == 2:
+                        t1 = t
+                    else:
+                        t2 = t
                     nt += 1
-    ts[nt] = 1.0
-    nt += 1
     area = 0.0
     for k in range(nt - 1):
-        px, py = ax + ts[k] * dx, ay + ts[k] * dy
-        qx, qy = ax + ts[k + 1] * dx, ay + ts[k + 1] * dy
+        ta = 0.0 if k == 0 else (t1 if k == 1 else t2)
+        tb = t1 if k == 0 else (t2 if k == 1 else 1.0)
+        px, py = ax + ta * dx, ay + ta * dy
+        qx, qy = ax + tb * dx, ay + tb * dy
         mx, my = 0.5 * (px + qx), 0.5 * (py + qy)
         cr = px * qy - py * qx
         if mx * mx + my * my < 1.0:
@@ -438,17 +440,33 @@ def _silhouette_coverage(cx: float, cy: float, a: float, b: float, theta: float,
     ellipse). Exactly: the pixel, a square in that frame, is cut into its parts with
     y ≥ half, |y| ≤ half and y ≤ −half; the middle part's area inside |x| ≤ a is a polygon's,
     the others' inside the two half-ellipses are summed edge by edge in the frame that maps
-    the ellipse to the unit circle (:func:`_segment_in_circle`)."""
+    the ellipse to the unit circle (:func:`_segment_in_circle`). Only the pixels of the
+    bounding box of the level set r ≤ 1 + reach (the region's level function r, reach its
+    change across half a pixel's diagonal), widened by 2 px, are visited: every pixel
+    farther out has r > 1 + reach + 2/a, and takes 0 as it would by the test below."""
     c, s = math.cos(theta), math.sin(theta)
     reach = 0.7072 / b          # the region's level function is 1/b-Lipschitz
+    t = 1.0 + reach             # {r ≤ t} is the ellipse (t·a, t·b) swept ±half; a point
+    ru = t * math.sqrt((a * c) ** 2 + (b * s) ** 2) + half * abs(s) + 2.0   # d px beyond it
+    rv = t * math.sqrt((a * s) ** 2 + (b * c) ** 2) + half * abs(c) + 2.0   # has r > t + d/a
     cu = np.array([-0.5, 0.5, 0.5, -0.5])
     cv = np.array([-0.5, -0.5, 0.5, 0.5])
     px, py = np.empty(4), np.empty(4)
     qx, qy = np.empty(8), np.empty(8)
     rx, ry = np.empty(8), np.empty(8)
     h, w = out.shape
-    for v in range(h):
-        for u in range(w):
+    u0, u1, v0, v1 = 0, w, 0, h                 # (not finite: every pixel)
+    if cx - ru > 0.0:
+        u0 = min(math.floor(cx - ru), w)
+    if cx + ru < w:
+        u1 = min(max(math.ceil(cx + ru) + 1, u0), w)
+    if cy - rv > 0.0:
+        v0 = min(math.floor(cy - rv), h)
+    if cy + rv < h:
+        v1 = min(max(math.ceil(cy + rv) + 1, v0), h)
+    out[:, :] = 0.0
+    for v in range(v0, v1):
+        for u in range(u0, u1):
             du, dv = u - cx, v - cy
             x, y = c * du + s * dv, -s * du + c * dv
             yy = max(abs(y) - half, 0.0)
