@@ -108,7 +108,7 @@ def _edge_model_correction(pts: np.ndarray, e: Ellipse, shape: tuple[int, int],
     """
     sim = model_image(ellipse_coverage(e, shape), white, dark)
     t_in = dark + cfg.inner_level * (white - dark)
-    mask = np.where(sim > t_in, np.uint8(255), np.uint8(0))
+    mask = (sim > t_in).view(np.uint8)      # 1: the disk (findContours: non-zero)
     model = _inner_edge_points(sim, mask, white, dark, cfg)
     if model is None or len(model) < 6:
         return None

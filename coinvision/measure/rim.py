@@ -161,7 +161,7 @@ def _rim_edge_model(roi: np.ndarray, base: np.ndarray, current: np.ndarray, dark
         return None
     sim = model_image(cov, dark, out)
     level = 0.5 * (out + dark)
-    mask = np.where(sim < level if out > dark else sim > level, np.uint8(255), np.uint8(0))
+    mask = (sim < level if out > dark else sim > level).view(np.uint8)   # 1: the region
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not contours:
         return None

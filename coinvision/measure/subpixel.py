@@ -527,11 +527,14 @@ def signed_distances(ellipse: Ellipse, points: np.ndarray) -> np.ndarray:
     c, s = math.cos(ellipse.theta), math.sin(ellipse.theta)
     du = points[:, 0] - ellipse.cx
     dv = points[:, 1] - ellipse.cy
-    xl, yl = c * du + s * dv, -s * du + c * dv
-    fx, fy = _foot_local(np.abs(xl), np.abs(yl), ellipse.a, ellipse.b)
-    d = np.hypot(np.abs(xl) - fx, np.abs(yl) - fy)
+    xl, yl = np.abs(c * du + s * dv), np.abs(-s * du + c * dv)
+    fx, fy = _foot_local(xl, yl, ellipse.a, ellipse.b)
+    fx -= xl
+    fy -= yl
+    d = np.hypot(fx, fy)
     q = (xl / ellipse.a) ** 2 + (yl / ellipse.b) ** 2
-    return np.where(q < 1.0, -d, d)
+    np.negative(d, out=d, where=q < 1.0)
+    return d
 
 
 @kernel
@@ -567,5 +570,9 @@ def model_image(coverage: np.ndarray, inside: float, outside: float) -> np.ndarr
     ``outside``, rounded to 1/4096 of a grey level: exactly representable in float32, so
     that the compiled coverage and its plain-Python run (which may differ in the last bit
     of a transcendental function) give the same image."""
-    g = outside + (inside - outside) * coverage
-    return (np.round(g * 4096.0) / 4096.0).astype(np.float32)
+    g = np.multiply(coverage, inside - outside)     # outside + (inside − outside)·coverage,
+    g += outside                                    # in place
+    g *= 4096.0
+    np.round(g, out=g)
+    g /= 4096.0
+    return g.astype(np.float32)
