@@ -53,6 +53,22 @@ def test_silhouette_coverage_is_exact():
     assert np.abs(cov - fine).max() < 1 / 64
 
 
+def test_coverage_bounding_box_is_whole():
+    # only the pixels about the region are visited (issue 15); the rest are 0. Thin and tilted,
+    # swept: the whole region inside a large image still sums to its area, and the image cut
+    # at the region (its box clipped at every side) holds the same values to the bit
+    e, h = Ellipse(30.4, 26.9, 17.0, 0.8, 1.1), 1.3
+    big = silhouette_coverage(e, h, (60, 64))
+    assert big.sum() == pytest.approx(math.pi * e.a * e.b + 4 * h * e.a, rel=1e-12)
+    # the region spans u ∈ cx ± (√(a²cos²θ + b²sin²θ) + h·|sin θ|) ≈ [21.6, 39.2]; outside
+    # it the exact areas are 0 up to their rounding (sectors cancelling: ≲ 1e-14)
+    assert big[:, :21].max() < 1e-12 and big[:, 40:].max() < 1e-12
+    assert big[:, 22:39].max(axis=0).min() > 0.1
+    cut = Ellipse(e.cx - 25.0, e.cy - 20.0, e.a, e.b, e.theta)      # exact shifts
+    small = silhouette_coverage(cut, h, (20, 10))
+    np.testing.assert_array_equal(small, big[20:40, 25:35])
+
+
 def test_signed_distances():
     e = Ellipse(5.0, 3.0, 4.0, 1.0, 0.5)
     c, s = math.cos(0.5), math.sin(0.5)
