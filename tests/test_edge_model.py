@@ -22,35 +22,33 @@ from coinvision.synth.render import RenderParams, render_toss
 from coinvision.synth.simulate import TossParams
 
 
+def _sampled_coverage(e: Ellipse, half: float, shape: tuple[int, int]) -> np.ndarray:
+    """Each pixel's fraction inside the ellipse swept ±half along its minor axis, from 64 × 64
+    samples of it (the region x²/a² + ((|y| − half)₊/b)² ≤ 1; error ≲ 1/64 of a pixel's area):
+    the brute-force reference of the exact coverage."""
+    o = (np.arange(64) + 0.5) / 64 - 0.5
+    u = np.arange(shape[1])[None, :, None, None] + o[None, None, None, :]
+    v = np.arange(shape[0])[:, None, None, None] + o[None, None, :, None]
+    c, s = math.cos(e.theta), math.sin(e.theta)
+    x, y = c * (u - e.cx) + s * (v - e.cy), -s * (u - e.cx) + c * (v - e.cy)
+    yy = np.maximum(np.abs(y) - half, 0)
+    return ((x / e.a) ** 2 + (yy / e.b) ** 2 <= 1).mean(axis=(2, 3))
+
+
 def test_coverage_is_exact():
     e = Ellipse(20.3, 15.7, 14.0, 1.7, 0.4)
     cov = ellipse_coverage(e, (32, 40))
     # the whole ellipse: the areas sum to π·a·b (to rounding)
     assert cov.sum() == pytest.approx(math.pi * e.a * e.b, rel=1e-12)
-    # each pixel against 64 × 64 samples of it (whose own error is ≲ 1/64 of a pixel's area)
-    o = (np.arange(64) + 0.5) / 64 - 0.5
-    u = np.arange(40)[None, :, None, None] + o[None, None, None, :]
-    v = np.arange(32)[:, None, None, None] + o[None, None, :, None]
-    c, s = math.cos(e.theta), math.sin(e.theta)
-    x, y = c * (u - e.cx) + s * (v - e.cy), -s * (u - e.cx) + c * (v - e.cy)
-    fine = ((x / e.a) ** 2 + (y / e.b) ** 2 <= 1).mean(axis=(2, 3))
-    assert np.abs(cov - fine).max() < 1 / 64
+    assert np.abs(cov - _sampled_coverage(e, 0.0, (32, 40))).max() < 1 / 64
 
 
 def test_silhouette_coverage_is_exact():
-    # the ellipse swept ±h along its minor axis: area π·a·b + 2h·2a; pixels against 64²
-    # samples of the region x²/a² + ((|y| − h)₊/b)² ≤ 1
+    # the ellipse swept ±h along its minor axis: area π·a·b + 2h·2a
     e, h = Ellipse(24.6, 18.2, 14.0, 3.1, 2.2), 1.7
     cov = silhouette_coverage(e, h, (40, 48))
     assert cov.sum() == pytest.approx(math.pi * e.a * e.b + 4 * h * e.a, rel=1e-12)
-    o = (np.arange(64) + 0.5) / 64 - 0.5
-    u = np.arange(48)[None, :, None, None] + o[None, None, None, :]
-    v = np.arange(40)[:, None, None, None] + o[None, None, :, None]
-    c, s = math.cos(e.theta), math.sin(e.theta)
-    x, y = c * (u - e.cx) + s * (v - e.cy), -s * (u - e.cx) + c * (v - e.cy)
-    yy = np.maximum(np.abs(y) - h, 0)
-    fine = ((x / e.a) ** 2 + (yy / e.b) ** 2 <= 1).mean(axis=(2, 3))
-    assert np.abs(cov - fine).max() < 1 / 64
+    assert np.abs(cov - _sampled_coverage(e, h, (40, 48))).max() < 1 / 64
 
 
 def test_coverage_bounding_box_is_whole():
