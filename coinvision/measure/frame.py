@@ -178,9 +178,7 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
             and out[0].outline is not None:
         # the threshold's outline on a textured wall: grown over the band as below
         grown = _measure_once(image, cfg, frame, t, hint, bit_depth, None, grow=0.0)
-        if not grown[0].flags & (REJECTING_FLAGS | {"edge_on"}):
-            return grown
-        return out
+        return grown if _retry_kept(grown) else out
     if background is not None and "occluded_or_poor_fit" in out[0].flags:
         again = _measure_once(image, cfg, frame, t, hint, bit_depth, background,
                               cap=int(0.5 * background.level))
@@ -189,15 +187,21 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
         if out[0].outline is not None:
             grown = _measure_once(image, cfg, frame, t, hint, bit_depth, background,
                                   grow=_GROW_LEVEL * background.level)
-            # near edge-on the band is most of the silhouette: grown, it fits too loosely
-            if not grown[0].flags & (REJECTING_FLAGS | {"edge_on"}):
+            if _retry_kept(grown):
                 return grown
         if cfg.unseen_level > 0:
             hidden = _measure_once(image, cfg, frame, t, hint, bit_depth, background,
                                    unseen=True, size=size)
-            if not hidden[0].flags & (REJECTING_FLAGS | {"edge_on"}):
+            if _retry_kept(hidden):
                 return hidden
     return out
+
+
+def _retry_kept(result: tuple[FrameMeasurement, list[_Job], Ellipse | None]) -> bool:
+    """Whether a retry of :func:`_measure` (the grown or the unseen outline) replaces the
+    first pass: neither rejected nor edge-on (near edge-on the rim band is most of the
+    silhouette, and a grown outline fits it too loosely)."""
+    return not result[0].flags & (REJECTING_FLAGS | {"edge_on"})
 
 
 #: Against a background model, the coin's grey rim band is looked for (:func:`_grow`) where
