@@ -16,7 +16,7 @@ import pytest
 
 from coinvision.geometry.ellipse import Ellipse
 from coinvision.measure import MeasureConfig, measure_frame
-from coinvision.measure.subpixel import ellipse_coverage, signed_distances, silhouette_coverage
+from coinvision.measure.subpixel import ellipse_coverage, silhouette_coverage
 from coinvision.synth.camera import CameraParams
 from coinvision.synth.render import RenderParams, render_toss
 from coinvision.synth.simulate import TossParams
@@ -67,12 +67,12 @@ def test_coverage_bounding_box_is_whole():
     np.testing.assert_array_equal(small, big[20:40, 25:35])
 
 
-def test_signed_distances():
+def test_signed_distances():   # the distances the edge models' errors are (Ellipse's)
     e = Ellipse(5.0, 3.0, 4.0, 1.0, 0.5)
     c, s = math.cos(0.5), math.sin(0.5)
     # points on the axes' ends moved along the normal by ±0.3
     pts = np.array([[5 + 4.3 * c, 3 + 4.3 * s], [5 - 0.7 * s, 3 + 0.7 * c]])
-    np.testing.assert_allclose(signed_distances(e, pts), [0.3, -0.3], atol=1e-9)
+    np.testing.assert_allclose(e.signed_distance(pts), [0.3, -0.3], atol=1e-9)
 
 
 @pytest.fixture(scope="module")
@@ -112,6 +112,8 @@ def test_thin_disks_unbiased(steep_small_coin):
     # and σ = 1, over 9 frames), and with the correction the mean is within ~2 of it of 0
     assert before.mean() > 0.0012 and (before > 0).all()
     assert abs(after.mean()) < 0.0008
+    # what is left is the noise: per frame σ ≈ 3e-4·√9 ≈ 9e-4, so mean |error| ≈ 0.8σ ≈ 7e-4,
+    # about 0.35 of the uncorrected ≈ 0.002; 0.6 leaves room for the nine frames' scatter
     assert np.abs(after).mean() < 0.6 * np.abs(before).mean()
 
 
@@ -136,4 +138,6 @@ def test_rim_model_below_its_size_limit():
         with_model = _refine_local_inside(img, pix, 20.0, cfg, from_pixels=True)
         without = _refine_local_inside(img, pix, 20.0, cfg, from_pixels=True, model=False)
         assert with_model is not None and without is not None
+        # "moved": the model's per-point shifts are ≈ 0.01-0.1 px; 1e-3 px is far below them
+        # and far above float32 rounding of the points (≈ 1e-5 px at these coordinates)
         assert (np.abs(with_model - without).max() > 1e-3) == moved

@@ -91,7 +91,9 @@ def test_midplane_rows_keep_their_geometry():
     mid = cam.ellipse_of_circle(centre, normal, 0.5 * META.coin_diameter_mm)
     err = min(math.acos(min(abs(float(p.normal @ normal)), 1.0))
               for p in circle_poses(mid, cam, 0.5 * META.coin_diameter_mm))
-    assert err < math.radians(0.01)
+    assert err < math.radians(0.01)    # the exact conic: only the pose's rounding is left
     rows = _rows(SimpleNamespace(ellipse=mid), SimpleNamespace(ellipse=mid), 0.001)
     se_t = rows[0][6]
+    # the floor's order, ≈ 0.3° (a factor ~3 either side: its value depends on the pose's
+    # geometry), and far below the silhouette's ≈ 4° above
     assert math.radians(0.1) < se_t < math.radians(1.0)

@@ -178,7 +178,7 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
             and out[0].outline is not None:
         # the threshold's outline on a textured wall: grown over the band as below
         grown = _measure_once(image, cfg, frame, t, hint, bit_depth, None, grow=0.0)
-        return grown if _retry_kept(grown) else out
+        return grown if _retry_kept(grown[0]) else out
     if background is not None and "occluded_or_poor_fit" in out[0].flags:
         again = _measure_once(image, cfg, frame, t, hint, bit_depth, background,
                               cap=int(0.5 * background.level))
@@ -187,21 +187,21 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
         if out[0].outline is not None:
             grown = _measure_once(image, cfg, frame, t, hint, bit_depth, background,
                                   grow=_GROW_LEVEL * background.level)
-            if _retry_kept(grown):
+            if _retry_kept(grown[0]):
                 return grown
         if cfg.unseen_level > 0:
             hidden = _measure_once(image, cfg, frame, t, hint, bit_depth, background,
                                    unseen=True, size=size)
-            if _retry_kept(hidden):
+            if _retry_kept(hidden[0]):
                 return hidden
     return out
 
 
-def _retry_kept(result: tuple[FrameMeasurement, list[_Job], Ellipse | None]) -> bool:
+def _retry_kept(m: FrameMeasurement) -> bool:
     """Whether a retry of :func:`_measure` (the grown or the unseen outline) replaces the
     first pass: neither rejected nor edge-on (near edge-on the rim band is most of the
     silhouette, and a grown outline fits it too loosely)."""
-    return not result[0].flags & (REJECTING_FLAGS | {"edge_on"})
+    return not m.flags & (REJECTING_FLAGS | {"edge_on"})
 
 
 #: Against a background model, the coin's grey rim band is looked for (:func:`_grow`) where
@@ -804,7 +804,7 @@ def _retry_early(out: list[FrameMeasurement], early: list[tuple[int, Any]],
         m, jobs, _ = _measure_once(fr.image, cfg, k, float(fr.t), _predict(first_seen, k),
                                    getattr(fr, "bit_depth", None), background, unseen=True,
                                    size=size)
-        if m.flags & (REJECTING_FLAGS | {"edge_on"}):
+        if not _retry_kept(m):
             continue
         if point_map is not None and jobs:
             m, jobs = _in_ideal_image(m, jobs, point_map)

@@ -13,14 +13,14 @@ import numpy as np
 
 from coinvision.geometry.ellipse import Ellipse
 from coinvision.measure.config import MeasureConfig
-from coinvision.measure.rim import _first_ellipse, _refine, _residual_check_ellipse
-from coinvision.measure.subpixel import (
-    ellipse_coverage,
-    ellipse_normals,
-    model_image,
-    model_shifts,
-    signed_distances,
+from coinvision.measure.rim import (
+    _first_ellipse,
+    _refine,
+    _residual_check_ellipse,
+    largest_outline,
+    moved_by_model,
 )
+from coinvision.measure.subpixel import ellipse_coverage, model_image
 
 
 def _inner_method(cfg: MeasureConfig) -> str:
@@ -80,18 +80,6 @@ def _measure_inner(roi: np.ndarray, white_mask: np.ndarray, dark: float, white: 
     return e, pts, "", white
 
 
-def _inner_edge_points(image: np.ndarray, mask: np.ndarray, white: float, dark: float,
-                       cfg: MeasureConfig) -> np.ndarray | None:
-    """The sub-pixel edge points (ROI px) of the largest component of ``mask``."""
-    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    if not contours:
-        return None
-    c = max(contours, key=cv2.contourArea)
-    if len(c) < 6:
-        return None
-    return _refine(image, c[:, 0, :].astype(np.float64), white, dark, cfg)
-
-
 def _edge_model_correction(pts: np.ndarray, e: Ellipse, shape: tuple[int, int],
                            white: float, dark: float, cfg: MeasureConfig
                            ) -> np.ndarray | None:
@@ -108,9 +96,8 @@ def _edge_model_correction(pts: np.ndarray, e: Ellipse, shape: tuple[int, int],
     """
     sim = model_image(ellipse_coverage(e, shape), white, dark)
     t_in = dark + cfg.inner_level * (white - dark)
-    mask = (sim > t_in).view(np.uint8)      # 1: the disk (findContours: non-zero)
-    model = _inner_edge_points(sim, mask, white, dark, cfg)
+    pix = largest_outline((sim > t_in).view(np.uint8))      # 1: the disk
+    model = _refine(sim, pix, white, dark, cfg) if pix is not None else None
     if model is None or len(model) < 6:
         return None
-    err = signed_distances(e, model)
-    return pts - model_shifts(pts, model, err)[:, None] * ellipse_normals(e, pts)
+    return moved_by_model(pts, model, e.signed_distance(model), e)

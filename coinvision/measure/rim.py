@@ -22,7 +22,6 @@ from coinvision.measure.subpixel import (
     ellipse_residuals,
     model_image,
     model_shifts,
-    signed_distances,
     silhouette_coverage,
 )
 
@@ -161,18 +160,34 @@ def _rim_edge_model(roi: np.ndarray, base: np.ndarray, current: np.ndarray, dark
         return None
     sim = model_image(cov, dark, out)
     level = 0.5 * (out + dark)
-    mask = (sim < level if out > dark else sim > level).view(np.uint8)   # 1: the region
-    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    if not contours:
-        return None
-    pix = max(contours, key=cv2.contourArea)[:, 0, :].astype(np.float64)
-    if len(pix) < 6:
+    pix = largest_outline((sim < level if out > dark else sim > level).view(np.uint8))
+    if pix is None:
         return None
     model = _refine_local_inside(sim, pix, dark, cfg, from_pixels=True, model=False)
     if model is None:
         return None
-    err = signed_distances(mid, midplane_points(model, mid, k2) if k2 > 0 else model)
-    return base - model_shifts(base, model, err)[:, None] * ellipse_normals(e, base)
+    err = mid.signed_distance(midplane_points(model, mid, k2) if k2 > 0 else model)
+    return moved_by_model(base, model, err, e)
+
+
+def largest_outline(mask: np.ndarray) -> np.ndarray | None:
+    """The pixel outline (n, 2) float64, ROI px) of ``mask``'s largest external component
+    (non-zero pixels; an edge model's image thresholded), or None where it has under 6
+    points."""
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return None
+    c = max(contours, key=cv2.contourArea)
+    return c[:, 0, :].astype(np.float64) if len(c) >= 6 else None
+
+
+def moved_by_model(points: np.ndarray, model: np.ndarray, errors: np.ndarray,
+                   ellipse: Ellipse) -> np.ndarray:
+    """``points`` moved back along ``ellipse``'s normals by the error (px) of each one's
+    nearest edge-model point (:func:`~coinvision.measure.subpixel.model_shifts`)."""
+    return points - model_shifts(points, model, errors)[:, None] * ellipse_normals(ellipse,
+                                                                                  points)
+
 
 def midplane_points(points: np.ndarray, ellipse: Ellipse, half_thickness_ratio: float
                     ) -> np.ndarray:

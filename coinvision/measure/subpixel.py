@@ -519,24 +519,6 @@ def ellipse_coverage(ellipse: Ellipse, shape: tuple[int, int]) -> np.ndarray:
     return silhouette_coverage(ellipse, 0.0, shape)
 
 
-def signed_distances(ellipse: Ellipse, points: np.ndarray) -> np.ndarray:
-    """Exact signed orthogonal distances (px, positive outside) of ``points`` (n, 2) from
-    ``ellipse``."""
-    from coinvision.geometry.ellipse_distance import _foot_local
-
-    c, s = math.cos(ellipse.theta), math.sin(ellipse.theta)
-    du = points[:, 0] - ellipse.cx
-    dv = points[:, 1] - ellipse.cy
-    xl, yl = np.abs(c * du + s * dv), np.abs(-s * du + c * dv)
-    fx, fy = _foot_local(xl, yl, ellipse.a, ellipse.b)
-    fx -= xl
-    fy -= yl
-    d = np.hypot(fx, fy)
-    q = (xl / ellipse.a) ** 2 + (yl / ellipse.b) ** 2
-    np.negative(d, out=d, where=q < 1.0)
-    return d
-
-
 @kernel
 def _nearest_errors(points: np.ndarray, model_points: np.ndarray, model_errors: np.ndarray,
                     reach: float, out: np.ndarray) -> None:
