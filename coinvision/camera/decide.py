@@ -31,7 +31,7 @@ import numpy as np
 from coinvision.camera.bias import orthographic_bias_deg
 from coinvision.camera.focal import FocalLengthEstimate, estimate_focal_length
 from coinvision.camera.lens import Intrinsics
-from coinvision.camera.pairs import PerspectiveConfig, concentric_pairs, rim_floor
+from coinvision.camera.pairs import PerspectiveConfig, concentric_pairs, pose_se_floors
 from coinvision.camera.pinhole import PinholeCamera
 from coinvision.camera.poses import circle_poses
 from coinvision.camera.settings import FocalLengthConfig
@@ -521,21 +521,15 @@ def _refine_floors(inner: bool, mid: bool, ellipse: Any, radius_mm: float,
                    camera: CameraModel, meta: TossMeta, pcfg: PerspectiveConfig
                    ) -> tuple[float, float]:
     """The (tilt, azimuth) error floors, rad, that the perspective normals
-    (:func:`coinvision.normals.perspective.perspective_frame_normals`) add to a frame's
-    orthographic errors, for a refinement row's conic at the first f: the disk's flat floor;
-    the mid-plane ellipse's model error through its geometry (:func:`rim_floor`); the
-    silhouette taken as the circle's image (near edge-on), whose b/a exceeds cos β by up to
-    h/(2ρ): its tilt open by atan(h/2ρ) (≈ 4° for the half dollar). The orthographic errors
-    model the thick coin's outline, these poses do not: without the floors the silhouette's
-    frames (≈ 2.5° off at the true f with ≈ 0.06° errors) saturate the capped cost."""
-    if inner:
-        return pcfg.inner_se_floor, pcfg.inner_se_floor
-    if mid:
-        pin = PinholeCamera(camera.f_px, camera.u0, camera.v0)
-        return rim_floor(circle_poses(ellipse, pin, radius_mm)[0], ellipse.a,
-                         pcfg.rim_floor_px)
-    half = 0.5 * meta.coin_thickness_mm / (0.5 * meta.coin_diameter_mm)
-    return math.hypot(pcfg.rim_se_floor, math.atan(half)), pcfg.rim_se_floor
+    (:func:`coinvision.camera.pairs.pose_se_floors`) add to a frame's orthographic errors,
+    for a refinement row's conic at the first f. The orthographic errors model the thick
+    coin's outline, these poses do not: without the floors the silhouette's frames (≈ 2.5°
+    off at the true f with ≈ 0.06° errors) saturate the capped cost."""
+    kind = "inner" if inner else ("mid" if mid else "silhouette")
+    pose = circle_poses(ellipse, PinholeCamera(camera.f_px, camera.u0, camera.v0),
+                        radius_mm)[0] if kind == "mid" else None
+    fold = 0.5 * meta.coin_thickness_mm / (0.5 * meta.coin_diameter_mm)
+    return pose_se_floors(kind, pose, ellipse.a, fold, pcfg)
 
 
 class _RefineCost:

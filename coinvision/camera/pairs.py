@@ -46,7 +46,8 @@ from coinvision.ingest.metadata import TossMeta
 from coinvision.measure.types import FrameMeasurement
 
 __all__ = ["DEFAULT_PERSPECTIVE", "FLOOR_SE_MAX", "PairTilt", "PerspectiveConfig",
-           "concentric_pairs", "midplane_inner", "pair_tilt", "rim_fit", "rim_floor"]
+           "concentric_pairs", "midplane_inner", "pair_tilt", "pose_se_floors", "rim_fit",
+           "rim_floor"]
 
 log = logging.getLogger(__name__)
 
@@ -143,6 +144,25 @@ def rim_floor(pose: CirclePose, a_px: float, floor_px: float) -> tuple[float, fl
 
 
 DEFAULT_PERSPECTIVE = PerspectiveConfig()
+
+
+def pose_se_floors(kind: str, pose: CirclePose | None, a_px: float, fold: float,
+                   config: PerspectiveConfig) -> tuple[float, float]:
+    """The (tilt, azimuth) error floors, rad, that a perspective normal adds to its frame's
+    orthographic errors, by where its pose came from (``kind``):
+
+    - ``"inner"``: the painted disk's conic, ``inner_se_floor`` flat;
+    - ``"mid"``: the mid-plane ellipse (``pose``, semi-major ``a_px``): its outline's model
+      error through the geometry (:func:`rim_floor`);
+    - ``"silhouette"``: the silhouette (near edge-on) taken as the circle's image: its b/a
+      exceeds cos β by up to ``fold`` = h/(2ρ), so its tilt is uncertain by up to
+      atan(fold) (≈ 4° for the half dollar); its θ is not (``rim_se_floor``).
+    """
+    if kind == "inner":
+        return config.inner_se_floor, config.inner_se_floor
+    if kind == "mid":
+        return rim_floor(pose, a_px, config.rim_floor_px)
+    return math.hypot(config.rim_se_floor, math.atan(fold)), config.rim_se_floor
 
 
 def rim_fit(m: FrameMeasurement) -> EllipseFit | None:

@@ -31,8 +31,8 @@ from coinvision.camera.pairs import (
     PairTilt,
     PerspectiveConfig,
     pair_tilt,
+    pose_se_floors,
     rim_fit,
-    rim_floor,
 )
 from coinvision.camera.pinhole import PinholeCamera
 from coinvision.camera.poses import circle_poses
@@ -124,15 +124,11 @@ def perspective_frame_normals(fn: FrameNormals, m: FrameMeasurement, camera: Pin
                                 tilt.index == 0])
             flags |= {"tilt_cue", "pair_tilt"}
     flags.add("perspective")
-    if use_inner and config.use_inner:
-        floor_t = floor_a = config.inner_se_floor
-    elif rim is not None and rim is m.rim_mid:   # the mid-plane's model error, through its
-        floor_t, floor_a = rim_floor(poses[0], rim.ellipse.a, config.rim_floor_px)  # geometry
-    else:   # the silhouette (near edge-on) taken as the circle's image: its b/a exceeds
-        # cos β by up to k = h/(2ρ), so its tilt is uncertain by up to atan k (≈ 4° for the
-        # half dollar; the normals were ≈ 2.5° short of edge-on on renders); its θ is not
-        floor_a = config.rim_se_floor
-        floor_t = math.hypot(floor_a, math.atan(0.5 * h / radius))
+    # (the silhouette's normals were ≈ 2.5° short of edge-on on renders: pose_se_floors)
+    kind = "inner" if use_inner and config.use_inner else (
+        "mid" if rim is not None and rim is m.rim_mid else "silhouette")
+    floor_t, floor_a = pose_se_floors(kind, poses[0], rim.ellipse.a if kind == "mid" else 0.0,
+                                      0.5 * h / radius, config)
     se_t, se_a = math.hypot(fn.se_tilt, floor_t), math.hypot(fn.se_azimuth, floor_a)
     return _apply_face(replace(fn, candidates=cands, allowed=allowed.copy(),
                                allowed_no_face=allowed, flags=frozenset(flags),
