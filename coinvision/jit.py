@@ -355,7 +355,7 @@ def set_up() -> None:
     with _make_lock:
         if _set_up_done:
             return
-        if _background_error is not None and _background is not threading.current_thread():
+        if _background_error is not None:  # (set only after the background's set_up returned)
             error, _background_error = _background_error, None
             raise error
         import numpy as np

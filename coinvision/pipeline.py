@@ -187,8 +187,11 @@ def _measure_rolling(toss: Toss, cfg: MeasureConfig, point_map: PointMap | None,
                     se_floor=max(normals_cfg.se_floor, ROLLING_SHUTTER_SE_FLOOR))
     radius, half_h = toss.meta.coin.radius_mm, 0.5 * toss.meta.coin_thickness_mm
     try:
+        # (only its ω_N is read: no search for competing sign paths, which only widen ψ's
+        # interval)
         est = estimate_toss(first, toss.meta, config=estimate_cfg, signs=signs_method,
-                            normals_config=rough, signs_config=signs_cfg)
+                            normals_config=rough,
+                            signs_config=replace(signs_cfg, n_mirror_starts=0))
         if est.omega_n is None:
             raise AnalysisError("no precession model in the first pass")
         poly, scale = centre_track(first, radius)

@@ -206,7 +206,8 @@ def test_coin_crossing_a_dark_object_is_measured_from_its_seen_edge():
     # the coin's rim crosses the object in frames 9-19 (truth); in front of it the coin's
     # black over the object's flattens to near the backdrop's level: the outline has a bite
     # (solidity 0.4-0.76) or follows the object, and without the pass every one of them
-    # is rejected
+    # is rejected. At least 7 of those 11 (10 on this seeded render: a floor with room for
+    # a frame or three whose seen arc falls under unseen_min_arc, not a count from one run)
     assert len(partial) >= 7
     for m in partial:
         assert off[m.frame].rim is None and "occluded_or_poor_fit" in off[m.frame].flags
@@ -253,6 +254,7 @@ def test_first_frames_over_a_dark_object_are_measured_once_the_size_is_known():
     clip = [SimpleNamespace(index=k, t=k / 500.0, image=frames[k]) for k in range(9, 30)]
     got = measure_frames(clip, MeasureConfig(), background=model)
     start = [m for m in got[:4] if m.reason.startswith("rim seen over")]
+    # (4 of 4 on this seeded render; one may fall under unseen_min_arc: the floor is 3)
     assert len(start) >= 3
     for m in start:
         t, e = truth["frames"][m.frame]["rim"], m.rim_mid.ellipse
@@ -287,4 +289,4 @@ def test_short_seen_arc_widens_the_fits_errors():
             fp, fw = getattr(p, name), getattr(w, name)
             if fp is not None:
                 np.testing.assert_allclose(fw.cov, k * fp.cov, rtol=1e-12)
-    assert n_partial >= 7
+    assert n_partial >= 7   # the partial frames of the test above (its floor, same reason)

@@ -120,12 +120,13 @@ def toss_status(est: Any, fps: float, config: StatusConfig | None = None, *,
     if disk_frames is not None and disk_frames < cfg.min_disk_frames:
         reasons.append(f"the painted disk was measured in only {disk_frames} frames (fewer "
                        f"than {cfg.min_disk_frames}): the face cannot be read")
-    unresolved = (getattr(est, "sign_resolution", None) or {}).get("unresolved", ())
+    signs = getattr(est, "sign_resolution", None) or {}
+    unresolved = signs.get("unresolved", ())
     if cfg.face_unresolved and any(str(u).startswith("face:") for u in unresolved):
         reasons.append("heads and tails cannot be told apart (no face cue: both faces look "
                        "alike and the marker was seen in too few frames); the labelling may "
                        "be swapped (psi -> pi - psi)")
-    alts = (getattr(est, "sign_resolution", None) or {}).get("alternatives", ())
+    alts = signs.get("alternatives", ())
     shifts = [float(a["delta_psi"]) for a in alts
               if abs(float(a["delta_psi"])) >= cfg.agree_tol]
     if shifts:

@@ -82,7 +82,7 @@ class ReadAhead:
     # -- the thread ---------------------------------------------------------------------
     def start(self) -> ReadAhead:
         """Start decoding ahead (once; nothing for a reader not read ahead)."""
-        if self._thread is None and not self._first_pass_taken and reads_ahead(self.frames):
+        if self._thread is None and reads_ahead(self.frames):  # (a pass is taken only after)
             self._thread = threading.Thread(target=self._run, name="coinvision-read-ahead")
             self._thread.start()
         return self

@@ -777,8 +777,8 @@ def _tilts_and_errors(g: _Gathered, ch: _Chosen, cfg: NormalsConfig, meta: TossM
         c = np.clip(fits[:, 3] / fits[:, 2], 0.0, 1.0)
         beta = _elementwise(math.acos, c)  # the disk (or mid-plane): b/a = cos β
         dbeta_r = np.zeros(k_n)
+        k_half = half_h / radius_mm if cfg.model_thickness else 0.0   # h/(2ρ)
         if np.any(use_rim):  # the silhouette: b/a = cos β + k·sin β
-            k_half = half_h / radius_mm if cfg.model_thickness else 0.0
             beta_r, dbeta_r = _rim_tilt_array(c, k_half)
             beta = np.where(use_rim, beta_r, beta)
         theta = fits[:, 4]
@@ -807,8 +807,7 @@ def _tilts_and_errors(g: _Gathered, ch: _Chosen, cfg: NormalsConfig, meta: TossM
             a_b = fits[:, 2] * (1.0 - cos_b)
             sys_ = np.where(a_b > 0, cfg.silhouette_systematic_px * cos_b / a_b, math.inf)
             se_tilt, se_az = _widen(se_tilt, se_az, sys_, ~i_ok, cfg.se_max)
-        k_fold = half_h / radius_mm if cfg.model_thickness else 0.0
-        if np.any(~i_ok) and k_fold > 0:
+        if np.any(~i_ok) and k_half > 0:
             # the fold of b/a = cos β + k·sin β: every β in [0, 2·atan k] images with b/a ≥ 1
             # (the silhouette's axes swap, θ turns by 90°), so a silhouette within noise of
             # b/a = 1/√(1 + k²) leaves the normal anywhere within ≈ β of the line of sight
@@ -821,9 +820,9 @@ def _tilts_and_errors(g: _Gathered, ch: _Chosen, cfg: NormalsConfig, meta: TossM
                 se_sil = np.hypot(_ratio_se_array(sil, cov_r, cfg.default_se_ratio,
                                                   cfg.default_se_theta)[0],
                                   cfg.silhouette_systematic_px / sil[:, 2])
-            edge = 1.0 / math.hypot(1.0, k_fold)
+            edge = 1.0 / math.hypot(1.0, k_half)
             fold = (use_rim & (c >= edge - 3.0 * se_c)) | (use_mid & (c_sil >= edge - 3.0 * se_sil))
-            reach = np.where(use_mid, np.maximum(beta, 2.0 * math.atan(k_fold)), beta)
+            reach = np.where(use_mid, np.maximum(beta, 2.0 * math.atan(k_half)), beta)
             spread = np.minimum(reach / math.sqrt(3.0), cfg.se_max)
             se_tilt = np.where(fold, np.maximum(se_tilt, spread), se_tilt)
             se_az = np.where(fold, np.maximum(se_az, spread), se_az)
