@@ -4,7 +4,7 @@ The one implementation of each: the focal-length estimate, the concentric pairs 
 bias run them on all frames at once; the one-frame functions of
 :mod:`coinvision.camera.poses` call them with n = 1. They are numpy over the batch: compiled
 kernels of them compiled in about 10 s on a fresh install for a few ms per toss, so they
-were not kept (README, "Compiled kernels").
+were not kept (docs/measurements.md, "Speed").
 
 Conventions: those of :mod:`coinvision.camera.conics` (image, camera frame, conics,
 ellipses; docs/conventions.md §1). Units: px, mm, rad.
