@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from coinvision.geometry.ellipse import Ellipse
+from coinvision.geometry.ellipse_model import _normalised
 from coinvision.jit import kernel
 from coinvision.measure import _fit
 from coinvision.measure.config import MeasureConfig
@@ -226,7 +227,9 @@ def _unthicken_by(points: np.ndarray, ellipse: Ellipse, half_thickness_ratio: fl
 @kernel
 def _unthicken(points: np.ndarray, cx: float, cy: float, mu: float, mv: float, half: float,
                out: np.ndarray) -> None:
-    """out = points − clip((points − c)·m̂, −half, half)·m̂ (see :func:`midplane_points`)."""
+    """out = points − clip((points − c)·m̂, −half, half)·m̂ (see :func:`midplane_points`);
+    ``points`` float64, ``out`` float64 or float32 (each value computed in float64, then
+    rounded to nearest as ``astype`` rounds)."""
     for i in range(points.shape[0]):
         t = (points[i, 0] - cx) * mu + (points[i, 1] - cy) * mv
         t = min(max(t, -half), half)
@@ -241,6 +244,12 @@ def _midplane_ellipse(pts: np.ndarray, start: Ellipse, cfg: MeasureConfig) -> El
     fits it directly (:func:`_first_ellipse`); the map contracts by ≈ h/ρ per step. Stops
     when no parameter moves by more than ``midplane_tol_px`` (θ counted as a·Δθ, px), or after
     ``midplane_iterations`` steps.
+
+    The steps' estimates are kept as the normalised tuples (cx, cy, a, b, θ) that
+    :class:`Ellipse` would hold (:func:`~coinvision.geometry.ellipse_model._normalised`, as
+    :func:`_first_ellipse` builds them) and the outline is un-thickened straight into the
+    float32 points the fit takes (:func:`_unthicken` rounds each as ``astype`` does): the
+    same numbers as :func:`midplane_points` and :func:`_first_ellipse` per step.
     """
     k2 = 0.5 * cfg.coin_thickness_ratio
     # start: the silhouette's minor axis is the mid-plane's plus the half-length L/2 of the
@@ -248,16 +257,29 @@ def _midplane_ellipse(pts: np.ndarray, start: Ellipse, cfg: MeasureConfig) -> El
     c = start.axis_ratio
     half = k2 * start.a * math.sqrt(max(1.0 - c * c, 0.0))
     e = Ellipse(start.cx, start.cy, start.a, max(start.b - half, 0.5 * start.b), start.theta)
+    if cfg.midplane_iterations <= 0:
+        return e
+    if len(pts) < 6:
+        return None
+    cx, cy, a, b, th = e.cx, e.cy, e.a, e.b, e.theta
     p64 = np.ascontiguousarray(pts, dtype=np.float64)
-    flat = np.empty_like(p64)          # the un-thickened outline
+    flat = np.empty(p64.shape, np.float32)          # the un-thickened outline
+    isfinite, sqrt, sin, cos, rem = math.isfinite, math.sqrt, math.sin, math.cos, math.remainder
+    tol = cfg.midplane_tol_px
     for _ in range(cfg.midplane_iterations):
-        _unthicken_by(p64, e, k2, flat)
-        e1 = _first_ellipse(flat)
-        if e1 is None or not e1.b > 0:
+        r = b / a
+        _unthicken(p64, cx, cy, -sin(th), cos(th), k2 * a * sqrt(max(1.0 - r * r, 0.0)), flat)
+        try:
+            (bu, bv), (w, h), ang = cv2.fitEllipseDirect(flat)
+        except cv2.error:
             return None
-        d_th = abs(math.remainder(e1.theta - e.theta, math.pi)) * e1.a
-        moved = max(abs(e1.cx - e.cx), abs(e1.cy - e.cy), abs(e1.a - e.a), abs(e1.b - e.b), d_th)
-        e = e1
-        if moved < cfg.midplane_tol_px:
+        if not (w > 0 and h > 0 and isfinite(bu + bv + w + h + ang)):
+            return None
+        u1, v1, a1, b1, th1 = _normalised(bu, bv, 0.5 * float(w), 0.5 * float(h),
+                                          math.radians(float(ang)))
+        d_th = abs(rem(th1 - th, math.pi)) * a1
+        moved = max(abs(u1 - cx), abs(v1 - cy), abs(a1 - a), abs(b1 - b), d_th)
+        cx, cy, a, b, th = u1, v1, a1, b1, th1
+        if moved < tol:
             break
-    return e
+    return Ellipse._trusted(cx, cy, a, b, th)
