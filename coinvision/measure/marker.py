@@ -133,7 +133,9 @@ def _measure_marker(roi: np.ndarray, mask: np.ndarray, white_mask: np.ndarray | 
 def _blob_moments(labels: np.ndarray, out: np.ndarray) -> None:
     """Per label k ≥ 1 of a label image: out[k] = (mean u, mean v, covariance uu, vv, uv
     (population), pixel count, least u, least v, largest u, largest v), px; ``out`` starts
-    at zero. Two passes: the means, then the moments about them."""
+    at zero. Two passes: the means (and boxes) over the image, then the moments about the
+    means over each label's box (its pixels in the same raster order as over the whole
+    image: the same sums; a small blob's box is a fraction of the image)."""
     h, w = labels.shape
     for v in range(h):
         for u in range(w):
@@ -157,15 +159,24 @@ def _blob_moments(labels: np.ndarray, out: np.ndarray) -> None:
         if out[k, 5] > 0:
             out[k, 0] /= out[k, 5]
             out[k, 1] /= out[k, 5]
-    for v in range(h):
-        for u in range(w):
-            k = labels[v, u]
-            if k == 0:
-                continue
-            du, dv = float(u) - out[k, 0], float(v) - out[k, 1]
-            out[k, 2] += du * du
-            out[k, 3] += dv * dv
-            out[k, 4] += du * dv
+    for k in range(1, out.shape[0]):
+        if out[k, 5] == 0.0:
+            continue
+        mu, mv = out[k, 0], out[k, 1]
+        suu = 0.0
+        svv = 0.0
+        suv = 0.0
+        for v in range(int(out[k, 7]), int(out[k, 9]) + 1):
+            for u in range(int(out[k, 6]), int(out[k, 8]) + 1):
+                if labels[v, u] != k:
+                    continue
+                du, dv = float(u) - mu, float(v) - mv
+                suu += du * du
+                svv += dv * dv
+                suv += du * dv
+        out[k, 2] = suu
+        out[k, 3] = svv
+        out[k, 4] = suv
     for k in range(1, out.shape[0]):
         if out[k, 5] > 0:
             out[k, 2] /= out[k, 5]
