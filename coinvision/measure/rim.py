@@ -227,9 +227,7 @@ def _unthicken_by(points: np.ndarray, ellipse: Ellipse, half_thickness_ratio: fl
 @kernel
 def _unthicken(points: np.ndarray, cx: float, cy: float, mu: float, mv: float, half: float,
                out: np.ndarray) -> None:
-    """out = points − clip((points − c)·m̂, −half, half)·m̂ (see :func:`midplane_points`);
-    ``points`` float64, ``out`` float64 or float32 (each value computed in float64, then
-    rounded to nearest as ``astype`` rounds)."""
+    """out = points − clip((points − c)·m̂, −half, half)·m̂ (see :func:`midplane_points`)."""
     for i in range(points.shape[0]):
         t = (points[i, 0] - cx) * mu + (points[i, 1] - cy) * mv
         t = min(max(t, -half), half)
@@ -247,9 +245,10 @@ def _midplane_ellipse(pts: np.ndarray, start: Ellipse, cfg: MeasureConfig) -> El
 
     The steps' estimates are kept as the normalised tuples (cx, cy, a, b, θ) that
     :class:`Ellipse` would hold (:func:`~coinvision.geometry.ellipse_model._normalised`, as
-    :func:`_first_ellipse` builds them) and the outline is un-thickened straight into the
-    float32 points the fit takes (:func:`_unthicken` rounds each as ``astype`` does): the
-    same numbers as :func:`midplane_points` and :func:`_first_ellipse` per step.
+    :func:`_first_ellipse` builds them), and the float32 points the fit takes are made in
+    one buffer (``numpy.copyto``: ``astype``'s rounding): the same numbers as
+    :func:`midplane_points` and :func:`_first_ellipse` per step, without their per-call cost
+    (the kernel's one float64 specialisation: a second costs its cache load per process).
     """
     k2 = 0.5 * cfg.coin_thickness_ratio
     # start: the silhouette's minor axis is the mid-plane's plus the half-length L/2 of the
@@ -263,14 +262,16 @@ def _midplane_ellipse(pts: np.ndarray, start: Ellipse, cfg: MeasureConfig) -> El
         return None
     cx, cy, a, b, th = e.cx, e.cy, e.a, e.b, e.theta
     p64 = np.ascontiguousarray(pts, dtype=np.float64)
-    flat = np.empty(p64.shape, np.float32)          # the un-thickened outline
+    flat = np.empty_like(p64)                       # the un-thickened outline
+    flat32 = np.empty(p64.shape, np.float32)        # ... as the fit takes it (astype's rounding)
     isfinite, sqrt, sin, cos, rem = math.isfinite, math.sqrt, math.sin, math.cos, math.remainder
     tol = cfg.midplane_tol_px
     for _ in range(cfg.midplane_iterations):
         r = b / a
         _unthicken(p64, cx, cy, -sin(th), cos(th), k2 * a * sqrt(max(1.0 - r * r, 0.0)), flat)
+        np.copyto(flat32, flat)
         try:
-            (bu, bv), (w, h), ang = cv2.fitEllipseDirect(flat)
+            (bu, bv), (w, h), ang = cv2.fitEllipseDirect(flat32)
         except cv2.error:
             return None
         if not (w > 0 and h > 0 and isfinite(bu + bv + w + h + ang)):
