@@ -117,10 +117,24 @@ def test_edge_pass_local_inside_level(rng, band, normal):
         assert np.abs(x0).max() < 1e-4
 
 
-def test_blob_moments_against_numpy(rng):
-    """Per label: mean, population covariance, count and bounding box of its pixels."""
-    labels = rng.integers(0, 6, (37, 53)).astype(np.uint16)
-    labels[labels == 4] = 0                  # a label without pixels
+def _blobs(rng):
+    """Label images: labels scattered over the whole image (every box the image), and
+    compact blobs, some touching the border, in a larger image (small separate boxes)."""
+    scattered = rng.integers(0, 6, (37, 53)).astype(np.uint16)
+    scattered[scattered == 4] = 0            # a label without pixels
+    compact = np.zeros((90, 120), np.uint16)
+    for k, (v, u, r) in enumerate([(5, 7, 4), (40, 60, 9), (80, 118, 6), (0, 100, 3)], 1):
+        vv, uu = np.ogrid[:90, :120]
+        blob = (vv - v) ** 2 + (uu - u) ** 2 <= r * r
+        compact[blob & (rng.random((90, 120)) < 0.8)] = k
+    return [scattered, compact]
+
+
+@pytest.mark.parametrize("case", [0, 1])
+def test_blob_moments_against_numpy(rng, case):
+    """Per label: mean, population covariance, count and bounding box of its pixels
+    (rtol 1e-12: sums of at most a few thousand integers' squares, exact to ~1e-15)."""
+    labels = _blobs(rng)[case]
     out = np.zeros((6, 10))
     _blob_moments(labels, out)
     for k in range(1, 6):

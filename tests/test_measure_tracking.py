@@ -16,7 +16,7 @@ from coinvision.geometry.ellipse import Ellipse, fit_ellipse
 from coinvision.measure import MeasureConfig, measure_frame, measure_frames
 from coinvision.measure.frame import _predict, midplane_points
 from coinvision.measure.levels import _otsu_hist
-from coinvision.measure.rim import _midplane_ellipse
+from coinvision.measure.rim import _first_ellipse, _midplane_ellipse
 from coinvision.measure.subpixel import half_level_crossings, profile_offsets
 from coinvision.synth.camera import CameraParams
 from coinvision.synth.render import RenderParams, render_toss
@@ -175,6 +175,45 @@ def test_midplane_iteration_converges_to_the_midplane_ellipse(nz, az_deg):
     q = midplane_points(hull, e, h / (2 * rho))
     again = fit_ellipse(q, method="direct").ellipse
     assert np.abs(again.params[:4] - e.params[:4]).max() < 1e-3
+
+
+def _midplane_by_steps(pts, start, cfg):
+    """The mid-plane iteration spelled out with the public steps: un-thicken the outline
+    (midplane_points) with the last estimate, fit it (rim._first_ellipse), stop on the
+    tolerance."""
+    k2 = 0.5 * cfg.coin_thickness_ratio
+    c = start.axis_ratio
+    half = k2 * start.a * math.sqrt(max(1.0 - c * c, 0.0))
+    e = Ellipse(start.cx, start.cy, start.a, max(start.b - half, 0.5 * start.b), start.theta)
+    for _ in range(cfg.midplane_iterations):
+        e1 = _first_ellipse(midplane_points(pts, e, k2))
+        if e1 is None:
+            return None
+        d_th = abs(math.remainder(e1.theta - e.theta, math.pi)) * e1.a
+        moved = max(abs(e1.cx - e.cx), abs(e1.cy - e.cy), abs(e1.a - e.a), abs(e1.b - e.b),
+                    d_th)
+        e = e1
+        if moved < cfg.midplane_tol_px:
+            break
+    return e
+
+
+@pytest.mark.parametrize("iterations", [0, 1, 3, 10])
+def test_midplane_iteration_is_its_steps_to_the_bit(rng, iterations):
+    """_midplane_ellipse keeps its steps' estimates as bare numbers and fits one float32
+    buffer: the same ellipse, to the bit, as the steps made with Ellipse objects,
+    midplane_points and _first_ellipse (noisy silhouettes, several tilts; fewer than 6
+    points: none)."""
+    cfg = MeasureConfig(midplane_iterations=iterations)
+    for nz in (0.9, 0.5, 0.15):
+        sil = Ellipse(60.3, 41.7, 30.2, 30.2 * nz + 1.1, 0.7).points(160)
+        sil += rng.normal(0.0, 0.3, sil.shape)
+        start = _first_ellipse(sil)
+        got = _midplane_ellipse(sil, start, cfg)
+        want = _midplane_by_steps(sil, start, cfg)
+        assert got.params.tolist() == want.params.tolist()
+    if iterations:
+        assert _midplane_ellipse(sil[:5], start, cfg) is None
 
 
 def test_midplane_tolerance_stops_early_and_default_is_tight():
