@@ -391,6 +391,24 @@ def _analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | Non
 FRAMES_COLUMNS: tuple[str, ...] = (*MEASURE_COLUMNS, "measured", "nx", "ny", "nz", "candidate")
 
 
+def face_labels(analysis: TossAnalysis) -> str | None:
+    """summary.json's ``face_labels``: ``"known"`` when a face cue told heads from tails,
+    ``"unknown"`` when none did (the sign resolution's ``unresolved`` has a ``face:`` entry:
+    e.g. both faces painted and the heads-only marker seen in too few frames), None without
+    an estimate.
+
+    With ``"unknown"`` the labelling is an assumption (the painted face seen was taken as
+    heads): ``psi`` may be π − ψ (``psi_folded`` is not affected), frames.csv's
+    ``nx``, ``ny``, ``nz`` are the normal of the face taken as heads (N or −N) and its
+    ``heads_visible`` is left empty (docs/frames-csv.md).
+    """
+    est = analysis.estimate
+    if est is None:
+        return None
+    unresolved = (est.sign_resolution or {}).get("unresolved", ())
+    return "unknown" if any(str(u).startswith("face:") for u in unresolved) else "known"
+
+
 def _chosen_normals(analysis: TossAnalysis, frames: list[int]
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per row of ``frames``: the resolved normal (NaN where none), its candidate index (−1)
@@ -422,13 +440,17 @@ def frames_rows(analysis: TossAnalysis) -> list[dict[str, Any]]:
     ``candidate`` (its Lemma-1 candidate index 0–3, rows (σ₁, σ₂) = (+,+), (−,+), (+,−),
     (−,−); −1 where none) and ``measured`` (the measurement's own ``used``: rim fitted, no
     rejecting flag). ``used`` is then True only for frames whose normal entered the ψ
-    estimates.
+    estimates. Where no face cue told heads from tails (:func:`face_labels` ``"unknown"``)
+    ``heads_visible`` is empty in every row.
     """
     rows = measurement_rows(analysis.measurements,
                             coin_thickness_ratio=analysis.toss.meta.coin.thickness_ratio)
     nxyz, cand, used = _chosen_normals(analysis, [int(r["frame"]) for r in rows])
     normals = nxyz.tolist()
+    unknown = face_labels(analysis) == "unknown"
     for i, row in enumerate(rows):
+        if unknown:   # no face cue: the disk (or a marker seen too rarely) is no label
+            row["heads_visible"] = None
         row["measured"] = row["used"]
         row["used"] = bool(used[i])
         row["nx"], row["ny"], row["nz"] = normals[i]
@@ -496,6 +518,7 @@ def summary_dict(analysis: TossAnalysis) -> dict[str, Any]:
     s["segmentation"] = (analysis.segmentation.to_dict()
                          if analysis.segmentation is not None else None)
     s.setdefault("sign_resolution", None)
+    s["face_labels"] = face_labels(analysis)
     s["warnings"] = list(dict.fromkeys(analysis.warnings))
     s["pipeline"] = analysis.pipeline.to_dict()
     s["version"] = __version__

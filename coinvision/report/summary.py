@@ -33,6 +33,11 @@ summary.json fields (docs/contract.md; angles in radians, rates in rev/s; null w
 ``p_psi_phi``       p(ψ, φ), Theorem 2* (start orientation at angle φ from M̂)
 ``calibration``     the two-circle check: ``ok``, ``model``, ``verdict`` and its figures
 ``sign_resolution`` method, counts per step, chosen candidate per frame
+``face_labels``     "known" when a face cue told heads from tails; "unknown" when none did
+                    (e.g. both faces painted, the heads-only marker seen in too few frames):
+                    ``psi`` may then be π − ψ (``psi_folded`` is unaffected), frames.csv's
+                    ``heads_visible`` is empty and its normals are the face taken as heads;
+                    null without an estimate (coinvision.pipeline.face_labels)
 ``warnings``        list of one-line warnings
 ``pipeline``        name, source, and every stage's settings
 ``version``         coinvision's version

@@ -20,11 +20,13 @@ CASE is one of:
 - ``close``: 512×384, 250 ± 50 mm, 32° horizontal field, ψ ∈ [1.2, 1.57], both faces
   painted, the marker on heads only, f estimated: f̂/f − 1, whether the 95% interval
   f̂ ± 1.96·se covers f, and heads/tails swaps (used frames whose normal is > 90° from the
-  truth's; a toss whose heads face is never seen cannot be labelled and is counted apart).
+  truth's), counted only in tosses that state a labelling (summary.json ``face_labels`` =
+  ``known``); a toss with no face cue states none and is counted apart.
 
 Per toss and summarised: the folded |ψ̂ − ψ| and the median angle of the used per-frame
 normals from truth.json's (truth.json's normals are the heads normals in the camera frame, the
-same for every camera model). Only this study reads truth.json, never the pipeline.
+same for every camera model; up to the normal's sign where the toss states no face labelling).
+Only this study reads truth.json, never the pipeline.
 """
 
 from __future__ import annotations
@@ -45,7 +47,7 @@ import pandas as pd
 from coinvision.camera.decide import CameraConfig
 from coinvision.ingest.metadata import TossMeta
 from coinvision.ingest.toss import open_toss
-from coinvision.pipeline import analyse_toss
+from coinvision.pipeline import analyse_toss, face_labels
 from coinvision.pipeline_config import load_pipeline
 from coinvision.synth.camera import CameraParams
 from coinvision.synth.footage import toss_meta, write_toss
@@ -227,10 +229,15 @@ def run_toss(root: Path, case: str, seed: int, pipeline: str = "default",
             ang = _angles(a, truth)
             cam = a.camera
             heads_seen = sum(f.get("visible_face") == "heads" for f in truth["frames"])
+            labels = face_labels(a)
+            flipped = int(np.count_nonzero(ang > 90.0))
+            if labels != "known":   # the normal is stated up to its sign (N or −N)
+                ang = np.minimum(ang, 180.0 - ang)
             row.update(dpsi=abs(a.estimate.psi_folded - fold), psi=a.estimate.psi,
-                       heads_seen=heads_seen, status=a.status,
+                       heads_seen=heads_seen, status=a.status, face_labels=labels,
                        normal_med_deg=float(np.median(ang)), used=len(ang),
-                       swaps=int(np.count_nonzero(ang > 90.0)),
+                       swaps=flipped if labels == "known" else math.nan,
+                       flipped_unstated=flipped if labels != "known" else 0,
                        model=cam.model if cam else None,
                        f_hat=_num(cam.f_px if cam else None),
                        f_se=_num(cam.se_f_px if cam else None))
@@ -239,8 +246,10 @@ def run_toss(root: Path, case: str, seed: int, pipeline: str = "default",
                 row["f_covered"] = bool(abs(row["f_hat"] - row["f_true"])
                                         <= 1.96 * row["f_se"])
             rows.append(row)
+            swaps = (f"swaps {row['swaps']}/{row['used']}" if labels == "known" else
+                     f"labels unknown ({flipped}/{row['used']} frames -N)")
             print(f"{d.name}: dpsi {row['dpsi']:.4f} normals {row['normal_med_deg']:.3f} deg "
-                  f"swaps {row['swaps']}/{row['used']} model {row['model']} f "
+                  f"{swaps} model {row['model']} f "
                   f"{row['f_hat']:.1f} ± {row['f_se']:.1f} (true {row['f_true']:.1f}) "
                   f"{row['status']}",
                   file=sys.stderr, flush=True)
@@ -289,19 +298,21 @@ def main(argv: list[str] | None = None) -> int:
         line = (f"{args.case} / {label}: {len(ok)}/{len(g)} analysed; |dpsi| median "
                 f"{ok['dpsi'].median():.4f} max {ok['dpsi'].max():.4f} rad; normals median "
                 f"{ok['normal_med_deg'].median():.3f} deg (max of medians "
-                f"{ok['normal_med_deg'].max():.3f}); swaps {int(ok['swaps'].sum())} of "
-                f"{int(ok['used'].sum())} frames")
+                f"{ok['normal_med_deg'].max():.3f})")
+        stated = ok[ok["face_labels"] == "known"]
+        line += (f"; heads/tails swaps (stated labels) {int(stated['swaps'].sum())} of "
+                 f"{int(stated['used'].sum())} frames in {len(stated)} tosses")
+        if len(stated) < len(ok):
+            unstated = ok[ok["face_labels"] != "known"]
+            line += (f" ({len(unstated)} tosses state no labelling, face_labels unknown: "
+                     f"{int(unstated['flipped_unstated'].sum())} of "
+                     f"{int(unstated['used'].sum())} of their frames' normals are -N)")
         if "status" in ok and (ok["status"] == "uncertain").any():
             sure = ok[ok["status"] == "ok"]
             line += (f"; {int((ok['status'] == 'uncertain').sum())} uncertain, swaps in the "
-                     f"{len(sure)} ok tosses {int(sure['swaps'].sum())} of "
+                     f"{len(sure)} ok tosses {int(sure['swaps'].fillna(0).sum())} of "
                      f"{int(sure['used'].sum())} frames, tosses swapped as a whole (ok): "
                      f"{int((sure['swaps'] > 0.5 * sure['used']).sum())}")
-        if "heads_seen" in ok and (ok["heads_seen"] == 0).any():
-            seen = ok[ok["heads_seen"] > 0]
-            line += (f" ({int((ok['heads_seen'] == 0).sum())} tosses never show heads: "
-                     f"swaps where it is seen {int(seen['swaps'].sum())} of "
-                     f"{int(seen['used'].sum())})")
         if "f_rel_err" in ok and ok["f_rel_err"].notna().any() and label == "estimated":
             rel = ok["f_rel_err"].abs()
             line += (f"; |f/f_true - 1| median {rel.median():.4f} max {rel.max():.4f}; "
