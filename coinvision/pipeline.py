@@ -22,6 +22,7 @@ from coinvision.camera.decide import (
     calibration_with_camera,
     decide_camera,
     refine_focal_length,
+    refine_moved,
 )
 from coinvision.camera.lens import RollingShutter, intrinsics_from_meta
 from coinvision.camera.shutter import (
@@ -364,13 +365,18 @@ def _analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | Non
         estimate = run(camera)
         if camera.model == "pinhole" and camera.source == "estimated" and cam_cfg.refine:
             fns = normals_for_toss(measurements, toss.meta, config=normals_cfg.under_pinhole())
-            refined = refine_focal_length(
-                measurements, fns, estimate.frames, estimate.chosen_index, estimate.used,
-                estimate.normals, camera, toss.meta,
-                motion_residuals=precession_residuals, config=cam_cfg)
-            if refined is not camera:
+            for _ in range(cam_cfg.refine_passes):   # again while f moved beyond its error
+                refined = refine_focal_length(
+                    measurements, fns, estimate.frames, estimate.chosen_index, estimate.used,
+                    estimate.normals, camera, toss.meta,
+                    motion_residuals=precession_residuals, config=cam_cfg)
+                if refined is camera:
+                    break
+                again = refine_moved(camera, refined)
                 camera = refined
                 estimate = run(camera)
+                if not again:
+                    break
         warnings_est = list(estimate.warnings)
     except AnalysisError as exc:
         error = str(exc)

@@ -91,6 +91,12 @@ class CameraConfig:
         frames' residuals are correlated). Scaled by t₀.₉₇₅(B − 1)/z₀.₉₇₅ so that ±1.96·se
         is the jackknife's Student-t 95 % interval (B − 1 degrees of freedom); the larger of
         it and the curvature's error is reported. 0: the curvature's error only.
+    refine_passes : int
+        Most rounds of (refine f, resolve the signs again at it): the refinement recomputes
+        only the frames the sign resolution kept at the f it starts from, and at a first
+        estimate far off (the close study's seed 4: 601 px against 893) the painted disk's
+        frames are outliers there and left out. A round is repeated while the refined f
+        moved by more than its own standard error (:func:`refine_moved`).
     refine_orthographic_dchi2 : float
         In ``auto`` mode the refinement returns "orthographic" when the orthographic normals
         (f → ∞) fit the precession model within this Δχ² (scaled) of the best f.
@@ -113,6 +119,7 @@ class CameraConfig:
     refine_cap: float = 25.0
     refine_orthographic_dchi2: float = 9.0
     refine_blocks: int = 10
+    refine_passes: int = 3
     perspective: PerspectiveConfig = field(default_factory=PerspectiveConfig)
 
     def __post_init__(self) -> None:
@@ -121,7 +128,7 @@ class CameraConfig:
         if self.focal_px is not None and not (self.focal_px > 0 and math.isfinite(self.focal_px)):
             raise ValueError(f"focal length must be a positive number of px, got "
                              f"{self.focal_px!r}")
-        if not (self.agree_deg >= 0 and self.passes >= 1):
+        if not (self.agree_deg >= 0 and self.passes >= 1 and self.refine_passes >= 1):
             raise ValueError(f"invalid CameraConfig: {self}")
 
 
@@ -469,6 +476,15 @@ def refine_focal_length(measurements: Sequence[FrameMeasurement], fns: Sequence[
     refined = replace(camera, f_px=f_hat, se_f_px=se, n_frames=len(rows))
     agree = cfg.agree_deg if cfg.mode == "auto" else -1.0
     return _with_bias(refined, measurements, meta.inner_disk_ratio, agree)
+
+
+def refine_moved(before: CameraModel, after: CameraModel) -> bool:
+    """Whether a refinement moved f by more than the refined f's standard error (then the
+    frames kept at the former f may not be those the refined f keeps: refine again). False
+    when it left the camera unchanged or decided it orthographic."""
+    if after is before or after.model != "pinhole" or before.model != "pinhole":
+        return False
+    return abs(after.f_px - before.f_px) > after.se_f_px
 
 
 #: One frame of the refinement (:func:`_refine_rows`): inner disk?, its Ellipse (px), the
