@@ -77,6 +77,10 @@ class MeasureConfig:
     edge_model_rim : bool
         Apply the edge model to the rim's silhouette too (the thick coin's silhouette,
         :func:`coinvision.measure.rim._rim_edge_model`), not only to the painted disk.
+    edge_model_rim_band : bool
+        The rim's edge model gives the silhouette's lit rim band (the coin's cylindrical
+        edge beside the face seen) the level read from the image there
+        (:func:`coinvision.measure.rim.rim_band`), not the face's dark one.
     edge_model_rim_max_px : float
         The rim's edge model only on silhouettes whose semi-major axis (the pixel outline's
         ellipse) is below this, px. Its effect on the silhouette's b/a falls about as 1/a:
@@ -191,6 +195,7 @@ class MeasureConfig:
     inner_level: float = 0.65
     edge_model_passes: int = 1
     edge_model_rim: bool = True
+    edge_model_rim_band: bool = True
     edge_model_rim_max_px: float = 36.0
     min_inner_area_fraction: float = 0.06
     min_white_fraction: float = 0.6

@@ -136,8 +136,11 @@ def _rim_edge_model(roi: np.ndarray, base: np.ndarray, current: np.ndarray, dark
     (:func:`_refine_local_inside`), and each model point's signed distance from the model
     (after :func:`midplane_points`, the distance the mid-plane fit minimises) is its error.
     Each of ``base`` is moved back along the silhouette's normal by the error of the
-    nearest model point (none within 1 px: no move). Near edge-on (no mid-plane fitted)
-    and where the model's edge is not found: None. The model's outline is the half-level one:
+    nearest model point (none within 1 px: no move). With
+    ``MeasureConfig.edge_model_rim_band`` the silhouette beside the face seen (the lit rim
+    band) takes the level the image has there (:func:`rim_band`), not the face's.
+    Near edge-on (no mid-plane fitted) and where the model's edge is not found: None. The
+    model's outline is the half-level one:
     the measure stage does not use it on an outline found below a capped threshold or grown
     over the rim band (:func:`coinvision.measure.frame._measure`), whose pixels the model's
     do not match.
@@ -158,7 +161,8 @@ def _rim_edge_model(roi: np.ndarray, base: np.ndarray, current: np.ndarray, dark
     out = float(_median(bg.astype(np.float64)))
     if abs(out - dark) < cfg.min_contrast:
         return None
-    sim = model_image(cov, dark, out)
+    band = rim_band(roi, mid, half, cov, dark, out) if cfg.edge_model_rim_band else None
+    sim = model_image(cov, dark, out, band=band)
     level = 0.5 * (out + dark)
     pix = largest_outline((sim < level if out > dark else sim > level).view(np.uint8))
     if pix is None:
@@ -168,6 +172,82 @@ def _rim_edge_model(roi: np.ndarray, base: np.ndarray, current: np.ndarray, dark
         return None
     err = mid.signed_distance(midplane_points(model, mid, k2) if k2 > 0 else model)
     return moved_by_model(base, model, err, e)
+
+
+def rim_band(roi: np.ndarray, mid: Ellipse, half: float, coverage: np.ndarray,
+             dark: float, outside: float, *, min_pixels: int = 8, grow_px: float = 0.25,
+             shifts: tuple[float, ...] = tuple(0.1 * k for k in range(-2, 9))
+             ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The lit rim band of a thick coin's silhouette, read from the image: (the face's pixel
+    coverage, the band's level per pixel) for
+    :func:`~coinvision.measure.subpixel.model_image`'s ``band``, or None where the band is
+    too narrow to read (fewer than ``min_pixels`` pixels at least a quarter band).
+
+    The silhouette (``coverage``: the mid-plane ellipse ``mid`` swept ±``half`` px along its
+    minor axis m̂) is the face seen — ``mid`` moved by s·``half``·m̂, s = ±1 — and beside it
+    the cylindrical rim, a crescent up to 2·``half`` px wide. Its grey follows the light's
+    angle to the rim's normal, modelled as B(φ) = b₀ + b₁ cos φ + b₂ sin φ in the ellipse's
+    parametric angle φ. ``mid`` is fitted to the biased edge (the bias this band makes: the
+    edge sits inside the outline on the band's side), so the band's outer edge is let move
+    out by δ (``shifts``, px; linearised, the coverage's change for ``grow_px``): for each s
+    and δ a pixel is, in the model, outside·(1 − c_δ) + B·(c_δ − c_s) + dark·c_s (c_s the
+    face's coverage); B is fitted by least squares and the (s, δ) with the smallest squared
+    residual over the pixels either hypothesis' band touches is taken. B is clipped to
+    [min(dark, outside), the brightest pixel there]. The model image keeps ``mid``'s
+    geometry (it must reproduce the measurement's own error there); only B is read."""
+    mu, mv = -math.sin(mid.theta), math.cos(mid.theta)
+
+    def moved(d: float, grow: float) -> Ellipse:   # centre moved d along m̂, b grown
+        return Ellipse(mid.cx + d * mu, mid.cy + d * mv, mid.a, mid.b + grow, mid.theta)
+
+    signs = (1.0, -1.0)
+    faces = [silhouette_coverage(moved(sg * half, 0.0), 0.0, roi.shape) for sg in signs]
+    # the band of face s is on the side −s·m̂: that side's edges (the outline's and the
+    # face's) moved out by grow_px (the centre by half that toward it, b grown by half)
+    g2 = 0.5 * grow_px
+    d_sil = [(silhouette_coverage(moved(-sg * g2, g2), half, roi.shape) - coverage)
+             / grow_px for sg in signs]
+    d_face = [(silhouette_coverage(moved(sg * (half - g2), g2), 0.0, roi.shape) - f)
+              / grow_px for sg, f in zip(signs, faces)]
+    w = [coverage - f for f in faces]
+    if min(int(np.count_nonzero(wk >= 0.25)) for wk in w) < min_pixels:
+        return None
+    vv, uu = np.nonzero((w[0] >= 0.05) | (w[1] >= 0.05) | (np.abs(d_sil[0]) > 0.05)
+                        | (np.abs(d_sil[1]) > 0.05))
+    c, s = math.cos(mid.theta), math.sin(mid.theta)
+
+    def angle(du: np.ndarray, dv: np.ndarray) -> np.ndarray:
+        return np.arctan2((-s * du + c * dv) / max(mid.b, 1e-6), (c * du + s * dv) / mid.a)
+
+    phi = angle(uu - mid.cx, vv - mid.cy)
+    cos_phi, sin_phi = np.cos(phi), np.sin(phi)
+    grey = roi[vv, uu].astype(np.float64)
+    cov = coverage[vv, uu]
+    d = np.asarray(shifts, dtype=np.float64)[:, None]
+    best: tuple[float, int, np.ndarray] | None = None
+    for k in range(2):   # every δ at once: (shifts, pixels)
+        f0, dc, df = faces[k][vv, uu], d_sil[k][vv, uu], d_face[k][vv, uu]
+        cd = np.clip(cov + d * dc, 0.0, 1.0)
+        cs = np.clip(f0 + d * df, 0.0, cd)
+        wk = cd - cs
+        y = grey - outside * (1.0 - cd) - dark * cs
+        basis = np.stack([wk, wk * cos_phi, wk * sin_phi], axis=1)       # (S, 3, n)
+        gram = basis @ basis.transpose(0, 2, 1)
+        gram += 1e-9 * np.eye(3)          # a δ whose band is empty: no singular solve
+        coef = np.linalg.solve(gram, basis @ y[:, :, None])              # (S, 3, 1)
+        ss = np.sum((y - (coef.transpose(0, 2, 1) @ basis)[:, 0]) ** 2, axis=1)
+        j = int(np.argmin(ss))
+        if best is None or ss[j] < best[0]:
+            best = (float(ss[j]), k, coef[j, :, 0])
+    assert best is not None
+    _, k, coef = best
+    level = np.full(roi.shape, float(dark))   # only where the silhouette is does it count
+    inside = coverage > 0.0
+    v_in, u_in = np.nonzero(inside)
+    phi_in = angle(u_in - mid.cx, v_in - mid.cy)
+    level[inside] = np.clip(coef[0] + coef[1] * np.cos(phi_in) + coef[2] * np.sin(phi_in),
+                            min(float(dark), float(outside)), float(grey.max()))
+    return faces[k], level
 
 
 def largest_outline(mask: np.ndarray) -> np.ndarray | None:

@@ -547,13 +547,25 @@ def model_shifts(points: np.ndarray, model_points: np.ndarray, model_errors: np.
     return out
 
 
-def model_image(coverage: np.ndarray, inside: float, outside: float) -> np.ndarray:
+def model_image(coverage: np.ndarray, inside: float, outside: float, *,
+                band: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """The grey image (float32) of a region of pixel ``coverage`` at level ``inside`` on
     ``outside``, rounded to 1/4096 of a grey level: exactly representable in float32, so
     that the compiled coverage and its plain-Python run (which may differ in the last bit
-    of a transcendental function) give the same image."""
-    g = np.multiply(coverage, inside - outside)     # outside + (inside − outside)·coverage,
-    g += outside                                    # in place
+    of a transcendental function) give the same image.
+
+    ``band`` = (``face``, ``level``): the region is a coin's silhouette of which only the
+    part of pixel coverage ``face`` (≤ ``coverage``) is at ``inside``; the rest (the lit rim
+    band beside the face) is at ``level`` (an image of the same shape, or a scalar): the
+    image is outside + (level − outside)·coverage + (inside − level)·face."""
+    if band is not None:
+        face, level = band
+        g = np.multiply(coverage, np.subtract(level, outside))
+        g += outside
+        g += np.multiply(face, np.subtract(inside, level))
+    else:
+        g = np.multiply(coverage, inside - outside)     # outside + (inside − outside)·coverage,
+        g += outside                                    # in place
     g *= 4096.0
     np.round(g, out=g)
     g /= 4096.0
