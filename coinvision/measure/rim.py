@@ -17,6 +17,7 @@ from coinvision.jit import kernel
 from coinvision.measure import _fit
 from coinvision.measure.config import MeasureConfig
 from coinvision.measure.subpixel import (
+    _rim_band_fit,
     edge_pass,
     ellipse_normals,
     ellipse_residuals,
@@ -200,54 +201,25 @@ def rim_band(roi: np.ndarray, mid: Ellipse, half: float, coverage: np.ndarray,
     def moved(d: float, grow: float) -> Ellipse:   # centre moved d along m̂, b grown
         return Ellipse(mid.cx + d * mu, mid.cy + d * mv, mid.a, mid.b + grow, mid.theta)
 
-    signs = (1.0, -1.0)
-    faces = [silhouette_coverage(moved(sg * half, 0.0), 0.0, roi.shape) for sg in signs]
-    # the band of face s is on the side −s·m̂: that side's edges (the outline's and the
-    # face's) moved out by grow_px (the centre by half that toward it, b grown by half)
+    # the faces s = ±1; the band of face s is on the side −s·m̂: that side's edges (the
+    # outline's and the face's) moved out by grow_px (the centre by half that toward it, b
+    # grown by half)
     g2 = 0.5 * grow_px
-    d_sil = [(silhouette_coverage(moved(-sg * g2, g2), half, roi.shape) - coverage)
-             / grow_px for sg in signs]
-    d_face = [(silhouette_coverage(moved(sg * (half - g2), g2), 0.0, roi.shape) - f)
-              / grow_px for sg, f in zip(signs, faces)]
-    w = [coverage - f for f in faces]
-    if min(int(np.count_nonzero(wk >= 0.25)) for wk in w) < min_pixels:
-        return None
-    vv, uu = np.nonzero((w[0] >= 0.05) | (w[1] >= 0.05) | (np.abs(d_sil[0]) > 0.05)
-                        | (np.abs(d_sil[1]) > 0.05))
-    c, s = math.cos(mid.theta), math.sin(mid.theta)
-
-    def angle(du: np.ndarray, dv: np.ndarray) -> np.ndarray:
-        return np.arctan2((-s * du + c * dv) / max(mid.b, 1e-6), (c * du + s * dv) / mid.a)
-
-    phi = angle(uu - mid.cx, vv - mid.cy)
-    cos_phi, sin_phi = np.cos(phi), np.sin(phi)
-    grey = roi[vv, uu].astype(np.float64)
-    cov = coverage[vv, uu]
-    d = np.asarray(shifts, dtype=np.float64)[:, None]
-    best: tuple[float, int, np.ndarray] | None = None
-    for k in range(2):   # every δ at once: (shifts, pixels)
-        f0, dc, df = faces[k][vv, uu], d_sil[k][vv, uu], d_face[k][vv, uu]
-        cd = np.clip(cov + d * dc, 0.0, 1.0)
-        cs = np.clip(f0 + d * df, 0.0, cd)
-        wk = cd - cs
-        y = grey - outside * (1.0 - cd) - dark * cs
-        basis = np.stack([wk, wk * cos_phi, wk * sin_phi], axis=1)       # (S, 3, n)
-        gram = basis @ basis.transpose(0, 2, 1)
-        gram += 1e-9 * np.eye(3)          # a δ whose band is empty: no singular solve
-        coef = np.linalg.solve(gram, basis @ y[:, :, None])              # (S, 3, 1)
-        ss = np.sum((y - (coef.transpose(0, 2, 1) @ basis)[:, 0]) ** 2, axis=1)
-        j = int(np.argmin(ss))
-        if best is None or ss[j] < best[0]:
-            best = (float(ss[j]), k, coef[j, :, 0])
-    assert best is not None
-    _, k, coef = best
-    level = np.full(roi.shape, float(dark))   # only where the silhouette is does it count
-    inside = coverage > 0.0
-    v_in, u_in = np.nonzero(inside)
-    phi_in = angle(u_in - mid.cx, v_in - mid.cy)
-    level[inside] = np.clip(coef[0] + coef[1] * np.cos(phi_in) + coef[2] * np.sin(phi_in),
-                            min(float(dark), float(outside)), float(grey.max()))
-    return faces[k], level
+    regions = [(moved(sg * half, 0.0), 0.0) for sg in (1.0, -1.0)]
+    regions += [(moved(-sg * g2, g2), half) for sg in (1.0, -1.0)]
+    regions += [(moved(sg * (half - g2), g2), 0.0) for sg in (1.0, -1.0)]
+    ells = np.array([(e.cx, e.cy, e.a, max(float(e.b), 1e-6), e.theta, max(float(hf), 0.0))
+                     for e, hf in regions])
+    frame = np.array([mid.cx, mid.cy, mid.a, max(mid.b, 1e-6), math.cos(mid.theta),
+                      math.sin(mid.theta)])
+    faces = np.empty((2, *coverage.shape))
+    level = np.empty(coverage.shape)
+    coef = np.empty(3)
+    k = _rim_band_fit(np.ascontiguousarray(roi, dtype=np.float64),
+                      np.ascontiguousarray(coverage, dtype=np.float64), ells, frame,
+                      float(dark), float(outside), float(grow_px),
+                      np.asarray(shifts, dtype=np.float64), int(min_pixels), faces, level, coef)
+    return None if k < 0 else (faces[k], level)
 
 
 def largest_outline(mask: np.ndarray) -> np.ndarray | None:

@@ -477,27 +477,196 @@ def _silhouette_coverage(cx: float, cy: float, a: float, b: float, theta: float,
             if r - reach >= 1.0:
                 out[v, u] = 0.0
                 continue
-            for k in range(4):
-                du, dv = u + cu[k] - cx, v + cv[k] - cy
-                px[k], py[k] = c * du + s * dv, -s * du + c * dv
-            area = 0.0
-            m = _clip(px, py, 4, 0.0, -1.0, -half, qx, qy)          # y ≥ half
-            if m >= 3:
-                area += _in_half_ellipse(qx, qy, m, a, b, half)
-            m = _clip(px, py, 4, 0.0, 1.0, -half, qx, qy)           # y ≤ −half
-            if m >= 3:
-                area += _in_half_ellipse(qx, qy, m, a, b, -half)
-            if half > 0.0:                                          # |y| < half, |x| ≤ a
-                m = _clip(px, py, 4, 0.0, 1.0, half, qx, qy)
-                m = _clip(qx, qy, m, 0.0, -1.0, half, rx, ry)
-                m = _clip(rx, ry, m, 1.0, 0.0, a, qx, qy)
-                m = _clip(qx, qy, m, -1.0, 0.0, a, rx, ry)
-                poly = 0.0
-                for k in range(m):
-                    k1 = (k + 1) % m
-                    poly += rx[k] * ry[k1] - rx[k1] * ry[k]
-                area += 0.5 * abs(poly)
-            out[v, u] = min(max(area, 0.0), 1.0)
+            out[v, u] = _pixel_area(u, v, cx, cy, a, b, c, s, half, cu, cv, px, py, qx, qy,
+                                    rx, ry)
+
+
+@kernel
+def _pixel_area(u: int, v: int, cx: float, cy: float, a: float, b: float, c: float,
+                s: float, half: float, cu: np.ndarray, cv: np.ndarray, px: np.ndarray,
+                py: np.ndarray, qx: np.ndarray, qy: np.ndarray, rx: np.ndarray,
+                ry: np.ndarray) -> float:
+    """The exact fraction of pixel (u, v) inside :func:`_silhouette_coverage`'s region (c,
+    s: cos θ, sin θ; cu, cv the pixel's corner offsets; px … ry scratch arrays of 4, 4, 8,
+    8, 8, 8), for a pixel its level-function test leaves undecided."""
+    for k in range(4):
+        du, dv = u + cu[k] - cx, v + cv[k] - cy
+        px[k], py[k] = c * du + s * dv, -s * du + c * dv
+    area = 0.0
+    m = _clip(px, py, 4, 0.0, -1.0, -half, qx, qy)          # y ≥ half
+    if m >= 3:
+        area += _in_half_ellipse(qx, qy, m, a, b, half)
+    m = _clip(px, py, 4, 0.0, 1.0, -half, qx, qy)           # y ≤ −half
+    if m >= 3:
+        area += _in_half_ellipse(qx, qy, m, a, b, -half)
+    if half > 0.0:                                          # |y| < half, |x| ≤ a
+        m = _clip(px, py, 4, 0.0, 1.0, half, qx, qy)
+        m = _clip(qx, qy, m, 0.0, -1.0, half, rx, ry)
+        m = _clip(rx, ry, m, 1.0, 0.0, a, qx, qy)
+        m = _clip(qx, qy, m, -1.0, 0.0, a, rx, ry)
+        poly = 0.0
+        for k in range(m):
+            k1 = (k + 1) % m
+            poly += rx[k] * ry[k1] - rx[k1] * ry[k]
+        area += 0.5 * abs(poly)
+    return min(max(area, 0.0), 1.0)
+
+
+@kernel
+def _rim_band_fit(roi: np.ndarray, coverage: np.ndarray, ells: np.ndarray,
+                  frame: np.ndarray, dark: float, outside: float, grow: float,
+                  shifts: np.ndarray, min_pixels: int, faces: np.ndarray, level: np.ndarray,
+                  coef: np.ndarray) -> int:
+    """The lit rim band's fit (:func:`coinvision.measure.rim.rim_band`) in one pass over
+    the pixels: returns the side k (0: s = +1, 1: s = −1) of least residual, or −1 where a
+    side's band has fewer than ``min_pixels`` pixels of at least a quarter band.
+
+    ``roi`` float64. ``ells`` (6, 9): rows the faces s = ±1, the silhouettes grown on each
+    band's side, the faces grown there; columns cx, cy, a, b, θ, half (as
+    :func:`silhouette_coverage` passes them). ``frame``: the
+    mid-plane ellipse's cx, cy, a, max(b, 10⁻⁶), cos θ, sin θ (for the parametric angle
+    φ). Coverages (the values :func:`_silhouette_coverage` gives, its test and
+    :func:`_pixel_area`) are
+    computed only where the silhouette or a grown one covers a pixel, the grown faces only
+    on the fitted pixels (either side's band ≥ 0.05, or a grown silhouette's change over
+    ``grow`` > 0.05). Writes ``faces`` (2, h, w: the two faces' coverages, 0 where no
+    silhouette is), ``coef`` (b₀, b₁, b₂ of the side taken) and ``level`` (B(φ) clipped to
+    [min(dark, outside), the brightest fitted pixel] where ``coverage`` > 0, else
+    ``dark``). Per side and shift δ the least squares' normal equations (+ 10⁻⁹·I) are
+    solved by elimination with partial pivoting, and the squared residual summed."""
+    h, w = coverage.shape
+    cu = np.array([-0.5, 0.5, 0.5, -0.5])
+    cv = np.array([-0.5, -0.5, 0.5, 0.5])
+    px, py = np.empty(4), np.empty(4)
+    qx, qy = np.empty(8), np.empty(8)
+    rx, ry = np.empty(8), np.empty(8)
+    cs, sn, reach = np.empty(6), np.empty(6), np.empty(6)
+    for e in range(6):
+        cs[e], sn[e] = math.cos(ells[e, 4]), math.sin(ells[e, 4])
+        reach[e] = 0.7072 / ells[e, 3]
+    order = np.array([2, 3, 0, 1, 4, 5])   # grown silhouettes, faces, grown faces
+    val = np.empty(6)
+    # per fitted pixel: grey, coverage, cos φ, sin φ, then per side: face, d_sil, d_face
+    data = np.empty((10, h * w))
+    counts = np.zeros(2, np.int64)
+    n = 0
+    top = -np.inf
+    faces[:, :, :] = 0.0
+    for v in range(h):
+        for u in range(w):
+            cov = coverage[v, u]
+            fitted = False
+            for t in range(6):
+                if t == 2:        # no silhouette here: neither fitted nor counted
+                    if cov == 0.0 and val[2] == 0.0 and val[3] == 0.0:
+                        break
+                if t == 4:
+                    faces[0, v, u], faces[1, v, u] = val[0], val[1]
+                    w0, w1 = cov - val[0], cov - val[1]
+                    if w0 >= 0.25:
+                        counts[0] += 1
+                    if w1 >= 0.25:
+                        counts[1] += 1
+                    fitted = (w0 >= 0.05 or w1 >= 0.05 or abs(val[2] - cov) / grow > 0.05
+                              or abs(val[3] - cov) / grow > 0.05)
+                    if not fitted:
+                        break
+                e = order[t]
+                cx, cy, a, b, half = ells[e, 0], ells[e, 1], ells[e, 2], ells[e, 3], ells[e, 5]
+                c, s = cs[e], sn[e]
+                du, dv = u - cx, v - cy        # _silhouette_coverage's test, then its area
+                x, y = c * du + s * dv, -s * du + c * dv
+                yy = max(abs(y) - half, 0.0)
+                r = math.sqrt((x / a) ** 2 + (yy / b) ** 2)
+                if r + reach[e] <= 1.0:
+                    val[e] = 1.0
+                elif r - reach[e] >= 1.0:
+                    val[e] = 0.0
+                else:
+                    val[e] = _pixel_area(u, v, cx, cy, a, b, c, s, half, cu, cv, px, py, qx,
+                                         qy, rx, ry)
+            if not fitted:
+                continue
+            grey = roi[v, u]
+            top = max(top, grey)
+            du, dv = u - frame[0], v - frame[1]
+            phi = math.atan2((-frame[5] * du + frame[4] * dv) / frame[3],
+                             (frame[4] * du + frame[5] * dv) / frame[2])
+            data[0, n], data[1, n] = grey, cov
+            data[2, n], data[3, n] = math.cos(phi), math.sin(phi)
+            data[4, n], data[5, n] = val[0], (val[2] - cov) / grow
+            data[6, n] = (val[4] - val[0]) / grow
+            data[7, n], data[8, n] = val[1], (val[3] - cov) / grow
+            data[9, n] = (val[5] - val[1]) / grow
+            n += 1
+    if min(counts[0], counts[1]) < min_pixels:
+        return -1
+    g = np.empty((3, 4))
+    x = np.empty(3)
+    best, best_k = np.inf, 0
+    for k in range(2):
+        r0 = 4 + 3 * k
+        for j in range(shifts.shape[0]):
+            d = shifts[j]
+            g[:, :] = 0.0
+            for i in range(n):
+                cd = min(max(data[1, i] + d * data[r0 + 1, i], 0.0), 1.0)
+                cf = min(max(data[r0, i] + d * data[r0 + 2, i], 0.0), cd)
+                wk = cd - cf
+                y = data[0, i] - outside * (1.0 - cd) - dark * cf
+                b0, b1, b2 = wk, wk * data[2, i], wk * data[3, i]
+                g[0, 0] += b0 * b0
+                g[0, 1] += b0 * b1
+                g[0, 2] += b0 * b2
+                g[1, 1] += b1 * b1
+                g[1, 2] += b1 * b2
+                g[2, 2] += b2 * b2
+                g[0, 3] += b0 * y
+                g[1, 3] += b1 * y
+                g[2, 3] += b2 * y
+            g[1, 0], g[2, 0], g[2, 1] = g[0, 1], g[0, 2], g[1, 2]
+            for q in range(3):      # a δ whose band is empty: no singular solve
+                g[q, q] += 1e-9
+            for q in range(3):      # elimination, partial pivoting
+                p = q
+                for t in range(q + 1, 3):
+                    if abs(g[t, q]) > abs(g[p, q]):
+                        p = t
+                if p != q:
+                    for t in range(4):
+                        g[q, t], g[p, t] = g[p, t], g[q, t]
+                for t in range(q + 1, 3):
+                    f = g[t, q] / g[q, q]
+                    for z in range(q, 4):
+                        g[t, z] -= f * g[q, z]
+            for q in range(2, -1, -1):
+                acc = g[q, 3]
+                for t in range(q + 1, 3):
+                    acc -= g[q, t] * x[t]
+                x[q] = acc / g[q, q]
+            ss = 0.0
+            for i in range(n):
+                cd = min(max(data[1, i] + d * data[r0 + 1, i], 0.0), 1.0)
+                cf = min(max(data[r0, i] + d * data[r0 + 2, i], 0.0), cd)
+                wk = cd - cf
+                y = data[0, i] - outside * (1.0 - cd) - dark * cf
+                e = y - (x[0] * wk + x[1] * (wk * data[2, i]) + x[2] * (wk * data[3, i]))
+                ss += e * e
+            if ss < best:
+                best, best_k = ss, k
+                coef[0], coef[1], coef[2] = x[0], x[1], x[2]
+    lo = min(dark, outside)
+    for v in range(h):
+        for u in range(w):
+            if not coverage[v, u] > 0.0:
+                level[v, u] = dark
+                continue
+            du, dv = u - frame[0], v - frame[1]
+            phi = math.atan2((-frame[5] * du + frame[4] * dv) / frame[3],
+                             (frame[4] * du + frame[5] * dv) / frame[2])
+            b = coef[0] + coef[1] * math.cos(phi) + coef[2] * math.sin(phi)
+            level[v, u] = min(max(b, lo), top)
+    return best_k
 
 
 def silhouette_coverage(ellipse: Ellipse, half: float, shape: tuple[int, int]) -> np.ndarray:
