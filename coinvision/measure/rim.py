@@ -208,6 +208,7 @@ def rim_band(roi: np.ndarray, mid: Ellipse, half: float, coverage: np.ndarray,
     regions = [(moved(sg * half, 0.0), 0.0) for sg in (1.0, -1.0)]
     regions += [(moved(-sg * g2, g2), half) for sg in (1.0, -1.0)]
     regions += [(moved(sg * (half - g2), g2), 0.0) for sg in (1.0, -1.0)]
+    regions.append((mid, half))      # the silhouette itself (its pixels' box)
     ells = np.array([(e.cx, e.cy, e.a, max(float(e.b), 1e-6), e.theta, max(float(hf), 0.0))
                      for e, hf in regions])
     frame = np.array([mid.cx, mid.cy, mid.a, max(mid.b, 1e-6), math.cos(mid.theta),

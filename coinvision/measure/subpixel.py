@@ -481,7 +481,7 @@ def _silhouette_coverage(cx: float, cy: float, a: float, b: float, theta: float,
                                     rx, ry)
 
 
-@kernel
+@kernel(inline="always")
 def _pixel_area(u: int, v: int, cx: float, cy: float, a: float, b: float, c: float,
                 s: float, half: float, cu: np.ndarray, cv: np.ndarray, px: np.ndarray,
                 py: np.ndarray, qx: np.ndarray, qy: np.ndarray, rx: np.ndarray,
@@ -513,6 +513,20 @@ def _pixel_area(u: int, v: int, cx: float, cy: float, a: float, b: float, c: flo
 
 
 @kernel
+def _cos_sin_phi(u: int, v: int, frame: np.ndarray) -> tuple[float, float]:
+    """cos φ, sin φ of pixel (u, v)'s parametric angle φ about the ellipse ``frame`` (cx,
+    cy, a, b, cos θ, sin θ): (X, Y)/|(X, Y)| of its point's (X, Y) = (x/a, y/b) in the
+    ellipse's axes ((1, 0) at the centre)."""
+    du, dv = u - frame[0], v - frame[1]
+    xa = (frame[4] * du + frame[5] * dv) / frame[2]
+    yb = (-frame[5] * du + frame[4] * dv) / frame[3]
+    rho = math.sqrt(xa * xa + yb * yb)
+    if rho == 0.0:
+        return 1.0, 0.0
+    return xa / rho, yb / rho
+
+
+@kernel
 def _rim_band_fit(roi: np.ndarray, coverage: np.ndarray, ells: np.ndarray,
                   frame: np.ndarray, dark: float, outside: float, grow: float,
                   shifts: np.ndarray, min_pixels: int, faces: np.ndarray, level: np.ndarray,
@@ -532,8 +546,10 @@ def _rim_band_fit(roi: np.ndarray, coverage: np.ndarray, ells: np.ndarray,
     ``grow`` > 0.05). Writes ``faces`` (2, h, w: the two faces' coverages, 0 where no
     silhouette is), ``coef`` (b₀, b₁, b₂ of the side taken) and ``level`` (B(φ) clipped to
     [min(dark, outside), the brightest fitted pixel] where ``coverage`` > 0, else
-    ``dark``). Per side and shift δ the least squares' normal equations (+ 10⁻⁹·I) are
-    solved by elimination with partial pivoting, and the squared residual summed."""
+    ``dark``). Per side and shift δ the least squares' normal equations (+ ε·I, ε = 10⁻⁹)
+    are accumulated in one pass and solved by elimination with partial pivoting; the
+    squared residual is |y|² − x·Bᵀy − ε|x|². Row 6 of ``ells`` is the silhouette itself:
+    only the box of it and the grown silhouettes is visited."""
     h, w = coverage.shape
     cu = np.array([-0.5, 0.5, 0.5, -0.5])
     cv = np.array([-0.5, -0.5, 0.5, 0.5])
@@ -552,8 +568,21 @@ def _rim_band_fit(roi: np.ndarray, coverage: np.ndarray, ells: np.ndarray,
     n = 0
     top = -np.inf
     faces[:, :, :] = 0.0
-    for v in range(h):
-        for u in range(w):
+    # only pixels within the box of the silhouette (row 6) and the grown ones can be covered
+    # (_silhouette_coverage's box: every pixel beyond it takes 0 by the test below)
+    u0, u1, v0, v1 = w, 0, h, 0
+    for e in (2, 3, 6):
+        a, b, half = ells[e, 2], ells[e, 3], ells[e, 5]
+        c, s = math.cos(ells[e, 4]), math.sin(ells[e, 4])
+        t = 1.0 + 0.7072 / b
+        ru = t * math.sqrt((a * c) ** 2 + (b * s) ** 2) + half * abs(s) + 2.0
+        rv = t * math.sqrt((a * s) ** 2 + (b * c) ** 2) + half * abs(c) + 2.0
+        u0 = min(u0, max(math.floor(ells[e, 0] - ru), 0))
+        u1 = max(u1, min(math.ceil(ells[e, 0] + ru) + 1, w))
+        v0 = min(v0, max(math.floor(ells[e, 1] - rv), 0))
+        v1 = max(v1, min(math.ceil(ells[e, 1] + rv) + 1, h))
+    for v in range(v0, v1):
+        for u in range(u0, u1):
             cov = coverage[v, u]
             fitted = False
             for t in range(6):
@@ -589,11 +618,8 @@ def _rim_band_fit(roi: np.ndarray, coverage: np.ndarray, ells: np.ndarray,
                 continue
             grey = roi[v, u]
             top = max(top, grey)
-            du, dv = u - frame[0], v - frame[1]
-            phi = math.atan2((-frame[5] * du + frame[4] * dv) / frame[3],
-                             (frame[4] * du + frame[5] * dv) / frame[2])
             data[0, n], data[1, n] = grey, cov
-            data[2, n], data[3, n] = math.cos(phi), math.sin(phi)
+            data[2, n], data[3, n] = _cos_sin_phi(u, v, frame)
             data[4, n], data[5, n] = val[0], (val[2] - cov) / grow
             data[6, n] = (val[4] - val[0]) / grow
             data[7, n], data[8, n] = val[1], (val[3] - cov) / grow
@@ -603,12 +629,14 @@ def _rim_band_fit(roi: np.ndarray, coverage: np.ndarray, ells: np.ndarray,
         return -1
     g = np.empty((3, 4))
     x = np.empty(3)
+    eps = 1e-9
     best, best_k = np.inf, 0
     for k in range(2):
         r0 = 4 + 3 * k
         for j in range(shifts.shape[0]):
             d = shifts[j]
             g[:, :] = 0.0
+            yy = 0.0
             for i in range(n):
                 cd = min(max(data[1, i] + d * data[r0 + 1, i], 0.0), 1.0)
                 cf = min(max(data[r0, i] + d * data[r0 + 2, i], 0.0), cd)
@@ -624,9 +652,11 @@ def _rim_band_fit(roi: np.ndarray, coverage: np.ndarray, ells: np.ndarray,
                 g[0, 3] += b0 * y
                 g[1, 3] += b1 * y
                 g[2, 3] += b2 * y
+                yy += y * y
             g[1, 0], g[2, 0], g[2, 1] = g[0, 1], g[0, 2], g[1, 2]
+            rhs0, rhs1, rhs2 = g[0, 3], g[1, 3], g[2, 3]
             for q in range(3):      # a δ whose band is empty: no singular solve
-                g[q, q] += 1e-9
+                g[q, q] += eps
             for q in range(3):      # elimination, partial pivoting
                 p = q
                 for t in range(q + 1, 3):
@@ -644,28 +674,19 @@ def _rim_band_fit(roi: np.ndarray, coverage: np.ndarray, ells: np.ndarray,
                 for t in range(q + 1, 3):
                     acc -= g[q, t] * x[t]
                 x[q] = acc / g[q, q]
-            ss = 0.0
-            for i in range(n):
-                cd = min(max(data[1, i] + d * data[r0 + 1, i], 0.0), 1.0)
-                cf = min(max(data[r0, i] + d * data[r0 + 2, i], 0.0), cd)
-                wk = cd - cf
-                y = data[0, i] - outside * (1.0 - cd) - dark * cf
-                e = y - (x[0] * wk + x[1] * (wk * data[2, i]) + x[2] * (wk * data[3, i]))
-                ss += e * e
+            # the squared residual |y − Bx|² = |y|² − x·Bᵀy − ε|x|² at (BᵀB + εI)x = Bᵀy
+            ss = (yy - (x[0] * rhs0 + x[1] * rhs1 + x[2] * rhs2)
+                  - eps * (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]))
             if ss < best:
                 best, best_k = ss, k
                 coef[0], coef[1], coef[2] = x[0], x[1], x[2]
     lo = min(dark, outside)
-    for v in range(h):
-        for u in range(w):
-            if not coverage[v, u] > 0.0:
-                level[v, u] = dark
-                continue
-            du, dv = u - frame[0], v - frame[1]
-            phi = math.atan2((-frame[5] * du + frame[4] * dv) / frame[3],
-                             (frame[4] * du + frame[5] * dv) / frame[2])
-            b = coef[0] + coef[1] * math.cos(phi) + coef[2] * math.sin(phi)
-            level[v, u] = min(max(b, lo), top)
+    level[:, :] = dark
+    for v in range(v0, v1):
+        for u in range(u0, u1):
+            if coverage[v, u] > 0.0:
+                cp, sp = _cos_sin_phi(u, v, frame)
+                level[v, u] = min(max(coef[0] + coef[1] * cp + coef[2] * sp, lo), top)
     return best_k
 
 
