@@ -13,7 +13,7 @@ are also counted in their callers); with ``--opencv``, the time spent inside Ope
 (the floor of this measurement without any Python, as a ratio to the decode).
 
     python benchmarks/bench_measure.py [--frames N] [--rounds R] [--noise S ...] [--breakdown]
-                                       [--opencv] [--cpu]
+                                       [--opencv] [--cpu] [--no-rim-band]
 """
 
 from __future__ import annotations
@@ -51,6 +51,8 @@ _STAGES = (
     (rim_mod, "_refine_local_inside", "rim sub-pixel pass"),
     (rim_mod, "_refine", "inner sub-pixel pass"),
     (rim_mod, "_midplane_ellipse", "mid-plane iteration"),
+    (rim_mod, "_rim_edge_model", "rim edge model (small coins)"),
+    (rim_mod, "rim_band", "lit rim band (in the edge model)"),
     (inner_mod, "_measure_inner", "inner disk (incl. its pass)"),
     (marker_mod, "_measure_marker", "marker"),
     (rim_mod, "_first_ellipse", "OpenCV algebraic fits"),
@@ -179,6 +181,8 @@ def main() -> None:
     ap.add_argument("--breakdown", action="store_true", help="time the stages too")
     ap.add_argument("--cpu", action="store_true",
                     help="time this process's CPU time instead of wall time (one thread)")
+    ap.add_argument("--no-rim-band", action="store_true",
+                    help="the default config with MeasureConfig.edge_model_rim_band off")
     ap.add_argument("--opencv", action="store_true",
                     help="time the OpenCV calls inside the measurement (its floor)")
     args = ap.parse_args()
@@ -186,7 +190,7 @@ def main() -> None:
         global _clock
         _clock = time.process_time
     cv2.setNumThreads(1)
-    configs = {"default": MeasureConfig(),
+    configs = {"default": MeasureConfig(edge_model_rim_band=not args.no_rim_band),
                "paper2007": MeasureConfig(subpixel=False, fit_method="direct")}
     print(f"{'frame':>9} {'noise':>5} {'config':>10} {'mode':>10} {'decode ms':>10} "
           f"{'dec+meas ms':>12} {'ratio':>6}")

@@ -535,21 +535,20 @@ def _rim_band_fit(roi: np.ndarray, coverage: np.ndarray, ells: np.ndarray,
     the pixels: returns the side k (0: s = +1, 1: s = −1) of least residual, or −1 where a
     side's band has fewer than ``min_pixels`` pixels of at least a quarter band.
 
-    ``roi`` float64. ``ells`` (6, 9): rows the faces s = ±1, the silhouettes grown on each
-    band's side, the faces grown there; columns cx, cy, a, b, θ, half (as
-    :func:`silhouette_coverage` passes them). ``frame``: the
-    mid-plane ellipse's cx, cy, a, max(b, 10⁻⁶), cos θ, sin θ (for the parametric angle
-    φ). Coverages (the values :func:`_silhouette_coverage` gives, its test and
-    :func:`_pixel_area`) are
-    computed only where the silhouette or a grown one covers a pixel, the grown faces only
-    on the fitted pixels (either side's band ≥ 0.05, or a grown silhouette's change over
-    ``grow`` > 0.05). Writes ``faces`` (2, h, w: the two faces' coverages, 0 where no
-    silhouette is), ``coef`` (b₀, b₁, b₂ of the side taken) and ``level`` (B(φ) clipped to
-    [min(dark, outside), the brightest fitted pixel] where ``coverage`` > 0, else
-    ``dark``). Per side and shift δ the least squares' normal equations (+ ε·I, ε = 10⁻⁹)
-    are accumulated in one pass and solved by elimination with partial pivoting; the
-    squared residual is |y|² − x·Bᵀy − ε|x|². Row 6 of ``ells`` is the silhouette itself:
-    only the box of it and the grown silhouettes is visited."""
+    ``roi`` float64. ``ells`` (7, 6): rows the faces s = ±1, the silhouettes grown on each
+    band's side, the faces grown there, the silhouette itself; columns cx, cy, a, b, θ,
+    half (as :func:`silhouette_coverage` passes them). ``frame``: the mid-plane ellipse's
+    cx, cy, a, max(b, 10⁻⁶), cos θ, sin θ (for the parametric angle φ). Only the box of the
+    silhouette and the grown ones (:func:`_silhouette_coverage`'s) is visited. Coverages
+    take the values :func:`_silhouette_coverage` gives (its test, then
+    :func:`_pixel_area`), but only where the silhouette or a grown one covers a pixel, the
+    grown faces only on the fitted pixels (either side's band ≥ 0.05, or a grown
+    silhouette's change over ``grow`` > 0.05). Writes ``faces`` (2, h, w: the two faces'
+    coverages, 0 where no silhouette is), ``coef`` (b₀, b₁, b₂ of the side taken) and
+    ``level`` (B(φ) clipped to [min(dark, outside), the brightest fitted pixel] where
+    ``coverage`` > 0, else ``dark``). Per side and shift δ the least squares' normal
+    equations (+ ε·I, ε = 10⁻⁹) are accumulated in one pass and solved by elimination with
+    partial pivoting; the squared residual is |y|² − x·Bᵀy − ε|x|²."""
     h, w = coverage.shape
     cu = np.array([-0.5, 0.5, 0.5, -0.5])
     cv = np.array([-0.5, -0.5, 0.5, 0.5])
