@@ -22,6 +22,7 @@ from coinvision.camera.decide import (
     calibration_with_camera,
     decide_camera,
     refine_focal_length,
+    refine_moved,
 )
 from coinvision.camera.lens import RollingShutter, intrinsics_from_meta
 from coinvision.camera.shutter import (
@@ -364,13 +365,18 @@ def _analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | Non
         estimate = run(camera)
         if camera.model == "pinhole" and camera.source == "estimated" and cam_cfg.refine:
             fns = normals_for_toss(measurements, toss.meta, config=normals_cfg.under_pinhole())
-            refined = refine_focal_length(
-                measurements, fns, estimate.frames, estimate.chosen_index, estimate.used,
-                estimate.normals, camera, toss.meta,
-                motion_residuals=precession_residuals, config=cam_cfg)
-            if refined is not camera:
+            for _ in range(cam_cfg.refine_passes):   # again while f moved beyond its error
+                refined = refine_focal_length(
+                    measurements, fns, estimate.frames, estimate.chosen_index, estimate.used,
+                    estimate.normals, camera, toss.meta,
+                    motion_residuals=precession_residuals, config=cam_cfg)
+                if refined is camera:
+                    break
+                again = refine_moved(camera, refined)
                 camera = refined
                 estimate = run(camera)
+                if not again:
+                    break
         warnings_est = list(estimate.warnings)
     except AnalysisError as exc:
         error = str(exc)
@@ -389,6 +395,24 @@ def _analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | Non
 
 #: The columns of frames.csv, in order: the measurement columns, then the normals'.
 FRAMES_COLUMNS: tuple[str, ...] = (*MEASURE_COLUMNS, "measured", "nx", "ny", "nz", "candidate")
+
+
+def face_labels(analysis: TossAnalysis) -> str | None:
+    """summary.json's ``face_labels``: ``"known"`` when a face cue told heads from tails,
+    ``"unknown"`` when none did (the sign resolution's ``unresolved`` has a ``face:`` entry:
+    e.g. both faces painted and the heads-only marker seen in too few frames), None without
+    an estimate.
+
+    With ``"unknown"`` the labelling is an assumption (the painted face seen was taken as
+    heads): ``psi`` may be π − ψ (``psi_folded`` is not affected), frames.csv's
+    ``nx``, ``ny``, ``nz`` are the normal of the face taken as heads (N or −N) and its
+    ``heads_visible`` is left empty (docs/frames-csv.md).
+    """
+    est = analysis.estimate
+    if est is None:
+        return None
+    unresolved = (est.sign_resolution or {}).get("unresolved", ())
+    return "unknown" if any(str(u).startswith("face:") for u in unresolved) else "known"
 
 
 def _chosen_normals(analysis: TossAnalysis, frames: list[int]
@@ -422,13 +446,17 @@ def frames_rows(analysis: TossAnalysis) -> list[dict[str, Any]]:
     ``candidate`` (its Lemma-1 candidate index 0–3, rows (σ₁, σ₂) = (+,+), (−,+), (+,−),
     (−,−); −1 where none) and ``measured`` (the measurement's own ``used``: rim fitted, no
     rejecting flag). ``used`` is then True only for frames whose normal entered the ψ
-    estimates.
+    estimates. Where no face cue told heads from tails (:func:`face_labels` ``"unknown"``)
+    ``heads_visible`` is empty in every row.
     """
     rows = measurement_rows(analysis.measurements,
                             coin_thickness_ratio=analysis.toss.meta.coin.thickness_ratio)
     nxyz, cand, used = _chosen_normals(analysis, [int(r["frame"]) for r in rows])
     normals = nxyz.tolist()
+    unknown = face_labels(analysis) == "unknown"
     for i, row in enumerate(rows):
+        if unknown:   # no face cue: the disk (or a marker seen too rarely) is no label
+            row["heads_visible"] = None
         row["measured"] = row["used"]
         row["used"] = bool(used[i])
         row["nx"], row["ny"], row["nz"] = normals[i]
@@ -496,6 +524,7 @@ def summary_dict(analysis: TossAnalysis) -> dict[str, Any]:
     s["segmentation"] = (analysis.segmentation.to_dict()
                          if analysis.segmentation is not None else None)
     s.setdefault("sign_resolution", None)
+    s["face_labels"] = face_labels(analysis)
     s["warnings"] = list(dict.fromkeys(analysis.warnings))
     s["pipeline"] = analysis.pipeline.to_dict()
     s["version"] = __version__

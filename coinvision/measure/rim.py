@@ -18,6 +18,7 @@ from coinvision.jit import kernel
 from coinvision.measure import _fit
 from coinvision.measure.config import MeasureConfig
 from coinvision.measure.subpixel import (
+    _rim_band_fit,
     edge_pass,
     ellipse_normals,
     ellipse_residuals,
@@ -137,8 +138,11 @@ def _rim_edge_model(roi: np.ndarray, base: np.ndarray, current: np.ndarray, dark
     (:func:`_refine_local_inside`), and each model point's signed distance from the model
     (after :func:`midplane_points`, the distance the mid-plane fit minimises) is its error.
     Each of ``base`` is moved back along the silhouette's normal by the error of the
-    nearest model point (none within 1 px: no move). Near edge-on (no mid-plane fitted)
-    and where the model's edge is not found: None. The model's outline is the half-level one:
+    nearest model point (none within 1 px: no move). With
+    ``MeasureConfig.edge_model_rim_band`` the silhouette beside the face seen (the lit rim
+    band) takes the level the image has there (:func:`rim_band`), not the face's.
+    Near edge-on (no mid-plane fitted) and where the model's edge is not found: None. The
+    model's outline is the half-level one:
     the measure stage does not use it on an outline found below a capped threshold or grown
     over the rim band (:func:`coinvision.measure.frame._measure`), whose pixels the model's
     do not match.
@@ -159,7 +163,8 @@ def _rim_edge_model(roi: np.ndarray, base: np.ndarray, current: np.ndarray, dark
     out = float(_median(bg.astype(np.float64)))
     if abs(out - dark) < cfg.min_contrast:
         return None
-    sim = model_image(cov, dark, out)
+    band = rim_band(roi, mid, half, cov, dark, out) if cfg.edge_model_rim_band else None
+    sim = model_image(cov, dark, out, band=band)
     level = 0.5 * (out + dark)
     pix = largest_outline((sim < level if out > dark else sim > level).view(np.uint8))
     if pix is None:
@@ -169,6 +174,54 @@ def _rim_edge_model(roi: np.ndarray, base: np.ndarray, current: np.ndarray, dark
         return None
     err = mid.signed_distance(midplane_points(model, mid, k2) if k2 > 0 else model)
     return moved_by_model(base, model, err, e)
+
+
+def rim_band(roi: np.ndarray, mid: Ellipse, half: float, coverage: np.ndarray,
+             dark: float, outside: float, *, min_pixels: int = 8, grow_px: float = 0.25,
+             shifts: tuple[float, ...] = tuple(0.1 * k for k in range(-2, 9))
+             ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The lit rim band of a thick coin's silhouette, read from the image: (the face's pixel
+    coverage, the band's level per pixel) for
+    :func:`~coinvision.measure.subpixel.model_image`'s ``band``, or None where the band is
+    too narrow to read (fewer than ``min_pixels`` pixels at least a quarter band).
+
+    The silhouette (``coverage``: the mid-plane ellipse ``mid`` swept ±``half`` px along its
+    minor axis m̂) is the face seen — ``mid`` moved by s·``half``·m̂, s = ±1 — and beside it
+    the cylindrical rim, a crescent up to 2·``half`` px wide. Its grey follows the light's
+    angle to the rim's normal, modelled as B(φ) = b₀ + b₁ cos φ + b₂ sin φ in the ellipse's
+    parametric angle φ. ``mid`` is fitted to the biased edge (the bias this band makes: the
+    edge sits inside the outline on the band's side), so the band's outer edge is let move
+    out by δ (``shifts``, px; linearised, the coverage's change for ``grow_px``): for each s
+    and δ a pixel is, in the model, outside·(1 − c_δ) + B·(c_δ − c_s) + dark·c_s (c_s the
+    face's coverage); B is fitted by least squares and the (s, δ) with the smallest squared
+    residual over the pixels either hypothesis' band touches is taken. B is clipped to
+    [min(dark, outside), the brightest pixel there]. The model image keeps ``mid``'s
+    geometry (it must reproduce the measurement's own error there); only B is read."""
+    mu, mv = -math.sin(mid.theta), math.cos(mid.theta)
+
+    def moved(d: float, grow: float) -> Ellipse:   # centre moved d along m̂, b grown
+        return Ellipse(mid.cx + d * mu, mid.cy + d * mv, mid.a, mid.b + grow, mid.theta)
+
+    # the faces s = ±1; the band of face s is on the side −s·m̂: that side's edges (the
+    # outline's and the face's) moved out by grow_px (the centre by half that toward it, b
+    # grown by half)
+    g2 = 0.5 * grow_px
+    regions = [(moved(sg * half, 0.0), 0.0) for sg in (1.0, -1.0)]
+    regions += [(moved(-sg * g2, g2), half) for sg in (1.0, -1.0)]
+    regions += [(moved(sg * (half - g2), g2), 0.0) for sg in (1.0, -1.0)]
+    regions.append((mid, half))      # the silhouette itself (its pixels' box)
+    ells = np.array([(e.cx, e.cy, e.a, max(float(e.b), 1e-6), e.theta, max(float(hf), 0.0))
+                     for e, hf in regions])
+    frame = np.array([mid.cx, mid.cy, mid.a, max(mid.b, 1e-6), math.cos(mid.theta),
+                      math.sin(mid.theta)])
+    faces = np.empty((2, *coverage.shape))
+    level = np.empty(coverage.shape)
+    coef = np.empty(3)
+    k = _rim_band_fit(np.ascontiguousarray(roi, dtype=np.float64),
+                      np.ascontiguousarray(coverage, dtype=np.float64), ells, frame,
+                      float(dark), float(outside), float(grow_px),
+                      np.asarray(shifts, dtype=np.float64), int(min_pixels), faces, level, coef)
+    return None if k < 0 else (faces[k], level)
 
 
 def largest_outline(mask: np.ndarray) -> np.ndarray | None:

@@ -477,27 +477,216 @@ def _silhouette_coverage(cx: float, cy: float, a: float, b: float, theta: float,
             if r - reach >= 1.0:
                 out[v, u] = 0.0
                 continue
-            for k in range(4):
-                du, dv = u + cu[k] - cx, v + cv[k] - cy
-                px[k], py[k] = c * du + s * dv, -s * du + c * dv
-            area = 0.0
-            m = _clip(px, py, 4, 0.0, -1.0, -half, qx, qy)          # y ≥ half
-            if m >= 3:
-                area += _in_half_ellipse(qx, qy, m, a, b, half)
-            m = _clip(px, py, 4, 0.0, 1.0, -half, qx, qy)           # y ≤ −half
-            if m >= 3:
-                area += _in_half_ellipse(qx, qy, m, a, b, -half)
-            if half > 0.0:                                          # |y| < half, |x| ≤ a
-                m = _clip(px, py, 4, 0.0, 1.0, half, qx, qy)
-                m = _clip(qx, qy, m, 0.0, -1.0, half, rx, ry)
-                m = _clip(rx, ry, m, 1.0, 0.0, a, qx, qy)
-                m = _clip(qx, qy, m, -1.0, 0.0, a, rx, ry)
-                poly = 0.0
-                for k in range(m):
-                    k1 = (k + 1) % m
-                    poly += rx[k] * ry[k1] - rx[k1] * ry[k]
-                area += 0.5 * abs(poly)
-            out[v, u] = min(max(area, 0.0), 1.0)
+            out[v, u] = _pixel_area(u, v, cx, cy, a, b, c, s, half, cu, cv, px, py, qx, qy,
+                                    rx, ry)
+
+
+@kernel(inline="always")
+def _pixel_area(u: int, v: int, cx: float, cy: float, a: float, b: float, c: float,
+                s: float, half: float, cu: np.ndarray, cv: np.ndarray, px: np.ndarray,
+                py: np.ndarray, qx: np.ndarray, qy: np.ndarray, rx: np.ndarray,
+                ry: np.ndarray) -> float:
+    """The exact fraction of pixel (u, v) inside :func:`_silhouette_coverage`'s region (c,
+    s: cos θ, sin θ; cu, cv the pixel's corner offsets; px … ry scratch arrays of 4, 4, 8,
+    8, 8, 8), for a pixel its level-function test leaves undecided."""
+    for k in range(4):
+        du, dv = u + cu[k] - cx, v + cv[k] - cy
+        px[k], py[k] = c * du + s * dv, -s * du + c * dv
+    area = 0.0
+    m = _clip(px, py, 4, 0.0, -1.0, -half, qx, qy)          # y ≥ half
+    if m >= 3:
+        area += _in_half_ellipse(qx, qy, m, a, b, half)
+    m = _clip(px, py, 4, 0.0, 1.0, -half, qx, qy)           # y ≤ −half
+    if m >= 3:
+        area += _in_half_ellipse(qx, qy, m, a, b, -half)
+    if half > 0.0:                                          # |y| < half, |x| ≤ a
+        m = _clip(px, py, 4, 0.0, 1.0, half, qx, qy)
+        m = _clip(qx, qy, m, 0.0, -1.0, half, rx, ry)
+        m = _clip(rx, ry, m, 1.0, 0.0, a, qx, qy)
+        m = _clip(qx, qy, m, -1.0, 0.0, a, rx, ry)
+        poly = 0.0
+        for k in range(m):
+            k1 = (k + 1) % m
+            poly += rx[k] * ry[k1] - rx[k1] * ry[k]
+        area += 0.5 * abs(poly)
+    return min(max(area, 0.0), 1.0)
+
+
+@kernel
+def _cos_sin_phi(u: int, v: int, frame: np.ndarray) -> tuple[float, float]:
+    """cos φ, sin φ of pixel (u, v)'s parametric angle φ about the ellipse ``frame`` (cx,
+    cy, a, b, cos θ, sin θ): (X, Y)/|(X, Y)| of its point's (X, Y) = (x/a, y/b) in the
+    ellipse's axes ((1, 0) at the centre)."""
+    du, dv = u - frame[0], v - frame[1]
+    xa = (frame[4] * du + frame[5] * dv) / frame[2]
+    yb = (-frame[5] * du + frame[4] * dv) / frame[3]
+    rho = math.sqrt(xa * xa + yb * yb)
+    if rho == 0.0:
+        return 1.0, 0.0
+    return xa / rho, yb / rho
+
+
+@kernel
+def _rim_band_fit(roi: np.ndarray, coverage: np.ndarray, ells: np.ndarray,
+                  frame: np.ndarray, dark: float, outside: float, grow: float,
+                  shifts: np.ndarray, min_pixels: int, faces: np.ndarray, level: np.ndarray,
+                  coef: np.ndarray) -> int:
+    """The lit rim band's fit (:func:`coinvision.measure.rim.rim_band`) in one pass over
+    the pixels: returns the side k (0: s = +1, 1: s = −1) of least residual, or −1 where a
+    side's band has fewer than ``min_pixels`` pixels of at least a quarter band.
+
+    ``roi`` float64. ``ells`` (7, 6): rows the faces s = ±1, the silhouettes grown on each
+    band's side, the faces grown there, the silhouette itself; columns cx, cy, a, b, θ,
+    half (as :func:`silhouette_coverage` passes them). ``frame``: the mid-plane ellipse's
+    cx, cy, a, max(b, 10⁻⁶), cos θ, sin θ (for the parametric angle φ). Only the box of the
+    silhouette and the grown ones (:func:`_silhouette_coverage`'s) is visited. Coverages
+    take the values :func:`_silhouette_coverage` gives (its test, then
+    :func:`_pixel_area`), but only where the silhouette or a grown one covers a pixel, the
+    grown faces only on the fitted pixels (either side's band ≥ 0.05, or a grown
+    silhouette's change over ``grow`` > 0.05). Writes ``faces`` (2, h, w: the two faces'
+    coverages, 0 where no silhouette is), ``coef`` (b₀, b₁, b₂ of the side taken) and
+    ``level`` (B(φ) clipped to [min(dark, outside), the brightest fitted pixel] where
+    ``coverage`` > 0, else ``dark``). Per side and shift δ the least squares' normal
+    equations (+ ε·I, ε = 10⁻⁹) are accumulated in one pass and solved by elimination with
+    partial pivoting; the squared residual is |y|² − x·Bᵀy − ε|x|²."""
+    h, w = coverage.shape
+    cu = np.array([-0.5, 0.5, 0.5, -0.5])
+    cv = np.array([-0.5, -0.5, 0.5, 0.5])
+    px, py = np.empty(4), np.empty(4)
+    qx, qy = np.empty(8), np.empty(8)
+    rx, ry = np.empty(8), np.empty(8)
+    cs, sn, reach = np.empty(6), np.empty(6), np.empty(6)
+    for e in range(6):
+        cs[e], sn[e] = math.cos(ells[e, 4]), math.sin(ells[e, 4])
+        reach[e] = 0.7072 / ells[e, 3]
+    order = np.array([2, 3, 0, 1, 4, 5])   # grown silhouettes, faces, grown faces
+    val = np.empty(6)
+    # per fitted pixel: grey, coverage, cos φ, sin φ, then per side: face, d_sil, d_face
+    data = np.empty((10, h * w))
+    counts = np.zeros(2, np.int64)
+    n = 0
+    top = -np.inf
+    faces[:, :, :] = 0.0
+    # only pixels within the box of the silhouette (row 6) and the grown ones can be covered
+    # (_silhouette_coverage's box: every pixel beyond it takes 0 by the test below)
+    u0, u1, v0, v1 = w, 0, h, 0
+    for e in (2, 3, 6):
+        a, b, half = ells[e, 2], ells[e, 3], ells[e, 5]
+        c, s = math.cos(ells[e, 4]), math.sin(ells[e, 4])
+        t = 1.0 + 0.7072 / b
+        ru = t * math.sqrt((a * c) ** 2 + (b * s) ** 2) + half * abs(s) + 2.0
+        rv = t * math.sqrt((a * s) ** 2 + (b * c) ** 2) + half * abs(c) + 2.0
+        u0 = min(u0, max(math.floor(ells[e, 0] - ru), 0))
+        u1 = max(u1, min(math.ceil(ells[e, 0] + ru) + 1, w))
+        v0 = min(v0, max(math.floor(ells[e, 1] - rv), 0))
+        v1 = max(v1, min(math.ceil(ells[e, 1] + rv) + 1, h))
+    for v in range(v0, v1):
+        for u in range(u0, u1):
+            cov = coverage[v, u]
+            fitted = False
+            for t in range(6):
+                if t == 2:        # no silhouette here: neither fitted nor counted
+                    if cov == 0.0 and val[2] == 0.0 and val[3] == 0.0:
+                        break
+                if t == 4:
+                    faces[0, v, u], faces[1, v, u] = val[0], val[1]
+                    w0, w1 = cov - val[0], cov - val[1]
+                    if w0 >= 0.25:
+                        counts[0] += 1
+                    if w1 >= 0.25:
+                        counts[1] += 1
+                    fitted = (w0 >= 0.05 or w1 >= 0.05 or abs(val[2] - cov) / grow > 0.05
+                              or abs(val[3] - cov) / grow > 0.05)
+                    if not fitted:
+                        break
+                e = order[t]
+                cx, cy, a, b, half = ells[e, 0], ells[e, 1], ells[e, 2], ells[e, 3], ells[e, 5]
+                c, s = cs[e], sn[e]
+                du, dv = u - cx, v - cy        # _silhouette_coverage's test, then its area
+                x, y = c * du + s * dv, -s * du + c * dv
+                yy = max(abs(y) - half, 0.0)
+                r = math.sqrt((x / a) ** 2 + (yy / b) ** 2)
+                if r + reach[e] <= 1.0:
+                    val[e] = 1.0
+                elif r - reach[e] >= 1.0:
+                    val[e] = 0.0
+                else:
+                    val[e] = _pixel_area(u, v, cx, cy, a, b, c, s, half, cu, cv, px, py, qx,
+                                         qy, rx, ry)
+            if not fitted:
+                continue
+            grey = roi[v, u]
+            top = max(top, grey)
+            data[0, n], data[1, n] = grey, cov
+            data[2, n], data[3, n] = _cos_sin_phi(u, v, frame)
+            data[4, n], data[5, n] = val[0], (val[2] - cov) / grow
+            data[6, n] = (val[4] - val[0]) / grow
+            data[7, n], data[8, n] = val[1], (val[3] - cov) / grow
+            data[9, n] = (val[5] - val[1]) / grow
+            n += 1
+    if min(counts[0], counts[1]) < min_pixels:
+        return -1
+    g = np.empty((3, 4))
+    x = np.empty(3)
+    eps = 1e-9
+    best, best_k = np.inf, 0
+    for k in range(2):
+        r0 = 4 + 3 * k
+        for j in range(shifts.shape[0]):
+            d = shifts[j]
+            g[:, :] = 0.0
+            yy = 0.0
+            for i in range(n):
+                cd = min(max(data[1, i] + d * data[r0 + 1, i], 0.0), 1.0)
+                cf = min(max(data[r0, i] + d * data[r0 + 2, i], 0.0), cd)
+                wk = cd - cf
+                y = data[0, i] - outside * (1.0 - cd) - dark * cf
+                b0, b1, b2 = wk, wk * data[2, i], wk * data[3, i]
+                g[0, 0] += b0 * b0
+                g[0, 1] += b0 * b1
+                g[0, 2] += b0 * b2
+                g[1, 1] += b1 * b1
+                g[1, 2] += b1 * b2
+                g[2, 2] += b2 * b2
+                g[0, 3] += b0 * y
+                g[1, 3] += b1 * y
+                g[2, 3] += b2 * y
+                yy += y * y
+            g[1, 0], g[2, 0], g[2, 1] = g[0, 1], g[0, 2], g[1, 2]
+            rhs0, rhs1, rhs2 = g[0, 3], g[1, 3], g[2, 3]
+            for q in range(3):      # a δ whose band is empty: no singular solve
+                g[q, q] += eps
+            for q in range(3):      # elimination, partial pivoting
+                p = q
+                for t in range(q + 1, 3):
+                    if abs(g[t, q]) > abs(g[p, q]):
+                        p = t
+                if p != q:
+                    for t in range(4):
+                        g[q, t], g[p, t] = g[p, t], g[q, t]
+                for t in range(q + 1, 3):
+                    f = g[t, q] / g[q, q]
+                    for z in range(q, 4):
+                        g[t, z] -= f * g[q, z]
+            for q in range(2, -1, -1):
+                acc = g[q, 3]
+                for t in range(q + 1, 3):
+                    acc -= g[q, t] * x[t]
+                x[q] = acc / g[q, q]
+            # the squared residual |y − Bx|² = |y|² − x·Bᵀy − ε|x|² at (BᵀB + εI)x = Bᵀy
+            ss = (yy - (x[0] * rhs0 + x[1] * rhs1 + x[2] * rhs2)
+                  - eps * (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]))
+            if ss < best:
+                best, best_k = ss, k
+                coef[0], coef[1], coef[2] = x[0], x[1], x[2]
+    lo = min(dark, outside)
+    level[:, :] = dark
+    for v in range(v0, v1):
+        for u in range(u0, u1):
+            if coverage[v, u] > 0.0:
+                cp, sp = _cos_sin_phi(u, v, frame)
+                level[v, u] = min(max(coef[0] + coef[1] * cp + coef[2] * sp, lo), top)
+    return best_k
 
 
 def silhouette_coverage(ellipse: Ellipse, half: float, shape: tuple[int, int]) -> np.ndarray:
@@ -547,13 +736,25 @@ def model_shifts(points: np.ndarray, model_points: np.ndarray, model_errors: np.
     return out
 
 
-def model_image(coverage: np.ndarray, inside: float, outside: float) -> np.ndarray:
+def model_image(coverage: np.ndarray, inside: float, outside: float, *,
+                band: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """The grey image (float32) of a region of pixel ``coverage`` at level ``inside`` on
     ``outside``, rounded to 1/4096 of a grey level: exactly representable in float32, so
     that the compiled coverage and its plain-Python run (which may differ in the last bit
-    of a transcendental function) give the same image."""
-    g = np.multiply(coverage, inside - outside)     # outside + (inside − outside)·coverage,
-    g += outside                                    # in place
+    of a transcendental function) give the same image.
+
+    ``band`` = (``face``, ``level``): the region is a coin's silhouette of which only the
+    part of pixel coverage ``face`` (≤ ``coverage``) is at ``inside``; the rest (the lit rim
+    band beside the face) is at ``level`` (an image of the same shape, or a scalar): the
+    image is outside + (level − outside)·coverage + (inside − level)·face."""
+    if band is not None:
+        face, level = band
+        g = np.multiply(coverage, np.subtract(level, outside))
+        g += outside
+        g += np.multiply(face, np.subtract(inside, level))
+    else:
+        g = np.multiply(coverage, inside - outside)     # outside + (inside − outside)·coverage,
+        g += outside                                    # in place
     g *= 4096.0
     np.round(g, out=g)
     g /= 4096.0
