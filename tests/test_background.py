@@ -290,3 +290,48 @@ def test_short_seen_arc_widens_the_fits_errors():
             if fp is not None:
                 np.testing.assert_allclose(fw.cov, k * fp.cov, rtol=1e-12)
     assert n_partial >= 7   # the partial frames of the test above (its floor, same reason)
+
+
+def _coin_clip(scale: float, n: int = 24):
+    """A coin tossed across a plain 200 backdrop (the renders of ``_coin_over_dark_object``'s
+    toss, no object), at ``scale`` × 64 px across: frames and truth."""
+    toss = TossParams(n_frames=n, fps=500.0, velocity_mm_s=(1500.0, 0.0, 0.0), psi=1.0,
+                      rev_s=38.0)
+    camera = CameraParams(width=240, height=160, scale_px_per_mm=scale * 64.0 / 30.6)
+    return render_scene(toss, camera, RenderParams(supersample=2, noise_sigma=1.0,
+                                                   background_grey=200.0), seed=3)
+
+
+def test_whole_frames_off_the_coins_size_are_rejected():
+    """A whole outline of another size than the coin's about it is a part of the coin fitted
+    (``size_track_tolerance``): it is rejected, and does not pull the size the rims seen
+    through dark backdrop are judged against."""
+    from types import SimpleNamespace
+
+    from coinvision.measure.frame import measure_frames
+
+    big, _ = _coin_clip(1.0)
+    small, _ = _coin_clip(0.6)      # "parts": 0.6 of the coin's size, whole ellipses
+    idx = sample_indices(len(big), 12)
+    model = estimate_background([big[i] for i in idx], idx)
+    pick = [small[k] if k in (8, 9, 10, 16) else big[k] for k in range(len(big))]
+    clip = [SimpleNamespace(index=k, t=k / 500.0, image=f) for k, f in enumerate(pick)]
+    got = measure_frames(clip, MeasureConfig(), background=model)
+    off = [m.frame for m in got if m.reason.startswith("coin's face-plane semi-major axis")]
+    assert off == [8, 9, 10, 16]
+    assert all(m.rim is None and "occluded_or_poor_fit" in m.flags for m in got if m.frame in off)
+    assert all(m.usable for m in got if m.frame not in off and "edge_on" not in m.flags)
+    # without the test every frame is measured
+    free = measure_frames(clip, MeasureConfig(size_track_tolerance=0.0), background=model)
+    assert all(free[k].usable for k in off)
+
+
+def test_size_mode_follows_the_whole_outlines_not_the_parts():
+    from coinvision.measure.frame import _size_mode
+
+    # desk seed 19's whole-outline sizes, px: the coin's 53.5-55.3 and the parts fitted
+    # where it crosses dark clutter near edge-on (the majority; their median is 29.5)
+    sizes = [53.6, 53.5, 37.4, 55.3, 27.5, 28.9, 55.1, 35.1, 12.9, 22.3, 26.0, 52.2, 29.5]
+    assert float(np.median(sizes)) < 36.0
+    assert 53.5 <= _size_mode(sizes) <= 55.3
+    assert _size_mode([40.0, 41.0]) == 40.5    # two: their median

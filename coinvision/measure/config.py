@@ -153,6 +153,20 @@ class MeasureConfig:
         right one; without a track the pass is not kept).
     unseen_max_size_change : float
         See ``unseen_min_arc``.
+    size_track_tolerance : float
+        Against a background model, a frame whose whole outline was fitted (not through dark
+        backdrop, not edge-on) with a face-plane ellipse whose semi-major axis is off the
+        tracked coin's size by more than this (relative) is rejected
+        (``occluded_or_poor_fit``): only a part of the coin was found (its outline cut where
+        the coin crosses dark clutter, near edge-on), and the ellipse fitted to that part is
+        not the coin's. Such a frame does not enter the track either (the track is the
+        median of the last 9 frames on it, judged once it rests on 2; 5 frames in a row off
+        it and agreeing with each other within the tolerance restart it). On the scenes
+        study's desk renders such parts were 0.25–0.7 of the coin's size, and the track that
+        took them in fell to 0.55 of it, so that the rims seen through dark backdrop were
+        judged against a wrong size (:func:`coinvision.measure.frame.measure_frames`);
+        a perspective camera changes the size by well under 1 % a frame. 0: no such test
+        (and the track takes in every whole frame).
     unseen_widen_below, unseen_se_factor : float
         The fits of a frame whose rim is seen over less than ``unseen_widen_below`` of its
         outline (and at least ``unseen_min_arc``) have their covariances multiplied by
@@ -216,6 +230,7 @@ class MeasureConfig:
     unseen_level: float = 0.4
     unseen_min_arc: float = 0.3
     unseen_max_size_change: float = 0.03
+    size_track_tolerance: float = 0.1
     unseen_widen_below: float = 0.6
     unseen_se_factor: float = 3.5
 
@@ -248,6 +263,8 @@ class MeasureConfig:
             raise ValueError("unseen_level must be in [0, 1)")
         if not 0 < self.unseen_min_arc <= 1:
             raise ValueError("unseen_min_arc must be in (0, 1]")
+        if not 0 <= self.size_track_tolerance < 1:
+            raise ValueError("size_track_tolerance must be in [0, 1)")
         if not (self.unseen_se_factor >= 1 and 0 <= self.unseen_widen_below <= 1):
             raise ValueError("need unseen_se_factor >= 1 and unseen_widen_below in [0, 1]")
         if self.mask_erosion_px < 0:

@@ -46,7 +46,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any, NamedTuple
 
 import cv2
@@ -347,9 +347,20 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
 #: How the reason of a frame measured through dark backdrop starts (``unseen_level``).
 _PARTIAL = "rim seen over"
 
-#: Most recent rims whose median semi-major axis is the tracked coin's size
+#: Most recent rims whose semi-major axes give the tracked coin's size (:func:`_size_mode`)
 #: (:func:`measure_frames`).
-_SIZE_FRAMES = 9
+_SIZE_FRAMES = 25
+
+#: Whole rims within ``_SIZE_WINDOW`` frames of a frame that the coin's size about it must
+#: rest on before the frame is judged against it (``MeasureConfig.size_track_tolerance``,
+#: :func:`_reject_off_size`).
+_SIZE_MIN_FRAMES = 3
+_SIZE_WINDOW = 30
+#: Relative spread of the face-plane semi-major axes taken as one size (:func:`_size_mode`).
+_SIZE_CLUSTER = 0.03
+
+#: How the reason of a whole frame off the tracked size starts.
+_OFF_TRACK = "coin's face-plane semi-major axis"
 
 #: Bins of the eccentric anomaly in which :func:`_arc_fraction` counts the edge points.
 _ARC_BINS = 36
@@ -753,10 +764,12 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
     first_seen: list[tuple[int, Ellipse]] = []
     early: list[tuple[int, Any]] = []   # (position, frame) rejected before the size was known
     retry = track and background is not None and config.unseen_level > 0
+    gate = track and background is not None and config.size_track_tolerance > 0
+    sized: list[tuple[int, float, bool]] = []   # (position, face-plane a px, whole)
     for fr in frames:
         k = int(fr.index)
         hint = _predict(seen, k) if track else None
-        size = _median(np.array(sizes)) if track and sizes else None
+        size = _size_mode(sizes) if track and sizes else None
         m, jobs, rim = _measure(fr.image, config, k, float(fr.t), hint,
                                 getattr(fr, "bit_depth", None), background, size)
         if retry and size is None and "occluded_or_poor_fit" in m.flags:
@@ -765,6 +778,10 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
         # jobs are mapped into the ideal image)
         plane_a = (next((j.ellipse.a for j in jobs if j.name == "rim_mid"), rim.a)
                    if rim is not None else None)
+        whole = rim is not None and "edge_on" not in m.flags \
+            and not m.reason.startswith(_PARTIAL)
+        if rim is not None and "edge_on" not in m.flags:
+            sized.append((len(out) + len(pending), float(plane_a), whole))
         if point_map is not None and jobs:
             m, jobs = _in_ideal_image(m, jobs, point_map)
         if fr.image is None:
@@ -776,7 +793,7 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
             seen = [*seen[-1:], (k, rim)]
             if len(first_seen) < 2:
                 first_seen.append((k, rim))
-            if "edge_on" not in m.flags and not m.reason.startswith(_PARTIAL):
+            if whole:
                 sizes = [*sizes[-(_SIZE_FRAMES - 1):], plane_a]
                 if len(first) < _SIZE_FRAMES:
                     first.append(plane_a)
@@ -787,9 +804,54 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
             pending = []
     out.extend(_apply_refinements(pending))
     if early and first:
-        _retry_early(out, early, config, first_seen, _median(np.array(first)), point_map,
+        _retry_early(out, early, config, first_seen, _size_mode(first), point_map,
                      background)
+    if gate:
+        _reject_off_size(out, sized, config)
     return out
+
+
+def _size_mode(sizes: Sequence[float]) -> float:
+    """The coin's size from recent face-plane semi-major axes ``sizes`` (px): the median of
+    the largest group of them within ``_SIZE_CLUSTER`` (relative) of one of them (the
+    latest such group where several are as large). The coin's whole outlines agree on its
+    size to well under 1 %; the ellipses fitted to a part of it (where it crosses dark
+    clutter, or near edge-on) are smaller and scatter widely, and can be the majority of a
+    stretch of frames, where a median would follow them."""
+    v = np.asarray(sizes, dtype=np.float64)
+    if v.size <= 2:
+        return _median(v)
+    near = np.abs(v[None, :] / v[:, None] - 1.0) <= _SIZE_CLUSTER
+    count = near.sum(axis=1)
+    best = int(np.flatnonzero(count == count.max())[-1])
+    return _median(v[near[best]])
+
+
+def _reject_off_size(out: list[FrameMeasurement], sized: list[tuple[int, float, bool]],
+                     cfg: MeasureConfig) -> None:
+    """Reject, in place, the frames whose face-plane ellipse is off the coin's size about
+    them (``MeasureConfig.size_track_tolerance``): the :func:`_size_mode` of the whole
+    outlines' semi-major axes within ``_SIZE_WINDOW`` frames either side. A whole outline
+    off it by more than the tolerance, or one seen through dark backdrop by more than
+    ``unseen_max_size_change``, was a part of the coin fitted as if it were all of it."""
+    pos = np.array([p for p, _, _ in sized], dtype=np.int64)
+    a = np.array([x for _, x, _ in sized], dtype=np.float64)
+    whole = np.array([w for _, _, w in sized], dtype=bool)
+    for p, x, w in sized:
+        sel = whole & (np.abs(pos - p) <= _SIZE_WINDOW)
+        if np.count_nonzero(sel) < _SIZE_MIN_FRAMES:
+            continue
+        ref = _size_mode(a[sel])
+        tol = cfg.size_track_tolerance if w else cfg.unseen_max_size_change
+        if abs(x / ref - 1.0) <= tol:
+            continue
+        m = out[p]
+        rim = m.rim.ellipse if m.rim is not None else None
+        out[p] = FrameMeasurement(
+            m.frame, m.t, flags=frozenset({"occluded_or_poor_fit"}),
+            reason=f"{_OFF_TRACK} {x:.1f} px is off the coin's {ref:.1f} px by more than "
+                   f"{100 * tol:.0f}% (a part of the coin fitted)",
+            outline=None if rim is None else (rim.cx, rim.cy, math.pi * rim.a * rim.b))
 
 
 def _retry_early(out: list[FrameMeasurement], early: list[tuple[int, Any]],
