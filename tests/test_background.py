@@ -165,11 +165,12 @@ def test_rim_on_wood_with_the_model_as_on_a_plain_wall():
     assert float(np.median(diffs)) < 0.1
 
 
-def _coin_over_dark_object():
+def _coin_over_dark_object(desk: np.ndarray | None = None):
     """A coin (64 px across) crossing a dark round object (grey 35, r = 22 px: nearly the
-    coin's black) on a 190 desk, with its truth. The renderer is linear in the backdrop, so
-    two noise-free renders on flat greys 200 and 100 give each pixel's coverage by the coin
-    (1 − α) = (A − B)/100, and A − 200·(1 − α) + (1 − α)·desk is the coin on the desk."""
+    coin's black) on a 190 desk (or on ``desk``, 160 × 240 greys), with its truth. The
+    renderer is linear in the backdrop, so two noise-free renders on flat greys 200 and 100
+    give each pixel's coverage by the coin (1 − α) = (A − B)/100, and
+    A − 200·(1 − α) + (1 − α)·desk is the coin on the desk."""
     import cv2
 
     toss = TossParams(n_frames=30, fps=500.0, velocity_mm_s=(1500.0, 0.0, 0.0), psi=1.0,
@@ -180,7 +181,9 @@ def _coin_over_dark_object():
     b, _ = render_scene(toss, camera, RenderParams(supersample=2, noise_sigma=0.0,
                                                    background_grey=100.0), seed=3)
     vv, uu = np.mgrid[0:160, 0:240]
-    desk = cv2.GaussianBlur(np.where(np.hypot(uu - 118, vv - 74) < 22, 35.0, 190.0), (0, 0), 0.7)
+    if desk is None:
+        desk = cv2.GaussianBlur(np.where(np.hypot(uu - 118, vv - 74) < 22, 35.0, 190.0),
+                                (0, 0), 0.7)
     rng = np.random.default_rng(0)
     frames = []
     for fa, fb in zip(a, b):
@@ -201,16 +204,19 @@ def test_coin_crossing_a_dark_object_is_measured_from_its_seen_edge():
     model = estimate_background([frames[i] for i in idx], idx)
     clip = [SimpleNamespace(index=k, t=k / 500.0, image=f) for k, f in enumerate(frames)]
     got = measure_frames(clip, MeasureConfig(), background=model)
-    off = measure_frames(clip, MeasureConfig(unseen_level=0.0), background=model)
+    off = measure_frames(clip, MeasureConfig(unseen_level=0.0, clutter_level=0.0), background=model)
     partial = [m for m in got if m.reason.startswith("rim seen over")]
     # the coin's rim crosses the object in frames 9-19 (truth); in front of it the coin's
     # black over the object's flattens to near the backdrop's level: the outline has a bite
     # (solidity 0.4-0.76) or follows the object, and without the pass every one of them
     # is rejected. At least 7 of those 11 (10 on this seeded render: a floor with room for
     # a frame or three whose seen arc falls under unseen_min_arc, not a count from one run)
-    assert len(partial) >= 7
+    regained = [m for m in partial
+                if off[m.frame].rim is None and "occluded_or_poor_fit" in off[m.frame].flags]
+    assert len(regained) >= 7
+    # (the others: measured whole without the pass, their outline along the object for
+    # unseen_touch of its points, fitted clear of it)
     for m in partial:
-        assert off[m.frame].rim is None and "occluded_or_poor_fit" in off[m.frame].flags
         t, e = truth["frames"][m.frame]["rim"], m.rim_mid.ellipse
         # from 2/3-3/4 of the outline, as from a whole one to a few tenths of a pixel
         # (measured: centre ≤ 0.37 px, a ≤ 0.22 px, b/a ≤ 0.0031 off; a whole outline on
@@ -220,7 +226,7 @@ def test_coin_crossing_a_dark_object_is_measured_from_its_seen_edge():
         assert abs(e.b / e.a - t["b"] / t["a"]) < 0.006
     # without a track the coin's size is unknown, and a part of an outline fits a smaller
     # ellipse as well as the right one: a single frame stays rejected
-    k = partial[0].frame
+    k = regained[0].frame
     assert measure_frame(frames[k], background=model).rim is None
 
 
@@ -335,3 +341,73 @@ def test_size_mode_follows_the_whole_outlines_not_the_parts():
     assert float(np.median(sizes)) < 36.0
     assert 53.5 <= _size_mode(sizes) <= 55.3
     assert _size_mode([40.0, 41.0]) == 40.5    # two: their median
+
+
+def test_coin_crossing_mid_grey_clutter_is_measured_from_its_clear_edge():
+    """Two pens and a round object of grey 100 on the coin's path on a 185 desk
+    (``clutter_level``): in front
+    of it the coin's grey rim band has little contrast, the outline cuts into the coin or
+    follows the pen, and without the clutter pass those frames are rejected; with it they
+    are measured from the edge points clear of the pen, as accurately as from a whole
+    outline."""
+    from types import SimpleNamespace
+
+    import cv2
+
+    from coinvision.measure.frame import measure_frames
+
+    vv, uu = np.mgrid[0:160, 0:240].astype(float)
+    # two pens 16 px wide, slanted, and a round object (r = 16 px) across the coin's path
+    pen1 = np.abs((uu - 118.0) * math.cos(1.2) + (vv - 74.0) * math.sin(1.2)) < 8.0
+    pen2 = np.abs((uu - 60.0) * math.cos(2.0) + (vv - 74.0) * math.sin(2.0)) < 8.0
+    cap = np.hypot(uu - 165.0, vv - 70.0) < 16.0
+    desk = cv2.GaussianBlur(np.where(pen1 | pen2 | cap, 100.0, 185.0), (0, 0), 0.7)
+    frames, truth = _coin_over_dark_object(desk)
+    idx = sample_indices(len(frames), 12)
+    model = estimate_background([frames[i] for i in idx], idx)
+    clip = [SimpleNamespace(index=k, t=k / 500.0, image=f) for k, f in enumerate(frames)]
+    got = measure_frames(clip, MeasureConfig(), background=model)
+    off = measure_frames(clip, MeasureConfig(clutter_level=0.0), background=model)
+    # the clutter (grey 100: 0.54 of the desk) is over unseen_level, under clutter_level
+    assert not model.unseen(0.4).any() and model.unseen(0.8).any()
+    regained = [m for m in got if m.usable and not off[m.frame].usable]
+    # frames rejected without the pass and measured with it (measured: 3 of 30 on this
+    # seeded render, 13, 24 and 25; the floor leaves room for one)
+    assert len(regained) >= 2
+    for m in regained:
+        assert m.reason.startswith("rim seen over")
+        t, e = truth["frames"][m.frame]["rim"], m.rim_mid.ellipse
+        # as the dark object's partial frames above (same render, same bounds)
+        assert math.hypot(e.cx - t["cx"], e.cy - t["cy"]) < 0.6
+        assert abs(e.a - t["a"]) < 0.5
+        assert abs(e.b / e.a - t["b"] / t["a"]) < 0.006
+    # no frame measured without the pass is lost with it
+    assert all(got[m.frame].usable for m in off if m.usable)
+
+
+def test_whole_outline_along_a_dark_object_is_fitted_clear_of_it():
+    """A frame measured whole whose rim's edge points run along the dark object
+    (``unseen_touch``) is measured through it instead: those points are the object's edge
+    or a blend with the coin's, and fitted clear of them its ellipse is nearer the truth."""
+    from types import SimpleNamespace
+
+    from coinvision.measure.frame import measure_frames
+
+    frames, truth = _coin_over_dark_object()
+    idx = sample_indices(len(frames), 12)
+    model = estimate_background([frames[i] for i in idx], idx)
+    clip = [SimpleNamespace(index=k, t=k / 500.0, image=f) for k, f in enumerate(frames)]
+    got = measure_frames(clip, MeasureConfig(), background=model)
+    whole = measure_frames(clip, MeasureConfig(unseen_touch=0.0), background=model)
+    both = [(g, w) for g, w in zip(got, whole) if g.usable and w.usable and
+            g.reason.startswith("rim seen over") and not w.reason.startswith("rim seen over")]
+    # (4 such frames on this seeded render: 6, 7, 20, 22)
+    assert len(both) >= 3
+
+    def ratio_err(m):
+        t, e = truth["frames"][m.frame]["rim"], m.rim_mid.ellipse
+        return abs(e.b / e.a - t["b"] / t["a"])
+
+    # measured: mean |Δ(b/a)| 0.0016 clear of the object against 0.0025 whole
+    assert np.mean([ratio_err(g) for g, _ in both]) < np.mean([ratio_err(w) for _, w in both])
+    assert all(ratio_err(g) < 0.006 for g, _ in both)     # the bound of the partial frames

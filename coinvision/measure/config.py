@@ -143,6 +143,24 @@ class MeasureConfig:
         fitted (:func:`coinvision.measure.coin._find_coin_unseen`); 0: never. The default
         0.4 keeps the coin's black (≈ 0.16 of a 185 backdrop) in front of such backdrop
         under ~0.4 of the flattened level, below Otsu's threshold.
+    clutter_level : float
+        A frame still rejected after the pass through backdrop darker than
+        ``unseen_level`` is measured once more the same way with the backdrop darker than
+        this fraction of the model's median level taken as unseen: mid-grey clutter (a pen
+        of grey 90 or 140 on a 185 desk), in front of which the coin's grey rim band (35–110)
+        has little contrast and the outline cuts into the coin or follows the clutter. The
+        same arc, size and residual tests keep it. 0 (or at most ``unseen_level``): no such
+        pass. The default 0.8 takes in the scenes study's desk clutter (up to 0.76 of its
+        level) and not the desk itself (its texture reaches ≈ 0.87).
+    unseen_touch : float
+        Against a background model, a frame measured whole whose rim's edge points lie
+        within ``profile_half_width_px`` + 1 px of backdrop darker than ``unseen_level``
+        for at least this fraction of them is measured again through that backdrop (the
+        pass above) and taken from there where that is kept: along such backdrop the
+        outline's points are the object's edge or a blend of it with the coin's, and the
+        whole fit, though it passes the residual test, is pulled off (on the scenes study's
+        desk renders such frames' normals erred by 4–10 times their stated errors). 0:
+        never.
     unseen_min_arc : float
         Such a frame is kept only where its edge points are seen over at least this
         fraction of the fitted silhouette's perimeter (in 36 equal bins of its eccentric
@@ -156,17 +174,19 @@ class MeasureConfig:
     size_track_tolerance : float
         Against a background model, a frame whose whole outline was fitted (not through dark
         backdrop, not edge-on) with a face-plane ellipse whose semi-major axis is off the
-        tracked coin's size by more than this (relative) is rejected
+        coin's size about it by more than this (relative) is rejected
         (``occluded_or_poor_fit``): only a part of the coin was found (its outline cut where
         the coin crosses dark clutter, near edge-on), and the ellipse fitted to that part is
-        not the coin's. Such a frame does not enter the track either (the track is the
-        median of the last 9 frames on it, judged once it rests on 2; 5 frames in a row off
-        it and agreeing with each other within the tolerance restart it). On the scenes
-        study's desk renders such parts were 0.25–0.7 of the coin's size, and the track that
-        took them in fell to 0.55 of it, so that the rims seen through dark backdrop were
-        judged against a wrong size (:func:`coinvision.measure.frame.measure_frames`);
-        a perspective camera changes the size by well under 1 % a frame. 0: no such test
-        (and the track takes in every whole frame).
+        not the coin's (a frame seen through dark backdrop is held to
+        ``unseen_max_size_change`` the same way). The size about a frame is the median of the
+        largest group agreeing within 3 % among the whole frames' axes within 30 frames
+        either side (:func:`coinvision.measure.frame._reject_off_size`, once the clip is
+        measured); the tracked size the rims seen through dark backdrop are judged against
+        while measuring is that of the last 25 whole frames. On the scenes study's desk
+        renders such parts were 0.25–0.7 of the coin's size and the majority of some
+        stretches of frames; the median of the last 9 whole frames that was the tracked size
+        before fell to 0.55 of the coin's. A perspective camera changes the size by well
+        under 1 % a frame. 0: no such test.
     unseen_widen_below, unseen_se_factor : float
         The fits of a frame whose rim is seen over less than ``unseen_widen_below`` of its
         outline (and at least ``unseen_min_arc``) have their covariances multiplied by
@@ -228,6 +248,8 @@ class MeasureConfig:
     background_frames: int = 12
     background_max_changed: float = 0.15
     unseen_level: float = 0.4
+    clutter_level: float = 0.8
+    unseen_touch: float = 0.02
     unseen_min_arc: float = 0.3
     unseen_max_size_change: float = 0.03
     size_track_tolerance: float = 0.1
@@ -261,6 +283,10 @@ class MeasureConfig:
             raise ValueError("background_frames must be >= 5")
         if not 0 <= self.unseen_level < 1:
             raise ValueError("unseen_level must be in [0, 1)")
+        if not 0 <= self.unseen_touch <= 1:
+            raise ValueError("unseen_touch must be in [0, 1]")
+        if not 0 <= self.clutter_level < 1:
+            raise ValueError("clutter_level must be in [0, 1)")
         if not 0 < self.unseen_min_arc <= 1:
             raise ValueError("unseen_min_arc must be in (0, 1]")
         if not 0 <= self.size_track_tolerance < 1:

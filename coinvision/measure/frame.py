@@ -172,7 +172,30 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
     of it, kept where they cover ``unseen_min_arc`` of the silhouette, its semi-major axis
     is within ``unseen_max_size_change`` of ``size`` (px: the tracked coin's face radius
     in the image; None: unknown, the pass is not kept) and it is neither rejected nor
-    edge-on."""
+    edge-on, then once more so with ``clutter_level``. A frame kept whole whose rim's edge
+    points run along such backdrop (``unseen_touch`` of them, :func:`_touch_fraction`)
+    is measured by the fourth pass too, which replaces it where it is kept."""
+    got = _measure_passes(image, cfg, frame, t, hint, bit_depth, background, size)
+    if background is not None and cfg.unseen_touch > 0 and cfg.unseen_level > 0 \
+            and size is not None and not got[0].flags & (REJECTING_FLAGS | {"edge_on"}) \
+            and not got[0].reason.startswith(_PARTIAL) \
+            and _touch_fraction(got[1], background.unseen(cfg.unseen_level), cfg) \
+            >= cfg.unseen_touch:
+        # a whole outline that runs along backdrop as dark as the coin: its edge points
+        # there are the object's or a blend, and only those clear of it are fitted
+        hidden = _measure_once(image, cfg, frame, t, hint, bit_depth, background,
+                               unseen=cfg.unseen_level, size=size)
+        if _retry_kept(hidden[0]):
+            return hidden
+    return got
+
+
+def _measure_passes(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
+                    hint: Ellipse | None, bit_depth: int | None,
+                    background: BackgroundModel | None, size: float | None
+                    ) -> tuple[FrameMeasurement, list[_Job], Ellipse | None]:
+    """:func:`_measure`'s passes up to the first kept one (its docstring), before the check
+    of a whole outline along unseen backdrop (``unseen_touch``)."""
     out = _measure_once(image, cfg, frame, t, hint, bit_depth, background)
     if background is None and "occluded_or_poor_fit" in out[0].flags \
             and out[0].outline is not None:
@@ -189,12 +212,41 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
                                   grow=_GROW_LEVEL * background.level)
             if _retry_kept(grown[0]):
                 return grown
-        if cfg.unseen_level > 0:
+        for level in _unseen_levels(cfg):
             hidden = _measure_once(image, cfg, frame, t, hint, bit_depth, background,
-                                   unseen=True, size=size)
+                                   unseen=level, size=size)
             if _retry_kept(hidden[0]):
                 return hidden
     return out
+
+
+def _touch_fraction(jobs: list[_Job], hidden: np.ndarray, cfg: MeasureConfig) -> float:
+    """Fraction of the rim's edge points (the ``rim`` job's) within
+    ``profile_half_width_px`` + 1 px of a pixel of ``hidden`` (uint8, 255: unseen backdrop,
+    :meth:`BackgroundModel.unseen`), as :func:`~coinvision.measure.coin._find_coin_unseen`
+    marks them not seen."""
+    job = next((j for j in jobs if j.name == "rim"), None)
+    if job is None or not len(job.points):
+        return 0.0
+    h, w = hidden.shape
+    k = math.ceil(cfg.profile_half_width_px) + 1
+    u = np.clip(np.rint(job.points[:, 0] + job.x0).astype(np.int64), 0, w - 1)
+    v = np.clip(np.rint(job.points[:, 1] + job.y0).astype(np.int64), 0, h - 1)
+    u0, v0 = max(int(u.min()) - k, 0), max(int(v.min()) - k, 0)
+    u1, v1 = min(int(u.max()) + k + 1, w), min(int(v.max()) + k + 1, h)
+    near = cv2.dilate(hidden[v0:v1, u0:u1], _disk(k))
+    return float(np.count_nonzero(near[v - v0, u - u0])) / len(u)
+
+
+def _unseen_levels(cfg: MeasureConfig) -> list[float]:
+    """The backdrop levels (fractions of the model's median) below which the passes through
+    unseen backdrop take the coin's edge as not seen, in turn: ``unseen_level`` (backdrop
+    as dark as the coin's black), then ``clutter_level`` (mid-grey clutter, in front of
+    which the coin's grey rim band has no contrast); 0 leaves a pass out."""
+    levels = [cfg.unseen_level] if cfg.unseen_level > 0 else []
+    if cfg.clutter_level > max(cfg.unseen_level, 0.0):
+        levels.append(cfg.clutter_level)
+    return levels
 
 
 def _retry_kept(m: FrameMeasurement) -> bool:
@@ -237,7 +289,7 @@ def _grow(cnt: np.ndarray, g8: np.ndarray, level: float, cfg: MeasureConfig) -> 
 def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
                   hint: Ellipse | None, bit_depth: int | None = None,
                   background: BackgroundModel | None = None, cap: int | None = None,
-                  grow: float | None = None, unseen: bool = False,
+                  grow: float | None = None, unseen: float = 0.0,
                   size: float | None = None
                   ) -> tuple[FrameMeasurement, list[_Job], Ellipse | None]:
     """:func:`measure_frame` up to its fits: the measurement without them, the fits to make
@@ -257,9 +309,9 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
     face8, face_gs = g8, gs      # the coin's face is read in the frame itself
     found: tuple[np.ndarray, int, float, float] | FrameMeasurement | None = None
     seen: np.ndarray | None = None
-    if background is not None and unseen:   # through the backdrop too dark to see it on
+    if background is not None and unseen > 0:   # through the backdrop too dark to see it on
         g8, gs = background.flatten(gs)
-        hidden = background.unseen(cfg.unseen_level)
+        hidden = background.unseen(unseen)
         got = _find_coin_unseen(g8, hidden, cfg, hint)
         if got is None and hint is not None:
             got = _find_coin_unseen(g8, hidden, cfg, None)
@@ -351,9 +403,9 @@ _PARTIAL = "rim seen over"
 #: (:func:`measure_frames`).
 _SIZE_FRAMES = 25
 
-#: Whole rims within ``_SIZE_WINDOW`` frames of a frame that the coin's size about it must
-#: rest on before the frame is judged against it (``MeasureConfig.size_track_tolerance``,
-#: :func:`_reject_off_size`).
+#: Rims agreeing on the coin's size within ``_SIZE_WINDOW`` frames of a frame that the size
+#: about it must rest on before the frame is judged against it
+#: (``MeasureConfig.size_track_tolerance``, :func:`_reject_off_size`).
 _SIZE_MIN_FRAMES = 3
 _SIZE_WINDOW = 30
 #: Relative spread of the face-plane semi-major axes taken as one size (:func:`_size_mode`).
@@ -763,7 +815,7 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
     first: list[float] = []   # the first ones
     first_seen: list[tuple[int, Ellipse]] = []
     early: list[tuple[int, Any]] = []   # (position, frame) rejected before the size was known
-    retry = track and background is not None and config.unseen_level > 0
+    retry = track and background is not None and bool(_unseen_levels(config))
     gate = track and background is not None and config.size_track_tolerance > 0
     sized: list[tuple[int, float, bool]] = []   # (position, face-plane a px, whole)
     for fr in frames:
@@ -818,30 +870,35 @@ def _size_mode(sizes: Sequence[float]) -> float:
     size to well under 1 %; the ellipses fitted to a part of it (where it crosses dark
     clutter, or near edge-on) are smaller and scatter widely, and can be the majority of a
     stretch of frames, where a median would follow them."""
+    return _size_group(sizes)[0]
+
+
+def _size_group(sizes: Sequence[float]) -> tuple[float, int]:
+    """:func:`_size_mode` and the number of ``sizes`` in its group."""
     v = np.asarray(sizes, dtype=np.float64)
     if v.size <= 2:
-        return _median(v)
+        return _median(v), 1
     near = np.abs(v[None, :] / v[:, None] - 1.0) <= _SIZE_CLUSTER
     count = near.sum(axis=1)
     best = int(np.flatnonzero(count == count.max())[-1])
-    return _median(v[near[best]])
+    return _median(v[near[best]]), int(count[best])
 
 
 def _reject_off_size(out: list[FrameMeasurement], sized: list[tuple[int, float, bool]],
                      cfg: MeasureConfig) -> None:
     """Reject, in place, the frames whose face-plane ellipse is off the coin's size about
-    them (``MeasureConfig.size_track_tolerance``): the :func:`_size_mode` of the whole
-    outlines' semi-major axes within ``_SIZE_WINDOW`` frames either side. A whole outline
-    off it by more than the tolerance, or one seen through dark backdrop by more than
+    them (``MeasureConfig.size_track_tolerance``): the :func:`_size_mode` of the measured,
+    not edge-on frames' semi-major axes within ``_SIZE_WINDOW`` frames either side (whole
+    outlines and those seen through dark backdrop, which were held to the tracked size),
+    where its group holds at least ``_SIZE_MIN_FRAMES``. A whole outline off it by more
+    than the tolerance, or one seen through dark backdrop by more than
     ``unseen_max_size_change``, was a part of the coin fitted as if it were all of it."""
     pos = np.array([p for p, _, _ in sized], dtype=np.int64)
     a = np.array([x for _, x, _ in sized], dtype=np.float64)
-    whole = np.array([w for _, _, w in sized], dtype=bool)
     for p, x, w in sized:
-        sel = whole & (np.abs(pos - p) <= _SIZE_WINDOW)
-        if np.count_nonzero(sel) < _SIZE_MIN_FRAMES:
+        ref, n = _size_group(a[np.abs(pos - p) <= _SIZE_WINDOW])
+        if n < _SIZE_MIN_FRAMES:
             continue
-        ref = _size_mode(a[sel])
         tol = cfg.size_track_tolerance if w else cfg.unseen_max_size_change
         if abs(x / ref - 1.0) <= tol:
             continue
@@ -863,10 +920,13 @@ def _retry_early(out: list[FrameMeasurement], early: list[tuple[int, Any]],
     is updated in place where that is kept (:func:`_measure`)."""
     for pos, fr in early:
         k = int(fr.index)
-        m, jobs, _ = _measure_once(fr.image, cfg, k, float(fr.t), _predict(first_seen, k),
-                                   getattr(fr, "bit_depth", None), background, unseen=True,
-                                   size=size)
-        if not _retry_kept(m):
+        for level in _unseen_levels(cfg):
+            m, jobs, _ = _measure_once(fr.image, cfg, k, float(fr.t), _predict(first_seen, k),
+                                       getattr(fr, "bit_depth", None), background,
+                                       unseen=level, size=size)
+            if _retry_kept(m):
+                break
+        else:
             continue
         if point_map is not None and jobs:
             m, jobs = _in_ideal_image(m, jobs, point_map)
