@@ -793,11 +793,13 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
     track : bool
         Pass each frame the coin's predicted place as ``hint`` (the last two usable frames'
         rims, extrapolated), so that the coin is looked for in a small crop first, and the
-        coin's size (the median semi-major axis of the last 9 face-plane ellipses neither
-        edge-on nor partly unseen), which a rim fitted to the part of it seen in front of
+        coin's size (:func:`_size_mode` of the last 25 face-plane ellipses' semi-major
+        axes, not edge-on), which a rim fitted to the part of it seen in front of
         dark backdrop must match (``unseen_max_size_change``; the last 32 frames rejected
         before that size is known are measured so again once it is, with the first frames'
-        size).
+        size). Against a background model, once the clip is measured, the frames off the
+        coin's size about them are rejected (``size_track_tolerance``,
+        :func:`_reject_off_size`).
     background : BackgroundModel, optional
         See :func:`measure_frame` (:func:`coinvision.measure.background.choose_segmentation`
         decides whether a clip has one).
@@ -811,7 +813,7 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
     out: list[FrameMeasurement] = []
     pending: list[tuple[FrameMeasurement, list[_Job]]] = []
     seen: list[tuple[int, Ellipse]] = []
-    sizes: list[float] = []   # the last whole rims' semi-major axes, px
+    sizes: list[float] = []   # the last rims' face-plane semi-major axes, px
     first: list[float] = []   # the first ones
     first_seen: list[tuple[int, Ellipse]] = []
     early: list[tuple[int, Any]] = []   # (position, frame) rejected before the size was known
@@ -845,7 +847,7 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
             seen = [*seen[-1:], (k, rim)]
             if len(first_seen) < 2:
                 first_seen.append((k, rim))
-            if whole:
+            if "edge_on" not in m.flags:   # (a rim seen in part was held to the track)
                 sizes = [*sizes[-(_SIZE_FRAMES - 1):], plane_a]
                 if len(first) < _SIZE_FRAMES:
                     first.append(plane_a)
