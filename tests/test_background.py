@@ -397,7 +397,9 @@ def test_whole_outline_along_a_dark_object_is_fitted_clear_of_it():
     idx = sample_indices(len(frames), 12)
     model = estimate_background([frames[i] for i in idx], idx)
     clip = [SimpleNamespace(index=k, t=k / 500.0, image=f) for k, f in enumerate(frames)]
-    got = measure_frames(clip, MeasureConfig(), background=model)
+    # (the frames whose outline runs along the object have 4-29 % of their points there,
+    # most under the default 0.1: the test sets 0.02 to refit them all)
+    got = measure_frames(clip, MeasureConfig(unseen_touch=0.02), background=model)
     whole = measure_frames(clip, MeasureConfig(unseen_touch=0.0), background=model)
     both = [(g, w) for g, w in zip(got, whole) if g.usable and w.usable and
             g.reason.startswith("rim seen over") and not w.reason.startswith("rim seen over")]

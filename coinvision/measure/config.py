@@ -159,8 +159,11 @@ class MeasureConfig:
         pass above) and taken from there where that is kept: along such backdrop the
         outline's points are the object's edge or a blend of it with the coin's, and the
         whole fit, though it passes the residual test, is pulled off (on the scenes study's
-        desk renders such frames' normals erred by 4–10 times their stated errors). 0:
-        never.
+        desk renders such frames' normals erred by 4–10 times their stated errors, with
+        6–28 % of their points along such backdrop). The default 0.1 leaves alone the
+        frames of a slow coin whose own dark lingers in the model (the accuracy study's
+        toss 17 on a plain wall: 4–6 % of the points, where a refit of the rest moved ψ
+        by 1e-6 rad and nothing was gained). 0: never.
     unseen_min_arc : float
         Such a frame is kept only where its edge points are seen over at least this
         fraction of the fitted silhouette's perimeter (in 36 equal bins of its eccentric
@@ -249,7 +252,7 @@ class MeasureConfig:
     background_max_changed: float = 0.15
     unseen_level: float = 0.4
     clutter_level: float = 0.8
-    unseen_touch: float = 0.02
+    unseen_touch: float = 0.1
     unseen_min_arc: float = 0.3
     unseen_max_size_change: float = 0.03
     size_track_tolerance: float = 0.1
