@@ -200,10 +200,9 @@ def _midplane_by_steps(pts, start, cfg):
 
 @pytest.mark.parametrize("iterations", [0, 1, 3, 10])
 def test_midplane_iteration_is_its_steps_to_the_bit(rng, iterations):
-    """_midplane_ellipse keeps its steps' estimates as bare numbers and fits one float32
-    buffer: the same ellipse, to the bit, as the steps made with Ellipse objects,
-    midplane_points and _first_ellipse (noisy silhouettes, several tilts; fewer than 6
-    points: none)."""
+    """_midplane_ellipse (un-thickening into one buffer) is its steps: the same ellipse, to
+    the bit, as the steps written out with Ellipse objects, midplane_points and
+    _first_ellipse (noisy silhouettes, several tilts; fewer than 6 points: none)."""
     cfg = MeasureConfig(midplane_iterations=iterations)
     for nz in (0.9, 0.5, 0.15):
         sil = Ellipse(60.3, 41.7, 30.2, 30.2 * nz + 1.1, 0.7).points(160)

@@ -13,7 +13,6 @@ import cv2
 import numpy as np
 
 from coinvision.geometry.ellipse import Ellipse
-from coinvision.geometry.ellipse_model import _normalised
 from coinvision.jit import kernel
 from coinvision.measure import _fit
 from coinvision.measure.config import MeasureConfig
@@ -295,13 +294,6 @@ def _midplane_ellipse(pts: np.ndarray, start: Ellipse, cfg: MeasureConfig) -> El
     fits it directly (:func:`_first_ellipse`); the map contracts by ≈ h/ρ per step. Stops
     when no parameter moves by more than ``midplane_tol_px`` (θ counted as a·Δθ, px), or after
     ``midplane_iterations`` steps.
-
-    The steps' estimates are kept as the normalised tuples (cx, cy, a, b, θ) that
-    :class:`Ellipse` would hold (:func:`~coinvision.geometry.ellipse_model._normalised`, as
-    :func:`_first_ellipse` builds them), and the float32 points the fit takes are made in
-    one buffer (``numpy.copyto``: ``astype``'s rounding): the same numbers as
-    :func:`midplane_points` and :func:`_first_ellipse` per step, without their per-call cost
-    (the kernel's one float64 specialisation: a second costs its cache load per process).
     """
     k2 = 0.5 * cfg.coin_thickness_ratio
     # start: the silhouette's minor axis is the mid-plane's plus the half-length L/2 of the
@@ -309,31 +301,16 @@ def _midplane_ellipse(pts: np.ndarray, start: Ellipse, cfg: MeasureConfig) -> El
     c = start.axis_ratio
     half = k2 * start.a * math.sqrt(max(1.0 - c * c, 0.0))
     e = Ellipse(start.cx, start.cy, start.a, max(start.b - half, 0.5 * start.b), start.theta)
-    if cfg.midplane_iterations <= 0:
-        return e
-    if len(pts) < 6:
-        return None
-    cx, cy, a, b, th = e.cx, e.cy, e.a, e.b, e.theta
     p64 = np.ascontiguousarray(pts, dtype=np.float64)
-    flat = np.empty_like(p64)                       # the un-thickened outline
-    flat32 = np.empty(p64.shape, np.float32)        # ... as the fit takes it (astype's rounding)
-    isfinite, sqrt, sin, cos, rem = math.isfinite, math.sqrt, math.sin, math.cos, math.remainder
-    tol = cfg.midplane_tol_px
+    flat = np.empty_like(p64)          # the un-thickened outline
     for _ in range(cfg.midplane_iterations):
-        r = b / a
-        _unthicken(p64, cx, cy, -sin(th), cos(th), k2 * a * sqrt(max(1.0 - r * r, 0.0)), flat)
-        np.copyto(flat32, flat)
-        try:
-            (bu, bv), (w, h), ang = cv2.fitEllipseDirect(flat32)
-        except cv2.error:
+        _unthicken_by(p64, e, k2, flat)
+        e1 = _first_ellipse(flat)
+        if e1 is None or not e1.b > 0:
             return None
-        if not (w > 0 and h > 0 and isfinite(bu + bv + w + h + ang)):
-            return None
-        u1, v1, a1, b1, th1 = _normalised(bu, bv, 0.5 * float(w), 0.5 * float(h),
-                                          math.radians(float(ang)))
-        d_th = abs(rem(th1 - th, math.pi)) * a1
-        moved = max(abs(u1 - cx), abs(v1 - cy), abs(a1 - a), abs(b1 - b), d_th)
-        cx, cy, a, b, th = u1, v1, a1, b1, th1
-        if moved < tol:
+        d_th = abs(math.remainder(e1.theta - e.theta, math.pi)) * e1.a
+        moved = max(abs(e1.cx - e.cx), abs(e1.cy - e.cy), abs(e1.a - e.a), abs(e1.b - e.b), d_th)
+        e = e1
+        if moved < cfg.midplane_tol_px:
             break
-    return Ellipse._trusted(cx, cy, a, b, th)
+    return e
