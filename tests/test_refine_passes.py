@@ -52,6 +52,7 @@ def test_close_camera_seed4_refined_again(tmp_path):
     f_true = truth["camera"]["focal_px"]
     a = analyse_toss(open_toss(d), load_pipeline("default"))
     assert a.camera.model == "pinhole" and a.camera.source == "estimated"
+    # 3 %: issue 14's acceptance for close cameras
     assert abs(a.camera.f_px / f_true - 1) < 0.03, (a.camera.f_px, f_true)
     # one pass (CameraConfig(refine_passes=1), main's behaviour) gives 858.8 ± 42.4 px:
     # 3.8 % off, this test's first bound fails there
