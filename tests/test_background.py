@@ -413,3 +413,51 @@ def test_whole_outline_along_a_dark_object_is_fitted_clear_of_it():
     # measured: mean |Δ(b/a)| 0.0016 clear of the object against 0.0025 whole
     assert np.mean([ratio_err(g) for g, _ in both]) < np.mean([ratio_err(w) for _, w in both])
     assert all(ratio_err(g) < 0.006 for g, _ in both)     # the bound of the partial frames
+
+
+def test_unseen_near_is_the_dilation_of_any_crop_about_a_pixel():
+    """``BackgroundModel.unseen_near`` (the unseen mask dilated once per clip) gives at every
+    pixel what dilating a crop that holds the pixel's neighbourhood gives, as the rim's
+    touch test did per frame; None where no backdrop is that dark."""
+    import cv2
+
+    from coinvision.measure.background import BackgroundModel
+
+    rng = np.random.default_rng(3)
+    bg = np.where(rng.random((40, 50)) < 0.02, 20.0, 180.0).astype(np.float32)
+    model = BackgroundModel(bg, 180.0, (0,))
+    k = 3
+    near = model.unseen_near(0.4, k)
+    hid = model.unseen(0.4)
+    disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1))
+    for v, u in [(0, 0), (5, 7), (20, 25), (39, 49), (3, 46)]:
+        v0, u0 = max(v - k, 0), max(u - k, 0)
+        crop = cv2.dilate(hid[v0:v + k + 1, u0:u + k + 1], disk)
+        assert near[v, u] == crop[v - v0, u - u0]
+    assert near.any() and np.count_nonzero(near) > np.count_nonzero(hid)
+    assert model.unseen_near(0.05, k) is None      # nothing under 9 grey levels
+
+
+def test_size_gate_keeps_a_clip_within_its_tolerance_and_rejects_a_part():
+    """The size gate's shortcut (sizes within the smaller tolerance: nothing off) and its
+    test agree: a clip whose sizes spread 2 % keeps every frame, one frame 20 % smaller
+    among them is rejected (a part of the coin fitted)."""
+    from coinvision.geometry.ellipse import Ellipse, EllipseFit
+    from coinvision.measure.frame import _reject_off_size
+    from coinvision.measure.types import FrameMeasurement
+
+    cfg = MeasureConfig()
+
+    def clip(sizes):
+        out = [FrameMeasurement(k, k / 500.0, rim=EllipseFit(Ellipse(50.0, 40.0, a, 0.6 * a, 0.3),
+                                                             0.1, np.eye(5), 40, "direct"))
+               for k, a in enumerate(sizes)]
+        _reject_off_size(out, [(k, a, True) for k, a in enumerate(sizes)], cfg)
+        return out
+
+    sizes = list(30.0 * (1.0 + 0.02 * np.linspace(0.0, 1.0, 12)))
+    assert all(m.rim is not None for m in clip(sizes))
+    sizes[6] = 24.0
+    got = clip(sizes)
+    assert got[6].rim is None and "occluded_or_poor_fit" in got[6].flags
+    assert all(m.rim is not None for k, m in enumerate(got) if k != 6)

@@ -82,6 +82,23 @@ class BackgroundModel:
             cache[fraction] = m
         return m
 
+    def unseen_near(self, fraction: float, radius: int) -> np.ndarray | None:
+        """:meth:`unseen` dilated by the disk of ``radius`` px (OpenCV's elliptical
+        structuring element): 255 within ``radius`` px of backdrop darker than ``fraction``
+        of its level; None where there is no such backdrop (computed once per fraction and
+        radius). At a pixel it is what the dilation of any crop holding the pixel's
+        neighbourhood of ``radius`` gives (the dilation reads no further, and outside the
+        frame nothing)."""
+        cache: dict[tuple[float, int], np.ndarray | None] = \
+            self.__dict__.setdefault("_unseen_near", {})
+        key = (fraction, radius)
+        if key not in cache:
+            m = self.unseen(fraction)
+            cache[key] = cv2.dilate(m, cv2.getStructuringElement(
+                cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))) \
+                if cv2.countNonZero(m) else None
+        return cache[key]
+
     @property
     def shape(self) -> tuple[int, int]:
         """(height, width) of the frames it models."""

@@ -179,7 +179,7 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
     if background is not None and cfg.unseen_touch > 0 and cfg.unseen_level > 0 \
             and size is not None and not got[0].flags & (REJECTING_FLAGS | {"edge_on"}) \
             and not got[0].reason.startswith(_PARTIAL) \
-            and _touch_fraction(got[1], background.unseen(cfg.unseen_level), cfg) \
+            and _touch_fraction(got[1], background, cfg) \
             >= cfg.unseen_touch:
         # a whole outline that runs along backdrop as dark as the coin: its edge points
         # there are the object's or a blend, and only those clear of it are fitted
@@ -220,22 +220,23 @@ def _measure_passes(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t:
     return out
 
 
-def _touch_fraction(jobs: list[_Job], hidden: np.ndarray, cfg: MeasureConfig) -> float:
+def _touch_fraction(jobs: list[_Job], background: BackgroundModel, cfg: MeasureConfig
+                    ) -> float:
     """Fraction of the rim's edge points (the ``rim`` job's) within
-    ``profile_half_width_px`` + 1 px of a pixel of ``hidden`` (uint8, 255: unseen backdrop,
-    :meth:`BackgroundModel.unseen`), as :func:`~coinvision.measure.coin._find_coin_unseen`
-    marks them not seen."""
+    ``profile_half_width_px`` + 1 px of backdrop darker than ``unseen_level``
+    (:meth:`BackgroundModel.unseen_near`, the model's mask dilated once per clip), as
+    :func:`~coinvision.measure.coin._find_coin_unseen` marks them not seen; 0 where the
+    backdrop has none."""
     job = next((j for j in jobs if j.name == "rim"), None)
     if job is None or not len(job.points):
         return 0.0
-    h, w = hidden.shape
-    k = math.ceil(cfg.profile_half_width_px) + 1
+    near = background.unseen_near(cfg.unseen_level, math.ceil(cfg.profile_half_width_px) + 1)
+    if near is None:
+        return 0.0
+    h, w = near.shape
     u = np.clip(np.rint(job.points[:, 0] + job.x0).astype(np.int64), 0, w - 1)
     v = np.clip(np.rint(job.points[:, 1] + job.y0).astype(np.int64), 0, h - 1)
-    u0, v0 = max(int(u.min()) - k, 0), max(int(v.min()) - k, 0)
-    u1, v1 = min(int(u.max()) + k + 1, w), min(int(v.max()) + k + 1, h)
-    near = cv2.dilate(hidden[v0:v1, u0:u1], _disk(k))
-    return float(np.count_nonzero(near[v - v0, u - u0])) / len(u)
+    return float(np.count_nonzero(near[v, u])) / len(u)
 
 
 def _unseen_levels(cfg: MeasureConfig) -> list[float]:
@@ -897,6 +898,16 @@ def _reject_off_size(out: list[FrameMeasurement], sized: list[tuple[int, float, 
     ``unseen_max_size_change``, was a part of the coin fitted as if it were all of it."""
     pos = np.array([p for p, _, _ in sized], dtype=np.int64)
     a = np.array([x for _, x, _ in sized], dtype=np.float64)
+    if not a.size:
+        return
+    # every size about a frame is the median of some of a: within [min a, max a]. Where
+    # the clip's largest over its smallest is within the smaller tolerance, no frame is
+    # off it (the test below is not needed to say so)
+    tol_min = min(cfg.size_track_tolerance if w else cfg.unseen_max_size_change
+                  for _, _, w in sized)
+    lo, hi = float(a.min()), float(a.max())
+    if lo > 0 and hi / lo - 1.0 <= tol_min and 1.0 - lo / hi <= tol_min:
+        return
     for p, x, w in sized:
         ref, n = _size_group(a[np.abs(pos - p) <= _SIZE_WINDOW])
         if n < _SIZE_MIN_FRAMES:
