@@ -202,3 +202,57 @@ def _find_coin_unseen(g8: np.ndarray, unseen: np.ndarray, cfg: MeasureConfig,
         return None
     return cnt, ok, int(thr), dark_mean, light_mean
 
+
+
+def _find_coin_either_sign(flat: np.ndarray, backdrop: np.ndarray, level: float,
+                           unseen: np.ndarray, cfg: MeasureConfig, hint: Ellipse | None, *,
+                           blur_px: float, seg_blur_px: float, z: float
+                           ) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """The coin's outline in front of backdrop it is not darker than, read in either sign.
+
+    ``flat`` (float32, the frame flattened against the background model ``backdrop``, both
+    of the frame's shape; the flattened backdrop is at ``level``): in front of a dark object
+    of the backdrop (``unseen``, uint8, 255 where the model is darker than
+    ``clutter_level`` of its level) the coin's lit rim band is brighter than the backdrop
+    and its face only a little darker, so the dark-coin threshold finds the coin only where
+    it passes over lighter backdrop. Here, in the crop about ``hint``, the flattened frame
+    is smoothed by a Gaussian of ``blur_px`` (its noise, amplified where the backdrop is
+    dark, would otherwise outweigh the face's small step) and folded about the backdrop's
+    level, ``level − |G(flat) − level|``: whatever differs from the backdrop, in either
+    sign, is darker than it, and the backdrop stays at ``level`` less the folded noise. The
+    coin's pixels are those whose smoothed difference from the backdrop in the frame's own
+    grey, ``|G(flat) − level| · backdrop / level`` (the camera's noise is the same over
+    light and dark backdrop there), exceeds ``z`` times its robust spread over the crop
+    (1.4826 · its median: the coin covers a small part of it), at least 1 grey level, closed
+    over the thin line where the band's step meets the face's and the difference passes
+    through 0; the coin is their solid component clear of the crop's edges.
+
+    Returns (outline (n, 1, 2) int32 in frame px, the folded image (float32, the frame's
+    shape: outside the crop the flattened frame itself), the threshold in the folded image
+    at the outline's median backdrop), or None: no dark backdrop in the crop, or no solid
+    component clear of its edges.
+    """
+    h_img, w_img = flat.shape
+    u0, v0, u1, v1 = (hint_crop(hint, flat.shape, cfg,
+                                margin=math.ceil(cfg.profile_half_width_px) + 3)
+                      if hint is not None and hint.a > 0 else (0, 0, w_img, h_img))
+    if u1 - u0 < 8 or v1 - v0 < 8 or not cv2.countNonZero(unseen[v0:v1, u0:u1]):
+        return None
+    lv = np.float32(level)
+    fc, bc = flat[v0:v1, u0:u1], np.ascontiguousarray(backdrop[v0:v1, u0:u1])
+    diff = np.abs((cv2.GaussianBlur(fc, (0, 0), blur_px) if blur_px > 0 else fc) - lv)
+    raw = np.abs(cv2.GaussianBlur(fc * (bc / lv), (0, 0), seg_blur_px)
+                 - cv2.GaussianBlur(bc, (0, 0), seg_blur_px))
+    tau = max(1.0, z * 1.4826 * float(np.median(raw)))
+    binary = np.where(raw > np.float32(tau), 255, 0).astype(np.uint8)
+    binary = cv2.morphologyEx(binary, cv2.MORPH_CLOSE, _disk(1))
+    contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE,
+                                   offset=(u0, v0))
+    cnt, flag, _ = _pick_coin(contours, (h_img, w_img), cfg, window=(u0, v0, u1, v1))
+    if cnt is None or flag:
+        return None
+    out = np.array(flat, dtype=np.float32, copy=True)
+    out[v0:v1, u0:u1] = lv - diff
+    p = cnt[:, 0, :]
+    thr = level - tau * level / float(np.median(np.maximum(backdrop[p[:, 1], p[:, 0]], 1.0)))
+    return cnt, out, thr

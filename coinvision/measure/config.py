@@ -204,6 +204,26 @@ class MeasureConfig:
         the factor 3.5 the tilt errors of arcs of 30–40, 40–50 and 50–60 % are 1.04, 1.12
         and 1.13 times their stated errors (9, 18 and 21 frames of desk seeds 2, 12, 18, 19;
         the azimuth's 0.35–0.6).
+    either_sign : bool
+        Against a background model, with the coin's size tracked, a frame still rejected
+        after every pass above is measured once more with the coin read in either sign
+        (:func:`coinvision.measure.coin._find_coin_either_sign`): in front of clutter about
+        as dark as its face (darker than ``clutter_level``) the coin's lit rim band is
+        brighter than the backdrop and its face only a little darker, so no dark outline
+        finds it; the flattened frame folded about the backdrop's level makes whatever
+        differs from the backdrop dark. Kept where its outline runs along such clutter
+        (at least ``unseen_touch`` of its points), it passes the residual tests, its
+        face-plane semi-major axis is within ``unseen_max_size_change`` of the tracked size
+        and it is not edge-on; its reason then starts "rim read in either sign"
+        (docs/frames-csv.md). False: no such pass.
+    either_sign_se_factor : float
+        The fits of a frame read in either sign have their covariances multiplied by this
+        factor squared (the normal's errors by the factor): on the scenes study's desk seed
+        19 (18 such frames, the coin in front of a grey-35 disk, its face 30, its band's
+        unlit side 35) their b/a and axis angle erred by 8.8 and 4.2 times the fits' errors
+        (median), the same toss's other frames by 1.1 and 0.5 times (the folded edge's
+        noise and the band's side that matches the backdrop: b/a off by 0.0035, the angle by
+        0.0026 rad, median; the other frames 0.0010 and 0.0009).
     """
 
     threshold: Literal["otsu", "adaptive"] = "otsu"
@@ -263,6 +283,8 @@ class MeasureConfig:
     size_track_tolerance: float = 0.1
     unseen_widen_below: float = 0.6
     unseen_se_factor: float = 3.5
+    either_sign: bool = True
+    either_sign_se_factor: float = 8.0
 
     def __post_init__(self) -> None:
         if self.threshold not in ("otsu", "adaptive"):
@@ -299,6 +321,8 @@ class MeasureConfig:
             raise ValueError("unseen_min_arc must be in (0, 1]")
         if not 0 <= self.size_track_tolerance < 1:
             raise ValueError("size_track_tolerance must be in [0, 1)")
+        if not self.either_sign_se_factor >= 1:
+            raise ValueError("either_sign_se_factor must be >= 1")
         if not (self.unseen_se_factor >= 1 and 0 <= self.unseen_widen_below <= 1):
             raise ValueError("need unseen_se_factor >= 1 and unseen_widen_below in [0, 1]")
         if self.mask_erosion_px < 0:

@@ -58,13 +58,14 @@ from coinvision.measure.background import BackgroundModel
 from coinvision.measure.coin import (
     _disk,
     _find_coin,
+    _find_coin_either_sign,
     _find_coin_near,
     _find_coin_unseen,
     hint_crop,
 )
 from coinvision.measure.config import DEFAULT_CONFIG, MeasureConfig
 from coinvision.measure.inner import _inner_method, _measure_inner
-from coinvision.measure.levels import _grey, _levels, _masked_hist, _mode
+from coinvision.measure.levels import _class_means, _grey, _levels, _masked_hist, _mode
 from coinvision.measure.marker import _measure_marker
 from coinvision.measure.rim import (
     _first_ellipse,
@@ -217,6 +218,12 @@ def _measure_passes(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t:
                                    unseen=level, size=size)
             if _retry_kept(hidden[0]):
                 return hidden
+        if cfg.either_sign and cfg.clutter_level > 0 and size is not None \
+                and hint is not None:
+            either = _measure_once(image, cfg, frame, t, hint, bit_depth, background,
+                                   size=size, either_sign=True)
+            if _retry_kept(either[0]):
+                return either
     return out
 
 
@@ -230,12 +237,20 @@ def _touch_fraction(jobs: list[_Job], background: BackgroundModel, cfg: MeasureC
     job = next((j for j in jobs if j.name == "rim"), None)
     if job is None or not len(job.points):
         return 0.0
-    near = background.unseen_near(cfg.unseen_level, math.ceil(cfg.profile_half_width_px) + 1)
+    return _touch_points(np.add(job.points, (job.x0, job.y0)), background, cfg.unseen_level,
+                         cfg)
+
+
+def _touch_points(pts: np.ndarray, background: BackgroundModel, fraction: float,
+                  cfg: MeasureConfig) -> float:
+    """Fraction of ``pts`` ((n, 2) frame px, n > 0) within ``profile_half_width_px`` + 1 px
+    of backdrop darker than ``fraction`` of the model's level (:func:`_touch_fraction`)."""
+    near = background.unseen_near(fraction, math.ceil(cfg.profile_half_width_px) + 1)
     if near is None:
         return 0.0
     h, w = near.shape
-    u = np.clip(np.rint(job.points[:, 0] + job.x0).astype(np.int64), 0, w - 1)
-    v = np.clip(np.rint(job.points[:, 1] + job.y0).astype(np.int64), 0, h - 1)
+    u = np.clip(np.rint(pts[:, 0]).astype(np.int64), 0, w - 1)
+    v = np.clip(np.rint(pts[:, 1]).astype(np.int64), 0, h - 1)
     return float(np.count_nonzero(near[v, u])) / len(u)
 
 
@@ -291,7 +306,7 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
                   hint: Ellipse | None, bit_depth: int | None = None,
                   background: BackgroundModel | None = None, cap: int | None = None,
                   grow: float | None = None, unseen: float = 0.0,
-                  size: float | None = None
+                  size: float | None = None, either_sign: bool = False
                   ) -> tuple[FrameMeasurement, list[_Job], Ellipse | None]:
     """:func:`measure_frame` up to its fits: the measurement without them, the fits to make
     (:func:`_apply_refinements`) and the rim's algebraic ellipse in the frame (or None for a
@@ -310,7 +325,32 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
     face8, face_gs = g8, gs      # the coin's face is read in the frame itself
     found: tuple[np.ndarray, int, float, float] | FrameMeasurement | None = None
     seen: np.ndarray | None = None
-    if background is not None and unseen > 0:   # through the backdrop too dark to see it on
+    rim_cfg = cfg
+    if background is not None and either_sign:   # the coin read in either sign (_EITHER)
+        if hint is None or size is None:
+            return _rejected(frame, t, "coin not read in either sign: no track")
+        _, flat = background.flatten(gs)
+        # about the hint with the tracked size (the hint's own rim may be a part of the
+        # coin), else in the whole frame (the hint's place may be extrapolated from parts)
+        for near in (Ellipse(hint.cx, hint.cy, size, size, 0.0), None):
+            got_e = _find_coin_either_sign(flat, background.image, background.level,
+                                           background.unseen(cfg.clutter_level), cfg, near,
+                                           blur_px=_EITHER_BLUR_PX,
+                                           seg_blur_px=_EITHER_SEG_BLUR_PX, z=_EITHER_Z)
+            if got_e is not None:
+                break
+        if got_e is None:
+            return _rejected(frame, t, f"coin not {_EITHER[4:]}")
+        cnt_e, gs, thr_e = got_e
+        touch = _touch_points(cnt_e[:, 0, :].astype(np.float64), background,
+                              cfg.clutter_level, cfg)
+        if touch < cfg.unseen_touch:   # not in front of clutter: the passes above stand
+            return _rejected(frame, t, f"{_EITHER}: its outline runs along clutter for "
+                             f"{100 * touch:.0f}% of it", _outline_moments(cnt_e))
+        g8 = np.clip(np.rint(gs), 0, 255).astype(np.uint8)
+        found = (cnt_e, int(thr_e), *_class_means(g8, float(thr_e)))
+        rim_cfg = dataclasses.replace(cfg, min_contrast=_EITHER_STEP * background.level)
+    elif background is not None and unseen > 0:   # through the backdrop too dark to see it on
         g8, gs = background.flatten(gs)
         hidden = background.unseen(unseen)
         got = _find_coin_unseen(g8, hidden, cfg, hint)
@@ -342,8 +382,20 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
     c = _coin_region(found, g8, gs, face8, face_gs, cfg, separate_face=background is not None,
                      seen=seen)
 
-    rim_fit = _rim_ellipses(c, cfg, drop_outliers=background is not None,
-                            edge_model=cap is None and grow is None and seen is None)
+    if either_sign:   # the level just inside each edge point, in either sign
+        c = c._replace(rim_dark=-1e6)
+        # the low threshold's outline lies up to ~3 px outside a strong edge: moved to its
+        # crossing first over a wider profile
+        wide = dataclasses.replace(rim_cfg, profile_half_width_px=_EITHER_REACH_PX)
+        pre = _refine_local_inside(c.rim_roi, c.pts, c.rim_dark, wide, from_pixels=True,
+                                   model=False)
+        if pre is None:
+            return _rejected(frame, t, f"{_EITHER}: edge not found along most of the "
+                             "outline", _outline_moments(found[0]))
+        c = c._replace(pts=pre)
+    rim_fit = _rim_ellipses(c, rim_cfg, drop_outliers=background is not None,
+                            edge_model=cap is None and grow is None and seen is None
+                            and not either_sign)
     if isinstance(rim_fit, str):
         return _rejected(frame, t, rim_fit, _outline_moments(found[0]))
     rim, plane, flags = rim_fit.ellipse, rim_fit.plane, set(rim_fit.flags)
@@ -365,6 +417,12 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
                     "backdrop)"
         if arc < cfg.unseen_widen_below:
             cov_scale = cfg.unseen_se_factor
+    if either_sign:
+        if size is None or not abs(plane.a / size - 1.0) <= cfg.unseen_max_size_change:
+            return _rejected(frame, t, f"{_EITHER} its size {plane.a:.1f} px off the track's "
+                             f"{size:.1f} px", _outline_moments(found[0]))
+        seen_note = f"{_EITHER} (in front of clutter as dark as its face)"
+        cov_scale = cfg.either_sign_se_factor
     inner, inner_pts, white_mask, white, reasons = _inner_disk(c, rim, plane, cfg)
     if seen_note:
         reasons.insert(0, seen_note)
@@ -396,6 +454,14 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
                          flags=frozenset(flags), reason="; ".join(reasons))
     return m, jobs, _shift_ellipse(rim, c.x0, c.y0)
 
+
+#: How the reason of a frame whose rim was read in either sign starts.
+_EITHER = "rim read in either sign"
+_EITHER_BLUR_PX = 0.6
+_EITHER_STEP = 0.08
+_EITHER_Z = 4.0
+_EITHER_SEG_BLUR_PX = 1.5
+_EITHER_REACH_PX = 4.5
 
 #: How the reason of a frame measured through dark backdrop starts (``unseen_level``).
 _PARTIAL = "rim seen over"
