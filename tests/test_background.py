@@ -461,3 +461,38 @@ def test_size_gate_keeps_a_clip_within_its_tolerance_and_rejects_a_part():
     got = clip(sizes)
     assert got[6].rim is None and "occluded_or_poor_fit" in got[6].flags
     assert all(m.rim is not None for k, m in enumerate(got) if k != 6)
+
+
+def test_coin_in_front_of_clutter_as_dark_as_its_face_is_read_in_either_sign():
+    """A coin crossing a grey-35 disk larger than itself (its face is 30, the unlit side of
+    its rim band 35, the lit side brighter than the disk): no dark outline finds it there,
+    the pass through unseen backdrop sees only what sticks out; read in either sign, the
+    frames in front of the disk are measured, near their truth, with their errors widened
+    (``either_sign_se_factor``), and no frame measured without the pass is lost with it."""
+    from types import SimpleNamespace
+
+    import cv2
+
+    from coinvision.measure.frame import measure_frames
+
+    vv, uu = np.mgrid[0:160, 0:240]
+    desk = cv2.GaussianBlur(np.where(np.hypot(uu - 118, vv - 80) < 46, 35.0, 190.0),
+                            (0, 0), 0.7)
+    frames, truth = _coin_over_dark_object(desk)
+    idx = sample_indices(len(frames), 12)
+    model = estimate_background([frames[i] for i in idx], idx)
+    clip = [SimpleNamespace(index=k, t=k / 500.0, image=f) for k, f in enumerate(frames)]
+    got = measure_frames(clip, MeasureConfig(), background=model)
+    off = measure_frames(clip, MeasureConfig(either_sign=False), background=model)
+    regained = [m for m in got if m.usable and not off[m.frame].usable]
+    # measured: 6 of 30 on this seeded render; the floor leaves room for a few
+    assert len(regained) >= 3
+    for m in regained:
+        assert m.reason.startswith("rim read in either sign")
+        t, e = truth["frames"][m.frame]["rim"], m.rim_mid.ellipse
+        # bounds: the scenes study's desk seed 19 frames read so (b/a within 0.008, the
+        # size gate's 3 %, the centre within 1 px), with room for this smaller coin
+        assert math.hypot(e.cx - t["cx"], e.cy - t["cy"]) < 1.5
+        assert abs(e.a / t["a"] - 1.0) < 0.03
+        assert abs(e.b / e.a - t["b"] / t["a"]) < 0.015
+    assert all(got[m.frame].usable for m in off if m.usable)

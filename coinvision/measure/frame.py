@@ -218,12 +218,15 @@ def _measure_passes(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t:
                                    unseen=level, size=size)
             if _retry_kept(hidden[0]):
                 return hidden
-        if cfg.either_sign and cfg.clutter_level > 0 and size is not None \
-                and hint is not None:
-            either = _measure_once(image, cfg, frame, t, hint, bit_depth, background,
-                                   size=size, either_sign=True)
-            if _retry_kept(either[0]):
-                return either
+    if background is not None and out[0].flags & {"occluded_or_poor_fit", "no_coin"} \
+            and cfg.either_sign and cfg.clutter_level > 0 and size is not None \
+            and hint is not None:
+        # in front of clutter as dark as its face the coin may have no dark outline at
+        # all (no_coin) or only the parts of one
+        either = _measure_once(image, cfg, frame, t, hint, bit_depth, background,
+                               size=size, either_sign=True)
+        if _retry_kept(either[0]):
+            return either
     return out
 
 
@@ -252,6 +255,48 @@ def _touch_points(pts: np.ndarray, background: BackgroundModel, fraction: float,
     u = np.clip(np.rint(pts[:, 0]).astype(np.int64), 0, w - 1)
     v = np.clip(np.rint(pts[:, 1]).astype(np.int64), 0, h - 1)
     return float(np.count_nonzero(near[v, u])) / len(u)
+
+
+def _band_side_points(pts: np.ndarray, c: _Coin, flat: np.ndarray,
+                      background: BackgroundModel, cfg: MeasureConfig) -> np.ndarray | None:
+    """The edge points ``pts`` (ROI px) of a coin read in either sign that lie on its
+    silhouette, or None where fewer than 20 do.
+
+    In front of clutter (backdrop darker than ``clutter_level``) a point whose inside, 1.5 px
+    towards the centre in the flattened frame ``flat`` (frame px), is brighter than the
+    backdrop's level is on the lit rim band's outer edge: the silhouette. One whose inside
+    is darker is the face's edge; on the side of the major axis where the band is (that of
+    the bright points) the band may be there but unseen (its unlit grey matches the
+    clutter), and the face's edge then lies inside the silhouette by up to the band's width:
+    those points are left out (more than 0.2 b from the major axis: the band narrows
+    towards the tips), and on both sides where no point shows the band. In front of lighter
+    backdrop the band is darker than it and every point is on the silhouette."""
+    e = _first_ellipse(pts)
+    if e is None:
+        return None
+    fp = np.add(pts, (c.x0, c.y0))
+    h, w = flat.shape
+    to_c = np.array([e.cx + c.x0, e.cy + c.y0]) - fp
+    to_c /= np.maximum(np.hypot(to_c[:, 0], to_c[:, 1]), 1e-9)[:, None]
+    q = fp + 1.5 * to_c
+    u = np.clip(np.rint(q[:, 0]).astype(np.int64), 0, w - 1)
+    v = np.clip(np.rint(q[:, 1]).astype(np.int64), 0, h - 1)
+    bright = flat[v, u] > background.level
+    near = background.unseen_near(cfg.clutter_level, math.ceil(cfg.profile_half_width_px) + 1)
+    over = np.zeros(len(pts), bool) if near is None else near[
+        np.clip(np.rint(fp[:, 1]).astype(np.int64), 0, h - 1),
+        np.clip(np.rint(fp[:, 0]).astype(np.int64), 0, w - 1)] > 0
+    cs, sn = math.cos(e.theta), math.sin(e.theta)
+    y = -sn * (pts[:, 0] - e.cx) + cs * (pts[:, 1] - e.cy)   # along the minor axis, px
+    off_tip = np.abs(y) > 0.2 * e.b
+    band = bright & over
+    if np.count_nonzero(band) >= 5:
+        side = np.sign(_median(y[band]))
+        drop = over & ~bright & off_tip & (np.sign(y) == side)
+    else:
+        drop = over & ~bright & off_tip
+    keep = pts[~drop]
+    return keep if len(keep) >= 20 else None
 
 
 def _unseen_levels(cfg: MeasureConfig) -> list[float]:
@@ -392,6 +437,10 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
         if pre is None:
             return _rejected(frame, t, f"{_EITHER}: edge not found along most of the "
                              "outline", _outline_moments(found[0]))
+        pre = _band_side_points(pre, c, flat, background, cfg)
+        if pre is None:
+            return _rejected(frame, t, f"{_EITHER}: too few edge points where the silhouette "
+                             "can be told from the face's edge", _outline_moments(found[0]))
         c = c._replace(pts=pre)
     rim_fit = _rim_ellipses(c, rim_cfg, drop_outliers=background is not None,
                             edge_model=cap is None and grow is None and seen is None
@@ -418,6 +467,10 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
         if arc < cfg.unseen_widen_below:
             cov_scale = cfg.unseen_se_factor
     if either_sign:
+        arc = _arc_fraction(rim, rim_fit.points)
+        if arc < cfg.unseen_min_arc:
+            return _rejected(frame, t, f"{_EITHER} over {100 * arc:.0f}% of its outline (< "
+                             f"{100 * cfg.unseen_min_arc:.0f}%)", _outline_moments(found[0]))
         if size is None or not abs(plane.a / size - 1.0) <= cfg.unseen_max_size_change:
             return _rejected(frame, t, f"{_EITHER} its size {plane.a:.1f} px off the track's "
                              f"{size:.1f} px", _outline_moments(found[0]))
