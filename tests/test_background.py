@@ -485,7 +485,7 @@ def test_coin_in_front_of_clutter_as_dark_as_its_face_is_read_in_either_sign():
     got = measure_frames(clip, MeasureConfig(), background=model)
     off = measure_frames(clip, MeasureConfig(either_sign=False), background=model)
     regained = [m for m in got if m.usable and not off[m.frame].usable]
-    # measured: 6 of 30 on this seeded render; the floor leaves room for a few
+    # measured: 8 of 30 on this seeded render (frames 9-20); the floor leaves room for a few
     assert len(regained) >= 3
     for m in regained:
         assert m.reason.startswith("rim read in either sign")
