@@ -179,7 +179,7 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
     got = _measure_passes(image, cfg, frame, t, hint, bit_depth, background, size)
     if background is not None and cfg.unseen_touch > 0 and cfg.unseen_level > 0 \
             and size is not None and not got[0].flags & (REJECTING_FLAGS | {"edge_on"}) \
-            and not got[0].reason.startswith(_PARTIAL) \
+            and not got[0].reason.startswith((_PARTIAL, _EITHER)) \
             and _touch_fraction(got[1], background, cfg) \
             >= cfg.unseen_touch:
         # a whole outline that runs along backdrop as dark as the coin: its edge points
@@ -953,7 +953,7 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
         plane_a = (next((j.ellipse.a for j in jobs if j.name == "rim_mid"), rim.a)
                    if rim is not None else None)
         whole = rim is not None and "edge_on" not in m.flags \
-            and not m.reason.startswith(_PARTIAL)
+            and not m.reason.startswith((_PARTIAL, _EITHER))
         if rim is not None and "edge_on" not in m.flags:
             sized.append((len(out) + len(pending), float(plane_a), whole))
         if point_map is not None and jobs:
