@@ -219,11 +219,12 @@ class MeasureConfig:
     either_sign_se_factor : float
         The fits of a frame read in either sign have their covariances multiplied by this
         factor squared (the normal's errors by the factor): on the scenes study's desk seed
-        19 (18 such frames, the coin in front of a grey-35 disk, its face 30, its band's
-        unlit side 35) their b/a and axis angle erred by 8.8 and 4.2 times the fits' errors
-        (median), the same toss's other frames by 1.1 and 0.5 times (the folded edge's
-        noise and the band's side that matches the backdrop: b/a off by 0.0035, the angle by
-        0.0026 rad, median; the other frames 0.0010 and 0.0009).
+        19 (16 such frames, the coin in front of a grey-35 disk, its face 30, its band's
+        unlit side 35) their mid-plane ellipses' b and axis angle erred by 7.2 and 4.8
+        times the fits' errors (median), the same toss's other frames by 1.1 and 0.5 times;
+        with the factor 8 by 0.9 and 0.6 times. They are less accurate than whole frames
+        (the folded edge's noise, the band's side that matches the backdrop): b/a off by
+        0.0035, the angle by 0.0033 rad (median; the other frames 0.0010 and 0.0009).
     """
 
     threshold: Literal["otsu", "adaptive"] = "otsu"

@@ -175,7 +175,13 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
     in the image; None: unknown, the pass is not kept) and it is neither rejected nor
     edge-on, then once more so with ``clutter_level``. A frame kept whole whose rim's edge
     points run along such backdrop (``unseen_touch`` of them, :func:`_touch_fraction`)
-    is measured by the fourth pass too, which replaces it where it is kept."""
+    is measured by the fourth pass too, which replaces it where it is kept. Last, a frame
+    still rejected (or with no dark outline at all, ``no_coin``) with a tracked size is read
+    in either sign (``either_sign``: in front of clutter as dark as its face the coin's lit
+    band is brighter than the backdrop, :func:`~coinvision.measure.coin.
+    _find_coin_either_sign`, :func:`_band_side_points`), kept where its outline runs along
+    such clutter, its arc, size and residual tests pass and it is not edge-on (its fits'
+    errors widened by ``either_sign_se_factor``)."""
     got = _measure_passes(image, cfg, frame, t, hint, bit_depth, background, size)
     if background is not None and cfg.unseen_touch > 0 and cfg.unseen_level > 0 \
             and size is not None and not got[0].flags & (REJECTING_FLAGS | {"edge_on"}) \
@@ -220,7 +226,8 @@ def _measure_passes(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t:
                 return hidden
     if background is not None and out[0].flags & {"occluded_or_poor_fit", "no_coin"} \
             and cfg.either_sign and cfg.clutter_level > 0 and size is not None \
-            and hint is not None:
+            and hint is not None and background.unseen_near(
+                cfg.clutter_level, math.ceil(cfg.profile_half_width_px) + 1) is not None:
         # in front of clutter as dark as its face the coin may have no dark outline at
         # all (no_coin) or only the parts of one
         either = _measure_once(image, cfg, frame, t, hint, bit_depth, background,
@@ -510,10 +517,18 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
 
 #: How the reason of a frame whose rim was read in either sign starts.
 _EITHER = "rim read in either sign"
+#: The either-sign pass (:func:`~coinvision.measure.coin._find_coin_either_sign`): the
+#: Gaussian (px) smoothing the flattened frame its edges are found in (its bias grows with
+#: it: on desk seed 19 b came out +0.2 px at 0.6 px, +0.5 px at 1.0); the one (px) and the
+#: multiple of the noise's robust spread that segment the coin's difference from the
+#: backdrop (the face in front of a grey-35 disk differs by 5–6 grey levels); the smallest
+#: step of an edge point, as a fraction of the backdrop's level (the face's step there is
+#: ≈ 0.17 of it); how far (px) the segmentation's outline is first moved to its edges (it
+#: lies up to ~3 px outside a strong edge).
 _EITHER_BLUR_PX = 0.6
-_EITHER_STEP = 0.08
-_EITHER_Z = 4.0
 _EITHER_SEG_BLUR_PX = 1.5
+_EITHER_Z = 4.0
+_EITHER_STEP = 0.08
 _EITHER_REACH_PX = 4.5
 
 #: How the reason of a frame measured through dark backdrop starts (``unseen_level``).
