@@ -203,7 +203,6 @@ def _find_coin_unseen(g8: np.ndarray, unseen: np.ndarray, cfg: MeasureConfig,
     return cnt, ok, int(thr), dark_mean, light_mean
 
 
-
 def _find_coin_either_sign(flat: np.ndarray, backdrop: np.ndarray, level: float,
                            unseen: np.ndarray, cfg: MeasureConfig, hint: Ellipse | None, *,
                            blur_px: float, seg_blur_px: float, z: float
@@ -219,13 +218,15 @@ def _find_coin_either_sign(flat: np.ndarray, backdrop: np.ndarray, level: float,
     is smoothed by a Gaussian of ``blur_px`` (its noise, amplified where the backdrop is
     dark, would otherwise outweigh the face's small step) and folded about the backdrop's
     level, ``level − |G(flat) − level|``: whatever differs from the backdrop, in either
-    sign, is darker than it, and the backdrop stays at ``level`` less the folded noise. The
-    coin's pixels are those whose smoothed difference from the backdrop in the frame's own
-    grey, ``|G(flat) − level| · backdrop / level`` (the camera's noise is the same over
-    light and dark backdrop there), exceeds ``z`` times its robust spread over the crop
-    (1.4826 · its median: the coin covers a small part of it), at least 1 grey level, closed
-    over the thin line where the band's step meets the face's and the difference passes
-    through 0; the coin is their solid component clear of the crop's edges.
+    sign, is darker than it, and the backdrop stays at ``level`` less the folded noise; its
+    edges are found in that image. The coin's pixels are those where the frame differs
+    from the background in the frame's own grey (where the camera's noise is the same over
+    light and dark backdrop), ``|G'(flat · backdrop / level) − G'(backdrop)|`` with a
+    Gaussian G' of ``seg_blur_px``, by more than ``z`` times the robust spread of that
+    difference over the crop (1.4826 · its median: the coin covers a small part of it), at
+    least 1 grey level, closed over the thin line where the band's step meets the face's
+    and the difference passes through 0; the coin is their solid component clear of the
+    crop's edges (in the whole frame without ``hint``).
 
     Returns (outline (n, 1, 2) int32 in frame px, the folded image (float32, the frame's
     shape: outside the crop the flattened frame itself), the threshold in the folded image
