@@ -58,13 +58,14 @@ from coinvision.measure.background import BackgroundModel
 from coinvision.measure.coin import (
     _disk,
     _find_coin,
+    _find_coin_either_sign,
     _find_coin_near,
     _find_coin_unseen,
     hint_crop,
 )
 from coinvision.measure.config import DEFAULT_CONFIG, MeasureConfig
 from coinvision.measure.inner import _inner_method, _measure_inner
-from coinvision.measure.levels import _grey, _levels, _masked_hist, _mode
+from coinvision.measure.levels import _class_means, _grey, _levels, _masked_hist, _mode
 from coinvision.measure.marker import _measure_marker
 from coinvision.measure.rim import (
     _first_ellipse,
@@ -174,12 +175,18 @@ def _measure(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: float,
     in the image; None: unknown, the pass is not kept) and it is neither rejected nor
     edge-on, then once more so with ``clutter_level``. A frame kept whole whose rim's edge
     points run along such backdrop (``unseen_touch`` of them, :func:`_touch_fraction`)
-    is measured by the fourth pass too, which replaces it where it is kept."""
+    is measured by the fourth pass too, which replaces it where it is kept. Last, a frame
+    still rejected (or with no dark outline at all, ``no_coin``) with a tracked size is read
+    in either sign (``either_sign``: in front of clutter as dark as its face the coin's lit
+    band is brighter than the backdrop, :func:`~coinvision.measure.coin.
+    _find_coin_either_sign`, :func:`_band_side_points`), kept where its outline runs along
+    such clutter, its arc, size and residual tests pass and it is not edge-on (its fits'
+    errors widened by ``either_sign_se_factor``)."""
     got = _measure_passes(image, cfg, frame, t, hint, bit_depth, background, size)
     if background is not None and cfg.unseen_touch > 0 and cfg.unseen_level > 0 \
             and size is not None and not got[0].flags & (REJECTING_FLAGS | {"edge_on"}) \
-            and not got[0].reason.startswith(_PARTIAL) \
-            and _touch_fraction(got[1], background.unseen(cfg.unseen_level), cfg) \
+            and not got[0].reason.startswith((_PARTIAL, _EITHER)) \
+            and _touch_fraction(got[1], background, cfg) \
             >= cfg.unseen_touch:
         # a whole outline that runs along backdrop as dark as the coin: its edge points
         # there are the object's or a blend, and only those clear of it are fitted
@@ -217,25 +224,86 @@ def _measure_passes(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t:
                                    unseen=level, size=size)
             if _retry_kept(hidden[0]):
                 return hidden
+    if background is not None and out[0].flags & {"occluded_or_poor_fit", "no_coin"} \
+            and cfg.either_sign and cfg.clutter_level > 0 and size is not None \
+            and hint is not None and background.unseen_near(
+                cfg.clutter_level, math.ceil(cfg.profile_half_width_px) + 1) is not None:
+        # in front of clutter as dark as its face the coin may have no dark outline at
+        # all (no_coin) or only the parts of one
+        either = _measure_once(image, cfg, frame, t, hint, bit_depth, background,
+                               size=size, either_sign=True)
+        if _retry_kept(either[0]):
+            return either
     return out
 
 
-def _touch_fraction(jobs: list[_Job], hidden: np.ndarray, cfg: MeasureConfig) -> float:
+def _touch_fraction(jobs: list[_Job], background: BackgroundModel, cfg: MeasureConfig
+                    ) -> float:
     """Fraction of the rim's edge points (the ``rim`` job's) within
-    ``profile_half_width_px`` + 1 px of a pixel of ``hidden`` (uint8, 255: unseen backdrop,
-    :meth:`BackgroundModel.unseen`), as :func:`~coinvision.measure.coin._find_coin_unseen`
-    marks them not seen."""
+    ``profile_half_width_px`` + 1 px of backdrop darker than ``unseen_level``
+    (:meth:`BackgroundModel.unseen_near`, the model's mask dilated once per clip), as
+    :func:`~coinvision.measure.coin._find_coin_unseen` marks them not seen; 0 where the
+    backdrop has none."""
     job = next((j for j in jobs if j.name == "rim"), None)
     if job is None or not len(job.points):
         return 0.0
-    h, w = hidden.shape
-    k = math.ceil(cfg.profile_half_width_px) + 1
-    u = np.clip(np.rint(job.points[:, 0] + job.x0).astype(np.int64), 0, w - 1)
-    v = np.clip(np.rint(job.points[:, 1] + job.y0).astype(np.int64), 0, h - 1)
-    u0, v0 = max(int(u.min()) - k, 0), max(int(v.min()) - k, 0)
-    u1, v1 = min(int(u.max()) + k + 1, w), min(int(v.max()) + k + 1, h)
-    near = cv2.dilate(hidden[v0:v1, u0:u1], _disk(k))
-    return float(np.count_nonzero(near[v - v0, u - u0])) / len(u)
+    return _touch_points(np.add(job.points, (job.x0, job.y0)), background, cfg.unseen_level,
+                         cfg)
+
+
+def _touch_points(pts: np.ndarray, background: BackgroundModel, fraction: float,
+                  cfg: MeasureConfig) -> float:
+    """Fraction of ``pts`` ((n, 2) frame px, n > 0) within ``profile_half_width_px`` + 1 px
+    of backdrop darker than ``fraction`` of the model's level (:func:`_touch_fraction`)."""
+    near = background.unseen_near(fraction, math.ceil(cfg.profile_half_width_px) + 1)
+    if near is None:
+        return 0.0
+    h, w = near.shape
+    u = np.clip(np.rint(pts[:, 0]).astype(np.int64), 0, w - 1)
+    v = np.clip(np.rint(pts[:, 1]).astype(np.int64), 0, h - 1)
+    return float(np.count_nonzero(near[v, u])) / len(u)
+
+
+def _band_side_points(pts: np.ndarray, c: _Coin, flat: np.ndarray,
+                      background: BackgroundModel, cfg: MeasureConfig) -> np.ndarray | None:
+    """The edge points ``pts`` (ROI px) of a coin read in either sign that lie on its
+    silhouette, or None where fewer than 20 do.
+
+    In front of clutter (backdrop darker than ``clutter_level``) a point whose inside, 1.5 px
+    towards the centre in the flattened frame ``flat`` (frame px), is brighter than the
+    backdrop's level is on the lit rim band's outer edge: the silhouette. One whose inside
+    is darker is the face's edge; on the side of the major axis where the band is (that of
+    the bright points) the band may be there but unseen (its unlit grey matches the
+    clutter), and the face's edge then lies inside the silhouette by up to the band's width:
+    those points are left out (more than 0.2 b from the major axis: the band narrows
+    towards the tips), and on both sides where no point shows the band. In front of lighter
+    backdrop the band is darker than it and every point is on the silhouette."""
+    e = _first_ellipse(pts)
+    if e is None:
+        return None
+    fp = np.add(pts, (c.x0, c.y0))
+    h, w = flat.shape
+    to_c = np.array([e.cx + c.x0, e.cy + c.y0]) - fp
+    to_c /= np.maximum(np.hypot(to_c[:, 0], to_c[:, 1]), 1e-9)[:, None]
+    q = fp + 1.5 * to_c
+    u = np.clip(np.rint(q[:, 0]).astype(np.int64), 0, w - 1)
+    v = np.clip(np.rint(q[:, 1]).astype(np.int64), 0, h - 1)
+    bright = flat[v, u] > background.level
+    near = background.unseen_near(cfg.clutter_level, math.ceil(cfg.profile_half_width_px) + 1)
+    over = np.zeros(len(pts), bool) if near is None else near[
+        np.clip(np.rint(fp[:, 1]).astype(np.int64), 0, h - 1),
+        np.clip(np.rint(fp[:, 0]).astype(np.int64), 0, w - 1)] > 0
+    cs, sn = math.cos(e.theta), math.sin(e.theta)
+    y = -sn * (pts[:, 0] - e.cx) + cs * (pts[:, 1] - e.cy)   # along the minor axis, px
+    off_tip = np.abs(y) > 0.2 * e.b
+    band = bright & over
+    if np.count_nonzero(band) >= 5:
+        side = np.sign(_median(y[band]))
+        drop = over & ~bright & off_tip & (np.sign(y) == side)
+    else:
+        drop = over & ~bright & off_tip
+    keep = pts[~drop]
+    return keep if len(keep) >= 20 else None
 
 
 def _unseen_levels(cfg: MeasureConfig) -> list[float]:
@@ -290,7 +358,7 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
                   hint: Ellipse | None, bit_depth: int | None = None,
                   background: BackgroundModel | None = None, cap: int | None = None,
                   grow: float | None = None, unseen: float = 0.0,
-                  size: float | None = None
+                  size: float | None = None, either_sign: bool = False
                   ) -> tuple[FrameMeasurement, list[_Job], Ellipse | None]:
     """:func:`measure_frame` up to its fits: the measurement without them, the fits to make
     (:func:`_apply_refinements`) and the rim's algebraic ellipse in the frame (or None for a
@@ -309,7 +377,32 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
     face8, face_gs = g8, gs      # the coin's face is read in the frame itself
     found: tuple[np.ndarray, int, float, float] | FrameMeasurement | None = None
     seen: np.ndarray | None = None
-    if background is not None and unseen > 0:   # through the backdrop too dark to see it on
+    rim_cfg = cfg
+    if background is not None and either_sign:   # the coin read in either sign (_EITHER)
+        if hint is None or size is None:
+            return _rejected(frame, t, "coin not read in either sign: no track")
+        _, flat = background.flatten(gs)
+        # about the hint with the tracked size (the hint's own rim may be a part of the
+        # coin), else in the whole frame (the hint's place may be extrapolated from parts)
+        for near in (Ellipse(hint.cx, hint.cy, size, size, 0.0), None):
+            got_e = _find_coin_either_sign(flat, background.image, background.level,
+                                           background.unseen(cfg.clutter_level), cfg, near,
+                                           blur_px=_EITHER_BLUR_PX,
+                                           seg_blur_px=_EITHER_SEG_BLUR_PX, z=_EITHER_Z)
+            if got_e is not None:
+                break
+        if got_e is None:
+            return _rejected(frame, t, f"coin not {_EITHER[4:]}")
+        cnt_e, gs, thr_e = got_e
+        touch = _touch_points(cnt_e[:, 0, :].astype(np.float64), background,
+                              cfg.clutter_level, cfg)
+        if touch < cfg.unseen_touch:   # not in front of clutter: the passes above stand
+            return _rejected(frame, t, f"{_EITHER}: its outline runs along clutter for "
+                             f"{100 * touch:.0f}% of it", _outline_moments(cnt_e))
+        g8 = np.clip(np.rint(gs), 0, 255).astype(np.uint8)
+        found = (cnt_e, int(thr_e), *_class_means(g8, float(thr_e)))
+        rim_cfg = dataclasses.replace(cfg, min_contrast=_EITHER_STEP * background.level)
+    elif background is not None and unseen > 0:   # through the backdrop too dark to see it on
         g8, gs = background.flatten(gs)
         hidden = background.unseen(unseen)
         got = _find_coin_unseen(g8, hidden, cfg, hint)
@@ -341,8 +434,24 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
     c = _coin_region(found, g8, gs, face8, face_gs, cfg, separate_face=background is not None,
                      seen=seen)
 
-    rim_fit = _rim_ellipses(c, cfg, drop_outliers=background is not None,
-                            edge_model=cap is None and grow is None and seen is None)
+    if either_sign:   # the level just inside each edge point, in either sign
+        c = c._replace(rim_dark=-1e6)
+        # the low threshold's outline lies up to ~3 px outside a strong edge: moved to its
+        # crossing first over a wider profile
+        wide = dataclasses.replace(rim_cfg, profile_half_width_px=_EITHER_REACH_PX)
+        pre = _refine_local_inside(c.rim_roi, c.pts, c.rim_dark, wide, from_pixels=True,
+                                   model=False)
+        if pre is None:
+            return _rejected(frame, t, f"{_EITHER}: edge not found along most of the "
+                             "outline", _outline_moments(found[0]))
+        pre = _band_side_points(pre, c, flat, background, cfg)
+        if pre is None:
+            return _rejected(frame, t, f"{_EITHER}: too few edge points where the silhouette "
+                             "can be told from the face's edge", _outline_moments(found[0]))
+        c = c._replace(pts=pre)
+    rim_fit = _rim_ellipses(c, rim_cfg, drop_outliers=background is not None,
+                            edge_model=cap is None and grow is None and seen is None
+                            and not either_sign)
     if isinstance(rim_fit, str):
         return _rejected(frame, t, rim_fit, _outline_moments(found[0]))
     rim, plane, flags = rim_fit.ellipse, rim_fit.plane, set(rim_fit.flags)
@@ -364,6 +473,16 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
                     "backdrop)"
         if arc < cfg.unseen_widen_below:
             cov_scale = cfg.unseen_se_factor
+    if either_sign:
+        arc = _arc_fraction(rim, rim_fit.points)
+        if arc < cfg.unseen_min_arc:
+            return _rejected(frame, t, f"{_EITHER} over {100 * arc:.0f}% of its outline (< "
+                             f"{100 * cfg.unseen_min_arc:.0f}%)", _outline_moments(found[0]))
+        if size is None or not abs(plane.a / size - 1.0) <= cfg.unseen_max_size_change:
+            return _rejected(frame, t, f"{_EITHER} its size {plane.a:.1f} px off the track's "
+                             f"{size:.1f} px", _outline_moments(found[0]))
+        seen_note = f"{_EITHER} (in front of clutter as dark as its face)"
+        cov_scale = cfg.either_sign_se_factor
     inner, inner_pts, white_mask, white, reasons = _inner_disk(c, rim, plane, cfg)
     if seen_note:
         reasons.insert(0, seen_note)
@@ -395,6 +514,22 @@ def _measure_once(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t: f
                          flags=frozenset(flags), reason="; ".join(reasons))
     return m, jobs, _shift_ellipse(rim, c.x0, c.y0)
 
+
+#: How the reason of a frame whose rim was read in either sign starts.
+_EITHER = "rim read in either sign"
+#: The either-sign pass (:func:`~coinvision.measure.coin._find_coin_either_sign`): the
+#: Gaussian (px) smoothing the flattened frame its edges are found in (its bias grows with
+#: it: on desk seed 19 b came out +0.2 px at 0.6 px, +0.5 px at 1.0); the one (px) and the
+#: multiple of the noise's robust spread that segment the coin's difference from the
+#: backdrop (the face in front of a grey-35 disk differs by 5–6 grey levels); the smallest
+#: step of an edge point, as a fraction of the backdrop's level (the face's step there is
+#: ≈ 0.17 of it); how far (px) the segmentation's outline is first moved to its edges (it
+#: lies up to ~3 px outside a strong edge).
+_EITHER_BLUR_PX = 0.6
+_EITHER_SEG_BLUR_PX = 1.5
+_EITHER_Z = 4.0
+_EITHER_STEP = 0.08
+_EITHER_REACH_PX = 4.5
 
 #: How the reason of a frame measured through dark backdrop starts (``unseen_level``).
 _PARTIAL = "rim seen over"
@@ -833,7 +968,7 @@ def measure_frames(frames: Iterable[Any], config: MeasureConfig = DEFAULT_CONFIG
         plane_a = (next((j.ellipse.a for j in jobs if j.name == "rim_mid"), rim.a)
                    if rim is not None else None)
         whole = rim is not None and "edge_on" not in m.flags \
-            and not m.reason.startswith(_PARTIAL)
+            and not m.reason.startswith((_PARTIAL, _EITHER))
         if rim is not None and "edge_on" not in m.flags:
             sized.append((len(out) + len(pending), float(plane_a), whole))
         if point_map is not None and jobs:
@@ -897,6 +1032,16 @@ def _reject_off_size(out: list[FrameMeasurement], sized: list[tuple[int, float, 
     ``unseen_max_size_change``, was a part of the coin fitted as if it were all of it."""
     pos = np.array([p for p, _, _ in sized], dtype=np.int64)
     a = np.array([x for _, x, _ in sized], dtype=np.float64)
+    if not a.size:
+        return
+    # every size about a frame is the median of some of a: within [min a, max a]. Where
+    # the clip's largest over its smallest is within the smaller tolerance, no frame is
+    # off it (the test below is not needed to say so)
+    tol_min = min(cfg.size_track_tolerance if w else cfg.unseen_max_size_change
+                  for _, _, w in sized)
+    lo, hi = float(a.min()), float(a.max())
+    if lo > 0 and hi / lo - 1.0 <= tol_min and 1.0 - lo / hi <= tol_min:
+        return
     for p, x, w in sized:
         ref, n = _size_group(a[np.abs(pos - p) <= _SIZE_WINDOW])
         if n < _SIZE_MIN_FRAMES:
