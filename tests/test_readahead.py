@@ -186,3 +186,40 @@ def test_a_pass_abandoned_without_close_does_not_keep_the_process_alive(tmp_path
                           timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "0"
+
+
+class _Slow(ImageFolder):
+    """An image folder whose decoding takes 5 ms (the interpreter's lock released, as
+    OpenCV's decoder does), recording the order in which frames are decoded."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.order: list[int] = []
+
+    def get_frame(self, i: int):
+        threading.Event().wait(0.005)
+        self.order.append(i)
+        return super().get_frame(i)
+
+
+def test_a_random_read_goes_before_the_threads_next_frame(tmp_path, rng):
+    # the segmentation reads a sample spread over the clip while the thread decodes from the
+    # start: each read is served after the frame the thread is decoding, not after the
+    # thread has reached it (it waited for most of the clip before: the thread took the
+    # reader again at once after each frame)
+    folder = _folder(tmp_path, rng, n=40)
+    reader = _Slow(folder)
+    plain = list(ImageFolder(folder))
+    with ReadAhead(reader) as frames:
+        threading.Event().wait(0.012)   # the thread is under way
+        for i in (39, 30, 20):
+            before = len(reader.order)
+            _same(frames[i], plain[i])
+            # at most the thread's frame first (and one more it may have begun before this
+            # read was announced, on a loaded machine); before: 39 − before frames
+            assert reader.order.index(i) <= before + 2
+        got = list(frames)
+    assert [fr.index for fr in got] == list(range(40))
+    assert sorted(reader.order) == list(range(40))   # each frame decoded once
+    for a, b in zip(got, plain):
+        _same(a, b)

@@ -78,6 +78,10 @@ class ReadAhead:
         # which the thread then hands on instead of decoding them again (at most _EARLY)
         self._early: dict[int, Frame] = {}
         self._reading: set[int] = set()  # random reads being decoded, for the thread to wait
+        # random reads waiting for the reader or decoding: the thread lets them go first (it
+        # would otherwise take the reader's lock again at once after each frame, and a
+        # random read, such as the segmentation's sample, would wait for most of the clip)
+        self._waiting = 0
 
     # -- the thread ---------------------------------------------------------------------
     def start(self) -> ReadAhead:
@@ -115,8 +119,8 @@ class ReadAhead:
                             return
                     if self._stop:
                         return
-                    while i in self._reading and not self._stop:  # read at random now
-                        self._cond.wait()
+                    while (i in self._reading or self._waiting) and not self._stop:
+                        self._cond.wait()   # read at random now: those reads go first
                     if self._stop:
                         return
                     early = self._early.pop(i, None)
@@ -179,20 +183,23 @@ class ReadAhead:
                     and i not in self._reading)
             if keep:
                 self._reading.add(i)
+            self._waiting += 1
         try:
             frame = self._decode(i)
         except BaseException:
-            if keep:
-                with self._cond:
-                    self._reading.discard(i)
-                    self._cond.notify_all()
-            raise
-        if keep:  # kept before the thread, which waits at i meanwhile, is woken
             with self._cond:
+                self._waiting -= 1
+                if keep:
+                    self._reading.discard(i)
+                self._cond.notify_all()
+            raise
+        with self._cond:
+            self._waiting -= 1
+            if keep:  # kept before the thread, which waits at i meanwhile, is woken
                 self._reading.discard(i)
                 if not self._stop:
                     self._early[i] = frame
-                self._cond.notify_all()
+            self._cond.notify_all()
         return frame
 
     def __getitem__(self, i: int) -> Frame:
