@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from coinvision import __version__
+from coinvision.blas import one_thread
 from coinvision.camera.decide import (
     CameraConfig,
     CameraModel,
@@ -259,7 +260,9 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
     Start-up (issue 15): numba's import and set-up begin in a thread
     (:func:`coinvision.jit.set_up_in_background`) and the frames are decoded ahead in
     another (:class:`coinvision.ingest.readahead.ReadAhead`), both beside the analysis's
-    first steps; the results are those of reading and measuring in one thread.
+    first steps; the results are those of reading and measuring in one thread. numpy's BLAS
+    runs on one thread meanwhile (:func:`coinvision.blas.one_thread`): a batch's workers
+    do, and the results do not depend on the thread count.
 
     Raises
     ------
@@ -268,7 +271,7 @@ def analyse_toss(toss: Toss, pipeline: PipelineConfig, *, focal_px: float | None
     """
     set_up_in_background()
     try:
-        with ReadAhead(toss.frames) as frames:
+        with one_thread(), ReadAhead(toss.frames) as frames:
             analysis = _analyse_toss(replace(toss, frames=frames), pipeline,
                                      focal_px=focal_px, camera_config=camera_config)
     finally:

@@ -46,6 +46,22 @@ def test_bootstrap_is_the_same_with_one_or_two_blas_threads():
     assert again.ci95 == ref.ci95 and np.array_equal(again.boot, ref.boot)
 
 
+def test_one_thread_restores_the_thread_count():
+    from coinvision.blas import one_thread
+
+    controller = ThreadpoolController()
+
+    def counts() -> list[int]:
+        return [lib["num_threads"] for lib in ThreadpoolController().info()
+                if lib["user_api"] == "blas"]
+
+    with controller.limit(limits=2, user_api="blas"):
+        before = counts()
+        with one_thread():
+            assert set(counts()) == {1}
+        assert counts() == before == [2] * len(before)
+
+
 def test_bootstrap_restores_the_thread_count():
     controller = ThreadpoolController()
     nv, w, idx = _normals(40, seed=1)

@@ -7,13 +7,13 @@ about it (docs/conventions.md §3).
 
 from __future__ import annotations
 
-import contextlib
 import math
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from coinvision.blas import one_thread
 from coinvision.geometry.plane import _DEGENERATE_EIG, fit_plane
 from coinvision.normals.model import PrecessionFit, axis_basis, fit_precession, initial_guess
 from coinvision.physics.probability import p_same_side
@@ -111,7 +111,7 @@ def bootstrap_plane_psi(normals: np.ndarray, weights: np.ndarray, axis: np.ndarr
     wsum = np.where(ok, wsum, 1.0)
     mu = (w @ nv) / max(float(w.sum()), 1e-300)  # centring for the moments' precision
     nc = nv - mu
-    with one_blas_thread():  # the same bits in a single toss and in a batch's workers
+    with one_thread():  # the same bits in a single toss and in a batch's workers
         s1 = (wb @ nc) / wsum[:, None]
         s2 = (wb @ (nc[:, :, None] * nc[:, None, :]).reshape(n, 9)).reshape(b, 3, 3)
     cov = s2 / wsum[:, None, None] - s1[:, :, None] * s1[:, None, :]
@@ -123,29 +123,6 @@ def bootstrap_plane_psi(normals: np.ndarray, weights: np.ndarray, axis: np.ndarr
     d = np.abs(d)
     d = np.where(m @ np.asarray(axis, float) >= 0, d, -d)
     return np.arccos(np.clip(d[ok], -1.0, 1.0))
-
-
-_blas_controller: Any = None
-
-
-def one_blas_thread() -> contextlib.AbstractContextManager[Any]:
-    """A context in which numpy's BLAS runs on one thread (threadpoolctl's documented API).
-
-    The bootstrap's moments are (B, n) by (n, 9) products (B = 1000 resamples): OpenBLAS
-    splits such a product among its threads, and the split changes the last bits of some
-    sums (a few 10⁻¹⁴ on n = 300 frames), so a single toss (numpy's default pool, one thread
-    a core) and a batch's workers (started with one BLAS thread each) would report intervals
-    that differ in their last digits. One thread makes the result the same in both, and on a
-    shared machine it is the faster: 0.2–0.7 ms against 4–15 ms with two threads that wait
-    for a core (measured on this project's 2-core machine). The controller (which BLAS
-    libraries numpy loaded) is made once per process, at the first call.
-    """
-    global _blas_controller
-    if _blas_controller is None:
-        from threadpoolctl import ThreadpoolController
-
-        _blas_controller = ThreadpoolController()
-    return _blas_controller.limit(limits=1, user_api="blas")
 
 
 def _smallest_eigvecs(cov: np.ndarray, start: np.ndarray, *, max_iter: int = 8
