@@ -29,7 +29,9 @@ def one_thread() -> contextlib.AbstractContextManager[Any]:
 
     The controller (which BLAS libraries numpy loaded, found by threadpoolctl) is made once
     per process, at the first call (≈ 1.5 ms, threadpoolctl's import ≈ 5 ms); each entry
-    then costs ≈ 20 µs.
+    then costs ≈ 20 µs. The thread count is the process's, not the calling thread's: other
+    threads' numpy products run on one thread meanwhile too, and blocks entered and left by
+    several threads at once restore in the order they leave.
     """
     global _controller
     if _controller is None:
