@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from coinvision.blas import one_thread
 from coinvision.geometry.plane import _DEGENERATE_EIG, fit_plane
 from coinvision.normals.model import PrecessionFit, axis_basis, fit_precession, initial_guess
 from coinvision.physics.probability import p_same_side
@@ -110,8 +111,9 @@ def bootstrap_plane_psi(normals: np.ndarray, weights: np.ndarray, axis: np.ndarr
     wsum = np.where(ok, wsum, 1.0)
     mu = (w @ nv) / max(float(w.sum()), 1e-300)  # centring for the moments' precision
     nc = nv - mu
-    s1 = (wb @ nc) / wsum[:, None]
-    s2 = (wb @ (nc[:, :, None] * nc[:, None, :]).reshape(n, 9)).reshape(b, 3, 3)
+    with one_thread():  # the same bits in a single toss and in a batch's workers
+        s1 = (wb @ nc) / wsum[:, None]
+        s2 = (wb @ (nc[:, :, None] * nc[:, None, :]).reshape(n, 9)).reshape(b, 3, 3)
     cov = s2 / wsum[:, None, None] - s1[:, :, None] * s1[:, None, :]
     mean = s1 + mu
     m, lam2 = _smallest_eigvecs(cov, np.asarray(axis, float))
