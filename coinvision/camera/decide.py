@@ -142,7 +142,12 @@ class CameraModel:
         The model used.
     f_px, se_f_px : float
         Focal length and its standard error, px (``inf`` when unknown or orthographic by
-        estimate; a given f has se 0).
+        estimate; a given f has se 0). An estimated f not refined by the precession model
+        (``f_refined`` False: the refinement not run, failed or inconclusive) has the
+        concentric pairs' standard error combined with their model error,
+        √(se² + se_model²) (``FocalLengthEstimate.se_model_f_px``): their own scatter does not
+        see the bias the frames share (the close study's seed 4: 600.7 ± 11.6 px against a
+        true 892.8; ± 249 px with it).
     u0, v0 : float
         Principal point, px.
     source : {"default", "option", "toss.json", "estimated"}
@@ -164,6 +169,9 @@ class CameraModel:
         none).
     readout_s : float
         The rolling-shutter readout the outlines were corrected for, s (0: none).
+    f_refined : bool
+        An estimated f was refined by the precession model (:func:`refine_focal_length`);
+        False for the concentric pairs' estimate alone and for a given f.
     """
 
     model: str
@@ -180,6 +188,7 @@ class CameraModel:
     estimate: FocalLengthEstimate | None = field(default=None, repr=False)
     dist_coeffs: tuple[float, ...] = ()
     readout_s: float = 0.0
+    f_refined: bool = False
 
     @property
     def pinhole(self) -> PinholeCamera | None:
@@ -191,7 +200,7 @@ class CameraModel:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (non-finite numbers as None): model, f_px, se_f_px, source, principal
         point, f_lower_bound_px, bias figures, n_frames, text, dist_coeffs,
-        rolling_shutter_readout_s."""
+        rolling_shutter_readout_s, f_refined (null unless f was estimated and is finite)."""
         def num(x: float) -> float | None:
             return float(x) if math.isfinite(x) else None
         return {"model": self.model, "f_px": num(self.f_px), "se_f_px": num(self.se_f_px),
@@ -201,7 +210,9 @@ class CameraModel:
                 "orthographic_bias_deg_max": num(self.bias_deg_max),
                 "n_frames": int(self.n_frames), "text": self.text,
                 "dist_coeffs": list(self.dist_coeffs) or None,
-                "rolling_shutter_readout_s": float(self.readout_s)}
+                "rolling_shutter_readout_s": float(self.readout_s),
+                "f_refined": (bool(self.f_refined) if self.source == "estimated"
+                              and math.isfinite(self.f_px) else None)}
 
 
 def _bias(measurements: Sequence[FrameMeasurement], camera: PinholeCamera,
@@ -321,7 +332,11 @@ def _decide(measurements: Sequence[FrameMeasurement], meta: TossMeta, *,
                 f"(f > {est.f_lower_bound_px:.0f} px)")
         return CameraModel("orthographic", inf, inf, u0, v0, "estimated",
                            est.f_lower_bound_px, n_frames=est.n_used, text=text, estimate=est)
-    cam = CameraModel("pinhole", est.f_px, est.se_f_px, u0, v0, "estimated", nan,
+    # the pairs' own scatter and their model error (a bias the frames share); the
+    # refinement, where it succeeds, replaces both by its own
+    se = (math.hypot(est.se_f_px, est.se_model_f_px) if math.isfinite(est.se_model_f_px)
+          else est.se_f_px)
+    cam = CameraModel("pinhole", est.f_px, se, u0, v0, "estimated", nan,
                       n_frames=est.n_used, estimate=est)
     return _with_bias(cam, measurements, ratio, -1.0 if cfg.mode == "pinhole" else cfg.agree_deg)
 
@@ -473,7 +488,7 @@ def refine_focal_length(measurements: Sequence[FrameMeasurement], fns: Sequence[
         return camera
     log.info("focal length refined by the precession model: %.0f -> %.0f ± %.0f px "
              "(%d frames)", camera.f_px, f_hat, se, len(rows))
-    refined = replace(camera, f_px=f_hat, se_f_px=se, n_frames=len(rows))
+    refined = replace(camera, f_px=f_hat, se_f_px=se, n_frames=len(rows), f_refined=True)
     agree = cfg.agree_deg if cfg.mode == "auto" else -1.0
     return _with_bias(refined, measurements, meta.inner_disk_ratio, agree)
 

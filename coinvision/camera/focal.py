@@ -47,7 +47,8 @@ class FocalLengthEstimate:
     f_px : float
         Estimated focal length, px; ``inf`` when ``orthographic``.
     se_f_px : float
-        Its standard error, px (``inf`` when orthographic).
+        Its standard error, px (``inf`` when orthographic): the frames' own scatter, which
+        does not see a bias the frames share.
     f_lower_bound_px : float
         f is above this at the ``orthographic_z`` level (one-sided).
     orthographic : bool
@@ -67,6 +68,11 @@ class FocalLengthEstimate:
         (n,) bool: the frame entered the final estimate.
     reasons : tuple of str
         Per frame: "" if used, else why not (e.g. "outlier", "ratio 0.61 ≠ 0.5").
+    se_model_f_px : float
+        The model error of f, px: how far f moves where every used frame's measured image of
+        the centre is off by ``FocalLengthConfig.centre_bias_px`` in the direction that moves
+        f most (a bias shared by the frames, which ``se_f_px`` does not see; ``inf`` when
+        orthographic, NaN where not computed). docs/camera.md, "The estimated focal length".
     """
 
     f_px: float
@@ -80,6 +86,7 @@ class FocalLengthEstimate:
     residuals_px: np.ndarray = field(repr=False)
     used: np.ndarray = field(repr=False)
     reasons: tuple[str, ...] = field(repr=False)
+    se_model_f_px: float = float("nan")
 
     def __iter__(self) -> Iterator[object]:
         return iter((self.f_px, self.se_f_px, self.residuals))
@@ -210,18 +217,19 @@ def estimate_focal_length(pairs: Sequence[tuple[ConicLike, ConicLike]], *,
     bound = 1.0 / (max(g_test, 0.0) + z_orth * se_g) if se_g > 0 else math.inf
     orthographic = not (detectable and g_test > z_orth * se_g)
     if orthographic:
-        f, se_f = math.inf, math.inf
+        f, se_f, se_model = math.inf, math.inf, math.inf
         log.info("focal length: orthographic-compatible (%d frames with a resolved tilt; "
                  "1/f = %.3g ± %.3g, f > %.0f px)", int(np.count_nonzero(pr.confident)),
                  g_test, se_g, bound)
     else:
         f, se_f = 1.0 / g_test, se_g / g_test ** 2
+        se_model = lin.shared_bias_g(used, cfg.centre_bias_px) / g_test ** 2
     frame_f, chi, res_px, used_all = _per_frame_outputs(
         len(pairs), idx, reasons, pr, lin, g_hat, used, base, z_pred, detectable)
     return FocalLengthEstimate(
         f_px=f, se_f_px=se_f, f_lower_bound_px=bound, orthographic=orthographic,
         inverse_f=g_test, se_inverse_f=se_g, frame_f_px=frame_f, residuals=chi,
-        residuals_px=res_px, used=used_all, reasons=tuple(reasons))
+        residuals_px=res_px, used=used_all, reasons=tuple(reasons), se_model_f_px=se_model)
 
 
 def _usable_pairs(pairs: Sequence[tuple[ConicLike, ConicLike]], ratio: float,
@@ -550,6 +558,9 @@ class _Linearisation:
         (m, 2) residuals at ĝ, px.
     jj_k, jr_k, c2 : numpy.ndarray
         (m,) per frame: ‖W∂r/∂g‖², (W∂r/∂g)·(Wr), ‖Wr‖².
+    jb_k : numpy.ndarray
+        (m,) per frame ‖WᵀW∂r/∂g‖ (1/px per unit g): a displacement b of the frame's
+        residual moves the whitened fit's ĝ by (W∂r/∂g)·(Wb)/jj, at most ‖b‖·jb_k/jj.
     jj, jr : float
         Their sums over the frames used.
     se_g : float
@@ -563,6 +574,14 @@ class _Linearisation:
     jj: float
     jr: float
     se_g: float
+    jb_k: np.ndarray
+
+    def shared_bias_g(self, used: np.ndarray, bias_px: float) -> float:
+        """The largest move of ĝ (1/px) that a displacement of ``bias_px`` px of every
+        ``used`` frame's residual makes (each in the direction that moves ĝ most): the
+        model error a bias shared by the frames brings, which ``se_g`` does not see (it
+        does not average out over the frames)."""
+        return float(bias_px * np.sum(self.jb_k[used]) / self.jj) if self.jj > 0 else math.inf
 
 
 def _linearise(pr: _MeasuredPairs, whiten: np.ndarray, g_hat: float,
@@ -580,7 +599,8 @@ def _linearise(pr: _MeasuredPairs, whiten: np.ndarray, g_hat: float,
     mu = int(np.count_nonzero(used))
     s2 = max(float(np.sum(c2[used])) / max(2 * mu - 1, 1), 1.0)
     se_g = math.sqrt(s2 / jj) if jj > 0 else math.inf
-    return _Linearisation(r0, jj_k, jr_k, c2, jj, jr, se_g)
+    jb_k = np.linalg.norm(np.einsum("mji,mj->mi", whiten, wj), axis=1)
+    return _Linearisation(r0, jj_k, jr_k, c2, jj, jr, se_g, jb_k)
 
 
 def _per_frame_outputs(n: int, idx: list[int], reasons: list[str], pr: _MeasuredPairs,

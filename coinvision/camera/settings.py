@@ -45,6 +45,13 @@ class FocalLengthConfig:
         frames the perspective is not detectable: "orthographic".
     min_frames : int
         Fewest usable frames for an estimate.
+    centre_bias_px : float
+        A displacement of the measured image of the circles' centre, px, that the frames
+        share and that does not average out over them, for the estimate's model error
+        (``FocalLengthEstimate.se_model_f_px``): the same 0.25 px as the rim normals' outline
+        floor (``PerspectiveConfig.rim_floor_px``), the size of the silhouette's shading bias
+        (its edge sits up to ½ px inside the outline on a lit rim band's side); not tuned
+        against renders. docs/camera.md, "The estimated focal length".
     """
 
     centre_sigma_px: float = 0.05
@@ -58,6 +65,7 @@ class FocalLengthConfig:
     orthographic_z: float = 2.0
     tilt_z: float = 3.0
     min_frames: int = 3
+    centre_bias_px: float = 0.25
 
 
 DEFAULT_FOCAL_CONFIG = FocalLengthConfig()

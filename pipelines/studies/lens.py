@@ -240,7 +240,8 @@ def run_toss(root: Path, case: str, seed: int, pipeline: str = "default",
                        flipped_unstated=flipped if labels != "known" else 0,
                        model=cam.model if cam else None,
                        f_hat=_num(cam.f_px if cam else None),
-                       f_se=_num(cam.se_f_px if cam else None))
+                       f_se=_num(cam.se_f_px if cam else None),
+                       f_refined=bool(cam.f_refined) if cam else None)
             if math.isfinite(row["f_true"]):
                 row["f_rel_err"] = row["f_hat"] / row["f_true"] - 1
                 row["f_covered"] = bool(abs(row["f_hat"] - row["f_true"])
@@ -265,6 +266,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--refine-blocks", type=int, default=None,
                     help="CameraConfig.refine_blocks (0: the focal length's curvature error "
                          "only)")
+    ap.add_argument("--no-refine", action="store_true",
+                    help="CameraConfig.refine = False: report the concentric pairs' focal "
+                         "length and its error (the case of a failed refinement)")
     ap.add_argument("--runs", help="comma-separated runs to make (e.g. given,none; "
                     "default: all of the case's)")
     ap.add_argument("--pixel-scale", type=float, default=1.0,
@@ -284,8 +288,12 @@ def main(argv: list[str] | None = None) -> int:
               f"{df['k1_err'].abs().max():.5f}; principal point error max "
               f"{df['pp_err_px'].max():.2f} px")
         return 0
-    cam_cfg = (None if args.refine_blocks is None
-               else CameraConfig(refine_blocks=args.refine_blocks))
+    cam_kw: dict[str, Any] = {}
+    if args.refine_blocks is not None:
+        cam_kw["refine_blocks"] = args.refine_blocks
+    if args.no_refine:
+        cam_kw["refine"] = False
+    cam_cfg = CameraConfig(**cam_kw) if cam_kw else None
     rows = [r for s in range(args.seed0, args.seed0 + args.n)
             for r in run_toss(root, args.case, s, args.pipeline, cam_cfg,
                               None if not args.runs else frozenset(args.runs.split(",")),
