@@ -47,7 +47,9 @@ the mirror Z → −Z (R_z), and −R_z = the rotation by π about the line of s
   invariant under all four. Locally, segments between edge-on passages (where R_z costs
   nothing) and between face-on passages (where −R_z costs nothing) can flip independently;
   the face cue and the single precession model over the whole toss tie them together.
-``unresolved`` in the result names the symmetries that no cue broke.
+``unresolved`` in the result names the symmetries that no cue broke, and N → −N also where
+the labelling chosen overrules the face cue in at least half of the frames that carry it
+(:func:`_face_contradicted`).
 """
 
 from __future__ import annotations
@@ -680,6 +682,18 @@ def _global(cands: np.ndarray, allowed: np.ndarray, t: np.ndarray, se: np.ndarra
     return best[0], best[1], alternatives
 
 
+def _face_contradicted(fns: Sequence[FrameNormals], vi: np.ndarray, normals: np.ndarray
+                       ) -> tuple[int, int]:
+    """(frames whose chosen normal ``normals`` (k, 3) has N_Z against their face cue, frames
+    with a face cue) among the frames ``vi``: the face cue is the only one that breaks
+    N → −N, so where at least half of its frames are overruled (by continuity with the rest
+    and their tilt cues) it no longer decides the labelling."""
+    sign = np.array([fns[i].face_sign for i in vi], dtype=float)
+    nz = normals[:, 2] * sign
+    cued = (sign != 0) & (np.abs(normals[:, 2]) > 1e-9)
+    return int(np.count_nonzero(cued & (nz < 0))), int(np.count_nonzero(cued))
+
+
 def _paper2007(cands: np.ndarray, allowed: np.ndarray, t: np.ndarray,
                cfg: SignsConfig) -> np.ndarray:
     """The paper's greedy rule (module docstring): the chosen row of each frame, (m,)."""
@@ -818,6 +832,7 @@ def resolve_signs(frame_normals: Sequence[FrameNormals], *, method: str = "globa
     counts = {"frames_in": n, "with_candidates": len(vi), "kept": 0}
     model = None
     alternatives: tuple[AlternativePath, ...] = ()
+    against = carried = 0   # frames whose face cue the chosen labelling overrules, with one
     if len(vi) >= 3:
         cands = np.stack([fns[i].candidates for i in vi])
         allowed = np.stack([fns[i].allowed for i in vi])
@@ -855,10 +870,16 @@ def resolve_signs(frame_normals: Sequence[FrameNormals], *, method: str = "globa
         chosen[vi] = idx
         normals[vi] = cands[np.arange(len(vi)), idx]
         kept[vi] = ok
+        against, carried = _face_contradicted(fns, vi, normals[vi])
     counts["kept"] = int(kept.sum())
     face = any("face_cue" in f.flags for f in fns if f.has_candidates)
     tilt = any("tilt_cue" in f.flags for f in fns if f.has_candidates)
     unresolved = []
+    if face and 2 * against >= carried > 0:
+        unresolved.append(f"face: the labelling chosen contradicts the face cue in {against} of "
+                          f"the {carried} frames that carry it (their cue lost to the other "
+                          "frames' continuity and tilt cues): the heads/tails labelling may be "
+                          "swapped (N -> -N: psi -> pi - psi, p(psi, phi) -> 1 - p(psi, phi))")
     if not face:  # the tilt cue fixes σ₁σ₂, which N → −N keeps
         unresolved.append("face: no face cue (the painted face seen was taken as heads): the "
                           "heads/tails labelling may be swapped "

@@ -4,6 +4,7 @@ shutter and close cameras, the pipeline against the renderer's truth.
 Usage::
 
     python pipelines/studies/lens.py CASE [--n 10] [--seed0 0] [--keep DIR] [--csv OUT.csv]
+                                          [--no-refine] [--runs R1,R2] [--pixel-scale S]
 
 CASE is one of:
 
@@ -21,7 +22,9 @@ CASE is one of:
   painted, the marker on heads only, f estimated: f̂/f − 1, whether the 95% interval
   f̂ ± 1.96·se covers f, and heads/tails swaps (used frames whose normal is > 90° from the
   truth's), counted only in tosses that state a labelling (summary.json ``face_labels`` =
-  ``known``); a toss with no face cue states none and is counted apart.
+  ``known``); a toss with no face cue states none and is counted apart. With
+  ``--no-refine`` the focal length is the concentric pairs' alone (what a failed refinement
+  reports), with its stated error (``f_refined`` column: False).
 
 Per toss and summarised: the folded |ψ̂ − ψ| and the median angle of the used per-frame
 normals from truth.json's (truth.json's normals are the heads normals in the camera frame, the
