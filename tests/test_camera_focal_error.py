@@ -47,8 +47,8 @@ def test_shared_bias_bound_is_the_whitened_fits_largest_move():
 
 
 def test_camera_model_states_whether_f_was_refined():
-    """summary.json's ``camera.f_refined``: true/false for an estimated f, null for a given
-    one (and for an orthographic decision, whose f is not finite)."""
+    """summary.json's ``camera.f_refined``: true/false for an estimated f under the pinhole
+    model, null for a given one and for an orthographic decision."""
     est = CameraModel("pinhole", 727.0, 150.0, 255.5, 191.5, "estimated")
     assert est.to_dict()["f_refined"] is False
     assert CameraModel("pinhole", 893.0, 2.0, 255.5, 191.5, "estimated",
@@ -56,6 +56,8 @@ def test_camera_model_states_whether_f_was_refined():
     assert CameraModel("pinhole", 732.0, 0.0, 255.5, 191.5, "toss.json").to_dict()[
         "f_refined"] is None
     assert CameraModel("orthographic", math.inf, math.inf, 255.5, 191.5,
+                       "estimated").to_dict()["f_refined"] is None
+    assert CameraModel("orthographic", 34226.0, 4e5, 255.5, 191.5,   # decided by the bias
                        "estimated").to_dict()["f_refined"] is None
 
 

@@ -171,7 +171,8 @@ class CameraModel:
         The rolling-shutter readout the outlines were corrected for, s (0: none).
     f_refined : bool
         An estimated f was refined by the precession model (:func:`refine_focal_length`);
-        False for the concentric pairs' estimate alone and for a given f.
+        False for the concentric pairs' estimate alone and for a given f (summary.json:
+        null unless the model is pinhole with f estimated).
     """
 
     model: str
@@ -200,7 +201,7 @@ class CameraModel:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (non-finite numbers as None): model, f_px, se_f_px, source, principal
         point, f_lower_bound_px, bias figures, n_frames, text, dist_coeffs,
-        rolling_shutter_readout_s, f_refined (null unless f was estimated and is finite)."""
+        rolling_shutter_readout_s, f_refined (null unless the model is pinhole with f estimated)."""
         def num(x: float) -> float | None:
             return float(x) if math.isfinite(x) else None
         return {"model": self.model, "f_px": num(self.f_px), "se_f_px": num(self.se_f_px),
@@ -212,7 +213,7 @@ class CameraModel:
                 "dist_coeffs": list(self.dist_coeffs) or None,
                 "rolling_shutter_readout_s": float(self.readout_s),
                 "f_refined": (bool(self.f_refined) if self.source == "estimated"
-                              and math.isfinite(self.f_px) else None)}
+                              and self.model == "pinhole" else None)}
 
 
 def _bias(measurements: Sequence[FrameMeasurement], camera: PinholeCamera,
