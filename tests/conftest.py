@@ -35,3 +35,19 @@ def _restore_logging():
         if h not in root.handlers:
             root.addHandler(h)
     logging.captureWarnings(False)
+
+
+@pytest.fixture(scope="session")
+def close_seed4(tmp_path_factory):
+    """The lens study's close camera, seed 4 (``lens.py close``; f not given), rendered once
+    for the tests that analyse it (≈ 5–10 s a render): ``(toss directory, truth)``."""
+    import importlib
+
+    from coinvision.synth.footage import toss_meta, write_toss
+    from coinvision.synth.render import render_toss
+
+    lens = importlib.import_module("pipelines.studies.lens")
+    frames, truth = render_toss(*lens.close(4)[""], seed=4)
+    d = tmp_path_factory.mktemp("lens") / "close004"
+    write_toss(d, frames, truth, lens._metas("close", toss_meta(truth))["estimated"])
+    return d, truth

@@ -5,7 +5,6 @@ see a bias the frames share, so an unrefined f carries their model error too
 
 from __future__ import annotations
 
-import importlib
 import math
 
 import numpy as np
@@ -62,7 +61,7 @@ def test_camera_model_states_whether_f_was_refined():
 
 
 @pytest.mark.slow
-def test_close_seed4_unrefined_error_covers_the_truth(tmp_path):
+def test_close_seed4_unrefined_error_covers_the_truth(close_seed4):
     """The close study's seed 4 (every frame 79–90° from the line of sight, f = 892.8 px)
     with the refinement off (what a failed refinement reports): the concentric pairs give
     600.7 px. Their own error, ± 11.6 px (main's se_f_px), put the truth 25 of them away;
@@ -71,13 +70,8 @@ def test_close_seed4_unrefined_error_covers_the_truth(tmp_path):
     from coinvision.ingest.toss import open_toss
     from coinvision.pipeline import analyse_toss, summary_dict
     from coinvision.pipeline_config import load_pipeline
-    from coinvision.synth.footage import toss_meta, write_toss
-    from coinvision.synth.render import render_toss
 
-    lens = importlib.import_module("pipelines.studies.lens")
-    frames, truth = render_toss(*lens.close(4)[""], seed=4)
-    d = tmp_path / "close004"
-    write_toss(d, frames, truth, lens._metas("close", toss_meta(truth))["estimated"])
+    d, truth = close_seed4
     f_true = truth["camera"]["focal_px"]
     a = analyse_toss(open_toss(d), load_pipeline("default"),
                      camera_config=CameraConfig(refine=False))

@@ -5,7 +5,6 @@ the painted disk's frames out."""
 
 from __future__ import annotations
 
-import importlib
 import math
 
 import pytest
@@ -32,7 +31,7 @@ def test_refine_moved():
 
 
 @pytest.mark.slow
-def test_close_camera_seed4_refined_again(tmp_path):
+def test_close_camera_seed4_refined_again(close_seed4):
     """The close study's seed 4 (every frame 79–90° from the line of sight, f = 892.8 px):
     the concentric pairs give 601 px, where the sign resolution keeps 6 of the 26 disk
     frames; one refinement from there gives 858.8 ± 42.4 px (3.8 % off); refined again at
@@ -41,14 +40,8 @@ def test_close_camera_seed4_refined_again(tmp_path):
     from coinvision.ingest.toss import open_toss
     from coinvision.pipeline import analyse_toss
     from coinvision.pipeline_config import load_pipeline
-    from coinvision.synth.footage import toss_meta, write_toss
-    from coinvision.synth.render import render_toss
 
-    lens = importlib.import_module("pipelines.studies.lens")
-    frames, truth = render_toss(*lens.close(4)[""], seed=4)
-    meta = lens._metas("close", toss_meta(truth))["estimated"]   # f not given
-    d = tmp_path / "close004"
-    write_toss(d, frames, truth, meta)
+    d, truth = close_seed4   # f not given
     f_true = truth["camera"]["focal_px"]
     a = analyse_toss(open_toss(d), load_pipeline("default"))
     assert a.camera.model == "pinhole" and a.camera.source == "estimated"
