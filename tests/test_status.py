@@ -82,3 +82,10 @@ def test_unresolved_face_is_uncertain():
     assert toss_status(_est(sign_resolution={"unresolved": [tilt]}), 600.0).status == "ok"
     assert toss_status(_est(sign_resolution={"unresolved": [face]}), 600.0,
                        StatusConfig(face_unresolved=False)).status == "ok"
+    assert "no face cue" in st.error and "contradicts" not in st.error
+    # a face cue overruled by the other cues (normals/signs.py): the reason says so
+    against = ("face: the labelling chosen contradicts the face cue in 9 of the 16 frames "
+               "that carry it (...): the heads/tails labelling may be swapped")
+    st = toss_status(_est(sign_resolution={"unresolved": [against]}), 600.0)
+    assert st.status == "uncertain" and "contradicts the face cue" in st.error
+    assert "no face cue" not in st.error

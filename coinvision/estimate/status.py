@@ -21,8 +21,9 @@ reasons, joined by "; ", in ``error``) when
   rest on the coin's outline alone;
 - **the faces cannot be told apart**: the sign resolution found no face cue (both faces
   painted and the heads-only marker seen in too few frames, or no marker at all): which face
-  is heads was assumed, so ψ may be π − ψ (``face_unresolved``; the sign resolution's
-  ``unresolved`` entry starting ``face:``);
+  is heads was assumed, so ψ may be π − ψ), or the labelling it chose contradicts the face
+  cue in at least half of the frames that carry one (``face_unresolved``; the sign
+  resolution's ``unresolved`` entry starting ``face:``; the reason says which);
 - **the sign path is ambiguous**: the sign resolution found another labelling (a stretch of
   the flight mirrored Z → −Z) that the motion model cannot rank below the chosen one and
   that moves ψ by at least ``agree_tol`` (its ``alternatives``; the reported interval then
@@ -122,9 +123,14 @@ def toss_status(est: Any, fps: float, config: StatusConfig | None = None, *,
                        f"than {cfg.min_disk_frames}): the face cannot be read")
     signs = getattr(est, "sign_resolution", None) or {}
     unresolved = signs.get("unresolved", ())
-    if cfg.face_unresolved and any(str(u).startswith("face:") for u in unresolved):
-        reasons.append("heads and tails cannot be told apart (no face cue: both faces look "
-                       "alike and the marker was seen in too few frames); the labelling may "
+    face = [str(u) for u in unresolved if str(u).startswith("face:")]
+    if cfg.face_unresolved and face:
+        if any("contradicts the face cue" in u for u in face):
+            why = ("the labelling chosen contradicts the face cue in most of the frames "
+                   "that carry it")
+        else:
+            why = "no face cue: both faces look alike and the marker was seen in too few frames"
+        reasons.append(f"heads and tails cannot be told apart ({why}); the labelling may "
                        "be swapped (psi -> pi - psi)")
     alts = signs.get("alternatives", ())
     shifts = [float(a["delta_psi"]) for a in alts
