@@ -194,6 +194,22 @@ def _coin_over_dark_object(desk: np.ndarray | None = None):
     return frames, truth
 
 
+def _with_and_without(desk: np.ndarray, **off: object):
+    """The coin of :func:`_coin_over_dark_object` over ``desk``, measured against its
+    background model with the default configuration and with ``off`` changed:
+    ``(measured, measured with off, truth, model)``."""
+    from types import SimpleNamespace
+
+    from coinvision.measure.frame import measure_frames
+
+    frames, truth = _coin_over_dark_object(desk)
+    idx = sample_indices(len(frames), 12)
+    model = estimate_background([frames[i] for i in idx], idx)
+    clip = [SimpleNamespace(index=k, t=k / 500.0, image=f) for k, f in enumerate(frames)]
+    return (measure_frames(clip, MeasureConfig(), background=model),
+            measure_frames(clip, MeasureConfig(**off), background=model), truth, model)
+
+
 def test_coin_crossing_a_dark_object_is_measured_from_its_seen_edge():
     from types import SimpleNamespace
 
@@ -350,11 +366,9 @@ def test_coin_crossing_mid_grey_clutter_is_measured_from_its_clear_edge():
     follows the pen, and without the clutter pass those frames are rejected; with it they
     are measured from the edge points clear of the pen, as accurately as from a whole
     outline."""
-    from types import SimpleNamespace
 
     import cv2
 
-    from coinvision.measure.frame import measure_frames
 
     vv, uu = np.mgrid[0:160, 0:240].astype(float)
     # two pens 16 px wide, slanted, and a round object (r = 16 px) across the coin's path
@@ -362,12 +376,7 @@ def test_coin_crossing_mid_grey_clutter_is_measured_from_its_clear_edge():
     pen2 = np.abs((uu - 60.0) * math.cos(2.0) + (vv - 74.0) * math.sin(2.0)) < 8.0
     cap = np.hypot(uu - 165.0, vv - 70.0) < 16.0
     desk = cv2.GaussianBlur(np.where(pen1 | pen2 | cap, 100.0, 185.0), (0, 0), 0.7)
-    frames, truth = _coin_over_dark_object(desk)
-    idx = sample_indices(len(frames), 12)
-    model = estimate_background([frames[i] for i in idx], idx)
-    clip = [SimpleNamespace(index=k, t=k / 500.0, image=f) for k, f in enumerate(frames)]
-    got = measure_frames(clip, MeasureConfig(), background=model)
-    off = measure_frames(clip, MeasureConfig(clutter_level=0.0), background=model)
+    got, off, truth, model = _with_and_without(desk, clutter_level=0.0)
     # the clutter (grey 100: 0.54 of the desk) is over unseen_level, under clutter_level
     assert not model.unseen(0.4).any() and model.unseen(0.8).any()
     regained = [m for m in got if m.usable and not off[m.frame].usable]
@@ -469,21 +478,14 @@ def test_coin_in_front_of_clutter_as_dark_as_its_face_is_read_in_either_sign():
     the pass through unseen backdrop sees only what sticks out; read in either sign, the
     frames in front of the disk are measured, near their truth, with their errors widened
     (``either_sign_se_factor``), and no frame measured without the pass is lost with it."""
-    from types import SimpleNamespace
 
     import cv2
 
-    from coinvision.measure.frame import measure_frames
 
     vv, uu = np.mgrid[0:160, 0:240]
     desk = cv2.GaussianBlur(np.where(np.hypot(uu - 118, vv - 80) < 46, 35.0, 190.0),
                             (0, 0), 0.7)
-    frames, truth = _coin_over_dark_object(desk)
-    idx = sample_indices(len(frames), 12)
-    model = estimate_background([frames[i] for i in idx], idx)
-    clip = [SimpleNamespace(index=k, t=k / 500.0, image=f) for k, f in enumerate(frames)]
-    got = measure_frames(clip, MeasureConfig(), background=model)
-    off = measure_frames(clip, MeasureConfig(either_sign=False), background=model)
+    got, off, truth, _ = _with_and_without(desk, either_sign=False)
     regained = [m for m in got if m.usable and not off[m.frame].usable]
     # measured: 8 of 30 on this seeded render (frames 9-20); the floor leaves room for a few
     assert len(regained) >= 3
