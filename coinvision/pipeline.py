@@ -51,7 +51,7 @@ from coinvision.measure.table import format_csv, measurement_rows
 from coinvision.measure.types import FrameMeasurement
 from coinvision.normals.candidates import NormalsConfig, normals_for_toss
 from coinvision.normals.model import fit_precession, initial_guess
-from coinvision.normals.signs import SignsConfig
+from coinvision.normals.signs import SignsConfig, face_entries
 from coinvision.pipeline_config import PipelineConfig, build_stage_config
 
 if TYPE_CHECKING:
@@ -415,7 +415,7 @@ def face_labels(analysis: TossAnalysis) -> str | None:
     if est is None:
         return None
     unresolved = (est.sign_resolution or {}).get("unresolved", ())
-    return "unknown" if any(str(u).startswith("face:") for u in unresolved) else "known"
+    return "unknown" if face_entries(unresolved) else "known"
 
 
 def _chosen_normals(analysis: TossAnalysis, frames: list[int]

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from coinvision.estimate.toss import Z95
+from coinvision.normals.signs import FACE_OVERRULED, face_entries
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -123,9 +124,9 @@ def toss_status(est: Any, fps: float, config: StatusConfig | None = None, *,
                        f"than {cfg.min_disk_frames}): the face cannot be read")
     signs = getattr(est, "sign_resolution", None) or {}
     unresolved = signs.get("unresolved", ())
-    face = [str(u) for u in unresolved if str(u).startswith("face:")]
+    face = face_entries(unresolved)
     if cfg.face_unresolved and face:
-        if any("contradicts the face cue" in u for u in face):
+        if any(u.startswith(FACE_OVERRULED) for u in face):
             why = ("the labelling chosen contradicts the face cue in most of the frames "
                    "that carry it")
         else:

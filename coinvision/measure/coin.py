@@ -138,6 +138,12 @@ def _find_coin(g8: np.ndarray, cfg: MeasureConfig, thr: int
     return _pick_coin(contours, g8.shape, cfg)
 
 
+def unseen_reach_px(cfg: MeasureConfig) -> int:
+    """How near (px) to backdrop taken as unseen an edge point counts as on it: the edge
+    profile's half width, rounded up, + 1 (the profile reads that far)."""
+    return math.ceil(cfg.profile_half_width_px) + 1
+
+
 def _find_coin_unseen(g8: np.ndarray, unseen: np.ndarray, cfg: MeasureConfig,
                       hint: Ellipse | None
                       ) -> tuple[np.ndarray, np.ndarray, int, float, float] | None:
@@ -194,8 +200,7 @@ def _find_coin_unseen(g8: np.ndarray, unseen: np.ndarray, cfg: MeasureConfig,
     if not contours:
         return None
     cnt = max(contours, key=cv2.contourArea)
-    k = math.ceil(cfg.profile_half_width_px) + 1
-    near = cv2.dilate(hid, _disk(k))
+    near = cv2.dilate(hid, _disk(unseen_reach_px(cfg)))
     p = cnt[:, 0, :] - (u0, v0)
     ok = near[p[:, 1], p[:, 0]] == 0
     if int(ok.sum()) < 20:

@@ -62,6 +62,7 @@ from coinvision.measure.coin import (
     _find_coin_near,
     _find_coin_unseen,
     hint_crop,
+    unseen_reach_px,
 )
 from coinvision.measure.config import DEFAULT_CONFIG, MeasureConfig
 from coinvision.measure.inner import _inner_method, _measure_inner
@@ -226,8 +227,8 @@ def _measure_passes(image: np.ndarray | None, cfg: MeasureConfig, frame: int, t:
                 return hidden
     if background is not None and out[0].flags & {"occluded_or_poor_fit", "no_coin"} \
             and cfg.either_sign and cfg.clutter_level > 0 and size is not None \
-            and hint is not None and background.unseen_near(
-                cfg.clutter_level, math.ceil(cfg.profile_half_width_px) + 1) is not None:
+            and hint is not None \
+            and background.unseen_near(cfg.clutter_level, unseen_reach_px(cfg)) is not None:
         # in front of clutter as dark as its face the coin may have no dark outline at
         # all (no_coin) or only the parts of one
         either = _measure_once(image, cfg, frame, t, hint, bit_depth, background,
@@ -255,13 +256,18 @@ def _touch_points(pts: np.ndarray, background: BackgroundModel, fraction: float,
                   cfg: MeasureConfig) -> float:
     """Fraction of ``pts`` ((n, 2) frame px, n > 0) within ``profile_half_width_px`` + 1 px
     of backdrop darker than ``fraction`` of the model's level (:func:`_touch_fraction`)."""
-    near = background.unseen_near(fraction, math.ceil(cfg.profile_half_width_px) + 1)
+    near = background.unseen_near(fraction, unseen_reach_px(cfg))
     if near is None:
         return 0.0
-    h, w = near.shape
+    return float(np.count_nonzero(_pixels_at(near, pts))) / len(pts)
+
+
+def _pixels_at(image: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """``image``'s pixels nearest to ``pts`` ((n, 2) px, u, v; clipped to the image)."""
+    h, w = image.shape[:2]
     u = np.clip(np.rint(pts[:, 0]).astype(np.int64), 0, w - 1)
     v = np.clip(np.rint(pts[:, 1]).astype(np.int64), 0, h - 1)
-    return float(np.count_nonzero(near[v, u])) / len(u)
+    return image[v, u]
 
 
 def _band_side_points(pts: np.ndarray, c: _Coin, flat: np.ndarray,
@@ -282,17 +288,11 @@ def _band_side_points(pts: np.ndarray, c: _Coin, flat: np.ndarray,
     if e is None:
         return None
     fp = np.add(pts, (c.x0, c.y0))
-    h, w = flat.shape
     to_c = np.array([e.cx + c.x0, e.cy + c.y0]) - fp
     to_c /= np.maximum(np.hypot(to_c[:, 0], to_c[:, 1]), 1e-9)[:, None]
-    q = fp + 1.5 * to_c
-    u = np.clip(np.rint(q[:, 0]).astype(np.int64), 0, w - 1)
-    v = np.clip(np.rint(q[:, 1]).astype(np.int64), 0, h - 1)
-    bright = flat[v, u] > background.level
-    near = background.unseen_near(cfg.clutter_level, math.ceil(cfg.profile_half_width_px) + 1)
-    over = np.zeros(len(pts), bool) if near is None else near[
-        np.clip(np.rint(fp[:, 1]).astype(np.int64), 0, h - 1),
-        np.clip(np.rint(fp[:, 0]).astype(np.int64), 0, w - 1)] > 0
+    bright = _pixels_at(flat, fp + 1.5 * to_c) > background.level
+    near = background.unseen_near(cfg.clutter_level, unseen_reach_px(cfg))
+    over = np.zeros(len(pts), bool) if near is None else _pixels_at(near, fp) > 0
     cs, sn = math.cos(e.theta), math.sin(e.theta)
     y = -sn * (pts[:, 0] - e.cx) + cs * (pts[:, 1] - e.cy)   # along the minor axis, px
     off_tip = np.abs(y) > 0.2 * e.b
@@ -1051,11 +1051,10 @@ def _reject_off_size(out: list[FrameMeasurement], sized: list[tuple[int, float, 
             continue
         m = out[p]
         rim = m.rim.ellipse if m.rim is not None else None
-        out[p] = FrameMeasurement(
-            m.frame, m.t, flags=frozenset({"occluded_or_poor_fit"}),
-            reason=f"{_OFF_TRACK} {x:.1f} px is off the coin's {ref:.1f} px by more than "
-                   f"{100 * tol:.0f}% (a part of the coin fitted)",
-            outline=None if rim is None else (rim.cx, rim.cy, math.pi * rim.a * rim.b))
+        out[p] = _rejected(m.frame, m.t, f"{_OFF_TRACK} {x:.1f} px is off the coin's "
+                           f"{ref:.1f} px by more than {100 * tol:.0f}% (a part of the coin "
+                           "fitted)", None if rim is None
+                           else (rim.cx, rim.cy, math.pi * rim.a * rim.b))[0]
 
 
 def _retry_early(out: list[FrameMeasurement], early: list[tuple[int, Any]],

@@ -73,8 +73,8 @@ from coinvision.normals.model import (
     tangent_frames,
 )
 
-__all__ = ["METHODS", "AlternativePath", "SignResolution", "SignsConfig", "estimate_omega",
-           "resolve_signs"]
+__all__ = ["FACE_OVERRULED", "FACE_UNRESOLVED", "METHODS", "AlternativePath", "SignResolution",
+           "SignsConfig", "estimate_omega", "face_entries", "resolve_signs"]
 
 log = logging.getLogger(__name__)
 
@@ -682,6 +682,19 @@ def _global(cands: np.ndarray, allowed: np.ndarray, t: np.ndarray, se: np.ndarra
     return best[0], best[1], alternatives
 
 
+#: How an entry of a sign resolution's ``unresolved`` on heads and tails (N → −N) starts,
+#: and how it starts where the labelling chosen overrules the face cue
+#: (:func:`_face_contradicted`) rather than there being none.
+FACE_UNRESOLVED = "face:"
+FACE_OVERRULED = "face: the labelling chosen contradicts the face cue"
+
+
+def face_entries(unresolved: Sequence[object]) -> list[str]:
+    """The entries of a sign resolution's ``unresolved`` that leave heads and tails open
+    (they start with :data:`FACE_UNRESOLVED`)."""
+    return [str(u) for u in unresolved if str(u).startswith(FACE_UNRESOLVED)]
+
+
 def _face_contradicted(fns: Sequence[FrameNormals], vi: np.ndarray, normals: np.ndarray
                        ) -> tuple[int, int]:
     """(frames whose chosen normal ``normals`` (k, 3) has N_Z against their face cue, frames
@@ -876,13 +889,13 @@ def resolve_signs(frame_normals: Sequence[FrameNormals], *, method: str = "globa
     tilt = any("tilt_cue" in f.flags for f in fns if f.has_candidates)
     unresolved = []
     if face and 2 * against >= carried > 0:
-        unresolved.append(f"face: the labelling chosen contradicts the face cue in {against} of "
-                          f"the {carried} frames that carry it (their cue lost to the other "
-                          "frames' continuity and tilt cues): the heads/tails labelling may be "
-                          "swapped (N -> -N: psi -> pi - psi, p(psi, phi) -> 1 - p(psi, phi))")
+        unresolved.append(f"{FACE_OVERRULED} in {against} of the {carried} frames that carry "
+                          "it (their cue lost to the other frames' continuity and tilt cues): "
+                          "the heads/tails labelling may be swapped "
+                          "(N -> -N: psi -> pi - psi, p(psi, phi) -> 1 - p(psi, phi))")
     if not face:  # the tilt cue fixes σ₁σ₂, which N → −N keeps
-        unresolved.append("face: no face cue (the painted face seen was taken as heads): the "
-                          "heads/tails labelling may be swapped "
+        unresolved.append(f"{FACE_UNRESOLVED} no face cue (the painted face seen was taken as "
+                          "heads): the heads/tails labelling may be swapped "
                           "(N -> -N: psi -> pi - psi, p(psi, phi) -> 1 - p(psi, phi))")
     if not face and not tilt:
         unresolved.append("mirror: no cue breaks the mirror Z -> -Z (psi -> pi - psi, "
