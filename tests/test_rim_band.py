@@ -57,7 +57,8 @@ def test_band_bias_removed(near_face_on):
     # the noise of the mean (per frame ≈ 0.001 with σ = 1.5 on a 1-2 px band)
     assert before.mean() < -0.003 and (before < 0).all()
     assert abs(after.mean()) < 0.001
-    # mean |error| 0.0039 -> 0.0011 (0.27): what is left is mostly that per-frame noise
+    # what is left is the per-frame noise: ≈ 0.001 against the 0.0039 bias, a ratio of
+    # ≈ 0.26 (measured: 0.0039 -> 0.0011, 0.27); 0.4 leaves room for the noise's spread
     assert np.abs(after).mean() < 0.4 * np.abs(before).mean()
 
 
